@@ -1,0 +1,399 @@
+//! The closed-loop driver: owns time, sampling and recording (MODEL.md §4.4, §5, §7).
+//!
+//! Every run starts at rest at the calibration point (`x = 0`, `ẋ = 0`, `P1 = P2 = P_rest`).
+//! Until `t_on` both set points are `P_rest` and the observer does not run; the disturbance acts
+//! from `t = 0`. Then:
+//! - **continuous**: the controller and observer see the true state inside the right-hand side
+//!   at every integrator stage; samples every 1 ms;
+//! - **digital**: at `t_k = k T_s` the controller reads quantized, noisy measurements,
+//!   estimates the velocity by the first difference, computes its set points with the current
+//!   `F̂`, then advances its states by one step of `T_s`; the set points are clamped, pass the
+//!   DAC, wait the latency and are held until the next update; one sample per update.
+
+use std::collections::VecDeque;
+
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::controller::{AnyController, Controller, ControllerSpec, ControllerState, Measurement};
+use crate::digital::{Converter, DigitalSettings, quantize};
+use crate::disturbance::Disturbance;
+use crate::metrics::{Metrics, MetricsAccumulator, RunStatus};
+use crate::params::Plant;
+use crate::plant::{P1, P2, V, X};
+use crate::reference::Trajectory;
+use crate::stepper::{Drive, F_HAT, INTEGRAL, R1, R2, STATE_LEN, StepFailure, Stepper};
+use crate::units::{PA_PER_MBAR, m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
+
+/// Sample spacing of continuous-time runs, s (MODEL.md §7).
+pub const CONTINUOUS_SAMPLE: f64 = 1e-3;
+
+/// Continuous or digital time (MODEL.md §5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TimeMode {
+    /// The article's simulations.
+    Continuous,
+    /// The rig's sampled loop.
+    Digital(DigitalSettings),
+}
+
+/// One fully described closed-loop run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// The true plant.
+    pub plant: Plant,
+    /// What the controller believes.
+    pub model: Plant,
+    /// The law and its gains.
+    pub controller: ControllerSpec,
+    /// The reference.
+    pub trajectory: Trajectory,
+    /// The disturbance `F_d(t)`.
+    pub disturbance: Disturbance,
+    /// Run length, s.
+    pub duration: f64,
+    /// Controller enable time, s.
+    pub t_on: f64,
+    /// Parameter-cycling amplitude a (MODEL.md §6); 0 for none.
+    pub cycling: f64,
+    /// Software set-point limits, mbar gauge (§2.3).
+    pub p_min_mbar: f64,
+    /// Software set-point limits, mbar gauge (§2.3).
+    pub p_max_mbar: f64,
+    /// Calibration pressure of both motors before `t_on`, mbar gauge.
+    pub p_rest_mbar: f64,
+    /// Continuous or digital.
+    pub time: TimeMode,
+    /// Longest integrator step, s.
+    pub step: f64,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+}
+
+/// One recorded instant (SI, absolute pressures).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// t, s.
+    pub t: f64,
+    /// True position, m.
+    pub x: f64,
+    /// Reference, m.
+    pub xd: f64,
+    /// Pouch pressure 1, Pa.
+    pub p1: f64,
+    /// Pouch pressure 2, Pa.
+    pub p2: f64,
+    /// Commanded set point 1 (after clamp and DAC), Pa.
+    pub p1_cmd: f64,
+    /// Commanded set point 2 (after clamp and DAC), Pa.
+    pub p2_cmd: f64,
+    /// The controller's disturbance estimate F̂_tot, N (none for PID or before `t_on`).
+    pub fd_hat: Option<f64>,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunOutcome {
+    /// ok or diverged.
+    pub status: RunStatus,
+    /// §7 figures over the samples from `t_on` until the end (or the divergence).
+    pub metrics: Metrics,
+    /// Time reached, s.
+    pub t_end: f64,
+    /// Steps at which the block was projected back onto the stroke.
+    pub stroke_contacts: u64,
+    /// Integrator steps taken.
+    pub steps: u64,
+}
+
+/// Pressure limits and the output path of set points.
+struct Actuation {
+    lo: f64,
+    hi: f64,
+    p_atm: f64,
+    dac: Converter,
+}
+
+impl Actuation {
+    /// Clamps to `[P_min, P_max]` and passes the DAC; returns the set points and whether a
+    /// clamp acted.
+    #[inline]
+    fn output(&self, raw: [f64; 2]) -> ([f64; 2], bool) {
+        let mut clamped = false;
+        let mut out = [0.0; 2];
+        for (o, r) in out.iter_mut().zip(raw) {
+            let c = r.clamp(self.lo, self.hi);
+            clamped |= c != r || r.is_nan();
+            let gauge_mbar = (c - self.p_atm) / PA_PER_MBAR;
+            *o = self.p_atm + self.dac.convert(gauge_mbar) * PA_PER_MBAR;
+        }
+        (out, clamped)
+    }
+}
+
+/// Runs `scenario`, calling `on_sample` at every sample; keeps no time series itself.
+pub fn simulate(scenario: &Scenario, on_sample: impl FnMut(&Sample)) -> RunOutcome {
+    let controller = scenario.controller.build(&scenario.model);
+    match scenario.time {
+        TimeMode::Continuous => run_continuous(scenario, &controller, on_sample),
+        TimeMode::Digital(d) => run_digital(scenario, &controller, &d, on_sample),
+    }
+}
+
+fn initial_state(s: &Scenario) -> [f64; STATE_LEN] {
+    let p = mbar_gauge_to_pa(s.p_rest_mbar, s.plant.p_atm);
+    let mut y = [0.0; STATE_LEN];
+    (y[P1], y[P2], y[R1], y[R2]) = (p, p, p, p);
+    y
+}
+
+fn actuation(s: &Scenario, dac: Converter) -> Actuation {
+    let p_atm = s.plant.p_atm;
+    Actuation {
+        lo: mbar_gauge_to_pa(s.p_min_mbar, p_atm),
+        hi: mbar_gauge_to_pa(s.p_max_mbar, p_atm),
+        p_atm,
+        dac,
+    }
+}
+
+fn measurement(y: &[f64; STATE_LEN]) -> Measurement {
+    Measurement { x: y[X], xdot: y[V], p1: y[P1], p2: y[P2] }
+}
+
+fn push_metrics(acc: &mut MetricsAccumulator, s: &Sample, p_atm: f64, clamped: bool, dt: f64) {
+    acc.push(
+        m_to_mm(s.xd - s.x),
+        pa_to_mbar_gauge(s.p1, p_atm),
+        pa_to_mbar_gauge(s.p2, p_atm),
+        clamped,
+        dt,
+    );
+}
+
+fn outcome(acc: &MetricsAccumulator, failure: Option<f64>, t_end: f64, st: &Stepper) -> RunOutcome {
+    RunOutcome {
+        status: if failure.is_some() { RunStatus::Diverged } else { RunStatus::Ok },
+        metrics: acc.finish(),
+        t_end: failure.unwrap_or(t_end),
+        stroke_contacts: st.contacts,
+        steps: st.steps,
+    }
+}
+
+fn failure_time(f: StepFailure) -> f64 {
+    match f {
+        StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
+    }
+}
+
+fn run_continuous(
+    s: &Scenario,
+    ctrl: &AnyController,
+    mut on_sample: impl FnMut(&Sample),
+) -> RunOutcome {
+    let act = actuation(s, Converter::new(0, 1.0));
+    let rest = [mbar_gauge_to_pa(s.p_rest_mbar, s.plant.p_atm); 2];
+    let dt = CONTINUOUS_SAMPLE;
+    let n = (s.duration / dt).round() as usize;
+    let on_index = ((s.t_on / dt) - 1e-9).ceil().max(0.0) as usize;
+    let mut stepper = Stepper::new(&s.plant, s.cycling, s.step.min(dt), 0.0);
+    let mut acc = MetricsAccumulator::default();
+    let f_d = |t: f64| s.disturbance.at(t);
+    let mut y = initial_state(s);
+    let command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> ([f64; 2], bool, [f64; 2]) {
+        let m = measurement(y);
+        let r = s.trajectory.at_on_side(t, side);
+        let z = ControllerState { f_hat: y[F_HAT], integral: y[INTEGRAL] };
+        let (sp, clamped) = act.output(ctrl.set_points(&m, &r, &z));
+        let dz = ctrl.state_rate(&m, &r, &z, clamped);
+        (sp, clamped, [dz.f_hat, dz.integral])
+    };
+    for j in 0..=n {
+        let t = j as f64 * dt;
+        let closed = j >= on_index;
+        if j == on_index {
+            y[F_HAT] = 0.0;
+            y[INTEGRAL] = 0.0;
+        }
+        let (sp, clamped, fd_hat) = if closed {
+            let (sp, clamped, _) = command(t, t + 0.5 * dt, &y);
+            let z = ControllerState { f_hat: y[F_HAT], integral: y[INTEGRAL] };
+            (sp, clamped, ctrl.disturbance_estimate(&measurement(&y), &z))
+        } else {
+            (rest, false, None)
+        };
+        let sample = Sample {
+            t,
+            x: y[X],
+            xd: s.trajectory.at(t).x,
+            p1: y[P1],
+            p2: y[P2],
+            p1_cmd: sp[0],
+            p2_cmd: sp[1],
+            fd_hat,
+        };
+        on_sample(&sample);
+        if closed {
+            push_metrics(&mut acc, &sample, s.plant.p_atm, clamped, dt);
+        }
+        if j == n {
+            break;
+        }
+        let result = if closed {
+            let mut drive = Drive {
+                input: |t: f64, side: f64, y: &[f64; STATE_LEN]| {
+                    let (sp, _, dz) = command(t, side, y);
+                    (sp, dz)
+                },
+                exact_damping: !ctrl.cancels_damping(),
+                contact_fails: true,
+            };
+            stepper.advance(&mut y, t, t + dt, &mut drive, &f_d)
+        } else {
+            let mut drive = Drive {
+                input: |_: f64, _: f64, _: &[f64; STATE_LEN]| (rest, [0.0; 2]),
+                exact_damping: true,
+                contact_fails: false,
+            };
+            stepper.advance(&mut y, t, t + dt, &mut drive, &f_d)
+        };
+        if let Err(f) = result {
+            return outcome(&acc, Some(failure_time(f)), t, &stepper);
+        }
+    }
+    outcome(&acc, None, n as f64 * dt, &stepper)
+}
+
+/// The controller's view of the plant at one update: sensors with noise and quantization.
+struct Sensors {
+    position_step: f64,
+    position_noise: f64,
+    pressure: Converter,
+    pressure_noise: f64,
+    p_atm: f64,
+    rng: StdRng,
+}
+
+impl Sensors {
+    fn noise(&mut self, sigma: f64) -> f64 {
+        if sigma > 0.0 {
+            let z: f64 = StandardNormal.sample(&mut self.rng);
+            sigma * z
+        } else {
+            0.0
+        }
+    }
+
+    /// Measured position (m) and absolute pressures (Pa).
+    fn read(&mut self, y: &[f64; STATE_LEN]) -> (f64, f64, f64) {
+        let x_mm = m_to_mm(y[X]) + self.noise(self.position_noise);
+        let x = quantize(x_mm, self.position_step) * 1e-3;
+        let mut pressure = |p: f64| {
+            let g = pa_to_mbar_gauge(p, self.p_atm) + self.noise(self.pressure_noise);
+            mbar_gauge_to_pa(self.pressure.convert(g), self.p_atm)
+        };
+        (x, pressure(y[P1]), pressure(y[P2]))
+    }
+}
+
+fn run_digital(
+    s: &Scenario,
+    ctrl: &AnyController,
+    d: &DigitalSettings,
+    mut on_sample: impl FnMut(&Sample),
+) -> RunOutcome {
+    let act = actuation(s, Converter::new(d.dac_bits, d.dac_range));
+    let p_atm = s.plant.p_atm;
+    let ts = d.ts;
+    let n = (s.duration / ts).round() as usize;
+    let delay = d.latency + d.regulator_dead_time;
+    let mut sensors = Sensors {
+        position_step: d.position_step,
+        position_noise: d.position_noise,
+        pressure: Converter::new(d.pressure_bits, d.pressure_range),
+        pressure_noise: d.pressure_noise,
+        p_atm,
+        rng: StdRng::seed_from_u64(s.seed),
+    };
+    let mut stepper = Stepper::new(&s.plant, s.cycling, s.step.min(ts), d.regulator_tau);
+    let mut acc = MetricsAccumulator::default();
+    let f_d = |t: f64| s.disturbance.at(t);
+    let (rest, _) = act.output([mbar_gauge_to_pa(s.p_rest_mbar, p_atm); 2]);
+    let mut y = initial_state(s);
+    let mut applied = rest;
+    let mut pending: VecDeque<(f64, [f64; 2])> = VecDeque::new();
+    let mut z = ControllerState::default();
+    let mut x_prev = None;
+    let mut v_hat = 0.0;
+    let filter = ts / (d.velocity_filter + ts);
+    for k in 0..=n {
+        let t = k as f64 * ts;
+        let (x_meas, p1_meas, p2_meas) = sensors.read(&y);
+        if let Some(xp) = x_prev {
+            v_hat += filter * ((x_meas - xp) / ts - v_hat);
+        }
+        x_prev = Some(x_meas);
+        let m = Measurement { x: x_meas, xdot: v_hat, p1: p1_meas, p2: p2_meas };
+        let closed = t >= s.t_on - 1e-9;
+        let (sp, clamped, fd_hat) = if closed {
+            let r = s.trajectory.at(t);
+            let (sp, clamped) = act.output(ctrl.set_points(&m, &r, &z));
+            let fd_hat = ctrl.disturbance_estimate(&m, &z);
+            z = ctrl.advance(&m, &r, &z, clamped, ts, d.observer);
+            (sp, clamped, fd_hat)
+        } else {
+            (rest, false, None)
+        };
+        let sample = Sample {
+            t,
+            x: y[X],
+            xd: s.trajectory.at(t).x,
+            p1: y[P1],
+            p2: y[P2],
+            p1_cmd: sp[0],
+            p2_cmd: sp[1],
+            fd_hat,
+        };
+        on_sample(&sample);
+        if closed {
+            push_metrics(&mut acc, &sample, p_atm, clamped, ts);
+        }
+        if k == n {
+            break;
+        }
+        pending.push_back((t + delay, sp));
+        // Integrate to the next update, switching set points as they arrive.
+        let t_next = t + ts;
+        let mut t_now = t;
+        loop {
+            while let Some(&(t_apply, next)) = pending.front() {
+                if t_apply <= t_now + 1e-12 {
+                    applied = next;
+                    pending.pop_front();
+                } else {
+                    break;
+                }
+            }
+            let t_stop = match pending.front() {
+                Some(&(t_apply, _)) if t_apply < t_next - 1e-12 => t_apply,
+                _ => t_next,
+            };
+            let held = applied;
+            let mut drive = Drive {
+                input: |_: f64, _: f64, _: &[f64; STATE_LEN]| (held, [0.0; 2]),
+                exact_damping: true,
+                contact_fails: closed,
+            };
+            if let Err(f) = stepper.advance(&mut y, t_now, t_stop, &mut drive, &f_d) {
+                return outcome(&acc, Some(failure_time(f)), t_now, &stepper);
+            }
+            t_now = t_stop;
+            if t_stop >= t_next - 1e-12 {
+                break;
+            }
+        }
+    }
+    outcome(&acc, None, n as f64 * ts, &stepper)
+}

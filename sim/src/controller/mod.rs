@@ -1,0 +1,88 @@
+//! The three controllers of MODEL.md §4 behind one interface, [`Controller`].
+//!
+//! Every controller sees the same [`Measurement`] and [`RefPoint`], uses the **model**
+//! parameters it was built with (nominal or identified) while the plant runs on the true ones,
+//! and returns regulator set points (absolute Pa) that the loop then clamps to
+//! `[P_min, P_max]` (§2.3). Internal states — the observer's `F̂`, the PID integral — live in a
+//! [`ControllerState`] that the loop integrates (continuous time) or advances once per sample
+//! (digital time), so one implementation serves both (§5).
+
+mod nested;
+mod pid;
+mod simplified;
+mod spec;
+
+pub use nested::Nested;
+pub use pid::Pid;
+pub use simplified::Simplified;
+pub use spec::{AnyController, ControllerKind, ControllerSpec, NestedGains, PidGains, SimplifiedGains};
+
+use crate::observer::ObserverDiscretization;
+use crate::reference::RefPoint;
+
+/// What the controller reads: position, velocity (true in continuous time, estimated in
+/// digital time) and absolute pouch pressures, SI.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// x, m.
+    pub x: f64,
+    /// ẋ, m/s.
+    pub xdot: f64,
+    /// P1, Pa absolute.
+    pub p1: f64,
+    /// P2, Pa absolute.
+    pub p2: f64,
+}
+
+/// Internal states of a controller.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControllerState {
+    /// The observer's `F̂`, N (nested, simplified).
+    pub f_hat: f64,
+    /// The PID's error integral, mm s.
+    pub integral: f64,
+}
+
+/// A tracking controller of the pouch pair.
+pub trait Controller {
+    /// Which of the §4 laws this is.
+    fn kind(&self) -> ControllerKind;
+
+    /// Regulator set points (absolute Pa) before clamping.
+    fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2];
+
+    /// Time derivative of the internal states; `clamped` says whether a set point is at a limit.
+    fn state_rate(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamped: bool,
+    ) -> ControllerState;
+
+    /// The internal states one sampling period `dt` later (digital time). The default is a
+    /// forward-Euler step of [`Controller::state_rate`].
+    fn advance(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamped: bool,
+        dt: f64,
+        _scheme: ObserverDiscretization,
+    ) -> ControllerState {
+        let rate = self.state_rate(m, r, s, clamped);
+        ControllerState {
+            f_hat: s.f_hat + dt * rate.f_hat,
+            integral: s.integral + dt * rate.integral,
+        }
+    }
+
+    /// The controller's estimate `F̂_tot` of the disturbance, N, if it has an observer.
+    fn disturbance_estimate(&self, m: &Measurement, s: &ControllerState) -> Option<f64>;
+
+    /// Whether the law cancels the viscous damping `−c ẋ` in closed loop (nested and
+    /// simplified do, PID does not). The integrator then leaves the `−c/M` mode to the explicit
+    /// stages instead of treating it exactly.
+    fn cancels_damping(&self) -> bool;
+}

@@ -1,0 +1,57 @@
+//! PID baseline, MODEL.md §4.3; id `pid`.
+//!
+//! Error in mm, output `u` in bar: `u = Kp e + Ki ∫e + Kd ė`, `P2_g = P_mid + u`,
+//! `P1_g = P_mid − u` (P_mid = 150 mbar by default); the integral stops growing while a set
+//! point is clamped (anti-windup).
+
+use super::{Controller, ControllerKind, ControllerState, Measurement};
+use crate::reference::RefPoint;
+use crate::units::{PA_PER_MBAR, m_to_mm};
+
+/// Pascal per bar.
+const PA_PER_BAR: f64 = 1000.0 * PA_PER_MBAR;
+
+/// The PID controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pid {
+    /// Kp, bar/mm.
+    pub kp: f64,
+    /// Ki, bar/(mm s).
+    pub ki: f64,
+    /// Kd, bar s/mm.
+    pub kd: f64,
+    /// P_mid, absolute Pa.
+    pub p_mid: f64,
+}
+
+impl Controller for Pid {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::Pid
+    }
+
+    fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
+        let e = m_to_mm(r.x - m.x);
+        let ed = m_to_mm(r.v - m.xdot);
+        let u = (self.kp * e + self.ki * s.integral + self.kd * ed) * PA_PER_BAR;
+        [self.p_mid - u, self.p_mid + u]
+    }
+
+    fn state_rate(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        _s: &ControllerState,
+        clamped: bool,
+    ) -> ControllerState {
+        let integral = if clamped { 0.0 } else { m_to_mm(r.x - m.x) };
+        ControllerState { f_hat: 0.0, integral }
+    }
+
+    fn disturbance_estimate(&self, _m: &Measurement, _s: &ControllerState) -> Option<f64> {
+        None
+    }
+
+    fn cancels_damping(&self) -> bool {
+        false
+    }
+}

@@ -1,0 +1,256 @@
+//! Controller descriptions as written in study files (`[[controller]]`) and the enum that
+//! dispatches to the built controller without dynamic calls on the hot path.
+
+use serde::{Deserialize, Serialize};
+
+use super::{Controller, ControllerState, Measurement, Nested, Pid, Simplified};
+use crate::observer::{Observer, ObserverDiscretization};
+use crate::params::Plant;
+use crate::reference::RefPoint;
+use crate::units::PA_PER_MBAR;
+
+/// The three laws of MODEL.md §4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// Nested sliding surface with pressure dynamics, (25).
+    Nested,
+    /// Simplified sliding surface, (33).
+    Simplified,
+    /// PID baseline.
+    Pid,
+}
+
+impl ControllerKind {
+    /// The id used in files and on the command line.
+    pub fn id(self) -> &'static str {
+        match self {
+            ControllerKind::Nested => "nested",
+            ControllerKind::Simplified => "simplified",
+            ControllerKind::Pid => "pid",
+        }
+    }
+}
+
+impl std::fmt::Display for ControllerKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.id())
+    }
+}
+
+/// Gains of `nested` (defaults: article Table 2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NestedGains {
+    /// K1, s⁻¹.
+    pub k1: f64,
+    /// K2, s⁻¹.
+    pub k2: f64,
+    /// Observer gain α, s⁻¹.
+    pub alpha: f64,
+}
+
+impl Default for NestedGains {
+    fn default() -> Self {
+        Self { k1: 320.0, k2: 360.0, alpha: 10.0 }
+    }
+}
+
+/// Gains of `simplified` (defaults: article Table 2, β = 300 mbar).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimplifiedGains {
+    /// K1, s⁻¹.
+    pub k1: f64,
+    /// Observer gain α, s⁻¹.
+    pub alpha: f64,
+    /// β: gauge pressure sum P1 + P2, mbar.
+    pub beta: f64,
+}
+
+impl Default for SimplifiedGains {
+    fn default() -> Self {
+        Self { k1: 180.0, alpha: 10.0, beta: 300.0 }
+    }
+}
+
+/// Gains of `pid` (defaults: article Table 2, mid pressure 150 mbar).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PidGains {
+    /// Kp, bar/mm.
+    pub kp: f64,
+    /// Ki, bar/(mm s).
+    pub ki: f64,
+    /// Kd, bar s/mm.
+    pub kd: f64,
+    /// Mid pressure P_mid, mbar gauge.
+    pub p_mid: f64,
+}
+
+impl Default for PidGains {
+    fn default() -> Self {
+        Self { kp: 0.1, ki: 0.05, kd: 0.01, p_mid: 150.0 }
+    }
+}
+
+/// One controller as a study describes it: a law and its gains.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ControllerSpec {
+    /// `kind = "nested"`.
+    Nested(NestedGains),
+    /// `kind = "simplified"`.
+    Simplified(SimplifiedGains),
+    /// `kind = "pid"`.
+    Pid(PidGains),
+}
+
+impl ControllerSpec {
+    /// The law.
+    pub fn kind(&self) -> ControllerKind {
+        match self {
+            ControllerSpec::Nested(_) => ControllerKind::Nested,
+            ControllerSpec::Simplified(_) => ControllerKind::Simplified,
+            ControllerSpec::Pid(_) => ControllerKind::Pid,
+        }
+    }
+
+    /// The gains by their names in files, in file order.
+    pub fn gains(&self) -> Vec<(&'static str, f64)> {
+        match *self {
+            ControllerSpec::Nested(g) => vec![("k1", g.k1), ("k2", g.k2), ("alpha", g.alpha)],
+            ControllerSpec::Simplified(g) => {
+                vec![("k1", g.k1), ("alpha", g.alpha), ("beta", g.beta)]
+            }
+            ControllerSpec::Pid(g) => {
+                vec![("kp", g.kp), ("ki", g.ki), ("kd", g.kd), ("p_mid", g.p_mid)]
+            }
+        }
+    }
+
+    /// Checks the gains: the sliding-mode gains and α must be positive, PID gains finite and
+    /// non-negative. Returns the offending key and why.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        for (key, value) in self.gains() {
+            let need_positive = matches!(key, "k1" | "k2" | "alpha" | "beta");
+            let bad = !value.is_finite() || value < 0.0 || (need_positive && value == 0.0);
+            if bad {
+                let want = if need_positive { "> 0" } else { ">= 0" };
+                return Err((key.to_string(), format!("must be a finite number {want}, got {value}")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The controller, believing `model`.
+    pub fn build(&self, model: &Plant) -> AnyController {
+        match *self {
+            ControllerSpec::Nested(g) => AnyController::Nested(Nested {
+                k1: g.k1,
+                k2: g.k2,
+                observer: Observer { alpha: g.alpha },
+                model: *model,
+            }),
+            ControllerSpec::Simplified(g) => AnyController::Simplified(Simplified {
+                k1: g.k1,
+                beta: g.beta * PA_PER_MBAR,
+                observer: Observer { alpha: g.alpha },
+                model: *model,
+            }),
+            ControllerSpec::Pid(g) => AnyController::Pid(Pid {
+                kp: g.kp,
+                ki: g.ki,
+                kd: g.kd,
+                p_mid: model.p_atm + g.p_mid * PA_PER_MBAR,
+            }),
+        }
+    }
+}
+
+/// A built controller of any kind (static dispatch).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum AnyController {
+    /// (25).
+    Nested(Nested),
+    /// (33).
+    Simplified(Simplified),
+    /// PID.
+    Pid(Pid),
+}
+
+macro_rules! dispatch {
+    ($self:ident, $c:ident => $e:expr) => {
+        match $self {
+            AnyController::Nested($c) => $e,
+            AnyController::Simplified($c) => $e,
+            AnyController::Pid($c) => $e,
+        }
+    };
+}
+
+impl Controller for AnyController {
+    fn kind(&self) -> ControllerKind {
+        dispatch!(self, c => c.kind())
+    }
+
+    #[inline]
+    fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
+        dispatch!(self, c => c.set_points(m, r, s))
+    }
+
+    #[inline]
+    fn state_rate(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamped: bool,
+    ) -> ControllerState {
+        dispatch!(self, c => c.state_rate(m, r, s, clamped))
+    }
+
+    #[inline]
+    fn advance(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamped: bool,
+        dt: f64,
+        scheme: ObserverDiscretization,
+    ) -> ControllerState {
+        dispatch!(self, c => c.advance(m, r, s, clamped, dt, scheme))
+    }
+
+    fn disturbance_estimate(&self, m: &Measurement, s: &ControllerState) -> Option<f64> {
+        dispatch!(self, c => c.disturbance_estimate(m, s))
+    }
+
+    fn cancels_damping(&self) -> bool {
+        dispatch!(self, c => c.cancels_damping())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn specs_parse_with_defaults_and_reject_unknown_keys() {
+        let s: ControllerSpec = toml::from_str("kind = \"nested\"\nk1 = 100.0").unwrap();
+        assert_eq!(s, ControllerSpec::Nested(NestedGains { k1: 100.0, ..Default::default() }));
+        let err = toml::from_str::<ControllerSpec>("kind = \"nested\"\nkp = 1.0").unwrap_err();
+        assert!(err.to_string().contains("kp"), "{err}");
+        let err = toml::from_str::<ControllerSpec>("kind = \"lqr\"").unwrap_err();
+        assert!(err.to_string().contains("lqr"), "{err}");
+    }
+
+    #[test]
+    fn validation_names_the_gain() {
+        let s = ControllerSpec::Nested(NestedGains { alpha: 0.0, ..Default::default() });
+        assert_eq!(s.validate().unwrap_err().0, "alpha");
+        let s = ControllerSpec::Pid(PidGains { ki: 0.0, ..Default::default() });
+        assert!(s.validate().is_ok());
+    }
+}

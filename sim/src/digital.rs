@@ -1,0 +1,170 @@
+//! The digital implementation of MODEL.md §5: sensors, velocity estimate, DAC, latency.
+//!
+//! At `t_k = k T_s` the controller reads the position quantized to `q_x` (after optional
+//! Gaussian noise) and the pressures from a `bits`-bit sensor over `[0, range]` mbar gauge
+//! (after optional noise), estimates the velocity by the first difference
+//! `(x̃_k − x̃_{k−1})/T_s` (optionally low-passed with time constant `τ_v`:
+//! `v̂_k = v̂_{k−1} + T_s/(τ_v + T_s) (d_k − v̂_{k−1})`), computes its set points, clamps them,
+//! quantizes them by a `bits`-bit DAC over `[0, range]` mbar gauge and applies them after the
+//! latency, held until the next update. Defaults are the article's rig.
+
+use serde::{Deserialize, Serialize};
+
+use crate::observer::ObserverDiscretization;
+
+/// Knobs of the digital loop, in the units of study files (s, mm, mbar gauge).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DigitalSettings {
+    /// Sampling period T_s, s.
+    pub ts: f64,
+    /// Encoder step q_x, mm (0: no quantization).
+    pub position_step: f64,
+    /// Standard deviation of position noise, mm.
+    pub position_noise: f64,
+    /// Pressure sensor resolution, bits (0: no quantization).
+    pub pressure_bits: u32,
+    /// Pressure sensor range, mbar gauge.
+    pub pressure_range: f64,
+    /// Standard deviation of pressure noise, mbar.
+    pub pressure_noise: f64,
+    /// DAC resolution of the regulator command, bits (0: no quantization).
+    pub dac_bits: u32,
+    /// Regulator command range, mbar gauge.
+    pub dac_range: f64,
+    /// Delay from measurement to applied set point, s.
+    pub latency: f64,
+    /// Time constant of a first-order filter on the velocity estimate, s (0: plain first
+    /// difference).
+    pub velocity_filter: f64,
+    /// How the observer is advanced over a period.
+    pub observer: ObserverDiscretization,
+    /// First-order lag of the regulators, s (0: ideal).
+    pub regulator_tau: f64,
+    /// Dead time of the regulators, s (adds to the latency).
+    pub regulator_dead_time: f64,
+}
+
+impl Default for DigitalSettings {
+    fn default() -> Self {
+        Self {
+            ts: 0.01,
+            position_step: 0.01,
+            position_noise: 0.0,
+            pressure_bits: 14,
+            pressure_range: 1034.0,
+            pressure_noise: 0.0,
+            dac_bits: 12,
+            dac_range: 9000.0,
+            latency: 0.0,
+            velocity_filter: 0.0,
+            observer: ObserverDiscretization::Euler,
+            regulator_tau: 0.0,
+            regulator_dead_time: 0.0,
+        }
+    }
+}
+
+impl DigitalSettings {
+    /// An ideal sampler: no quantization, no noise, no latency (only the sampling remains).
+    pub fn ideal(ts: f64) -> Self {
+        Self {
+            ts,
+            position_step: 0.0,
+            pressure_bits: 0,
+            dac_bits: 0,
+            ..Self::default()
+        }
+    }
+
+    /// Checks every knob; returns the key and the problem.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let finite_nonneg = [
+            ("position_step", self.position_step),
+            ("position_noise", self.position_noise),
+            ("pressure_noise", self.pressure_noise),
+            ("latency", self.latency),
+            ("velocity_filter", self.velocity_filter),
+            ("regulator_tau", self.regulator_tau),
+            ("regulator_dead_time", self.regulator_dead_time),
+        ];
+        if !(self.ts.is_finite() && self.ts > 0.0) {
+            return Err(("ts", format!("must be a finite number > 0, got {}", self.ts)));
+        }
+        for (key, v) in finite_nonneg {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err((key, format!("must be a finite number >= 0, got {v}")));
+            }
+        }
+        for (key, v) in [("pressure_range", self.pressure_range), ("dac_range", self.dac_range)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((key, format!("must be a finite number > 0, got {v}")));
+            }
+        }
+        for (key, v) in [("pressure_bits", self.pressure_bits), ("dac_bits", self.dac_bits)] {
+            if v > 32 {
+                return Err((key, format!("must be at most 32, got {v}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Rounds `value` to the nearest multiple of `step` (`step = 0`: unchanged).
+#[inline]
+pub fn quantize(value: f64, step: f64) -> f64 {
+    if step > 0.0 { step * (value / step).round() } else { value }
+}
+
+/// A converter of `bits` bits over `[0, range]`: clamps and quantizes (`bits = 0`: ideal).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Converter {
+    /// Least significant bit, in the unit of `range`.
+    pub lsb: f64,
+    /// Full scale.
+    pub range: f64,
+}
+
+impl Converter {
+    /// A `bits`-bit converter over `[0, range]`; lsb = range / 2^bits.
+    pub fn new(bits: u32, range: f64) -> Self {
+        let lsb = if bits == 0 { 0.0 } else { range / 2f64.powi(bits as i32) };
+        Self { lsb, range }
+    }
+
+    /// The code's value for `value` (clamped to the range when quantizing).
+    #[inline]
+    pub fn convert(&self, value: f64) -> f64 {
+        if self.lsb == 0.0 {
+            value
+        } else {
+            quantize(value.clamp(0.0, self.range), self.lsb)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn converters_match_the_rig() {
+        let sensor = Converter::new(14, 1034.0);
+        assert!((sensor.lsb - 0.0631).abs() < 1e-4);
+        // A value of the shared recordings is a sensor code.
+        let v = sensor.convert(150.013);
+        assert!((v - 150.013).abs() < 5e-4, "{v}");
+        let dac = Converter::new(12, 9000.0);
+        assert!((dac.lsb - 2.197).abs() < 1e-3);
+        assert!((dac.convert(150.0) - 68.0 * dac.lsb).abs() < 1e-12);
+        assert_eq!(dac.convert(-5.0), 0.0);
+        assert_eq!(Converter::new(0, 1.0).convert(0.123_456), 0.123_456);
+    }
+
+    #[test]
+    fn quantize_rounds_to_nearest() {
+        assert!((quantize(0.01234, 0.01) - 0.01).abs() < 1e-15);
+        assert!((quantize(-0.0151, 0.01) + 0.02).abs() < 1e-15);
+        assert_eq!(quantize(0.3, 0.0), 0.3);
+    }
+}

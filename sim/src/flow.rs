@@ -1,0 +1,119 @@
+//! Flow through a supply line, ISO 6358 (article (17)), and its inverse (19); MODEL.md §2.1–2.2.
+//!
+//! Volumetric (ANR) flow `Q` into a pouch at absolute pressure `P` from a regulator holding
+//! `P_up`, through a line of sonic conductance `C` and critical ratio `b`:
+//! ```text
+//! P_up ≥ P:  r = P/P_up;  Q =  C P_up √(1 − ((r − b)/(1 − b))²)  if r > b,  else  C P_up
+//! P_up < P:  r = P_up/P;  Q = −C P    √(1 − ((r − b)/(1 − b))²)  if r > b,  else −C P
+//! ```
+//! The inverse gives the `P_up` that yields a wanted `Q`, with `q = Q/(C P)`:
+//! ```text
+//! q ≥ 1/b:      P_up = Q / C
+//! 0 ≤ q < 1/b:  a = 1 + q²(1 − b)²;  r = (b + √(b² − a(2b − 1))) / a;  P_up = P / r
+//! −1 < q < 0:   P_up = P (b + (1 − b) √(1 − q²))
+//! q ≤ −1:       P_up = b P      (choked outflow: the flow saturates at −C P)
+//! ```
+
+/// Subsonic flow factor `√(1 − ((r − b)/(1 − b))²)` for `b < r ≤ 1`, and 1 when choked.
+#[inline]
+fn flow_factor(r: f64, b: f64) -> f64 {
+    if r > b {
+        let s = (r - b) / (1.0 - b);
+        (1.0 - s * s).max(0.0).sqrt()
+    } else {
+        1.0
+    }
+}
+
+/// Volumetric (ANR) flow into the pouch, m³/s; negative when the pouch empties.
+#[inline]
+pub fn flow(p_up: f64, p: f64, conductance: f64, b: f64) -> f64 {
+    if p_up >= p {
+        conductance * p_up * flow_factor(p / p_up, b)
+    } else {
+        -conductance * p * flow_factor(p_up / p, b)
+    }
+}
+
+/// Regulator pressure (absolute, Pa) that makes `q_wanted` (m³/s) flow into a pouch at `p`.
+///
+/// Outflows beyond the choked limit `−C P` cannot be had; the answer is then `b P`, the
+/// pressure at which the outflow saturates.
+#[inline]
+pub fn inverse(q_wanted: f64, p: f64, conductance: f64, b: f64) -> f64 {
+    let q = q_wanted / (conductance * p);
+    if q >= 1.0 / b {
+        q_wanted / conductance
+    } else if q >= 0.0 {
+        let one_b = 1.0 - b;
+        let a = 1.0 + q * q * one_b * one_b;
+        let r = (b + (b * b - a * (2.0 * b - 1.0)).max(0.0).sqrt()) / a;
+        p / r
+    } else if q > -1.0 {
+        p * (b + (1.0 - b) * (1.0 - q * q).sqrt())
+    } else {
+        b * p
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const B: f64 = 0.528;
+    const C: f64 = 4.937e-11;
+
+    #[test]
+    fn inverse_round_trip_over_the_whole_range() {
+        // q from just above −1 (choked outflow limit) to 3/b (deeply choked inflow).
+        let mut worst: f64 = 0.0;
+        for p in [101_325.0 + 3_000.0, 116_325.0, 141_325.0, 200_000.0] {
+            let n = 4000;
+            for i in 0..=n {
+                let q = -0.999_999 + (3.0 / B + 0.999_999) * f64::from(i) / f64::from(n);
+                let q_wanted = q * C * p;
+                let p_up = inverse(q_wanted, p, C, B);
+                let back = flow(p_up, p, C, B);
+                worst = worst.max((back - q_wanted).abs() / (C * p));
+            }
+        }
+        assert!(worst < 1e-12, "worst normalised round-trip error {worst:e}");
+    }
+
+    #[test]
+    fn no_flow_at_equal_pressures_and_sign_follows_the_difference() {
+        let p = 116_325.0;
+        assert_eq!(flow(p, p, C, B), 0.0);
+        assert!(flow(p + 10.0, p, C, B) > 0.0);
+        assert!(flow(p - 10.0, p, C, B) < 0.0);
+        assert_eq!(inverse(0.0, p, C, B), p);
+    }
+
+    #[test]
+    fn continuous_at_the_choked_switch() {
+        for p_up in [150_000.0, 300_000.0] {
+            let eps = 1e-9;
+            let at = flow(p_up, B * p_up * (1.0 + eps), C, B);
+            let below = flow(p_up, B * p_up * (1.0 - eps), C, B);
+            assert!(((at - below) / below).abs() < 1e-6, "inflow switch {at} vs {below}");
+            assert!((below - C * p_up).abs() < 1e-20);
+        }
+        let p = 200_000.0;
+        let at = flow(B * p * (1.0 + 1e-9), p, C, B);
+        let below = flow(B * p * (1.0 - 1e-9), p, C, B);
+        assert!(((at - below) / below).abs() < 1e-6, "outflow switch {at} vs {below}");
+        // The inverse is continuous at q = 1/b too.
+        let q_switch = C * p / B;
+        let a = inverse(q_switch * (1.0 - 1e-12), p, C, B);
+        let b = inverse(q_switch * (1.0 + 1e-12), p, C, B);
+        assert!(((a - b) / b).abs() < 1e-9);
+    }
+
+    #[test]
+    fn choked_outflow_saturates() {
+        let p = 200_000.0;
+        let p_up = inverse(-2.0 * C * p, p, C, B);
+        assert_eq!(p_up, B * p);
+        assert!((flow(p_up, p, C, B) + C * p).abs() < 1e-20);
+    }
+}

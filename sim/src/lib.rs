@@ -1,0 +1,45 @@
+//! # pouch-sim — the antagonistic pouch-motor pair, its controllers and its loop
+//!
+//! This crate implements `MODEL.md` §1–8 (Hussain & Franco, Actuators 2026, 15, 332):
+//!
+//! | module | MODEL.md | what |
+//! |---|---|---|
+//! | [`params`] | §1 | typed parameters, derived κ and conductances |
+//! | [`flow`] | §2.1–2.2 | ISO 6358 flow law (17) and its inverse (19) |
+//! | [`plant`] | §2 | geometry, force (11)–(12), dynamics (13)–(16), stroke ends |
+//! | [`observer`] | §3 | the immersion-and-invariance disturbance observer (20)–(22) |
+//! | [`controller`] | §4 | `nested` (25), `simplified` (33) and `pid` behind one trait |
+//! | [`digital`] | §5 | quantizers, noise, DAC, latency, regulator lag of the digital loop |
+//! | [`reference`], [`disturbance`] | §6 | trajectories, disturbances |
+//! | [`integrator`] | §5 | fixed-step (Lawson) Runge–Kutta 4 with stability sub-steps |
+//! | [`closed_loop`] | §4.4, §5, §6 | the driver that owns time, sampling and recording |
+//! | [`metrics`] | §7 | error statistics and run status |
+//! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
+//! | [`study`] | — | the TOML study file that describes one scenario |
+//!
+//! Everything inside is SI (m, s, kg, N, Pa absolute); [`units`] converts mm and mbar gauge at
+//! the edges.
+#![warn(missing_docs)]
+
+pub mod closed_loop;
+pub mod controller;
+pub mod digital;
+pub mod disturbance;
+pub mod error;
+pub mod flow;
+pub mod integrator;
+pub mod metrics;
+pub mod observer;
+pub mod params;
+pub mod plant;
+pub mod reference;
+pub mod stepper;
+pub mod study;
+pub mod theory;
+pub mod units;
+
+pub use closed_loop::{RunOutcome, Sample, Scenario, TimeMode, simulate};
+pub use controller::{Controller, ControllerKind, ControllerSpec};
+pub use error::{ParamError, StudyError};
+pub use metrics::{Metrics, RunStatus};
+pub use params::{Plant, PlantParams};

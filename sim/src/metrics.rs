@@ -1,0 +1,117 @@
+//! Tracking metrics and run status, MODEL.md §7.
+//!
+//! Errors `e = x_d − x` from `t_on` on, sampled at every control update (digital) or every
+//! 1 ms (continuous): max |e|, MAE = mean |e|, RMSE = √(mean e²); peak gauge pressures over the
+//! same samples; the time during which a set point sits at a clamp. A run is `ok` unless its
+//! state stops being finite or the block hits a stroke end after `t_on` (`diverged`).
+
+use serde::Serialize;
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunStatus {
+    /// The run went to the end.
+    Ok,
+    /// The state stopped being finite, or a stroke end was hit after `t_on`.
+    Diverged,
+}
+
+impl RunStatus {
+    /// The status as written in outputs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunStatus::Ok => "ok",
+            RunStatus::Diverged => "diverged",
+        }
+    }
+}
+
+/// The §7 figures of one run (mm, mbar gauge, s).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Metrics {
+    /// max |e|, mm.
+    pub max_error_mm: f64,
+    /// mean |e|, mm.
+    pub mae_mm: f64,
+    /// √(mean e²), mm.
+    pub rmse_mm: f64,
+    /// Highest gauge pressure of motor 1, mbar.
+    pub peak_p1_mbar: f64,
+    /// Highest gauge pressure of motor 2, mbar.
+    pub peak_p2_mbar: f64,
+    /// Time during which a set point was at a clamp, s.
+    pub clamp_time_s: f64,
+    /// Samples that entered the statistics.
+    pub samples: usize,
+}
+
+/// Running sums for [`Metrics`]; keeps no time series.
+#[derive(Debug, Clone, Default)]
+pub struct MetricsAccumulator {
+    n: usize,
+    sum_abs: f64,
+    sum_sq: f64,
+    max_abs: f64,
+    peak_p1: f64,
+    peak_p2: f64,
+    clamp_time: f64,
+}
+
+impl MetricsAccumulator {
+    /// Adds one sample: error `e_mm`, gauge pressures, whether a set point was clamped, and the
+    /// sample spacing `dt` (for the clamp time).
+    #[inline]
+    pub fn push(&mut self, e_mm: f64, p1_mbar: f64, p2_mbar: f64, clamped: bool, dt: f64) {
+        if self.n == 0 {
+            self.peak_p1 = f64::NEG_INFINITY;
+            self.peak_p2 = f64::NEG_INFINITY;
+        }
+        self.n += 1;
+        self.sum_abs += e_mm.abs();
+        self.sum_sq += e_mm * e_mm;
+        self.max_abs = self.max_abs.max(e_mm.abs());
+        self.peak_p1 = self.peak_p1.max(p1_mbar);
+        self.peak_p2 = self.peak_p2.max(p2_mbar);
+        if clamped {
+            self.clamp_time += dt;
+        }
+    }
+
+    /// The figures so far (NaN where no sample was taken).
+    pub fn finish(&self) -> Metrics {
+        let n = self.n as f64;
+        let nan_if_empty = |v: f64| if self.n == 0 { f64::NAN } else { v };
+        Metrics {
+            max_error_mm: nan_if_empty(self.max_abs),
+            mae_mm: nan_if_empty(self.sum_abs / n),
+            rmse_mm: nan_if_empty((self.sum_sq / n).sqrt()),
+            peak_p1_mbar: nan_if_empty(self.peak_p1),
+            peak_p2_mbar: nan_if_empty(self.peak_p2),
+            clamp_time_s: self.clamp_time,
+            samples: self.n,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hand_computed_statistics() {
+        let mut acc = MetricsAccumulator::default();
+        for (e, p1, clamped) in [(1.0, 10.0, false), (-2.0, 30.0, true), (2.0, 20.0, false)] {
+            acc.push(e, p1, 400.0 - p1, clamped, 0.01);
+        }
+        let m = acc.finish();
+        assert_eq!(m.max_error_mm, 2.0);
+        assert!((m.mae_mm - 5.0 / 3.0).abs() < 1e-15);
+        assert!((m.rmse_mm - 3.0f64.sqrt()).abs() < 1e-15);
+        assert_eq!(m.peak_p1_mbar, 30.0);
+        assert_eq!(m.peak_p2_mbar, 390.0);
+        assert!((m.clamp_time_s - 0.01).abs() < 1e-15);
+        assert_eq!(m.samples, 3);
+        assert!(MetricsAccumulator::default().finish().rmse_mm.is_nan());
+    }
+}

@@ -1,0 +1,92 @@
+//! Immersion-and-invariance disturbance observer, article (20)–(22), MODEL.md §3.
+//!
+//! With `η = M α ẋ` and the estimate `F̂_tot = F̂ + M α ẋ` of `F_d`,
+//! ```text
+//! dF̂/dt = −α (F̂ + M α ẋ) − α (−c ẋ + F_p(x, P1, P2))
+//! ```
+//! so that `Δ = F̂_tot − F_d` obeys `Δ̇ = −α Δ − Ḟ_d`. The observer uses the controller's model
+//! parameters, never the plant's, and starts at the enable time with `F̂ = 0`.
+
+use crate::params::Plant;
+
+/// How the digital loop advances the observer over one sampling period.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObserverDiscretization {
+    /// Forward Euler (the rig's firmware, MODEL.md §5).
+    #[default]
+    Euler,
+    /// Exact for inputs held over the period: `F̂⁺ = e^{−αT} F̂ + (1 − e^{−αT}) w/α`.
+    Exact,
+}
+
+/// The I&I observer with gain α, s⁻¹.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observer {
+    /// α, s⁻¹.
+    pub alpha: f64,
+}
+
+impl Observer {
+    /// The estimate `F̂_tot = F̂ + M α ẋ` of the disturbance, N.
+    #[inline]
+    pub fn estimate(&self, model: &Plant, f_hat: f64, xdot: f64) -> f64 {
+        f_hat + model.mass * self.alpha * xdot
+    }
+
+    /// `dF̂/dt` given the measured velocity and the model's pneumatic force `f_p`.
+    #[inline]
+    pub fn rate(&self, model: &Plant, f_hat: f64, xdot: f64, f_p: f64) -> f64 {
+        let a = self.alpha;
+        -a * (f_hat + model.mass * a * xdot) - a * (-model.damping * xdot + f_p)
+    }
+
+    /// `F̂` one sampling period `dt` later, inputs held, with the chosen discretization.
+    #[inline]
+    pub fn advance(
+        &self,
+        model: &Plant,
+        f_hat: f64,
+        xdot: f64,
+        f_p: f64,
+        dt: f64,
+        scheme: ObserverDiscretization,
+    ) -> f64 {
+        let rate = self.rate(model, f_hat, xdot, f_p);
+        match scheme {
+            ObserverDiscretization::Euler => f_hat + dt * rate,
+            ObserverDiscretization::Exact => {
+                // dF̂/dt = −α F̂ + w with w held.
+                let w = rate + self.alpha * f_hat;
+                let decay = (-self.alpha * dt).exp();
+                decay * f_hat + (1.0 - decay) * w / self.alpha
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_and_euler_agree_for_small_steps() {
+        let model = Plant::default();
+        let obs = Observer { alpha: 40.0 };
+        let (f_hat, v, fp) = (0.1, 0.002, -0.05);
+        let dt = 1e-6;
+        let e = obs.advance(&model, f_hat, v, fp, dt, ObserverDiscretization::Euler);
+        let x = obs.advance(&model, f_hat, v, fp, dt, ObserverDiscretization::Exact);
+        assert!((e - x).abs() < 1e-9, "{e} vs {x}");
+    }
+
+    #[test]
+    fn exact_step_reaches_the_fixed_point_of_a_held_input() {
+        let model = Plant::default();
+        let obs = Observer { alpha: 10.0 };
+        let (v, fp) = (0.0, 0.3);
+        // Fixed point: F̂ = −F_p when ẋ = 0, so that F̂_tot = −F_p balances the force.
+        let f = obs.advance(&model, 0.0, v, fp, 10.0, ObserverDiscretization::Exact);
+        assert!((f + fp).abs() < 1e-12);
+    }
+}

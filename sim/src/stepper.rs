@@ -1,0 +1,166 @@
+//! Plant integration between two events (MODEL.md §2.4, §5, §6 parameter cycling).
+//!
+//! The closed-loop state is `y = (x, ẋ, P1, P2, R1, R2, F̂, I)`: the plant, the regulator
+//! outputs (integrated only with a regulator lag `τ`: `Ṙi = (Si − Ri)/τ`), and the controller's
+//! internal states (integrated here in continuous time, held in digital time).
+//!
+//! An interval is cut into equal steps no longer than the configured step and short enough for
+//! explicit stability: `h ≤ 2/ρ`, with `ρ = √(k/M)` from the plant's mechanical stiffness
+//! ([`Plant::mechanical_stiffness`], large near the stroke ends), plus `c/M` when that mode is
+//! left explicit, plus `1/τ`. Each step is a (Lawson) RK4 step; after it, the position is
+//! projected onto the stroke. With parameter cycling, c, M, κ1, κ2 of the plant alternate
+//! between `(1 + a)` and `(1 − a)` times their values at every step.
+
+use crate::integrator::{Lawson, rk4_step};
+use crate::params::Plant;
+use crate::plant::{P1, P2, V, X};
+
+/// Length of the closed-loop state vector.
+pub const STATE_LEN: usize = 8;
+/// Index of the regulator output of motor 1.
+pub const R1: usize = 4;
+/// Index of the regulator output of motor 2.
+pub const R2: usize = 5;
+/// Index of the observer state F̂.
+pub const F_HAT: usize = 6;
+/// Index of the PID integral.
+pub const INTEGRAL: usize = 7;
+
+/// Why an integration stopped early.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepFailure {
+    /// The state stopped being finite at time `t`.
+    NonFinite {
+        /// s.
+        t: f64,
+    },
+    /// The block hit a stroke end at time `t` where contacts count as divergence.
+    StrokeContact {
+        /// s.
+        t: f64,
+    },
+}
+
+/// What drives the plant over an interval.
+pub struct Drive<F> {
+    /// `(t, side, y) → (set points (Pa abs), (dF̂/dt, dI/dt))`; `side` is the middle of the
+    /// current step, for inputs with jumps.
+    pub input: F,
+    /// Treat `−c/M` exactly (held inputs, or a law that does not cancel the damping).
+    pub exact_damping: bool,
+    /// A stroke-end contact ends the run (after the enable time).
+    pub contact_fails: bool,
+}
+
+/// Integrates the plant; counts steps and stroke-end contacts.
+#[derive(Debug, Clone)]
+pub struct Stepper {
+    plants: [Plant; 2],
+    max_step: f64,
+    regulator_tau: f64,
+    /// Steps taken so far.
+    pub steps: u64,
+    /// Stroke-end contacts so far (steps after which the position was projected).
+    pub contacts: u64,
+}
+
+impl Stepper {
+    /// A stepper for `plant`, cycled by `cycling` (0: no cycling), with steps of at most
+    /// `max_step` seconds and regulators of time constant `regulator_tau` (0: ideal).
+    pub fn new(plant: &Plant, cycling: f64, max_step: f64, regulator_tau: f64) -> Self {
+        let scaled = |f: f64| Plant {
+            damping: plant.damping * f,
+            mass: plant.mass * f,
+            kappa1: plant.kappa1 * f,
+            kappa2: plant.kappa2 * f,
+            ..*plant
+        };
+        Self {
+            plants: [scaled(1.0 + cycling), scaled(1.0 - cycling)],
+            max_step,
+            regulator_tau,
+            steps: 0,
+            contacts: 0,
+        }
+    }
+
+    /// The regulator outputs for set points `sp` in state `y`.
+    #[inline]
+    fn regulator(&self, y: &[f64; STATE_LEN], sp: [f64; 2]) -> [f64; 2] {
+        if self.regulator_tau > 0.0 { [y[R1], y[R2]] } else { sp }
+    }
+
+    /// Advances `y` from `t0` to `t1` under `drive` with disturbance `f_d(t)`.
+    pub fn advance<F>(
+        &mut self,
+        y: &mut [f64; STATE_LEN],
+        t0: f64,
+        t1: f64,
+        drive: &mut Drive<F>,
+        f_d: &impl Fn(f64) -> f64,
+    ) -> Result<(), StepFailure>
+    where
+        F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
+    {
+        let span = t1 - t0;
+        if span <= 0.0 {
+            return Ok(());
+        }
+        let n = self.substeps(y, span, drive.exact_damping);
+        let h = span / n as f64;
+        let tau = self.regulator_tau;
+        for i in 0..n {
+            let t = t0 + i as f64 * h;
+            let side = t + 0.5 * h;
+            let plant = self.plants[(self.steps & 1) as usize];
+            let lawson = if drive.exact_damping {
+                Lawson::new(-plant.damping / plant.mass, V, h)
+            } else {
+                Lawson::none(V)
+            };
+            let mut rhs = |t: f64, y: &[f64; STATE_LEN]| {
+                let (sp, dz) = (drive.input)(t, side, y);
+                let p_up = self.regulator(y, sp);
+                let d = plant.rates(&[y[X], y[V], y[P1], y[P2]], p_up, f_d(t));
+                let (dr1, dr2) = if tau > 0.0 {
+                    ((sp[0] - y[R1]) / tau, (sp[1] - y[R2]) / tau)
+                } else {
+                    (0.0, 0.0)
+                };
+                [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
+            };
+            *y = rk4_step(&mut rhs, t, y, h, &lawson);
+            self.steps += 1;
+            if !y.iter().all(|v| v.is_finite()) {
+                return Err(StepFailure::NonFinite { t: t + h });
+            }
+            let mut plant_state = [y[X], y[V], y[P1], y[P2]];
+            if plant.project_onto_stroke(&mut plant_state) {
+                self.contacts += 1;
+                y[X] = plant_state[0];
+                y[V] = plant_state[1];
+                if drive.contact_fails {
+                    return Err(StepFailure::StrokeContact { t: t + h });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of equal steps for `span` seconds from state `y`.
+    fn substeps(&self, y: &[f64; STATE_LEN], span: f64, exact_damping: bool) -> usize {
+        let plant = &self.plants[0];
+        let k = plant.mechanical_stiffness(&[y[X], y[V], y[P1], y[P2]]);
+        let mut rho = (k / plant.mass).sqrt();
+        if !exact_damping {
+            rho += plant.damping / plant.mass;
+        }
+        if self.regulator_tau > 0.0 {
+            rho += 1.0 / self.regulator_tau;
+        }
+        let by_step = (span / self.max_step * (1.0 - 1e-12)).ceil();
+        let by_stability = (span * rho / 2.0).ceil();
+        let n = by_step.max(by_stability).max(1.0);
+        if n.is_finite() { n as usize } else { 1 }
+    }
+}

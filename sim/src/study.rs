@@ -1,0 +1,509 @@
+//! Study files (TOML): one scenario described completely, for one or more controllers.
+//!
+//! ```toml
+//! [run]
+//! duration = 22.0            # s (default: 22 for cubic and hold, 24 for sine)
+//! t_on = 4.0                 # s, controller enable time
+//! trajectory = "cubic"       # cubic | sine | hold
+//! time = "digital"           # continuous | digital
+//! disturbance = "paper_log"  # none | paper_log | constant | step | sine | random
+//! cycling = 0.0              # MODEL.md §6 parameter-cycling amplitude
+//! [digital]                  # MODEL.md §5 knobs (s, mm, mbar); omitted = the rig's defaults
+//! ts = 0.01
+//! [solver]
+//! step = 0.001               # s, longest integrator step
+//! [theory]                   # constants of the §8 bounds
+//! [plant]                    # MODEL.md §1 names; omitted = defaults
+//! damping = 100.0
+//! [model]                    # what the controllers believe; omitted keys take [plant]'s
+//! [[controller]]
+//! kind = "nested"            # nested | simplified | pid
+//! k1 = 320.0
+//! ```
+//! Unknown keys and wrong types are rejected with the line and the key; values are checked
+//! once, here, and every error names the file, the table and the key.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::closed_loop::{Scenario, TimeMode};
+use crate::controller::ControllerSpec;
+use crate::digital::DigitalSettings;
+use crate::disturbance::Disturbance;
+use crate::error::StudyError;
+use crate::params::{Plant, PlantParams};
+use crate::reference::Trajectory;
+use crate::theory::TheoryConstants;
+use crate::units::mm_to_m;
+
+/// The reference kinds of MODEL.md §6.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrajectoryKind {
+    /// Smoothed steps (Table 3).
+    Cubic,
+    /// 0.05 Hz sine.
+    Sine,
+    /// A constant position.
+    Hold,
+}
+
+/// Continuous or digital time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeKind {
+    /// Controller inside the right-hand side.
+    Continuous,
+    /// Sampled loop of `[digital]`.
+    Digital,
+}
+
+/// Disturbance kinds of MODEL.md §6.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DisturbanceKind {
+    /// None.
+    None,
+    /// `−0.2 ln(0.1 (1 + t))` N.
+    PaperLog,
+    /// `disturbance_amplitude`.
+    Constant,
+    /// `disturbance_amplitude` from `disturbance_time` on.
+    Step,
+    /// `disturbance_amplitude · sin(2π disturbance_frequency t)`.
+    Sine,
+    /// Bounded-rate random signal.
+    Random,
+}
+
+/// `[run]`: the scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunSection {
+    /// Run length, s; default 22 (cubic, hold) or 24 (sine).
+    pub duration: Option<f64>,
+    /// Controller enable time, s.
+    pub t_on: f64,
+    /// Reference kind.
+    pub trajectory: TrajectoryKind,
+    /// Reference amplitude (cubic step height, sine amplitude), mm.
+    pub amplitude: f64,
+    /// Sine frequency, Hz.
+    pub frequency: f64,
+    /// Time at which the reference starts moving, s.
+    pub trajectory_start: f64,
+    /// Position held by `hold`, mm.
+    pub hold_position: f64,
+    /// Continuous or digital time.
+    pub time: TimeKind,
+    /// Disturbance kind.
+    pub disturbance: DisturbanceKind,
+    /// Amplitude of constant, step, sine and random disturbances, N.
+    pub disturbance_amplitude: f64,
+    /// Time of the step, s.
+    pub disturbance_time: f64,
+    /// Frequency of the sine disturbance, Hz.
+    pub disturbance_frequency: f64,
+    /// Rate bound of the random disturbance, N/s.
+    pub disturbance_rate: f64,
+    /// Knot spacing of the random disturbance, s.
+    pub disturbance_spacing: f64,
+    /// Parameter-cycling amplitude (MODEL.md §6), 0 ≤ a < 1.
+    pub cycling: f64,
+    /// Lower set-point limit, mbar gauge.
+    pub p_min: f64,
+    /// Upper set-point limit, mbar gauge.
+    pub p_max: f64,
+    /// Calibration pressure before `t_on`, mbar gauge.
+    pub p_rest: f64,
+    /// Seed of sensor noise and random disturbances.
+    pub seed: u64,
+}
+
+impl Default for RunSection {
+    fn default() -> Self {
+        Self {
+            duration: None,
+            t_on: 4.0,
+            trajectory: TrajectoryKind::Cubic,
+            amplitude: 1.0,
+            frequency: 0.05,
+            trajectory_start: 4.0,
+            hold_position: 0.0,
+            time: TimeKind::Continuous,
+            disturbance: DisturbanceKind::PaperLog,
+            disturbance_amplitude: 0.1,
+            disturbance_time: 10.0,
+            disturbance_frequency: 0.5,
+            disturbance_rate: 0.2,
+            disturbance_spacing: 0.5,
+            cycling: 0.0,
+            p_min: 30.0,
+            p_max: 400.0,
+            p_rest: 150.0,
+            seed: 1,
+        }
+    }
+}
+
+/// `[solver]`: integrator settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverSection {
+    /// Longest integrator step, s.
+    pub step: f64,
+}
+
+impl Default for SolverSection {
+    fn default() -> Self {
+        Self { step: 1e-3 }
+    }
+}
+
+/// The file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StudyFile {
+    #[serde(default)]
+    run: RunSection,
+    #[serde(default)]
+    digital: DigitalSettings,
+    #[serde(default)]
+    solver: SolverSection,
+    #[serde(default)]
+    theory: TheoryConstants,
+    #[serde(default)]
+    plant: PlantParams,
+    #[serde(default)]
+    model: Option<toml::Table>,
+    #[serde(default)]
+    controller: Vec<ControllerSpec>,
+}
+
+/// A validated study: everything needed to build each controller's [`Scenario`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Study {
+    /// Where it came from (for messages).
+    pub path: String,
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[digital]`.
+    pub digital: DigitalSettings,
+    /// `[solver]`.
+    pub solver: SolverSection,
+    /// `[theory]`.
+    pub theory: TheoryConstants,
+    /// `[plant]` as written.
+    pub plant_params: PlantParams,
+    /// `[model]` merged over `[plant]`.
+    pub model_params: PlantParams,
+    /// The true plant.
+    pub plant: Plant,
+    /// The controllers' model.
+    pub model: Plant,
+    /// `[[controller]]`, in file order.
+    pub controllers: Vec<ControllerSpec>,
+}
+
+impl Study {
+    /// Reads and validates a study file.
+    pub fn from_path(path: &Path) -> Result<Self, StudyError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| StudyError::Read { path: name.clone(), source })?;
+        Self::from_str(&text, &name)
+    }
+
+    /// Parses and validates study text; `path` names it in messages.
+    pub fn from_str(text: &str, path: &str) -> Result<Self, StudyError> {
+        let file: StudyFile = toml::from_str(text).map_err(|e| StudyError::Parse {
+            path: path.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        let invalid = |section: &str, message: String| StudyError::Invalid {
+            path: path.to_string(),
+            section: section.to_string(),
+            message,
+        };
+        let model_params = merge_model(&file.plant, file.model.as_ref())
+            .map_err(|m| invalid("model", m))?;
+        let plant = file.plant.resolve().map_err(|e| invalid("plant", e.to_string()))?;
+        let model = model_params.resolve().map_err(|e| invalid("model", e.to_string()))?;
+        validate_run(&file.run).map_err(|m| invalid("run", m))?;
+        file.digital
+            .validate()
+            .map_err(|(k, m)| invalid("digital", format!("`{k}` {m}")))?;
+        if !(file.solver.step.is_finite() && file.solver.step > 0.0) {
+            return Err(invalid(
+                "solver",
+                format!("`step` must be a finite number > 0, got {}", file.solver.step),
+            ));
+        }
+        for (key, v) in [
+            ("epsilon", file.theory.epsilon),
+            ("k_i", file.theory.k_i),
+            ("k_j", file.theory.k_j),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid("theory", format!("`{key}` must be a finite number > 0, got {v}")));
+            }
+        }
+        if file.controller.is_empty() {
+            return Err(invalid(
+                "controller",
+                "the study has no [[controller]]; add one with kind = \"nested\", \"simplified\" or \"pid\"".into(),
+            ));
+        }
+        for (i, c) in file.controller.iter().enumerate() {
+            c.validate().map_err(|(key, m)| {
+                invalid(&format!("controller.{}", i + 1), format!("`{key}` {m}"))
+            })?;
+        }
+        let study = Study {
+            path: path.to_string(),
+            run: file.run,
+            digital: file.digital,
+            solver: file.solver,
+            theory: file.theory,
+            plant_params: file.plant,
+            model_params,
+            plant,
+            model,
+            controllers: file.controller,
+        };
+        if study.duration() < study.run.t_on {
+            return Err(invalid(
+                "run",
+                format!("`t_on` = {} is after the end of the run ({} s)", study.run.t_on, study.duration()),
+            ));
+        }
+        if let TimeKind::Digital = study.run.time
+            && study.digital.ts > study.duration()
+        {
+            return Err(invalid(
+                "digital",
+                format!("`ts` = {} s is longer than the run ({} s)", study.digital.ts, study.duration()),
+            ));
+        }
+        Ok(study)
+    }
+
+    /// Run length, s.
+    pub fn duration(&self) -> f64 {
+        self.run.duration.unwrap_or(match self.run.trajectory {
+            TrajectoryKind::Sine => 24.0,
+            _ => 22.0,
+        })
+    }
+
+    /// The reference of `[run]`.
+    pub fn trajectory(&self) -> Trajectory {
+        let r = &self.run;
+        match r.trajectory {
+            TrajectoryKind::Cubic => {
+                Trajectory::Cubic { amplitude: mm_to_m(r.amplitude), start: r.trajectory_start }
+            }
+            TrajectoryKind::Sine => Trajectory::Sine {
+                amplitude: mm_to_m(r.amplitude),
+                frequency: r.frequency,
+                start: r.trajectory_start,
+            },
+            TrajectoryKind::Hold => Trajectory::Hold { position: mm_to_m(r.hold_position) },
+        }
+    }
+
+    /// The disturbance of `[run]`, random ones drawn from `seed`.
+    pub fn disturbance(&self, seed: u64) -> Disturbance {
+        let r = &self.run;
+        match r.disturbance {
+            DisturbanceKind::None => Disturbance::None,
+            DisturbanceKind::PaperLog => Disturbance::PaperLog,
+            DisturbanceKind::Constant => Disturbance::Constant(r.disturbance_amplitude),
+            DisturbanceKind::Step => {
+                Disturbance::Step { amplitude: r.disturbance_amplitude, time: r.disturbance_time }
+            }
+            DisturbanceKind::Sine => Disturbance::Sine {
+                amplitude: r.disturbance_amplitude,
+                frequency: r.disturbance_frequency,
+            },
+            DisturbanceKind::Random => Disturbance::random(
+                r.disturbance_amplitude,
+                r.disturbance_rate,
+                r.disturbance_spacing,
+                self.duration(),
+                seed,
+            ),
+        }
+    }
+
+    /// The nominal scenario of controller `index` (0-based, file order).
+    pub fn scenario(&self, index: usize) -> Scenario {
+        let r = &self.run;
+        Scenario {
+            plant: self.plant,
+            model: self.model,
+            controller: self.controllers[index],
+            trajectory: self.trajectory(),
+            disturbance: self.disturbance(r.seed),
+            duration: self.duration(),
+            t_on: r.t_on,
+            cycling: r.cycling,
+            p_min_mbar: r.p_min,
+            p_max_mbar: r.p_max,
+            p_rest_mbar: r.p_rest,
+            time: match r.time {
+                TimeKind::Continuous => TimeMode::Continuous,
+                TimeKind::Digital => TimeMode::Digital(self.digital),
+            },
+            step: self.solver.step,
+            seed: r.seed,
+        }
+    }
+
+    /// Index of the controller a user names: a kind (`nested`, when only one has it), or a
+    /// 1-based position in the file.
+    pub fn find_controller(&self, name: &str) -> Result<usize, StudyError> {
+        let available = self
+            .controllers
+            .iter()
+            .enumerate()
+            .map(|(i, c)| format!("{}: {}", i + 1, c.kind()))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let missing = || StudyError::NoSuchController {
+            path: self.path.clone(),
+            kind: name.to_string(),
+            available: available.clone(),
+        };
+        if let Ok(i) = name.parse::<usize>() {
+            return if (1..=self.controllers.len()).contains(&i) { Ok(i - 1) } else { Err(missing()) };
+        }
+        let hits: Vec<usize> = self
+            .controllers
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.kind().id() == name)
+            .map(|(i, _)| i)
+            .collect();
+        match hits.as_slice() {
+            [i] => Ok(*i),
+            [] => Err(missing()),
+            _ => Err(StudyError::Invalid {
+                path: self.path.clone(),
+                section: "controller".into(),
+                message: format!(
+                    "{} controllers have kind = \"{name}\"; name one by its position ({available})",
+                    hits.len()
+                ),
+            }),
+        }
+    }
+}
+
+/// `[model]` over `[plant]`: keys absent from `[model]` take the plant's values.
+fn merge_model(plant: &PlantParams, model: Option<&toml::Table>) -> Result<PlantParams, String> {
+    let Some(model) = model else { return Ok(plant.clone()) };
+    // Check [model] on its own first, so that its errors are its own.
+    model.clone().try_into::<PlantParams>().map_err(|e| e.to_string().trim_end().to_string())?;
+    let mut merged = toml::Table::try_from(plant).map_err(|e| e.to_string())?;
+    for (k, v) in model {
+        merged.insert(k.clone(), v.clone());
+    }
+    merged.try_into::<PlantParams>().map_err(|e| e.to_string().trim_end().to_string())
+}
+
+fn validate_run(r: &RunSection) -> Result<(), String> {
+    let positive = |key: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(format!("`{key}` must be a finite number > 0, got {v}"))
+        }
+    };
+    let nonneg = |key: &str, v: f64| {
+        if v.is_finite() && v >= 0.0 {
+            Ok(())
+        } else {
+            Err(format!("`{key}` must be a finite number >= 0, got {v}"))
+        }
+    };
+    if let Some(d) = r.duration {
+        positive("duration", d)?;
+    }
+    nonneg("t_on", r.t_on)?;
+    nonneg("amplitude", r.amplitude)?;
+    positive("frequency", r.frequency)?;
+    nonneg("trajectory_start", r.trajectory_start)?;
+    nonneg("disturbance_time", r.disturbance_time)?;
+    nonneg("disturbance_frequency", r.disturbance_frequency)?;
+    nonneg("disturbance_rate", r.disturbance_rate)?;
+    positive("disturbance_spacing", r.disturbance_spacing)?;
+    if !r.disturbance_amplitude.is_finite() {
+        return Err("`disturbance_amplitude` must be finite".into());
+    }
+    if !(0.0..1.0).contains(&r.cycling) {
+        return Err(format!("`cycling` must be in [0, 1), got {}", r.cycling));
+    }
+    if !(r.p_min.is_finite() && r.p_max.is_finite() && r.p_min < r.p_max) {
+        return Err(format!("`p_min` ({}) must be below `p_max` ({})", r.p_min, r.p_max));
+    }
+    if !r.p_rest.is_finite() {
+        return Err("`p_rest` must be finite".into());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "[[controller]]\nkind = \"pid\"\n";
+
+    #[test]
+    fn defaults_and_model_inherits_plant() {
+        let text = format!("[plant]\ndamping = 80.0\nnu = 4.0\n[model]\nnu = 3.5\n{MINIMAL}");
+        let s = Study::from_str(&text, "s.toml").unwrap();
+        assert_eq!(s.plant.damping, 80.0);
+        assert_eq!(s.model.damping, 80.0, "omitted [model] keys take [plant] values");
+        assert_eq!(s.plant.nu, 4.0);
+        assert_eq!(s.model.nu, 3.5);
+        assert_eq!(s.duration(), 22.0);
+        assert!(matches!(s.scenario(0).time, TimeMode::Continuous));
+    }
+
+    #[test]
+    fn errors_name_file_table_and_key() {
+        let cases = [
+            ("[run]\ndurtion = 3.0\n", "durtion"),
+            ("[run]\nduration = \"long\"\n", "duration"),
+            ("[run]\nduration = -1.0\n", "duration"),
+            ("[digital]\nts = 0.0\n", "ts"),
+            ("[plant]\nnu = -2.0\n", "nu"),
+            ("[model]\nnuu = 2.0\n", "nuu"),
+            ("[run]\ntrajectory = \"square\"\n", "square"),
+            ("[solver]\nstep = 0.0\n", "step"),
+        ];
+        for (bad, key) in cases {
+            let err = Study::from_str(&format!("{bad}{MINIMAL}"), "bad.toml").unwrap_err();
+            let msg = err.to_string();
+            assert!(msg.starts_with("bad.toml"), "{msg}");
+            assert!(msg.contains(key), "{key} not in: {msg}");
+        }
+        let err = Study::from_str("[[controller]]\nkind = \"lqr\"\n", "c.toml").unwrap_err();
+        assert!(err.to_string().contains("lqr"), "{err}");
+        let err = Study::from_str("[run]\nt_on = 1.0\n", "c.toml").unwrap_err();
+        assert!(err.to_string().contains("[[controller]]"), "{err}");
+    }
+
+    #[test]
+    fn controllers_are_found_by_kind_or_position() {
+        let text = "[[controller]]\nkind = \"nested\"\n[[controller]]\nkind = \"pid\"\n[[controller]]\nkind = \"pid\"\nkp = 0.2\n";
+        let s = Study::from_str(text, "s.toml").unwrap();
+        assert_eq!(s.find_controller("nested").unwrap(), 0);
+        assert_eq!(s.find_controller("3").unwrap(), 2);
+        assert!(s.find_controller("pid").is_err(), "ambiguous");
+        assert!(s.find_controller("simplified").is_err());
+        assert!(s.find_controller("4").is_err());
+    }
+}
