@@ -30,6 +30,7 @@ pub mod flow;
 pub mod integrator;
 pub mod metrics;
 pub mod observer;
+pub mod open_loop;
 pub mod params;
 pub mod plant;
 pub mod reference;

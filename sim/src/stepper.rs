@@ -84,12 +84,6 @@ impl Stepper {
         }
     }
 
-    /// The regulator outputs for set points `sp` in state `y`.
-    #[inline]
-    fn regulator(&self, y: &[f64; STATE_LEN], sp: [f64; 2]) -> [f64; 2] {
-        if self.regulator_tau > 0.0 { [y[R1], y[R2]] } else { sp }
-    }
-
     /// Advances `y` from `t0` to `t1` under `drive` with disturbance `f_d(t)`.
     pub fn advance<F>(
         &mut self,
@@ -106,49 +100,70 @@ impl Stepper {
         if span <= 0.0 {
             return Ok(());
         }
-        let n = self.substeps(y, span, drive.exact_damping);
-        let h = span / n as f64;
-        let tau = self.regulator_tau;
-        for i in 0..n {
-            let t = t0 + i as f64 * h;
-            let side = t + 0.5 * h;
-            let plant = self.plants[(self.steps & 1) as usize];
-            let lawson = if drive.exact_damping {
-                Lawson::new(-plant.damping / plant.mass, V, h)
-            } else {
-                Lawson::none(V)
-            };
-            let mut rhs = |t: f64, y: &[f64; STATE_LEN]| {
-                let (sp, dz) = (drive.input)(t, side, y);
-                let p_up = self.regulator(y, sp);
-                let d = plant.rates(&[y[X], y[V], y[P1], y[P2]], p_up, f_d(t));
-                let (dr1, dr2) = if tau > 0.0 {
-                    ((sp[0] - y[R1]) / tau, (sp[1] - y[R2]) / tau)
-                } else {
-                    (0.0, 0.0)
-                };
-                [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
-            };
-            *y = rk4_step(&mut rhs, t, y, h, &lawson);
-            self.steps += 1;
-            if !y.iter().all(|v| v.is_finite()) {
-                return Err(StepFailure::NonFinite { t: t + h });
-            }
-            let mut plant_state = [y[X], y[V], y[P1], y[P2]];
-            if plant.project_onto_stroke(&mut plant_state) {
-                self.contacts += 1;
-                y[X] = plant_state[0];
-                y[V] = plant_state[1];
-                if drive.contact_fails {
-                    return Err(StepFailure::StrokeContact { t: t + h });
-                }
+        // Chunks of at most `max_step`; each is cut further for stability from its own start.
+        let chunks = (span / self.max_step * (1.0 - 1e-12)).ceil().max(1.0) as usize;
+        let chunk = span / chunks as f64;
+        for c in 0..chunks {
+            let start = t0 + c as f64 * chunk;
+            let n = self.stability_substeps(y, chunk, drive.exact_damping);
+            let h = chunk / n as f64;
+            for i in 0..n {
+                self.step(y, start + i as f64 * h, h, drive, f_d)?;
             }
         }
         Ok(())
     }
 
-    /// Number of equal steps for `span` seconds from state `y`.
-    fn substeps(&self, y: &[f64; STATE_LEN], span: f64, exact_damping: bool) -> usize {
+    /// One (Lawson) RK4 step of size `h` from `t`, then the stroke-end projection.
+    fn step<F>(
+        &mut self,
+        y: &mut [f64; STATE_LEN],
+        t: f64,
+        h: f64,
+        drive: &mut Drive<F>,
+        f_d: &impl Fn(f64) -> f64,
+    ) -> Result<(), StepFailure>
+    where
+        F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
+    {
+        let tau = self.regulator_tau;
+        let side = t + 0.5 * h;
+        let plant = self.plants[(self.steps & 1) as usize];
+        let lawson = if drive.exact_damping {
+            Lawson::new(-plant.damping / plant.mass, V, h)
+        } else {
+            Lawson::none(V)
+        };
+        let mut rhs = |t: f64, y: &[f64; STATE_LEN]| {
+            let (sp, dz) = (drive.input)(t, side, y);
+            let p_up = if tau > 0.0 { [y[R1], y[R2]] } else { sp };
+            let d = plant.rates(&[y[X], y[V], y[P1], y[P2]], p_up, f_d(t));
+            let (dr1, dr2) = if tau > 0.0 {
+                ((sp[0] - y[R1]) / tau, (sp[1] - y[R2]) / tau)
+            } else {
+                (0.0, 0.0)
+            };
+            [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
+        };
+        *y = rk4_step(&mut rhs, t, y, h, &lawson);
+        self.steps += 1;
+        if !y.iter().all(|v| v.is_finite()) {
+            return Err(StepFailure::NonFinite { t: t + h });
+        }
+        let mut plant_state = [y[X], y[V], y[P1], y[P2]];
+        if plant.project_onto_stroke(&mut plant_state) {
+            self.contacts += 1;
+            y[X] = plant_state[0];
+            y[V] = plant_state[1];
+            if drive.contact_fails {
+                return Err(StepFailure::StrokeContact { t: t + h });
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of equal steps that keep `span` seconds from state `y` explicitly stable.
+    fn stability_substeps(&self, y: &[f64; STATE_LEN], span: f64, exact_damping: bool) -> usize {
         let plant = &self.plants[0];
         let k = plant.mechanical_stiffness(&[y[X], y[V], y[P1], y[P2]]);
         let mut rho = (k / plant.mass).sqrt();
@@ -158,9 +173,7 @@ impl Stepper {
         if self.regulator_tau > 0.0 {
             rho += 1.0 / self.regulator_tau;
         }
-        let by_step = (span / self.max_step * (1.0 - 1e-12)).ceil();
-        let by_stability = (span * rho / 2.0).ceil();
-        let n = by_step.max(by_stability).max(1.0);
+        let n = (span * rho / 2.0).ceil().max(1.0);
         if n.is_finite() { n as usize } else { 1 }
     }
 }

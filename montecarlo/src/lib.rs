@@ -1,0 +1,44 @@
+//! # pouch-montecarlo — the library behind `pouch-mc`
+//!
+//! `pouch-mc trace` runs one study's nominal scenario for one controller, writes its time
+//! series and reports the MODEL.md §7 metrics and the §8 bound. (Monte-Carlo studies over
+//! sampled plants build on the same pieces.)
+#![warn(missing_docs)]
+
+pub mod output;
+pub mod report;
+pub mod trace;
+
+use thiserror::Error;
+
+/// Errors of `pouch-mc`: user errors (exit status 2) and failures of the machine (exit 1).
+#[derive(Debug, Error)]
+pub enum McError {
+    /// A study file that cannot be run.
+    #[error(transparent)]
+    Study(#[from] pouch_sim::StudyError),
+    /// An output file that exists already.
+    #[error("{path}: exists already; pass --force to replace it")]
+    OutputExists {
+        /// The file.
+        path: String,
+    },
+    /// Writing an output failed.
+    #[error("{path}: cannot write: {source}")]
+    Write {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+impl McError {
+    /// The process exit status: 2 for what the user can fix, 1 otherwise.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            McError::Study(_) | McError::OutputExists { .. } => 2,
+            McError::Write { .. } => 1,
+        }
+    }
+}
