@@ -10,7 +10,11 @@ use pouch_montecarlo::{McError, output, trace};
 use pouch_sim::study::Study;
 
 #[derive(Parser)]
-#[command(name = "pouch-mc", version, about = "Closed-loop runs of pouch-motor study files")]
+#[command(
+    name = "pouch-mc",
+    version,
+    about = "Closed-loop runs of pouch-motor study files"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -50,7 +54,13 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<(), McError> {
     match cli.command {
-        Command::Trace { study, controller, out, json, force } => {
+        Command::Trace {
+            study,
+            controller,
+            out,
+            json,
+            force,
+        } => {
             let study_file = Study::from_path(&study)?;
             let index = study_file.find_controller(&controller)?;
             output::check_writable(&out, force)?;
@@ -66,7 +76,10 @@ fn run(cli: Cli) -> Result<(), McError> {
                 samples.len(),
             );
             if json {
-                println!("{}", serde_json::to_string(&report).expect("report serializes"));
+                println!(
+                    "{}",
+                    serde_json::to_string(&report).expect("report serializes")
+                );
             } else {
                 print!("{}", report.to_table());
             }

@@ -12,7 +12,9 @@ use crate::McError;
 /// Refuses an existing `path` unless `force`.
 pub fn check_writable(path: &Path, force: bool) -> Result<(), McError> {
     if path.exists() && !force {
-        return Err(McError::OutputExists { path: path.display().to_string() });
+        return Err(McError::OutputExists {
+            path: path.display().to_string(),
+        });
     }
     Ok(())
 }
@@ -24,7 +26,10 @@ pub fn write_atomically(
     fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), McError> {
     check_writable(path, force)?;
-    let err = |source| McError::Write { path: path.display().to_string(), source };
+    let err = |source| McError::Write {
+        path: path.display().to_string(),
+        source,
+    };
     let tmp = temporary_sibling(path);
     let result = (|| {
         let file = fs::File::create(&tmp)?;
@@ -42,7 +47,10 @@ pub fn write_atomically(
 }
 
 fn temporary_sibling(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
 }
 
@@ -64,8 +72,16 @@ mod tests {
             Err(std::io::Error::other("disk full"))
         });
         assert!(failing.is_err());
-        assert_eq!(fs::read_to_string(&target).unwrap(), "one\n", "old result kept");
-        assert_eq!(fs::read_dir(&dir).unwrap().count(), 1, "no partial file left");
+        assert_eq!(
+            fs::read_to_string(&target).unwrap(),
+            "one\n",
+            "old result kept"
+        );
+        assert_eq!(
+            fs::read_dir(&dir).unwrap().count(),
+            1,
+            "no partial file left"
+        );
         write_atomically(&target, true, |w| w.write_all(b"three\n")).unwrap();
         assert_eq!(fs::read_to_string(&target).unwrap(), "three\n");
         fs::remove_dir_all(&dir).unwrap();

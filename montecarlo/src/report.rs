@@ -119,7 +119,11 @@ impl TraceReport {
             Some(b) => format!(
                 "ρ = {:.3e} mm; needs {}α > {:.3}: {}",
                 b.rho_mm,
-                if self.controller == "nested" { "K2 > K1 and " } else { "" },
+                if self.controller == "nested" {
+                    "K2 > K1 and "
+                } else {
+                    ""
+                },
                 b.alpha_min,
                 if b.conditions_met { "met" } else { "NOT met" }
             ),

@@ -1,1 +1,62 @@
-fn main() {}
+//! `cargo bench -p pouch-sim`: wall time of one 22 s closed-loop run (issue target: ≤ 2 ms
+//! continuous, ≤ 1 ms digital at 100 Hz, on one core). A plain harness: warm up, then the
+//! median and the spread of repeated batches.
+
+use std::hint::black_box;
+use std::path::Path;
+use std::time::Instant;
+
+use pouch_sim::closed_loop::simulate;
+use pouch_sim::study::Study;
+
+fn bench(label: &str, study: &str, controller: &str) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../studies")
+        .join(study);
+    let study = Study::from_path(&path).expect("bundled study");
+    let scenario = study.scenario(study.find_controller(controller).expect("controller"));
+    for _ in 0..5 {
+        black_box(simulate(black_box(&scenario), |_| {}));
+    }
+    let batch = 20;
+    let mut per_run: Vec<f64> = (0..15)
+        .map(|_| {
+            let t0 = Instant::now();
+            for _ in 0..batch {
+                black_box(simulate(black_box(&scenario), |_| {}));
+            }
+            t0.elapsed().as_secs_f64() / batch as f64
+        })
+        .collect();
+    per_run.sort_by(f64::total_cmp);
+    let out = simulate(&scenario, |_| {});
+    println!(
+        "{label:<40} median {:>7.3} ms  (min {:.3}, max {:.3})  {} steps, RMSE {:.5} mm",
+        per_run[per_run.len() / 2] * 1e3,
+        per_run[0] * 1e3,
+        per_run[per_run.len() - 1] * 1e3,
+        out.steps,
+        out.metrics.rmse_mm
+    );
+}
+
+fn main() {
+    // `cargo test` runs benches with --bench absent; only measure when asked to.
+    if !std::env::args().any(|a| a == "--bench") {
+        return;
+    }
+    for controller in ["nested", "simplified", "pid"] {
+        bench(
+            &format!("continuous 22 s {controller} (paper_sim)"),
+            "paper_sim.toml",
+            controller,
+        );
+    }
+    for controller in ["nested", "simplified", "pid"] {
+        bench(
+            &format!("digital 100 Hz 22 s {controller} (paper_rig)"),
+            "paper_rig.toml",
+            controller,
+        );
+    }
+}

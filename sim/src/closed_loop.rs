@@ -78,6 +78,8 @@ pub struct Sample {
     pub t: f64,
     /// True position, m.
     pub x: f64,
+    /// True velocity, m/s.
+    pub xdot: f64,
     /// Reference, m.
     pub xd: f64,
     /// Pouch pressure 1, Pa.
@@ -159,7 +161,12 @@ fn actuation(s: &Scenario, dac: Converter) -> Actuation {
 }
 
 fn measurement(y: &[f64; STATE_LEN]) -> Measurement {
-    Measurement { x: y[X], xdot: y[V], p1: y[P1], p2: y[P2] }
+    Measurement {
+        x: y[X],
+        xdot: y[V],
+        p1: y[P1],
+        p2: y[P2],
+    }
 }
 
 fn push_metrics(acc: &mut MetricsAccumulator, s: &Sample, p_atm: f64, clamped: bool, dt: f64) {
@@ -174,7 +181,11 @@ fn push_metrics(acc: &mut MetricsAccumulator, s: &Sample, p_atm: f64, clamped: b
 
 fn outcome(acc: &MetricsAccumulator, failure: Option<f64>, t_end: f64, st: &Stepper) -> RunOutcome {
     RunOutcome {
-        status: if failure.is_some() { RunStatus::Diverged } else { RunStatus::Ok },
+        status: if failure.is_some() {
+            RunStatus::Diverged
+        } else {
+            RunStatus::Ok
+        },
         metrics: acc.finish(),
         t_end: failure.unwrap_or(t_end),
         stroke_contacts: st.contacts,
@@ -205,7 +216,10 @@ fn run_continuous(
     let command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> ([f64; 2], bool, [f64; 2]) {
         let m = measurement(y);
         let r = s.trajectory.at_on_side(t, side);
-        let z = ControllerState { f_hat: y[F_HAT], integral: y[INTEGRAL] };
+        let z = ControllerState {
+            f_hat: y[F_HAT],
+            integral: y[INTEGRAL],
+        };
         let (sp, clamped) = act.output(ctrl.set_points(&m, &r, &z));
         let dz = ctrl.state_rate(&m, &r, &z, clamped);
         (sp, clamped, [dz.f_hat, dz.integral])
@@ -219,7 +233,10 @@ fn run_continuous(
         }
         let (sp, clamped, fd_hat) = if closed {
             let (sp, clamped, _) = command(t, t + 0.5 * dt, &y);
-            let z = ControllerState { f_hat: y[F_HAT], integral: y[INTEGRAL] };
+            let z = ControllerState {
+                f_hat: y[F_HAT],
+                integral: y[INTEGRAL],
+            };
             (sp, clamped, ctrl.disturbance_estimate(&measurement(&y), &z))
         } else {
             (rest, false, None)
@@ -227,6 +244,7 @@ fn run_continuous(
         let sample = Sample {
             t,
             x: y[X],
+            xdot: y[V],
             xd: s.trajectory.at(t).x,
             p1: y[P1],
             p2: y[P2],
@@ -335,7 +353,12 @@ fn run_digital(
             v_hat += filter * ((x_meas - xp) / ts - v_hat);
         }
         x_prev = Some(x_meas);
-        let m = Measurement { x: x_meas, xdot: v_hat, p1: p1_meas, p2: p2_meas };
+        let m = Measurement {
+            x: x_meas,
+            xdot: v_hat,
+            p1: p1_meas,
+            p2: p2_meas,
+        };
         let closed = t >= s.t_on - 1e-9;
         let (sp, clamped, fd_hat) = if closed {
             let r = s.trajectory.at(t);
@@ -349,6 +372,7 @@ fn run_digital(
         let sample = Sample {
             t,
             x: y[X],
+            xdot: y[V],
             xd: s.trajectory.at(t).x,
             p1: y[P1],
             p2: y[P2],

@@ -89,19 +89,28 @@ impl DigitalSettings {
             ("regulator_dead_time", self.regulator_dead_time),
         ];
         if !(self.ts.is_finite() && self.ts > 0.0) {
-            return Err(("ts", format!("must be a finite number > 0, got {}", self.ts)));
+            return Err((
+                "ts",
+                format!("must be a finite number > 0, got {}", self.ts),
+            ));
         }
         for (key, v) in finite_nonneg {
             if !(v.is_finite() && v >= 0.0) {
                 return Err((key, format!("must be a finite number >= 0, got {v}")));
             }
         }
-        for (key, v) in [("pressure_range", self.pressure_range), ("dac_range", self.dac_range)] {
+        for (key, v) in [
+            ("pressure_range", self.pressure_range),
+            ("dac_range", self.dac_range),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err((key, format!("must be a finite number > 0, got {v}")));
             }
         }
-        for (key, v) in [("pressure_bits", self.pressure_bits), ("dac_bits", self.dac_bits)] {
+        for (key, v) in [
+            ("pressure_bits", self.pressure_bits),
+            ("dac_bits", self.dac_bits),
+        ] {
             if v > 32 {
                 return Err((key, format!("must be at most 32, got {v}")));
             }
@@ -113,7 +122,11 @@ impl DigitalSettings {
 /// Rounds `value` to the nearest multiple of `step` (`step = 0`: unchanged).
 #[inline]
 pub fn quantize(value: f64, step: f64) -> f64 {
-    if step > 0.0 { step * (value / step).round() } else { value }
+    if step > 0.0 {
+        step * (value / step).round()
+    } else {
+        value
+    }
 }
 
 /// A converter of `bits` bits over `[0, range]`: clamps and quantizes (`bits = 0`: ideal).
@@ -128,7 +141,11 @@ pub struct Converter {
 impl Converter {
     /// A `bits`-bit converter over `[0, range]`; lsb = range / 2^bits.
     pub fn new(bits: u32, range: f64) -> Self {
-        let lsb = if bits == 0 { 0.0 } else { range / 2f64.powi(bits as i32) };
+        let lsb = if bits == 0 {
+            0.0
+        } else {
+            range / 2f64.powi(bits as i32)
+        };
         Self { lsb, range }
     }
 

@@ -72,7 +72,10 @@ impl Disturbance {
                     0.0
                 }
             }
-            Disturbance::Sine { amplitude, frequency } => amplitude * (2.0 * PI * frequency * t).sin(),
+            Disturbance::Sine {
+                amplitude,
+                frequency,
+            } => amplitude * (2.0 * PI * frequency * t).sin(),
             Disturbance::Random { knots, spacing } => {
                 let u = (t / spacing).max(0.0);
                 let i = (u.floor() as usize).min(knots.len() - 2);
@@ -115,7 +118,11 @@ mod tests {
             assert!(((f1 - f0) / h).abs() <= rate * (1.0 + 1e-9));
             t += h;
         }
-        assert_eq!(d, Disturbance::random(a, rate, 0.1, 22.0, 7), "same seed, same signal");
+        assert_eq!(
+            d,
+            Disturbance::random(a, rate, 0.1, 22.0, 7),
+            "same seed, same signal"
+        );
         assert_ne!(d, Disturbance::random(a, rate, 0.1, 22.0, 8));
     }
 }

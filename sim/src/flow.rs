@@ -95,13 +95,19 @@ mod tests {
             let eps = 1e-9;
             let at = flow(p_up, B * p_up * (1.0 + eps), C, B);
             let below = flow(p_up, B * p_up * (1.0 - eps), C, B);
-            assert!(((at - below) / below).abs() < 1e-6, "inflow switch {at} vs {below}");
+            assert!(
+                ((at - below) / below).abs() < 1e-6,
+                "inflow switch {at} vs {below}"
+            );
             assert!((below - C * p_up).abs() < 1e-20);
         }
         let p = 200_000.0;
         let at = flow(B * p * (1.0 + 1e-9), p, C, B);
         let below = flow(B * p * (1.0 - 1e-9), p, C, B);
-        assert!(((at - below) / below).abs() < 1e-6, "outflow switch {at} vs {below}");
+        assert!(
+            ((at - below) / below).abs() < 1e-6,
+            "outflow switch {at} vs {below}"
+        );
         // The inverse is continuous at q = 1/b too.
         let q_switch = C * p / B;
         let a = inverse(q_switch * (1.0 - 1e-12), p, C, B);

@@ -27,12 +27,22 @@ impl Lawson {
     /// Factors for step `h`.
     pub fn new(lambda: f64, index: usize, h: f64) -> Self {
         let half = (0.5 * lambda * h).exp();
-        Self { lambda, index, half, full: half * half }
+        Self {
+            lambda,
+            index,
+            half,
+            full: half * half,
+        }
     }
 
     /// Classical RK4 (no mode treated exactly).
     pub fn none(index: usize) -> Self {
-        Self { lambda: 0.0, index, half: 1.0, full: 1.0 }
+        Self {
+            lambda: 0.0,
+            index,
+            half: 1.0,
+            full: 1.0,
+        }
     }
 }
 
@@ -97,7 +107,11 @@ mod tests {
     fn solve(lawson_on: bool, h: f64, t_end: f64) -> [f64; 2] {
         let (a, b, u) = (1667.0, 2.0e4, 3.0);
         let mut f = model(a, b, u);
-        let lw = if lawson_on { Lawson::new(-a, 1, h) } else { Lawson::none(1) };
+        let lw = if lawson_on {
+            Lawson::new(-a, 1, h)
+        } else {
+            Lawson::none(1)
+        };
         let mut y = [0.0, 0.0];
         let n = (t_end / h).round() as usize;
         for k in 0..n {
@@ -139,7 +153,10 @@ mod tests {
         let h = 2.5e-3;
         let lawson = solve(true, h, 0.5)[0];
         let classical = solve(false, h, 0.5)[0];
-        assert!(((lawson - exact(0.5)) / exact(0.5)).abs() < 1e-2, "{lawson}");
+        assert!(
+            ((lawson - exact(0.5)) / exact(0.5)).abs() < 1e-2,
+            "{lawson}"
+        );
         assert!(!classical.is_finite() || classical.abs() > 1e3 * exact(0.5).abs());
     }
 }

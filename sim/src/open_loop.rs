@@ -29,7 +29,10 @@ pub fn simulate_open_loop(
     let mut out = Vec::with_capacity(sample_times.len());
     let mut t = t0;
     let mut next_cmd = 0;
-    let mut held = schedule.first().map(|c| c.1).unwrap_or([initial[P1], initial[P2]]);
+    let mut held = schedule
+        .first()
+        .map(|c| c.1)
+        .unwrap_or([initial[P1], initial[P2]]);
     for &ts in sample_times {
         // Advance to ts, switching commands at their times.
         loop {
@@ -47,9 +50,11 @@ pub fn simulate_open_loop(
                 exact_damping: true,
                 contact_fails: false,
             };
-            stepper.advance(&mut y, t, stop, &mut drive, &f_d).map_err(|f| match f {
-                StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
-            })?;
+            stepper
+                .advance(&mut y, t, stop, &mut drive, &f_d)
+                .map_err(|f| match f {
+                    StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
+                })?;
             t = stop;
             if stop >= ts - 1e-12 {
                 break;
@@ -73,13 +78,30 @@ mod tests {
         let pa = |m| mbar_gauge_to_pa(m, p.p_atm);
         let y0 = [0.0, 0.0, pa(150.0), pa(150.0)];
         let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.5, [pa(30.0), pa(350.0)])];
-        let out = simulate_open_loop(&p, 0.0, y0, &schedule, &[3.0, 6.0], &Disturbance::None, 1e-3)
-            .unwrap();
+        let out = simulate_open_loop(
+            &p,
+            0.0,
+            y0,
+            &schedule,
+            &[3.0, 6.0],
+            &Disturbance::None,
+            1e-3,
+        )
+        .unwrap();
         let ratio: f64 = (30.0f64 / 350.0).powi(2);
         let dl2 = p.stroke / (1.0 + ratio);
         let x_eq = dl2 - p.x0;
-        assert!((out[1][0] - x_eq).abs() < 1e-7, "x(6 s) = {} vs {}", out[1][0], x_eq);
+        assert!(
+            (out[1][0] - x_eq).abs() < 1e-7,
+            "x(6 s) = {} vs {}",
+            out[1][0],
+            x_eq
+        );
         // MODEL.md §9: x(3 s) = 5.420 mm.
-        assert!((out[0][0] * 1e3 - 5.420).abs() < 0.01, "x(3 s) = {} mm", out[0][0] * 1e3);
+        assert!(
+            (out[0][0] * 1e3 - 5.420).abs() < 0.01,
+            "x(3 s) = {} mm",
+            out[0][0] * 1e3
+        );
     }
 }

@@ -103,8 +103,8 @@ impl Default for PlantParams {
 
 /// Sonic conductance of a supply line by (18), in m³/(s Pa); `diameter_mm`, `length_mm` in mm.
 pub fn line_conductance(diameter_mm: f64, length_mm: f64) -> f64 {
-    let dm3_per_s_bar = 0.029 * diameter_mm * diameter_mm
-        / (length_mm / diameter_mm.powf(1.25) + 510.0).sqrt();
+    let dm3_per_s_bar =
+        0.029 * diameter_mm * diameter_mm / (length_mm / diameter_mm.powf(1.25) + 510.0).sqrt();
     dm3_per_s_bar * 1e-8
 }
 
@@ -190,8 +190,12 @@ impl PlantParams {
                 expected: format!("0 < x0 < stroke = {}", self.stroke),
             });
         }
-        let kappa =
-            volume_coefficient(self.pouches, self.pouch_length, self.pouch_d, self.pouch_big_d);
+        let kappa = volume_coefficient(
+            self.pouches,
+            self.pouch_length,
+            self.pouch_d,
+            self.pouch_big_d,
+        );
         let kappa1 = positive("kappa1", self.kappa1.unwrap_or(kappa))?;
         let kappa2 = positive("kappa2", self.kappa2.unwrap_or(kappa))?;
         let conductance1 = positive(
@@ -264,7 +268,9 @@ pub struct Plant {
 
 impl Default for Plant {
     fn default() -> Self {
-        PlantParams::default().resolve().expect("defaults are valid")
+        PlantParams::default()
+            .resolve()
+            .expect("defaults are valid")
     }
 }
 
@@ -281,8 +287,16 @@ mod tests {
         let p = Plant::default();
         assert!(rel(p.kappa1, 4.696e-5) < 1e-3, "κ1 = {}", p.kappa1);
         assert_eq!(p.kappa1, p.kappa2);
-        assert!(rel(p.conductance1, 4.937e-11) < 1e-3, "C1 = {}", p.conductance1);
-        assert!(rel(p.conductance2, 4.846e-11) < 1e-3, "C2 = {}", p.conductance2);
+        assert!(
+            rel(p.conductance1, 4.937e-11) < 1e-3,
+            "C1 = {}",
+            p.conductance1
+        );
+        assert!(
+            rel(p.conductance2, 4.846e-11) < 1e-3,
+            "C2 = {}",
+            p.conductance2
+        );
         assert_eq!(p.x0, 0.0055);
     }
 
@@ -302,9 +316,19 @@ mod tests {
 
     #[test]
     fn bad_values_are_named() {
-        let err = PlantParams { nu: -1.0, ..Default::default() }.resolve().unwrap_err();
+        let err = PlantParams {
+            nu: -1.0,
+            ..Default::default()
+        }
+        .resolve()
+        .unwrap_err();
         assert!(err.to_string().contains("`nu`"), "{err}");
-        let err = PlantParams { x0: Some(0.02), ..Default::default() }.resolve().unwrap_err();
+        let err = PlantParams {
+            x0: Some(0.02),
+            ..Default::default()
+        }
+        .resolve()
+        .unwrap_err();
         assert!(err.to_string().contains("`x0`"), "{err}");
     }
 

@@ -199,7 +199,11 @@ mod tests {
     #[test]
     fn force_partials_match_finite_differences() {
         let p = Plant::default();
-        for &(x, p1, p2) in &[(0.0, 150.0, 150.0), (0.003, 30.0, 350.0), (-0.004, 390.0, 40.0)] {
+        for &(x, p1, p2) in &[
+            (0.0, 150.0, 150.0),
+            (0.003, 30.0, 350.0),
+            (-0.004, 390.0, 40.0),
+        ] {
             let (p1, p2) = (pa(p1), pa(p2));
             let fp = p.force_partials(&p.geometry(x), p1, p2);
             let f = |x: f64, p1: f64, p2: f64| p.force(&p.geometry(x), p1, p2);
@@ -208,7 +212,12 @@ mod tests {
             let hp = 1.0;
             let dp1 = (f(x, p1 + hp, p2) - f(x, p1 - hp, p2)) / (2.0 * hp);
             let dp2 = (f(x, p1, p2 + hp) - f(x, p1, p2 - hp)) / (2.0 * hp);
-            assert!(((fp.dx - dx) / dx).abs() < 1e-6, "∂F/∂x {} vs {}", fp.dx, dx);
+            assert!(
+                ((fp.dx - dx) / dx).abs() < 1e-6,
+                "∂F/∂x {} vs {}",
+                fp.dx,
+                dx
+            );
             assert!(((fp.dp1 - dp1) / dp1).abs() < 1e-8);
             assert!(((fp.dp2 - dp2) / dp2).abs() < 1e-8);
         }

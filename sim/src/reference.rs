@@ -75,7 +75,11 @@ impl Trajectory {
                     .find(|(t0, _)| rel >= *t0)
                     .copied()
                     .unwrap_or(CUBIC_PIECES[0]);
-                let s = if offset.is_finite() { t - start - offset } else { 0.0 };
+                let s = if offset.is_finite() {
+                    t - start - offset
+                } else {
+                    0.0
+                };
                 RefPoint {
                     x: amplitude * (c[0] + s * (c[1] + s * (c[2] + s * c[3]))),
                     v: amplitude * (c[1] + s * (2.0 * c[2] + 3.0 * s * c[3])),
@@ -83,7 +87,11 @@ impl Trajectory {
                     j: amplitude * 6.0 * c[3],
                 }
             }
-            Trajectory::Sine { amplitude, frequency, start } => {
+            Trajectory::Sine {
+                amplitude,
+                frequency,
+                start,
+            } => {
                 if side < start {
                     return RefPoint::default();
                 }
@@ -96,7 +104,10 @@ impl Trajectory {
                     j: -amplitude * w * w * w * c,
                 }
             }
-            Trajectory::Hold { position } => RefPoint { x: position, ..RefPoint::default() },
+            Trajectory::Hold { position } => RefPoint {
+                x: position,
+                ..RefPoint::default()
+            },
         }
     }
 
@@ -124,7 +135,10 @@ mod tests {
     const MM: f64 = 1e-3;
 
     fn cubic() -> Trajectory {
-        Trajectory::Cubic { amplitude: MM, start: 4.0 }
+        Trajectory::Cubic {
+            amplitude: MM,
+            start: 4.0,
+        }
     }
 
     #[test]
@@ -157,7 +171,11 @@ mod tests {
     fn derivatives_match_finite_differences() {
         for r in [
             cubic(),
-            Trajectory::Sine { amplitude: MM, frequency: 0.05, start: 4.0 },
+            Trajectory::Sine {
+                amplitude: MM,
+                frequency: 0.05,
+                start: 4.0,
+            },
         ] {
             for t in [5.3, 10.7, 16.2, 13.0] {
                 let h = 1e-5;

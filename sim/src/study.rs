@@ -210,8 +210,10 @@ impl Study {
     /// Reads and validates a study file.
     pub fn from_path(path: &Path) -> Result<Self, StudyError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| StudyError::Read { path: name.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| StudyError::Read {
+            path: name.clone(),
+            source,
+        })?;
         Self::from_str(&text, &name)
     }
 
@@ -226,10 +228,15 @@ impl Study {
             section: section.to_string(),
             message,
         };
-        let model_params = merge_model(&file.plant, file.model.as_ref())
-            .map_err(|m| invalid("model", m))?;
-        let plant = file.plant.resolve().map_err(|e| invalid("plant", e.to_string()))?;
-        let model = model_params.resolve().map_err(|e| invalid("model", e.to_string()))?;
+        let model_params =
+            merge_model(&file.plant, file.model.as_ref()).map_err(|m| invalid("model", m))?;
+        let plant = file
+            .plant
+            .resolve()
+            .map_err(|e| invalid("plant", e.to_string()))?;
+        let model = model_params
+            .resolve()
+            .map_err(|e| invalid("model", e.to_string()))?;
         validate_run(&file.run).map_err(|m| invalid("run", m))?;
         file.digital
             .validate()
@@ -237,7 +244,10 @@ impl Study {
         if !(file.solver.step.is_finite() && file.solver.step > 0.0) {
             return Err(invalid(
                 "solver",
-                format!("`step` must be a finite number > 0, got {}", file.solver.step),
+                format!(
+                    "`step` must be a finite number > 0, got {}",
+                    file.solver.step
+                ),
             ));
         }
         for (key, v) in [
@@ -246,7 +256,10 @@ impl Study {
             ("k_j", file.theory.k_j),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(invalid("theory", format!("`{key}` must be a finite number > 0, got {v}")));
+                return Err(invalid(
+                    "theory",
+                    format!("`{key}` must be a finite number > 0, got {v}"),
+                ));
             }
         }
         if file.controller.is_empty() {
@@ -275,7 +288,11 @@ impl Study {
         if study.duration() < study.run.t_on {
             return Err(invalid(
                 "run",
-                format!("`t_on` = {} is after the end of the run ({} s)", study.run.t_on, study.duration()),
+                format!(
+                    "`t_on` = {} is after the end of the run ({} s)",
+                    study.run.t_on,
+                    study.duration()
+                ),
             ));
         }
         if let TimeKind::Digital = study.run.time
@@ -283,7 +300,11 @@ impl Study {
         {
             return Err(invalid(
                 "digital",
-                format!("`ts` = {} s is longer than the run ({} s)", study.digital.ts, study.duration()),
+                format!(
+                    "`ts` = {} s is longer than the run ({} s)",
+                    study.digital.ts,
+                    study.duration()
+                ),
             ));
         }
         Ok(study)
@@ -301,15 +322,18 @@ impl Study {
     pub fn trajectory(&self) -> Trajectory {
         let r = &self.run;
         match r.trajectory {
-            TrajectoryKind::Cubic => {
-                Trajectory::Cubic { amplitude: mm_to_m(r.amplitude), start: r.trajectory_start }
-            }
+            TrajectoryKind::Cubic => Trajectory::Cubic {
+                amplitude: mm_to_m(r.amplitude),
+                start: r.trajectory_start,
+            },
             TrajectoryKind::Sine => Trajectory::Sine {
                 amplitude: mm_to_m(r.amplitude),
                 frequency: r.frequency,
                 start: r.trajectory_start,
             },
-            TrajectoryKind::Hold => Trajectory::Hold { position: mm_to_m(r.hold_position) },
+            TrajectoryKind::Hold => Trajectory::Hold {
+                position: mm_to_m(r.hold_position),
+            },
         }
     }
 
@@ -320,9 +344,10 @@ impl Study {
             DisturbanceKind::None => Disturbance::None,
             DisturbanceKind::PaperLog => Disturbance::PaperLog,
             DisturbanceKind::Constant => Disturbance::Constant(r.disturbance_amplitude),
-            DisturbanceKind::Step => {
-                Disturbance::Step { amplitude: r.disturbance_amplitude, time: r.disturbance_time }
-            }
+            DisturbanceKind::Step => Disturbance::Step {
+                amplitude: r.disturbance_amplitude,
+                time: r.disturbance_time,
+            },
             DisturbanceKind::Sine => Disturbance::Sine {
                 amplitude: r.disturbance_amplitude,
                 frequency: r.disturbance_frequency,
@@ -377,7 +402,11 @@ impl Study {
             available: available.clone(),
         };
         if let Ok(i) = name.parse::<usize>() {
-            return if (1..=self.controllers.len()).contains(&i) { Ok(i - 1) } else { Err(missing()) };
+            return if (1..=self.controllers.len()).contains(&i) {
+                Ok(i - 1)
+            } else {
+                Err(missing())
+            };
         }
         let hits: Vec<usize> = self
             .controllers
@@ -403,14 +432,21 @@ impl Study {
 
 /// `[model]` over `[plant]`: keys absent from `[model]` take the plant's values.
 fn merge_model(plant: &PlantParams, model: Option<&toml::Table>) -> Result<PlantParams, String> {
-    let Some(model) = model else { return Ok(plant.clone()) };
+    let Some(model) = model else {
+        return Ok(plant.clone());
+    };
     // Check [model] on its own first, so that its errors are its own.
-    model.clone().try_into::<PlantParams>().map_err(|e| e.to_string().trim_end().to_string())?;
+    model
+        .clone()
+        .try_into::<PlantParams>()
+        .map_err(|e| e.to_string().trim_end().to_string())?;
     let mut merged = toml::Table::try_from(plant).map_err(|e| e.to_string())?;
     for (k, v) in model {
         merged.insert(k.clone(), v.clone());
     }
-    merged.try_into::<PlantParams>().map_err(|e| e.to_string().trim_end().to_string())
+    merged
+        .try_into::<PlantParams>()
+        .map_err(|e| e.to_string().trim_end().to_string())
 }
 
 fn validate_run(r: &RunSection) -> Result<(), String> {
@@ -446,7 +482,10 @@ fn validate_run(r: &RunSection) -> Result<(), String> {
         return Err(format!("`cycling` must be in [0, 1), got {}", r.cycling));
     }
     if !(r.p_min.is_finite() && r.p_max.is_finite() && r.p_min < r.p_max) {
-        return Err(format!("`p_min` ({}) must be below `p_max` ({})", r.p_min, r.p_max));
+        return Err(format!(
+            "`p_min` ({}) must be below `p_max` ({})",
+            r.p_min, r.p_max
+        ));
     }
     if !r.p_rest.is_finite() {
         return Err("`p_rest` must be finite".into());
@@ -465,7 +504,10 @@ mod tests {
         let text = format!("[plant]\ndamping = 80.0\nnu = 4.0\n[model]\nnu = 3.5\n{MINIMAL}");
         let s = Study::from_str(&text, "s.toml").unwrap();
         assert_eq!(s.plant.damping, 80.0);
-        assert_eq!(s.model.damping, 80.0, "omitted [model] keys take [plant] values");
+        assert_eq!(
+            s.model.damping, 80.0,
+            "omitted [model] keys take [plant] values"
+        );
         assert_eq!(s.plant.nu, 4.0);
         assert_eq!(s.model.nu, 3.5);
         assert_eq!(s.duration(), 22.0);

@@ -24,7 +24,11 @@ pub struct TheoryConstants {
 
 impl Default for TheoryConstants {
     fn default() -> Self {
-        Self { epsilon: 0.2, k_i: 3e5, k_j: 0.5 }
+        Self {
+            epsilon: 0.2,
+            k_i: 3e5,
+            k_j: 0.5,
+        }
     }
 }
 
@@ -47,8 +51,8 @@ pub fn bound(spec: &ControllerSpec, model: &Plant, c: &TheoryConstants) -> Optio
     match *spec {
         ControllerSpec::Nested(g) => {
             let (k1, k2, alpha) = (g.k1, g.k2, g.alpha);
-            let rho = c.epsilon / (k1 * k2)
-                * ((1.0 / k1) * (1.0 / (k2 * m * m) + c.k_i / alpha)).sqrt();
+            let rho =
+                c.epsilon / (k1 * k2) * ((1.0 / k1) * (1.0 / (k2 * m * m) + c.k_i / alpha)).sqrt();
             let sigma5 = k1 + 2.0 * k2 - model.damping / m;
             let k2_exceeds_k1 = k2 > k1;
             let alpha_min = if k2_exceeds_k1 {
@@ -90,12 +94,20 @@ mod tests {
     fn figures_of_model_md_section_8() {
         let model = Plant::default();
         let k = TheoryConstants::default();
-        let n = ControllerSpec::Nested(NestedGains { k1: 320.0, k2: 360.0, alpha: 40.0 });
+        let n = ControllerSpec::Nested(NestedGains {
+            k1: 320.0,
+            k2: 360.0,
+            alpha: 40.0,
+        });
         let b = bound(&n, &model, &k).unwrap();
         assert!(rel(b.rho_m, 8.41e-6) < 2e-3, "ρ(25) = {}", b.rho_m);
         assert!(rel(b.alpha_min, 9.09) < 2e-3, "α_min(25) = {}", b.alpha_min);
         assert!(b.conditions_met);
-        let s = ControllerSpec::Simplified(SimplifiedGains { k1: 180.0, alpha: 40.0, beta: 300.0 });
+        let s = ControllerSpec::Simplified(SimplifiedGains {
+            k1: 180.0,
+            alpha: 40.0,
+            beta: 300.0,
+        });
         let b = bound(&s, &model, &k).unwrap();
         assert!(rel(b.rho_m, 9.26e-6) < 2e-3, "ρ(33) = {}", b.rho_m);
         assert!(rel(b.alpha_min, 3.09) < 2e-3, "α_min(33) = {}", b.alpha_min);
@@ -106,9 +118,17 @@ mod tests {
     fn conditions_fail_when_violated() {
         let model = Plant::default();
         let k = TheoryConstants::default();
-        let n = ControllerSpec::Nested(NestedGains { k1: 320.0, k2: 360.0, alpha: 5.0 });
+        let n = ControllerSpec::Nested(NestedGains {
+            k1: 320.0,
+            k2: 360.0,
+            alpha: 5.0,
+        });
         assert!(!bound(&n, &model, &k).unwrap().conditions_met);
-        let n = ControllerSpec::Nested(NestedGains { k1: 360.0, k2: 320.0, alpha: 40.0 });
+        let n = ControllerSpec::Nested(NestedGains {
+            k1: 360.0,
+            k2: 320.0,
+            alpha: 40.0,
+        });
         let b = bound(&n, &model, &k).unwrap();
         assert!(!b.k2_exceeds_k1 && !b.conditions_met);
     }

@@ -15,7 +15,9 @@ mod spec;
 pub use nested::Nested;
 pub use pid::Pid;
 pub use simplified::Simplified;
-pub use spec::{AnyController, ControllerKind, ControllerSpec, NestedGains, PidGains, SimplifiedGains};
+pub use spec::{
+    AnyController, ControllerKind, ControllerSpec, NestedGains, PidGains, SimplifiedGains,
+};
 
 use crate::observer::ObserverDiscretization;
 use crate::reference::RefPoint;

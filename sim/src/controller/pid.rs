@@ -44,7 +44,10 @@ impl Controller for Pid {
         clamped: bool,
     ) -> ControllerState {
         let integral = if clamped { 0.0 } else { m_to_mm(r.x - m.x) };
-        ControllerState { f_hat: 0.0, integral }
+        ControllerState {
+            f_hat: 0.0,
+            integral,
+        }
     }
 
     fn disturbance_estimate(&self, _m: &Measurement, _s: &ControllerState) -> Option<f64> {

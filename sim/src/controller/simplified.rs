@@ -73,7 +73,9 @@ impl Controller for Simplified {
         let g = self.model.geometry(m.x);
         let f_p = self.model.force(&g, m.p1, m.p2);
         ControllerState {
-            f_hat: self.observer.advance(&self.model, s.f_hat, m.xdot, f_p, dt, scheme),
+            f_hat: self
+                .observer
+                .advance(&self.model, s.f_hat, m.xdot, f_p, dt, scheme),
             integral: 0.0,
         }
     }

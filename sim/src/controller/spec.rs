@@ -52,7 +52,11 @@ pub struct NestedGains {
 
 impl Default for NestedGains {
     fn default() -> Self {
-        Self { k1: 320.0, k2: 360.0, alpha: 10.0 }
+        Self {
+            k1: 320.0,
+            k2: 360.0,
+            alpha: 10.0,
+        }
     }
 }
 
@@ -70,7 +74,11 @@ pub struct SimplifiedGains {
 
 impl Default for SimplifiedGains {
     fn default() -> Self {
-        Self { k1: 180.0, alpha: 10.0, beta: 300.0 }
+        Self {
+            k1: 180.0,
+            alpha: 10.0,
+            beta: 300.0,
+        }
     }
 }
 
@@ -90,7 +98,12 @@ pub struct PidGains {
 
 impl Default for PidGains {
     fn default() -> Self {
-        Self { kp: 0.1, ki: 0.05, kd: 0.01, p_mid: 150.0 }
+        Self {
+            kp: 0.1,
+            ki: 0.05,
+            kd: 0.01,
+            p_mid: 150.0,
+        }
     }
 }
 
@@ -137,7 +150,10 @@ impl ControllerSpec {
             let bad = !value.is_finite() || value < 0.0 || (need_positive && value == 0.0);
             if bad {
                 let want = if need_positive { "> 0" } else { ">= 0" };
-                return Err((key.to_string(), format!("must be a finite number {want}, got {value}")));
+                return Err((
+                    key.to_string(),
+                    format!("must be a finite number {want}, got {value}"),
+                ));
             }
         }
         Ok(())
@@ -239,7 +255,13 @@ mod tests {
     #[test]
     fn specs_parse_with_defaults_and_reject_unknown_keys() {
         let s: ControllerSpec = toml::from_str("kind = \"nested\"\nk1 = 100.0").unwrap();
-        assert_eq!(s, ControllerSpec::Nested(NestedGains { k1: 100.0, ..Default::default() }));
+        assert_eq!(
+            s,
+            ControllerSpec::Nested(NestedGains {
+                k1: 100.0,
+                ..Default::default()
+            })
+        );
         let err = toml::from_str::<ControllerSpec>("kind = \"nested\"\nkp = 1.0").unwrap_err();
         assert!(err.to_string().contains("kp"), "{err}");
         let err = toml::from_str::<ControllerSpec>("kind = \"lqr\"").unwrap_err();
@@ -248,9 +270,15 @@ mod tests {
 
     #[test]
     fn validation_names_the_gain() {
-        let s = ControllerSpec::Nested(NestedGains { alpha: 0.0, ..Default::default() });
+        let s = ControllerSpec::Nested(NestedGains {
+            alpha: 0.0,
+            ..Default::default()
+        });
         assert_eq!(s.validate().unwrap_err().0, "alpha");
-        let s = ControllerSpec::Pid(PidGains { ki: 0.0, ..Default::default() });
+        let s = ControllerSpec::Pid(PidGains {
+            ki: 0.0,
+            ..Default::default()
+        });
         assert!(s.validate().is_ok());
     }
 }

@@ -1,0 +1,88 @@
+//! The figures of MODEL.md §9 (an independent implementation), reproduced.
+
+mod common;
+
+use common::{bundled, rel, rmse_from, run};
+use pouch_sim::controller::{ControllerSpec, NestedGains};
+use pouch_sim::disturbance::Disturbance;
+use pouch_sim::open_loop::simulate_open_loop;
+use pouch_sim::params::Plant;
+use pouch_sim::units::mbar_gauge_to_pa;
+use pouch_sim::{ControllerKind, RunStatus};
+
+/// Within a few percent, allowing for the two significant digits MODEL.md prints.
+fn close(ours: f64, theirs: f64, what: &str) {
+    assert!(
+        rel(ours, theirs) < 0.06,
+        "{what}: {ours:.4e} vs MODEL.md {theirs:.4e}"
+    );
+}
+
+#[test]
+fn continuous_table_1_runs_match_section_9() {
+    let study = bundled("paper_sim.toml");
+    for (i, c) in study.controllers.iter().enumerate() {
+        let (out, samples) = run(&study.scenario(i));
+        assert_eq!(out.status, RunStatus::Ok);
+        let (from_4_5, from_4) = match c.kind() {
+            ControllerKind::Nested => (1.1e-4, 0.0093),
+            ControllerKind::Simplified => (3.4e-3, 0.014),
+            ControllerKind::Pid => (6.5e-2, 0.067),
+        };
+        close(
+            rmse_from(&samples, 4.5),
+            from_4_5,
+            &format!("{} RMSE t ≥ 4.5 s", c.kind()),
+        );
+        close(
+            out.metrics.rmse_mm,
+            from_4,
+            &format!("{} RMSE t ≥ 4 s", c.kind()),
+        );
+        close(
+            out.metrics.max_error_mm,
+            0.319,
+            &format!("{} max |e|", c.kind()),
+        );
+        // The maximum error is the drift at the enable time.
+        let at_on = samples.iter().find(|s| s.t >= 4.0 - 1e-9).unwrap();
+        assert!(((at_on.xd - at_on.x) * 1e3).abs() >= out.metrics.max_error_mm - 1e-9);
+    }
+}
+
+#[test]
+fn nested_with_alpha_10_matches_section_9() {
+    let study = bundled("paper_sim.toml");
+    let mut s = study.scenario(0);
+    s.controller = ControllerSpec::Nested(NestedGains {
+        k1: 320.0,
+        k2: 360.0,
+        alpha: 10.0,
+    });
+    let (_, samples) = run(&s);
+    close(
+        rmse_from(&samples, 4.5),
+        4.4e-4,
+        "nested α = 10, RMSE t ≥ 4.5 s",
+    );
+}
+
+#[test]
+fn open_loop_step_matches_section_9() {
+    let p = Plant::default();
+    let pa = |m| mbar_gauge_to_pa(m, p.p_atm);
+    let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.5, [pa(30.0), pa(350.0)])];
+    let y0 = [0.0, 0.0, pa(150.0), pa(150.0)];
+    let out = simulate_open_loop(&p, 0.0, y0, &schedule, &[3.0], &Disturbance::None, 1e-3).unwrap();
+    let x_mm = out[0][0] * 1e3;
+    assert!((x_mm - 5.420).abs() < 0.005, "x(3 s) = {x_mm} mm");
+}
+
+#[test]
+fn digital_pid_matches_the_section_9_anchor() {
+    let study = bundled("paper_rig.toml");
+    let i = study.find_controller("pid").unwrap();
+    let (out, _) = run(&study.scenario(i));
+    assert_eq!(out.status, RunStatus::Ok);
+    close(out.metrics.rmse_mm, 0.069, "digital pid RMSE t ≥ 4 s");
+}
