@@ -1,52 +1,92 @@
-//! Fixed-step Runge–Kutta 4 in Lawson form: one linear mode treated exactly (MODEL.md §5).
+//! Fixed-step exponential Runge–Kutta 4 (Cox–Matthews ETDRK4) with one linear mode treated
+//! exactly (MODEL.md §5).
 //!
 //! The velocity relaxes at `λ = −c/M ≈ −1667 s⁻¹`, which would hold classical RK4 below
 //! ~1.6 ms steps although pressures and position move on 10–100 ms scales. Writing
-//! `y' = λ P y + N(t, y)`, with `P` the projection on one component, and integrating
-//! `w(s) = e^{−λ P s} y(t + s)` by RK4 (Lawson's method) makes the step exact for that mode:
+//! `y' = λ P y + N(t, y)`, with `P` the projection on one component `i`, ETDRK4 integrates the
+//! linear part exactly and the rest by quadrature with the φ-functions
+//! `φ1(z) = (e^z − 1)/z`, `φ2 = (e^z − 1 − z)/z²`, `φ3 = (e^z − 1 − z − z²/2)/z³`, `z = λh`:
 //! ```text
-//! Y1 = y                      K1 = N(t, Y1)
-//! Y2 = E½ (y + h/2 K1)        K2 = E½⁻¹ N(t + h/2, Y2)
-//! Y3 = E½ y + h/2 N(t+h/2, Y2)  (…)          E½ = e^{λ h/2} on the stiff component
-//! y⁺ = E y + h/6 (E K1 + 2 E½ N2 + 2 E½ N3 + N4)
+//! a_i = e^{z/2} u_i + (h/2) φ1(z/2) N(u)
+//! b_i = e^{z/2} u_i + (h/2) φ1(z/2) N(a)
+//! c_i = e^{z/2} a_i + (h/2) φ1(z/2) (2 N(b) − N(u))
+//! u_i⁺ = e^z u_i + h [f1 N(u) + 2 f2 (N(a) + N(b)) + f3 N(c)],
+//! f1 = φ1 − 3φ2 + 4φ3,  f2 = φ2 − 2φ3,  f3 = −φ2 + 4φ3
 //! ```
-//! With `λ = 0` this is classical RK4. The order is four in both cases.
+//! Unlike Lawson's method it keeps the quasi-steady value `−N/λ` of the stiff component, so
+//! large `|λh|` stays accurate. On every other component, and with `λ = 0`, the formulas are
+//! classical RK4.
 
-/// The exponential factors of one step size and one λ.
+/// φ1, φ2, φ3 at `z`, by series near 0 and closed forms elsewhere.
+fn phi123(z: f64) -> (f64, f64, f64) {
+    if z.abs() < 1.0 {
+        // φ_k(z) = Σ_j z^j / (j + k)!
+        let (mut p1, mut p2, mut p3) = (0.0, 0.0, 0.0);
+        let mut term = 1.0; // z^j / j!
+        let mut fact = 1.0; // j!
+        for j in 0..24 {
+            let jf = f64::from(j);
+            // z^j/(j+1)! = term / (j+1), etc.
+            p1 += term / (jf + 1.0);
+            p2 += term / ((jf + 1.0) * (jf + 2.0));
+            p3 += term / ((jf + 1.0) * (jf + 2.0) * (jf + 3.0));
+            fact *= jf + 1.0;
+            term = z.powi(j + 1) / fact;
+        }
+        (p1, p2, p3)
+    } else {
+        let e = z.exp();
+        let p1 = (e - 1.0) / z;
+        let p2 = (e - 1.0 - z) / (z * z);
+        let p3 = (e - 1.0 - z - 0.5 * z * z) / (z * z * z);
+        (p1, p2, p3)
+    }
+}
+
+/// The exponential coefficients of one step size and one λ.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Lawson {
+pub struct Exponential {
     /// λ of the stiff mode, s⁻¹ (≤ 0); 0 gives classical RK4.
     pub lambda: f64,
     /// Index of the component the mode lives on.
     pub index: usize,
-    half: f64,
-    full: f64,
+    /// The step the coefficients are for, s.
+    pub h: f64,
+    e_half: f64,
+    g_half: f64,
+    e_full: f64,
+    w1: f64,
+    w2: f64,
+    w3: f64,
 }
 
-impl Lawson {
-    /// Factors for step `h`.
+impl Exponential {
+    /// Coefficients for step `h`.
     pub fn new(lambda: f64, index: usize, h: f64) -> Self {
-        let half = (0.5 * lambda * h).exp();
+        let z = lambda * h;
+        let (q1, _, _) = phi123(0.5 * z);
+        let (p1, p2, p3) = phi123(z);
         Self {
             lambda,
             index,
-            half,
-            full: half * half,
+            h,
+            e_half: (0.5 * z).exp(),
+            g_half: 0.5 * h * q1,
+            e_full: z.exp(),
+            w1: h * (p1 - 3.0 * p2 + 4.0 * p3),
+            w2: h * (p2 - 2.0 * p3),
+            w3: h * (-p2 + 4.0 * p3),
         }
     }
 
     /// Classical RK4 (no mode treated exactly).
-    pub fn none(index: usize) -> Self {
-        Self {
-            lambda: 0.0,
-            index,
-            half: 1.0,
-            full: 1.0,
-        }
+    pub fn none(index: usize, h: f64) -> Self {
+        Self::new(0.0, index, h)
     }
 }
 
-/// One step of size `h` from `(t, y)` of `y' = f(t, y)`, the mode `lawson` treated exactly.
+/// One step of size `coef.h` from `(t, y)` of `y' = f(t, y)`, the mode of `coef` treated
+/// exactly.
 ///
 /// `f` is called four times, at `t`, `t + h/2` (twice) and `t + h`.
 #[inline]
@@ -54,44 +94,45 @@ pub fn rk4_step<const N: usize>(
     f: &mut impl FnMut(f64, &[f64; N]) -> [f64; N],
     t: f64,
     y: &[f64; N],
-    h: f64,
-    lawson: &Lawson,
+    coef: &Exponential,
 ) -> [f64; N] {
-    let i = lawson.index;
-    let (lam, e, e2) = (lawson.lambda, lawson.half, lawson.full);
+    let i = coef.index;
+    let lam = coef.lambda;
+    let h = coef.h;
     let hh = 0.5 * h;
 
-    let mut k1 = f(t, y);
-    k1[i] -= lam * y[i];
-    let mut y2 = [0.0; N];
+    let mut nu = f(t, y);
+    nu[i] -= lam * y[i];
+    let mut a = [0.0; N];
     for j in 0..N {
-        y2[j] = y[j] + hh * k1[j];
+        a[j] = y[j] + hh * nu[j];
     }
-    y2[i] = e * (y[i] + hh * k1[i]);
+    a[i] = coef.e_half * y[i] + coef.g_half * nu[i];
 
-    let mut n2 = f(t + hh, &y2);
-    n2[i] -= lam * y2[i];
-    let mut y3 = [0.0; N];
+    let mut na = f(t + hh, &a);
+    na[i] -= lam * a[i];
+    let mut b = [0.0; N];
     for j in 0..N {
-        y3[j] = y[j] + hh * n2[j];
+        b[j] = y[j] + hh * na[j];
     }
-    y3[i] = e * y[i] + hh * n2[i];
+    b[i] = coef.e_half * y[i] + coef.g_half * na[i];
 
-    let mut n3 = f(t + hh, &y3);
-    n3[i] -= lam * y3[i];
-    let mut y4 = [0.0; N];
+    let mut nb = f(t + hh, &b);
+    nb[i] -= lam * b[i];
+    let mut c = [0.0; N];
     for j in 0..N {
-        y4[j] = y[j] + h * n3[j];
+        c[j] = y[j] + h * nb[j];
     }
-    y4[i] = e2 * y[i] + h * e * n3[i];
+    c[i] = coef.e_half * a[i] + coef.g_half * (2.0 * nb[i] - nu[i]);
 
-    let mut n4 = f(t + h, &y4);
-    n4[i] -= lam * y4[i];
+    let mut nc = f(t + h, &c);
+    nc[i] -= lam * c[i];
     let mut out = [0.0; N];
     for j in 0..N {
-        out[j] = y[j] + h / 6.0 * (k1[j] + 2.0 * n2[j] + 2.0 * n3[j] + n4[j]);
+        out[j] = y[j] + h / 6.0 * (nu[j] + 2.0 * na[j] + 2.0 * nb[j] + nc[j]);
     }
-    out[i] = e2 * y[i] + h / 6.0 * (e2 * k1[i] + 2.0 * e * n2[i] + 2.0 * e * n3[i] + n4[i]);
+    out[i] =
+        coef.e_full * y[i] + coef.w1 * nu[i] + 2.0 * coef.w2 * (na[i] + nb[i]) + coef.w3 * nc[i];
     out
 }
 
@@ -104,18 +145,18 @@ mod tests {
         move |_t, y| [y[1], -a * y[1] - b * y[0] + u]
     }
 
-    fn solve(lawson_on: bool, h: f64, t_end: f64) -> [f64; 2] {
+    fn solve(exponential: bool, h: f64, t_end: f64) -> [f64; 2] {
         let (a, b, u) = (1667.0, 2.0e4, 3.0);
         let mut f = model(a, b, u);
-        let lw = if lawson_on {
-            Lawson::new(-a, 1, h)
+        let lw = if exponential {
+            Exponential::new(-a, 1, h)
         } else {
-            Lawson::none(1)
+            Exponential::none(1, h)
         };
         let mut y = [0.0, 0.0];
         let n = (t_end / h).round() as usize;
         for k in 0..n {
-            y = rk4_step(&mut f, k as f64 * h, &y, h, &lw);
+            y = rk4_step(&mut f, k as f64 * h, &y, &lw);
         }
         y
     }
@@ -133,6 +174,24 @@ mod tests {
     }
 
     #[test]
+    fn phi_functions_agree_across_the_series_switch() {
+        for z in [-0.999_999_9f64, 0.999_999_9] {
+            let (a1, a2, a3) = phi123(z);
+            let zz = z * (1.0 + 2e-7);
+            let e = zz.exp();
+            let (b1, b2, b3) = (
+                (e - 1.0) / zz,
+                (e - 1.0 - zz) / (zz * zz),
+                (e - 1.0 - zz - 0.5 * zz * zz) / zz.powi(3),
+            );
+            assert!((a1 - b1).abs() < 1e-6 && (a2 - b2).abs() < 1e-6 && (a3 - b3).abs() < 1e-6);
+        }
+        let (p1, p2, p3) = phi123(0.0);
+        assert_eq!((p1, p2), (1.0, 0.5));
+        assert!((p3 - 1.0 / 6.0).abs() < 1e-16);
+    }
+
+    #[test]
     fn classical_rk4_is_fourth_order() {
         // During the fast transient, where the error is far above round-off.
         let t = 0.002;
@@ -143,7 +202,7 @@ mod tests {
     }
 
     #[test]
-    fn lawson_rk4_is_fourth_order_and_stable_beyond_rk4s_limit() {
+    fn exponential_rk4_is_fourth_order_and_stable_beyond_rk4s_limit() {
         let t = 0.002;
         let e1 = (solve(true, 1e-4, t)[0] - exact(t)).abs();
         let e2 = (solve(true, 5e-5, t)[0] - exact(t)).abs();
@@ -151,12 +210,9 @@ mod tests {
         assert!((3.5..4.5).contains(&order), "observed order {order}");
         // h = 2.5 ms: λh = −4.2, outside classical RK4's stability interval.
         let h = 2.5e-3;
-        let lawson = solve(true, h, 0.5)[0];
+        let etd = solve(true, h, 0.5)[0];
         let classical = solve(false, h, 0.5)[0];
-        assert!(
-            ((lawson - exact(0.5)) / exact(0.5)).abs() < 1e-2,
-            "{lawson}"
-        );
+        assert!(((etd - exact(0.5)) / exact(0.5)).abs() < 1e-4, "{etd}");
         assert!(!classical.is_finite() || classical.abs() > 1e3 * exact(0.5).abs());
     }
 }

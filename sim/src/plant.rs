@@ -144,6 +144,22 @@ impl Plant {
         ]
     }
 
+    /// Right-hand side of (13)–(16) without the supply-line flow: mechanics and adiabatic
+    /// compression at fixed gas mass (the second half of the stepper's splitting).
+    #[inline]
+    pub fn mechanics_rates(&self, y: &[f64; 4], f_d: f64) -> [f64; 4] {
+        let (x, v, p1, p2) = (y[X], y[V], y[P1], y[P2]);
+        let g = self.geometry(x);
+        let f_p = self.force(&g, p1, p2);
+        let (dv1, dv2) = self.volume_rates(&g, v);
+        [
+            v,
+            (-self.damping * v + f_p + f_d) / self.mass,
+            -self.gamma * p1 * dv1 / g.v1,
+            -self.gamma * p2 * dv2 / g.v2,
+        ]
+    }
+
     /// Projects the position onto the stroke (§2.4) and zeroes an outward velocity.
     ///
     /// Returns whether the block touched an end.

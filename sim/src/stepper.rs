@@ -11,7 +11,7 @@
 //! projected onto the stroke. With parameter cycling, c, M, κ1, κ2 of the plant alternate
 //! between `(1 + a)` and `(1 − a)` times their values at every step.
 
-use crate::integrator::{Lawson, rk4_step};
+use crate::integrator::{Exponential, rk4_step};
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
 
@@ -62,6 +62,8 @@ pub struct Stepper {
     pub steps: u64,
     /// Stroke-end contacts so far (steps after which the position was projected).
     pub contacts: u64,
+    cache: [Exponential; 4],
+    cache_next: usize,
 }
 
 impl Stepper {
@@ -81,6 +83,8 @@ impl Stepper {
             regulator_tau,
             steps: 0,
             contacts: 0,
+            cache: [Exponential::none(V, 0.0); 4],
+            cache_next: 0,
         }
     }
 
@@ -129,10 +133,10 @@ impl Stepper {
         let tau = self.regulator_tau;
         let side = t + 0.5 * h;
         let plant = self.plants[(self.steps & 1) as usize];
-        let lawson = if drive.exact_damping {
-            Lawson::new(-plant.damping / plant.mass, V, h)
+        let coef = if drive.exact_damping {
+            self.coefficients(-plant.damping / plant.mass, h)
         } else {
-            Lawson::none(V)
+            Exponential::none(V, h)
         };
         let mut rhs = |t: f64, y: &[f64; STATE_LEN]| {
             let (sp, dz) = (drive.input)(t, side, y);
@@ -145,7 +149,7 @@ impl Stepper {
             };
             [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
         };
-        *y = rk4_step(&mut rhs, t, y, h, &lawson);
+        *y = rk4_step(&mut rhs, t, y, &coef);
         self.steps += 1;
         if !y.iter().all(|v| v.is_finite()) {
             return Err(StepFailure::NonFinite { t: t + h });
@@ -160,6 +164,19 @@ impl Stepper {
             }
         }
         Ok(())
+    }
+
+    /// ETDRK4 coefficients for (λ, h), from a small cache (they repeat step after step).
+    fn coefficients(&mut self, lambda: f64, h: f64) -> Exponential {
+        for c in &self.cache {
+            if c.lambda == lambda && c.h == h {
+                return *c;
+            }
+        }
+        let c = Exponential::new(lambda, V, h);
+        self.cache[self.cache_next] = c;
+        self.cache_next = (self.cache_next + 1) % self.cache.len();
+        c
     }
 
     /// Number of equal steps that keep `span` seconds from state `y` explicitly stable.
