@@ -193,6 +193,14 @@ fn outcome(acc: &MetricsAccumulator, failure: Option<f64>, t_end: f64, st: &Step
     }
 }
 
+/// Type of the closed-loop input closure, for drives that have none.
+type NoInput = fn(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]);
+
+/// Set points held over an interval.
+fn held(sp: [f64; 2]) -> Drive<NoInput> {
+    Drive::Held(sp)
+}
+
 fn failure_time(f: StepFailure) -> f64 {
     match f {
         StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
@@ -260,22 +268,16 @@ fn run_continuous(
             break;
         }
         let result = if closed {
-            let mut drive = Drive {
+            let mut drive = Drive::Closed {
                 input: |t: f64, side: f64, y: &[f64; STATE_LEN]| {
                     let (sp, _, dz) = command(t, side, y);
                     (sp, dz)
                 },
                 exact_damping: !ctrl.cancels_damping(),
-                contact_fails: true,
             };
-            stepper.advance(&mut y, t, t + dt, &mut drive, &f_d)
+            stepper.advance(&mut y, t, t + dt, &mut drive, true, &f_d)
         } else {
-            let mut drive = Drive {
-                input: |_: f64, _: f64, _: &[f64; STATE_LEN]| (rest, [0.0; 2]),
-                exact_damping: true,
-                contact_fails: false,
-            };
-            stepper.advance(&mut y, t, t + dt, &mut drive, &f_d)
+            stepper.advance(&mut y, t, t + dt, &mut held(rest), false, &f_d)
         };
         if let Err(f) = result {
             return outcome(&acc, Some(failure_time(f)), t, &stepper);
@@ -404,13 +406,8 @@ fn run_digital(
                 Some(&(t_apply, _)) if t_apply < t_next - 1e-12 => t_apply,
                 _ => t_next,
             };
-            let held = applied;
-            let mut drive = Drive {
-                input: |_: f64, _: f64, _: &[f64; STATE_LEN]| (held, [0.0; 2]),
-                exact_damping: true,
-                contact_fails: closed,
-            };
-            if let Err(f) = stepper.advance(&mut y, t_now, t_stop, &mut drive, &f_d) {
+            if let Err(f) = stepper.advance(&mut y, t_now, t_stop, &mut held(applied), closed, &f_d)
+            {
                 return outcome(&acc, Some(failure_time(f)), t_now, &stepper);
             }
             t_now = t_stop;

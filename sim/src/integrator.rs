@@ -23,15 +23,13 @@ fn phi123(z: f64) -> (f64, f64, f64) {
         // φ_k(z) = Σ_j z^j / (j + k)!
         let (mut p1, mut p2, mut p3) = (0.0, 0.0, 0.0);
         let mut term = 1.0; // z^j / j!
-        let mut fact = 1.0; // j!
         for j in 0..24 {
             let jf = f64::from(j);
             // z^j/(j+1)! = term / (j+1), etc.
             p1 += term / (jf + 1.0);
             p2 += term / ((jf + 1.0) * (jf + 2.0));
             p3 += term / ((jf + 1.0) * (jf + 2.0) * (jf + 3.0));
-            fact *= jf + 1.0;
-            term = z.powi(j + 1) / fact;
+            term *= z / (jf + 1.0);
         }
         (p1, p2, p3)
     } else {

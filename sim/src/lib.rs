@@ -28,6 +28,7 @@ pub mod disturbance;
 pub mod error;
 pub mod flow;
 pub mod integrator;
+pub mod kernel;
 pub mod metrics;
 pub mod observer;
 pub mod open_loop;

@@ -44,14 +44,10 @@ pub fn simulate_open_loop(
                 Some(&(tc, _)) if tc < ts - 1e-12 => tc,
                 _ => ts,
             };
-            let cmd = held;
-            let mut drive = Drive {
-                input: |_: f64, _: f64, _: &[f64; STATE_LEN]| (cmd, [0.0; 2]),
-                exact_damping: true,
-                contact_fails: false,
-            };
+            let mut drive: Drive<fn(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2])> =
+                Drive::Held(held);
             stepper
-                .advance(&mut y, t, stop, &mut drive, &f_d)
+                .advance(&mut y, t, stop, &mut drive, false, &f_d)
                 .map_err(|f| match f {
                     StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
                 })?;

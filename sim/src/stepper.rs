@@ -7,11 +7,12 @@
 //! An interval is cut into equal steps no longer than the configured step and short enough for
 //! explicit stability: `h ≤ 2/ρ`, with `ρ = √(k/M)` from the plant's mechanical stiffness
 //! ([`Plant::mechanical_stiffness`], large near the stroke ends), plus `c/M` when that mode is
-//! left explicit, plus `1/τ`. Each step is a (Lawson) RK4 step; after it, the position is
-//! projected onto the stroke. With parameter cycling, c, M, κ1, κ2 of the plant alternate
-//! between `(1 + a)` and `(1 − a)` times their values at every step.
+//! left explicit, plus `1/τ`. Each step is an exponential RK4 step ([`crate::integrator`]);
+//! after it, the position is projected onto the stroke. With parameter cycling, c, M, κ1, κ2 of
+//! the plant alternate between `(1 + a)` and `(1 − a)` times their values at every step.
 
 use crate::integrator::{Exponential, rk4_step};
+use crate::kernel::PlantKernel;
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
 
@@ -42,20 +43,25 @@ pub enum StepFailure {
 }
 
 /// What drives the plant over an interval.
-pub struct Drive<F> {
-    /// `(t, side, y) → (set points (Pa abs), (dF̂/dt, dI/dt))`; `side` is the middle of the
-    /// current step, for inputs with jumps.
-    pub input: F,
-    /// Treat `−c/M` exactly (held inputs, or a law that does not cancel the damping).
-    pub exact_damping: bool,
-    /// A stroke-end contact ends the run (after the enable time).
-    pub contact_fails: bool,
+pub enum Drive<F> {
+    /// Set points (Pa absolute) held over the interval; nothing else evolves but the plant and
+    /// the regulators.
+    Held([f64; 2]),
+    /// A controller inside the right-hand side (continuous time).
+    Closed {
+        /// `(t, side, y) → (set points (Pa abs), (dF̂/dt, dI/dt))`; `side` is the middle of
+        /// the current step, for inputs with jumps.
+        input: F,
+        /// Treat `−c/M` exactly (a law that does not cancel the damping).
+        exact_damping: bool,
+    },
 }
 
 /// Integrates the plant; counts steps and stroke-end contacts.
 #[derive(Debug, Clone)]
 pub struct Stepper {
     plants: [Plant; 2],
+    kernels: [PlantKernel; 2],
     max_step: f64,
     regulator_tau: f64,
     /// Steps taken so far.
@@ -64,6 +70,7 @@ pub struct Stepper {
     pub contacts: u64,
     cache: [Exponential; 4],
     cache_next: usize,
+    last_disturbance: (f64, f64),
 }
 
 impl Stepper {
@@ -77,24 +84,29 @@ impl Stepper {
             kappa2: plant.kappa2 * f,
             ..*plant
         };
+        let plants = [scaled(1.0 + cycling), scaled(1.0 - cycling)];
         Self {
-            plants: [scaled(1.0 + cycling), scaled(1.0 - cycling)],
+            kernels: [PlantKernel::new(&plants[0]), PlantKernel::new(&plants[1])],
+            plants,
             max_step,
             regulator_tau,
             steps: 0,
             contacts: 0,
             cache: [Exponential::none(V, 0.0); 4],
             cache_next: 0,
+            last_disturbance: (f64::NAN, 0.0),
         }
     }
 
-    /// Advances `y` from `t0` to `t1` under `drive` with disturbance `f_d(t)`.
+    /// Advances `y` from `t0` to `t1` under `drive` with disturbance `f_d(t)`; a stroke-end
+    /// contact is a failure when `contact_fails`.
     pub fn advance<F>(
         &mut self,
         y: &mut [f64; STATE_LEN],
         t0: f64,
         t1: f64,
         drive: &mut Drive<F>,
+        contact_fails: bool,
         f_d: &impl Fn(f64) -> f64,
     ) -> Result<(), StepFailure>
     where
@@ -104,63 +116,140 @@ impl Stepper {
         if span <= 0.0 {
             return Ok(());
         }
+        let exact_damping = match drive {
+            Drive::Held(_) => true,
+            Drive::Closed { exact_damping, .. } => *exact_damping,
+        };
         // Chunks of at most `max_step`; each is cut further for stability from its own start.
         let chunks = (span / self.max_step * (1.0 - 1e-12)).ceil().max(1.0) as usize;
         let chunk = span / chunks as f64;
         for c in 0..chunks {
             let start = t0 + c as f64 * chunk;
-            let n = self.stability_substeps(y, chunk, drive.exact_damping);
+            let n = self.stability_substeps(y, chunk, exact_damping);
             let h = chunk / n as f64;
             for i in 0..n {
-                self.step(y, start + i as f64 * h, h, drive, f_d)?;
+                let t = start + i as f64 * h;
+                match drive {
+                    Drive::Held(sp) if self.regulator_tau == 0.0 => {
+                        self.held_step(y, t, h, *sp, f_d)
+                    }
+                    Drive::Held(sp) => {
+                        let sp = *sp;
+                        self.full_step(y, t, h, true, &mut |_, _, _| (sp, [0.0; 2]), f_d)
+                    }
+                    Drive::Closed {
+                        input,
+                        exact_damping,
+                    } => self.full_step(y, t, h, *exact_damping, input, f_d),
+                }
+                self.finish_step(y, t + h, contact_fails)?;
             }
         }
         Ok(())
     }
 
-    /// One (Lawson) RK4 step of size `h` from `t`, then the stroke-end projection.
-    fn step<F>(
+    /// `F_d` at `t`, remembering the last value (a step's end is the next one's start).
+    #[inline]
+    fn disturbance(&mut self, t: f64, f_d: &impl Fn(f64) -> f64) -> f64 {
+        if self.last_disturbance.0 == t {
+            return self.last_disturbance.1;
+        }
+        let v = f_d(t);
+        self.last_disturbance = (t, v);
+        v
+    }
+
+    /// One step of the plant alone under held set points and ideal regulators.
+    #[inline]
+    fn held_step(
         &mut self,
         y: &mut [f64; STATE_LEN],
         t: f64,
         h: f64,
-        drive: &mut Drive<F>,
+        sp: [f64; 2],
         f_d: &impl Fn(f64) -> f64,
-    ) -> Result<(), StepFailure>
-    where
+    ) {
+        let parity = (self.steps & 1) as usize;
+        let coef = self.coefficients(-self.plants[parity].damping / self.plants[parity].mass, h);
+        let kernel = self.kernels[parity];
+        let (t_half, t_end) = (t + 0.5 * h, t + h);
+        let fd = [
+            self.disturbance(t, f_d),
+            f_d(t_half),
+            self.disturbance(t_end, f_d),
+        ];
+        let mut rhs = |tt: f64, s: &[f64; 4]| {
+            let d = if tt == t {
+                fd[0]
+            } else if tt == t_half {
+                fd[1]
+            } else {
+                fd[2]
+            };
+            kernel.rates(s, sp, d)
+        };
+        let s = rk4_step(&mut rhs, t, &[y[X], y[V], y[P1], y[P2]], &coef);
+        y[..4].copy_from_slice(&s);
+    }
+
+    /// One step of the whole state: regulators with a lag, or a controller in the loop.
+    #[inline]
+    fn full_step<F>(
+        &mut self,
+        y: &mut [f64; STATE_LEN],
+        t: f64,
+        h: f64,
+        exact_damping: bool,
+        input: &mut F,
+        f_d: &impl Fn(f64) -> f64,
+    ) where
         F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
     {
+        let parity = (self.steps & 1) as usize;
+        let plant = &self.plants[parity];
+        let lambda = if exact_damping {
+            -plant.damping / plant.mass
+        } else {
+            0.0
+        };
+        let coef = self.coefficients(lambda, h);
+        let kernel = self.kernels[parity];
         let tau = self.regulator_tau;
         let side = t + 0.5 * h;
-        let plant = self.plants[(self.steps & 1) as usize];
-        let coef = if drive.exact_damping {
-            self.coefficients(-plant.damping / plant.mass, h)
-        } else {
-            Exponential::none(V, h)
-        };
-        let mut rhs = |t: f64, y: &[f64; STATE_LEN]| {
-            let (sp, dz) = (drive.input)(t, side, y);
-            let p_up = if tau > 0.0 { [y[R1], y[R2]] } else { sp };
-            let d = plant.rates(&[y[X], y[V], y[P1], y[P2]], p_up, f_d(t));
+        let mut rhs = |tt: f64, s: &[f64; STATE_LEN]| {
+            let (sp, dz) = input(tt, side, s);
+            let p_up = if tau > 0.0 { [s[R1], s[R2]] } else { sp };
+            let d = kernel.rates(&[s[X], s[V], s[P1], s[P2]], p_up, f_d(tt));
             let (dr1, dr2) = if tau > 0.0 {
-                ((sp[0] - y[R1]) / tau, (sp[1] - y[R2]) / tau)
+                ((sp[0] - s[R1]) / tau, (sp[1] - s[R2]) / tau)
             } else {
                 (0.0, 0.0)
             };
             [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
         };
         *y = rk4_step(&mut rhs, t, y, &coef);
+    }
+
+    /// Counts the step, checks finiteness and projects onto the stroke.
+    #[inline]
+    fn finish_step(
+        &mut self,
+        y: &mut [f64; STATE_LEN],
+        t: f64,
+        contact_fails: bool,
+    ) -> Result<(), StepFailure> {
+        let plant = &self.plants[(self.steps & 1) as usize];
         self.steps += 1;
         if !y.iter().all(|v| v.is_finite()) {
-            return Err(StepFailure::NonFinite { t: t + h });
+            return Err(StepFailure::NonFinite { t });
         }
         let mut plant_state = [y[X], y[V], y[P1], y[P2]];
         if plant.project_onto_stroke(&mut plant_state) {
             self.contacts += 1;
             y[X] = plant_state[0];
             y[V] = plant_state[1];
-            if drive.contact_fails {
-                return Err(StepFailure::StrokeContact { t: t + h });
+            if contact_fails {
+                return Err(StepFailure::StrokeContact { t });
             }
         }
         Ok(())
