@@ -193,14 +193,6 @@ fn outcome(acc: &MetricsAccumulator, failure: Option<f64>, t_end: f64, st: &Step
     }
 }
 
-/// Type of the closed-loop input closure, for drives that have none.
-type NoInput = fn(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]);
-
-/// Set points held over an interval.
-fn held(sp: [f64; 2]) -> Drive<NoInput> {
-    Drive::Held(sp)
-}
-
 fn failure_time(f: StepFailure) -> f64 {
     match f {
         StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
@@ -277,7 +269,7 @@ fn run_continuous(
             };
             stepper.advance(&mut y, t, t + dt, &mut drive, true, &f_d)
         } else {
-            stepper.advance(&mut y, t, t + dt, &mut held(rest), false, &f_d)
+            stepper.advance(&mut y, t, t + dt, &mut Drive::held(rest), false, &f_d)
         };
         if let Err(f) = result {
             return outcome(&acc, Some(failure_time(f)), t, &stepper);
@@ -406,8 +398,14 @@ fn run_digital(
                 Some(&(t_apply, _)) if t_apply < t_next - 1e-12 => t_apply,
                 _ => t_next,
             };
-            if let Err(f) = stepper.advance(&mut y, t_now, t_stop, &mut held(applied), closed, &f_d)
-            {
+            if let Err(f) = stepper.advance(
+                &mut y,
+                t_now,
+                t_stop,
+                &mut Drive::held(applied),
+                closed,
+                &f_d,
+            ) {
                 return outcome(&acc, Some(failure_time(f)), t_now, &stepper);
             }
             t_now = t_stop;

@@ -44,8 +44,7 @@ pub fn simulate_open_loop(
                 Some(&(tc, _)) if tc < ts - 1e-12 => tc,
                 _ => ts,
             };
-            let mut drive: Drive<fn(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2])> =
-                Drive::Held(held);
+            let mut drive = Drive::held(held);
             stepper
                 .advance(&mut y, t, stop, &mut drive, false, &f_d)
                 .map_err(|f| match f {

@@ -57,6 +57,16 @@ pub enum Drive<F> {
     },
 }
 
+/// The input closure type of drives that have none.
+pub type NoInput = fn(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]);
+
+impl Drive<NoInput> {
+    /// Set points held over an interval.
+    pub fn held(sp: [f64; 2]) -> Self {
+        Drive::Held(sp)
+    }
+}
+
 /// Integrates the plant; counts steps and stroke-end contacts.
 #[derive(Debug, Clone)]
 pub struct Stepper {
