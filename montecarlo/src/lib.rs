@@ -5,9 +5,12 @@
 //! sampled plants build on the same pieces.)
 #![warn(missing_docs)]
 
+pub mod distribution;
 pub mod output;
 pub mod report;
+pub mod special;
 pub mod trace;
+pub mod uncertainty;
 
 use thiserror::Error;
 

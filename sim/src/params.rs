@@ -143,6 +143,54 @@ impl PlantParams {
         "kappa2",
     ];
 
+    /// Sets the parameter named `name` (its name in files) to `value`.
+    ///
+    /// `pouches` is a count and takes only whole positive values.
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), ParamError> {
+        match name {
+            "mass" => self.mass = value,
+            "damping" => self.damping = value,
+            "pouch_length" => self.pouch_length = value,
+            "pouch_d" => self.pouch_d = value,
+            "pouch_D" => self.pouch_big_d = value,
+            "pouches" => {
+                if !(value >= 1.0 && value.fract() == 0.0 && value <= f64::from(u32::MAX)) {
+                    return Err(ParamError::OutOfRange {
+                        key: "pouches",
+                        value,
+                        expected: "a whole number ≥ 1".into(),
+                    });
+                }
+                self.pouches = value as u32;
+            }
+            "stroke" => self.stroke = value,
+            "x0" => self.x0 = Some(value),
+            "dead_volume" => self.dead_volume = value,
+            "nu" => self.nu = value,
+            "conductance1" => self.conductance1 = Some(value),
+            "conductance2" => self.conductance2 = Some(value),
+            "line_diameter" => self.line_diameter = value,
+            "line_length1" => self.line_length1 = value,
+            "line_length2" => self.line_length2 = value,
+            "critical_ratio" => self.critical_ratio = value,
+            "rho_anr" => self.rho_anr = value,
+            "temperature" => self.temperature = value,
+            "p_atm" => self.p_atm = value,
+            "gamma" => self.gamma = value,
+            "gas_constant" => self.gas_constant = value,
+            "kappa1" => self.kappa1 = Some(value),
+            "kappa2" => self.kappa2 = Some(value),
+            _ => {
+                return Err(ParamError::OutOfRange {
+                    key: "name",
+                    value,
+                    expected: format!("one of {}", Self::NAMES.join(", ")),
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Checks every value and derives κ, C and x0: the parameters the physics uses.
     pub fn resolve(&self) -> Result<Plant, ParamError> {
         let positive = |key: &'static str, value: f64| {
@@ -330,6 +378,25 @@ mod tests {
         .resolve()
         .unwrap_err();
         assert!(err.to_string().contains("`x0`"), "{err}");
+    }
+
+    #[test]
+    fn every_name_can_be_set_and_read_back_from_the_resolved_plant() {
+        let mut p = PlantParams::default();
+        p.set("damping", 80.0).unwrap();
+        p.set("conductance2", 4.0e-11).unwrap();
+        p.set("kappa1", 5.0e-5).unwrap();
+        let r = p.resolve().unwrap();
+        assert_eq!(
+            (r.damping, r.conductance2, r.kappa1),
+            (80.0, 4.0e-11, 5.0e-5)
+        );
+        for name in PlantParams::NAMES {
+            let value = if name == "pouches" { 4.0 } else { 0.5 };
+            assert!(PlantParams::default().set(name, value).is_ok(), "{name}");
+        }
+        assert!(p.set("pouches", 2.5).is_err());
+        assert!(p.set("viscosity", 1.0).is_err());
     }
 
     #[test]

@@ -179,6 +179,10 @@ struct StudyFile {
     model: Option<toml::Table>,
     #[serde(default)]
     controller: Vec<ControllerSpec>,
+    #[serde(default)]
+    uncertainty: Option<toml::Table>,
+    #[serde(default)]
+    sweep: Option<toml::Table>,
 }
 
 /// A validated study: everything needed to build each controller's [`Scenario`].
@@ -204,6 +208,10 @@ pub struct Study {
     pub model: Plant,
     /// `[[controller]]`, in file order.
     pub controllers: Vec<ControllerSpec>,
+    /// `[uncertainty]` as written; read by the Monte-Carlo engine.
+    pub uncertainty: Option<toml::Table>,
+    /// `[sweep]` as written; read by the gain-map engine.
+    pub sweep: Option<toml::Table>,
 }
 
 impl Study {
@@ -284,6 +292,8 @@ impl Study {
             plant,
             model,
             controllers: file.controller,
+            uncertainty: file.uncertainty,
+            sweep: file.sweep,
         };
         if study.duration() < study.run.t_on {
             return Err(invalid(
@@ -339,27 +349,7 @@ impl Study {
 
     /// The disturbance of `[run]`, random ones drawn from `seed`.
     pub fn disturbance(&self, seed: u64) -> Disturbance {
-        let r = &self.run;
-        match r.disturbance {
-            DisturbanceKind::None => Disturbance::None,
-            DisturbanceKind::PaperLog => Disturbance::PaperLog,
-            DisturbanceKind::Constant => Disturbance::Constant(r.disturbance_amplitude),
-            DisturbanceKind::Step => Disturbance::Step {
-                amplitude: r.disturbance_amplitude,
-                time: r.disturbance_time,
-            },
-            DisturbanceKind::Sine => Disturbance::Sine {
-                amplitude: r.disturbance_amplitude,
-                frequency: r.disturbance_frequency,
-            },
-            DisturbanceKind::Random => Disturbance::random(
-                r.disturbance_amplitude,
-                r.disturbance_rate,
-                r.disturbance_spacing,
-                self.duration(),
-                seed,
-            ),
-        }
+        disturbance_of(&self.run, self.duration(), seed)
     }
 
     /// The nominal scenario of controller `index` (0-based, file order).
@@ -427,6 +417,30 @@ impl Study {
                 ),
             }),
         }
+    }
+}
+
+/// The disturbance that `run` describes over `duration` seconds, random ones drawn from `seed`.
+pub fn disturbance_of(r: &RunSection, duration: f64, seed: u64) -> Disturbance {
+    match r.disturbance {
+        DisturbanceKind::None => Disturbance::None,
+        DisturbanceKind::PaperLog => Disturbance::PaperLog,
+        DisturbanceKind::Constant => Disturbance::Constant(r.disturbance_amplitude),
+        DisturbanceKind::Step => Disturbance::Step {
+            amplitude: r.disturbance_amplitude,
+            time: r.disturbance_time,
+        },
+        DisturbanceKind::Sine => Disturbance::Sine {
+            amplitude: r.disturbance_amplitude,
+            frequency: r.disturbance_frequency,
+        },
+        DisturbanceKind::Random => Disturbance::random(
+            r.disturbance_amplitude,
+            r.disturbance_rate,
+            r.disturbance_spacing,
+            duration,
+            seed,
+        ),
     }
 }
 

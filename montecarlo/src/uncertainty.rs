@@ -1,0 +1,584 @@
+//! `[uncertainty]`: what varies from sample to sample, and the draws (issue: Monte-Carlo).
+//!
+//! ```toml
+//! [uncertainty]
+//! plan = "latin_hypercube"            # or "random"
+//! from_fit = "fit.toml"               # optional: multivariate normal of an identified fit
+//! [uncertainty.plant]                 # MODEL.md §1 names of the true plant
+//! damping = { dist = "uniform", rel = 0.1 }
+//! [uncertainty.disturbance]           # [run] disturbance amplitudes, drawn per sample
+//! disturbance_amplitude = { dist = "uniform", low = -0.2, high = 0.2 }
+//! ```
+//! Every controller runs on the same sampled plants, disturbances and sensor-noise seeds
+//! (common random numbers). Sample `i` of the `random` plan depends only on `(seed, i)`; the
+//! Latin hypercube also on the sample count N, whose strata it permutes (per dimension, from
+//! the seed alone), so shards of one study draw the same samples as the whole.
+//!
+//! `from_fit` reads a fit file: parameter values at top level (MODEL.md names) and a table
+//! `[fit]` with `names = [...]` and `covariance = [[...], ...]`; draws are `μ + L z` with
+//! `L Lᵀ` the covariance, redrawn while a value is not positive.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use serde::Deserialize;
+
+use pouch_sim::disturbance::Disturbance;
+use pouch_sim::params::{Plant, PlantParams};
+use pouch_sim::study::{RunSection, Study, disturbance_of};
+
+use crate::distribution::{Dist, DistSpec};
+use crate::special::normal_quantile;
+
+/// `[run]` keys that may be drawn per sample.
+pub const DISTURBANCE_KEYS: [&str; 4] = [
+    "disturbance_amplitude",
+    "disturbance_time",
+    "disturbance_frequency",
+    "disturbance_rate",
+];
+
+/// How the uniforms behind the draws are laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Plan {
+    /// Independent uniforms.
+    #[default]
+    Random,
+    /// One sample in each of N strata per dimension.
+    LatinHypercube,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct UncertaintyFile {
+    #[serde(default)]
+    plan: Plan,
+    from_fit: Option<String>,
+    #[serde(default)]
+    plant: BTreeMap<String, DistSpec>,
+    #[serde(default)]
+    disturbance: BTreeMap<String, DistSpec>,
+}
+
+/// A multivariate normal from an identified fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitDraw {
+    /// Parameter names.
+    pub names: Vec<String>,
+    /// Estimates.
+    pub mean: Vec<f64>,
+    /// Lower Cholesky factor of the covariance (row-major, n × n).
+    pub chol: Vec<f64>,
+}
+
+/// The validated `[uncertainty]` of a study.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Uncertainty {
+    /// The plan.
+    pub plan: Plan,
+    /// Plant parameters with their distributions, by name.
+    pub plant: Vec<(String, Dist)>,
+    /// `[run]` disturbance keys with their distributions.
+    pub disturbance: Vec<(String, Dist)>,
+    /// A fit to draw from.
+    pub fit: Option<FitDraw>,
+}
+
+/// What is wrong with `[uncertainty]`.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: [uncertainty{section}] {message}")]
+pub struct UncertaintyError {
+    /// The study (or fit) file.
+    pub path: String,
+    /// `.plant.damping` and the like.
+    pub section: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// The nominal value of a plant parameter: as written, or as derived.
+pub fn nominal(params: &PlantParams, plant: &Plant, name: &str) -> Option<f64> {
+    Some(match name {
+        "mass" => plant.mass,
+        "damping" => plant.damping,
+        "pouch_length" => params.pouch_length,
+        "pouch_d" => params.pouch_d,
+        "pouch_D" => params.pouch_big_d,
+        "stroke" => plant.stroke,
+        "x0" => plant.x0,
+        "dead_volume" => plant.dead_volume,
+        "nu" => plant.nu,
+        "conductance1" => plant.conductance1,
+        "conductance2" => plant.conductance2,
+        "line_diameter" => params.line_diameter,
+        "line_length1" => params.line_length1,
+        "line_length2" => params.line_length2,
+        "critical_ratio" => plant.critical_ratio,
+        "rho_anr" => plant.rho_anr,
+        "temperature" => plant.temperature,
+        "p_atm" => plant.p_atm,
+        "gamma" => plant.gamma,
+        "gas_constant" => plant.gas_constant,
+        "kappa1" => plant.kappa1,
+        "kappa2" => plant.kappa2,
+        _ => return None,
+    })
+}
+
+impl Uncertainty {
+    /// No uncertainty: every sample is the nominal plant.
+    pub fn none() -> Self {
+        Self {
+            plan: Plan::Random,
+            plant: Vec::new(),
+            disturbance: Vec::new(),
+            fit: None,
+        }
+    }
+
+    /// Reads `[uncertainty]` of `study` (none when absent).
+    pub fn from_study(study: &Study) -> Result<Self, UncertaintyError> {
+        let Some(table) = &study.uncertainty else {
+            return Ok(Self::none());
+        };
+        let err = |section: &str, message: String| UncertaintyError {
+            path: study.path.clone(),
+            section: section.to_string(),
+            message,
+        };
+        let file: UncertaintyFile = table
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| err("", e.to_string().trim_end().to_string()))?;
+        let mut plant = Vec::new();
+        for (name, spec) in &file.plant {
+            let section = format!(".plant.{name}");
+            if name == "pouches" {
+                return Err(err(
+                    &section,
+                    "`pouches` is a count and cannot be sampled".into(),
+                ));
+            }
+            let nom = nominal(&study.plant_params, &study.plant, name).ok_or_else(|| {
+                err(
+                    &section,
+                    format!(
+                        "unknown parameter; known: {}",
+                        PlantParams::NAMES.join(", ")
+                    ),
+                )
+            })?;
+            plant.push((
+                name.clone(),
+                spec.resolve(nom).map_err(|m| err(&section, m))?,
+            ));
+        }
+        let mut disturbance = Vec::new();
+        for (name, spec) in &file.disturbance {
+            let section = format!(".disturbance.{name}");
+            let r = &study.run;
+            let nom = match name.as_str() {
+                "disturbance_amplitude" => r.disturbance_amplitude,
+                "disturbance_time" => r.disturbance_time,
+                "disturbance_frequency" => r.disturbance_frequency,
+                "disturbance_rate" => r.disturbance_rate,
+                _ => {
+                    return Err(err(
+                        &section,
+                        format!("unknown key; known: {}", DISTURBANCE_KEYS.join(", ")),
+                    ));
+                }
+            };
+            disturbance.push((
+                name.clone(),
+                spec.resolve(nom).map_err(|m| err(&section, m))?,
+            ));
+        }
+        let fit = match &file.from_fit {
+            None => None,
+            Some(p) => {
+                let base = Path::new(&study.path).parent().unwrap_or(Path::new("."));
+                Some(read_fit(&base.join(p))?)
+            }
+        };
+        if let Some(f) = &fit
+            && let Some(dup) = f.names.iter().find(|n| plant.iter().any(|(m, _)| m == *n))
+        {
+            return Err(err(
+                ".plant",
+                format!("`{dup}` is drawn from the fit and from a distribution"),
+            ));
+        }
+        Ok(Self {
+            plan: file.plan,
+            plant,
+            disturbance,
+            fit,
+        })
+    }
+
+    /// Names of the drawn quantities, in column order.
+    pub fn columns(&self) -> Vec<String> {
+        let mut c: Vec<String> = self.plant.iter().map(|(n, _)| n.clone()).collect();
+        if let Some(f) = &self.fit {
+            c.extend(f.names.iter().cloned());
+        }
+        c.extend(self.disturbance.iter().map(|(n, _)| n.clone()));
+        c
+    }
+
+    /// Number of uniform dimensions per sample.
+    pub fn dimensions(&self) -> usize {
+        self.plant.len() + self.fit.as_ref().map_or(0, |f| f.names.len()) + self.disturbance.len()
+    }
+}
+
+/// Reads a fit file for `from_fit`.
+pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
+    let name = path.display().to_string();
+    let err = |message: String| UncertaintyError {
+        path: name.clone(),
+        section: ".from_fit".into(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
+    let fit = table
+        .get("fit")
+        .and_then(|v| v.as_table())
+        .ok_or_else(|| err("no [fit] table with `names` and `covariance`".into()))?;
+    let names: Vec<String> = fit
+        .get("names")
+        .and_then(|v| v.as_array())
+        .ok_or_else(|| err("[fit] has no `names` array".into()))?
+        .iter()
+        .map(|v| {
+            v.as_str()
+                .map(str::to_string)
+                .ok_or_else(|| err("`names` must be strings".into()))
+        })
+        .collect::<Result<_, _>>()?;
+    let n = names.len();
+    let mut mean = Vec::with_capacity(n);
+    for nm in &names {
+        if nm == "pouches" || !PlantParams::NAMES.contains(&nm.as_str()) {
+            return Err(err(format!("`{nm}` is not a samplable MODEL.md parameter")));
+        }
+        let v = table
+            .get(nm)
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .ok_or_else(|| err(format!("no estimate for `{nm}` at top level")))?;
+        mean.push(v);
+    }
+    let rows = fit
+        .get("covariance")
+        .and_then(|v| v.as_array())
+        .ok_or_else(|| err("[fit] has no `covariance` matrix".into()))?;
+    let mut cov = vec![0.0; n * n];
+    if rows.len() != n {
+        return Err(err(format!(
+            "covariance has {} rows for {n} names",
+            rows.len()
+        )));
+    }
+    for (i, row) in rows.iter().enumerate() {
+        let row = row
+            .as_array()
+            .filter(|r| r.len() == n)
+            .ok_or_else(|| err(format!("covariance row {} must have {n} numbers", i + 1)))?;
+        for (j, v) in row.iter().enumerate() {
+            cov[i * n + j] = v
+                .as_float()
+                .ok_or_else(|| err("covariance entries must be numbers".into()))?;
+        }
+    }
+    let chol = cholesky(&cov, n)
+        .ok_or_else(|| err("covariance is not symmetric positive definite".into()))?;
+    Ok(FitDraw { names, mean, chol })
+}
+
+/// Lower Cholesky factor of a symmetric positive-definite n × n matrix (row-major).
+pub fn cholesky(a: &[f64], n: usize) -> Option<Vec<f64>> {
+    let mut l = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            if (a[i * n + j] - a[j * n + i]).abs()
+                > 1e-9 * (a[i * n + j].abs() + a[j * n + i].abs())
+            {
+                return None;
+            }
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= l[i * n + k] * l[j * n + k];
+            }
+            if i == j {
+                if !(s > 0.0) {
+                    return None;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + j] = s / l[j * n + j];
+            }
+        }
+    }
+    Some(l)
+}
+
+/// SplitMix64: a well-mixed 64-bit hash, for seeding per-sample generators.
+pub fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The seed of sample `i`'s generator.
+pub fn sample_seed(seed: u64, i: u64) -> u64 {
+    splitmix64(seed ^ splitmix64(i.wrapping_add(0x5851_F42D_4C95_7F2D)))
+}
+
+/// A uniform in the open interval (0, 1).
+fn open01(rng: &mut StdRng) -> f64 {
+    ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+}
+
+/// One sample: the true plant, the disturbance and the noise seed every controller shares.
+#[derive(Debug, Clone)]
+pub struct Draw {
+    /// Sample index.
+    pub index: u64,
+    /// The drawn values, in [`Uncertainty::columns`] order.
+    pub values: Vec<f64>,
+    /// The true plant.
+    pub plant: Plant,
+    /// The disturbance.
+    pub disturbance: Disturbance,
+    /// Seed of sensor noise (and of a random disturbance).
+    pub seed: u64,
+}
+
+/// Draws samples of one study.
+pub struct Sampler<'a> {
+    study: &'a Study,
+    unc: &'a Uncertainty,
+    seed: u64,
+    /// Latin-hypercube strata: per dimension, the permutation of 0..N.
+    strata: Vec<Vec<u32>>,
+    total: u64,
+}
+
+/// A draw that cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[error("sample {index}: {message}")]
+pub struct DrawError {
+    /// The sample.
+    pub index: u64,
+    /// Why.
+    pub message: String,
+}
+
+impl<'a> Sampler<'a> {
+    /// A sampler of `total` samples from `seed`.
+    pub fn new(study: &'a Study, unc: &'a Uncertainty, seed: u64, total: u64) -> Self {
+        let strata = match unc.plan {
+            Plan::Random => Vec::new(),
+            Plan::LatinHypercube => (0..unc.dimensions())
+                .map(|d| {
+                    let mut rng = StdRng::seed_from_u64(splitmix64(seed ^ splitmix64(!(d as u64))));
+                    let mut p: Vec<u32> = (0..total as u32).collect();
+                    for k in (1..p.len()).rev() {
+                        let j = (rng.next_u64() % (k as u64 + 1)) as usize;
+                        p.swap(k, j);
+                    }
+                    p
+                })
+                .collect(),
+        };
+        Self {
+            study,
+            unc,
+            seed,
+            strata,
+            total,
+        }
+    }
+
+    /// Sample `i`.
+    pub fn draw(&self, i: u64) -> Result<Draw, DrawError> {
+        let seed = sample_seed(self.seed, i);
+        let mut rng = StdRng::seed_from_u64(seed);
+        let dims = self.unc.dimensions();
+        let mut u: Vec<f64> = (0..dims).map(|_| open01(&mut rng)).collect();
+        if self.unc.plan == Plan::LatinHypercube {
+            for (d, ud) in u.iter_mut().enumerate() {
+                *ud = (f64::from(self.strata[d][i as usize]) + *ud) / self.total as f64;
+            }
+        }
+        let mut params = self.study.plant_params.clone();
+        let mut values = Vec::with_capacity(dims);
+        let mut k = 0;
+        for (name, dist) in &self.unc.plant {
+            let v = dist.quantile(u[k]);
+            k += 1;
+            params.set(name, v).map_err(|e| DrawError {
+                index: i,
+                message: e.to_string(),
+            })?;
+            values.push(v);
+        }
+        if let Some(fit) = &self.unc.fit {
+            let n = fit.names.len();
+            let mut z: Vec<f64> = u[k..k + n].iter().map(|&p| normal_quantile(p)).collect();
+            k += n;
+            let mut attempt = 0;
+            let x = loop {
+                let x: Vec<f64> = (0..n)
+                    .map(|r| fit.mean[r] + (0..=r).map(|c| fit.chol[r * n + c] * z[c]).sum::<f64>())
+                    .collect();
+                if x.iter().all(|v| *v > 0.0) {
+                    break x;
+                }
+                attempt += 1;
+                if attempt > 1000 {
+                    return Err(DrawError {
+                        index: i,
+                        message: "the fit's normal keeps drawing non-positive values".into(),
+                    });
+                }
+                z = (0..n).map(|_| normal_quantile(open01(&mut rng))).collect();
+            };
+            for (name, v) in fit.names.iter().zip(&x) {
+                params.set(name, *v).map_err(|e| DrawError {
+                    index: i,
+                    message: e.to_string(),
+                })?;
+            }
+            values.extend(x);
+        }
+        let mut run: RunSection = self.study.run.clone();
+        for (name, dist) in &self.unc.disturbance {
+            let v = dist.quantile(u[k]);
+            k += 1;
+            match name.as_str() {
+                "disturbance_amplitude" => run.disturbance_amplitude = v,
+                "disturbance_time" => run.disturbance_time = v,
+                "disturbance_frequency" => run.disturbance_frequency = v,
+                _ => run.disturbance_rate = v.max(0.0),
+            }
+            values.push(v);
+        }
+        let plant = params.resolve().map_err(|e| DrawError {
+            index: i,
+            message: e.to_string(),
+        })?;
+        let disturbance = disturbance_of(&run, self.study.duration(), seed);
+        Ok(Draw {
+            index: i,
+            values,
+            plant,
+            disturbance,
+            seed,
+        })
+    }
+}
+
+/// Where a study's relative `from_fit` path points.
+pub fn fit_path(study_path: &str, from_fit: &str) -> PathBuf {
+    Path::new(study_path)
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(from_fit)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn study(unc: &str) -> Study {
+        Study::from_str(
+            &format!("{unc}\n[[controller]]\nkind = \"pid\"\n"),
+            "s.toml",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn draws_depend_only_on_seed_and_index() {
+        let s = study(
+            "[uncertainty]\n[uncertainty.plant]\ndamping = { dist = \"uniform\", rel = 0.1 }\nnu = { dist = \"normal\", rel_sd = 0.05 }",
+        );
+        let u = Uncertainty::from_study(&s).unwrap();
+        assert_eq!(u.columns(), ["damping", "nu"]);
+        let a = Sampler::new(&s, &u, 7, 100).draw(42).unwrap();
+        let b = Sampler::new(&s, &u, 7, 5000).draw(42).unwrap();
+        assert_eq!(a.values, b.values);
+        assert_eq!(a.plant.damping, a.values[0]);
+        assert!((90.0..=110.0).contains(&a.values[0]));
+        let c = Sampler::new(&s, &u, 8, 100).draw(42).unwrap();
+        assert_ne!(a.values, c.values);
+    }
+
+    #[test]
+    fn latin_hypercube_puts_one_sample_in_each_stratum() {
+        let s = study(
+            "[uncertainty]\nplan = \"latin_hypercube\"\n[uncertainty.plant]\ndamping = { dist = \"uniform\", low = 0.0, high = 1.0 }\nmass = { dist = \"uniform\", low = 0.0, high = 1.0 }",
+        );
+        let u = Uncertainty::from_study(&s).unwrap();
+        let n = 50;
+        let sampler = Sampler::new(&s, &u, 3, n);
+        for d in 0..2 {
+            let mut strata: Vec<u64> = (0..n)
+                .map(|i| (sampler.draw(i).unwrap().values[d] * n as f64) as u64)
+                .collect();
+            strata.sort();
+            assert_eq!(strata, (0..n).collect::<Vec<_>>());
+        }
+    }
+
+    #[test]
+    fn bad_uncertainty_is_named() {
+        for (text, what) in [
+            (
+                "[uncertainty]\n[uncertainty.plant]\nviscosity = { dist = \"uniform\", rel = 0.1 }",
+                "viscosity",
+            ),
+            (
+                "[uncertainty]\n[uncertainty.plant]\ndamping = { dist = \"cauchy\", rel = 0.1 }",
+                "cauchy",
+            ),
+            (
+                "[uncertainty]\n[uncertainty.plant]\ndamping = { dist = \"uniform\", rel = -0.1 }",
+                "rel",
+            ),
+            ("[uncertainty]\nplan = \"sobol\"", "sobol"),
+            (
+                "[uncertainty]\nfrom_fit = \"missing-fit.toml\"",
+                "missing-fit.toml",
+            ),
+        ] {
+            let e = Uncertainty::from_study(&study(text))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(what) && e.starts_with("s.toml") || e.contains("missing-fit"),
+                "{what}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn cholesky_reproduces_the_matrix() {
+        let a = [4.0, 2.0, 0.6, 2.0, 5.0, 1.0, 0.6, 1.0, 3.0];
+        let l = cholesky(&a, 3).unwrap();
+        for i in 0..3 {
+            for j in 0..3 {
+                let s: f64 = (0..3).map(|k| l[i * 3 + k] * l[j * 3 + k]).sum();
+                assert!((s - a[i * 3 + j]).abs() < 1e-12);
+            }
+        }
+        assert!(cholesky(&[1.0, 2.0, 2.0, 1.0], 2).is_none(), "indefinite");
+    }
+}
