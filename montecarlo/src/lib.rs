@@ -6,9 +6,16 @@
 #![warn(missing_docs)]
 
 pub mod distribution;
+pub mod mc_report;
+pub mod merge;
 pub mod output;
+pub mod plots;
 pub mod report;
+pub mod runner;
 pub mod special;
+pub mod stats;
+pub mod study_run;
+pub mod tables;
 pub mod trace;
 pub mod uncertainty;
 
@@ -26,6 +33,15 @@ pub enum McError {
         /// The file.
         path: String,
     },
+    /// `[uncertainty]` cannot be used.
+    #[error(transparent)]
+    Uncertainty(#[from] crate::uncertainty::UncertaintyError),
+    /// A bad command-line value.
+    #[error("{0}")]
+    Usage(String),
+    /// Shards that do not belong together, or an unreadable result folder.
+    #[error("{0}")]
+    Merge(String),
     /// Writing an output failed.
     #[error("{path}: cannot write: {source}")]
     Write {
@@ -40,7 +56,11 @@ impl McError {
     /// The process exit status: 2 for what the user can fix, 1 otherwise.
     pub fn exit_code(&self) -> i32 {
         match self {
-            McError::Study(_) | McError::OutputExists { .. } => 2,
+            McError::Study(_)
+            | McError::OutputExists { .. }
+            | McError::Uncertainty(_)
+            | McError::Usage(_)
+            | McError::Merge(_) => 2,
             McError::Write { .. } => 1,
         }
     }

@@ -1,27 +1,78 @@
-//! `pouch-mc`: closed-loop runs of study files.
+//! `pouch-mc`: closed-loop runs of study files — Monte-Carlo studies, shard merges, traces.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 
 use pouch_montecarlo::report::TraceReport;
-use pouch_montecarlo::{McError, output, trace};
+use pouch_montecarlo::study_run::{RunOptions, StudyResult, run_study};
+use pouch_montecarlo::{McError, mc_report, merge, output, trace};
 use pouch_sim::study::Study;
 
 #[derive(Parser)]
 #[command(
     name = "pouch-mc",
     version,
-    about = "Closed-loop runs of pouch-motor study files"
+    about = "Monte-Carlo robustness studies of pouch-motor controllers",
+    args_conflicts_with_subcommands = true
 )]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Args, Clone)]
+struct RunArgs {
+    /// The study file (TOML).
+    study: Option<PathBuf>,
+    /// Samples of the whole study (every controller runs on each).
+    #[arg(long, default_value_t = 1000)]
+    samples: u64,
+    /// Output folder (default: results/<study name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Master seed (default: the study's [run] seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run only shard K of N (K from 0), e.g. from SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX.
+    #[arg(long, value_parser = parse_shard)]
+    shard: Option<(u64, u64)>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Replace earlier results in the output folder.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run a Monte-Carlo study (the same as giving no subcommand).
+    Run(RunArgs),
+    /// Join the output folders of a study's shards into one.
+    Merge {
+        /// Shard output folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Replace earlier results in the output folder.
+        #[arg(long)]
+        force: bool,
+    },
     /// Run a study's nominal scenario for one controller and write its time series.
     Trace {
         /// The study file (TOML).
@@ -41,10 +92,26 @@ enum Command {
     },
 }
 
+fn parse_shard(s: &str) -> Result<(u64, u64), String> {
+    let (k, n) = s.split_once('/').ok_or("expected K/N, e.g. 0/8")?;
+    let k: u64 = k
+        .trim()
+        .parse()
+        .map_err(|_| format!("shard index `{k}` is not a whole number"))?;
+    let n: u64 = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("shard count `{n}` is not a whole number"))?;
+    if n == 0 || k >= n {
+        return Err(format!("need 0 ≤ K < N, got {k}/{n}"));
+    }
+    Ok((k, n))
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+    match dispatch(cli) {
+        Ok(code) => code,
         Err(e) => {
             eprintln!("pouch-mc: error: {e}");
             ExitCode::from(e.exit_code() as u8)
@@ -52,15 +119,35 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> Result<(), McError> {
+fn print_result(r: &StudyResult, out: &str, json: bool) {
+    if json {
+        println!("{}", mc_report::to_json(r, out));
+    } else {
+        print!("{}", mc_report::to_table(r, out));
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
     match cli.command {
-        Command::Trace {
+        None => run(cli.run),
+        Some(Command::Run(args)) => run(args),
+        Some(Command::Merge {
+            dirs,
+            out,
+            json,
+            force,
+        }) => {
+            let r = merge::merge(&dirs, &out, force)?;
+            print_result(&r, &out.display().to_string(), json);
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Command::Trace {
             study,
             controller,
             out,
             json,
             force,
-        } => {
+        }) => {
             let study_file = Study::from_path(&study)?;
             let index = study_file.find_controller(&controller)?;
             output::check_writable(&out, force)?;
@@ -83,7 +170,46 @@ fn run(cli: Cli) -> Result<(), McError> {
             } else {
                 print!("{}", report.to_table());
             }
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
     }
+}
+
+fn run(args: RunArgs) -> Result<ExitCode, McError> {
+    let study = args.study.ok_or_else(|| {
+        McError::Usage("no study file given: pouch-mc --samples N STUDY.toml (see --help)".into())
+    })?;
+    let out = args.out.unwrap_or_else(|| {
+        let stem = study
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or("study".into());
+        PathBuf::from("results").join(stem)
+    });
+    let interrupt = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupt.clone();
+        let _ = ctrlc::set_handler(move || {
+            if flag.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!("\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)");
+        });
+    }
+    let opts = RunOptions {
+        samples: args.samples,
+        out: out.clone(),
+        seed: args.seed,
+        threads: args.threads,
+        shard: args.shard,
+        force: args.force,
+        progress: std::io::stderr().is_terminal(),
+    };
+    let r = run_study(&study, &opts, &interrupt)?;
+    print_result(&r, &out.display().to_string(), args.json);
+    Ok(if r.provenance.complete {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(130)
+    })
 }

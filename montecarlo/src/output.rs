@@ -87,3 +87,11 @@ mod tests {
         fs::remove_dir_all(&dir).unwrap();
     }
 }
+
+/// Renames a finished temporary file onto its target.
+pub fn rename_into_place(tmp: &Path, target: &Path) -> Result<(), McError> {
+    fs::rename(tmp, target).map_err(|source| McError::Write {
+        path: target.display().to_string(),
+        source,
+    })
+}

@@ -1,0 +1,138 @@
+//! What `pouch-mc run` and `merge` print: a table for people, or one JSON object.
+
+use serde_json::{Value, json};
+
+use pouch_sim::theory;
+
+use crate::stats::METRICS;
+use crate::study_run::StudyResult;
+
+fn label(r: &StudyResult, index: usize) -> String {
+    let kind = r.study.controllers[index].kind().id();
+    let repeated = r
+        .study
+        .controllers
+        .iter()
+        .filter(|c| c.kind().id() == kind)
+        .count()
+        > 1;
+    if repeated {
+        format!("{kind}#{}", index + 1)
+    } else {
+        kind.to_string()
+    }
+}
+
+/// The result as one JSON object.
+pub fn to_json(r: &StudyResult, out: &str) -> Value {
+    let p = &r.provenance;
+    let controllers: Vec<Value> = r
+        .summaries
+        .iter()
+        .map(|s| {
+            let spec = &r.study.controllers[s.index];
+            let mut o = json!({
+                "controller": spec.kind().id(),
+                "position": s.index + 1,
+                "gains": spec.gains().into_iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
+                "n": s.n,
+                "n_ok": s.n_ok,
+                "fraction_ok": s.fraction_ok,
+                "fraction_ok_ci95": [s.fraction_ok_ci95.0, s.fraction_ok_ci95.1],
+                "bound_rho_mm": theory::bound(spec, &r.study.model, &r.study.theory).map(|b| b.rho_m * 1e3),
+            });
+            for (k, m) in METRICS.iter().enumerate() {
+                o[*m] = serde_json::to_value(s.metrics[k]).expect("serializes");
+            }
+            o
+        })
+        .collect();
+    let paired: Vec<Value> = r
+        .pairs
+        .iter()
+        .map(|q| {
+            json!({
+                "a": label(r, q.a), "b": label(r, q.b), "n_pairs": q.n_pairs,
+                "mean_rmse_diff_mm": q.mean_rmse_diff_mm,
+                "ci95_mm": [q.ci95_mm.0, q.ci95_mm.1],
+                "fraction_a_wins": q.fraction_a_wins, "fraction_b_wins": q.fraction_b_wins,
+            })
+        })
+        .collect();
+    json!({
+        "study": p.study, "study_sha256": p.study_sha256, "seed": p.seed, "samples": p.samples,
+        "shard": p.shard, "samples_done": p.samples_done, "complete": p.complete,
+        "seconds": r.seconds, "out": out, "controllers": controllers, "paired": paired,
+    })
+}
+
+/// The result as a table.
+pub fn to_table(r: &StudyResult, out: &str) -> String {
+    let p = &r.provenance;
+    let mut s = format!(
+        "study {}: {} of {} samples{}, seed {}, {:.1} s{}\n\n",
+        p.study,
+        p.samples_done,
+        p.end_sample - p.first_sample,
+        p.shard
+            .map(|[k, n]| format!(" (shard {k}/{n})"))
+            .unwrap_or_default(),
+        p.seed,
+        r.seconds,
+        if p.complete {
+            ""
+        } else {
+            "  — INTERRUPTED: partial results"
+        }
+    );
+    s.push_str(&format!(
+        "{:<14}{:>8} {:>17}  {:>10} {:>10} {:>10} {:>10}  {:>10}  {:>10}\n",
+        "controller",
+        "ok %",
+        "95% CI",
+        "RMSE mean",
+        "p50",
+        "p95",
+        "p99",
+        "max|e| p95",
+        "peak P p95"
+    ));
+    for sm in &r.summaries {
+        let (rm, me) = (&sm.metrics[0], &sm.metrics[2]);
+        let peak = sm.metrics[3].p95.max(sm.metrics[4].p95);
+        s.push_str(&format!(
+            "{:<14}{:>8.2} {:>17}  {:>10.5} {:>10.5} {:>10.5} {:>10.5}  {:>10.4}  {:>10.1}\n",
+            label(r, sm.index),
+            100.0 * sm.fraction_ok,
+            format!(
+                "[{:.2}, {:.2}]",
+                100.0 * sm.fraction_ok_ci95.0,
+                100.0 * sm.fraction_ok_ci95.1
+            ),
+            rm.mean,
+            rm.p50,
+            rm.p95,
+            rm.p99,
+            me.p95,
+            peak
+        ));
+    }
+    s.push_str("  (RMSE and max|e| in mm from t_on over ok runs; peak pressure in mbar gauge)\n\n");
+    for q in &r.pairs {
+        s.push_str(&format!(
+            "{} − {}: mean ΔRMSE {:+.5} mm [{:+.5}, {:+.5}] over {} pairs; {} better in {:.1} %, {} in {:.1} %\n",
+            label(r, q.a),
+            label(r, q.b),
+            q.mean_rmse_diff_mm,
+            q.ci95_mm.0,
+            q.ci95_mm.1,
+            q.n_pairs,
+            label(r, q.a),
+            100.0 * q.fraction_a_wins,
+            label(r, q.b),
+            100.0 * q.fraction_b_wins
+        ));
+    }
+    s.push_str(&format!("\noutputs in {out}: runs.parquet, summary.parquet, paired.parquet, manifest.json, rmse_*.png/.svg\n"));
+    s
+}

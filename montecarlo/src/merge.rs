@@ -1,0 +1,116 @@
+//! `pouch-mc merge`: joins the outputs of the shards of one study into one output, equal to
+//! the output of a single run over all samples.
+
+use std::path::{Path, PathBuf};
+
+use pouch_sim::study::Study;
+
+use crate::McError;
+use crate::stats::{paired, summarize};
+use crate::study_run::{Provenance, StudyResult, prepare_output, write_tables};
+use crate::tables;
+
+fn read_manifest(dir: &Path) -> Result<Provenance, McError> {
+    let path = dir.join("manifest.json");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| McError::Merge(format!("{}: cannot read: {e}", path.display())))?;
+    serde_json::from_str(&text)
+        .map_err(|e| McError::Merge(format!("{}: not a pouch-mc manifest: {e}", path.display())))
+}
+
+/// Merges shard folders `dirs` into `out`.
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, McError> {
+    let started = std::time::Instant::now();
+    if dirs.is_empty() {
+        return Err(McError::Usage(
+            "merge needs at least one shard folder".into(),
+        ));
+    }
+    let manifests: Vec<Provenance> = dirs
+        .iter()
+        .map(|d| read_manifest(d))
+        .collect::<Result<_, _>>()?;
+    let first = &manifests[0];
+    let mut seen = Vec::new();
+    for (m, d) in manifests.iter().zip(dirs) {
+        let here = d.display();
+        let same = m.study_sha256 == first.study_sha256
+            && m.seed == first.seed
+            && m.samples == first.samples
+            && m.parameters == first.parameters
+            && m.controllers == first.controllers;
+        if !same {
+            return Err(McError::Merge(format!(
+                "{here}: not a shard of the same study, seed and sample count as {}",
+                dirs[0].display()
+            )));
+        }
+        if !m.complete {
+            return Err(McError::Merge(format!(
+                "{here}: shard is incomplete ({} of {} samples); run it again",
+                m.samples_done,
+                m.end_sample - m.first_sample
+            )));
+        }
+        match m.shard {
+            Some([k, n]) if Some(n) == first.shard.map(|s| s[1]) => seen.push(k),
+            _ => {
+                return Err(McError::Merge(format!(
+                    "{here}: not a shard of the same split"
+                )));
+            }
+        }
+    }
+    let n = first.shard.expect("checked")[1];
+    seen.sort();
+    if seen != (0..n).collect::<Vec<_>>() {
+        return Err(McError::Merge(format!(
+            "shards {seen:?} given; need each of 0..{n} exactly once"
+        )));
+    }
+    prepare_output(out, force)?;
+    let mut merged: Option<polars::prelude::DataFrame> = None;
+    for d in dirs {
+        let path = d.join("runs.parquet");
+        let df = tables::read_parquet(&path)
+            .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
+        merged = Some(match merged {
+            None => df,
+            Some(m) => m
+                .vstack(&df)
+                .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?,
+        });
+    }
+    let runs = tables::sort_runs(&merged.expect("at least one"))
+        .map_err(|e| McError::Merge(e.to_string()))?;
+    let study = Study::from_str(&first.study_text, &first.study)?;
+    let figures = tables::figures_of(&runs).map_err(|e| McError::Merge(e.to_string()))?;
+    let nc = study.controllers.len();
+    let provenance = Provenance {
+        shard: None,
+        first_sample: 0,
+        end_sample: first.samples,
+        samples_done: first.samples,
+        complete: true,
+        ..first.clone()
+    };
+    let prov = serde_json::to_string(&provenance).expect("serializes");
+    let target = out.join("runs.parquet");
+    let tmp = out.join(".runs.parquet.partial");
+    let mut runs = runs;
+    tables::write_parquet(&tmp, &mut runs, &prov).map_err(|e| McError::Write {
+        path: target.display().to_string(),
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    let summaries = summarize(&figures, nc);
+    let pairs = paired(&figures, nc);
+    write_tables(&study, out, &provenance, &summaries, &pairs, &figures)?;
+    crate::output::rename_into_place(&tmp, &target)?;
+    Ok(StudyResult {
+        provenance,
+        summaries,
+        pairs,
+        seconds: started.elapsed().as_secs_f64(),
+        study,
+    })
+}

@@ -1,0 +1,161 @@
+//! RMSE distribution plots, one per controller (PNG and SVG), with a bundled font (DejaVu
+//! Sans, `assets/`), so that labels render on any machine.
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use pouch_sim::study::Study;
+
+use crate::McError;
+use crate::stats::RunFigures;
+
+static FONT: Once = Once::new();
+
+/// Registers the bundled font as `sans-serif` (once per process).
+pub fn register_font() {
+    FONT.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
+    });
+}
+
+fn draw_err(path: &Path) -> impl Fn(String) -> McError + '_ {
+    move |e| McError::Write {
+        path: path.display().to_string(),
+        source: std::io::Error::other(e),
+    }
+}
+
+/// Histogram bins of `values`: (left, right, count).
+pub fn histogram(values: &[f64], bins: usize) -> Vec<(f64, f64, u32)> {
+    if values.is_empty() {
+        return Vec::new();
+    }
+    let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if hi > lo {
+        (lo, hi)
+    } else {
+        (lo * 0.95 - 1e-12, hi * 1.05 + 1e-12)
+    };
+    let w = (hi - lo) / bins as f64;
+    let mut counts = vec![0u32; bins];
+    for v in values {
+        let k = (((v - lo) / w) as usize).min(bins - 1);
+        counts[k] += 1;
+    }
+    counts
+        .iter()
+        .enumerate()
+        .map(|(k, c)| (lo + k as f64 * w, lo + (k + 1) as f64 * w, *c))
+        .collect()
+}
+
+fn draw<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    bins: &[(f64, f64, u32)],
+) -> Result<(), String> {
+    area.fill(&WHITE).map_err(|e| e.to_string())?;
+    let (lo, hi) = match (bins.first(), bins.last()) {
+        (Some(a), Some(b)) => (a.0, b.1),
+        _ => (0.0, 1.0),
+    };
+    let top = bins.iter().map(|b| b.2).max().unwrap_or(1).max(1);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 22))
+        .margin(16)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(lo..hi, 0u32..(top + top / 10 + 1))
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("RMSE of x_d − x from t_on (mm)")
+        .y_desc("samples")
+        .axis_desc_style(("sans-serif", 16))
+        .label_style(("sans-serif", 13))
+        .x_label_formatter(&|v| format!("{v:.4}"))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    chart
+        .draw_series(bins.iter().map(|&(a, b, c)| {
+            Rectangle::new([(a, 0), (b, c)], RGBColor(40, 100, 170).mix(0.75).filled())
+        }))
+        .map_err(|e| e.to_string())?;
+    area.present().map_err(|e| e.to_string())
+}
+
+/// Writes `rmse_<controller>.png` and `.svg` into `out` (a position suffix when a kind repeats).
+pub fn rmse_histograms(study: &Study, figures: &[RunFigures], out: &Path) -> Result<(), McError> {
+    register_font();
+    for (c, spec) in study.controllers.iter().enumerate() {
+        let kind = spec.kind().id();
+        let repeated = study
+            .controllers
+            .iter()
+            .filter(|s| s.kind() == spec.kind())
+            .count()
+            > 1;
+        let stem = if repeated {
+            format!("rmse_{kind}_{}", c + 1)
+        } else {
+            format!("rmse_{kind}")
+        };
+        let mine: Vec<&RunFigures> = figures.iter().filter(|r| r.controller == c).collect();
+        let ok: Vec<f64> = mine.iter().filter(|r| r.ok).map(|r| r.metrics[0]).collect();
+        let gains: Vec<String> = spec
+            .gains()
+            .iter()
+            .map(|(k, v)| format!("{k} = {v}"))
+            .collect();
+        let title = format!(
+            "{kind} ({}): RMSE over {} samples, {} ok",
+            gains.join(", "),
+            mine.len(),
+            ok.len()
+        );
+        let bins = histogram(&ok, 40);
+        for ext in ["png", "svg"] {
+            let target = out.join(format!("{stem}.{ext}"));
+            let tmp = out.join(format!(".{stem}.partial.{ext}"));
+            let result = if ext == "png" {
+                draw(
+                    &BitMapBackend::new(&tmp, (900, 540)).into_drawing_area(),
+                    &title,
+                    &bins,
+                )
+            } else {
+                draw(
+                    &SVGBackend::new(&tmp, (900, 540)).into_drawing_area(),
+                    &title,
+                    &bins,
+                )
+            };
+            result.map_err(draw_err(&target))?;
+            crate::output::rename_into_place(&tmp, &target)?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_counts_every_value() {
+        let v = [1.0, 1.5, 2.0, 2.0, 3.0];
+        let h = histogram(&v, 4);
+        assert_eq!(h.iter().map(|b| b.2).sum::<u32>(), 5);
+        assert_eq!(h[0].0, 1.0);
+        assert_eq!(h[3].1, 3.0);
+        assert_eq!(
+            histogram(&[2.0, 2.0], 3).iter().map(|b| b.2).sum::<u32>(),
+            2
+        );
+    }
+}

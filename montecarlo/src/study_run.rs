@@ -1,0 +1,285 @@
+//! `pouch-mc run`: a whole Monte-Carlo study, from study file to output folder.
+//!
+//! Output folder: `runs.parquet`, `summary.parquet`, `paired.parquet`, `manifest.json` (the
+//! provenance, also in each Parquet file's metadata), `rmse_<controller>.png/.svg`. Everything
+//! is written under temporary names and renamed into place at the end; a folder that holds an
+//! earlier study's results is refused without `force`.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use pouch_sim::study::Study;
+
+use crate::McError;
+use crate::runner::{RunError, progress_bar, run_range};
+use crate::stats::{ControllerSummary, PairedSummary, RunFigures, paired, summarize};
+use crate::tables::{self, RunsWriter};
+use crate::uncertainty::{Sampler, Uncertainty};
+
+/// The files a study writes into its folder.
+pub const OUTPUTS: [&str; 4] = [
+    "runs.parquet",
+    "summary.parquet",
+    "paired.parquet",
+    "manifest.json",
+];
+
+/// Where a run's numbers came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// `pouch-mc`.
+    pub tool: String,
+    /// Its version.
+    pub version: String,
+    /// The study file as given.
+    pub study: String,
+    /// SHA-256 of the study file.
+    pub study_sha256: String,
+    /// The study text (so that shards can be merged anywhere).
+    pub study_text: String,
+    /// Master seed.
+    pub seed: u64,
+    /// Samples of the whole study.
+    pub samples: u64,
+    /// `[k, n]` for shard k of n (0-based), or none for the whole study.
+    pub shard: Option<[u64; 2]>,
+    /// First sample index in this output.
+    pub first_sample: u64,
+    /// One past the last sample index in this output.
+    pub end_sample: u64,
+    /// Samples that finished.
+    pub samples_done: u64,
+    /// Whether every sample of the range finished (false after Ctrl-C).
+    pub complete: bool,
+    /// Controllers, in study order.
+    pub controllers: Vec<String>,
+    /// Drawn parameters, in column order.
+    pub parameters: Vec<String>,
+}
+
+/// Options of `run`.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Samples of the whole study.
+    pub samples: u64,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Master seed (default: the study's `[run] seed`).
+    pub seed: Option<u64>,
+    /// Worker threads (default: all cores).
+    pub threads: Option<usize>,
+    /// Shard `(k, n)`, 0-based.
+    pub shard: Option<(u64, u64)>,
+    /// Replace earlier results.
+    pub force: bool,
+    /// Draw a progress bar.
+    pub progress: bool,
+}
+
+/// What a study run produced.
+#[derive(Debug, Clone)]
+pub struct StudyResult {
+    /// Provenance.
+    pub provenance: Provenance,
+    /// Per-controller summaries.
+    pub summaries: Vec<ControllerSummary>,
+    /// Paired comparisons.
+    pub pairs: Vec<PairedSummary>,
+    /// Wall time, s.
+    pub seconds: f64,
+    /// The study (for labels).
+    pub study: Study,
+}
+
+/// The half-open sample range of shard `k` of `n`.
+pub fn shard_range(samples: u64, shard: Option<(u64, u64)>) -> std::ops::Range<u64> {
+    match shard {
+        None => 0..samples,
+        Some((k, n)) => (samples * k / n)..(samples * (k + 1) / n),
+    }
+}
+
+/// Refuses a folder with earlier results unless `force`; creates it.
+pub fn prepare_output(out: &Path, force: bool) -> Result<(), McError> {
+    if !force && let Some(f) = OUTPUTS.iter().map(|f| out.join(f)).find(|p| p.exists()) {
+        return Err(McError::OutputExists {
+            path: f.display().to_string(),
+        });
+    }
+    std::fs::create_dir_all(out).map_err(|source| McError::Write {
+        path: out.display().to_string(),
+        source,
+    })
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+fn polars_err(path: &Path) -> impl Fn(polars::prelude::PolarsError) -> McError + '_ {
+    move |e| McError::Write {
+        path: path.display().to_string(),
+        source: std::io::Error::other(e.to_string()),
+    }
+}
+
+/// Runs the study at `path`.
+pub fn run_study(
+    path: &Path,
+    opts: &RunOptions,
+    interrupt: &AtomicBool,
+) -> Result<StudyResult, McError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| pouch_sim::StudyError::Read {
+        path: name.clone(),
+        source,
+    })?;
+    let study = Study::from_str(&text, &name)?;
+    let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
+    if opts.samples == 0 {
+        return Err(McError::Usage("--samples must be at least 1".into()));
+    }
+    if let Some((k, n)) = opts.shard
+        && (n == 0 || k >= n)
+    {
+        return Err(McError::Usage(format!(
+            "--shard {k}/{n}: need 0 ≤ K < N (K is 0-based)"
+        )));
+    }
+    if opts.threads == Some(0) {
+        return Err(McError::Usage("--threads must be at least 1".into()));
+    }
+    prepare_output(&opts.out, opts.force)?;
+    let seed = opts.seed.unwrap_or(study.run.seed);
+    let range = shard_range(opts.samples, opts.shard);
+    let mut provenance = Provenance {
+        tool: "pouch-mc".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        study: name.clone(),
+        study_sha256: sha256_hex(text.as_bytes()),
+        study_text: text.clone(),
+        seed,
+        samples: opts.samples,
+        shard: opts.shard.map(|(k, n)| [k, n]),
+        first_sample: range.start,
+        end_sample: range.end,
+        samples_done: 0,
+        complete: false,
+        controllers: study
+            .controllers
+            .iter()
+            .map(|c| c.kind().id().to_string())
+            .collect(),
+        parameters: unc.columns(),
+    };
+    // The runs file is written as it goes: its metadata assumes the range completes and is
+    // rewritten below if it does not.
+    provenance.samples_done = range.end - range.start;
+    provenance.complete = true;
+    let started = Instant::now();
+    let sampler = Sampler::new(&study, &unc, seed, opts.samples);
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = opts.threads {
+        pool = pool.num_threads(t);
+    }
+    let pool = pool
+        .build()
+        .map_err(|e| McError::Usage(format!("cannot start threads: {e}")))?;
+    let partial = |f: &str| opts.out.join(format!(".{f}.partial"));
+    let runs_tmp = partial("runs.parquet");
+    let mut writer = RunsWriter::new(
+        &runs_tmp,
+        &serde_json::to_string(&provenance).expect("serializes"),
+    );
+    let mut figures: Vec<RunFigures> = Vec::new();
+    let columns = unc.columns();
+    let progress = progress_bar(range.end - range.start, opts.progress);
+    let nc = study.controllers.len();
+    let interrupted = run_range(
+        &study,
+        &sampler,
+        range.clone(),
+        &pool,
+        &progress,
+        interrupt,
+        |chunk| {
+            let df = tables::runs_frame(&study, &columns, &chunk)?;
+            writer.write(&df)?;
+            for s in &chunk {
+                for (c, o) in s.outcomes.iter().enumerate() {
+                    figures.push(RunFigures::new(s.draw.index, c, o.status, &o.metrics));
+                }
+            }
+            Ok::<(), polars::prelude::PolarsError>(())
+        },
+    )
+    .map_err(|e| match e {
+        RunError::Draw(d) => McError::Usage(format!("{name}: {d}")),
+        RunError::Sink(p) => polars_err(&runs_tmp)(p),
+    })?;
+    progress.finish_and_clear();
+    let empty = tables::runs_frame(&study, &columns, &[]).map_err(polars_err(&runs_tmp))?;
+    writer.finish(&empty).map_err(polars_err(&runs_tmp))?;
+    let done = (figures.len() / nc.max(1)) as u64;
+    if interrupted || done != provenance.samples_done {
+        provenance.samples_done = done;
+        provenance.complete = false;
+        let mut df = tables::read_parquet(&runs_tmp).map_err(polars_err(&runs_tmp))?;
+        let again = partial("runs.parquet.final");
+        tables::write_parquet(
+            &again,
+            &mut df,
+            &serde_json::to_string(&provenance).expect("serializes"),
+        )
+        .map_err(polars_err(&runs_tmp))?;
+        crate::output::rename_into_place(&again, &runs_tmp)?;
+    }
+    let summaries = summarize(&figures, nc);
+    let pairs = paired(&figures, nc);
+    write_tables(&study, &opts.out, &provenance, &summaries, &pairs, &figures)?;
+    crate::output::rename_into_place(&runs_tmp, &opts.out.join("runs.parquet"))?;
+    Ok(StudyResult {
+        provenance,
+        summaries,
+        pairs,
+        seconds: started.elapsed().as_secs_f64(),
+        study,
+    })
+}
+
+/// Writes summary, paired, manifest and plots (atomically, each).
+pub fn write_tables(
+    study: &Study,
+    out: &Path,
+    provenance: &Provenance,
+    summaries: &[ControllerSummary],
+    pairs: &[PairedSummary],
+    figures: &[RunFigures],
+) -> Result<(), McError> {
+    let prov = serde_json::to_string(provenance).expect("serializes");
+    for (file, df) in [
+        ("summary.parquet", tables::summary_frame(study, summaries)),
+        ("paired.parquet", tables::paired_frame(study, pairs)),
+    ] {
+        let target = out.join(file);
+        let tmp = out.join(format!(".{file}.partial"));
+        let mut df = df.map_err(polars_err(&target))?;
+        tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
+        crate::output::rename_into_place(&tmp, &target)?;
+    }
+    crate::plots::rmse_histograms(study, figures, out)?;
+    crate::output::write_atomically(&out.join("manifest.json"), true, |w| {
+        writeln!(
+            w,
+            "{}",
+            serde_json::to_string_pretty(provenance).expect("serializes")
+        )
+    })
+}

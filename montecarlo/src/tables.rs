@@ -1,0 +1,356 @@
+//! The Parquet outputs of a study, written with polars.
+//!
+//! - `runs.parquet`: one row per (sample, controller): `sample`, `controller`,
+//!   `controller_position` (1-based, file order), the gains, every drawn parameter, `status`,
+//!   the MODEL.md §7 metrics, `t_end_s` and `stroke_contacts`;
+//! - `summary.parquet`: one row per controller ([`crate::stats`]) with the §8 bound;
+//! - `paired.parquet`: one row per pair of controllers.
+//!
+//! Each file carries the run's provenance as JSON under the key-value metadata key
+//! [`PROVENANCE_KEY`].
+
+use std::fs::File;
+use std::path::Path;
+
+use polars::io::parquet::write::BatchedWriter;
+use polars::prelude::{
+    Column, DataFrame, KeyValueMetadata, ParquetReader, ParquetWriter, PolarsError, SerReader,
+    SortMultipleOptions,
+};
+
+use pouch_sim::study::Study;
+use pouch_sim::theory;
+
+use crate::runner::SampleResult;
+use crate::stats::{ControllerSummary, METRICS, PairedSummary, RunFigures};
+
+/// Key of the provenance JSON in the Parquet metadata.
+pub const PROVENANCE_KEY: &str = "pouch.provenance";
+
+/// Gain names of the study's controllers, in order of first appearance.
+pub fn gain_columns(study: &Study) -> Vec<&'static str> {
+    let mut names = Vec::new();
+    for c in &study.controllers {
+        for (k, _) in c.gains() {
+            if !names.contains(&k) {
+                names.push(k);
+            }
+        }
+    }
+    names
+}
+
+/// The runs of `samples` as a DataFrame (rows by sample, then controller).
+pub fn runs_frame(
+    study: &Study,
+    param_columns: &[String],
+    samples: &[SampleResult],
+) -> Result<DataFrame, PolarsError> {
+    let nc = study.controllers.len();
+    let rows = samples.len() * nc;
+    let mut sample = Vec::with_capacity(rows);
+    let mut controller = Vec::with_capacity(rows);
+    let mut position = Vec::with_capacity(rows);
+    let mut status = Vec::with_capacity(rows);
+    let mut metric: Vec<Vec<f64>> = vec![Vec::with_capacity(rows); 7];
+    let mut contacts = Vec::with_capacity(rows);
+    let mut params: Vec<Vec<f64>> = vec![Vec::with_capacity(rows); param_columns.len()];
+    let gain_names = gain_columns(study);
+    let mut gains: Vec<Vec<Option<f64>>> = vec![Vec::with_capacity(rows); gain_names.len()];
+    for s in samples {
+        for (c, o) in s.outcomes.iter().enumerate() {
+            sample.push(s.draw.index);
+            controller.push(study.controllers[c].kind().id());
+            position.push(c as u32 + 1);
+            status.push(o.status.as_str());
+            let m = &o.metrics;
+            for (k, v) in [
+                m.rmse_mm,
+                m.mae_mm,
+                m.max_error_mm,
+                m.peak_p1_mbar,
+                m.peak_p2_mbar,
+                m.clamp_time_s,
+                o.t_end,
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                metric[k].push(v);
+            }
+            contacts.push(o.stroke_contacts);
+            for (k, v) in s.draw.values.iter().enumerate() {
+                params[k].push(*v);
+            }
+            let mine = study.controllers[c].gains();
+            for (k, g) in gain_names.iter().enumerate() {
+                gains[k].push(mine.iter().find(|(n, _)| n == g).map(|(_, v)| *v));
+            }
+        }
+    }
+    let mut cols = vec![
+        Column::new("sample".into(), sample),
+        Column::new("controller".into(), controller),
+        Column::new("controller_position".into(), position),
+    ];
+    for (g, v) in gain_names.iter().zip(gains) {
+        cols.push(Column::new((*g).into(), v));
+    }
+    for (p, v) in param_columns.iter().zip(params) {
+        cols.push(Column::new(p.as_str().into(), v));
+    }
+    cols.push(Column::new("status".into(), status));
+    let names = METRICS.iter().copied().chain(["clamp_time_s", "t_end_s"]);
+    for (name, v) in names.zip(metric) {
+        cols.push(Column::new(name.into(), v));
+    }
+    cols.push(Column::new("stroke_contacts".into(), contacts));
+    DataFrame::new_infer_height(cols)
+}
+
+/// The statistics' view of a runs frame.
+pub fn figures_of(runs: &DataFrame) -> Result<Vec<RunFigures>, PolarsError> {
+    let sample = runs.column("sample")?.u64()?;
+    let pos = runs.column("controller_position")?.u32()?;
+    let status = runs.column("status")?.str()?;
+    let metrics: Vec<_> = METRICS
+        .iter()
+        .map(|m| runs.column(m).and_then(|c| c.f64().cloned()))
+        .collect::<Result<_, _>>()?;
+    let mut out = Vec::with_capacity(runs.height());
+    for i in 0..runs.height() {
+        let mut m = [0.0; 5];
+        for (k, col) in metrics.iter().enumerate() {
+            m[k] = col.get(i).unwrap_or(f64::NAN);
+        }
+        out.push(RunFigures {
+            sample: sample.get(i).unwrap_or(0),
+            controller: pos.get(i).unwrap_or(1) as usize - 1,
+            ok: status.get(i) == Some("ok"),
+            metrics: m,
+        });
+    }
+    Ok(out)
+}
+
+/// The summary table.
+pub fn summary_frame(
+    study: &Study,
+    summaries: &[ControllerSummary],
+) -> Result<DataFrame, PolarsError> {
+    let mut cols = vec![
+        Column::new(
+            "controller".into(),
+            summaries
+                .iter()
+                .map(|s| study.controllers[s.index].kind().id())
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "controller_position".into(),
+            summaries
+                .iter()
+                .map(|s| s.index as u32 + 1)
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "n".into(),
+            summaries.iter().map(|s| s.n).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "n_ok".into(),
+            summaries.iter().map(|s| s.n_ok).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "fraction_ok".into(),
+            summaries.iter().map(|s| s.fraction_ok).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "fraction_ok_ci95_low".into(),
+            summaries
+                .iter()
+                .map(|s| s.fraction_ok_ci95.0)
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "fraction_ok_ci95_high".into(),
+            summaries
+                .iter()
+                .map(|s| s.fraction_ok_ci95.1)
+                .collect::<Vec<_>>(),
+        ),
+    ];
+    for (k, metric) in METRICS.iter().enumerate() {
+        let stat = |f: fn(&crate::stats::MetricStats) -> f64| {
+            summaries
+                .iter()
+                .map(|s| f(&s.metrics[k]))
+                .collect::<Vec<_>>()
+        };
+        cols.push(Column::new(
+            format!("{metric}_mean").into(),
+            stat(|m| m.mean),
+        ));
+        cols.push(Column::new(format!("{metric}_sd").into(), stat(|m| m.sd)));
+        cols.push(Column::new(format!("{metric}_p50").into(), stat(|m| m.p50)));
+        cols.push(Column::new(format!("{metric}_p90").into(), stat(|m| m.p90)));
+        cols.push(Column::new(format!("{metric}_p95").into(), stat(|m| m.p95)));
+        cols.push(Column::new(format!("{metric}_p99").into(), stat(|m| m.p99)));
+        cols.push(Column::new(format!("{metric}_max").into(), stat(|m| m.max)));
+    }
+    let bounds: Vec<_> = summaries
+        .iter()
+        .map(|s| theory::bound(&study.controllers[s.index], &study.model, &study.theory))
+        .collect();
+    cols.push(Column::new(
+        "bound_rho_mm".into(),
+        bounds
+            .iter()
+            .map(|b| b.map(|b| b.rho_m * 1e3))
+            .collect::<Vec<_>>(),
+    ));
+    cols.push(Column::new(
+        "bound_alpha_min".into(),
+        bounds
+            .iter()
+            .map(|b| b.map(|b| b.alpha_min))
+            .collect::<Vec<_>>(),
+    ));
+    cols.push(Column::new(
+        "bound_conditions_met".into(),
+        bounds
+            .iter()
+            .map(|b| b.map(|b| b.conditions_met))
+            .collect::<Vec<_>>(),
+    ));
+    DataFrame::new_infer_height(cols)
+}
+
+/// The paired-comparison table.
+pub fn paired_frame(study: &Study, pairs: &[PairedSummary]) -> Result<DataFrame, PolarsError> {
+    let id = |i: usize| study.controllers[i].kind().id();
+    DataFrame::new_infer_height(vec![
+        Column::new(
+            "controller_a".into(),
+            pairs.iter().map(|p| id(p.a)).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "position_a".into(),
+            pairs.iter().map(|p| p.a as u32 + 1).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "controller_b".into(),
+            pairs.iter().map(|p| id(p.b)).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "position_b".into(),
+            pairs.iter().map(|p| p.b as u32 + 1).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "n_pairs".into(),
+            pairs.iter().map(|p| p.n_pairs).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "mean_rmse_diff_mm".into(),
+            pairs
+                .iter()
+                .map(|p| p.mean_rmse_diff_mm)
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "ci95_low_mm".into(),
+            pairs.iter().map(|p| p.ci95_mm.0).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "ci95_high_mm".into(),
+            pairs.iter().map(|p| p.ci95_mm.1).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "fraction_a_wins".into(),
+            pairs.iter().map(|p| p.fraction_a_wins).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "fraction_b_wins".into(),
+            pairs.iter().map(|p| p.fraction_b_wins).collect::<Vec<_>>(),
+        ),
+    ])
+}
+
+fn metadata(provenance: &str) -> Option<KeyValueMetadata> {
+    Some(KeyValueMetadata::from_static(vec![(
+        PROVENANCE_KEY.to_string(),
+        provenance.to_string(),
+    )]))
+}
+
+/// Writes `df` to `path` in one go, with the provenance.
+pub fn write_parquet(path: &Path, df: &mut DataFrame, provenance: &str) -> Result<(), PolarsError> {
+    let file = File::create(path)?;
+    ParquetWriter::new(file)
+        .with_key_value_metadata(metadata(provenance))
+        .finish(df)?;
+    Ok(())
+}
+
+/// A streaming writer of `runs.parquet`.
+pub struct RunsWriter {
+    writer: Option<BatchedWriter<File>>,
+    path: std::path::PathBuf,
+    provenance: String,
+}
+
+impl RunsWriter {
+    /// A writer to `path` (created at the first batch).
+    pub fn new(path: &Path, provenance: &str) -> Self {
+        Self {
+            writer: None,
+            path: path.to_path_buf(),
+            provenance: provenance.to_string(),
+        }
+    }
+
+    /// Appends a batch.
+    pub fn write(&mut self, df: &DataFrame) -> Result<(), PolarsError> {
+        if self.writer.is_none() {
+            let file = File::create(&self.path)?;
+            let w = ParquetWriter::new(file)
+                .with_key_value_metadata(metadata(&self.provenance))
+                .batched(df.schema())?;
+            self.writer = Some(w);
+        }
+        self.writer.as_mut().expect("created above").write_batch(df)
+    }
+
+    /// Closes the file (writing `empty` first if nothing was written).
+    pub fn finish(mut self, empty: &DataFrame) -> Result<(), PolarsError> {
+        if self.writer.is_none() {
+            self.write(empty)?;
+        }
+        self.writer.expect("created above").finish()?;
+        Ok(())
+    }
+}
+
+/// Reads a Parquet file.
+pub fn read_parquet(path: &Path) -> Result<DataFrame, PolarsError> {
+    ParquetReader::new(File::open(path)?).finish()
+}
+
+/// The provenance stored in a Parquet file.
+pub fn read_provenance(path: &Path) -> Result<Option<String>, PolarsError> {
+    let mut reader = ParquetReader::new(File::open(path)?);
+    let meta = reader.get_metadata()?;
+    Ok(meta
+        .key_value_metadata()
+        .as_ref()
+        .and_then(|kv| kv.iter().find(|k| k.key == PROVENANCE_KEY))
+        .and_then(|k| k.value.clone()))
+}
+
+/// Sorts runs by sample, then controller position.
+pub fn sort_runs(df: &DataFrame) -> Result<DataFrame, PolarsError> {
+    df.sort(
+        ["sample", "controller_position"],
+        SortMultipleOptions::default(),
+    )
+}

@@ -1,0 +1,323 @@
+//! End-to-end tests of `pouch-mc run` and `merge`: the real binary, fresh folders.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use polars::prelude::{DataFrame, ParquetReader, SerReader};
+
+fn tempdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pouch-mc-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pouch-mc"))
+        .args(args)
+        .output()
+        .expect("pouch-mc runs")
+}
+
+fn ok(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "pouch-mc failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn read(path: &Path) -> DataFrame {
+    ParquetReader::new(std::fs::File::open(path).unwrap())
+        .finish()
+        .unwrap()
+}
+
+/// A short digital study with three uncertain parameters and a random disturbance.
+const STUDY: &str = r#"
+[run]
+duration = 6.0
+t_on = 4.0
+trajectory = "cubic"
+time = "digital"
+disturbance = "random"
+disturbance_amplitude = 0.1
+[digital]
+pressure_noise = 0.5
+[uncertainty]
+plan = "latin_hypercube"
+[uncertainty.plant]
+damping = { dist = "uniform", rel = 0.1 }
+nu = { dist = "lognormal", sigma = 0.1 }
+mass = { dist = "truncated_normal", rel_sd = 0.05, low = 0.05, high = 0.07 }
+[[controller]]
+kind = "nested"
+[[controller]]
+kind = "simplified"
+[[controller]]
+kind = "pid"
+"#;
+
+fn write_study(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("study.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn results_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
+    let dir = tempdir("repro");
+    let study = write_study(&dir, STUDY);
+    let s = study.to_str().unwrap();
+    let out = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    ok(&run(&[
+        "--samples",
+        "12",
+        s,
+        "--out",
+        &out("one"),
+        "--threads",
+        "1",
+    ]));
+    ok(&run(&[
+        "run",
+        "--samples",
+        "12",
+        s,
+        "--out",
+        &out("two"),
+        "--threads",
+        "2",
+    ]));
+    for f in ["runs.parquet", "summary.parquet", "paired.parquet"] {
+        let (a, b) = (
+            read(&dir.join("one").join(f)),
+            read(&dir.join("two").join(f)),
+        );
+        assert!(a.equals_missing(&b), "{f} differs between 1 and 2 threads");
+    }
+    let runs = read(&dir.join("one/runs.parquet"));
+    assert_eq!(runs.height(), 36, "12 samples × 3 controllers");
+    for col in [
+        "sample",
+        "controller",
+        "k1",
+        "kp",
+        "damping",
+        "nu",
+        "mass",
+        "status",
+        "rmse_mm",
+        "mae_mm",
+        "max_error_mm",
+    ] {
+        assert!(runs.column(col).is_ok(), "runs.parquet lacks {col}");
+    }
+    for k in 0..3 {
+        ok(&run(&[
+            "--samples",
+            "12",
+            s,
+            "--out",
+            &out(&format!("shard{k}")),
+            "--shard",
+            &format!("{k}/3"),
+        ]));
+    }
+    ok(&run(&[
+        "merge",
+        &out("shard0"),
+        &out("shard2"),
+        &out("shard1"),
+        "--out",
+        &out("merged"),
+    ]));
+    for f in ["runs.parquet", "summary.parquet", "paired.parquet"] {
+        let (a, b) = (
+            read(&dir.join("one").join(f)),
+            read(&dir.join("merged").join(f)),
+        );
+        assert!(
+            a.equals_missing(&b),
+            "{f}: merged shards differ from one run"
+        );
+    }
+    // An incomplete set of shards is refused.
+    let o = run(&[
+        "merge",
+        &out("shard0"),
+        &out("shard1"),
+        "--out",
+        &out("bad"),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn summary_matches_a_hand_computation_and_json_reports_it() {
+    let dir = tempdir("summary");
+    let study = write_study(&dir, STUDY);
+    let out = dir.join("out");
+    let stdout = ok(&run(&[
+        "--samples",
+        "9",
+        study.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let runs = read(&out.join("runs.parquet"));
+    let summary = read(&out.join("summary.parquet"));
+    let ctrl = runs.column("controller").unwrap().str().unwrap().clone();
+    let status = runs.column("status").unwrap().str().unwrap().clone();
+    let rmse = runs.column("rmse_mm").unwrap().f64().unwrap().clone();
+    for (row, name) in ["nested", "simplified", "pid"].iter().enumerate() {
+        let mut x: Vec<f64> = (0..runs.height())
+            .filter(|&i| ctrl.get(i) == Some(name) && status.get(i) == Some("ok"))
+            .map(|i| rmse.get(i).unwrap())
+            .collect();
+        x.sort_by(f64::total_cmp);
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let h = (n - 1.0) * 0.9;
+        let p90 = x[h.floor() as usize]
+            + (h - h.floor()) * (x[h.ceil() as usize] - x[h.floor() as usize]);
+        let get = |c: &str| summary.column(c).unwrap().f64().unwrap().get(row).unwrap();
+        assert!(
+            (get("rmse_mm_mean") - mean).abs() <= 1e-12 * mean,
+            "{name} mean"
+        );
+        assert!((get("rmse_mm_sd") - sd).abs() <= 1e-12 * sd, "{name} sd");
+        assert!(
+            (get("rmse_mm_p90") - p90).abs() <= 1e-12 * p90,
+            "{name} p90"
+        );
+        assert_eq!(get("rmse_mm_max"), *x.last().unwrap());
+        let js = &v["controllers"][row];
+        assert_eq!(js["controller"], *name);
+        assert!((js["rmse_mm"]["mean"].as_f64().unwrap() - mean).abs() <= 1e-12 * mean);
+    }
+    assert_eq!(v["paired"].as_array().unwrap().len(), 3);
+    for f in [
+        "rmse_nested.png",
+        "rmse_simplified.svg",
+        "rmse_pid.png",
+        "manifest.json",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn without_uncertainty_every_sample_equals_the_trace() {
+    let dir = tempdir("nominal");
+    let rig = Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/paper_rig.toml");
+    let text = std::fs::read_to_string(&rig)
+        .unwrap()
+        .replace("duration = 22.0", "duration = 8.0");
+    let study = write_study(&dir, &text);
+    let out = dir.join("out");
+    ok(&run(&[
+        "--samples",
+        "4",
+        study.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let runs = read(&out.join("runs.parquet"));
+    let ctrl = runs.column("controller").unwrap().str().unwrap().clone();
+    let rmse = runs.column("rmse_mm").unwrap().f64().unwrap().clone();
+    for name in ["nested", "simplified", "pid"] {
+        let csv = dir.join(format!("{name}.csv"));
+        let t = ok(&run(&[
+            "trace",
+            study.to_str().unwrap(),
+            "--controller",
+            name,
+            "--out",
+            csv.to_str().unwrap(),
+            "--json",
+        ]));
+        let t: serde_json::Value = serde_json::from_str(&t).unwrap();
+        let values: Vec<f64> = (0..runs.height())
+            .filter(|&i| ctrl.get(i) == Some(name))
+            .map(|i| rmse.get(i).unwrap())
+            .collect();
+        assert_eq!(values.len(), 4);
+        for v in &values {
+            assert_eq!(
+                *v,
+                t["rmse_mm"].as_f64().unwrap(),
+                "{name}: a sample differs from the trace"
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_input_exits_2_and_overwrites_nothing() {
+    let dir = tempdir("bad");
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    let cases = [
+        (
+            STUDY.replace(
+                "dist = \"uniform\", rel = 0.1",
+                "dist = \"cauchy\", rel = 0.1",
+            ),
+            "cauchy",
+        ),
+        (STUDY.replace("rel = 0.1", "rel = -0.1"), "rel"),
+        (format!("{STUDY}\n[uncertainty.extra]\n"), "extra"),
+        (
+            STUDY.replace(
+                "plan = \"latin_hypercube\"",
+                "from_fit = \"no-such-fit.toml\"",
+            ),
+            "no-such-fit.toml",
+        ),
+    ];
+    for (text, what) in &cases {
+        let study = write_study(&dir, text);
+        let r = run(&["--samples", "2", study.to_str().unwrap(), "--out", o]);
+        assert_eq!(
+            r.status.code(),
+            Some(2),
+            "{what}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        assert!(
+            String::from_utf8_lossy(&r.stderr).contains(what),
+            "{what} not named: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        assert!(!out.join("runs.parquet").exists());
+    }
+    let study = write_study(&dir, STUDY);
+    let s = study.to_str().unwrap();
+    let r = run(&["--samples", "0", s, "--out", o]);
+    assert_eq!(r.status.code(), Some(2));
+    ok(&run(&["--samples", "2", s, "--out", o]));
+    let before = std::fs::read(out.join("runs.parquet")).unwrap();
+    let r = run(&["--samples", "3", s, "--out", o]);
+    assert_eq!(
+        r.status.code(),
+        Some(2),
+        "an earlier study's folder must be refused"
+    );
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--force"));
+    assert_eq!(
+        std::fs::read(out.join("runs.parquet")).unwrap(),
+        before,
+        "nothing overwritten"
+    );
+    ok(&run(&["--samples", "3", s, "--out", o, "--force"]));
+    assert_eq!(read(&out.join("runs.parquet")).height(), 9);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
