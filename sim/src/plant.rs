@@ -93,8 +93,8 @@ impl Plant {
         let two_nu = 2.0 * self.nu;
         let four_nu2 = two_nu * two_nu;
         ForcePartials {
-            dx: -self.kappa1 * (p1 - self.p_atm) / (four_nu2 * g.sigma4.powi(3))
-                - self.kappa2 * (p2 - self.p_atm) / (four_nu2 * g.sigma3.powi(3)),
+            dx: -self.kappa1 * (p1 - self.p_atm) / (four_nu2 * g.sigma4 * g.sigma4 * g.sigma4)
+                - self.kappa2 * (p2 - self.p_atm) / (four_nu2 * g.sigma3 * g.sigma3 * g.sigma3),
             dp1: -self.kappa1 / (two_nu * g.sigma4),
             dp2: self.kappa2 / (two_nu * g.sigma3),
         }
