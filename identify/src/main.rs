@@ -1,15 +1,170 @@
-//! `pouch-id`: identification of model parameters from step recordings.
-//!
-//! Not built yet: `pouch-id fit`, `simulate` and `grid` come with the identification issue.
-//! Until then this binary says so and exits with status 2.
+//! `pouch-id`: identification of pouch-motor model parameters from step recordings.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
+use clap::{Parser, Subcommand};
+
+use pouch_identify::cli::{
+    FitOptions, IdError, fit_table, fit_toml, read_params, run_fit, write_file,
+};
+use pouch_identify::synth::{StepTest, step_csv};
+
+#[derive(Parser)]
+#[command(
+    name = "pouch-id",
+    version,
+    about = "Identify pouch-motor model parameters from step recordings"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Fit parameters to one or more recordings, with standard errors, correlations and
+    /// profile-likelihood intervals.
+    Fit {
+        /// Recordings (CSV).
+        #[arg(required = true)]
+        data: Vec<PathBuf>,
+        /// Values of the parameters not fitted, and the start of those fitted (TOML).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Parameters to fit (MODEL.md names).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "nu,damping,conductance1,conductance2"
+        )]
+        fit: Vec<String>,
+        /// Fit the position channel only, even where pressures were recorded.
+        #[arg(long)]
+        position_only: bool,
+        /// Latin-hypercube starts besides the given one.
+        #[arg(long, default_value_t = 8)]
+        starts: usize,
+        /// Seed of the starts.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Write the estimates and their uncertainty here (TOML).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Replace an existing output.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Write a synthetic step recording made with given parameters.
+    Simulate {
+        /// Parameters (TOML; MODEL.md defaults otherwise).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Set points after the step, mbar gauge: P1,P2.
+        #[arg(long, value_delimiter = ',', default_values_t = [30.0, 350.0])]
+        step: Vec<f64>,
+        /// Record exact values instead of the sensors' noise and quantization.
+        #[arg(long)]
+        no_noise: bool,
+        /// Length, s.
+        #[arg(long, default_value_t = 3.0)]
+        duration: f64,
+        /// Seed of the noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output CSV.
+        #[arg(long)]
+        out: PathBuf,
+        /// Replace an existing output.
+        #[arg(long)]
+        force: bool,
+    },
+}
+
 fn main() -> ExitCode {
-    eprintln!(
-        "pouch-id {}: identification (fit, simulate, grid) is not implemented yet; \
-         the simulation core is available through `pouch-mc trace`",
-        env!("CARGO_PKG_VERSION")
-    );
-    ExitCode::from(2)
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pouch-id: error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<(), IdError> {
+    match cli.command {
+        Command::Fit {
+            data,
+            params,
+            fit,
+            position_only,
+            starts,
+            seed,
+            out,
+            json,
+            force,
+        } => {
+            if let Some(o) = &out
+                && o.exists()
+                && !force
+            {
+                return Err(IdError::Exists(o.display().to_string()));
+            }
+            let opts = FitOptions {
+                data: data.clone(),
+                params,
+                fit,
+                position_only,
+                starts,
+                seed,
+            };
+            let (problem, result) = run_fit(&opts)?;
+            if let Some(o) = &out {
+                write_file(o, &fit_toml(&problem, &result, &data), force)?;
+            }
+            if json {
+                println!("{}", serde_json::to_string(&result).expect("serializes"));
+            } else {
+                print!("{}", fit_table(&result));
+            }
+            Ok(())
+        }
+        Command::Simulate {
+            params,
+            step,
+            no_noise,
+            duration,
+            seed,
+            out,
+            force,
+        } => {
+            if step.len() != 2 || step.iter().any(|v| !v.is_finite()) {
+                return Err(IdError::Usage(format!(
+                    "--step takes two set points P1,P2 in mbar, got {step:?}"
+                )));
+            }
+            if !(duration > 0.5 && duration.is_finite()) {
+                return Err(IdError::Usage(format!(
+                    "--duration must exceed the step time 0.5 s, got {duration}"
+                )));
+            }
+            let plant = read_params(params.as_deref())?
+                .resolve()
+                .map_err(|e| IdError::Usage(e.to_string()))?;
+            let test = StepTest {
+                step_mbar: [step[0], step[1]],
+                duration,
+                noise: !no_noise,
+                seed,
+                ..StepTest::default()
+            };
+            let csv = step_csv(&plant, &test).map_err(|t| {
+                IdError::Fit(format!("the simulation stopped being finite at t = {t} s"))
+            })?;
+            write_file(&out, &csv, force)
+        }
+    }
 }

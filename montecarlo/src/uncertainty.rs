@@ -99,35 +99,6 @@ pub struct UncertaintyError {
     pub message: String,
 }
 
-/// The nominal value of a plant parameter: as written, or as derived.
-pub fn nominal(params: &PlantParams, plant: &Plant, name: &str) -> Option<f64> {
-    Some(match name {
-        "mass" => plant.mass,
-        "damping" => plant.damping,
-        "pouch_length" => params.pouch_length,
-        "pouch_d" => params.pouch_d,
-        "pouch_D" => params.pouch_big_d,
-        "stroke" => plant.stroke,
-        "x0" => plant.x0,
-        "dead_volume" => plant.dead_volume,
-        "nu" => plant.nu,
-        "conductance1" => plant.conductance1,
-        "conductance2" => plant.conductance2,
-        "line_diameter" => params.line_diameter,
-        "line_length1" => params.line_length1,
-        "line_length2" => params.line_length2,
-        "critical_ratio" => plant.critical_ratio,
-        "rho_anr" => plant.rho_anr,
-        "temperature" => plant.temperature,
-        "p_atm" => plant.p_atm,
-        "gamma" => plant.gamma,
-        "gas_constant" => plant.gas_constant,
-        "kappa1" => plant.kappa1,
-        "kappa2" => plant.kappa2,
-        _ => return None,
-    })
-}
-
 impl Uncertainty {
     /// No uncertainty: every sample is the nominal plant.
     pub fn none() -> Self {
@@ -162,7 +133,7 @@ impl Uncertainty {
                     "`pouches` is a count and cannot be sampled".into(),
                 ));
             }
-            let nom = nominal(&study.plant_params, &study.plant, name).ok_or_else(|| {
+            let nom = study.plant_params.value(name).ok_or_else(|| {
                 err(
                     &section,
                     format!(

@@ -143,6 +143,38 @@ impl PlantParams {
         "kappa2",
     ];
 
+    /// The value of the parameter named `name`: as written, or as derived when absent
+    /// (κ, conductances, x0); `None` for an unknown name or parameters that do not resolve.
+    pub fn value(&self, name: &str) -> Option<f64> {
+        let plant = self.resolve().ok()?;
+        Some(match name {
+            "mass" => self.mass,
+            "damping" => self.damping,
+            "pouch_length" => self.pouch_length,
+            "pouch_d" => self.pouch_d,
+            "pouch_D" => self.pouch_big_d,
+            "pouches" => f64::from(self.pouches),
+            "stroke" => self.stroke,
+            "x0" => plant.x0,
+            "dead_volume" => self.dead_volume,
+            "nu" => self.nu,
+            "conductance1" => plant.conductance1,
+            "conductance2" => plant.conductance2,
+            "line_diameter" => self.line_diameter,
+            "line_length1" => self.line_length1,
+            "line_length2" => self.line_length2,
+            "critical_ratio" => self.critical_ratio,
+            "rho_anr" => self.rho_anr,
+            "temperature" => self.temperature,
+            "p_atm" => self.p_atm,
+            "gamma" => self.gamma,
+            "gas_constant" => self.gas_constant,
+            "kappa1" => plant.kappa1,
+            "kappa2" => plant.kappa2,
+            _ => return None,
+        })
+    }
+
     /// Sets the parameter named `name` (its name in files) to `value`.
     ///
     /// `pouches` is a count and takes only whole positive values.
@@ -396,6 +428,9 @@ mod tests {
             assert!(PlantParams::default().set(name, value).is_ok(), "{name}");
         }
         assert!(p.set("pouches", 2.5).is_err());
+        assert_eq!(p.value("damping"), Some(80.0));
+        assert!((PlantParams::default().value("conductance1").unwrap() - 4.937e-11).abs() < 1e-14);
+        assert_eq!(p.value("viscosity"), None);
         assert!(p.set("viscosity", 1.0).is_err());
     }
 

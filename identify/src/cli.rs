@@ -1,0 +1,280 @@
+//! The commands of `pouch-id`, over the library (argument structs live in `main.rs`).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use pouch_sim::params::PlantParams;
+
+use crate::data::{DataError, read_recording};
+use crate::fit::{FitResult, fit};
+use crate::problem::{FitProblem, FitSpec, default_bounds};
+
+/// Errors of `pouch-id`: user errors (exit 2) and failures (exit 1).
+#[derive(Debug, thiserror::Error)]
+pub enum IdError {
+    /// A recording that cannot be used.
+    #[error(transparent)]
+    Data(#[from] DataError),
+    /// Bad arguments or parameter files.
+    #[error("{0}")]
+    Usage(String),
+    /// An existing output.
+    #[error("{0}: exists already; pass --force to replace it")]
+    Exists(String),
+    /// The model could not be simulated at any start.
+    #[error("{0}")]
+    Fit(String),
+    /// Writing failed.
+    #[error("{path}: cannot write: {message}")]
+    Write {
+        /// File.
+        path: String,
+        /// Why.
+        message: String,
+    },
+}
+
+impl IdError {
+    /// Exit status.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            IdError::Write { .. } | IdError::Fit(_) => 1,
+            _ => 2,
+        }
+    }
+}
+
+/// Reads `--params`: MODEL.md names at top level (a `[fit]` table, as in a fit file, is
+/// ignored) or in a `[plant]` table.
+pub fn read_params(path: Option<&Path>) -> Result<PlantParams, IdError> {
+    let Some(path) = path else {
+        return Ok(PlantParams::default());
+    };
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| IdError::Usage(format!("{name}: cannot read: {e}")))?;
+    let mut table: toml::Table =
+        toml::from_str(&text).map_err(|e| IdError::Usage(format!("{name}: {e}")))?;
+    table.remove("fit");
+    let table = match table.remove("plant") {
+        Some(toml::Value::Table(t)) => t,
+        _ => table,
+    };
+    let p: PlantParams = table.try_into().map_err(|e: toml::de::Error| {
+        IdError::Usage(format!("{name}: {}", e.to_string().trim_end()))
+    })?;
+    p.resolve()
+        .map_err(|e| IdError::Usage(format!("{name}: {e}")))?;
+    Ok(p)
+}
+
+/// Writes `text` to `path` unless it exists and not `force`; whole or not at all.
+pub fn write_file(path: &Path, text: &str, force: bool) -> Result<(), IdError> {
+    if path.exists() && !force {
+        return Err(IdError::Exists(path.display().to_string()));
+    }
+    let tmp = path.with_file_name(format!(
+        ".{}.partial",
+        path.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default()
+    ));
+    let w = |e: std::io::Error| IdError::Write {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let mut f = std::fs::File::create(&tmp).map_err(w)?;
+    f.write_all(text.as_bytes()).map_err(w)?;
+    f.sync_all().map_err(w)?;
+    std::fs::rename(&tmp, path).map_err(w)
+}
+
+/// Options of `fit`.
+#[derive(Debug, Clone)]
+pub struct FitOptions {
+    /// Recordings.
+    pub data: Vec<PathBuf>,
+    /// Base parameters.
+    pub params: Option<PathBuf>,
+    /// Names to fit.
+    pub fit: Vec<String>,
+    /// Fit the position channel only.
+    pub position_only: bool,
+    /// Latin-hypercube starts besides the given one.
+    pub starts: usize,
+    /// Seed of the starts.
+    pub seed: u64,
+}
+
+/// The problem `opts` describe.
+pub fn build_problem(opts: &FitOptions) -> Result<FitProblem, IdError> {
+    let base = read_params(opts.params.as_deref())?;
+    let plant = base.resolve().map_err(|e| IdError::Usage(e.to_string()))?;
+    let recordings = opts
+        .data
+        .iter()
+        .map(|p| read_recording(p, plant.p_atm))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut lower = Vec::new();
+    let mut upper = Vec::new();
+    for name in &opts.fit {
+        if name == "pouches" {
+            return Err(IdError::Usage(
+                "`pouches` is a count and cannot be fitted".into(),
+            ));
+        }
+        let v = base.value(name).ok_or_else(|| {
+            IdError::Usage(format!(
+                "--fit: unknown parameter `{name}`; known: {}",
+                PlantParams::NAMES.join(", ")
+            ))
+        })?;
+        let (lo, hi) = default_bounds(name, v);
+        lower.push(lo);
+        upper.push(hi);
+    }
+    let spec = FitSpec {
+        names: opts.fit.clone(),
+        base,
+        lower,
+        upper,
+    };
+    Ok(FitProblem::new(recordings, spec, !opts.position_only))
+}
+
+/// Runs the fit.
+pub fn run_fit(opts: &FitOptions) -> Result<(FitProblem, FitResult), IdError> {
+    let problem = build_problem(opts)?;
+    let result = fit(&problem, opts.starts, opts.seed)
+        .map_err(|e| IdError::Fit(format!("no start could be simulated: {e}")))?;
+    Ok((problem, result))
+}
+
+/// `fit.toml`: estimates at top level, uncertainty in `[fit]` (covariance in natural units).
+pub fn fit_toml(problem: &FitProblem, r: &FitResult, sources: &[PathBuf]) -> String {
+    let mut s = format!(
+        "# pouch-id fit of {}\n# estimates (MODEL.md names, SI); [fit] holds their uncertainty\n",
+        sources
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for p in &r.parameters {
+        s.push_str(&format!("{} = {:e}\n", p.name, p.estimate));
+    }
+    let names: Vec<String> = r
+        .parameters
+        .iter()
+        .map(|p| format!("\"{}\"", p.name))
+        .collect();
+    let list = |v: Vec<String>| format!("[{}]", v.join(", "));
+    s.push_str(&format!("\n[fit]\nnames = {}\n", list(names)));
+    s.push_str(&format!(
+        "std_error = {}\n",
+        list(
+            r.parameters
+                .iter()
+                .map(|p| format!("{:e}", p.std_error))
+                .collect()
+        )
+    ));
+    s.push_str(&format!(
+        "ci95_low = {}\n",
+        list(
+            r.parameters
+                .iter()
+                .map(|p| format!("{:e}", p.ci95[0]))
+                .collect()
+        )
+    ));
+    s.push_str(&format!(
+        "ci95_high = {}\n",
+        list(
+            r.parameters
+                .iter()
+                .map(|p| format!("{:e}", p.ci95[1]))
+                .collect()
+        )
+    ));
+    s.push_str(&format!(
+        "identifiable = {}\n",
+        list(
+            r.parameters
+                .iter()
+                .map(|p| p.identifiable.to_string())
+                .collect()
+        )
+    ));
+    s.push_str(&format!("reduced_chi2 = {:e}\n", r.reduced_chi2));
+    s.push_str("covariance = [\n");
+    for (a, pa) in r.parameters.iter().enumerate() {
+        let row: Vec<String> = r
+            .parameters
+            .iter()
+            .enumerate()
+            .map(|(b, pb)| format!("{:e}", r.correlation[a][b] * pa.std_error * pb.std_error))
+            .collect();
+        s.push_str(&format!("  {},\n", list(row)));
+    }
+    s.push_str("]\n");
+    let _ = problem;
+    s
+}
+
+/// The table printed by `fit`.
+pub fn fit_table(r: &FitResult) -> String {
+    let mut s = format!(
+        "{:<14}{:>14}{:>14}{:>30}  {}\n",
+        "parameter", "estimate", "std error", "95 % profile interval", "verdict"
+    );
+    for p in &r.parameters {
+        let ci = format!(
+            "[{}{:.4e}, {:.4e}{}]",
+            if p.ci95_closed[0] { "" } else { "≤" },
+            p.ci95[0],
+            p.ci95[1],
+            if p.ci95_closed[1] { "" } else { "≥" }
+        );
+        let verdict = if p.identifiable {
+            "identifiable".to_string()
+        } else {
+            format!("NOT identifiable: {}", p.note.clone().unwrap_or_default())
+        };
+        s.push_str(&format!(
+            "{:<14}{:>14.5e}{:>14.3e}{:>30}  {}\n",
+            p.name, p.estimate, p.std_error, ci, verdict
+        ));
+    }
+    for c in &r.combinations {
+        s.push_str(&format!(
+            "determined: {} = {:.5e} (± {:.2} %)\n",
+            c.expression,
+            c.value,
+            100.0 * c.relative_std_error
+        ));
+    }
+    s.push_str(&format!(
+        "\nreduced χ² {:.3} over {} residuals, residual lag-1 autocorrelation {:.2}: intervals use variance scale {:.2}\n{} starts converged, {} at the best cost\n",
+        r.reduced_chi2,
+        r.residuals,
+        r.residual_autocorrelation,
+        r.variance_scale,
+        r.starts,
+        r.starts_at_best
+    ));
+    for (ch, v) in &r.channel_rmse {
+        s.push_str(&format!("RMSE {ch} = {v:.5}\n"));
+    }
+    s.push_str("correlation:\n");
+    for row in &r.correlation {
+        s.push_str(&format!(
+            "  {}\n",
+            row.iter()
+                .map(|v| format!("{v:+.3}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        ));
+    }
+    s
+}

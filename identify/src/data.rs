@@ -1,0 +1,296 @@
+//! Step recordings: CSV files whose columns are found by name, with the unit in the name.
+//!
+//! Columns (format of `../shared/data/README.md`): time `t_<unit>` (s, ms), set points
+//! `p1_cmd_<unit>`, `p2_cmd_<unit>` and optional pouch pressures `p1_<unit>`, `p2_<unit>`
+//! (mbar, bar, kpa, pa — gauge), position `x_<unit>` (mm, m, um). Each row's set points hold
+//! until the next row; the first row gives the initial state (at rest). Everything is
+//! converted to SI (absolute pressure) here, once.
+
+use std::path::Path;
+
+use polars::prelude::{CsvReadOptions, DataType, SerReader};
+
+/// One recording in SI.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// Where it came from.
+    pub path: String,
+    /// Sample times, s.
+    pub t: Vec<f64>,
+    /// Regulator set points (absolute Pa), each held until the next row.
+    pub cmd: Vec<[f64; 2]>,
+    /// Position, m.
+    pub x: Vec<f64>,
+    /// Pouch pressures (absolute Pa), when recorded.
+    pub p: Option<[Vec<f64>; 2]>,
+}
+
+/// A recording that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// Unreadable file or malformed CSV.
+    #[error("{path}: {message}")]
+    Read {
+        /// File.
+        path: String,
+        /// Why.
+        message: String,
+    },
+    /// A required column is absent.
+    #[error("{path}: no column for {what} (expected a header like `{example}`)")]
+    MissingColumn {
+        /// File.
+        path: String,
+        /// The quantity.
+        what: String,
+        /// A header that would do.
+        example: String,
+    },
+    /// A column whose unit suffix is not known.
+    #[error("{path}: column `{column}` has unknown unit `{unit}` (known: {known})")]
+    UnknownUnit {
+        /// File.
+        path: String,
+        /// Header.
+        column: String,
+        /// Its suffix.
+        unit: String,
+        /// Known units.
+        known: String,
+    },
+    /// A cell that is empty or not a finite number.
+    #[error("{path}: row {row}, column `{column}`: {problem}")]
+    BadCell {
+        /// File.
+        path: String,
+        /// 1-based data row (the header is row 0).
+        row: usize,
+        /// Header.
+        column: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// Time that does not increase.
+    #[error("{path}: row {row}: time {t} does not increase (previous {previous})")]
+    TimeNotIncreasing {
+        /// File.
+        path: String,
+        /// Row.
+        row: usize,
+        /// Time there.
+        t: f64,
+        /// Time before.
+        previous: f64,
+    },
+    /// Too few rows to fit anything.
+    #[error("{path}: {rows} data rows; at least {min} are needed")]
+    TooFewRows {
+        /// File.
+        path: String,
+        /// Rows found.
+        rows: usize,
+        /// Rows needed.
+        min: usize,
+    },
+}
+
+/// Fewest rows accepted.
+pub const MIN_ROWS: usize = 10;
+
+fn scale_of(quantity: &str, unit: &str) -> Option<f64> {
+    match (quantity, unit) {
+        ("t", "s") => Some(1.0),
+        ("t", "ms") => Some(1e-3),
+        ("x", "m") => Some(1.0),
+        ("x", "mm") => Some(1e-3),
+        ("x", "um") => Some(1e-6),
+        ("p", "pa") => Some(1.0),
+        ("p", "kpa") => Some(1e3),
+        ("p", "mbar") => Some(100.0),
+        ("p", "bar") => Some(1e5),
+        _ => None,
+    }
+}
+
+fn known_units(quantity: &str) -> &'static str {
+    match quantity {
+        "t" => "s, ms",
+        "x" => "m, mm, um",
+        _ => "pa, kpa, mbar, bar (gauge)",
+    }
+}
+
+/// Reads and checks a recording; pressures become absolute with `p_atm`.
+pub fn read_recording(path: &Path, p_atm: f64) -> Result<Recording, DataError> {
+    let name = path.display().to_string();
+    let read_err = |message: String| DataError::Read {
+        path: name.clone(),
+        message,
+    };
+    let df = CsvReadOptions::default()
+        .with_has_header(true)
+        .with_infer_schema_length(Some(0))
+        .try_into_reader_with_file_path(Some(path.to_path_buf()))
+        .and_then(|r| r.finish())
+        .map_err(|e| read_err(e.to_string()))?;
+    let headers: Vec<String> = df
+        .get_column_names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    // Find a column for a quantity by its prefix (e.g. "p1_cmd"), with a unit suffix.
+    let find = |prefix: &str, quantity: &str| -> Result<Option<(String, f64)>, DataError> {
+        for h in &headers {
+            let lower = h.trim().to_ascii_lowercase();
+            if let Some(unit) = lower.strip_prefix(&format!("{prefix}_")) {
+                if prefix == "p1" || prefix == "p2" {
+                    if unit.starts_with("cmd_") {
+                        continue;
+                    }
+                }
+                return match scale_of(quantity, unit) {
+                    Some(s) => Ok(Some((h.clone(), s))),
+                    None => Err(DataError::UnknownUnit {
+                        path: name.clone(),
+                        column: h.clone(),
+                        unit: unit.to_string(),
+                        known: known_units(quantity).to_string(),
+                    }),
+                };
+            }
+        }
+        Ok(None)
+    };
+    let need = |prefix: &str, quantity: &str, example: &str| -> Result<(String, f64), DataError> {
+        find(prefix, quantity)?.ok_or_else(|| DataError::MissingColumn {
+            path: name.clone(),
+            what: prefix.to_string(),
+            example: example.to_string(),
+        })
+    };
+    let t_col = need("t", "t", "t_s")?;
+    let x_col = need("x", "x", "x_mm")?;
+    let c1 = need("p1_cmd", "p", "p1_cmd_mbar")?;
+    let c2 = need("p2_cmd", "p", "p2_cmd_mbar")?;
+    let m1 = find("p1", "p")?;
+    let m2 = find("p2", "p")?;
+    let values = |(col, scale): &(String, f64)| -> Result<Vec<f64>, DataError> {
+        let s = df.column(col).map_err(|e| read_err(e.to_string()))?;
+        let s = s
+            .cast(&DataType::String)
+            .map_err(|e| read_err(e.to_string()))?;
+        let ca = s.str().map_err(|e| read_err(e.to_string()))?;
+        (0..ca.len())
+            .map(|i| (i, ca.get(i)))
+            .map(|(i, v)| {
+                let bad = |problem: &str| DataError::BadCell {
+                    path: name.clone(),
+                    row: i + 1,
+                    column: col.clone(),
+                    problem: problem.to_string(),
+                };
+                let v = v
+                    .map(str::trim)
+                    .filter(|v| !v.is_empty())
+                    .ok_or_else(|| bad("empty cell"))?;
+                let x: f64 = v
+                    .parse()
+                    .map_err(|_| bad(&format!("`{v}` is not a number")))?;
+                if x.is_finite() {
+                    Ok(x * scale)
+                } else {
+                    Err(bad(&format!("`{v}` is not finite")))
+                }
+            })
+            .collect()
+    };
+    let t = values(&t_col)?;
+    if t.len() < MIN_ROWS {
+        return Err(DataError::TooFewRows {
+            path: name.clone(),
+            rows: t.len(),
+            min: MIN_ROWS,
+        });
+    }
+    for i in 1..t.len() {
+        if t[i] <= t[i - 1] {
+            return Err(DataError::TimeNotIncreasing {
+                path: name.clone(),
+                row: i + 1,
+                t: t[i],
+                previous: t[i - 1],
+            });
+        }
+    }
+    let x = values(&x_col)?;
+    let (c1, c2) = (values(&c1)?, values(&c2)?);
+    let cmd = c1
+        .iter()
+        .zip(&c2)
+        .map(|(a, b)| [p_atm + a, p_atm + b])
+        .collect();
+    let p = match (m1, m2) {
+        (Some(a), Some(b)) => {
+            let (a, b) = (values(&a)?, values(&b)?);
+            Some([
+                a.iter().map(|v| p_atm + v).collect(),
+                b.iter().map(|v| p_atm + v).collect(),
+            ])
+        }
+        _ => None,
+    };
+    Ok(Recording {
+        path: name,
+        t,
+        cmd,
+        x,
+        p,
+    })
+}
+
+/// Noise standard deviation of a channel, from its second differences.
+///
+/// For white noise of variance σ², `Δ²y_k = y_{k+1} − 2y_k + y_{k−1}` has variance 6σ², and
+/// a signal that is smooth on the sampling scale contributes little; the estimate is
+/// `√(median(|Δ²y|)² / (0.6745² · 6))` (a median, so steps do not inflate it), floored at the
+/// quantization `q/√12`, with q the smallest step between distinct values.
+pub fn noise_sd(y: &[f64]) -> f64 {
+    let mut d2: Vec<f64> = y
+        .windows(3)
+        .map(|w| (w[2] - 2.0 * w[1] + w[0]).abs())
+        .collect();
+    d2.sort_by(f64::total_cmp);
+    let median = if d2.is_empty() { 0.0 } else { d2[d2.len() / 2] };
+    let robust = median / 0.674_489_75 / 6f64.sqrt();
+    let mut steps: Vec<f64> = y
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .filter(|d| *d > 0.0)
+        .collect();
+    steps.sort_by(f64::total_cmp);
+    let q = steps.first().copied().unwrap_or(0.0);
+    robust.max(q / 12f64.sqrt()).max(f64::MIN_POSITIVE)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    #[test]
+    fn noise_estimate_recovers_white_noise_on_a_smooth_signal() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+        let n = Normal::new(0.0, 0.5).unwrap();
+        let y: Vec<f64> = (0..3000)
+            .map(|k| 150.0 + 20.0 * (k as f64 * 0.003).sin() + n.sample(&mut rng))
+            .collect();
+        let s = noise_sd(&y);
+        assert!((s - 0.5).abs() < 0.05, "{s}");
+        // A quantized constant signal: the floor q/√12.
+        let q: Vec<f64> = (0..100)
+            .map(|k| if k % 7 == 0 { 0.01 } else { 0.0 })
+            .collect();
+        assert!((noise_sd(&q) - 0.01 / 12f64.sqrt()).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,409 @@
+//! The fit: global multi-start, local Levenberg–Marquardt, and honest uncertainty.
+//!
+//! 1. **Global stage**: Latin-hypercube starts in the log box plus the given start; each runs
+//!    Levenberg–Marquardt ([`crate::lm`]) to convergence, in parallel (rayon); the best wins.
+//! 2. **Standard errors**: the residuals' scale is `s² = max(|r|²/(m − n), 1) · (1 + ρ₁)/(1 − ρ₁)`:
+//!    the reduced χ², never below 1 (a fit better than the estimated noise does not shrink the
+//!    intervals), inflated for the lag-1 autocorrelation ρ₁ of the residuals (quantized, slowly
+//!    moving channels give correlated residuals: fewer independent data than rows). The
+//!    log-space covariance is `C = s² (JᵀJ)⁻¹`; a parameter's standard error is `p √C_ii`
+//!    (delta method); correlations are `C_ij/√(C_ii C_jj)`.
+//! 3. **Profile likelihood**: for each parameter, fix it at values stepped out from the optimum
+//!    and re-fit the others; the 95 % interval is where `Δχ² = (|r|² − |r*|²)/s²` stays below
+//!    3.84 (χ²₁ at 95 %), located by bisection. Beyond the crossing the profile is followed on
+//!    to the bound; if it falls below 3.84 again (a second valley) that side is open too. A
+//!    profile that does not stay above 3.84 out to the box is **open**: the parameter is then
+//!    *not identifiable* and its interval reaches the bound it could not leave.
+//! 4. **Verdict**: identifiable iff both sides of the profile close and no correlation exceeds
+//!    0.99 in magnitude; for such a pair the well-determined combination `p_i · p_j^a` (the
+//!    eigenvector of the smallest eigenvalue of their 2 × 2 log covariance) is reported.
+
+use argmin::core::{Executor, State};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::lm::LevenbergMarquardt;
+use crate::problem::{FitProblem, SimFailure};
+
+/// χ²₁ 95 % quantile.
+pub const CHI2_95: f64 = 3.841_458_820_694_124;
+
+/// One parameter's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct ParamResult {
+    /// MODEL.md name.
+    pub name: String,
+    /// Estimate.
+    pub estimate: f64,
+    /// Standard error (delta method).
+    pub std_error: f64,
+    /// Profile-likelihood 95 % interval.
+    pub ci95: [f64; 2],
+    /// Whether each side of the profile closed inside the box.
+    pub ci95_closed: [bool; 2],
+    /// The verdict.
+    pub identifiable: bool,
+    /// Why not, when not.
+    pub note: Option<String>,
+}
+
+/// A combination the data determine when two parameters are not separable.
+#[derive(Debug, Clone, Serialize)]
+pub struct Combination {
+    /// `p_i · p_j^exponent`.
+    pub expression: String,
+    /// Its value.
+    pub value: f64,
+    /// Relative standard error.
+    pub relative_std_error: f64,
+}
+
+/// The whole result.
+#[derive(Debug, Clone, Serialize)]
+pub struct FitResult {
+    /// Per parameter.
+    pub parameters: Vec<ParamResult>,
+    /// Correlation matrix (order of `parameters`).
+    pub correlation: Vec<Vec<f64>>,
+    /// Reduced χ² `|r|²/(m − n)`.
+    pub reduced_chi2: f64,
+    /// Lag-1 autocorrelation of the residuals.
+    pub residual_autocorrelation: f64,
+    /// The variance scale the intervals use (see the module docs).
+    pub variance_scale: f64,
+    /// Residual count.
+    pub residuals: usize,
+    /// Starts run, and how many converged to within 1e-6 of the best cost.
+    pub starts: usize,
+    /// Starts that reached the best cost.
+    pub starts_at_best: usize,
+    /// RMSE per channel (mm, mbar).
+    pub channel_rmse: Vec<(String, f64)>,
+    /// Determined combinations of non-separable pairs.
+    pub combinations: Vec<Combination>,
+}
+
+/// Runs LM from log values `theta0` with `fixed` indices held; returns (θ*, cost).
+pub fn local_fit(
+    problem: &FitProblem,
+    theta0: Vec<f64>,
+    fixed: Vec<usize>,
+) -> Result<(Vec<f64>, f64), SimFailure> {
+    let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
+    let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
+    let solver = LevenbergMarquardt::new(lower, upper, fixed);
+    let res = Executor::new(problem.clone(), solver)
+        .configure(|s| s.param(theta0).max_iters(200))
+        .ctrlc(false)
+        .run()
+        .map_err(|e| SimFailure(e.to_string()))?;
+    let state = res.state();
+    let theta = state
+        .get_best_param()
+        .cloned()
+        .or_else(|| state.get_param().cloned())
+        .expect("has a parameter");
+    Ok((theta, state.get_best_cost()))
+}
+
+/// Latin-hypercube points in the log box (deterministic from `seed`).
+pub fn lhs_starts(problem: &FitProblem, count: usize, seed: u64) -> Vec<Vec<f64>> {
+    use rand::{Rng, SeedableRng};
+    let n = problem.spec.names.len();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let perms: Vec<Vec<usize>> = (0..n)
+        .map(|_| {
+            let mut p: Vec<usize> = (0..count).collect();
+            for k in (1..count).rev() {
+                p.swap(k, (rng.next_u64() % (k as u64 + 1)) as usize);
+            }
+            p
+        })
+        .collect();
+    (0..count)
+        .map(|i| {
+            (0..n)
+                .map(|d| {
+                    let u = (perms[d][i] as f64
+                        + (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+                        / count as f64;
+                    let (lo, hi) = (problem.spec.lower[d].ln(), problem.spec.upper[d].ln());
+                    lo + u * (hi - lo)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Fits `problem` with `starts` Latin-hypercube starts plus the given start point.
+pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, SimFailure> {
+    let n = problem.spec.names.len();
+    let mut points = vec![
+        problem
+            .spec
+            .names
+            .iter()
+            .map(|nm| crate::model_value(&problem.spec.base, nm).ln())
+            .collect::<Vec<f64>>(),
+    ];
+    points.extend(lhs_starts(problem, starts, seed));
+    let results: Vec<Result<(Vec<f64>, f64), SimFailure>> = points
+        .into_par_iter()
+        .map(|p| local_fit(problem, p, Vec::new()))
+        .collect();
+    let ok: Vec<(Vec<f64>, f64)> = results
+        .iter()
+        .filter_map(|r| r.as_ref().ok().cloned())
+        .collect();
+    let (theta, cost) = ok
+        .iter()
+        .cloned()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .ok_or_else(|| {
+            results
+                .iter()
+                .find_map(|r| r.as_ref().err().cloned())
+                .expect("some result")
+        })?;
+    let starts_at_best = ok
+        .iter()
+        .filter(|(_, c)| (c - cost).abs() <= 1e-6 * cost.max(1e-300) + 1e-9)
+        .count();
+    let m = problem.len();
+    let dof = (m.saturating_sub(n)).max(1) as f64;
+    let r = problem.residuals(&theta)?;
+    let rho1 = lag1_autocorrelation(&r).clamp(0.0, 0.98);
+    let s2 = (2.0 * cost / dof).max(1.0) * (1.0 + rho1) / (1.0 - rho1);
+    let j = problem.jacobian(&theta)?;
+    let jtj = j.transpose() * &j;
+    let cov = jtj.clone().try_inverse().map(|c| c * s2);
+    let mut corr = vec![vec![f64::NAN; n]; n];
+    let mut se_log = vec![f64::INFINITY; n];
+    if let Some(c) = &cov {
+        for a in 0..n {
+            se_log[a] = c[(a, a)].max(0.0).sqrt();
+            for b in 0..n {
+                corr[a][b] = c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
+            }
+        }
+    }
+    // Profiles, in parallel over parameters.
+    let profiles: Vec<Result<([f64; 2], [bool; 2]), SimFailure>> = (0..n)
+        .into_par_iter()
+        .map(|k| profile_interval(problem, &theta, cost, s2, k, se_log[k]))
+        .collect();
+    let mut parameters = Vec::with_capacity(n);
+    let mut combinations = Vec::new();
+    for k in 0..n {
+        let (ci, closed) = profiles[k].clone()?;
+        let est = theta[k].exp();
+        let worst = (0..n)
+            .filter(|&b| b != k)
+            .map(|b| (b, corr[k][b].abs()))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        let mut note = None;
+        if !(closed[0] && closed[1]) {
+            note = Some(format!(
+                "profile does not close inside the bounds or cannot be followed ({}): the data do not bound it",
+                match closed {
+                    [false, false] => "either side",
+                    [false, true] => "below",
+                    _ => "above",
+                }
+            ));
+        }
+        if let Some((b, r)) = worst
+            && (r > 0.99 || !r.is_finite())
+        {
+            note = Some(format!(
+                "not separable from `{}` (correlation {:.3})",
+                problem.spec.names[b], corr[k][b]
+            ));
+            if k < b
+                && let Some(c) = &cov
+            {
+                combinations.push(combination(problem, &theta, c, k, b));
+            }
+        }
+        // A profile much wider than the Jacobian's ±1.96 se means the cost is far from
+        // quadratic there: say so, so that the standard error is not read as the precision.
+        if note.is_none() && (ci[1].ln() - ci[0].ln()) > 4.0 * 1.96 * se_log[k] {
+            note = Some("profile interval much wider than ±1.96 standard errors: the standard error understates the uncertainty".into());
+            parameters.push(ParamResult {
+                name: problem.spec.names[k].clone(),
+                estimate: est,
+                std_error: est * se_log[k],
+                ci95: ci,
+                ci95_closed: closed,
+                identifiable: true,
+                note,
+            });
+            continue;
+        }
+        parameters.push(ParamResult {
+            name: problem.spec.names[k].clone(),
+            estimate: est,
+            std_error: est * se_log[k],
+            ci95: ci,
+            ci95_closed: closed,
+            identifiable: note.is_none(),
+            note,
+        });
+    }
+    let best = problem.params(&theta)?;
+    Ok(FitResult {
+        parameters,
+        correlation: corr,
+        reduced_chi2: 2.0 * cost / dof,
+        residual_autocorrelation: rho1,
+        variance_scale: s2,
+        residuals: m,
+        starts: ok.len(),
+        starts_at_best,
+        channel_rmse: problem.channel_rmse(&best)?,
+        combinations,
+    })
+}
+
+/// Lag-1 autocorrelation of a residual vector.
+pub fn lag1_autocorrelation(r: &[f64]) -> f64 {
+    let n = r.len() as f64;
+    let mean = r.iter().sum::<f64>() / n;
+    let var: f64 = r.iter().map(|v| (v - mean) * (v - mean)).sum();
+    if var == 0.0 {
+        return 0.0;
+    }
+    r.windows(2)
+        .map(|w| (w[0] - mean) * (w[1] - mean))
+        .sum::<f64>()
+        / var
+}
+
+fn combination(
+    problem: &FitProblem,
+    theta: &[f64],
+    c: &nalgebra::DMatrix<f64>,
+    i: usize,
+    j: usize,
+) -> Combination {
+    let m = nalgebra::Matrix2::new(c[(i, i)], c[(i, j)], c[(j, i)], c[(j, j)]);
+    let eig = m.symmetric_eigen();
+    let k = if eig.eigenvalues[0] < eig.eigenvalues[1] {
+        0
+    } else {
+        1
+    };
+    let v = eig.eigenvectors.column(k);
+    let a = v[1] / v[0];
+    let log_value = theta[i] + a * theta[j];
+    // Variance of v·θ/v0 = λ_min / v0².
+    let sd = (eig.eigenvalues[k].max(0.0)).sqrt() / v[0].abs();
+    Combination {
+        expression: format!(
+            "{} · {}^{:.4}",
+            problem.spec.names[i], problem.spec.names[j], a
+        ),
+        value: log_value.exp(),
+        relative_std_error: sd,
+    }
+}
+
+/// The profile-likelihood 95 % interval of parameter `k` and whether each side closed.
+fn profile_interval(
+    problem: &FitProblem,
+    theta: &[f64],
+    cost: f64,
+    s2: f64,
+    k: usize,
+    se_log: f64,
+) -> Result<([f64; 2], [bool; 2]), SimFailure> {
+    let lo_bound = problem.spec.lower[k].ln();
+    let hi_bound = problem.spec.upper[k].ln();
+    let delta_chi2 = |value: f64, start: &[f64]| -> Result<(f64, Vec<f64>), SimFailure> {
+        let mut t = start.to_vec();
+        t[k] = value;
+        let (best, c) = local_fit(problem, t, vec![k])?;
+        Ok((2.0 * (c - cost) / s2, best))
+    };
+    let mut out = [0.0; 2];
+    let mut closed = [false; 2];
+    for (side, sign) in [(0usize, -1.0f64), (1, 1.0)] {
+        let bound = if sign < 0.0 { lo_bound } else { hi_bound };
+        let mut step = if se_log.is_finite() && se_log > 0.0 {
+            2.0 * se_log
+        } else {
+            0.05
+        };
+        let (mut inside, mut start) = (theta[k], theta.to_vec());
+        let mut outside = None;
+        // Where the model cannot be simulated the profile is unknown: the side stays open.
+        let mut unknown = false;
+        for _ in 0..40 {
+            let next = if sign < 0.0 {
+                (inside - step).max(bound)
+            } else {
+                (inside + step).min(bound)
+            };
+            match delta_chi2(next, &start) {
+                Ok((d, _)) if d >= CHI2_95 => {
+                    outside = Some(next);
+                    break;
+                }
+                Ok((_, best)) => {
+                    inside = next;
+                    start = best;
+                }
+                Err(_) => {
+                    unknown = true;
+                    break;
+                }
+            }
+            if next == bound {
+                break;
+            }
+            step *= 2.0;
+        }
+        // Follow the profile on to the bound: a second valley below the threshold opens it.
+        if let Some(o) = outside {
+            let mut probe = o;
+            let mut far_step = step;
+            let mut probe_start = start.clone();
+            while probe != bound {
+                probe = if sign < 0.0 {
+                    (probe - far_step).max(bound)
+                } else {
+                    (probe + far_step).min(bound)
+                };
+                far_step *= 2.0;
+                match delta_chi2(probe, &probe_start) {
+                    Ok((d, _)) if d < CHI2_95 => {
+                        outside = None;
+                        break;
+                    }
+                    Ok((_, best)) => probe_start = best,
+                    Err(_) => break,
+                }
+            }
+        }
+        match outside {
+            None => {
+                out[side] = if unknown { inside.exp() } else { bound.exp() };
+            }
+            Some(mut o) => {
+                closed[side] = true;
+                for _ in 0..12 {
+                    let mid = 0.5 * (inside + o);
+                    match delta_chi2(mid, &start) {
+                        Ok((d, best)) if d < CHI2_95 => {
+                            inside = mid;
+                            start = best;
+                        }
+                        _ => o = mid,
+                    }
+                }
+                out[side] = (0.5 * (inside + o)).exp();
+            }
+        }
+    }
+    Ok((out, closed))
+}

@@ -1,0 +1,23 @@
+//! # pouch-identify — the library behind `pouch-id`
+//!
+//! Identifies MODEL.md §1 parameters (by default ν, damping and the two line conductances) from
+//! open-loop step recordings: [`data`] reads them, [`problem`] states the weighted
+//! least-squares problem, [`lm`] is a Levenberg–Marquardt argmin solver, [`fit`] runs the
+//! multi-start search and the uncertainty analysis (standard errors, correlations, profile
+//! likelihood, identifiability), [`synth`] makes synthetic recordings.
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod data;
+pub mod fit;
+pub mod lm;
+pub mod problem;
+pub mod synth;
+
+use pouch_sim::params::PlantParams;
+
+/// The value of `name` in `params` (derived ones resolved); panics on an unknown name, which
+/// callers have checked.
+pub fn model_value(params: &PlantParams, name: &str) -> f64 {
+    params.value(name).expect("a known parameter name")
+}

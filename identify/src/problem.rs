@@ -1,0 +1,206 @@
+//! The identification problem: weighted residuals of simulated against recorded channels.
+//!
+//! For parameters `θ = ln p` (log-parametrisation keeps every parameter positive and turns
+//! bounds into a box), each recording is simulated open loop from its first row (at rest, with
+//! its recorded pressures, or its set points when pressures are absent), its set points held
+//! row to row, and compared at its sample times:
+//! ```text
+//! r = [(x_sim − x)/σ_x ; (P1_sim − P1)/σ_P1 ; (P2_sim − P2)/σ_P2]   per recording
+//! ```
+//! σ of each channel and recording is estimated from the data ([`crate::data::noise_sd`]).
+//! A simulation that fails is an error value, never a large number.
+
+use pouch_sim::disturbance::Disturbance;
+use pouch_sim::open_loop::simulate_open_loop;
+use pouch_sim::params::PlantParams;
+
+use crate::data::{Recording, noise_sd};
+
+/// Integrator step for fits, s.
+pub const FIT_STEP: f64 = 1e-3;
+
+/// Fitted parameters, their box (natural units) and the values of all others.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitSpec {
+    /// MODEL.md names of the fitted parameters.
+    pub names: Vec<String>,
+    /// Values of every parameter (fitted ones: the starting point).
+    pub base: PlantParams,
+    /// Lower bounds.
+    pub lower: Vec<f64>,
+    /// Upper bounds.
+    pub upper: Vec<f64>,
+}
+
+/// Default search box of a parameter around its starting value.
+pub fn default_bounds(name: &str, start: f64) -> (f64, f64) {
+    match name {
+        "nu" => (0.5, 20.0),
+        "damping" => (1.0, 5000.0),
+        _ => (start / 10.0, start * 10.0),
+    }
+}
+
+/// Channel weights of one recording.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Weights {
+    /// σ of position, m.
+    pub x: f64,
+    /// σ of the pressures, Pa (when used).
+    pub p: Option<[f64; 2]>,
+}
+
+/// A simulation that did not finish.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct SimFailure(pub String);
+
+/// Recordings, what to fit, and the weights.
+#[derive(Debug, Clone)]
+pub struct FitProblem {
+    /// The data.
+    pub recordings: Vec<Recording>,
+    /// What is fitted.
+    pub spec: FitSpec,
+    /// Per recording.
+    pub weights: Vec<Weights>,
+}
+
+impl FitProblem {
+    /// A problem; pressures enter when every recording has them and `use_pressure`.
+    pub fn new(recordings: Vec<Recording>, spec: FitSpec, use_pressure: bool) -> Self {
+        let weights = recordings
+            .iter()
+            .map(|r| Weights {
+                x: noise_sd(&r.x),
+                p: r.p
+                    .as_ref()
+                    .filter(|_| use_pressure)
+                    .map(|p| [noise_sd(&p[0]), noise_sd(&p[1])]),
+            })
+            .collect();
+        Self {
+            recordings,
+            spec,
+            weights,
+        }
+    }
+
+    /// Number of residuals.
+    pub fn len(&self) -> usize {
+        self.recordings
+            .iter()
+            .zip(&self.weights)
+            .map(|(r, w)| r.t.len() * if w.p.is_some() { 3 } else { 1 })
+            .sum()
+    }
+
+    /// Whether there are no residuals.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The parameters at log values `theta`.
+    pub fn params(&self, theta: &[f64]) -> Result<PlantParams, SimFailure> {
+        let mut p = self.spec.base.clone();
+        for (name, th) in self.spec.names.iter().zip(theta) {
+            p.set(name, th.exp())
+                .map_err(|e| SimFailure(e.to_string()))?;
+        }
+        Ok(p)
+    }
+
+    /// Simulated `(x, ẋ, P1, P2)` of every recording at its sample times.
+    pub fn simulate(&self, params: &PlantParams) -> Result<Vec<Vec<[f64; 4]>>, SimFailure> {
+        let plant = params.resolve().map_err(|e| SimFailure(e.to_string()))?;
+        self.recordings
+            .iter()
+            .map(|r| {
+                let p0 = r.p.as_ref().map_or(r.cmd[0], |p| [p[0][0], p[1][0]]);
+                let schedule: Vec<(f64, [f64; 2])> =
+                    r.t.iter().copied().zip(r.cmd.iter().copied()).collect();
+                simulate_open_loop(
+                    &plant,
+                    r.t[0],
+                    [r.x[0], 0.0, p0[0], p0[1]],
+                    &schedule,
+                    &r.t,
+                    &Disturbance::None,
+                    FIT_STEP,
+                )
+                .map_err(|t| {
+                    SimFailure(format!(
+                        "{}: the simulation stopped being finite at t = {t} s",
+                        r.path
+                    ))
+                })
+            })
+            .collect()
+    }
+
+    /// Weighted residuals at log values `theta`.
+    pub fn residuals(&self, theta: &[f64]) -> Result<Vec<f64>, SimFailure> {
+        let sims = self.simulate(&self.params(theta)?)?;
+        let mut out = Vec::with_capacity(self.len());
+        for ((r, w), sim) in self.recordings.iter().zip(&self.weights).zip(&sims) {
+            out.extend(sim.iter().zip(&r.x).map(|(s, x)| (s[0] - x) / w.x));
+            if let (Some(wp), Some(p)) = (w.p, &r.p) {
+                for ch in 0..2 {
+                    out.extend(
+                        sim.iter()
+                            .zip(&p[ch])
+                            .map(|(s, m)| (s[2 + ch] - m) / wp[ch]),
+                    );
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Jacobian of the residuals in log space by central differences, column by column.
+    pub fn jacobian(&self, theta: &[f64]) -> Result<nalgebra::DMatrix<f64>, SimFailure> {
+        let n = theta.len();
+        let m = self.len();
+        let mut j = nalgebra::DMatrix::zeros(m, n);
+        let h = 1e-4;
+        for k in 0..n {
+            let mut a = theta.to_vec();
+            let mut b = theta.to_vec();
+            a[k] += h;
+            b[k] -= h;
+            let (ra, rb) = (self.residuals(&a)?, self.residuals(&b)?);
+            for i in 0..m {
+                j[(i, k)] = (ra[i] - rb[i]) / (2.0 * h);
+            }
+        }
+        Ok(j)
+    }
+
+    /// RMSE of each channel (x in mm, pressures in mbar) at natural parameters `params`.
+    pub fn channel_rmse(&self, params: &PlantParams) -> Result<Vec<(String, f64)>, SimFailure> {
+        let sims = self.simulate(params)?;
+        let mut out = Vec::new();
+        let rms = |d: Vec<f64>| (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt();
+        for (r, sim) in self.recordings.iter().zip(&sims) {
+            out.push((
+                format!("{}:x_mm", r.path),
+                rms(sim
+                    .iter()
+                    .zip(&r.x)
+                    .map(|(s, x)| (s[0] - x) * 1e3)
+                    .collect()),
+            ));
+            if let Some(p) = &r.p {
+                for ch in 0..2 {
+                    let d = sim
+                        .iter()
+                        .zip(&p[ch])
+                        .map(|(s, m)| (s[2 + ch] - m) / 100.0)
+                        .collect();
+                    out.push((format!("{}:p{}_mbar", r.path, ch + 1), rms(d)));
+                }
+            }
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,183 @@
+//! End-to-end tests of `pouch-id`: the real binary on the shared recordings and on synthetic
+//! round trips.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pouch-id"))
+        .args(args)
+        .output()
+        .expect("pouch-id runs")
+}
+
+fn tempdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pouch-id-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn shared(file: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data")
+        .join(file)
+        .to_str()
+        .unwrap()
+        .to_string()
+}
+
+fn fit_json(args: &[&str]) -> serde_json::Value {
+    let o = run(args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// Every parameter holds its true value inside its 95 % interval, or is flagged.
+fn check_against(v: &serde_json::Value, truth: &[(&str, f64)]) {
+    for p in v["parameters"].as_array().unwrap() {
+        let name = p["name"].as_str().unwrap();
+        let Some((_, t)) = truth.iter().find(|(n, _)| *n == name) else {
+            continue;
+        };
+        let (lo, hi) = (
+            p["ci95"][0].as_f64().unwrap(),
+            p["ci95"][1].as_f64().unwrap(),
+        );
+        let inside = lo <= *t && *t <= hi;
+        assert!(
+            inside || !p["identifiable"].as_bool().unwrap(),
+            "{name}: truth {t} outside [{lo}, {hi}] yet called identifiable"
+        );
+    }
+}
+
+#[test]
+fn shared_recordings_recover_the_truth_or_say_they_cannot() {
+    let truth = [
+        ("nu", 4.2),
+        ("damping", 80.0),
+        ("conductance1", 6.418214e-11),
+        ("conductance2", 4.361117e-11),
+    ];
+    let (up, down) = (shared("step_up.csv"), shared("step_down.csv"));
+    let v = fit_json(&["fit", &up, &down, "--json", "--starts", "2"]);
+    check_against(&v, &truth);
+    // The position matches the recording to the noise level (0.01 mm encoder: q/√12 = 0.0029).
+    for (ch, rmse) in v["channel_rmse"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| (c[0].as_str().unwrap().to_string(), c[1].as_f64().unwrap()))
+    {
+        if ch.ends_with("x_mm") {
+            assert!(rmse < 0.004, "{ch}: {rmse}");
+        } else {
+            assert!(rmse < 0.6, "{ch}: {rmse} mbar against σ = 0.5");
+        }
+    }
+    assert_eq!(v["correlation"].as_array().unwrap().len(), 4);
+    // The position channel alone, and its verdicts.
+    let p = fit_json(&[
+        "fit",
+        &up,
+        &down,
+        "--json",
+        "--starts",
+        "2",
+        "--position-only",
+    ]);
+    check_against(&p, &truth);
+}
+
+#[test]
+fn round_trip_from_starts_three_times_off() {
+    let dir = tempdir("roundtrip");
+    for (i, (nu, damping)) in [(3.0, 120.0), (5.0, 60.0)].into_iter().enumerate() {
+        let truth = dir.join(format!("truth{i}.toml"));
+        std::fs::write(&truth, format!("nu = {nu}\ndamping = {damping}\n")).unwrap();
+        let mut files = Vec::new();
+        for (k, step) in ["30,350", "350,30"].iter().enumerate() {
+            let f = dir.join(format!("rec{i}_{k}.csv"));
+            let o = run(&[
+                "simulate",
+                "--params",
+                truth.to_str().unwrap(),
+                "--step",
+                step,
+                "--seed",
+                &format!("{}", 10 + k),
+                "--out",
+                f.to_str().unwrap(),
+            ]);
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            files.push(f.to_str().unwrap().to_string());
+        }
+        let start = dir.join(format!("start{i}.toml"));
+        std::fs::write(
+            &start,
+            format!("nu = {}\ndamping = {}\n", nu * 3.0, damping / 3.0),
+        )
+        .unwrap();
+        let mut args = vec!["fit".to_string()];
+        args.extend(files.clone());
+        args.extend(
+            [
+                "--params",
+                start.to_str().unwrap(),
+                "--fit",
+                "nu,damping",
+                "--json",
+                "--starts",
+                "2",
+            ]
+            .map(String::from),
+        );
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let v = fit_json(&a);
+        check_against(&v, &[("nu", nu), ("damping", damping)]);
+        for p in v["parameters"].as_array().unwrap() {
+            let t = if p["name"] == "nu" { nu } else { damping };
+            let est = p["estimate"].as_f64().unwrap();
+            assert!(
+                ((est - t) / t).abs() < 0.1,
+                "{}: estimate {est} vs truth {t}",
+                p["name"]
+            );
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_recordings_exit_2_naming_file_row_and_column() {
+    let dir = tempdir("bad");
+    let good = std::fs::read_to_string(shared("step_up.csv")).unwrap();
+    let lines: Vec<&str> = good.lines().collect();
+    let cases = [
+        (good.replace("x_mm", "pos_mm"), "no column for x"),
+        (good.replace("x_mm", "x_cm"), "unknown unit `cm`"),
+        (
+            good.replacen("0.0100,150.0,150.0,0.00", "0.0100,150.0,150.0,NaN", 1),
+            "row 2",
+        ),
+        (
+            good.replacen("0.0200,150.0,150.0,0.00", "0.0200,150.0,150.0,", 1),
+            "empty cell",
+        ),
+        (good.replacen("0.0300,", "0.0100,", 1), "does not increase"),
+        (lines[..5].join("\n"), "data rows"),
+    ];
+    for (i, (text, what)) in cases.iter().enumerate() {
+        let f = dir.join(format!("bad{i}.csv"));
+        std::fs::write(&f, text).unwrap();
+        let o = run(&["fit", f.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "case {i}");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            e.contains(&format!("bad{i}.csv")) && e.contains(what),
+            "case {i}: {e}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
