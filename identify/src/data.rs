@@ -143,10 +143,8 @@ pub fn read_recording(path: &Path, p_atm: f64) -> Result<Recording, DataError> {
         for h in &headers {
             let lower = h.trim().to_ascii_lowercase();
             if let Some(unit) = lower.strip_prefix(&format!("{prefix}_")) {
-                if prefix == "p1" || prefix == "p2" {
-                    if unit.starts_with("cmd_") {
-                        continue;
-                    }
+                if (prefix == "p1" || prefix == "p2") && unit.starts_with("cmd_") {
+                    continue;
                 }
                 return match scale_of(quantity, unit) {
                     Some(s) => Ok(Some((h.clone(), s))),

@@ -188,7 +188,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
         }
     }
     // Profiles, in parallel over parameters.
-    let profiles: Vec<Result<([f64; 2], [bool; 2]), SimFailure>> = (0..n)
+    let profiles: Vec<Result<Profile, SimFailure>> = (0..n)
         .into_par_iter()
         .map(|k| profile_interval(problem, &theta, cost, s2, k, se_log[k]))
         .collect();
@@ -265,6 +265,9 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     })
 }
 
+/// A profile interval and whether each side closed.
+type Profile = ([f64; 2], [bool; 2]);
+
 /// Lag-1 autocorrelation of a residual vector.
 pub fn lag1_autocorrelation(r: &[f64]) -> f64 {
     let n = r.len() as f64;
@@ -316,7 +319,7 @@ fn profile_interval(
     s2: f64,
     k: usize,
     se_log: f64,
-) -> Result<([f64; 2], [bool; 2]), SimFailure> {
+) -> Result<Profile, SimFailure> {
     let lo_bound = problem.spec.lower[k].ln();
     let hi_bound = problem.spec.upper[k].ln();
     let delta_chi2 = |value: f64, start: &[f64]| -> Result<(f64, Vec<f64>), SimFailure> {

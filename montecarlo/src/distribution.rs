@@ -149,7 +149,7 @@ impl DistSpec {
             }
             DistSpec::Lognormal(l) => {
                 let median = l.median.unwrap_or(nominal);
-                if !(median > 0.0) {
+                if median.is_nan() || median <= 0.0 {
                     return Err(format!("a log-normal needs a median > 0, got {median}"));
                 }
                 Ok(Dist::LogNormal {
@@ -162,7 +162,7 @@ impl DistSpec {
                 let sd = check_spread("sd", spread(t.sd, t.rel_sd, mean)?)?;
                 let low = t.low.unwrap_or(f64::NEG_INFINITY);
                 let high = t.high.unwrap_or(f64::INFINITY);
-                if !(low < high) {
+                if low.is_nan() || high.is_nan() || low >= high {
                     return Err(format!("`low` ({low}) must be below `high` ({high})"));
                 }
                 if sd > 0.0 {

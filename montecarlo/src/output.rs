@@ -54,6 +54,14 @@ fn temporary_sibling(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
 }
 
+/// Renames a finished temporary file onto its target.
+pub fn rename_into_place(tmp: &Path, target: &Path) -> Result<(), McError> {
+    fs::rename(tmp, target).map_err(|source| McError::Write {
+        path: target.display().to_string(),
+        source,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -86,12 +94,4 @@ mod tests {
         assert_eq!(fs::read_to_string(&target).unwrap(), "three\n");
         fs::remove_dir_all(&dir).unwrap();
     }
-}
-
-/// Renames a finished temporary file onto its target.
-pub fn rename_into_place(tmp: &Path, target: &Path) -> Result<(), McError> {
-    fs::rename(tmp, target).map_err(|source| McError::Write {
-        path: target.display().to_string(),
-        source,
-    })
 }

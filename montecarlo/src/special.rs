@@ -1,3 +1,4 @@
+#![allow(clippy::excessive_precision)] // coefficients as published
 //! Special functions for sampling and intervals: the normal CDF and quantile, the regularized
 //! incomplete beta function and its inverse, Student's t quantile.
 //!

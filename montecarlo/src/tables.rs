@@ -52,11 +52,17 @@ pub fn runs_frame(
     let mut controller = Vec::with_capacity(rows);
     let mut position = Vec::with_capacity(rows);
     let mut status = Vec::with_capacity(rows);
-    let mut metric: Vec<Vec<f64>> = vec![Vec::with_capacity(rows); 7];
+    let mut metric: Vec<Vec<f64>> = (0..7).map(|_| Vec::with_capacity(rows)).collect();
     let mut contacts = Vec::with_capacity(rows);
-    let mut params: Vec<Vec<f64>> = vec![Vec::with_capacity(rows); param_columns.len()];
+    let mut params: Vec<Vec<f64>> = param_columns
+        .iter()
+        .map(|_| Vec::with_capacity(rows))
+        .collect();
     let gain_names = gain_columns(study);
-    let mut gains: Vec<Vec<Option<f64>>> = vec![Vec::with_capacity(rows); gain_names.len()];
+    let mut gains: Vec<Vec<Option<f64>>> = gain_names
+        .iter()
+        .map(|_| Vec::with_capacity(rows))
+        .collect();
     for s in samples {
         for (c, o) in s.outcomes.iter().enumerate() {
             sample.push(s.draw.index);
