@@ -141,6 +141,64 @@ pub fn metric_stats(values: &mut [f64]) -> MetricStats {
     }
 }
 
+/// One metric of every run, column-wise (what a Parquet column read gives).
+#[derive(Debug, Clone, Default)]
+pub struct MetricColumn {
+    /// Controller position (0-based) of each run.
+    pub controller: Vec<u32>,
+    /// Whether each run is ok.
+    pub ok: Vec<bool>,
+    /// The metric.
+    pub values: Vec<f64>,
+}
+
+/// Summaries from column-wise data: `columns[m]` holds metric `m` of [`METRICS`] (all with the
+/// same controller and ok vectors). Equal to [`summarize`] on the same runs.
+pub fn summarize_columns(columns: &[MetricColumn], controllers: usize) -> Vec<ControllerSummary> {
+    let first = &columns[0];
+    (0..controllers)
+        .map(|c| {
+            let n = first
+                .controller
+                .iter()
+                .filter(|&&k| k as usize == c)
+                .count() as u64;
+            let n_ok = first
+                .controller
+                .iter()
+                .zip(&first.ok)
+                .filter(|(k, ok)| **k as usize == c && **ok)
+                .count() as u64;
+            let metrics = columns
+                .iter()
+                .map(|col| {
+                    let mut v: Vec<f64> = col
+                        .controller
+                        .iter()
+                        .zip(&col.ok)
+                        .zip(&col.values)
+                        .filter(|((k, ok), _)| **k as usize == c && **ok)
+                        .map(|(_, v)| *v)
+                        .collect();
+                    metric_stats(&mut v)
+                })
+                .collect();
+            ControllerSummary {
+                index: c,
+                n,
+                n_ok,
+                fraction_ok: if n == 0 {
+                    f64::NAN
+                } else {
+                    n_ok as f64 / n as f64
+                },
+                fraction_ok_ci95: clopper_pearson(n_ok, n, 0.05),
+                metrics,
+            }
+        })
+        .collect()
+}
+
 /// Per-controller summaries of `runs`.
 pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSummary> {
     (0..controllers)
@@ -172,6 +230,7 @@ pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSumma
 }
 
 /// Paired comparisons of every pair of controllers; `runs` sorted by (sample, controller).
+/// Only `sample`, `controller`, `ok` and the RMSE (`metrics[0]`) are used.
 pub fn paired(runs: &[RunFigures], controllers: usize) -> Vec<PairedSummary> {
     let mut out = Vec::new();
     for a in 0..controllers {
@@ -251,6 +310,18 @@ mod tests {
             fig(2, 1, true, 4.0),
         ];
         let s = summarize(&runs, 2);
+        let columns: Vec<MetricColumn> = (0..5)
+            .map(|m| MetricColumn {
+                controller: runs.iter().map(|r| r.controller as u32).collect(),
+                ok: runs.iter().map(|r| r.ok).collect(),
+                values: runs.iter().map(|r| r.metrics[m]).collect(),
+            })
+            .collect();
+        assert_eq!(
+            summarize_columns(&columns, 2),
+            s,
+            "column-wise equals row-wise"
+        );
         assert_eq!((s[0].n, s[0].n_ok), (3, 3));
         assert_eq!((s[1].n, s[1].n_ok), (3, 2));
         let r = s[0].metrics[0];
