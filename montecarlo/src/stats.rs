@@ -199,34 +199,16 @@ pub fn summarize_columns(columns: &[MetricColumn], controllers: usize) -> Vec<Co
         .collect()
 }
 
-/// Per-controller summaries of `runs`.
+/// Per-controller summaries of `runs` (row-wise; the same as [`summarize_columns`]).
 pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSummary> {
-    (0..controllers)
-        .map(|c| {
-            let mine: Vec<&RunFigures> = runs.iter().filter(|r| r.controller == c).collect();
-            let n = mine.len() as u64;
-            let ok: Vec<&&RunFigures> = mine.iter().filter(|r| r.ok).collect();
-            let n_ok = ok.len() as u64;
-            let metrics = (0..METRICS.len())
-                .map(|m| {
-                    let mut v: Vec<f64> = ok.iter().map(|r| r.metrics[m]).collect();
-                    metric_stats(&mut v)
-                })
-                .collect();
-            ControllerSummary {
-                index: c,
-                n,
-                n_ok,
-                fraction_ok: if n == 0 {
-                    f64::NAN
-                } else {
-                    n_ok as f64 / n as f64
-                },
-                fraction_ok_ci95: clopper_pearson(n_ok, n, 0.05),
-                metrics,
-            }
+    let columns: Vec<MetricColumn> = (0..METRICS.len())
+        .map(|m| MetricColumn {
+            controller: runs.iter().map(|r| r.controller as u32).collect(),
+            ok: runs.iter().map(|r| r.ok).collect(),
+            values: runs.iter().map(|r| r.metrics[m]).collect(),
         })
-        .collect()
+        .collect();
+    summarize_columns(&columns, controllers)
 }
 
 /// Paired comparisons of every pair of controllers; `runs` sorted by (sample, controller).

@@ -45,6 +45,37 @@ pub struct ControllerState {
     pub integral: f64,
 }
 
+/// `dF̂/dt` of an observer-based law at measurement `m` (model force from the measured
+/// pressures), as a controller-state rate.
+pub fn observer_rate(
+    observer: &crate::observer::Observer,
+    model: &crate::params::Plant,
+    m: &Measurement,
+    s: &ControllerState,
+) -> ControllerState {
+    let f_p = model.force(&model.geometry(m.x), m.p1, m.p2);
+    ControllerState {
+        f_hat: observer.rate(model, s.f_hat, m.xdot, f_p),
+        integral: 0.0,
+    }
+}
+
+/// The observer state one sampling period later, as a controller state.
+pub fn observer_advance(
+    observer: &crate::observer::Observer,
+    model: &crate::params::Plant,
+    m: &Measurement,
+    s: &ControllerState,
+    dt: f64,
+    scheme: ObserverDiscretization,
+) -> ControllerState {
+    let f_p = model.force(&model.geometry(m.x), m.p1, m.p2);
+    ControllerState {
+        f_hat: observer.advance(model, s.f_hat, m.xdot, f_p, dt, scheme),
+        integral: 0.0,
+    }
+}
+
 /// A tracking controller of the pouch pair.
 pub trait Controller {
     /// Which of the §4 laws this is.

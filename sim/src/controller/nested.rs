@@ -10,7 +10,9 @@
 //! ```
 //! then `P_up,1 = inverse(u/ρ0, P1, C1)`, `P_up,2 = inverse(−u/ρ0, P2, C2)` by (19).
 
-use super::{Controller, ControllerKind, ControllerState, Measurement};
+use super::{
+    Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
+};
 use crate::flow;
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
@@ -75,12 +77,7 @@ impl Controller for Nested {
         s: &ControllerState,
         _clamped: bool,
     ) -> ControllerState {
-        let g = self.model.geometry(m.x);
-        let f_p = self.model.force(&g, m.p1, m.p2);
-        ControllerState {
-            f_hat: self.observer.rate(&self.model, s.f_hat, m.xdot, f_p),
-            integral: 0.0,
-        }
+        observer_rate(&self.observer, &self.model, m, s)
     }
 
     fn advance(
@@ -92,14 +89,7 @@ impl Controller for Nested {
         dt: f64,
         scheme: ObserverDiscretization,
     ) -> ControllerState {
-        let g = self.model.geometry(m.x);
-        let f_p = self.model.force(&g, m.p1, m.p2);
-        ControllerState {
-            f_hat: self
-                .observer
-                .advance(&self.model, s.f_hat, m.xdot, f_p, dt, scheme),
-            integral: 0.0,
-        }
+        observer_advance(&self.observer, &self.model, m, s, dt, scheme)
     }
 
     fn disturbance_estimate(&self, m: &Measurement, s: &ControllerState) -> Option<f64> {

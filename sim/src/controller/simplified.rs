@@ -7,7 +7,9 @@
 //! P1_g = (κ2 β /(2ν σ3) − c ẋ + F̂_tot − M ẍ*) / (κ1/(2ν σ4) + κ2/(2ν σ3)),   P2_g = β − P1_g
 //! ```
 
-use super::{Controller, ControllerKind, ControllerState, Measurement};
+use super::{
+    Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
+};
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
 use crate::reference::RefPoint;
@@ -53,12 +55,7 @@ impl Controller for Simplified {
         s: &ControllerState,
         _clamped: bool,
     ) -> ControllerState {
-        let g = self.model.geometry(m.x);
-        let f_p = self.model.force(&g, m.p1, m.p2);
-        ControllerState {
-            f_hat: self.observer.rate(&self.model, s.f_hat, m.xdot, f_p),
-            integral: 0.0,
-        }
+        observer_rate(&self.observer, &self.model, m, s)
     }
 
     fn advance(
@@ -70,14 +67,7 @@ impl Controller for Simplified {
         dt: f64,
         scheme: ObserverDiscretization,
     ) -> ControllerState {
-        let g = self.model.geometry(m.x);
-        let f_p = self.model.force(&g, m.p1, m.p2);
-        ControllerState {
-            f_hat: self
-                .observer
-                .advance(&self.model, s.f_hat, m.xdot, f_p, dt, scheme),
-            integral: 0.0,
-        }
+        observer_advance(&self.observer, &self.model, m, s, dt, scheme)
     }
 
     fn disturbance_estimate(&self, m: &Measurement, s: &ControllerState) -> Option<f64> {
