@@ -227,18 +227,9 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
         }
         // A profile much wider than the Jacobian's ±1.96 se means the cost is far from
         // quadratic there: say so, so that the standard error is not read as the precision.
-        if note.is_none() && (ci[1].ln() - ci[0].ln()) > 4.0 * 1.96 * se_log[k] {
+        let identifiable = note.is_none();
+        if identifiable && (ci[1].ln() - ci[0].ln()) > 4.0 * 1.96 * se_log[k] {
             note = Some("profile interval much wider than ±1.96 standard errors: the standard error understates the uncertainty".into());
-            parameters.push(ParamResult {
-                name: problem.spec.names[k].clone(),
-                estimate: est,
-                std_error: est * se_log[k],
-                ci95: ci,
-                ci95_closed: closed,
-                identifiable: true,
-                note,
-            });
-            continue;
         }
         parameters.push(ParamResult {
             name: problem.spec.names[k].clone(),
@@ -246,7 +237,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             std_error: est * se_log[k],
             ci95: ci,
             ci95_closed: closed,
-            identifiable: note.is_none(),
+            identifiable,
             note,
         });
     }
