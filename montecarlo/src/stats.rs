@@ -141,45 +141,17 @@ pub fn metric_stats(values: &mut [f64]) -> MetricStats {
     }
 }
 
-/// One metric of every run, column-wise (what a Parquet column read gives).
-#[derive(Debug, Clone, Default)]
-pub struct MetricColumn {
-    /// Controller position (0-based) of each run.
-    pub controller: Vec<u32>,
-    /// Whether each run is ok.
-    pub ok: Vec<bool>,
-    /// The metric.
-    pub values: Vec<f64>,
-}
-
-/// Summaries from column-wise data: `columns[m]` holds metric `m` of [`METRICS`] (all with the
-/// same controller and ok vectors). Equal to [`summarize`] on the same runs.
-pub fn summarize_columns(columns: &[MetricColumn], controllers: usize) -> Vec<ControllerSummary> {
-    let first = &columns[0];
+/// Per-controller summaries of `runs`.
+pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSummary> {
     (0..controllers)
         .map(|c| {
-            let n = first
-                .controller
-                .iter()
-                .filter(|&&k| k as usize == c)
-                .count() as u64;
-            let n_ok = first
-                .controller
-                .iter()
-                .zip(&first.ok)
-                .filter(|(k, ok)| **k as usize == c && **ok)
-                .count() as u64;
-            let metrics = columns
-                .iter()
-                .map(|col| {
-                    let mut v: Vec<f64> = col
-                        .controller
-                        .iter()
-                        .zip(&col.ok)
-                        .zip(&col.values)
-                        .filter(|((k, ok), _)| **k as usize == c && **ok)
-                        .map(|(_, v)| *v)
-                        .collect();
+            let mine: Vec<&RunFigures> = runs.iter().filter(|r| r.controller == c).collect();
+            let n = mine.len() as u64;
+            let ok: Vec<&&RunFigures> = mine.iter().filter(|r| r.ok).collect();
+            let n_ok = ok.len() as u64;
+            let metrics = (0..METRICS.len())
+                .map(|m| {
+                    let mut v: Vec<f64> = ok.iter().map(|r| r.metrics[m]).collect();
                     metric_stats(&mut v)
                 })
                 .collect();
@@ -199,20 +171,7 @@ pub fn summarize_columns(columns: &[MetricColumn], controllers: usize) -> Vec<Co
         .collect()
 }
 
-/// Per-controller summaries of `runs` (row-wise; the same as [`summarize_columns`]).
-pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSummary> {
-    let columns: Vec<MetricColumn> = (0..METRICS.len())
-        .map(|m| MetricColumn {
-            controller: runs.iter().map(|r| r.controller as u32).collect(),
-            ok: runs.iter().map(|r| r.ok).collect(),
-            values: runs.iter().map(|r| r.metrics[m]).collect(),
-        })
-        .collect();
-    summarize_columns(&columns, controllers)
-}
-
 /// Paired comparisons of every pair of controllers; `runs` sorted by (sample, controller).
-/// Only `sample`, `controller`, `ok` and the RMSE (`metrics[0]`) are used.
 pub fn paired(runs: &[RunFigures], controllers: usize) -> Vec<PairedSummary> {
     let mut out = Vec::new();
     for a in 0..controllers {
@@ -292,18 +251,6 @@ mod tests {
             fig(2, 1, true, 4.0),
         ];
         let s = summarize(&runs, 2);
-        let columns: Vec<MetricColumn> = (0..5)
-            .map(|m| MetricColumn {
-                controller: runs.iter().map(|r| r.controller as u32).collect(),
-                ok: runs.iter().map(|r| r.ok).collect(),
-                values: runs.iter().map(|r| r.metrics[m]).collect(),
-            })
-            .collect();
-        assert_eq!(
-            summarize_columns(&columns, 2),
-            s,
-            "column-wise equals row-wise"
-        );
         assert_eq!((s[0].n, s[0].n_ok), (3, 3));
         assert_eq!((s[1].n, s[1].n_ok), (3, 2));
         let r = s[0].metrics[0];

@@ -16,9 +16,7 @@ use pouch_sim::study::Study;
 
 use crate::McError;
 use crate::runner::{RunError, progress_bar, run_range};
-use crate::stats::{
-    ControllerSummary, METRICS, PairedSummary, RunFigures, paired, summarize_columns,
-};
+use crate::stats::{ControllerSummary, PairedSummary, RunFigures, paired, summarize};
 use crate::tables::{self, RunsWriter};
 use crate::uncertainty::{Sampler, Uncertainty};
 
@@ -200,7 +198,7 @@ pub fn run_study(
         &runs_tmp,
         &serde_json::to_string(&provenance).expect("serializes"),
     );
-    let mut finished: u64 = 0;
+    let mut figures: Vec<RunFigures> = Vec::new();
     let columns = unc.columns();
     let progress = progress_bar(range.end - range.start, opts.progress);
     let nc = study.controllers.len();
@@ -214,7 +212,11 @@ pub fn run_study(
         |chunk| {
             let df = tables::runs_frame(&study, &columns, &chunk)?;
             writer.write(&df)?;
-            finished += chunk.len() as u64;
+            for s in &chunk {
+                for (c, o) in s.outcomes.iter().enumerate() {
+                    figures.push(RunFigures::new(s.draw.index, c, o.status, &o.metrics));
+                }
+            }
             Ok::<(), polars::prelude::PolarsError>(())
         },
     )
@@ -225,7 +227,7 @@ pub fn run_study(
     progress.finish_and_clear();
     let empty = tables::runs_frame(&study, &columns, &[]).map_err(polars_err(&runs_tmp))?;
     writer.finish(&empty).map_err(polars_err(&runs_tmp))?;
-    let done = finished;
+    let done = (figures.len() / nc.max(1)) as u64;
     if interrupted || done != provenance.samples_done {
         provenance.samples_done = done;
         provenance.complete = false;
@@ -239,15 +241,7 @@ pub fn run_study(
         .map_err(polars_err(&runs_tmp))?;
         crate::output::rename_into_place(&again, &runs_tmp)?;
     }
-    // Statistics from the file, one column at a time: memory stays flat in the sample count.
-    let metric_columns = METRICS
-        .iter()
-        .map(|m| tables::read_metric(&runs_tmp, m))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(polars_err(&runs_tmp))?;
-    let summaries = summarize_columns(&metric_columns, nc);
-    drop(metric_columns);
-    let figures = tables::read_rmse_figures(&runs_tmp).map_err(polars_err(&runs_tmp))?;
+    let summaries = summarize(&figures, nc);
     let pairs = paired(&figures, nc);
     write_tables(&study, &opts.out, &provenance, &summaries, &pairs, &figures)?;
     crate::output::rename_into_place(&runs_tmp, &opts.out.join("runs.parquet"))?;

@@ -139,58 +139,6 @@ pub fn figures_of(runs: &DataFrame) -> Result<Vec<RunFigures>, PolarsError> {
     Ok(out)
 }
 
-/// Reads one metric column (with controller and status) of a runs file.
-pub fn read_metric(path: &Path, metric: &str) -> Result<crate::stats::MetricColumn, PolarsError> {
-    let df = ParquetReader::new(File::open(path)?)
-        .with_columns(Some(vec![
-            "controller_position".into(),
-            "status".into(),
-            metric.into(),
-        ]))
-        .finish()?;
-    let pos = df.column("controller_position")?.u32()?;
-    let status = df.column("status")?.str()?;
-    let values = df.column(metric)?.f64()?;
-    Ok(crate::stats::MetricColumn {
-        controller: (0..df.height())
-            .map(|i| pos.get(i).unwrap_or(1) - 1)
-            .collect(),
-        ok: (0..df.height())
-            .map(|i| status.get(i) == Some("ok"))
-            .collect(),
-        values: (0..df.height())
-            .map(|i| values.get(i).unwrap_or(f64::NAN))
-            .collect(),
-    })
-}
-
-/// Reads what paired comparisons and plots need (sample, controller, status, RMSE).
-pub fn read_rmse_figures(path: &Path) -> Result<Vec<RunFigures>, PolarsError> {
-    let df = ParquetReader::new(File::open(path)?)
-        .with_columns(Some(vec![
-            "sample".into(),
-            "controller_position".into(),
-            "status".into(),
-            "rmse_mm".into(),
-        ]))
-        .finish()?;
-    let sample = df.column("sample")?.u64()?;
-    let pos = df.column("controller_position")?.u32()?;
-    let status = df.column("status")?.str()?;
-    let rmse = df.column("rmse_mm")?.f64()?;
-    Ok((0..df.height())
-        .map(|i| {
-            let r = rmse.get(i).unwrap_or(f64::NAN);
-            RunFigures {
-                sample: sample.get(i).unwrap_or(0),
-                controller: pos.get(i).unwrap_or(1) as usize - 1,
-                ok: status.get(i) == Some("ok"),
-                metrics: [r, f64::NAN, f64::NAN, f64::NAN, f64::NAN],
-            }
-        })
-        .collect())
-}
-
 /// The summary table.
 pub fn summary_frame(
     study: &Study,
