@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 use pouch_sim::study::Study;
 
 use crate::McError;
-use crate::stats::{paired, summarize};
-use crate::study_run::{Provenance, StudyResult, prepare_output, write_tables};
+use crate::study_run::{Provenance, StudyResult, finish, polars_err, prepare_output};
 use crate::tables;
 
 fn read_manifest(dir: &Path) -> Result<Provenance, McError> {
@@ -85,7 +84,6 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
         .map_err(|e| McError::Merge(e.to_string()))?;
     let study = Study::from_str(&first.study_text, &first.study)?;
     let figures = tables::figures_of(&runs).map_err(|e| McError::Merge(e.to_string()))?;
-    let nc = study.controllers.len();
     let provenance = Provenance {
         shard: None,
         first_sample: 0,
@@ -98,19 +96,6 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
     let target = out.join("runs.parquet");
     let tmp = out.join(".runs.parquet.partial");
     let mut runs = runs;
-    tables::write_parquet(&tmp, &mut runs, &prov).map_err(|e| McError::Write {
-        path: target.display().to_string(),
-        source: std::io::Error::other(e.to_string()),
-    })?;
-    let summaries = summarize(&figures, nc);
-    let pairs = paired(&figures, nc);
-    write_tables(&study, out, &provenance, &summaries, &pairs, &figures)?;
-    crate::output::rename_into_place(&tmp, &target)?;
-    Ok(StudyResult {
-        provenance,
-        summaries,
-        pairs,
-        seconds: started.elapsed().as_secs_f64(),
-        study,
-    })
+    tables::write_parquet(&tmp, &mut runs, &prov).map_err(polars_err(&target))?;
+    finish(study, out, provenance, &figures, &tmp, started)
 }

@@ -123,7 +123,7 @@ fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
-fn polars_err(path: &Path) -> impl Fn(polars::prelude::PolarsError) -> McError + '_ {
+pub(crate) fn polars_err(path: &Path) -> impl Fn(polars::prelude::PolarsError) -> McError + '_ {
     move |e| McError::Write {
         path: path.display().to_string(),
         source: std::io::Error::other(e.to_string()),
@@ -241,10 +241,24 @@ pub fn run_study(
         .map_err(polars_err(&runs_tmp))?;
         crate::output::rename_into_place(&again, &runs_tmp)?;
     }
-    let summaries = summarize(&figures, nc);
-    let pairs = paired(&figures, nc);
-    write_tables(&study, &opts.out, &provenance, &summaries, &pairs, &figures)?;
-    crate::output::rename_into_place(&runs_tmp, &opts.out.join("runs.parquet"))?;
+    finish(study, &opts.out, provenance, &figures, &runs_tmp, started)
+}
+
+/// Computes the statistics of `figures`, writes the small tables, the manifest and the plots,
+/// and moves the finished runs file `runs_tmp` into place.
+pub fn finish(
+    study: Study,
+    out: &Path,
+    provenance: Provenance,
+    figures: &[RunFigures],
+    runs_tmp: &Path,
+    started: Instant,
+) -> Result<StudyResult, McError> {
+    let nc = study.controllers.len();
+    let summaries = summarize(figures, nc);
+    let pairs = paired(figures, nc);
+    write_tables(&study, out, &provenance, &summaries, &pairs, figures)?;
+    crate::output::rename_into_place(runs_tmp, &out.join("runs.parquet"))?;
     Ok(StudyResult {
         provenance,
         summaries,

@@ -19,7 +19,7 @@
 //! `L Lᵀ` the covariance, redrawn while a value is not positive.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -454,14 +454,6 @@ impl<'a> Sampler<'a> {
             seed,
         })
     }
-}
-
-/// Where a study's relative `from_fit` path points.
-pub fn fit_path(study_path: &str, from_fit: &str) -> PathBuf {
-    Path::new(study_path)
-        .parent()
-        .unwrap_or(Path::new("."))
-        .join(from_fit)
 }
 
 #[cfg(test)]
