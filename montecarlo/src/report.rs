@@ -29,7 +29,7 @@ pub struct TraceReport {
     pub gains: serde_json::Map<String, serde_json::Value>,
     /// `continuous` or `digital`.
     pub time: String,
-    /// `ok` or `diverged`.
+    /// `ok`, `diverged`, `oscillating` or `saturated`.
     pub status: String,
     /// RMSE of e from t_on, mm.
     pub rmse_mm: f64,
@@ -43,6 +43,14 @@ pub struct TraceReport {
     pub peak_p2_mbar: f64,
     /// Time with a set point at a clamp, s.
     pub clamp_time_s: f64,
+    /// Share of the time after t_on at a clamp.
+    pub clamp_share: f64,
+    /// RMS of the high-passed error over the final window, mm.
+    pub oscillation_error_mm: f64,
+    /// RMS of the high-passed differential command over the final window, mbar.
+    pub oscillation_command_mbar: f64,
+    /// Dominant oscillation frequency, Hz (null when not oscillating).
+    pub oscillation_hz: Option<f64>,
     /// Time reached, s.
     pub t_end_s: f64,
     /// Stroke-end contacts.
@@ -98,6 +106,10 @@ impl TraceReport {
             peak_p1_mbar: m.peak_p1_mbar,
             peak_p2_mbar: m.peak_p2_mbar,
             clamp_time_s: m.clamp_time_s,
+            clamp_share: outcome.clamp_share,
+            oscillation_error_mm: outcome.oscillation.error_rms_mm,
+            oscillation_command_mbar: outcome.oscillation.command_rms_mbar,
+            oscillation_hz: Some(outcome.oscillation.frequency_hz).filter(|f| f.is_finite()),
             t_end_s: outcome.t_end,
             stroke_contacts: outcome.stroke_contacts,
             samples: m.samples,
@@ -140,7 +152,25 @@ impl TraceReport {
         row("RMSE", format!("{:.6} mm", self.rmse_mm));
         row("peak P1", format!("{:.1} mbar", self.peak_p1_mbar));
         row("peak P2", format!("{:.1} mbar", self.peak_p2_mbar));
-        row("at a clamp", format!("{:.3} s", self.clamp_time_s));
+        row(
+            "at a clamp",
+            format!(
+                "{:.3} s ({:.1} % of the time after t_on)",
+                self.clamp_time_s,
+                100.0 * self.clamp_share
+            ),
+        );
+        row(
+            "final window",
+            format!(
+                "high-passed error {:.4} mm RMS, command {:.1} mbar RMS{}",
+                self.oscillation_error_mm,
+                self.oscillation_command_mbar,
+                self.oscillation_hz
+                    .map(|f| format!(", oscillating at {f:.1} Hz"))
+                    .unwrap_or_default()
+            ),
+        );
         row("§8 bound", bound);
         row("trace", format!("{} ({} rows)", self.trace, self.rows));
         out

@@ -52,7 +52,7 @@ pub fn runs_frame(
     let mut controller = Vec::with_capacity(rows);
     let mut position = Vec::with_capacity(rows);
     let mut status = Vec::with_capacity(rows);
-    let mut metric: Vec<Vec<f64>> = (0..7).map(|_| Vec::with_capacity(rows)).collect();
+    let mut metric: Vec<Vec<f64>> = (0..11).map(|_| Vec::with_capacity(rows)).collect();
     let mut contacts = Vec::with_capacity(rows);
     let mut params: Vec<Vec<f64>> = param_columns
         .iter()
@@ -78,6 +78,10 @@ pub fn runs_frame(
                 m.peak_p2_mbar,
                 m.clamp_time_s,
                 o.t_end,
+                o.clamp_share,
+                o.oscillation.error_rms_mm,
+                o.oscillation.command_rms_mbar,
+                o.oscillation.frequency_hz,
             ]
             .into_iter()
             .enumerate()
@@ -106,7 +110,14 @@ pub fn runs_frame(
         cols.push(Column::new(p.as_str().into(), v));
     }
     cols.push(Column::new("status".into(), status));
-    let names = METRICS.iter().copied().chain(["clamp_time_s", "t_end_s"]);
+    let names = METRICS.iter().copied().chain([
+        "clamp_time_s",
+        "t_end_s",
+        "clamp_share",
+        "oscillation_error_mm",
+        "oscillation_command_mbar",
+        "oscillation_hz",
+    ]);
     for (name, v) in names.zip(metric) {
         cols.push(Column::new(name.into(), v));
     }

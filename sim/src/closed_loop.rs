@@ -16,6 +16,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
+use crate::classify::{ClassifySettings, Oscillation, OscillationDetector};
 use crate::controller::{AnyController, Controller, ControllerSpec, ControllerState, Measurement};
 use crate::digital::{Converter, DigitalSettings, quantize};
 use crate::disturbance::Disturbance;
@@ -69,6 +70,8 @@ pub struct Scenario {
     pub step: f64,
     /// Seed of the sensor noise.
     pub seed: u64,
+    /// Thresholds of the oscillating / saturated classification.
+    pub classify: ClassifySettings,
 }
 
 /// One recorded instant (SI, absolute pressures).
@@ -97,10 +100,14 @@ pub struct Sample {
 /// What a run produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RunOutcome {
-    /// ok or diverged.
+    /// ok, diverged, oscillating or saturated.
     pub status: RunStatus,
     /// §7 figures over the samples from `t_on` until the end (or the divergence).
     pub metrics: Metrics,
+    /// The limit-cycle detector's findings over the final window.
+    pub oscillation: Oscillation,
+    /// Share of the time from `t_on` to the end at a clamp.
+    pub clamp_share: f64,
     /// Time reached, s.
     pub t_end: f64,
     /// Steps at which the block was projected back onto the stroke.
@@ -169,27 +176,65 @@ fn measurement(y: &[f64; STATE_LEN]) -> Measurement {
     }
 }
 
-fn push_metrics(acc: &mut MetricsAccumulator, s: &Sample, p_atm: f64, clamped: bool, dt: f64) {
-    acc.push(
-        m_to_mm(s.xd - s.x),
-        pa_to_mbar_gauge(s.p1, p_atm),
-        pa_to_mbar_gauge(s.p2, p_atm),
-        clamped,
-        dt,
-    );
+/// The running figures of a run: §7 metrics and the classification's detector.
+struct Recorder {
+    acc: MetricsAccumulator,
+    detector: OscillationDetector,
+    settings: ClassifySettings,
+    p_atm: f64,
+    dt: f64,
+    closed_span: f64,
 }
 
-fn outcome(acc: &MetricsAccumulator, failure: Option<f64>, t_end: f64, st: &Stepper) -> RunOutcome {
-    RunOutcome {
-        status: if failure.is_some() {
+impl Recorder {
+    fn new(s: &Scenario, dt: f64, t_end: f64) -> Self {
+        Self {
+            acc: MetricsAccumulator::default(),
+            detector: OscillationDetector::new(s.classify, t_end, dt),
+            settings: s.classify,
+            p_atm: s.plant.p_atm,
+            dt,
+            closed_span: (t_end - s.t_on).max(dt),
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, s: &Sample, clamped: bool) {
+        let e_mm = m_to_mm(s.xd - s.x);
+        self.acc.push(
+            e_mm,
+            pa_to_mbar_gauge(s.p1, self.p_atm),
+            pa_to_mbar_gauge(s.p2, self.p_atm),
+            clamped,
+            self.dt,
+        );
+        let u_mbar = 0.5 * (s.p1_cmd - s.p2_cmd) / PA_PER_MBAR;
+        self.detector.push(s.t, e_mm, u_mbar);
+    }
+
+    /// The outcome; `failure` is the time of a divergence.
+    fn outcome(&self, failure: Option<f64>, t_end: f64, st: &Stepper) -> RunOutcome {
+        let metrics = self.acc.finish();
+        let oscillation = self.detector.finish();
+        let clamp_share = metrics.clamp_time_s / self.closed_span;
+        let status = if failure.is_some() {
             RunStatus::Diverged
+        } else if oscillation.persistent {
+            RunStatus::Oscillating
+        } else if clamp_share > self.settings.saturation_share {
+            RunStatus::Saturated
         } else {
             RunStatus::Ok
-        },
-        metrics: acc.finish(),
-        t_end: failure.unwrap_or(t_end),
-        stroke_contacts: st.contacts,
-        steps: st.steps,
+        };
+        RunOutcome {
+            status,
+            metrics,
+            oscillation,
+            clamp_share,
+            t_end: failure.unwrap_or(t_end),
+            stroke_contacts: st.contacts,
+            steps: st.steps,
+        }
     }
 }
 
@@ -210,7 +255,7 @@ fn run_continuous(
     let n = (s.duration / dt).round() as usize;
     let on_index = ((s.t_on / dt) - 1e-9).ceil().max(0.0) as usize;
     let mut stepper = Stepper::new(&s.plant, s.cycling, s.step.min(dt), 0.0);
-    let mut acc = MetricsAccumulator::default();
+    let mut rec = Recorder::new(s, dt, n as f64 * dt);
     let f_d = |t: f64| s.disturbance.at(t);
     let mut y = initial_state(s);
     let command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> ([f64; 2], bool, [f64; 2]) {
@@ -254,7 +299,7 @@ fn run_continuous(
         };
         on_sample(&sample);
         if closed {
-            push_metrics(&mut acc, &sample, s.plant.p_atm, clamped, dt);
+            rec.push(&sample, clamped);
         }
         if j == n {
             break;
@@ -272,10 +317,10 @@ fn run_continuous(
             stepper.advance(&mut y, t, t + dt, &mut Drive::held(rest), false, &f_d)
         };
         if let Err(f) = result {
-            return outcome(&acc, Some(failure_time(f)), t, &stepper);
+            return rec.outcome(Some(failure_time(f)), t, &stepper);
         }
     }
-    outcome(&acc, None, n as f64 * dt, &stepper)
+    rec.outcome(None, n as f64 * dt, &stepper)
 }
 
 /// The controller's view of the plant at one update: sensors with noise and quantization.
@@ -330,7 +375,7 @@ fn run_digital(
         rng: StdRng::seed_from_u64(s.seed),
     };
     let mut stepper = Stepper::new(&s.plant, s.cycling, s.step.min(ts), d.regulator_tau);
-    let mut acc = MetricsAccumulator::default();
+    let mut rec = Recorder::new(s, ts, n as f64 * ts);
     let f_d = |t: f64| s.disturbance.at(t);
     let (rest, _) = act.output([mbar_gauge_to_pa(s.p_rest_mbar, p_atm); 2]);
     let mut y = initial_state(s);
@@ -376,7 +421,7 @@ fn run_digital(
         };
         on_sample(&sample);
         if closed {
-            push_metrics(&mut acc, &sample, p_atm, clamped, ts);
+            rec.push(&sample, clamped);
         }
         if k == n {
             break;
@@ -406,7 +451,7 @@ fn run_digital(
                 closed,
                 &f_d,
             ) {
-                return outcome(&acc, Some(failure_time(f)), t_now, &stepper);
+                return rec.outcome(Some(failure_time(f)), t_now, &stepper);
             }
             t_now = t_stop;
             if t_stop >= t_next - 1e-12 {
@@ -414,5 +459,5 @@ fn run_digital(
             }
         }
     }
-    outcome(&acc, None, n as f64 * ts, &stepper)
+    rec.outcome(None, n as f64 * ts, &stepper)
 }

@@ -14,6 +14,7 @@
 //! | [`integrator`] | §5 | fixed-step (Lawson) Runge–Kutta 4 with stability sub-steps |
 //! | [`closed_loop`] | §4.4, §5, §6 | the driver that owns time, sampling and recording |
 //! | [`metrics`] | §7 | error statistics and run status |
+//! | [`classify`] | §7+ | oscillating and saturated runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
 //! | [`study`] | — | the TOML study file that describes one scenario |
 //!
@@ -21,6 +22,7 @@
 //! the edges.
 #![warn(missing_docs)]
 
+pub mod classify;
 pub mod closed_loop;
 pub mod controller;
 pub mod digital;

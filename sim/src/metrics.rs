@@ -2,8 +2,9 @@
 //!
 //! Errors `e = x_d − x` from `t_on` on, sampled at every control update (digital) or every
 //! 1 ms (continuous): max |e|, MAE = mean |e|, RMSE = √(mean e²); peak gauge pressures over the
-//! same samples; the time during which a set point sits at a clamp. A run is `ok` unless its
-//! state stops being finite or the block hits a stroke end after `t_on` (`diverged`).
+//! same samples; the time during which a set point sits at a clamp. A run is `diverged` when its
+//! state stops being finite or the block hits a stroke end after `t_on`; `oscillating` and
+//! `saturated` are decided by [`crate::classify`]; otherwise it is `ok`.
 
 use serde::Serialize;
 
@@ -15,6 +16,10 @@ pub enum RunStatus {
     Ok,
     /// The state stopped being finite, or a stroke end was hit after `t_on`.
     Diverged,
+    /// A limit cycle persisted after the transient ([`crate::classify`]).
+    Oscillating,
+    /// A set point sat at a clamp for more than the study's share of the time.
+    Saturated,
 }
 
 impl RunStatus {
@@ -23,8 +28,18 @@ impl RunStatus {
         match self {
             RunStatus::Ok => "ok",
             RunStatus::Diverged => "diverged",
+            RunStatus::Oscillating => "oscillating",
+            RunStatus::Saturated => "saturated",
         }
     }
+
+    /// Every status, in order of precedence (ok last).
+    pub const ALL: [RunStatus; 4] = [
+        RunStatus::Diverged,
+        RunStatus::Oscillating,
+        RunStatus::Saturated,
+        RunStatus::Ok,
+    ];
 }
 
 /// The §7 figures of one run (mm, mbar gauge, s).

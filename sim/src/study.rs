@@ -13,6 +13,7 @@
 //! [solver]
 //! step = 0.001               # s, longest integrator step
 //! [theory]                   # constants of the §8 bounds
+//! [classify]                 # thresholds of `oscillating` and `saturated` (crate::classify)
 //! [plant]                    # MODEL.md §1 names; omitted = defaults
 //! damping = 100.0
 //! [model]                    # what the controllers believe; omitted keys take [plant]'s
@@ -27,6 +28,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::classify::ClassifySettings;
 use crate::closed_loop::{Scenario, TimeMode};
 use crate::controller::ControllerSpec;
 use crate::digital::DigitalSettings;
@@ -174,6 +176,8 @@ struct StudyFile {
     #[serde(default)]
     theory: TheoryConstants,
     #[serde(default)]
+    classify: ClassifySettings,
+    #[serde(default)]
     plant: PlantParams,
     #[serde(default)]
     model: Option<toml::Table>,
@@ -198,6 +202,8 @@ pub struct Study {
     pub solver: SolverSection,
     /// `[theory]`.
     pub theory: TheoryConstants,
+    /// `[classify]`.
+    pub classify: ClassifySettings,
     /// `[plant]` as written.
     pub plant_params: PlantParams,
     /// `[model]` merged over `[plant]`.
@@ -270,6 +276,9 @@ impl Study {
                 ));
             }
         }
+        file.classify
+            .validate()
+            .map_err(|(k, m)| invalid("classify", format!("`{k}` {m}")))?;
         if file.controller.is_empty() {
             return Err(invalid(
                 "controller",
@@ -287,6 +296,7 @@ impl Study {
             digital: file.digital,
             solver: file.solver,
             theory: file.theory,
+            classify: file.classify,
             plant_params: file.plant,
             model_params,
             plant,
@@ -373,6 +383,7 @@ impl Study {
             },
             step: self.solver.step,
             seed: r.seed,
+            classify: self.classify,
         }
     }
 

@@ -66,7 +66,7 @@ fn rmse_with_step(text: &str, index: usize, step: f64) -> f64 {
     let mut scenario = s.scenario(index);
     scenario.step = step;
     let (out, _) = run(&scenario);
-    assert_eq!(out.status, RunStatus::Ok);
+    assert_ne!(out.status, RunStatus::Diverged);
     out.metrics.rmse_mm
 }
 
@@ -106,6 +106,11 @@ fn digital_nested_at_100_hz_depends_on_the_step_through_pressure_chatter() {
     perturbed.step = 1e-3;
     perturbed.plant.mass *= 1.0 + 1e-6;
     let (out, _) = run(&perturbed);
+    assert_eq!(
+        out.status,
+        RunStatus::Oscillating,
+        "the chatter is a limit cycle"
+    );
     assert!(
         rel(a, b) < 0.03,
         "halving the step moved the RMSE by {}",

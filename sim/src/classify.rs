@@ -1,0 +1,298 @@
+//! Run classification beyond `ok` and `diverged` (MODEL.md §7, extended): `oscillating` and
+//! `saturated`.
+//!
+//! **Oscillating** — a persistent limit cycle after the transient. Over the last `window`
+//! seconds of the run, the tracking error `e` (mm) and the differential command
+//! `u = (P1_cmd − P2_cmd)/2` (mbar) pass two cascaded first-order high-pass filters at
+//! `highpass_hz` (`y_k = a (y_{k−1} + x_k − x_{k−1})`, `a = 1/(1 + 2π f_c Δt)`), which remove
+//! the reference's slow motion and the drift of the disturbance. A run oscillates when, in
+//! **both halves** of the window (so a decaying transient does not count), the RMS of the
+//! filtered error exceeds `error_rms_mm` or the RMS of the filtered command exceeds
+//! `command_rms_mbar`. The dominant frequency is the rate of sign changes of the filtered
+//! signal that triggered (error first), with a hysteresis of a quarter of its RMS:
+//! `f = crossings / (2 · window)`.
+//!
+//! **Saturated** — a set point sat at a clamp for more than `saturation_share` of the time
+//! from `t_on` to the end.
+//!
+//! Precedence: `diverged` > `oscillating` > `saturated` > `ok`.
+
+use serde::{Deserialize, Serialize};
+
+/// `[classify]`: the thresholds of the classification (defaults in brackets).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClassifySettings {
+    /// Length of the final window examined for a limit cycle, s [4, the cubic's last hold].
+    pub window: f64,
+    /// Corner of the high-pass filters, Hz [0.5].
+    pub highpass_hz: f64,
+    /// RMS of the filtered error above which the loop oscillates, mm [0.01, one encoder step].
+    pub error_rms_mm: f64,
+    /// RMS of the filtered differential command above which the loop oscillates, mbar [20].
+    pub command_rms_mbar: f64,
+    /// Share of the time after `t_on` at a clamp above which a run is saturated [0.25].
+    pub saturation_share: f64,
+}
+
+impl Default for ClassifySettings {
+    fn default() -> Self {
+        Self {
+            window: 4.0,
+            highpass_hz: 0.5,
+            error_rms_mm: 0.01,
+            command_rms_mbar: 20.0,
+            saturation_share: 0.25,
+        }
+    }
+}
+
+impl ClassifySettings {
+    /// Checks every threshold; returns the key and the problem.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        for (key, v) in [
+            ("window", self.window),
+            ("highpass_hz", self.highpass_hz),
+            ("error_rms_mm", self.error_rms_mm),
+            ("command_rms_mbar", self.command_rms_mbar),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((key, format!("must be a finite number > 0, got {v}")));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.saturation_share) {
+            return Err((
+                "saturation_share",
+                format!("must be in [0, 1], got {}", self.saturation_share),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Two cascaded first-order high-pass filters with sums of squares per window half and a
+/// hysteretic sign-change counter.
+#[derive(Debug, Clone)]
+struct HighPass {
+    a: f64,
+    prev_in: [f64; 2],
+    out: [f64; 2],
+    started: bool,
+    sum_sq: [f64; 2],
+    count: [usize; 2],
+    crossings: Crossings,
+}
+
+/// Sign changes of a signal, with a hysteresis set from its running RMS.
+#[derive(Debug, Clone, Default)]
+struct Crossings {
+    sign: i8,
+    count: usize,
+}
+
+impl HighPass {
+    fn new(corner_hz: f64, dt: f64) -> Self {
+        Self {
+            a: 1.0 / (1.0 + 2.0 * std::f64::consts::PI * corner_hz * dt),
+            prev_in: [0.0; 2],
+            out: [0.0; 2],
+            started: false,
+            sum_sq: [0.0; 2],
+            count: [0; 2],
+            crossings: Crossings::default(),
+        }
+    }
+
+    /// Filters `x`, accumulating into window half `half`.
+    fn push(&mut self, x: f64, half: usize) {
+        if !self.started {
+            self.prev_in = [x, 0.0];
+            self.started = true;
+        }
+        let y1 = self.a * (self.out[0] + x - self.prev_in[0]);
+        let y2 = self.a * (self.out[1] + y1 - self.prev_in[1]);
+        self.prev_in = [x, y1];
+        self.out = [y1, y2];
+        self.sum_sq[half] += y2 * y2;
+        self.count[half] += 1;
+        // Hysteresis from the RMS so far: a quarter of it.
+        let n: usize = self.count.iter().sum();
+        let rms = ((self.sum_sq[0] + self.sum_sq[1]) / n as f64).sqrt();
+        let h = 0.25 * rms;
+        let c = &mut self.crossings;
+        if y2 > h && c.sign <= 0 {
+            if c.sign < 0 {
+                c.count += 1;
+            }
+            c.sign = 1;
+        } else if y2 < -h && c.sign >= 0 {
+            if c.sign > 0 {
+                c.count += 1;
+            }
+            c.sign = -1;
+        }
+    }
+
+    fn rms(&self, half: usize) -> f64 {
+        if self.count[half] == 0 {
+            0.0
+        } else {
+            (self.sum_sq[half] / self.count[half] as f64).sqrt()
+        }
+    }
+
+    fn rms_all(&self) -> f64 {
+        let n = self.count[0] + self.count[1];
+        if n == 0 {
+            0.0
+        } else {
+            ((self.sum_sq[0] + self.sum_sq[1]) / n as f64).sqrt()
+        }
+    }
+}
+
+/// What the oscillation detector found.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Oscillation {
+    /// RMS of the high-passed error over the window, mm.
+    pub error_rms_mm: f64,
+    /// RMS of the high-passed differential command over the window, mbar.
+    pub command_rms_mbar: f64,
+    /// Dominant frequency of the oscillation, Hz (NaN when the loop does not oscillate).
+    pub frequency_hz: f64,
+    /// Whether a limit cycle persists through both halves of the window.
+    pub persistent: bool,
+}
+
+/// Streams the samples of the final window of a run into an [`Oscillation`] verdict.
+#[derive(Debug, Clone)]
+pub struct OscillationDetector {
+    settings: ClassifySettings,
+    start: f64,
+    middle: f64,
+    error: HighPass,
+    command: HighPass,
+}
+
+impl OscillationDetector {
+    /// A detector for a run that ends at `t_end`, sampled every `dt` seconds.
+    pub fn new(settings: ClassifySettings, t_end: f64, dt: f64) -> Self {
+        let start = t_end - settings.window;
+        Self {
+            settings,
+            start,
+            middle: start + 0.5 * settings.window,
+            error: HighPass::new(settings.highpass_hz, dt),
+            command: HighPass::new(settings.highpass_hz, dt),
+        }
+    }
+
+    /// Adds the sample at `t`: error (mm) and differential command (mbar).
+    #[inline]
+    pub fn push(&mut self, t: f64, e_mm: f64, u_mbar: f64) {
+        if t < self.start - 1e-9 {
+            return;
+        }
+        let half = usize::from(t >= self.middle - 1e-9);
+        self.error.push(e_mm, half);
+        self.command.push(u_mbar, half);
+    }
+
+    /// The verdict over the samples seen.
+    pub fn finish(&self) -> Oscillation {
+        let s = &self.settings;
+        let error_osc = (0..2).all(|h| self.error.rms(h) > s.error_rms_mm);
+        let command_osc = (0..2).all(|h| self.command.rms(h) > s.command_rms_mbar);
+        let span = s.window;
+        let frequency_hz = if error_osc {
+            self.error.crossings.count as f64 / (2.0 * span)
+        } else if command_osc {
+            self.command.crossings.count as f64 / (2.0 * span)
+        } else {
+            f64::NAN
+        };
+        Oscillation {
+            error_rms_mm: self.error.rms_all(),
+            command_rms_mbar: self.command.rms_all(),
+            frequency_hz,
+            persistent: error_osc || command_osc,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn run(f: impl Fn(f64) -> (f64, f64), dt: f64) -> Oscillation {
+        let settings = ClassifySettings::default();
+        let mut d = OscillationDetector::new(settings, 22.0, dt);
+        let n = (22.0 / dt).round() as usize;
+        for k in 0..=n {
+            let t = k as f64 * dt;
+            let (e, u) = f(t);
+            d.push(t, e, u);
+        }
+        d.finish()
+    }
+
+    #[test]
+    fn a_sustained_sine_is_found_with_its_amplitude_and_frequency() {
+        // 0.05 mm amplitude at 7 Hz: RMS 0.0354 mm (the high-pass passes 7 Hz at 99.5 %).
+        let o = run(|t| (0.05 * (2.0 * PI * 7.0 * t).sin(), 0.0), 0.01);
+        assert!(o.persistent);
+        assert!(
+            (o.error_rms_mm - 0.05 / 2f64.sqrt()).abs() < 0.002,
+            "{}",
+            o.error_rms_mm
+        );
+        assert!((o.frequency_hz - 7.0).abs() < 0.2, "{}", o.frequency_hz);
+    }
+
+    #[test]
+    fn slow_motion_and_decaying_transients_are_not_oscillations() {
+        // A 0.05 Hz sine of 1 mm (tracking of a slow reference) passes the filters at ~1 %.
+        let o = run(|t| (0.5 * (2.0 * PI * 0.05 * t).sin(), 0.0), 0.01);
+        assert!(!o.persistent, "{o:?}");
+        assert!(o.frequency_hz.is_nan());
+        // A 5 Hz ringing that decays with a 0.5 s time constant from the window's start.
+        let o = run(
+            |t| {
+                let s = (t - 18.0).max(0.0);
+                (0.2 * (-s / 0.5).exp() * (2.0 * PI * 5.0 * s).sin(), 0.0)
+            },
+            0.01,
+        );
+        assert!(!o.persistent, "{o:?}");
+    }
+
+    #[test]
+    fn command_chatter_counts_at_the_nyquist_frequency() {
+        // Set points alternating between two values every sample: 50 Hz at 100 Hz sampling.
+        let o = run(
+            |t| {
+                let k = (t / 0.01).round() as i64;
+                (0.0, if k % 2 == 0 { 100.0 } else { -100.0 })
+            },
+            0.01,
+        );
+        assert!(o.persistent);
+        assert!((o.frequency_hz - 50.0).abs() < 1.0, "{}", o.frequency_hz);
+        assert!(o.command_rms_mbar > 90.0);
+    }
+
+    #[test]
+    fn thresholds_are_checked() {
+        let bad = ClassifySettings {
+            saturation_share: 1.5,
+            ..Default::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().0, "saturation_share");
+        let bad = ClassifySettings {
+            window: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().0, "window");
+    }
+}
