@@ -10,15 +10,9 @@
 //!   `F̂`, then advances its states by one step of `T_s`; the set points are clamped, pass the
 //!   DAC, wait the latency and are held until the next update; one sample per update.
 
-use std::collections::VecDeque;
-
-use rand::SeedableRng;
-use rand::rngs::StdRng;
-use rand_distr::{Distribution, StandardNormal};
-
 use crate::classify::{ClassifySettings, Oscillation, OscillationDetector};
 use crate::controller::{AnyController, Controller, ControllerSpec, ControllerState, Measurement};
-use crate::digital::{Converter, DigitalSettings, quantize};
+use crate::digital::{Converter, DigitalSettings};
 use crate::disturbance::Disturbance;
 use crate::metrics::{Metrics, MetricsAccumulator, RunStatus};
 use crate::params::Plant;
@@ -117,18 +111,19 @@ pub struct RunOutcome {
 }
 
 /// Pressure limits and the output path of set points.
-struct Actuation {
-    lo: f64,
-    hi: f64,
-    p_atm: f64,
-    dac: Converter,
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Actuation {
+    pub(crate) lo: f64,
+    pub(crate) hi: f64,
+    pub(crate) p_atm: f64,
+    pub(crate) dac: Converter,
 }
 
 impl Actuation {
     /// Clamps to `[P_min, P_max]` and passes the DAC; returns the set points and whether a
     /// clamp acted.
     #[inline]
-    fn output(&self, raw: [f64; 2]) -> ([f64; 2], bool) {
+    pub(crate) fn output(&self, raw: [f64; 2]) -> ([f64; 2], bool) {
         let mut clamped = false;
         let mut out = [0.0; 2];
         for (o, r) in out.iter_mut().zip(raw) {
@@ -142,22 +137,21 @@ impl Actuation {
 }
 
 /// Runs `scenario`, calling `on_sample` at every sample; keeps no time series itself.
-pub fn simulate(scenario: &Scenario, on_sample: impl FnMut(&Sample)) -> RunOutcome {
-    let controller = scenario.controller.build(&scenario.model);
+pub fn simulate(scenario: &Scenario, mut on_sample: impl FnMut(&Sample)) -> RunOutcome {
     match scenario.time {
-        TimeMode::Continuous => run_continuous(scenario, &controller, on_sample),
-        TimeMode::Digital(d) => run_digital(scenario, &controller, &d, on_sample),
+        TimeMode::Continuous => simulate_continuous(scenario, |sample, _| on_sample(sample)),
+        TimeMode::Digital(d) => crate::digital_loop::run_digital(scenario, &d, on_sample),
     }
 }
 
-fn initial_state(s: &Scenario) -> [f64; STATE_LEN] {
+pub(crate) fn initial_state(s: &Scenario) -> [f64; STATE_LEN] {
     let p = mbar_gauge_to_pa(s.p_rest_mbar, s.plant.p_atm);
     let mut y = [0.0; STATE_LEN];
     (y[P1], y[P2], y[R1], y[R2]) = (p, p, p, p);
     y
 }
 
-fn actuation(s: &Scenario, dac: Converter) -> Actuation {
+pub(crate) fn actuation(s: &Scenario, dac: Converter) -> Actuation {
     let p_atm = s.plant.p_atm;
     Actuation {
         lo: mbar_gauge_to_pa(s.p_min_mbar, p_atm),
@@ -167,7 +161,7 @@ fn actuation(s: &Scenario, dac: Converter) -> Actuation {
     }
 }
 
-fn measurement(y: &[f64; STATE_LEN]) -> Measurement {
+pub(crate) fn measurement(y: &[f64; STATE_LEN]) -> Measurement {
     Measurement {
         x: y[X],
         xdot: y[V],
@@ -177,7 +171,7 @@ fn measurement(y: &[f64; STATE_LEN]) -> Measurement {
 }
 
 /// The running figures of a run: §7 metrics and the classification's detector.
-struct Recorder {
+pub(crate) struct Recorder {
     acc: MetricsAccumulator,
     detector: OscillationDetector,
     settings: ClassifySettings,
@@ -187,7 +181,7 @@ struct Recorder {
 }
 
 impl Recorder {
-    fn new(s: &Scenario, dt: f64, t_end: f64) -> Self {
+    pub(crate) fn new(s: &Scenario, dt: f64, t_end: f64) -> Self {
         Self {
             acc: MetricsAccumulator::default(),
             detector: OscillationDetector::new(s.classify, t_end, dt),
@@ -199,7 +193,7 @@ impl Recorder {
     }
 
     #[inline]
-    fn push(&mut self, s: &Sample, clamped: bool) {
+    pub(crate) fn push(&mut self, s: &Sample, clamped: bool) {
         let e_mm = m_to_mm(s.xd - s.x);
         self.acc.push(
             e_mm,
@@ -213,7 +207,7 @@ impl Recorder {
     }
 
     /// The outcome; `failure` is the time of a divergence.
-    fn outcome(&self, failure: Option<f64>, t_end: f64, st: &Stepper) -> RunOutcome {
+    pub(crate) fn outcome(&self, failure: Option<f64>, t_end: f64, st: &Stepper) -> RunOutcome {
         let metrics = self.acc.finish();
         let oscillation = self.detector.finish();
         let clamp_share = metrics.clamp_time_s / self.closed_span;
@@ -238,16 +232,25 @@ impl Recorder {
     }
 }
 
-fn failure_time(f: StepFailure) -> f64 {
+pub(crate) fn failure_time(f: StepFailure) -> f64 {
     match f {
         StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
     }
 }
 
+/// The continuous-time run of `s`, whatever time mode it names; `on_sample` also sees the
+/// whole state `y` (for linearising along the run).
+pub fn simulate_continuous(
+    s: &Scenario,
+    on_sample: impl FnMut(&Sample, &[f64; STATE_LEN]),
+) -> RunOutcome {
+    run_continuous(s, &s.controller.build(&s.model), on_sample)
+}
+
 fn run_continuous(
     s: &Scenario,
     ctrl: &AnyController,
-    mut on_sample: impl FnMut(&Sample),
+    mut on_sample: impl FnMut(&Sample, &[f64; STATE_LEN]),
 ) -> RunOutcome {
     let act = actuation(s, Converter::new(0, 1.0));
     let rest = [mbar_gauge_to_pa(s.p_rest_mbar, s.plant.p_atm); 2];
@@ -297,7 +300,7 @@ fn run_continuous(
             p2_cmd: sp[1],
             fd_hat,
         };
-        on_sample(&sample);
+        on_sample(&sample, &y);
         if closed {
             rec.push(&sample, clamped);
         }
@@ -323,141 +326,3 @@ fn run_continuous(
     rec.outcome(None, n as f64 * dt, &stepper)
 }
 
-/// The controller's view of the plant at one update: sensors with noise and quantization.
-struct Sensors {
-    position_step: f64,
-    position_noise: f64,
-    pressure: Converter,
-    pressure_noise: f64,
-    p_atm: f64,
-    rng: StdRng,
-}
-
-impl Sensors {
-    fn noise(&mut self, sigma: f64) -> f64 {
-        if sigma > 0.0 {
-            let z: f64 = StandardNormal.sample(&mut self.rng);
-            sigma * z
-        } else {
-            0.0
-        }
-    }
-
-    /// Measured position (m) and absolute pressures (Pa).
-    fn read(&mut self, y: &[f64; STATE_LEN]) -> (f64, f64, f64) {
-        let x_mm = m_to_mm(y[X]) + self.noise(self.position_noise);
-        let x = quantize(x_mm, self.position_step) * 1e-3;
-        let mut pressure = |p: f64| {
-            let g = pa_to_mbar_gauge(p, self.p_atm) + self.noise(self.pressure_noise);
-            mbar_gauge_to_pa(self.pressure.convert(g), self.p_atm)
-        };
-        (x, pressure(y[P1]), pressure(y[P2]))
-    }
-}
-
-fn run_digital(
-    s: &Scenario,
-    ctrl: &AnyController,
-    d: &DigitalSettings,
-    mut on_sample: impl FnMut(&Sample),
-) -> RunOutcome {
-    let act = actuation(s, Converter::new(d.dac_bits, d.dac_range));
-    let p_atm = s.plant.p_atm;
-    let ts = d.ts;
-    let n = (s.duration / ts).round() as usize;
-    let delay = d.latency + d.regulator_dead_time;
-    let mut sensors = Sensors {
-        position_step: d.position_step,
-        position_noise: d.position_noise,
-        pressure: Converter::new(d.pressure_bits, d.pressure_range),
-        pressure_noise: d.pressure_noise,
-        p_atm,
-        rng: StdRng::seed_from_u64(s.seed),
-    };
-    let mut stepper = Stepper::new(&s.plant, s.cycling, s.step.min(ts), d.regulator_tau);
-    let mut rec = Recorder::new(s, ts, n as f64 * ts);
-    let f_d = |t: f64| s.disturbance.at(t);
-    let (rest, _) = act.output([mbar_gauge_to_pa(s.p_rest_mbar, p_atm); 2]);
-    let mut y = initial_state(s);
-    let mut applied = rest;
-    let mut pending: VecDeque<(f64, [f64; 2])> = VecDeque::new();
-    let mut z = ControllerState::default();
-    let mut x_prev = None;
-    let mut v_hat = 0.0;
-    let filter = ts / (d.velocity_filter + ts);
-    for k in 0..=n {
-        let t = k as f64 * ts;
-        let (x_meas, p1_meas, p2_meas) = sensors.read(&y);
-        if let Some(xp) = x_prev {
-            v_hat += filter * ((x_meas - xp) / ts - v_hat);
-        }
-        x_prev = Some(x_meas);
-        let m = Measurement {
-            x: x_meas,
-            xdot: v_hat,
-            p1: p1_meas,
-            p2: p2_meas,
-        };
-        let closed = t >= s.t_on - 1e-9;
-        let (sp, clamped, fd_hat) = if closed {
-            let r = s.trajectory.at(t);
-            let (sp, clamped) = act.output(ctrl.set_points(&m, &r, &z));
-            let fd_hat = ctrl.disturbance_estimate(&m, &z);
-            z = ctrl.advance(&m, &r, &z, clamped, ts, d.observer);
-            (sp, clamped, fd_hat)
-        } else {
-            (rest, false, None)
-        };
-        let sample = Sample {
-            t,
-            x: y[X],
-            xdot: y[V],
-            xd: s.trajectory.at(t).x,
-            p1: y[P1],
-            p2: y[P2],
-            p1_cmd: sp[0],
-            p2_cmd: sp[1],
-            fd_hat,
-        };
-        on_sample(&sample);
-        if closed {
-            rec.push(&sample, clamped);
-        }
-        if k == n {
-            break;
-        }
-        pending.push_back((t + delay, sp));
-        // Integrate to the next update, switching set points as they arrive.
-        let t_next = t + ts;
-        let mut t_now = t;
-        loop {
-            while let Some(&(t_apply, next)) = pending.front() {
-                if t_apply <= t_now + 1e-12 {
-                    applied = next;
-                    pending.pop_front();
-                } else {
-                    break;
-                }
-            }
-            let t_stop = match pending.front() {
-                Some(&(t_apply, _)) if t_apply < t_next - 1e-12 => t_apply,
-                _ => t_next,
-            };
-            if let Err(f) = stepper.advance(
-                &mut y,
-                t_now,
-                t_stop,
-                &mut Drive::held(applied),
-                closed,
-                &f_d,
-            ) {
-                return rec.outcome(Some(failure_time(f)), t_now, &stepper);
-            }
-            t_now = t_stop;
-            if t_stop >= t_next - 1e-12 {
-                break;
-            }
-        }
-    }
-    rec.outcome(None, n as f64 * ts, &stepper)
-}

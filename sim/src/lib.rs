@@ -13,6 +13,7 @@
 //! | [`reference`], [`disturbance`] | §6 | trajectories, disturbances |
 //! | [`integrator`] | §5 | fixed-step (Lawson) Runge–Kutta 4 with stability sub-steps |
 //! | [`closed_loop`] | §4.4, §5, §6 | the driver that owns time, sampling and recording |
+//! | [`digital_loop`] | §5 | the sampled loop, one control period at a time |
 //! | [`metrics`] | §7 | error statistics and run status |
 //! | [`classify`] | §7+ | oscillating and saturated runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
@@ -26,17 +27,20 @@ pub mod classify;
 pub mod closed_loop;
 pub mod controller;
 pub mod digital;
+pub mod digital_loop;
 pub mod disturbance;
 pub mod error;
 pub mod flow;
 pub mod integrator;
 pub mod kernel;
+pub mod linearize;
 pub mod metrics;
 pub mod observer;
 pub mod open_loop;
 pub mod params;
 pub mod plant;
 pub mod reference;
+pub mod sampled_stability;
 pub mod stepper;
 pub mod study;
 pub mod theory;

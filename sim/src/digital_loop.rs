@@ -1,0 +1,305 @@
+//! The sampled loop of MODEL.md §5, one control period at a time.
+//!
+//! At `t_k = k T_s` the controller reads quantized, noisy measurements, estimates the velocity
+//! by the (optionally low-passed) first difference, computes its set points with the current
+//! `F̂`, then advances its states by one step of `T_s`; the set points are clamped, pass the
+//! DAC, wait the latency (plus the regulators' dead time) and are held until the next update.
+//! The plant is integrated between updates, switching set points as they arrive.
+//!
+//! [`DigitalLoop`] holds everything that carries over from one period to the next, so that the
+//! loop can be run ([`run_digital`]) and also linearised over a period
+//! ([`crate::sampled_stability`]): in its *small-signal* form the sensors are exact and the
+//! clamps and the DAC are left out (quantizers have zero slope almost everywhere, which would
+//! hide the feedback).
+
+use std::collections::VecDeque;
+
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::closed_loop::{
+    Actuation, Recorder, RunOutcome, Sample, Scenario, actuation, failure_time, initial_state,
+};
+use crate::controller::{AnyController, Controller, ControllerState, Measurement};
+use crate::digital::{Converter, DigitalSettings, quantize};
+use crate::observer::ObserverDiscretization;
+use crate::plant::{P1, P2, V, X};
+use crate::stepper::{Drive, R1, R2, STATE_LEN, StepFailure, Stepper};
+use crate::units::{m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
+
+/// The controller's view of the plant at one update: sensors with noise and quantization.
+#[derive(Debug)]
+struct Sensors {
+    position_step: f64,
+    position_noise: f64,
+    pressure: Converter,
+    pressure_noise: f64,
+    p_atm: f64,
+    rng: StdRng,
+    exact: bool,
+}
+
+impl Sensors {
+    fn noise(&mut self, sigma: f64) -> f64 {
+        if sigma > 0.0 {
+            let z: f64 = StandardNormal.sample(&mut self.rng);
+            sigma * z
+        } else {
+            0.0
+        }
+    }
+
+    /// Measured position (m) and absolute pressures (Pa).
+    fn read(&mut self, y: &[f64; STATE_LEN]) -> (f64, f64, f64) {
+        if self.exact {
+            return (y[X], y[P1], y[P2]);
+        }
+        let x_mm = m_to_mm(y[X]) + self.noise(self.position_noise);
+        let x = quantize(x_mm, self.position_step) * 1e-3;
+        let mut pressure = |p: f64| {
+            let g = pa_to_mbar_gauge(p, self.p_atm) + self.noise(self.pressure_noise);
+            mbar_gauge_to_pa(self.pressure.convert(g), self.p_atm)
+        };
+        (x, pressure(y[P1]), pressure(y[P2]))
+    }
+}
+
+/// The digital loop between two updates: plant, held and pending set points, controller states
+/// and the velocity estimator's memory.
+#[derive(Debug)]
+pub struct DigitalLoop<'a> {
+    scenario: &'a Scenario,
+    ctrl: AnyController,
+    ts: f64,
+    delay: f64,
+    filter: f64,
+    observer: ObserverDiscretization,
+    regulator_lag: bool,
+    act: Actuation,
+    sensors: Sensors,
+    stepper: Stepper,
+    small_signal: bool,
+    /// Update index k: the next update happens at `k T_s`.
+    pub k: usize,
+    /// Plant, regulators (and unused controller slots).
+    pub y: [f64; STATE_LEN],
+    /// Set points acting now, Pa absolute.
+    pub applied: [f64; 2],
+    /// Set points waiting for their time of application.
+    pub pending: VecDeque<(f64, [f64; 2])>,
+    /// Controller states.
+    pub z: ControllerState,
+    /// Previous position measurement (none before the first update), m.
+    pub x_prev: Option<f64>,
+    /// Velocity estimate, m/s.
+    pub v_hat: f64,
+}
+
+impl<'a> DigitalLoop<'a> {
+    /// The loop of `s` at rest before its first update; `small_signal` as in the module docs.
+    pub fn new(s: &'a Scenario, d: &DigitalSettings, small_signal: bool) -> Self {
+        let dac = if small_signal {
+            Converter::new(0, 1.0)
+        } else {
+            Converter::new(d.dac_bits, d.dac_range)
+        };
+        let act = actuation(s, dac);
+        let p_atm = s.plant.p_atm;
+        let (rest, _) = act.output([mbar_gauge_to_pa(s.p_rest_mbar, p_atm); 2]);
+        Self {
+            scenario: s,
+            ctrl: s.controller.build(&s.model),
+            ts: d.ts,
+            delay: d.latency + d.regulator_dead_time,
+            filter: d.ts / (d.velocity_filter + d.ts),
+            observer: d.observer,
+            regulator_lag: d.regulator_tau > 0.0,
+            act,
+            sensors: Sensors {
+                position_step: d.position_step,
+                position_noise: d.position_noise,
+                pressure: Converter::new(d.pressure_bits, d.pressure_range),
+                pressure_noise: d.pressure_noise,
+                p_atm,
+                rng: StdRng::seed_from_u64(s.seed),
+                exact: small_signal,
+            },
+            stepper: Stepper::new(&s.plant, s.cycling, s.step.min(d.ts), d.regulator_tau),
+            small_signal,
+            k: 0,
+            y: initial_state(s),
+            applied: rest,
+            pending: VecDeque::new(),
+            z: ControllerState::default(),
+            x_prev: None,
+            v_hat: 0.0,
+        }
+    }
+
+    /// Time of the next update, s.
+    pub fn t(&self) -> f64 {
+        self.k as f64 * self.ts
+    }
+
+    /// The sampling period, s.
+    pub fn ts(&self) -> f64 {
+        self.ts
+    }
+
+    /// The controller of the loop.
+    pub fn controller(&self) -> &AnyController {
+        &self.ctrl
+    }
+
+    /// Whether the controller is running at the next update.
+    pub fn closed(&self) -> bool {
+        self.t() >= self.scenario.t_on - 1e-9
+    }
+
+    /// The set points of the controller for measurement `m` at the next update, after the
+    /// clamps and the DAC (none of them in small-signal form), and whether a clamp acted.
+    pub fn output(&self, m: &Measurement) -> ([f64; 2], bool) {
+        let raw = self
+            .ctrl
+            .set_points(m, &self.scenario.trajectory.at(self.t()), &self.z);
+        if self.small_signal {
+            (raw, false)
+        } else {
+            self.act.output(raw)
+        }
+    }
+
+    /// The update at `t_k`: measures, estimates the velocity, computes and queues the set
+    /// points, advances the controller's states. Returns the sample and whether a clamp acted.
+    pub fn update(&mut self) -> (Sample, bool) {
+        let t = self.t();
+        let (x_meas, p1_meas, p2_meas) = self.sensors.read(&self.y);
+        if let Some(xp) = self.x_prev {
+            self.v_hat += self.filter * ((x_meas - xp) / self.ts - self.v_hat);
+        }
+        self.x_prev = Some(x_meas);
+        let m = Measurement {
+            x: x_meas,
+            xdot: self.v_hat,
+            p1: p1_meas,
+            p2: p2_meas,
+        };
+        let r = self.scenario.trajectory.at(t);
+        let (sp, clamped, fd_hat) = if self.closed() {
+            let (sp, clamped) = self.output(&m);
+            let fd_hat = self.ctrl.disturbance_estimate(&m, &self.z);
+            self.z = self.ctrl.advance(
+                &m,
+                &r,
+                &self.z,
+                clamped,
+                self.ts,
+                self.observer,
+            );
+            (sp, clamped, fd_hat)
+        } else {
+            let (rest, _) = self.act.output([mbar_gauge_to_pa(
+                self.scenario.p_rest_mbar,
+                self.scenario.plant.p_atm,
+            ); 2]);
+            (rest, false, None)
+        };
+        self.pending.push_back((t + self.delay, sp));
+        let sample = Sample {
+            t,
+            x: self.y[X],
+            xdot: self.y[V],
+            xd: r.x,
+            p1: self.y[P1],
+            p2: self.y[P2],
+            p1_cmd: sp[0],
+            p2_cmd: sp[1],
+            fd_hat,
+        };
+        (sample, clamped)
+    }
+
+    /// Integrates the plant to the next update, switching set points as they arrive; a
+    /// stroke-end contact fails when `contact_fails`.
+    pub fn integrate(&mut self, contact_fails: bool) -> Result<(), StepFailure> {
+        let t = self.t();
+        let t_next = t + self.ts;
+        let f_d = |t: f64| self.scenario.disturbance.at(t);
+        let mut t_now = t;
+        loop {
+            while let Some(&(t_apply, next)) = self.pending.front() {
+                if t_apply <= t_now + 1e-12 {
+                    self.applied = next;
+                    self.pending.pop_front();
+                } else {
+                    break;
+                }
+            }
+            let t_stop = match self.pending.front() {
+                Some(&(t_apply, _)) if t_apply < t_next - 1e-12 => t_apply,
+                _ => t_next,
+            };
+            self.stepper.advance(
+                &mut self.y,
+                t_now,
+                t_stop,
+                &mut Drive::held(self.applied),
+                contact_fails,
+                &f_d,
+            )?;
+            t_now = t_stop;
+            if t_stop >= t_next - 1e-12 {
+                break;
+            }
+        }
+        self.k += 1;
+        Ok(())
+    }
+
+    /// Whether the regulators have a lag (their outputs are states).
+    pub fn has_regulator_lag(&self) -> bool {
+        self.regulator_lag
+    }
+
+    /// Indices of `y` that carry state between periods.
+    pub fn plant_slots(&self) -> Vec<usize> {
+        let mut v = vec![X, V, P1, P2];
+        if self.has_regulator_lag() {
+            v.extend([R1, R2]);
+        }
+        v
+    }
+
+    /// The stepper (for its counters).
+    pub fn stepper(&self) -> &Stepper {
+        &self.stepper
+    }
+}
+
+/// Runs `s` in digital time, calling `on_sample` at every update.
+pub(crate) fn run_digital(
+    s: &Scenario,
+    d: &DigitalSettings,
+    mut on_sample: impl FnMut(&Sample),
+) -> RunOutcome {
+    let n = (s.duration / d.ts).round() as usize;
+    let mut lp = DigitalLoop::new(s, d, false);
+    let mut rec = Recorder::new(s, d.ts, n as f64 * d.ts);
+    loop {
+        let closed = lp.closed();
+        let (sample, clamped) = lp.update();
+        on_sample(&sample);
+        if closed {
+            rec.push(&sample, clamped);
+        }
+        if lp.k == n {
+            break;
+        }
+        let t = lp.t();
+        if let Err(f) = lp.integrate(closed) {
+            return rec.outcome(Some(failure_time(f)), t, lp.stepper());
+        }
+    }
+    rec.outcome(None, n as f64 * d.ts, lp.stepper())
+}

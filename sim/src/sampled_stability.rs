@@ -1,0 +1,248 @@
+//! Prediction of the digital loop's stability: the spectral radius of the linearised
+//! sampled-data loop along the nominal run ([`crate::linearize`]).
+//!
+//! The state carried over a period `T_s` is
+//! `z = (x, ẋ, P1, P2, [R1, R2 with a regulator lag], F̂ or I, x̃_{k−1}, v̂, applied set points,
+//! set points waiting out the latency)`; the period map is the digital loop of
+//! [`crate::digital_loop`] in small-signal form: exact sensors, no clamps, no DAC (the plant,
+//! zero-order hold, latency, velocity estimator, observer and controller are all in it).
+//!
+//! Operating points: the **continuous-time** nominal run of the same scenario (smooth, and
+//! defined even where the sampled loop is not stable), at `t_on + 0.5 s` and then every
+//! `spacing` seconds, rounded to the sampling grid. At each point `z` is built from the
+//! continuous state (`x̃_{k−1} = x − ẋ T_s`, `v̂ = ẋ`, every held or pending set point equal to
+//! the law's output there) and `ρ_j = ρ(∂Φ/∂z)`. The prediction is the worst point,
+//! `ρ = max_j ρ_j`: `ρ < 1` predicts a loop that tracks, `ρ > 1` one that does not.
+//!
+//! **Finite-difference steps of one resolution step** (0.01 mm, 1 mm/s, 1 mbar, 1 mN): the
+//! ISO 6358 flow law (§2.1) has an infinite slope at zero pressure drop, so where a pouch sits
+//! at its set point the infinitesimal linearisation does not exist (measured: ρ of the `pid`
+//! loop at 100 Hz moves from 0.99 to 27 as the step shrinks from 1 mbar to 0.01 Pa). The
+//! secant over one resolution step is the small-signal gain that the rig's quantized loop
+//! sees, and it is what is reported.
+
+use crate::closed_loop::{Scenario, TimeMode, measurement, simulate_continuous};
+use crate::controller::{Controller, ControllerKind, ControllerState};
+use crate::digital::DigitalSettings;
+use crate::digital_loop::DigitalLoop;
+use crate::linearize::{SampledLoop, dominant_eigenvalue, period_jacobian};
+use crate::plant::{V, X};
+use crate::stepper::{F_HAT, INTEGRAL, R1, R2, STATE_LEN};
+
+/// What the linearisation predicts for one scenario.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct StabilityPrediction {
+    /// Worst spectral radius over the operating points.
+    pub rho_max: f64,
+    /// Median spectral radius over the operating points.
+    pub rho_median: f64,
+    /// Frequency of the dominant eigenvalue at the worst point, Hz.
+    pub frequency_hz: f64,
+    /// Operating points used.
+    pub points: usize,
+}
+
+impl StabilityPrediction {
+    /// Whether the loop is predicted to be (locally) stable everywhere along the run.
+    pub fn stable(&self) -> bool {
+        self.rho_max < 1.0
+    }
+}
+
+/// One period of the small-signal loop from a given state, at a fixed update index.
+struct Period<'a> {
+    lp: DigitalLoop<'a>,
+    k0: usize,
+    slots: Vec<usize>,
+    internal: Internal,
+    pending: usize,
+}
+
+#[derive(Clone, Copy)]
+enum Internal {
+    FHat,
+    Integral,
+}
+
+impl Period<'_> {
+    fn set(&mut self, z: &[f64]) {
+        let mut it = z.iter().copied();
+        for &i in &self.slots {
+            self.lp.y[i] = it.next().expect("state length");
+        }
+        let v = it.next().expect("state length");
+        match self.internal {
+            Internal::FHat => self.lp.z.f_hat = v,
+            Internal::Integral => self.lp.z.integral = v,
+        }
+        self.lp.x_prev = Some(it.next().expect("state length"));
+        self.lp.v_hat = it.next().expect("state length");
+        self.lp.applied = [it.next().expect("len"), it.next().expect("len")];
+        for p in self.lp.pending.iter_mut() {
+            p.1 = [it.next().expect("len"), it.next().expect("len")];
+        }
+        self.lp.k = self.k0;
+    }
+}
+
+impl SampledLoop for Period<'_> {
+    fn state(&self) -> Vec<f64> {
+        let mut z: Vec<f64> = self.slots.iter().map(|&i| self.lp.y[i]).collect();
+        z.push(match self.internal {
+            Internal::FHat => self.lp.z.f_hat,
+            Internal::Integral => self.lp.z.integral,
+        });
+        z.push(self.lp.x_prev.unwrap_or(self.lp.y[X]));
+        z.push(self.lp.v_hat);
+        z.extend(self.lp.applied);
+        for p in &self.lp.pending {
+            z.extend(p.1);
+        }
+        z
+    }
+
+    fn scales(&self) -> Vec<f64> {
+        let mut s: Vec<f64> = self
+            .slots
+            .iter()
+            .map(|&i| match i {
+                X => 1e-3,
+                V => 1e-2,
+                _ => 1e4,
+            })
+            .collect();
+        s.push(match self.internal {
+            Internal::FHat => 0.1,
+            Internal::Integral => 1.0,
+        });
+        s.extend([1e-3, 1e-2, 1e4, 1e4]);
+        s.extend(std::iter::repeat_n(1e4, 2 * self.pending));
+        s
+    }
+
+    fn fd_steps(&self) -> Vec<f64> {
+        let mut s: Vec<f64> = self
+            .slots
+            .iter()
+            .map(|&i| match i {
+                X => 1e-5,
+                V => 1e-3,
+                _ => 100.0,
+            })
+            .collect();
+        s.push(match self.internal {
+            Internal::FHat => 1e-3,
+            Internal::Integral => 1e-3,
+        });
+        s.extend([1e-5, 1e-3, 100.0, 100.0]);
+        s.extend(std::iter::repeat_n(100.0, 2 * self.pending));
+        s
+    }
+
+    fn period_map(&mut self, z: &[f64]) -> Vec<f64> {
+        let times: Vec<f64> = self.lp.pending.iter().map(|p| p.0).collect();
+        self.set(z);
+        self.lp.update();
+        // A stroke contact or a non-finite state leaves y as it is: the map is then not smooth
+        // there, and the prediction says so through a non-finite or large ρ.
+        let _ = self.lp.integrate(false);
+        let out = self.state();
+        // Restore the queue's shape (one entry was pushed, those due were applied).
+        self.lp.pending = times.into_iter().map(|t| (t, [0.0; 2])).collect();
+        let mut out = out;
+        out.truncate(z.len());
+        out.resize(z.len(), 0.0);
+        out
+    }
+}
+
+/// The spectral-radius prediction for `s` in digital time with `d`, linearised every
+/// `spacing` seconds along the continuous-time nominal run; `None` without a digital loop.
+pub fn predict(s: &Scenario, spacing: f64) -> Option<StabilityPrediction> {
+    let TimeMode::Digital(d) = s.time else {
+        return None;
+    };
+    let ts = d.ts;
+    let first = s.t_on + 0.5;
+    let mut targets = Vec::new();
+    let mut t = first;
+    while t <= s.duration - ts {
+        targets.push((t / ts).round() as usize);
+        t += spacing;
+    }
+    targets.dedup();
+    let mut states: Vec<(usize, [f64; STATE_LEN])> = Vec::new();
+    let mut next = 0;
+    simulate_continuous(s, |sample, y| {
+        while next < targets.len() && sample.t >= targets[next] as f64 * ts - 5e-10 {
+            if (sample.t - targets[next] as f64 * ts).abs() < 5e-4 {
+                states.push((targets[next], *y));
+            }
+            next += 1;
+        }
+    });
+    let mut rhos = Vec::new();
+    let mut worst = (f64::NEG_INFINITY, f64::NAN);
+    for (k, y) in states {
+        let (rho, angle) = radius_at(s, &d, k, &y);
+        if !rho.is_finite() {
+            worst = (f64::INFINITY, f64::NAN);
+            rhos.push(f64::INFINITY);
+            continue;
+        }
+        if rho > worst.0 {
+            worst = (rho, angle / (2.0 * std::f64::consts::PI * ts));
+        }
+        rhos.push(rho);
+    }
+    if rhos.is_empty() {
+        return None;
+    }
+    rhos.sort_by(f64::total_cmp);
+    Some(StabilityPrediction {
+        rho_max: worst.0,
+        rho_median: rhos[rhos.len() / 2],
+        frequency_hz: worst.1,
+        points: rhos.len(),
+    })
+}
+
+/// ρ and the dominant angle at update `k` from continuous state `y`.
+fn radius_at(s: &Scenario, d: &DigitalSettings, k: usize, y: &[f64; STATE_LEN]) -> (f64, f64) {
+    let mut lp = DigitalLoop::new(s, d, true);
+    let ts = d.ts;
+    lp.k = k;
+    lp.y = *y;
+    lp.z = ControllerState {
+        f_hat: y[F_HAT],
+        integral: y[INTEGRAL],
+    };
+    lp.x_prev = Some(y[X] - y[V] * ts);
+    lp.v_hat = y[V];
+    let (sp, _) = lp.output(&measurement(y));
+    lp.applied = sp;
+    (lp.y[R1], lp.y[R2]) = (sp[0], sp[1]);
+    // Commands of earlier updates that are still waiting at t_k.
+    let delay = d.latency + d.regulator_dead_time;
+    let t = k as f64 * ts;
+    let mut waiting = Vec::new();
+    let mut i = 1;
+    while t - i as f64 * ts + delay > t + 1e-12 {
+        waiting.push((t - i as f64 * ts + delay, sp));
+        i += 1;
+    }
+    waiting.reverse();
+    lp.pending = waiting.into_iter().collect();
+    let internal = match lp.controller().kind() {
+        ControllerKind::Pid => Internal::Integral,
+        _ => Internal::FHat,
+    };
+    let mut period = Period {
+        slots: lp.plant_slots(),
+        pending: lp.pending.len(),
+        lp,
+        k0: k,
+        internal,
+    };
+    dominant_eigenvalue(&period_jacobian(&mut period))
+}
