@@ -174,12 +174,20 @@ fn summary_matches_a_hand_computation_and_json_reports_it() {
     let ctrl = runs.column("controller").unwrap().str().unwrap().clone();
     let status = runs.column("status").unwrap().str().unwrap().clone();
     let rmse = runs.column("rmse_mm").unwrap().f64().unwrap().clone();
+    let mut checked = 0;
     for (row, name) in ["nested", "simplified", "pid"].iter().enumerate() {
         let mut x: Vec<f64> = (0..runs.height())
             .filter(|&i| ctrl.get(i) == Some(name) && status.get(i) == Some("ok"))
             .map(|i| rmse.get(i).unwrap())
             .collect();
         x.sort_by(f64::total_cmp);
+        let n_ok = summary.column("n_ok").unwrap().u64().unwrap().get(row);
+        assert_eq!(n_ok, Some(x.len() as u64), "{name} n_ok");
+        if x.len() < 3 {
+            // (25) at 100 Hz chatters at the clamps: no ok run to take statistics of.
+            continue;
+        }
+        checked += 1;
         let n = x.len() as f64;
         let mean = x.iter().sum::<f64>() / n;
         let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
@@ -201,6 +209,7 @@ fn summary_matches_a_hand_computation_and_json_reports_it() {
         assert_eq!(js["controller"], *name);
         assert!((js["rmse_mm"]["mean"].as_f64().unwrap() - mean).abs() <= 1e-12 * mean);
     }
+    assert!(checked >= 2, "too few controllers with ok runs");
     assert_eq!(v["paired"].as_array().unwrap().len(), 3);
     for f in [
         "rmse_nested.png",

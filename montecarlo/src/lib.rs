@@ -6,6 +6,9 @@
 #![warn(missing_docs)]
 
 pub mod distribution;
+pub mod gain_limits;
+pub mod gain_map;
+pub mod heatmap;
 pub mod mc_report;
 pub mod merge;
 pub mod output;
@@ -15,6 +18,7 @@ pub mod runner;
 pub mod special;
 pub mod stats;
 pub mod study_run;
+pub mod sweep;
 pub mod tables;
 pub mod trace;
 pub mod uncertainty;

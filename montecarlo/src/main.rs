@@ -10,7 +10,7 @@ use clap::{Args, Parser, Subcommand};
 
 use pouch_montecarlo::report::TraceReport;
 use pouch_montecarlo::study_run::{RunOptions, StudyResult, run_study};
-use pouch_montecarlo::{McError, mc_report, merge, output, trace};
+use pouch_montecarlo::{McError, gain_map, mc_report, merge, output, trace};
 use pouch_sim::study::Study;
 
 #[derive(Parser)]
@@ -31,7 +31,7 @@ struct Cli {
 struct RunArgs {
     /// The study file (TOML).
     study: Option<PathBuf>,
-    /// Samples of the whole study (every controller runs on each).
+    /// Samples of the whole study (every controller runs on each); with [sweep], per cell.
     #[arg(long, default_value_t = 1000)]
     samples: u64,
     /// Output folder (default: results/<study name>).
@@ -205,6 +205,20 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         force: args.force,
         progress: std::io::stderr().is_terminal(),
     };
+    if Study::from_path(&study)?.sweep.is_some() {
+        let r = gain_map::run_map(&study, &opts, &interrupt)?;
+        let out = out.display().to_string();
+        if args.json {
+            println!("{}", gain_map::to_json(&r, &out));
+        } else {
+            print!("{}", gain_map::to_table(&r, &out));
+        }
+        return Ok(if r.provenance.complete {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(130)
+        });
+    }
     let r = run_study(&study, &opts, &interrupt)?;
     print_result(&r, &out.display().to_string(), args.json);
     Ok(if r.provenance.complete {

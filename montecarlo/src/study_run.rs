@@ -116,7 +116,7 @@ pub fn prepare_output(out: &Path, force: bool) -> Result<(), McError> {
     })
 }
 
-fn sha256_hex(bytes: &[u8]) -> String {
+pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes)
         .iter()
         .map(|b| format!("{b:02x}"))

@@ -2,7 +2,7 @@
 //! `saturated`.
 //!
 //! **Oscillating** — a persistent limit cycle after the transient. Over the last `window`
-//! seconds of the run, the tracking error `e` (mm) and the differential command
+//! seconds of the run (a run with less than a window after `t_on` is never oscillating), the tracking error `e` (mm) and the differential command
 //! `u = (P1_cmd − P2_cmd)/2` (mbar) pass two cascaded first-order high-pass filters at
 //! `highpass_hz` (`y_k = a (y_{k−1} + x_k − x_{k−1})`, `a = 1/(1 + 2π f_c Δt)`), which remove
 //! the reference's slow motion and the drift of the disturbance. A run oscillates when, in
@@ -170,18 +170,22 @@ pub struct OscillationDetector {
     settings: ClassifySettings,
     start: f64,
     middle: f64,
+    too_short: bool,
     error: HighPass,
     command: HighPass,
 }
 
 impl OscillationDetector {
-    /// A detector for a run that ends at `t_end`, sampled every `dt` seconds.
-    pub fn new(settings: ClassifySettings, t_end: f64, dt: f64) -> Self {
+    /// A detector for a run that ends at `t_end`, sampled every `dt` seconds, whose samples
+    /// start at `t_first`. A run with less than a whole window after `t_first` cannot tell a
+    /// limit cycle from its start transient, and is never called oscillating.
+    pub fn new(settings: ClassifySettings, t_first: f64, t_end: f64, dt: f64) -> Self {
         let start = t_end - settings.window;
         Self {
             settings,
             start,
-            middle: start + 0.5 * settings.window,
+            middle: 0.5 * (start + t_end),
+            too_short: start < t_first - 1e-9,
             error: HighPass::new(settings.highpass_hz, dt),
             command: HighPass::new(settings.highpass_hz, dt),
         }
@@ -201,9 +205,10 @@ impl OscillationDetector {
     /// The verdict over the samples seen.
     pub fn finish(&self) -> Oscillation {
         let s = &self.settings;
-        let error_osc = (0..2).all(|h| self.error.rms(h) > s.error_rms_mm);
-        let command_osc = (0..2).all(|h| self.command.rms(h) > s.command_rms_mbar);
-        let span = s.window;
+        let error_osc = !self.too_short && (0..2).all(|h| self.error.rms(h) > s.error_rms_mm);
+        let command_osc =
+            !self.too_short && (0..2).all(|h| self.command.rms(h) > s.command_rms_mbar);
+        let span = 2.0 * (self.middle - self.start);
         let frequency_hz = if error_osc {
             self.error.crossings.count as f64 / (2.0 * span)
         } else if command_osc {
@@ -227,7 +232,7 @@ mod tests {
 
     fn run(f: impl Fn(f64) -> (f64, f64), dt: f64) -> Oscillation {
         let settings = ClassifySettings::default();
-        let mut d = OscillationDetector::new(settings, 22.0, dt);
+        let mut d = OscillationDetector::new(settings, 0.0, 22.0, dt);
         let n = (22.0 / dt).round() as usize;
         for k in 0..=n {
             let t = k as f64 * dt;
@@ -280,6 +285,16 @@ mod tests {
         assert!(o.persistent);
         assert!((o.frequency_hz - 50.0).abs() < 1.0, "{}", o.frequency_hz);
         assert!(o.command_rms_mbar > 90.0);
+    }
+
+    #[test]
+    fn runs_shorter_than_the_window_after_t_on_are_not_judged() {
+        let mut d = OscillationDetector::new(ClassifySettings::default(), 19.0, 22.0, 0.01);
+        for k in 1900..=2200 {
+            let t = k as f64 * 0.01;
+            d.push(t, 0.1 * (2.0 * PI * 7.0 * t).sin(), 0.0);
+        }
+        assert!(!d.finish().persistent);
     }
 
     #[test]

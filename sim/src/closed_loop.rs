@@ -184,7 +184,7 @@ impl Recorder {
     pub(crate) fn new(s: &Scenario, dt: f64, t_end: f64) -> Self {
         Self {
             acc: MetricsAccumulator::default(),
-            detector: OscillationDetector::new(s.classify, t_end, dt),
+            detector: OscillationDetector::new(s.classify, s.t_on, t_end, dt),
             settings: s.classify,
             p_atm: s.plant.p_atm,
             dt,
@@ -325,4 +325,3 @@ fn run_continuous(
     }
     rec.outcome(None, n as f64 * dt, &stepper)
 }
-

@@ -65,7 +65,57 @@ impl Default for DigitalSettings {
     }
 }
 
+/// The knobs of [`DigitalSettings`] by their names in files.
+pub const KNOBS: [&str; 12] = [
+    "ts",
+    "position_step",
+    "position_noise",
+    "pressure_bits",
+    "pressure_range",
+    "pressure_noise",
+    "dac_bits",
+    "dac_range",
+    "latency",
+    "velocity_filter",
+    "regulator_tau",
+    "regulator_dead_time",
+];
+
 impl DigitalSettings {
+    /// Sets the numeric knob `name` (one of [`KNOBS`]); bit counts must be whole numbers.
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), String> {
+        let bits = |v: f64| {
+            if v.fract() == 0.0 && (0.0..=32.0).contains(&v) {
+                Ok(v as u32)
+            } else {
+                Err(format!(
+                    "`{name}` must be a whole number of bits in 0..=32, got {v}"
+                ))
+            }
+        };
+        match name {
+            "ts" => self.ts = value,
+            "position_step" => self.position_step = value,
+            "position_noise" => self.position_noise = value,
+            "pressure_bits" => self.pressure_bits = bits(value)?,
+            "pressure_range" => self.pressure_range = value,
+            "pressure_noise" => self.pressure_noise = value,
+            "dac_bits" => self.dac_bits = bits(value)?,
+            "dac_range" => self.dac_range = value,
+            "latency" => self.latency = value,
+            "velocity_filter" => self.velocity_filter = value,
+            "regulator_tau" => self.regulator_tau = value,
+            "regulator_dead_time" => self.regulator_dead_time = value,
+            _ => {
+                return Err(format!(
+                    "`{name}` is not a knob of [digital] (knobs: {})",
+                    KNOBS.join(", ")
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// An ideal sampler: no quantization, no noise, no latency (only the sampling remains).
     pub fn ideal(ts: f64) -> Self {
         Self {
@@ -176,6 +226,21 @@ mod tests {
         assert!((dac.convert(150.0) - 68.0 * dac.lsb).abs() < 1e-12);
         assert_eq!(dac.convert(-5.0), 0.0);
         assert_eq!(Converter::new(0, 1.0).convert(0.123_456), 0.123_456);
+    }
+
+    #[test]
+    fn knobs_are_set_by_name() {
+        let mut d = DigitalSettings::default();
+        d.set("ts", 0.002).unwrap();
+        d.set("dac_bits", 10.0).unwrap();
+        d.set("latency", 0.003).unwrap();
+        assert_eq!((d.ts, d.dac_bits, d.latency), (0.002, 10, 0.003));
+        assert!(d.set("dac_bits", 10.5).is_err());
+        assert!(d.set("alpha", 1.0).unwrap_err().contains("knobs: ts"));
+        for k in KNOBS {
+            let mut d = DigitalSettings::default();
+            d.set(k, 3.0).unwrap();
+        }
     }
 
     #[test]

@@ -189,20 +189,14 @@ impl<'a> DigitalLoop<'a> {
         let (sp, clamped, fd_hat) = if self.closed() {
             let (sp, clamped) = self.output(&m);
             let fd_hat = self.ctrl.disturbance_estimate(&m, &self.z);
-            self.z = self.ctrl.advance(
-                &m,
-                &r,
-                &self.z,
-                clamped,
-                self.ts,
-                self.observer,
-            );
+            self.z = self
+                .ctrl
+                .advance(&m, &r, &self.z, clamped, self.ts, self.observer);
             (sp, clamped, fd_hat)
         } else {
-            let (rest, _) = self.act.output([mbar_gauge_to_pa(
-                self.scenario.p_rest_mbar,
-                self.scenario.plant.p_atm,
-            ); 2]);
+            let (rest, _) = self.act.output(
+                [mbar_gauge_to_pa(self.scenario.p_rest_mbar, self.scenario.plant.p_atm); 2],
+            );
             (rest, false, None)
         };
         self.pending.push_back((t + self.delay, sp));

@@ -11,8 +11,13 @@
 //! defined even where the sampled loop is not stable), at `t_on + 0.5 s` and then every
 //! `spacing` seconds, rounded to the sampling grid. At each point `z` is built from the
 //! continuous state (`x̃_{k−1} = x − ẋ T_s`, `v̂ = ẋ`, every held or pending set point equal to
-//! the law's output there) and `ρ_j = ρ(∂Φ/∂z)`. The prediction is the worst point,
-//! `ρ = max_j ρ_j`: `ρ < 1` predicts a loop that tracks, `ρ > 1` one that does not.
+//! the law's output there) and `ρ_j = ρ(∂Φ^M/∂z)^(1/M)`: the spectral radius per period of
+//! the map over a horizon of `M` periods ([`HORIZON`] = 0.1 s), which for a time-invariant
+//! linear loop is `ρ(∂Φ/∂z)` itself, and which along a time-varying nonlinear run measures
+//! whether small perturbations grow over the horizon rather than over one period. The
+//! prediction is the worst point, `ρ = max_j ρ_j`: below `1 + 10⁻³` (a marginal band, for the
+//! conserved air mass of `nested`) predicts a loop that tracks, above it one that does not.
+//! The frequency is that of the dominant eigenvalue of one period, `|arg λ| / (2π T_s)`.
 //!
 //! **Finite-difference steps of one resolution step** (0.01 mm, 1 mm/s, 1 mbar, 1 mN): the
 //! ISO 6358 flow law (§2.1) has an infinite slope at zero pressure drop, so where a pouch sits
@@ -29,6 +34,13 @@ use crate::linearize::{SampledLoop, dominant_eigenvalue, period_jacobian};
 use crate::plant::{V, X};
 use crate::stepper::{F_HAT, INTEGRAL, R1, R2, STATE_LEN};
 
+/// Length of the linearisation horizon, s.
+pub const HORIZON: f64 = 0.1;
+
+/// Width of the marginal band above ρ = 1 that does not count as growth (the nested law keeps
+/// the total air mass, `ṁ2 = −ṁ1`: an eigenvalue of exactly 1 up to differencing error).
+pub const MARGINAL: f64 = 1e-3;
+
 /// What the linearisation predicts for one scenario.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct StabilityPrediction {
@@ -43,9 +55,10 @@ pub struct StabilityPrediction {
 }
 
 impl StabilityPrediction {
-    /// Whether the loop is predicted to be (locally) stable everywhere along the run.
+    /// Whether the loop is predicted to be (locally) stable everywhere along the run: no
+    /// growth beyond the marginal band `ρ < 1 + MARGINAL`.
     pub fn stable(&self) -> bool {
-        self.rho_max < 1.0
+        self.rho_max < 1.0 + MARGINAL
     }
 }
 
@@ -53,6 +66,7 @@ impl StabilityPrediction {
 struct Period<'a> {
     lp: DigitalLoop<'a>,
     k0: usize,
+    periods: usize,
     slots: Vec<usize>,
     internal: Internal,
     pending: usize,
@@ -142,10 +156,12 @@ impl SampledLoop for Period<'_> {
     fn period_map(&mut self, z: &[f64]) -> Vec<f64> {
         let times: Vec<f64> = self.lp.pending.iter().map(|p| p.0).collect();
         self.set(z);
-        self.lp.update();
-        // A stroke contact or a non-finite state leaves y as it is: the map is then not smooth
-        // there, and the prediction says so through a non-finite or large ρ.
-        let _ = self.lp.integrate(false);
+        for _ in 0..self.periods {
+            self.lp.update();
+            // A stroke contact or a non-finite state leaves y as it is: the map is then not
+            // smooth there, and the prediction says so through a non-finite or large ρ.
+            let _ = self.lp.integrate(false);
+        }
         let out = self.state();
         // Restore the queue's shape (one entry was pushed, those due were applied).
         self.lp.pending = times.into_iter().map(|t| (t, [0.0; 2])).collect();
@@ -207,8 +223,29 @@ pub fn predict(s: &Scenario, spacing: f64) -> Option<StabilityPrediction> {
     })
 }
 
-/// ρ and the dominant angle at update `k` from continuous state `y`.
+/// ρ per period over the horizon and the dominant angle of one period, at update `k` from
+/// continuous state `y`.
 fn radius_at(s: &Scenario, d: &DigitalSettings, k: usize, y: &[f64; STATE_LEN]) -> (f64, f64) {
+    let m = horizon_periods(d.ts);
+    let (rho_m, _) = dominant_eigenvalue(&jacobian_at(s, d, k, y, m));
+    let (_, angle) = dominant_eigenvalue(&jacobian_at(s, d, k, y, 1));
+    (rho_m.powf(1.0 / m as f64), angle)
+}
+
+/// Periods in the linearisation horizon: [`HORIZON`] seconds, at least one period.
+pub fn horizon_periods(ts: f64) -> usize {
+    ((HORIZON / ts).round() as usize).max(1)
+}
+
+/// The scaled Jacobian of `periods` periods of the loop at update `k` from continuous state
+/// `y` (see the module docs).
+pub fn jacobian_at(
+    s: &Scenario,
+    d: &DigitalSettings,
+    k: usize,
+    y: &[f64; STATE_LEN],
+    periods: usize,
+) -> nalgebra::DMatrix<f64> {
     let mut lp = DigitalLoop::new(s, d, true);
     let ts = d.ts;
     lp.k = k;
@@ -242,7 +279,8 @@ fn radius_at(s: &Scenario, d: &DigitalSettings, k: usize, y: &[f64; STATE_LEN]) 
         pending: lp.pending.len(),
         lp,
         k0: k,
+        periods,
         internal,
     };
-    dominant_eigenvalue(&period_jacobian(&mut period))
+    period_jacobian(&mut period)
 }

@@ -142,6 +142,37 @@ impl ControllerSpec {
         }
     }
 
+    /// Sets the gain `name` (as in files); errors name the gains this law has.
+    pub fn set_gain(&mut self, name: &str, value: f64) -> Result<(), String> {
+        let slot = match (self, name) {
+            (ControllerSpec::Nested(g), "k1") => &mut g.k1,
+            (ControllerSpec::Nested(g), "k2") => &mut g.k2,
+            (ControllerSpec::Nested(g), "alpha") => &mut g.alpha,
+            (ControllerSpec::Simplified(g), "k1") => &mut g.k1,
+            (ControllerSpec::Simplified(g), "alpha") => &mut g.alpha,
+            (ControllerSpec::Simplified(g), "beta") => &mut g.beta,
+            (ControllerSpec::Pid(g), "kp") => &mut g.kp,
+            (ControllerSpec::Pid(g), "ki") => &mut g.ki,
+            (ControllerSpec::Pid(g), "kd") => &mut g.kd,
+            (ControllerSpec::Pid(g), "p_mid") => &mut g.p_mid,
+            (spec, _) => {
+                let names: Vec<&str> = spec.gains().iter().map(|(n, _)| *n).collect();
+                return Err(format!(
+                    "`{name}` is not a gain of `{}` (its gains: {})",
+                    spec.kind(),
+                    names.join(", ")
+                ));
+            }
+        };
+        *slot = value;
+        Ok(())
+    }
+
+    /// Whether this law has a gain called `name`.
+    pub fn has_gain(&self, name: &str) -> bool {
+        self.gains().iter().any(|(n, _)| *n == name)
+    }
+
     /// Checks the gains: the sliding-mode gains and α must be positive, PID gains finite and
     /// non-negative. Returns the offending key and why.
     pub fn validate(&self) -> Result<(), (String, String)> {
@@ -266,6 +297,27 @@ mod tests {
         assert!(err.to_string().contains("kp"), "{err}");
         let err = toml::from_str::<ControllerSpec>("kind = \"lqr\"").unwrap_err();
         assert!(err.to_string().contains("lqr"), "{err}");
+    }
+
+    #[test]
+    fn gains_are_set_by_name() {
+        let mut s = ControllerSpec::Pid(PidGains::default());
+        s.set_gain("kd", 0.02).unwrap();
+        assert_eq!(s.gains()[2], ("kd", 0.02));
+        let err = s.set_gain("alpha", 1.0).unwrap_err();
+        assert!(err.contains("kp, ki, kd, p_mid"), "{err}");
+        for spec in [
+            ControllerSpec::Nested(NestedGains::default()),
+            ControllerSpec::Simplified(SimplifiedGains::default()),
+            ControllerSpec::Pid(PidGains::default()),
+        ] {
+            for (name, _) in spec.gains() {
+                let mut c = spec;
+                c.set_gain(name, 7.5).unwrap();
+                assert!(c.gains().contains(&(name, 7.5)), "{name}");
+                assert!(c.has_gain(name));
+            }
+        }
     }
 
     #[test]

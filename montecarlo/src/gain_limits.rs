@@ -1,0 +1,237 @@
+//! Gain limits from a map: per controller, gain and setting of every other swept knob, the
+//! largest grid value of the gain whose cell is ok in at least [`OK_SHARE`] of its samples
+//! (simulated), and the largest whose linearised loop has a spectral radius below 1
+//! (predicted).
+
+use crate::gain_map::CellSummary;
+use crate::sweep::Sweep;
+
+/// Share of ok samples that makes a cell ok.
+pub const OK_SHARE: f64 = 0.95;
+
+/// The limit of one gain at one setting of the other knobs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GainLimit {
+    /// Controller index (study order).
+    pub controller: usize,
+    /// The gain.
+    pub gain: String,
+    /// The other knobs of the controller and their values.
+    pub others: Vec<(String, f64)>,
+    /// Largest grid value whose cell is ok (none: no cell is).
+    pub limit: Option<f64>,
+    /// Largest grid value predicted stable (none: none is, or no prediction).
+    pub predicted_limit: Option<f64>,
+    /// Largest grid value tried.
+    pub grid_max: f64,
+    /// Whether some grid value above the simulated limit fails (the limit lies inside the grid).
+    pub bounded: bool,
+}
+
+/// The largest `value` whose flag is true.
+pub fn largest_true(points: &[(f64, bool)]) -> Option<f64> {
+    points
+        .iter()
+        .filter(|p| p.1)
+        .map(|p| p.0)
+        .fold(None, |best, v| Some(best.map_or(v, |b: f64| b.max(v))))
+}
+
+/// Every gain limit of a map.
+pub fn gain_limits(sweep: &Sweep, cells: &[CellSummary]) -> Vec<GainLimit> {
+    let mut out = Vec::new();
+    for (c, axes) in sweep.axes.iter().enumerate() {
+        let mine: Vec<&CellSummary> = cells.iter().filter(|s| s.cell.controller == c).collect();
+        for (g, axis) in axes.iter().enumerate().filter(|(_, a)| a.gain) {
+            // Group the cells by the values of every other axis.
+            let mut groups: Vec<(Vec<f64>, Vec<&CellSummary>)> = Vec::new();
+            for s in &mine {
+                let key: Vec<f64> = s
+                    .cell
+                    .values
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != g)
+                    .map(|(_, v)| *v)
+                    .collect();
+                match groups.iter_mut().find(|(k, _)| *k == key) {
+                    Some((_, v)) => v.push(s),
+                    None => groups.push((key, vec![s])),
+                }
+            }
+            for (key, members) in groups {
+                let sim: Vec<(f64, bool)> = members
+                    .iter()
+                    .map(|s| (s.cell.values[g], s.cell_ok))
+                    .collect();
+                let predicted: Vec<(f64, bool)> = members
+                    .iter()
+                    .map(|s| (s.cell.values[g], s.prediction.is_some_and(|p| p.stable())))
+                    .collect();
+                let limit = largest_true(&sim);
+                let grid_max = axis.values.iter().copied().fold(f64::MIN, f64::max);
+                let bounded = sim
+                    .iter()
+                    .any(|(v, ok)| !ok && limit.is_none_or(|l| *v > l));
+                let others = axes
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != g)
+                    .map(|(_, a)| a.name.clone())
+                    .zip(key)
+                    .collect();
+                out.push(GainLimit {
+                    controller: c,
+                    gain: axis.name.clone(),
+                    others,
+                    limit,
+                    predicted_limit: largest_true(&predicted),
+                    grid_max,
+                    bounded,
+                });
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    //! The known answer: a mass `m ẍ = u` under a sampled PD `u = −Kp x_k − Kd ẋ_k` with a
+    //! zero-order hold of period T. Per period (exact for the held input)
+    //! `x⁺ = x + T ẋ + T²/2 u/m`, `ẋ⁺ = ẋ + T u/m`; with `p = Kp/m`, `d = Kd/m` the
+    //! characteristic polynomial is `z² − (2 − pT²/2 − dT) z + (1 − dT + pT²/2)`, and Jury's
+    //! conditions give stability iff `pT/2 < d < 2/T`: the limit of Kd is `2m/T`.
+    use super::*;
+    use pouch_sim::classify::{ClassifySettings, OscillationDetector};
+    use pouch_sim::integrator::{Exponential, rk4_step};
+    use pouch_sim::linearize::{SampledLoop, dominant_eigenvalue, period_jacobian};
+
+    struct SampledPd {
+        m: f64,
+        kp: f64,
+        kd: f64,
+        ts: f64,
+        z: [f64; 2],
+    }
+
+    impl SampledPd {
+        /// One period, integrated numerically (4 RK4 steps) under the held command.
+        fn step(&self, z: [f64; 2]) -> [f64; 2] {
+            let u = -self.kp * z[0] - self.kd * z[1];
+            let h = self.ts / 4.0;
+            let coef = Exponential::none(1, h);
+            let mut rhs = |_t: f64, s: &[f64; 2]| [s[1], u / self.m];
+            let mut s = z;
+            for i in 0..4 {
+                s = rk4_step(&mut rhs, i as f64 * h, &s, &coef);
+            }
+            s
+        }
+
+        /// Simulated classification from x(0) = 1 mm: diverged beyond 1 m, else the
+        /// oscillation detector over the last 4 s of 22 s (error in mm, command as "mbar").
+        fn simulate_ok(&self) -> bool {
+            let n = (22.0 / self.ts).round() as usize;
+            let mut d = OscillationDetector::new(
+                ClassifySettings::default(),
+                0.0,
+                n as f64 * self.ts,
+                self.ts,
+            );
+            let mut z: [f64; 2] = [1e-3, 0.0];
+            for k in 0..=n {
+                if !z[0].is_finite() || z[0].abs() >= 1.0 {
+                    return false;
+                }
+                let u = -self.kp * z[0] - self.kd * z[1];
+                d.push(k as f64 * self.ts, -z[0] * 1e3, u);
+                z = self.step(z);
+            }
+            !d.finish().persistent
+        }
+    }
+
+    impl SampledLoop for SampledPd {
+        fn state(&self) -> Vec<f64> {
+            self.z.to_vec()
+        }
+        fn scales(&self) -> Vec<f64> {
+            vec![1e-3, 1e-2]
+        }
+        fn period_map(&mut self, z: &[f64]) -> Vec<f64> {
+            self.step([z[0], z[1]]).to_vec()
+        }
+    }
+
+    #[test]
+    fn prediction_and_simulation_find_the_closed_form_limit_of_a_sampled_pd() {
+        let (m, kp, ts) = (1.0, 100.0, 0.01);
+        let exact = 2.0 * m / ts; // 200
+        let grid: Vec<f64> = (1..=12).map(|i| 30.0 * i as f64).collect();
+        let mut predicted = Vec::new();
+        let mut simulated = Vec::new();
+        for &kd in &grid {
+            let mut l = SampledPd {
+                m,
+                kp,
+                kd,
+                ts,
+                z: [0.0; 2],
+            };
+            let (rho, _) = dominant_eigenvalue(&period_jacobian(&mut l));
+            predicted.push((kd, rho < 1.0));
+            simulated.push((kd, l.simulate_ok()));
+        }
+        let p = largest_true(&predicted).unwrap();
+        let s = largest_true(&simulated).unwrap();
+        assert!(
+            (p - exact).abs() <= 30.0,
+            "predicted limit {p}, exact {exact}"
+        );
+        assert!(
+            (s - exact).abs() <= 30.0,
+            "simulated limit {s}, exact {exact}"
+        );
+        assert_eq!(p, 180.0);
+        assert_eq!(s, 180.0);
+    }
+
+    #[test]
+    fn the_sampling_period_limit_of_the_same_loop() {
+        // For fixed Kd the limit of T is 2m/Kd (and T < 2 Kd / Kp, far away here).
+        let (m, kp, kd) = (1.0, 100.0, 100.0);
+        let exact = 2.0 * m / kd; // 20 ms
+        let grid: Vec<f64> = (1..=15).map(|i| 0.002 * i as f64).collect();
+        let mut predicted = Vec::new();
+        let mut simulated = Vec::new();
+        for &ts in &grid {
+            let mut l = SampledPd {
+                m,
+                kp,
+                kd,
+                ts,
+                z: [0.0; 2],
+            };
+            let (rho, _) = dominant_eigenvalue(&period_jacobian(&mut l));
+            predicted.push((ts, rho < 1.0));
+            simulated.push((ts, l.simulate_ok()));
+        }
+        for (name, pts) in [("predicted", &predicted), ("simulated", &simulated)] {
+            let lim = largest_true(pts).unwrap();
+            assert!(
+                (lim - exact).abs() <= 0.002 + 1e-12,
+                "{name} limit {lim}, exact {exact}"
+            );
+        }
+    }
+
+    #[test]
+    fn largest_true_ignores_failures() {
+        assert_eq!(
+            largest_true(&[(1.0, true), (3.0, false), (2.0, true)]),
+            Some(2.0)
+        );
+        assert_eq!(largest_true(&[(1.0, false)]), None);
+    }
+}

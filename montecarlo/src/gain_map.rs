@@ -1,0 +1,656 @@
+//! `pouch-mc` on a study with `[sweep]`: the gain-limit map.
+//!
+//! Every cell of every controller's grid ([`crate::sweep`]) runs the same N samples of
+//! `[uncertainty]`. Per cell: the status counts (ok, diverged, oscillating, saturated —
+//! [`pouch_sim::classify`]), the fraction ok with its 95 % Clopper–Pearson interval, p50 and
+//! p95 of the RMSE over the runs that did not diverge, the median dominant frequency of the
+//! oscillating runs, the §8 bound and conditions of the cell's gains with the model, and the
+//! spectral-radius prediction of the nominal cell ([`pouch_sim::sampled_stability`]). A cell
+//! is ok when at least 95 % of its samples are; prediction and simulation agree when
+//! "predicted stable" equals "cell ok", and the map says so in `agreement` and `note`.
+//!
+//! Output folder: `gain_map.parquet`, `gain_limits.parquet`, `manifest.json`, and a heatmap per
+//! controller (`map_<controller>*.png/.svg`). Written under temporary names and moved into
+//! place at the end; an interrupted map keeps the cells that finished.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use polars::prelude::{Column, DataFrame, PolarsError};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use pouch_sim::RunStatus;
+use pouch_sim::closed_loop::simulate;
+use pouch_sim::sampled_stability::{StabilityPrediction, predict};
+use pouch_sim::study::Study;
+use pouch_sim::theory::{Bound, bound};
+
+use crate::McError;
+use crate::gain_limits::{GainLimit, OK_SHARE, gain_limits};
+use crate::runner::progress_bar;
+use crate::special::clopper_pearson;
+use crate::stats::quantile;
+use crate::study_run::{RunOptions, polars_err, sha256_hex};
+use crate::sweep::{Cell, Sweep};
+use crate::uncertainty::{Draw, Sampler, Uncertainty};
+
+/// The files a map writes into its folder (besides its heatmaps).
+pub const MAP_OUTPUTS: [&str; 3] = ["gain_map.parquet", "gain_limits.parquet", "manifest.json"];
+
+/// What one run of a cell leaves behind.
+#[derive(Debug, Clone, Copy)]
+struct RunRecord {
+    status: RunStatus,
+    rmse_mm: f64,
+    oscillation_hz: f64,
+}
+
+/// The figures of one cell.
+#[derive(Debug, Clone)]
+pub struct CellSummary {
+    /// The cell.
+    pub cell: Cell,
+    /// Samples run.
+    pub n: u64,
+    /// Runs per status: ok, diverged, oscillating, saturated.
+    pub n_ok: u64,
+    /// Diverged runs.
+    pub n_diverged: u64,
+    /// Oscillating runs.
+    pub n_oscillating: u64,
+    /// Saturated runs.
+    pub n_saturated: u64,
+    /// 95 % Clopper–Pearson interval of the fraction ok.
+    pub fraction_ok_ci: (f64, f64),
+    /// Median RMSE of the runs that did not diverge, mm.
+    pub rmse_p50_mm: f64,
+    /// 95th percentile of the same, mm.
+    pub rmse_p95_mm: f64,
+    /// Median dominant frequency of the oscillating runs, Hz.
+    pub oscillation_hz: f64,
+    /// The §8 bound with the cell's gains (none for PID).
+    pub bound: Option<Bound>,
+    /// The spectral-radius prediction (none in continuous time).
+    pub prediction: Option<StabilityPrediction>,
+    /// At least 95 % of the samples ok.
+    pub cell_ok: bool,
+}
+
+impl CellSummary {
+    /// Fraction of ok samples.
+    pub fn fraction_ok(&self) -> f64 {
+        self.n_ok as f64 / self.n.max(1) as f64
+    }
+
+    /// Whether prediction and simulation agree (none without a prediction).
+    pub fn agreement(&self) -> Option<bool> {
+        self.prediction.map(|p| p.stable() == self.cell_ok)
+    }
+
+    /// What the map says about the cell, in words.
+    pub fn note(&self) -> String {
+        let sim = format!(
+            "{:.0} % of samples ok ({} diverged, {} oscillating, {} saturated of {})",
+            100.0 * self.fraction_ok(),
+            self.n_diverged,
+            self.n_oscillating,
+            self.n_saturated,
+            self.n
+        );
+        match (self.prediction, self.agreement()) {
+            (Some(p), Some(true)) => format!(
+                "agree: predicted {} (ρ = {:.3}), {sim}",
+                if p.stable() { "stable" } else { "unstable" },
+                p.rho_max
+            ),
+            (Some(p), Some(false)) if p.stable() => format!(
+                "DISAGREE: predicted stable (ρ = {:.3}) but {sim}; a nonlinear effect the small-signal loop does not see (quantization, clamps, sensor noise) or the samples' spread",
+                p.rho_max
+            ),
+            (Some(p), _) => format!(
+                "DISAGREE: predicted unstable (ρ = {:.3}, {:.1} Hz) but {sim}; the clamps, the quantizers or the flow law's saturation bound the growth",
+                p.rho_max, p.frequency_hz
+            ),
+            (None, _) => format!("no prediction (continuous time); {sim}"),
+        }
+    }
+}
+
+/// A finished map.
+#[derive(Debug)]
+pub struct MapResult {
+    /// The study.
+    pub study: Study,
+    /// Its sweep.
+    pub sweep: Sweep,
+    /// Per cell, in [`Sweep::cells`] order (only finished cells after an interrupt).
+    pub cells: Vec<CellSummary>,
+    /// The gain limits.
+    pub limits: Vec<GainLimit>,
+    /// Provenance written into the outputs.
+    pub provenance: MapProvenance,
+    /// Wall time, s.
+    pub seconds: f64,
+}
+
+/// Where a map's numbers came from.
+#[derive(Debug, Clone, Serialize)]
+pub struct MapProvenance {
+    /// `pouch-mc`.
+    pub tool: String,
+    /// Its version.
+    pub version: String,
+    /// The study file as given.
+    pub study: String,
+    /// SHA-256 of the study file.
+    pub study_sha256: String,
+    /// Master seed.
+    pub seed: u64,
+    /// Samples per cell.
+    pub samples: u64,
+    /// Cells of the whole map.
+    pub cells: usize,
+    /// Cells that finished.
+    pub cells_done: usize,
+    /// Whether every cell finished.
+    pub complete: bool,
+}
+
+/// Cells per parallel batch (each of N samples).
+fn batch_cells(samples: u64) -> usize {
+    ((4096 / samples.max(1)) as usize).max(1)
+}
+
+/// Runs the gain map of the study at `path`.
+pub fn run_map(
+    path: &Path,
+    opts: &RunOptions,
+    interrupt: &AtomicBool,
+) -> Result<MapResult, McError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| pouch_sim::StudyError::Read {
+        path: name.clone(),
+        source,
+    })?;
+    let study = Study::from_str(&text, &name)?;
+    let sweep = Sweep::from_study(&study)?
+        .ok_or_else(|| McError::Usage(format!("{name}: has no [sweep]; nothing to map")))?;
+    let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
+    if opts.samples == 0 {
+        return Err(McError::Usage("--samples must be at least 1".into()));
+    }
+    if opts.shard.is_some() {
+        return Err(McError::Usage(
+            "--shard is for Monte-Carlo studies; a [sweep] map runs whole (split its grid into several study files to spread it)".into(),
+        ));
+    }
+    if opts.threads == Some(0) {
+        return Err(McError::Usage("--threads must be at least 1".into()));
+    }
+    prepare_map_output(&opts.out, opts.force)?;
+    let started = Instant::now();
+    let seed = opts.seed.unwrap_or(study.run.seed);
+    let sampler = Sampler::new(&study, &unc, seed, opts.samples);
+    let draws: Vec<Draw> = (0..opts.samples)
+        .map(|i| sampler.draw(i))
+        .collect::<Result<_, _>>()
+        .map_err(|d| McError::Usage(format!("{name}: {d}")))?;
+    let cells = sweep.cells();
+    let scenarios = cells
+        .iter()
+        .map(|c| sweep.scenario(&study, c))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = opts.threads {
+        pool = pool.num_threads(t);
+    }
+    let pool = pool
+        .build()
+        .map_err(|e| McError::Usage(format!("cannot start threads: {e}")))?;
+    let n = opts.samples;
+    let progress = progress_bar(cells.len() as u64 * n, opts.progress);
+    let mut summaries: Vec<CellSummary> = Vec::with_capacity(cells.len());
+    let batch = batch_cells(n);
+    for first in (0..cells.len()).step_by(batch) {
+        if interrupt.load(Ordering::Relaxed) {
+            break;
+        }
+        let last = (first + batch).min(cells.len());
+        let (records, predictions): (
+            Vec<Vec<Option<RunRecord>>>,
+            Vec<Option<StabilityPrediction>>,
+        ) = pool.install(|| {
+            let records = (first..last)
+                .into_par_iter()
+                .map(|c| {
+                    (0..n as usize)
+                        .into_par_iter()
+                        .map(|i| {
+                            if interrupt.load(Ordering::Relaxed) {
+                                return None;
+                            }
+                            let mut s = scenarios[c].clone();
+                            s.plant = draws[i].plant;
+                            s.disturbance = draws[i].disturbance.clone();
+                            s.seed = draws[i].seed;
+                            let o = simulate(&s, |_| {});
+                            progress.inc(1);
+                            Some(RunRecord {
+                                status: o.status,
+                                rmse_mm: o.metrics.rmse_mm,
+                                oscillation_hz: o.oscillation.frequency_hz,
+                            })
+                        })
+                        .collect()
+                })
+                .collect();
+            let predictions = (first..last)
+                .into_par_iter()
+                .map(|c| predict(&scenarios[c], sweep.prediction_spacing))
+                .collect();
+            (records, predictions)
+        });
+        for ((c, runs), prediction) in (first..last).zip(records).zip(predictions) {
+            let Some(runs) = runs.into_iter().collect::<Option<Vec<_>>>() else {
+                break;
+            };
+            summaries.push(summarize_cell(
+                &cells[c],
+                &runs,
+                bound(&scenarios[c].controller, &scenarios[c].model, &study.theory),
+                prediction,
+            ));
+        }
+    }
+    progress.finish_and_clear();
+    let limits = gain_limits(&sweep, &summaries);
+    let provenance = MapProvenance {
+        tool: "pouch-mc".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        study: name,
+        study_sha256: sha256_hex(text.as_bytes()),
+        seed,
+        samples: n,
+        cells: cells.len(),
+        cells_done: summaries.len(),
+        complete: summaries.len() == cells.len(),
+    };
+    let result = MapResult {
+        study,
+        sweep,
+        cells: summaries,
+        limits,
+        provenance,
+        seconds: 0.0,
+    };
+    write_map(&result, &opts.out)?;
+    Ok(MapResult {
+        seconds: started.elapsed().as_secs_f64(),
+        ..result
+    })
+}
+
+/// Refuses a folder with an earlier map unless `force`; creates it.
+fn prepare_map_output(out: &Path, force: bool) -> Result<(), McError> {
+    if !force
+        && let Some(f) = MAP_OUTPUTS
+            .iter()
+            .chain(crate::study_run::OUTPUTS.iter())
+            .map(|f| out.join(f))
+            .find(|p| p.exists())
+    {
+        return Err(McError::OutputExists {
+            path: f.display().to_string(),
+        });
+    }
+    std::fs::create_dir_all(out).map_err(|source| McError::Write {
+        path: out.display().to_string(),
+        source,
+    })?;
+    if !force {
+        return Ok(());
+    }
+    // With --force, heatmaps of an earlier grid must not outlive it.
+    let entries = std::fs::read_dir(out).map_err(|source| McError::Write {
+        path: out.display().to_string(),
+        source,
+    })?;
+    for e in entries.flatten() {
+        if crate::heatmap::is_heatmap(&e.file_name().to_string_lossy()) {
+            std::fs::remove_file(e.path()).map_err(|source| McError::Write {
+                path: e.path().display().to_string(),
+                source,
+            })?;
+        }
+    }
+    Ok(())
+}
+
+fn summarize_cell(
+    cell: &Cell,
+    runs: &[RunRecord],
+    bound: Option<Bound>,
+    prediction: Option<StabilityPrediction>,
+) -> CellSummary {
+    let count = |s: RunStatus| runs.iter().filter(|r| r.status == s).count() as u64;
+    let n = runs.len() as u64;
+    let n_ok = count(RunStatus::Ok);
+    let mut rmse: Vec<f64> = runs
+        .iter()
+        .filter(|r| r.status != RunStatus::Diverged && r.rmse_mm.is_finite())
+        .map(|r| r.rmse_mm)
+        .collect();
+    rmse.sort_by(f64::total_cmp);
+    let mut hz: Vec<f64> = runs
+        .iter()
+        .filter(|r| r.status == RunStatus::Oscillating && r.oscillation_hz.is_finite())
+        .map(|r| r.oscillation_hz)
+        .collect();
+    hz.sort_by(f64::total_cmp);
+    let q = |v: &[f64], p: f64| {
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            quantile(v, p)
+        }
+    };
+    CellSummary {
+        cell: cell.clone(),
+        n,
+        n_ok,
+        n_diverged: count(RunStatus::Diverged),
+        n_oscillating: count(RunStatus::Oscillating),
+        n_saturated: count(RunStatus::Saturated),
+        fraction_ok_ci: clopper_pearson(n_ok, n, 0.05),
+        rmse_p50_mm: q(&rmse, 0.5),
+        rmse_p95_mm: q(&rmse, 0.95),
+        oscillation_hz: q(&hz, 0.5),
+        bound,
+        prediction,
+        cell_ok: n > 0 && n_ok as f64 >= OK_SHARE * n as f64,
+    }
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+/// `gain_map.parquet`: one row per (controller, cell).
+pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
+    let study = &r.study;
+    let cells = &r.cells;
+    let mut cols = vec![
+        Column::new(
+            "controller".into(),
+            cells
+                .iter()
+                .map(|s| study.controllers[s.cell.controller].kind().id())
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "controller_position".into(),
+            cells
+                .iter()
+                .map(|s| s.cell.controller as u32 + 1)
+                .collect::<Vec<_>>(),
+        ),
+    ];
+    for k in &r.sweep.knobs {
+        cols.push(Column::new(
+            k.as_str().into(),
+            cells
+                .iter()
+                .map(|s| r.sweep.value(&s.cell, k))
+                .collect::<Vec<_>>(),
+        ));
+    }
+    let f = |name: &str, g: &dyn Fn(&CellSummary) -> f64| {
+        Column::new(name.into(), cells.iter().map(g).collect::<Vec<f64>>())
+    };
+    let fo = |name: &str, g: &dyn Fn(&CellSummary) -> Option<f64>| {
+        Column::new(
+            name.into(),
+            cells.iter().map(g).collect::<Vec<Option<f64>>>(),
+        )
+    };
+    let u = |name: &str, g: &dyn Fn(&CellSummary) -> u64| {
+        Column::new(name.into(), cells.iter().map(g).collect::<Vec<u64>>())
+    };
+    let b = |name: &str, g: &dyn Fn(&CellSummary) -> Option<bool>| {
+        Column::new(
+            name.into(),
+            cells.iter().map(g).collect::<Vec<Option<bool>>>(),
+        )
+    };
+    cols.extend([
+        f("fraction_ok", &|s| s.fraction_ok()),
+        f("fraction_ok_low", &|s| s.fraction_ok_ci.0),
+        f("fraction_ok_high", &|s| s.fraction_ok_ci.1),
+        b("cell_ok", &|s| Some(s.cell_ok)),
+        u("n", &|s| s.n),
+        u("n_ok", &|s| s.n_ok),
+        u("n_diverged", &|s| s.n_diverged),
+        u("n_oscillating", &|s| s.n_oscillating),
+        u("n_saturated", &|s| s.n_saturated),
+        fo("rmse_p50_mm", &|s| finite(s.rmse_p50_mm)),
+        fo("rmse_p95_mm", &|s| finite(s.rmse_p95_mm)),
+        fo("oscillation_hz", &|s| finite(s.oscillation_hz)),
+        fo("bound_rho_mm", &|s| s.bound.map(|b| b.rho_m * 1e3)),
+        fo("alpha_min", &|s| s.bound.map(|b| b.alpha_min)),
+        b("k2_exceeds_k1", &|s| s.bound.map(|b| b.k2_exceeds_k1)),
+        b("conditions_met", &|s| s.bound.map(|b| b.conditions_met)),
+        fo("spectral_radius", &|s| s.prediction.map(|p| p.rho_max)),
+        fo("spectral_radius_median", &|s| {
+            s.prediction.map(|p| p.rho_median)
+        }),
+        fo("predicted_hz", &|s| {
+            s.prediction.and_then(|p| finite(p.frequency_hz))
+        }),
+        b("predicted_stable", &|s| s.prediction.map(|p| p.stable())),
+        b("agreement", &|s| s.agreement()),
+    ]);
+    cols.push(Column::new(
+        "note".into(),
+        cells.iter().map(|s| s.note()).collect::<Vec<String>>(),
+    ));
+    DataFrame::new_infer_height(cols)
+}
+
+/// `gain_limits.parquet`: per controller, gain and setting of the other knobs.
+pub fn limits_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
+    let l = &r.limits;
+    let mut cols = vec![
+        Column::new(
+            "controller".into(),
+            l.iter()
+                .map(|g| r.study.controllers[g.controller].kind().id())
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "controller_position".into(),
+            l.iter()
+                .map(|g| g.controller as u32 + 1)
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "gain".into(),
+            l.iter().map(|g| g.gain.as_str()).collect::<Vec<_>>(),
+        ),
+    ];
+    for k in &r.sweep.knobs {
+        cols.push(Column::new(
+            k.as_str().into(),
+            l.iter()
+                .map(|g| g.others.iter().find(|(n, _)| n == k).map(|(_, v)| *v))
+                .collect::<Vec<_>>(),
+        ));
+    }
+    cols.extend([
+        Column::new(
+            "limit".into(),
+            l.iter().map(|g| g.limit).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "predicted_limit".into(),
+            l.iter().map(|g| g.predicted_limit).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "grid_max".into(),
+            l.iter().map(|g| g.grid_max).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "limit_inside_grid".into(),
+            l.iter().map(|g| g.bounded).collect::<Vec<_>>(),
+        ),
+    ]);
+    DataFrame::new_infer_height(cols)
+}
+
+fn write_map(r: &MapResult, out: &Path) -> Result<(), McError> {
+    let prov = serde_json::to_string(&r.provenance).expect("serializes");
+    for (file, df) in [
+        ("gain_map.parquet", map_frame(r)),
+        ("gain_limits.parquet", limits_frame(r)),
+    ] {
+        let target = out.join(file);
+        let tmp = out.join(format!(".{file}.partial"));
+        let mut df = df.map_err(polars_err(&target))?;
+        crate::tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
+        crate::output::rename_into_place(&tmp, &target)?;
+    }
+    crate::heatmap::draw_maps(r, out)?;
+    crate::output::write_atomically(&out.join("manifest.json"), true, |w| {
+        writeln!(
+            w,
+            "{}",
+            serde_json::to_string_pretty(&r.provenance).expect("serializes")
+        )
+    })
+}
+
+/// A table for people: one line per cell, then the gain limits.
+pub fn to_table(r: &MapResult, out: &str) -> String {
+    let mut s = String::new();
+    let p = &r.provenance;
+    s.push_str(&format!(
+        "{}: {} cells × {} samples{} in {:.1} s → {out}\n",
+        p.study,
+        p.cells_done,
+        p.samples,
+        if p.complete { "" } else { " (INTERRUPTED)" },
+        r.seconds
+    ));
+    s.push_str("\ncontroller  cell                                  ok %  [95 % CI]      p95 RMSE mm   ρ       agree\n");
+    for c in &r.cells {
+        let axes = &r.sweep.axes[c.cell.controller];
+        let cell = axes
+            .iter()
+            .zip(&c.cell.values)
+            .map(|(a, v)| format!("{}={v}", a.name))
+            .collect::<Vec<_>>()
+            .join(" ");
+        s.push_str(&format!(
+            "{:<11} {:<37} {:>5.1} [{:>5.1}, {:>5.1}]  {:>11.4}   {:<7} {}\n",
+            r.study.controllers[c.cell.controller].kind().id(),
+            cell,
+            100.0 * c.fraction_ok(),
+            100.0 * c.fraction_ok_ci.0,
+            100.0 * c.fraction_ok_ci.1,
+            c.rmse_p95_mm,
+            c.prediction
+                .map(|p| format!("{:.3}", p.rho_max))
+                .unwrap_or("-".into()),
+            match c.agreement() {
+                Some(true) => "yes",
+                Some(false) => "NO",
+                None => "-",
+            }
+        ));
+    }
+    s.push_str("\ngain limits (largest grid value ok in ≥ 95 % of samples; predicted: ρ < 1)\n");
+    for g in &r.limits {
+        let others = g
+            .others
+            .iter()
+            .map(|(n, v)| format!("{n}={v}"))
+            .collect::<Vec<_>>()
+            .join(" ");
+        let show = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or("none".into());
+        s.push_str(&format!(
+            "{:<11} {:<6} at {:<28} limit {:<8} predicted {:<8}{}\n",
+            r.study.controllers[g.controller].kind().id(),
+            g.gain,
+            others,
+            show(g.limit),
+            show(g.predicted_limit),
+            if g.bounded {
+                ""
+            } else {
+                " (no failure up to the grid's top)"
+            }
+        ));
+    }
+    s
+}
+
+/// One JSON object for scripts.
+pub fn to_json(r: &MapResult, out: &str) -> String {
+    let cells: Vec<serde_json::Value> = r
+        .cells
+        .iter()
+        .map(|c| {
+            let knobs: serde_json::Map<String, serde_json::Value> = r.sweep.axes[c.cell.controller]
+                .iter()
+                .zip(&c.cell.values)
+                .map(|(a, v)| (a.name.clone(), serde_json::json!(v)))
+                .collect();
+            serde_json::json!({
+                "controller": r.study.controllers[c.cell.controller].kind().id(),
+                "knobs": knobs,
+                "n": c.n,
+                "fraction_ok": c.fraction_ok(),
+                "fraction_ok_ci95": [c.fraction_ok_ci.0, c.fraction_ok_ci.1],
+                "cell_ok": c.cell_ok,
+                "n_diverged": c.n_diverged,
+                "n_oscillating": c.n_oscillating,
+                "n_saturated": c.n_saturated,
+                "rmse_p50_mm": finite(c.rmse_p50_mm),
+                "rmse_p95_mm": finite(c.rmse_p95_mm),
+                "oscillation_hz": finite(c.oscillation_hz),
+                "spectral_radius": c.prediction.map(|p| p.rho_max),
+                "predicted_stable": c.prediction.map(|p| p.stable()),
+                "agreement": c.agreement(),
+                "note": c.note(),
+            })
+        })
+        .collect();
+    let limits: Vec<serde_json::Value> = r
+        .limits
+        .iter()
+        .map(|g| {
+            let others: serde_json::Map<String, serde_json::Value> = g
+                .others
+                .iter()
+                .map(|(n, v)| (n.clone(), serde_json::json!(v)))
+                .collect();
+            serde_json::json!({
+                "controller": r.study.controllers[g.controller].kind().id(),
+                "gain": g.gain,
+                "at": others,
+                "limit": g.limit,
+                "predicted_limit": g.predicted_limit,
+                "limit_inside_grid": g.bounded,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "out": out,
+        "provenance": r.provenance,
+        "seconds": r.seconds,
+        "cells": cells,
+        "gain_limits": limits,
+    })
+    .to_string()
+}

@@ -1,0 +1,386 @@
+//! Heatmaps of a gain map (PNG and SVG), one per controller and setting of its third and
+//! further axes: the first gain across, the sampling period (or the second axis) up; each cell
+//! coloured by its p95 RMSE (log scale, viridis), labelled with its share of ok samples and the
+//! dominant failure (D diverged, O oscillating, S saturated), framed in red where the
+//! linearised loop is predicted unstable (ρ ≥ 1), marked `!` where prediction and simulation
+//! disagree. On an `alpha` axis the article's condition `α > α_min` (MODEL.md §8) is drawn as a
+//! dashed line, interpolated between grid values on a log scale.
+
+use std::path::Path;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::colors::colormaps::ViridisRGB;
+
+use crate::McError;
+use crate::gain_map::{CellSummary, MapResult};
+
+/// One figure: which axes go across and up, and the cells at one setting of the others.
+struct Figure<'a> {
+    title: String,
+    file: String,
+    x_name: String,
+    x_values: Vec<f64>,
+    y_name: String,
+    y_values: Vec<f64>,
+    cells: Vec<(usize, usize, &'a CellSummary)>,
+}
+
+fn draw_err(path: &Path) -> impl Fn(String) -> McError + '_ {
+    move |e| McError::Write {
+        path: path.display().to_string(),
+        source: std::io::Error::other(e),
+    }
+}
+
+fn sorted(values: &[f64]) -> Vec<f64> {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v
+}
+
+fn fmt(v: f64) -> String {
+    if v != 0.0 && (v.abs() < 1e-4 || v.abs() >= 1e5) {
+        format!("{v:.1e}")
+    } else {
+        format!("{}", (v * 1e7).round() / 1e7)
+    }
+}
+
+fn figures(r: &MapResult) -> Vec<Figure<'_>> {
+    let mut out = Vec::new();
+    for (c, axes) in r.sweep.axes.iter().enumerate() {
+        let kind = r.study.controllers[c].kind().id();
+        let x = axes.iter().position(|a| a.gain).unwrap_or(0);
+        let y = axes
+            .iter()
+            .position(|a| a.name == "ts")
+            .filter(|&i| i != x)
+            .or_else(|| (0..axes.len()).find(|&i| i != x));
+        let rest: Vec<usize> = (0..axes.len())
+            .filter(|&i| i != x && Some(i) != y)
+            .collect();
+        let mine: Vec<&CellSummary> = r.cells.iter().filter(|s| s.cell.controller == c).collect();
+        // Settings of the remaining axes, in first-seen order.
+        let mut settings: Vec<Vec<f64>> = Vec::new();
+        for s in &mine {
+            let key: Vec<f64> = rest.iter().map(|&i| s.cell.values[i]).collect();
+            if !settings.contains(&key) {
+                settings.push(key);
+            }
+        }
+        let xs = sorted(&axes[x].values);
+        let ys = y.map(|y| sorted(&axes[y].values)).unwrap_or(vec![0.0]);
+        for key in settings {
+            let label: Vec<String> = rest
+                .iter()
+                .zip(&key)
+                .map(|(&i, v)| format!("{}={}", axes[i].name, fmt(*v)))
+                .collect();
+            let cells = mine
+                .iter()
+                .filter(|s| rest.iter().zip(&key).all(|(&i, v)| s.cell.values[i] == *v))
+                .map(|s| {
+                    let i = xs
+                        .iter()
+                        .position(|v| *v == s.cell.values[x])
+                        .expect("on grid");
+                    let j = y
+                        .map(|y| {
+                            ys.iter()
+                                .position(|v| *v == s.cell.values[y])
+                                .expect("grid")
+                        })
+                        .unwrap_or(0);
+                    (i, j, *s)
+                })
+                .collect();
+            let suffix = if label.is_empty() {
+                String::new()
+            } else {
+                format!("_{}", label.join("_"))
+            };
+            out.push(Figure {
+                title: format!(
+                    "{kind}: p95 RMSE, % of samples ok{}",
+                    if label.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" ({})", label.join(", "))
+                    }
+                ),
+                file: format!("map_{}_{kind}{suffix}", c + 1),
+                x_name: axes[x].name.clone(),
+                x_values: xs.clone(),
+                y_name: y.map(|y| axes[y].name.clone()).unwrap_or_default(),
+                y_values: ys.clone(),
+                cells,
+            });
+        }
+    }
+    out
+}
+
+/// Position of `v` on an index axis of sorted grid `values` (cell centres at i + 0.5),
+/// interpolated on a log scale; `None` outside the grid's span.
+fn position(values: &[f64], v: f64) -> Option<f64> {
+    if !(v.is_finite() && v > 0.0) || values.iter().any(|g| *g <= 0.0) {
+        return None;
+    }
+    if values.len() == 1 {
+        return None;
+    }
+    for k in 0..values.len() - 1 {
+        let (a, b) = (values[k], values[k + 1]);
+        if v >= a && v <= b {
+            let f = (v.ln() - a.ln()) / (b.ln() - a.ln());
+            return Some(k as f64 + 0.5 + f);
+        }
+    }
+    None
+}
+
+fn failure_mark(s: &CellSummary) -> &'static str {
+    let worst = [
+        (s.n_diverged, "D"),
+        (s.n_oscillating, "O"),
+        (s.n_saturated, "S"),
+    ]
+    .into_iter()
+    .max_by_key(|p| p.0)
+    .expect("three");
+    if worst.0 == 0 { "" } else { worst.1 }
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let (nx, ny) = (f.x_values.len() as f64, f.y_values.len() as f64);
+    let logs: Vec<f64> = f
+        .cells
+        .iter()
+        .map(|c| c.2.rmse_p95_mm)
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .map(f64::log10)
+        .collect();
+    let lo = logs.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0 as i32 - 150);
+    let mut chart = ChartBuilder::on(&plot)
+        .caption(&f.title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(56)
+        .y_label_area_size(72)
+        .build_cartesian_2d(0f64..nx, 0f64..ny)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(0)
+        .y_labels(0)
+        .x_desc(f.x_name.as_str())
+        .y_desc(if f.y_name == "ts" {
+            "ts (s)"
+        } else {
+            f.y_name.as_str()
+        })
+        .axis_desc_style(("sans-serif", 16))
+        .draw()
+        .map_err(e)?;
+    let colour = |v: f64| {
+        if !(v.is_finite() && v > 0.0) {
+            return RGBColor(190, 190, 190);
+        }
+        let t = if hi > lo {
+            (v.log10() - lo) / (hi - lo)
+        } else {
+            0.5
+        };
+        ViridisRGB::get_color(t)
+    };
+    for (i, j, s) in &f.cells {
+        let (x, y) = (*i as f64, *j as f64);
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(x, y), (x + 1.0, y + 1.0)],
+                colour(s.rmse_p95_mm).filled(),
+            )))
+            .map_err(e)?;
+        if s.prediction.is_some_and(|p| !p.stable()) {
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x + 0.04, y + 0.04), (x + 0.96, y + 0.96)],
+                    RED.stroke_width(3),
+                )))
+                .map_err(e)?;
+        }
+        let t = if v_brightness(colour(s.rmse_p95_mm)) < 0.5 {
+            WHITE
+        } else {
+            BLACK
+        };
+        let label = format!(
+            "{:.0}%{}{}",
+            100.0 * s.fraction_ok(),
+            failure_mark(s),
+            if s.agreement() == Some(false) {
+                "!"
+            } else {
+                ""
+            }
+        );
+        let style = TextStyle::from(("sans-serif", 14).into_font())
+            .color(&t)
+            .pos(plotters::style::text_anchor::Pos::new(
+                plotters::style::text_anchor::HPos::Center,
+                plotters::style::text_anchor::VPos::Center,
+            ));
+        chart
+            .draw_series(std::iter::once(Text::new(label, (x + 0.5, y + 0.5), style)))
+            .map_err(e)?;
+    }
+    // Grid labels under and beside the cells.
+    let label_style = TextStyle::from(("sans-serif", 13).into_font()).pos(
+        plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Center,
+            plotters::style::text_anchor::VPos::Top,
+        ),
+    );
+    for (i, v) in f.x_values.iter().enumerate() {
+        let (px, py) = chart.backend_coord(&(i as f64 + 0.5, 0.0));
+        plot.draw(&Text::new(fmt(*v), (px, py + 6), label_style.clone()))
+            .map_err(e)?;
+    }
+    let ylabel = TextStyle::from(("sans-serif", 13).into_font()).pos(
+        plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Right,
+            plotters::style::text_anchor::VPos::Center,
+        ),
+    );
+    if !f.y_name.is_empty() {
+        for (j, v) in f.y_values.iter().enumerate() {
+            let (px, py) = chart.backend_coord(&(0.0, j as f64 + 0.5));
+            plot.draw(&Text::new(fmt(*v), (px - 6, py), ylabel.clone()))
+                .map_err(e)?;
+        }
+    }
+    // The §8 condition α > α_min, where α runs across.
+    if f.x_name == "alpha" {
+        for j in 0..f.y_values.len() {
+            let Some(a_min) = f
+                .cells
+                .iter()
+                .find(|c| c.1 == j)
+                .and_then(|c| c.2.bound.map(|b| b.alpha_min))
+            else {
+                continue;
+            };
+            if let Some(px) = position(&f.x_values, a_min) {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(px, j as f64), (px, j as f64 + 1.0)],
+                        6,
+                        4,
+                        BLACK.stroke_width(3),
+                    ))
+                    .map_err(e)?;
+            }
+        }
+    }
+    // Legend: the colour scale and the marks.
+    let lg = legend.margin(40, 40, 10, 10);
+    let (_, h) = lg.dim_in_pixel();
+    let bar_h = (h as i32 - 220).max(60);
+    for k in 0..bar_h {
+        let t = 1.0 - k as f64 / bar_h as f64;
+        lg.draw(&Rectangle::new(
+            [(0, k), (22, k + 1)],
+            ViridisRGB::get_color(t).filled(),
+        ))
+        .map_err(e)?;
+    }
+    let small = ("sans-serif", 12).into_font();
+    if hi.is_finite() {
+        lg.draw(&Text::new(
+            format!("{:.2e} mm", 10f64.powf(hi)),
+            (26, 0),
+            small.clone(),
+        ))
+        .map_err(e)?;
+        lg.draw(&Text::new(
+            format!("{:.2e} mm", 10f64.powf(lo)),
+            (26, bar_h - 12),
+            small.clone(),
+        ))
+        .map_err(e)?;
+    }
+    let notes = [
+        "p95 RMSE (log)",
+        "% = samples ok",
+        "D diverged",
+        "O oscillating",
+        "S saturated",
+        "! disagrees with ρ",
+        "red: predicted unstable",
+        "grey: all diverged",
+        "dashes: α = α_min (§8)",
+    ];
+    for (k, n) in notes.iter().enumerate() {
+        lg.draw(&Text::new(
+            *n,
+            (0, bar_h + 14 + 18 * k as i32),
+            small.clone(),
+        ))
+        .map_err(e)?;
+    }
+    root.present().map_err(e)
+}
+
+fn v_brightness(c: RGBColor) -> f64 {
+    (0.299 * c.0 as f64 + 0.587 * c.1 as f64 + 0.114 * c.2 as f64) / 255.0
+}
+
+/// Whether `name` is a heatmap file this module writes.
+pub fn is_heatmap(name: &str) -> bool {
+    name.starts_with("map_") && (name.ends_with(".png") || name.ends_with(".svg"))
+}
+
+/// Draws every heatmap of `r` into `out` as PNG and SVG.
+pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
+    crate::plots::register_font();
+    for f in figures(r) {
+        let size = (
+            (150 + 120 + 90 * f.x_values.len() as u32).max(640),
+            (140 + 60 * f.y_values.len() as u32).max(420),
+        );
+        let png = out.join(format!("{}.png", f.file));
+        let tmp = out.join(format!(".{}.png.partial.png", f.file));
+        {
+            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+            draw(&root, &f).map_err(draw_err(&png))?;
+        }
+        crate::output::rename_into_place(&tmp, &png)?;
+        let svg = out.join(format!("{}.svg", f.file));
+        let tmp = out.join(format!(".{}.svg.partial.svg", f.file));
+        {
+            let root = SVGBackend::new(&tmp, size).into_drawing_area();
+            draw(&root, &f).map_err(draw_err(&svg))?;
+        }
+        crate::output::rename_into_place(&tmp, &svg)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_positions_between_grid_values() {
+        let g = [2.5, 5.0, 10.0, 20.0];
+        assert!((position(&g, 5.0).unwrap() - 1.5).abs() < 1e-12);
+        assert!((position(&g, 7.0710678).unwrap() - 2.0).abs() < 1e-6);
+        assert!(position(&g, 1.0).is_none());
+        assert!(position(&g, 40.0).is_none());
+    }
+}
