@@ -37,6 +37,9 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
                 "gains": spec.gains().into_iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
                 "n": s.n,
                 "n_ok": s.n_ok,
+                "n_diverged": s.n_failed[0],
+                "n_oscillating": s.n_failed[1],
+                "n_saturated": s.n_failed[2],
                 "fraction_ok": s.fraction_ok,
                 "fraction_ok_ci95": [s.fraction_ok_ci95.0, s.fraction_ok_ci95.1],
                 "bound_rho_mm": theory::bound(spec, &r.study.model, &r.study.theory).map(|b| b.rho_m * 1e3),
@@ -117,7 +120,17 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
             peak
         ));
     }
-    s.push_str("  (RMSE and max|e| in mm from t_on over ok runs; peak pressure in mbar gauge)\n\n");
+    s.push_str("  (RMSE and max|e| in mm from t_on over ok runs; peak pressure in mbar gauge)\n");
+    for sm in r.summaries.iter().filter(|sm| sm.n_ok < sm.n) {
+        s.push_str(&format!(
+            "  not ok, {}: {} diverged, {} oscillating, {} saturated\n",
+            label(r, sm.index),
+            sm.n_failed[0],
+            sm.n_failed[1],
+            sm.n_failed[2]
+        ));
+    }
+    s.push('\n');
     for q in &r.pairs {
         s.push_str(&format!(
             "{} − {}: mean ΔRMSE {:+.5} mm [{:+.5}, {:+.5}] over {} pairs; {} better in {:.1} %, {} in {:.1} %\n",

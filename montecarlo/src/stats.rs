@@ -29,6 +29,8 @@ pub struct RunFigures {
     pub controller: usize,
     /// Whether the run is `ok`.
     pub ok: bool,
+    /// Its status.
+    pub status: RunStatus,
     /// The [`METRICS`], in order.
     pub metrics: [f64; 5],
 }
@@ -40,6 +42,7 @@ impl RunFigures {
             sample,
             controller,
             ok: status == RunStatus::Ok,
+            status,
             metrics: [
                 m.rmse_mm,
                 m.mae_mm,
@@ -79,6 +82,8 @@ pub struct ControllerSummary {
     pub n: u64,
     /// Runs with status ok.
     pub n_ok: u64,
+    /// Runs per failing status: diverged, oscillating, saturated.
+    pub n_failed: [u64; 3],
     /// n_ok / n.
     pub fraction_ok: f64,
     /// Clopper–Pearson 95 % interval of the fraction ok.
@@ -149,6 +154,12 @@ pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSumma
             let n = mine.len() as u64;
             let ok: Vec<&&RunFigures> = mine.iter().filter(|r| r.ok).collect();
             let n_ok = ok.len() as u64;
+            let count = |st: RunStatus| mine.iter().filter(|r| r.status == st).count() as u64;
+            let n_failed = [
+                count(RunStatus::Diverged),
+                count(RunStatus::Oscillating),
+                count(RunStatus::Saturated),
+            ];
             let metrics = (0..METRICS.len())
                 .map(|m| {
                     let mut v: Vec<f64> = ok.iter().map(|r| r.metrics[m]).collect();
@@ -159,6 +170,7 @@ pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSumma
                 index: c,
                 n,
                 n_ok,
+                n_failed,
                 fraction_ok: if n == 0 {
                     f64::NAN
                 } else {
@@ -227,6 +239,11 @@ mod tests {
             sample,
             controller,
             ok,
+            status: if ok {
+                RunStatus::Ok
+            } else {
+                RunStatus::Diverged
+            },
             metrics: [rmse, rmse / 2.0, rmse * 3.0, 200.0, 150.0],
         }
     }

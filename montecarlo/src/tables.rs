@@ -144,6 +144,10 @@ pub fn figures_of(runs: &DataFrame) -> Result<Vec<RunFigures>, PolarsError> {
             sample: sample.get(i).unwrap_or(0),
             controller: pos.get(i).unwrap_or(1) as usize - 1,
             ok: status.get(i) == Some("ok"),
+            status: status
+                .get(i)
+                .and_then(pouch_sim::RunStatus::parse)
+                .unwrap_or(pouch_sim::RunStatus::Diverged),
             metrics: m,
         });
     }
@@ -177,6 +181,18 @@ pub fn summary_frame(
         Column::new(
             "n_ok".into(),
             summaries.iter().map(|s| s.n_ok).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "n_diverged".into(),
+            summaries.iter().map(|s| s.n_failed[0]).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "n_oscillating".into(),
+            summaries.iter().map(|s| s.n_failed[1]).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "n_saturated".into(),
+            summaries.iter().map(|s| s.n_failed[2]).collect::<Vec<_>>(),
         ),
         Column::new(
             "fraction_ok".into(),

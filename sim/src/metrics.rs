@@ -33,6 +33,11 @@ impl RunStatus {
         }
     }
 
+    /// The status written as `text`, if it is one.
+    pub fn parse(text: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.as_str() == text)
+    }
+
     /// Every status, in order of precedence (ok last).
     pub const ALL: [RunStatus; 4] = [
         RunStatus::Diverged,
