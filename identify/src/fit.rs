@@ -10,8 +10,9 @@
 //!    (delta method); correlations are `C_ij/√(C_ii C_jj)`.
 //! 3. **Profile likelihood**: for each parameter, fix it at values stepped out from the optimum
 //!    and re-fit the others; the 95 % interval is where `Δχ² = (|r|² − |r*|²)/s²` stays below
-//!    3.84 (χ²₁ at 95 %), located by bisection. Beyond the crossing the profile is followed on
-//!    to the bound; if it falls below 3.84 again (a second valley) that side is open too. A
+//!    3.84 (χ²₁ at 95 %), located by regula falsi (Illinois) to |Δχ² − 3.84| < 0.01. Beyond
+//!    the crossing the profile is followed on towards the bound (until `Δχ²` passes 400); if
+//!    it falls below 3.84 again (a second valley) that side is open too. A
 //!    profile that does not stay above 3.84 out to the box is **open**: the parameter is then
 //!    *not identifiable* and its interval reaches the bound it could not leave.
 //! 4. **Verdict**: identifiable iff both sides of the profile close and no correlation exceeds
@@ -27,6 +28,10 @@ use crate::problem::{FitProblem, SimFailure};
 
 /// χ²₁ 95 % quantile.
 pub const CHI2_95: f64 = 3.841_458_820_694_124;
+
+/// Beyond the crossing a profile is followed towards its bound until `Δχ²` exceeds this (a
+/// second valley would have to fall back through it; re-fits that far out cost seconds each).
+pub const FOLLOW_LIMIT: f64 = 400.0;
 
 /// One parameter's result.
 #[derive(Debug, Clone, Serialize)]
@@ -93,7 +98,7 @@ pub fn local_fit(
     let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
     let solver = LevenbergMarquardt::new(lower, upper, fixed);
     let res = Executor::new(problem.clone(), solver)
-        .configure(|s| s.param(theta0).max_iters(200))
+        .configure(|s| s.param(theta0).max_iters(100))
         .ctrlc(false)
         .run()
         .map_err(|e| SimFailure(e.to_string()))?;
@@ -302,6 +307,72 @@ fn combination(
     }
 }
 
+/// Where the profile `Δχ²` crosses [`CHI2_95`] between `inside` (below) and `outside`
+/// (above), in log space: regula falsi with the Illinois modification, to `|Δχ² − 3.84| <
+/// 0.01` or a bracket of 1e-4 (the profile is smooth and near-quadratic there, so a handful of
+/// re-fits replaces bisection's dozen). A point that cannot be simulated counts as outside.
+fn crossing(
+    delta_chi2: &impl Fn(f64, &[f64]) -> Result<(f64, Vec<f64>), SimFailure>,
+    mut inside: f64,
+    mut outside: f64,
+    mut start: Vec<f64>,
+) -> Result<f64, SimFailure> {
+    let (mut f_in, _) = delta_chi2(inside, &start)?;
+    f_in -= CHI2_95;
+    let mut f_out = match delta_chi2(outside, &start) {
+        Ok((d, _)) => d - CHI2_95,
+        Err(_) => 1.0,
+    };
+    let mut last_side = 0i8;
+    for _ in 0..10 {
+        if (outside - inside).abs() < 1e-4 {
+            break;
+        }
+        let denom = f_out - f_in;
+        let mut x = if denom.abs() > 0.0 {
+            inside - f_in * (outside - inside) / denom
+        } else {
+            0.5 * (inside + outside)
+        };
+        if !x.is_finite() || (x - inside) * (x - outside) >= 0.0 {
+            x = 0.5 * (inside + outside);
+        }
+        match delta_chi2(x, &start) {
+            Ok((d, best)) if d < CHI2_95 => {
+                let f = d - CHI2_95;
+                if f.abs() < 0.01 {
+                    return Ok(x);
+                }
+                inside = x;
+                f_in = f;
+                start = best;
+                if last_side == -1 {
+                    f_out *= 0.5;
+                }
+                last_side = -1;
+            }
+            Ok((d, _)) => {
+                let f = d - CHI2_95;
+                if f.abs() < 0.01 {
+                    return Ok(x);
+                }
+                outside = x;
+                f_out = f;
+                if last_side == 1 {
+                    f_in *= 0.5;
+                }
+                last_side = 1;
+            }
+            Err(_) => {
+                outside = x;
+                f_out = 1.0;
+                last_side = 1;
+            }
+        }
+    }
+    Ok(0.5 * (inside + outside))
+}
+
 /// The profile-likelihood 95 % interval of parameter `k` and whether each side closed.
 fn profile_interval(
     problem: &FitProblem,
@@ -319,9 +390,8 @@ fn profile_interval(
         let (best, c) = local_fit(problem, t, vec![k])?;
         Ok((2.0 * (c - cost) / s2, best))
     };
-    let mut out = [0.0; 2];
-    let mut closed = [false; 2];
-    for (side, sign) in [(0usize, -1.0f64), (1, 1.0)] {
+    // The two sides are independent: run them in parallel.
+    let side = |sign: f64| -> Result<(f64, bool), SimFailure> {
         let bound = if sign < 0.0 { lo_bound } else { hi_bound };
         let mut step = if se_log.is_finite() && se_log > 0.0 {
             2.0 * se_log
@@ -374,30 +444,19 @@ fn profile_interval(
                         outside = None;
                         break;
                     }
+                    // Far up the wall: no valley of this profile comes back from there.
+                    Ok((d, _)) if d > FOLLOW_LIMIT => break,
                     Ok((_, best)) => probe_start = best,
                     Err(_) => break,
                 }
             }
         }
         match outside {
-            None => {
-                out[side] = if unknown { inside.exp() } else { bound.exp() };
-            }
-            Some(mut o) => {
-                closed[side] = true;
-                for _ in 0..12 {
-                    let mid = 0.5 * (inside + o);
-                    match delta_chi2(mid, &start) {
-                        Ok((d, best)) if d < CHI2_95 => {
-                            inside = mid;
-                            start = best;
-                        }
-                        _ => o = mid,
-                    }
-                }
-                out[side] = (0.5 * (inside + o)).exp();
-            }
+            None => Ok((if unknown { inside.exp() } else { bound.exp() }, false)),
+            Some(o) => Ok((crossing(&delta_chi2, inside, o, start)?.exp(), true)),
         }
-    }
-    Ok((out, closed))
+    };
+    let (low, high) = rayon::join(|| side(-1.0), || side(1.0));
+    let ((lo, lo_closed), (hi, hi_closed)) = (low?, high?);
+    Ok(([lo, hi], [lo_closed, hi_closed]))
 }

@@ -3,8 +3,12 @@
 //! For residuals `r(θ)` with Jacobian `J`, each iteration solves
 //! `(JᵀJ + λ diag(JᵀJ)) δ = −Jᵀ r` (Marquardt's scaling), projects `θ + δ` onto the box, and
 //! accepts the step if the cost `½|r|²` falls (then `λ ← λ/3`), else rejects it (`λ ← 2λ`).
-//! A trial point whose simulation fails is rejected like a worse one. It stops when the relative
-//! decrease of the cost and the step are both below tolerance, or λ grows past 1e12.
+//! A trial point whose simulation fails is rejected like a worse one. It stops when the
+//! decrease that the linear model predicts for the next step, `−gᵀδ − ½ δᵀJᵀJδ` with
+//! `g = Jᵀr`, is below `tol · (1 + cost)` (nothing left to gain: the usual LM test, which also
+//! ends the run of rejected steps after convergence), when the step is below 1e-10, or when λ
+//! grows past 1e12. Only the free parameters' Jacobian columns are computed, by forward
+//! differences.
 
 use argmin::core::{
     Error, IterState, KV, Problem, Solver, State, TerminationReason, TerminationStatus,
@@ -26,9 +30,10 @@ pub struct LevenbergMarquardt {
     fixed: Vec<usize>,
     residuals: Vec<f64>,
     jacobian: Option<DMatrix<f64>>,
-    last_decrease: f64,
+    last_predicted: f64,
+    last_cost: f64,
     last_step: f64,
-    /// Relative cost-decrease tolerance.
+    /// Tolerance on the predicted decrease, relative to `1 + cost`.
     pub tol: f64,
 }
 
@@ -42,9 +47,10 @@ impl LevenbergMarquardt {
             fixed,
             residuals: Vec::new(),
             jacobian: None,
-            last_decrease: f64::INFINITY,
+            last_predicted: f64::INFINITY,
+            last_cost: f64::INFINITY,
             last_step: f64::INFINITY,
-            tol: 1e-10,
+            tol: 1e-9,
         }
     }
 
@@ -91,12 +97,15 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
     ) -> Result<(LmState, Option<KV>), Error> {
         let theta = state.get_param().cloned().expect("set in init");
         let cost = state.get_cost();
-        let j = match self.jacobian.take() {
-            Some(j) => j,
-            None => problem.problem("jacobian", |p| p.jacobian(&theta).map_err(err))?,
-        };
         let n = theta.len();
         let free: Vec<usize> = (0..n).filter(|k| !self.fixed.contains(k)).collect();
+        let j = match self.jacobian.take() {
+            Some(j) => j,
+            None => problem.problem("jacobian", |p| {
+                p.jacobian_forward(&theta, &self.residuals, &free)
+                    .map_err(err)
+            })?,
+        };
         let jf = DMatrix::from_fn(j.nrows(), free.len(), |i, c| j[(i, free[c])]);
         let r = DVector::from_column_slice(&self.residuals);
         let jtj = jf.transpose() * &jf;
@@ -107,8 +116,10 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
         }
         let delta = a
             .lu()
-            .solve(&(-g))
+            .solve(&(-&g))
             .unwrap_or_else(|| DVector::zeros(free.len()));
+        self.last_predicted = -(g.dot(&delta) + 0.5 * delta.dot(&(&jtj * &delta)));
+        self.last_cost = cost;
         let mut trial = theta.clone();
         for (c, &k) in free.iter().enumerate() {
             trial[k] += delta[c];
@@ -123,7 +134,6 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
         match tried {
             Ok(rt) if cost_of(&rt) < cost => {
                 let c = cost_of(&rt);
-                self.last_decrease = (cost - c) / cost.max(f64::MIN_POSITIVE);
                 self.last_step = step;
                 self.residuals = rt;
                 self.lambda = (self.lambda / 3.0).max(1e-12);
@@ -140,8 +150,8 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
 
     fn terminate(&mut self, _state: &LmState) -> TerminationStatus {
         if self.lambda > 1e12
-            || (self.last_decrease < self.tol && self.last_step < 1e-7)
-            || self.last_step < 1e-12
+            || self.last_predicted < self.tol * (1.0 + self.last_cost)
+            || self.last_step < 1e-10
         {
             TerminationStatus::Terminated(TerminationReason::SolverConverged)
         } else {

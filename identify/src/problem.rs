@@ -16,8 +16,10 @@ use pouch_sim::params::PlantParams;
 
 use crate::data::{Recording, noise_sd};
 
-/// Integrator step for fits, s.
-pub const FIT_STEP: f64 = 1e-3;
+/// Integrator step for fits, s. Against 0.1 ms steps on the shared step test, 2 ms steps are
+/// off by at most 2.3e-4 mm and 0.03 mbar (measured), a tenth of the sensors' noise and
+/// quantization; 1 ms steps (2.6e-5 mm) cost 30 % more.
+pub const FIT_STEP: f64 = 2e-3;
 
 /// Fitted parameters, their box (natural units) and the values of all others.
 #[derive(Debug, Clone, PartialEq)]
@@ -159,11 +161,22 @@ impl FitProblem {
 
     /// Jacobian of the residuals in log space by central differences, column by column.
     pub fn jacobian(&self, theta: &[f64]) -> Result<nalgebra::DMatrix<f64>, SimFailure> {
+        let all: Vec<usize> = (0..theta.len()).collect();
+        self.jacobian_columns(theta, &all)
+    }
+
+    /// The Jacobian's `columns` only (the others are zero): a profile's fixed parameter costs
+    /// no simulations.
+    pub fn jacobian_columns(
+        &self,
+        theta: &[f64],
+        columns: &[usize],
+    ) -> Result<nalgebra::DMatrix<f64>, SimFailure> {
         let n = theta.len();
         let m = self.len();
         let mut j = nalgebra::DMatrix::zeros(m, n);
         let h = 1e-4;
-        for k in 0..n {
+        for &k in columns {
             let mut a = theta.to_vec();
             let mut b = theta.to_vec();
             a[k] += h;
@@ -171,6 +184,29 @@ impl FitProblem {
             let (ra, rb) = (self.residuals(&a)?, self.residuals(&b)?);
             for i in 0..m {
                 j[(i, k)] = (ra[i] - rb[i]) / (2.0 * h);
+            }
+        }
+        Ok(j)
+    }
+
+    /// The Jacobian's `columns` by forward differences from the residuals `r0` at `theta`:
+    /// half the simulations of [`FitProblem::jacobian_columns`], for the optimiser's steps
+    /// (the covariance uses central differences).
+    pub fn jacobian_forward(
+        &self,
+        theta: &[f64],
+        r0: &[f64],
+        columns: &[usize],
+    ) -> Result<nalgebra::DMatrix<f64>, SimFailure> {
+        let m = self.len();
+        let mut j = nalgebra::DMatrix::zeros(m, theta.len());
+        let h = 1e-4;
+        for &k in columns {
+            let mut a = theta.to_vec();
+            a[k] += h;
+            let ra = self.residuals(&a)?;
+            for i in 0..m {
+                j[(i, k)] = (ra[i] - r0[i]) / h;
             }
         }
         Ok(j)
