@@ -61,8 +61,31 @@ fn shared_recordings_recover_the_truth_or_say_they_cannot() {
         ("conductance2", 4.361117e-11),
     ];
     let (up, down) = (shared("step_up.csv"), shared("step_down.csv"));
-    let v = fit_json(&["fit", &up, &down, "--json", "--starts", "2"]);
+    let dir = tempdir("report");
+    let report = dir.join("report");
+    let v = fit_json(&[
+        "fit",
+        &up,
+        &down,
+        "--json",
+        "--starts",
+        "2",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
     check_against(&v, &truth);
+    for f in [
+        "residuals.parquet",
+        "overlay_1_step_up.png",
+        "overlay_2_step_down.svg",
+        "profile_nu.png",
+        "profile_conductance2.svg",
+    ] {
+        assert!(report.join(f).exists(), "{f} missing");
+    }
+    // A report is not overwritten without --force: exit 2 before any fitting.
+    let again = run(&["fit", &up, "--report", report.to_str().unwrap()]);
+    assert_eq!(again.status.code(), Some(2));
     // The position matches the recording to the noise level (0.01 mm encoder: q/√12 = 0.0029).
     for (ch, rmse) in v["channel_rmse"]
         .as_array()
@@ -88,6 +111,58 @@ fn shared_recordings_recover_the_truth_or_say_they_cannot() {
         "--position-only",
     ]);
     check_against(&p, &truth);
+}
+
+#[test]
+fn grid_search_over_nu_finds_the_truth_when_the_rest_is_true() {
+    // The article's method: ν alone on a grid, everything else fixed — here at the truth.
+    let dir = tempdir("grid");
+    let truth = dir.join("truth.toml");
+    std::fs::write(
+        &truth,
+        "damping = 80.0\nconductance1 = 6.418214e-11\nconductance2 = 4.361117e-11\n",
+    )
+    .unwrap();
+    let out = dir.join("grid");
+    let o = run(&[
+        "grid",
+        &shared("step_up.csv"),
+        &shared("step_down.csv"),
+        "--param",
+        "nu",
+        "--from",
+        "3",
+        "--to",
+        "5.4",
+        "--step",
+        "0.2",
+        "--params",
+        truth.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let best = v["best"].as_f64().unwrap();
+    assert!((best - 4.2).abs() < 0.21, "grid best ν = {best}, truth 4.2");
+    assert_eq!(v["points"].as_array().unwrap().len(), 13);
+    for f in ["grid.parquet", "grid.png", "grid.svg"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let bad = run(&[
+        "grid",
+        &shared("step_up.csv"),
+        "--param",
+        "nu",
+        "--from",
+        "2",
+        "--to",
+        "1",
+        "--step",
+        "0.1",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
 }
 
 #[test]

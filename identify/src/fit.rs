@@ -50,6 +50,9 @@ pub struct ParamResult {
     pub identifiable: bool,
     /// Why not, when not.
     pub note: Option<String>,
+    /// The profile's points `(value, Δχ²)`, in value order (for plots).
+    #[serde(skip)]
+    pub profile: Vec<(f64, f64)>,
 }
 
 /// A combination the data determine when two parameters are not separable.
@@ -200,7 +203,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     let mut parameters = Vec::with_capacity(n);
     let mut combinations = Vec::new();
     for k in 0..n {
-        let (ci, closed) = profiles[k].clone()?;
+        let (ci, closed, profile) = profiles[k].clone()?;
         let est = theta[k].exp();
         let worst = (0..n)
             .filter(|&b| b != k)
@@ -244,6 +247,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             ci95_closed: closed,
             identifiable,
             note,
+            profile,
         });
     }
     let best = problem.params(&theta)?;
@@ -261,8 +265,8 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     })
 }
 
-/// A profile interval and whether each side closed.
-type Profile = ([f64; 2], [bool; 2]);
+/// A profile interval, whether each side closed, and the points evaluated `(θ_k, Δχ²)`.
+type Profile = ([f64; 2], [bool; 2], Vec<(f64, f64)>);
 
 /// Lag-1 autocorrelation of a residual vector.
 pub fn lag1_autocorrelation(r: &[f64]) -> f64 {
@@ -384,11 +388,14 @@ fn profile_interval(
 ) -> Result<Profile, SimFailure> {
     let lo_bound = problem.spec.lower[k].ln();
     let hi_bound = problem.spec.upper[k].ln();
+    let points = std::sync::Mutex::new(vec![(theta[k], 0.0)]);
     let delta_chi2 = |value: f64, start: &[f64]| -> Result<(f64, Vec<f64>), SimFailure> {
         let mut t = start.to_vec();
         t[k] = value;
         let (best, c) = local_fit(problem, t, vec![k])?;
-        Ok((2.0 * (c - cost) / s2, best))
+        let d = 2.0 * (c - cost) / s2;
+        points.lock().expect("not poisoned").push((value, d));
+        Ok((d, best))
     };
     // The two sides are independent: run them in parallel.
     let side = |sign: f64| -> Result<(f64, bool), SimFailure> {
@@ -458,5 +465,9 @@ fn profile_interval(
     };
     let (low, high) = rayon::join(|| side(-1.0), || side(1.0));
     let ((lo, lo_closed), (hi, hi_closed)) = (low?, high?);
-    Ok(([lo, hi], [lo_closed, hi_closed]))
+    let mut points = points.into_inner().expect("not poisoned");
+    points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    points.dedup_by(|a, b| a.0 == b.0);
+    let points = points.into_iter().map(|(v, d)| (v.exp(), d)).collect();
+    Ok(([lo, hi], [lo_closed, hi_closed], points))
 }

@@ -4,14 +4,17 @@
 //! open-loop step recordings: [`data`] reads them, [`problem`] states the weighted
 //! least-squares problem, [`lm`] is a Levenberg–Marquardt argmin solver, [`fit`] runs the
 //! multi-start search and the uncertainty analysis (standard errors, correlations, profile
-//! likelihood, identifiability), [`synth`] makes synthetic recordings.
+//! likelihood, identifiability), [`report`] draws and tabulates a fit, [`grid`] is the
+//! article's one-parameter grid search, [`synth`] makes synthetic recordings.
 #![warn(missing_docs)]
 
 pub mod cli;
 pub mod data;
 pub mod fit;
+pub mod grid;
 pub mod lm;
 pub mod problem;
+pub mod report;
 pub mod synth;
 
 use pouch_sim::params::PlantParams;

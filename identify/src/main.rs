@@ -6,8 +6,9 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use pouch_identify::cli::{
-    FitOptions, IdError, fit_table, fit_toml, read_params, run_fit, write_file,
+    FitOptions, IdError, build_problem, fit_table, fit_toml, read_params, run_fit, write_file,
 };
+use pouch_identify::grid;
 use pouch_identify::synth::{StepTest, step_csv};
 
 #[derive(Parser)]
@@ -51,10 +52,47 @@ enum Command {
         /// Write the estimates and their uncertainty here (TOML).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Write overlay and profile plots and the residuals (Parquet) into this folder.
+        #[arg(long)]
+        report: Option<PathBuf>,
         /// Print one JSON object instead of a table.
         #[arg(long)]
         json: bool,
         /// Replace an existing output.
+        #[arg(long)]
+        force: bool,
+    },
+    /// The article's grid search: the fit's cost and each channel's RMSE over one parameter,
+    /// every other one fixed.
+    Grid {
+        /// Recordings (CSV).
+        #[arg(required = true)]
+        data: Vec<PathBuf>,
+        /// The parameter (MODEL.md name).
+        #[arg(long)]
+        param: String,
+        /// First value.
+        #[arg(long)]
+        from: f64,
+        /// Last value (included).
+        #[arg(long)]
+        to: f64,
+        /// Spacing.
+        #[arg(long)]
+        step: f64,
+        /// Values of every other parameter (TOML; MODEL.md defaults otherwise).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Use the position channel only.
+        #[arg(long)]
+        position_only: bool,
+        /// Output folder for grid.parquet and the plot (default results/grid_<param>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Replace existing outputs.
         #[arg(long)]
         force: bool,
     },
@@ -104,6 +142,7 @@ fn run(cli: Cli) -> Result<(), IdError> {
             starts,
             seed,
             out,
+            report,
             json,
             force,
         } => {
@@ -112,6 +151,14 @@ fn run(cli: Cli) -> Result<(), IdError> {
                 && !force
             {
                 return Err(IdError::Exists(o.display().to_string()));
+            }
+            if let Some(d) = &report
+                && !force
+                && d.join("residuals.parquet").exists()
+            {
+                return Err(IdError::Exists(
+                    d.join("residuals.parquet").display().to_string(),
+                ));
             }
             let opts = FitOptions {
                 data: data.clone(),
@@ -122,13 +169,60 @@ fn run(cli: Cli) -> Result<(), IdError> {
                 seed,
             };
             let (problem, result) = run_fit(&opts)?;
+            if let Some(d) = &report {
+                pouch_identify::report::check_report(&problem, &result, d, force)?;
+            }
             if let Some(o) = &out {
                 write_file(o, &fit_toml(&problem, &result, &data), force)?;
+            }
+            if let Some(d) = &report {
+                pouch_identify::report::write_report(&problem, &result, d, force)?;
             }
             if json {
                 println!("{}", serde_json::to_string(&result).expect("serializes"));
             } else {
                 print!("{}", fit_table(&result));
+            }
+            Ok(())
+        }
+        Command::Grid {
+            data,
+            param,
+            from,
+            to,
+            step,
+            params,
+            position_only,
+            out,
+            json,
+            force,
+        } => {
+            let values = grid::grid_values(from, to, step)?;
+            let out = out.unwrap_or_else(|| PathBuf::from("results").join(format!("grid_{param}")));
+            let opts = FitOptions {
+                data,
+                params,
+                fit: vec![param.clone()],
+                position_only,
+                starts: 0,
+                seed: 0,
+            };
+            let problem = build_problem(&opts)?;
+            let points = grid::run_grid(&problem, &values);
+            grid::write_grid(&out, &param, &points, problem.len(), force)?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "param": param,
+                        "out": out.display().to_string(),
+                        "best": grid::best(&points).map(|b| b.value),
+                        "points": points,
+                    })
+                );
+            } else {
+                print!("{}", grid::grid_table(&param, &points, problem.len()));
+                println!("→ {}", out.display());
             }
             Ok(())
         }

@@ -1,0 +1,395 @@
+//! `pouch-id fit --report DIR`: what a person checks a fit by.
+//!
+//! - `residuals.parquet`: per recording and row, `t_s`, measured and simulated position (mm)
+//!   and pressures (mbar gauge; null where not recorded), and the weighted residuals that the
+//!   fit minimised (`(sim − measured)/σ` of the channel);
+//! - `overlay_<k>_<recording>.png/.svg`: measured against simulated, position above and
+//!   pressures below;
+//! - `profile_<parameter>.png/.svg`: the profile `Δχ²` against the parameter, the
+//!   95 % threshold 3.84 and the interval it gives.
+//!
+//! Every file is written under a temporary name and renamed into place; existing files are
+//! refused without `force`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use polars::prelude::{Column, DataFrame, ParquetWriter};
+
+use pouch_sim::units::{PA_PER_MBAR, m_to_mm};
+
+use crate::cli::IdError;
+use crate::fit::{CHI2_95, FitResult};
+use crate::problem::FitProblem;
+
+static FONT: Once = Once::new();
+
+/// Registers the workspace's bundled DejaVu Sans as `sans-serif` (once).
+pub fn register_font() {
+    FONT.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("../../montecarlo/assets/DejaVuSans.ttf");
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
+    });
+}
+
+fn write_err(path: &Path) -> impl Fn(String) -> IdError + '_ {
+    move |message| IdError::Write {
+        path: path.display().to_string(),
+        message,
+    }
+}
+
+fn stem(path: &str) -> String {
+    Path::new(path)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "recording".into())
+}
+
+/// The files a report of `result` writes, in `dir`.
+pub fn report_files(problem: &FitProblem, result: &FitResult, dir: &Path) -> Vec<PathBuf> {
+    let mut v = vec![dir.join("residuals.parquet")];
+    for (k, r) in problem.recordings.iter().enumerate() {
+        for ext in ["png", "svg"] {
+            v.push(dir.join(format!("overlay_{}_{}.{ext}", k + 1, stem(&r.path))));
+        }
+    }
+    for p in &result.parameters {
+        for ext in ["png", "svg"] {
+            v.push(dir.join(format!("profile_{}.{ext}", p.name)));
+        }
+    }
+    v
+}
+
+/// Refuses existing report files unless `force`.
+pub fn check_report(
+    problem: &FitProblem,
+    result: &FitResult,
+    dir: &Path,
+    force: bool,
+) -> Result<(), IdError> {
+    if !force
+        && let Some(f) = report_files(problem, result, dir)
+            .into_iter()
+            .find(|f| f.exists())
+    {
+        return Err(IdError::Exists(f.display().to_string()));
+    }
+    Ok(())
+}
+
+fn rename(tmp: &Path, target: &Path) -> Result<(), IdError> {
+    std::fs::rename(tmp, target).map_err(|e| write_err(target)(e.to_string()))
+}
+
+/// Writes the report of `result` into `dir`.
+pub fn write_report(
+    problem: &FitProblem,
+    result: &FitResult,
+    dir: &Path,
+    force: bool,
+) -> Result<(), IdError> {
+    check_report(problem, result, dir, force)?;
+    std::fs::create_dir_all(dir).map_err(|e| write_err(dir)(e.to_string()))?;
+    register_font();
+    let theta: Vec<f64> = result.parameters.iter().map(|p| p.estimate.ln()).collect();
+    let params = problem
+        .params(&theta)
+        .map_err(|e| IdError::Fit(e.to_string()))?;
+    let sims = problem
+        .simulate(&params)
+        .map_err(|e| IdError::Fit(e.to_string()))?;
+    let p_atm = params
+        .resolve()
+        .map_err(|e| IdError::Fit(e.to_string()))?
+        .p_atm;
+    let gauge = |p: f64| (p - p_atm) / PA_PER_MBAR;
+    // Residuals table.
+    let target = dir.join("residuals.parquet");
+    let mut df =
+        residual_frame(problem, &sims, &gauge).map_err(|e| write_err(&target)(e.to_string()))?;
+    let tmp = dir.join(".residuals.parquet.partial");
+    {
+        let file = std::fs::File::create(&tmp).map_err(|e| write_err(&target)(e.to_string()))?;
+        ParquetWriter::new(file)
+            .finish(&mut df)
+            .map_err(|e| write_err(&target)(e.to_string()))?;
+    }
+    rename(&tmp, &target)?;
+    // Overlays.
+    for (k, (r, sim)) in problem.recordings.iter().zip(&sims).enumerate() {
+        let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
+        save(
+            dir,
+            &name,
+            (900, 640),
+            |root| overlay(root, r, sim, &gauge),
+            |root| overlay(root, r, sim, &gauge),
+        )?;
+    }
+    // Profiles.
+    for p in &result.parameters {
+        let name = format!("profile_{}", p.name);
+        save(
+            dir,
+            &name,
+            (760, 480),
+            |root| profile(root, p),
+            |root| profile(root, p),
+        )?;
+    }
+    Ok(())
+}
+
+/// Draws one figure as PNG and SVG under temporary names, then renames both into place.
+fn save(
+    dir: &Path,
+    name: &str,
+    size: (u32, u32),
+    png: impl Fn(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>,
+    svg: impl Fn(&DrawingArea<SVGBackend, Shift>) -> Result<(), String>,
+) -> Result<(), IdError> {
+    let target = dir.join(format!("{name}.png"));
+    let tmp = dir.join(format!(".{name}.partial.png"));
+    {
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        png(&root).map_err(write_err(&target))?;
+    }
+    rename(&tmp, &target)?;
+    let target = dir.join(format!("{name}.svg"));
+    let tmp = dir.join(format!(".{name}.partial.svg"));
+    {
+        let root = SVGBackend::new(&tmp, size).into_drawing_area();
+        svg(&root).map_err(write_err(&target))?;
+    }
+    rename(&tmp, &target)
+}
+
+fn residual_frame(
+    problem: &FitProblem,
+    sims: &[Vec<[f64; 4]>],
+    gauge: &dyn Fn(f64) -> f64,
+) -> Result<DataFrame, polars::prelude::PolarsError> {
+    let mut rec = Vec::new();
+    let mut t = Vec::new();
+    let mut x = Vec::new();
+    let mut xs = Vec::new();
+    let mut xr = Vec::new();
+    let mut p: [Vec<Option<f64>>; 2] = [Vec::new(), Vec::new()];
+    let mut ps: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let mut pr: [Vec<Option<f64>>; 2] = [Vec::new(), Vec::new()];
+    for ((r, w), sim) in problem.recordings.iter().zip(&problem.weights).zip(sims) {
+        for (i, s) in sim.iter().enumerate() {
+            rec.push(r.path.clone());
+            t.push(r.t[i]);
+            x.push(m_to_mm(r.x[i]));
+            xs.push(m_to_mm(s[0]));
+            xr.push((s[0] - r.x[i]) / w.x);
+            for ch in 0..2 {
+                let measured = r.p.as_ref().map(|pp| pp[ch][i]);
+                p[ch].push(measured.map(gauge));
+                ps[ch].push(gauge(s[2 + ch]));
+                pr[ch].push(match (measured, w.p) {
+                    (Some(m), Some(wp)) => Some((s[2 + ch] - m) / wp[ch]),
+                    _ => None,
+                });
+            }
+        }
+    }
+    let [p1, p2] = p;
+    let [p1s, p2s] = ps;
+    let [p1r, p2r] = pr;
+    DataFrame::new_infer_height(vec![
+        Column::new("recording".into(), rec),
+        Column::new("t_s".into(), t),
+        Column::new("x_mm".into(), x),
+        Column::new("x_sim_mm".into(), xs),
+        Column::new("x_weighted_residual".into(), xr),
+        Column::new("p1_mbar".into(), p1),
+        Column::new("p1_sim_mbar".into(), p1s),
+        Column::new("p1_weighted_residual".into(), p1r),
+        Column::new("p2_mbar".into(), p2),
+        Column::new("p2_sim_mbar".into(), p2s),
+        Column::new("p2_weighted_residual".into(), p2r),
+    ])
+}
+
+fn span(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+fn overlay<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    r: &crate::data::Recording,
+    sim: &[[f64; 4]],
+    gauge: &dyn Fn(f64) -> f64,
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let (top, bottom) = root.split_vertically(root.dim_in_pixel().1 / 2);
+    let (t0, t1) = (r.t[0], *r.t.last().expect("rows"));
+    let (lo, hi) = span(
+        r.x.iter()
+            .chain(sim.iter().map(|s| &s[0]))
+            .map(|v| m_to_mm(*v)),
+    );
+    let mut c = ChartBuilder::on(&top)
+        .caption(
+            format!("{}: measured (dots) and fitted model (line)", r.path),
+            ("sans-serif", 18),
+        )
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(64)
+        .build_cartesian_2d(t0..t1, lo..hi)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("x (mm)")
+        .axis_desc_style(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    c.draw_series(
+        r.t.iter()
+            .zip(&r.x)
+            .map(|(t, x)| Circle::new((*t, m_to_mm(*x)), 2, BLACK.filled())),
+    )
+    .map_err(e)?;
+    c.draw_series(LineSeries::new(
+        r.t.iter().zip(sim).map(|(t, s)| (*t, m_to_mm(s[0]))),
+        RED.stroke_width(2),
+    ))
+    .map_err(e)?;
+    let mut all = sim
+        .iter()
+        .flat_map(|s| [gauge(s[2]), gauge(s[3])])
+        .collect::<Vec<_>>();
+    if let Some(p) = &r.p {
+        all.extend(p[0].iter().chain(&p[1]).map(|v| gauge(*v)));
+    }
+    let (lo, hi) = span(all.into_iter());
+    let mut c = ChartBuilder::on(&bottom)
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(64)
+        .build_cartesian_2d(t0..t1, lo..hi)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc("t (s)")
+        .y_desc("pressure (mbar gauge)")
+        .axis_desc_style(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    for (ch, colour) in [(0usize, BLUE), (1, GREEN)] {
+        if let Some(p) = &r.p {
+            c.draw_series(
+                r.t.iter()
+                    .zip(&p[ch])
+                    .map(|(t, v)| Circle::new((*t, gauge(*v)), 2, colour.mix(0.5).filled())),
+            )
+            .map_err(e)?;
+        }
+        c.draw_series(LineSeries::new(
+            r.t.iter().zip(sim).map(|(t, s)| (*t, gauge(s[2 + ch]))),
+            colour.stroke_width(2),
+        ))
+        .map_err(e)?
+        .label(format!("P{}", ch + 1))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    c.configure_series_labels()
+        .label_font(("sans-serif", 13))
+        .border_style(BLACK)
+        .draw()
+        .map_err(e)?;
+    root.present().map_err(e)
+}
+
+fn profile<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    p: &crate::fit::ParamResult,
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let cap = 4.0 * CHI2_95;
+    let pts: Vec<(f64, f64)> = p.profile.iter().filter(|q| q.0 > 0.0).copied().collect();
+    let lo = pts
+        .iter()
+        .map(|q| q.0)
+        .chain([p.ci95[0]])
+        .fold(f64::INFINITY, f64::min);
+    let hi = pts
+        .iter()
+        .map(|q| q.0)
+        .chain([p.ci95[1]])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if hi > lo {
+        (lo / 1.05, hi * 1.05)
+    } else {
+        (lo * 0.5, lo * 2.0)
+    };
+    let verdict = if p.identifiable {
+        "identifiable"
+    } else {
+        "NOT identifiable"
+    };
+    let mut c = ChartBuilder::on(root)
+        .caption(
+            format!("profile of {}: {verdict}", p.name),
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(44)
+        .y_label_area_size(56)
+        .build_cartesian_2d(lo..hi, 0.0..cap)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc(p.name.as_str())
+        .y_desc("Δχ² (capped)")
+        .axis_desc_style(("sans-serif", 14))
+        .x_labels(6)
+        .x_label_formatter(&|v| {
+            if (1e-3..1e4).contains(&v.abs()) {
+                format!("{:.3}", v)
+            } else {
+                format!("{v:.2e}")
+            }
+        })
+        .draw()
+        .map_err(e)?;
+    c.draw_series(LineSeries::new(
+        pts.iter().map(|q| (q.0, q.1.min(cap))),
+        BLUE.stroke_width(2),
+    ))
+    .map_err(e)?;
+    c.draw_series(
+        pts.iter()
+            .map(|q| Circle::new((q.0, q.1.min(cap)), 3, BLUE.filled())),
+    )
+    .map_err(e)?;
+    c.draw_series(DashedLineSeries::new(
+        [(lo, CHI2_95), (hi, CHI2_95)],
+        6,
+        4,
+        RED.stroke_width(2),
+    ))
+    .map_err(e)?;
+    for v in p.ci95 {
+        c.draw_series(LineSeries::new([(v, 0.0), (v, cap)], BLACK.mix(0.6)))
+            .map_err(e)?;
+    }
+    c.draw_series(std::iter::once(TriangleMarker::new(
+        (p.estimate, 0.0),
+        8,
+        RED.filled(),
+    )))
+    .map_err(e)?;
+    root.present().map_err(e)
+}
