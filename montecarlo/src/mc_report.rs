@@ -132,6 +132,14 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
     }
     s.push('\n');
     for q in &r.pairs {
+        if q.n_pairs == 0 {
+            s.push_str(&format!(
+                "{} − {}: no sample where both are ok\n",
+                label(r, q.a),
+                label(r, q.b)
+            ));
+            continue;
+        }
         s.push_str(&format!(
             "{} − {}: mean ΔRMSE {:+.5} mm [{:+.5}, {:+.5}] over {} pairs; {} better in {:.1} %, {} in {:.1} %\n",
             label(r, q.a),
