@@ -1,8 +1,12 @@
 //! # pouch-montecarlo — the library behind `pouch-mc`
 //!
-//! `pouch-mc trace` runs one study's nominal scenario for one controller, writes its time
-//! series and reports the MODEL.md §7 metrics and the §8 bound. (Monte-Carlo studies over
-//! sampled plants build on the same pieces.)
+//! - `pouch-mc [run] --samples N STUDY`: every controller on N sampled plants ([`uncertainty`],
+//!   [`runner`], [`stats`], [`tables`], [`plots`], [`study_run`]); `merge` joins shards
+//!   ([`merge`]);
+//! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
+//!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
+//! - `pouch-mc trace`: one nominal run's time series, §7 metrics and §8 bound ([`trace`],
+//!   [`report`]).
 #![warn(missing_docs)]
 
 pub mod distribution;
