@@ -166,6 +166,68 @@ fn grid_search_over_nu_finds_the_truth_when_the_rest_is_true() {
 }
 
 #[test]
+fn direction_dependent_conductances_are_recovered() {
+    let dir = tempdir("directional");
+    let truth = dir.join("truth.toml");
+    std::fs::write(
+        &truth,
+        "nu = 4.2\ndamping = 80.0\nconductance1 = 6.4e-11\nconductance2 = 4.4e-11\nconductance1_out = 3.2e-11\nconductance2_out = 8.0e-11\n",
+    )
+    .unwrap();
+    let base = dir.join("base.toml");
+    std::fs::write(&base, "nu = 4.2\ndamping = 80.0\n").unwrap();
+    let (up, down) = (dir.join("up.csv"), dir.join("down.csv"));
+    for (file, step, seed) in [(&up, "30,350", "1"), (&down, "350,30", "2")] {
+        let o = run(&[
+            "simulate",
+            "--params",
+            truth.to_str().unwrap(),
+            "--step",
+            step,
+            "--seed",
+            seed,
+            "--out",
+            file.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let v = fit_json(&[
+        "fit",
+        up.to_str().unwrap(),
+        down.to_str().unwrap(),
+        "--params",
+        base.to_str().unwrap(),
+        "--fit",
+        "conductance1,conductance2",
+        "--directional",
+        "--starts",
+        "1",
+        "--json",
+    ]);
+    let want = [
+        ("conductance1", 6.4e-11),
+        ("conductance2", 4.4e-11),
+        ("conductance1_out", 3.2e-11),
+        ("conductance2_out", 8.0e-11),
+    ];
+    let params = v["parameters"].as_array().unwrap();
+    assert_eq!(params.len(), 4);
+    for (name, t) in want {
+        let p = params.iter().find(|p| p["name"] == name).unwrap();
+        let (est, se) = (
+            p["estimate"].as_f64().unwrap(),
+            p["std_error"].as_f64().unwrap(),
+        );
+        assert!(p["identifiable"].as_bool().unwrap(), "{name}");
+        // Within 4 standard errors (a 95 % interval misses one of four at times by chance).
+        assert!(
+            (est - t).abs() < 4.0 * se,
+            "{name}: {est} ± {se}, truth {t}"
+        );
+    }
+}
+
+#[test]
 fn round_trip_from_starts_three_times_off() {
     let dir = tempdir("roundtrip");
     for (i, (nu, damping)) in [(3.0, 120.0), (5.0, 60.0)].into_iter().enumerate() {

@@ -100,6 +100,9 @@ pub struct FitOptions {
     pub fit: Vec<String>,
     /// Fit the position channel only.
     pub position_only: bool,
+    /// Fit inflow and outflow conductances separately: each fitted `conductanceN` brings
+    /// `conductanceN_out` (starting at the inflow value).
+    pub directional: bool,
     /// Latin-hypercube starts besides the given one.
     pub starts: usize,
     /// Seed of the starts.
@@ -115,9 +118,33 @@ pub fn build_problem(opts: &FitOptions) -> Result<FitProblem, IdError> {
         .iter()
         .map(|p| read_recording(p, plant.p_atm))
         .collect::<Result<Vec<_>, _>>()?;
+    let mut names = opts.fit.clone();
+    if opts.directional {
+        for line in ["conductance1", "conductance2"] {
+            let out = format!("{line}_out");
+            if names.iter().any(|n| n == line) && !names.contains(&out) {
+                names.push(out);
+            }
+        }
+    }
+    let mut base = base;
+    for (line, given) in [
+        ("conductance1", base.conductance1_out.is_some()),
+        ("conductance2", base.conductance2_out.is_some()),
+    ] {
+        // The outflow conductance starts where the inflow one is, unless given.
+        let out = format!("{line}_out");
+        if names.contains(&out)
+            && !given
+            && let Some(v) = base.value(line)
+        {
+            base.set(&out, v)
+                .map_err(|e| IdError::Usage(e.to_string()))?;
+        }
+    }
     let mut lower = Vec::new();
     let mut upper = Vec::new();
-    for name in &opts.fit {
+    for name in &names {
         if name == "pouches" {
             return Err(IdError::Usage(
                 "`pouches` is a count and cannot be fitted".into(),
@@ -134,7 +161,7 @@ pub fn build_problem(opts: &FitOptions) -> Result<FitProblem, IdError> {
         upper.push(hi);
     }
     let spec = FitSpec {
-        names: opts.fit.clone(),
+        names,
         base,
         lower,
         upper,

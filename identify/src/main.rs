@@ -43,6 +43,10 @@ enum Command {
         /// Fit the position channel only, even where pressures were recorded.
         #[arg(long)]
         position_only: bool,
+        /// Inflow and outflow conductances separately (adds conductance1_out, conductance2_out
+        /// for each fitted conductance).
+        #[arg(long)]
+        directional: bool,
         /// Latin-hypercube starts besides the given one.
         #[arg(long, default_value_t = 8)]
         starts: usize,
@@ -139,6 +143,7 @@ fn run(cli: Cli) -> Result<(), IdError> {
             params,
             fit,
             position_only,
+            directional,
             starts,
             seed,
             out,
@@ -165,6 +170,7 @@ fn run(cli: Cli) -> Result<(), IdError> {
                 params,
                 fit,
                 position_only,
+                directional,
                 starts,
                 seed,
             };
@@ -204,6 +210,7 @@ fn run(cli: Cli) -> Result<(), IdError> {
                 params,
                 fit: vec![param.clone()],
                 position_only,
+                directional: false,
                 starts: 0,
                 seed: 0,
             };

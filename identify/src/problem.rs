@@ -16,10 +16,11 @@ use pouch_sim::params::PlantParams;
 
 use crate::data::{Recording, noise_sd};
 
-/// Integrator step for fits, s. Against 0.1 ms steps on the shared step test, 2 ms steps are
-/// off by at most 2.3e-4 mm and 0.03 mbar (measured), a tenth of the sensors' noise and
-/// quantization; 1 ms steps (2.6e-5 mm) cost 30 % more.
-pub const FIT_STEP: f64 = 2e-3;
+/// Integrator step for fits, s. Against 0.1 ms steps on the shared step test, 1 ms steps are
+/// off by at most 2.6e-5 mm and 0.02 mbar (measured). 2 ms steps (2.3e-4 mm) are 30 % faster
+/// but their error is coherent over a recording: on a well-identified synthetic fit (four
+/// conductances) they moved an estimate by 0.6 of its standard error.
+pub const FIT_STEP: f64 = 1e-3;
 
 /// Fitted parameters, their box (natural units) and the values of all others.
 #[derive(Debug, Clone, PartialEq)]

@@ -56,9 +56,44 @@ pub fn inverse(q_wanted: f64, p: f64, conductance: f64, b: f64) -> f64 {
     }
 }
 
+/// [`flow`] through a line whose conductance depends on the direction: `c_in` while the pouch
+/// fills (`P_up ≥ P`), `c_out` while it empties. Continuous at `P_up = P`, where both are 0.
+#[inline]
+pub fn flow_directional(p_up: f64, p: f64, c_in: f64, c_out: f64, b: f64) -> f64 {
+    flow(p_up, p, if p_up >= p { c_in } else { c_out }, b)
+}
+
+/// [`inverse`] of [`flow_directional`]: inflows (`Q ≥ 0`) through `c_in`, outflows through
+/// `c_out`.
+#[inline]
+pub fn inverse_directional(q_wanted: f64, p: f64, c_in: f64, c_out: f64, b: f64) -> f64 {
+    inverse(q_wanted, p, if q_wanted >= 0.0 { c_in } else { c_out }, b)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn directional_lines_round_trip_and_are_continuous_at_zero() {
+        let (c_in, c_out, b) = (6e-11, 3e-11, 0.3);
+        let p = 1.2e5;
+        for q in [-2e-6, -1e-7, 0.0, 1e-7, 4e-6] {
+            let up = inverse_directional(q, p, c_in, c_out, b);
+            let back = flow_directional(up, p, c_in, c_out, b);
+            assert!(
+                (back - q).abs() <= 1e-10 * q.abs().max(1e-9),
+                "{q} -> {back}"
+            );
+        }
+        let eps = 1e-3;
+        // Within 1 mPa of equilibrium, both sides are below 0.1 % of the choked flow.
+        assert!(flow_directional(p + eps, p, c_in, c_out, b).abs() < 1e-3 * c_in * p);
+        assert!(flow_directional(p - eps, p, c_in, c_out, b).abs() < 1e-3 * c_out * p);
+        // Outflow at half the conductance: half the choked flow.
+        let out = flow_directional(0.1 * p, p, c_in, c_out, b);
+        assert!((out + c_out * p).abs() < 1e-18, "{out}");
+    }
 
     const B: f64 = 0.528;
     const C: f64 = 4.937e-11;

@@ -25,6 +25,8 @@ pub struct PlantKernel {
     rt: f64,
     rho_c1: f64,
     rho_c2: f64,
+    rho_c1_out: f64,
+    rho_c2_out: f64,
     b: f64,
     inv_one_minus_b: f64,
 }
@@ -46,18 +48,20 @@ impl PlantKernel {
             rt: p.gas_factor(),
             rho_c1: p.rho_anr * p.conductance1,
             rho_c2: p.rho_anr * p.conductance2,
+            rho_c1_out: p.rho_anr * p.conductance1_out,
+            rho_c2_out: p.rho_anr * p.conductance2_out,
             b: p.critical_ratio,
             inv_one_minus_b: 1.0 / (1.0 - p.critical_ratio),
         }
     }
 
-    /// Mass flow ρ0 Q (kg/s) through a line with `rho_c = ρ0 C`, ISO 6358 (17).
+    /// Mass flow ρ0 Q (kg/s) through a line with `rho_c = ρ0 [C_in, C_out]`, ISO 6358 (17).
     #[inline(always)]
-    fn mass_flow(&self, p_up: f64, p: f64, rho_c: f64) -> f64 {
-        let (hi, lo, sign) = if p_up >= p {
-            (p_up, p, 1.0)
+    fn mass_flow(&self, p_up: f64, p: f64, rho_c: [f64; 2]) -> f64 {
+        let (hi, lo, sign, rho_c) = if p_up >= p {
+            (p_up, p, 1.0, rho_c[0])
         } else {
-            (p, p_up, -1.0)
+            (p, p_up, -1.0, rho_c[1])
         };
         let r = lo / hi;
         let factor = if r > self.b {
@@ -80,8 +84,8 @@ impl PlantKernel {
         let vol1 = self.v0 + self.kappa1 * 2.0 * dl1 * w4;
         let vol2 = self.v0 + self.kappa2 * 2.0 * dl2 * w3;
         let f_p = -self.kappa1 * (p1 - self.p_atm) * w4 + self.kappa2 * (p2 - self.p_atm) * w3;
-        let m1 = self.mass_flow(p_up[0], p1, self.rho_c1);
-        let m2 = self.mass_flow(p_up[1], p2, self.rho_c2);
+        let m1 = self.mass_flow(p_up[0], p1, [self.rho_c1, self.rho_c1_out]);
+        let m2 = self.mass_flow(p_up[1], p2, [self.rho_c2, self.rho_c2_out]);
         let dvol1 = -self.kappa1 * v * w4;
         let dvol2 = self.kappa2 * v * w3;
         [
@@ -102,8 +106,11 @@ mod tests {
     fn matches_the_reference_equations() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         for nu in [1.5, 3.5, 4.2] {
+            // Outflow through a narrower line than inflow, so both directions are checked.
             let plant = crate::params::PlantParams {
                 nu,
+                conductance1_out: Some(3.1e-11),
+                conductance2_out: Some(2.2e-11),
                 ..Default::default()
             }
             .resolve()

@@ -45,6 +45,13 @@ pub struct PlantParams {
     /// Sonic conductance of supply line 2, m³/(s Pa); from (18) when absent.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub conductance2: Option<f64>,
+    /// Sonic conductance of line 1 for outflow (pouch emptying), m³/(s Pa); `conductance1`
+    /// when absent (direction-independent lines, MODEL.md §2.1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub conductance1_out: Option<f64>,
+    /// Sonic conductance of line 2 for outflow, m³/(s Pa); `conductance2` when absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub conductance2_out: Option<f64>,
     /// Supply-line inner diameter D_c, mm (for (18)).
     pub line_diameter: f64,
     /// Length of supply line 1, mm (for (18)).
@@ -86,6 +93,8 @@ impl Default for PlantParams {
             nu: 3.5,
             conductance1: None,
             conductance2: None,
+            conductance1_out: None,
+            conductance2_out: None,
             line_diameter: 2.0,
             line_length1: 100.0,
             line_length2: 150.0,
@@ -117,7 +126,7 @@ pub fn volume_coefficient(pouches: u32, length: f64, d: f64, big_d: f64) -> f64 
 
 impl PlantParams {
     /// The names of the parameters in files, for messages and for samplers.
-    pub const NAMES: [&'static str; 23] = [
+    pub const NAMES: [&'static str; 25] = [
         "mass",
         "damping",
         "pouch_length",
@@ -130,6 +139,8 @@ impl PlantParams {
         "nu",
         "conductance1",
         "conductance2",
+        "conductance1_out",
+        "conductance2_out",
         "line_diameter",
         "line_length1",
         "line_length2",
@@ -160,6 +171,8 @@ impl PlantParams {
             "nu" => self.nu,
             "conductance1" => plant.conductance1,
             "conductance2" => plant.conductance2,
+            "conductance1_out" => plant.conductance1_out,
+            "conductance2_out" => plant.conductance2_out,
             "line_diameter" => self.line_diameter,
             "line_length1" => self.line_length1,
             "line_length2" => self.line_length2,
@@ -201,6 +214,8 @@ impl PlantParams {
             "nu" => self.nu = value,
             "conductance1" => self.conductance1 = Some(value),
             "conductance2" => self.conductance2 = Some(value),
+            "conductance1_out" => self.conductance1_out = Some(value),
+            "conductance2_out" => self.conductance2_out = Some(value),
             "line_diameter" => self.line_diameter = value,
             "line_length1" => self.line_length1 = value,
             "line_length2" => self.line_length2 = value,
@@ -288,6 +303,14 @@ impl PlantParams {
             self.conductance2
                 .unwrap_or_else(|| line_conductance(self.line_diameter, self.line_length2)),
         )?;
+        let conductance1_out = positive(
+            "conductance1_out",
+            self.conductance1_out.unwrap_or(conductance1),
+        )?;
+        let conductance2_out = positive(
+            "conductance2_out",
+            self.conductance2_out.unwrap_or(conductance2),
+        )?;
         Ok(Plant {
             mass: self.mass,
             damping: self.damping,
@@ -299,6 +322,8 @@ impl PlantParams {
             x0,
             conductance1,
             conductance2,
+            conductance1_out,
+            conductance2_out,
             critical_ratio: self.critical_ratio,
             rho_anr: self.rho_anr,
             temperature: self.temperature,
@@ -332,6 +357,10 @@ pub struct Plant {
     pub conductance1: f64,
     /// C2, m³/(s Pa).
     pub conductance2: f64,
+    /// C1 for outflow, m³/(s Pa) (= C1 unless the study says otherwise).
+    pub conductance1_out: f64,
+    /// C2 for outflow, m³/(s Pa).
+    pub conductance2_out: f64,
     /// b.
     pub critical_ratio: f64,
     /// ρ0, kg/m³.

@@ -121,8 +121,10 @@ impl Plant {
     pub fn mass_flows(&self, p_up: [f64; 2], p1: f64, p2: f64) -> (f64, f64) {
         let b = self.critical_ratio;
         (
-            self.rho_anr * flow::flow(p_up[0], p1, self.conductance1, b),
-            self.rho_anr * flow::flow(p_up[1], p2, self.conductance2, b),
+            self.rho_anr
+                * flow::flow_directional(p_up[0], p1, self.conductance1, self.conductance1_out, b),
+            self.rho_anr
+                * flow::flow_directional(p_up[1], p2, self.conductance2, self.conductance2_out, b),
         )
     }
 

@@ -65,8 +65,8 @@ impl Controller for Nested {
         let q = self.mass_flow(m, r, s) / p.rho_anr;
         let b = p.critical_ratio;
         [
-            flow::inverse(q, m.p1, p.conductance1, b),
-            flow::inverse(-q, m.p2, p.conductance2, b),
+            flow::inverse_directional(q, m.p1, p.conductance1, p.conductance1_out, b),
+            flow::inverse_directional(-q, m.p2, p.conductance2, p.conductance2_out, b),
         ]
     }
 
