@@ -164,25 +164,31 @@ mod tests {
         }
     }
 
+    /// Per grid value: (value, predicted stable) and (value, simulated ok).
+    type Verdicts = (Vec<(f64, bool)>, Vec<(f64, bool)>);
+
+    fn verdicts(grid: &[f64], make: impl Fn(f64) -> SampledPd) -> Verdicts {
+        grid.iter()
+            .map(|&v| {
+                let mut l = make(v);
+                let (rho, _) = dominant_eigenvalue(&period_jacobian(&mut l));
+                ((v, rho < 1.0), (v, l.simulate_ok()))
+            })
+            .unzip()
+    }
+
     #[test]
     fn prediction_and_simulation_find_the_closed_form_limit_of_a_sampled_pd() {
         let (m, kp, ts) = (1.0, 100.0, 0.01);
         let exact = 2.0 * m / ts; // 200
         let grid: Vec<f64> = (1..=12).map(|i| 30.0 * i as f64).collect();
-        let mut predicted = Vec::new();
-        let mut simulated = Vec::new();
-        for &kd in &grid {
-            let mut l = SampledPd {
-                m,
-                kp,
-                kd,
-                ts,
-                z: [0.0; 2],
-            };
-            let (rho, _) = dominant_eigenvalue(&period_jacobian(&mut l));
-            predicted.push((kd, rho < 1.0));
-            simulated.push((kd, l.simulate_ok()));
-        }
+        let (predicted, simulated) = verdicts(&grid, |kd| SampledPd {
+            m,
+            kp,
+            kd,
+            ts,
+            z: [0.0; 2],
+        });
         let p = largest_true(&predicted).unwrap();
         let s = largest_true(&simulated).unwrap();
         assert!(
@@ -203,20 +209,13 @@ mod tests {
         let (m, kp, kd) = (1.0, 100.0, 100.0);
         let exact = 2.0 * m / kd; // 20 ms
         let grid: Vec<f64> = (1..=15).map(|i| 0.002 * i as f64).collect();
-        let mut predicted = Vec::new();
-        let mut simulated = Vec::new();
-        for &ts in &grid {
-            let mut l = SampledPd {
-                m,
-                kp,
-                kd,
-                ts,
-                z: [0.0; 2],
-            };
-            let (rho, _) = dominant_eigenvalue(&period_jacobian(&mut l));
-            predicted.push((ts, rho < 1.0));
-            simulated.push((ts, l.simulate_ok()));
-        }
+        let (predicted, simulated) = verdicts(&grid, |ts| SampledPd {
+            m,
+            kp,
+            kd,
+            ts,
+            z: [0.0; 2],
+        });
         for (name, pts) in [("predicted", &predicted), ("simulated", &simulated)] {
             let lim = largest_true(pts).unwrap();
             assert!(

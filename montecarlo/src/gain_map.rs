@@ -32,7 +32,7 @@ use crate::gain_limits::{GainLimit, OK_SHARE, gain_limits};
 use crate::runner::progress_bar;
 use crate::special::clopper_pearson;
 use crate::stats::quantile;
-use crate::study_run::{RunOptions, polars_err, sha256_hex};
+use crate::study_run::{RunOptions, polars_err, read_study, sha256_hex, thread_pool};
 use crate::sweep::{Cell, Sweep};
 use crate::uncertainty::{Draw, Sampler, Uncertainty};
 
@@ -170,11 +170,7 @@ pub fn run_map(
     interrupt: &AtomicBool,
 ) -> Result<MapResult, McError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| pouch_sim::StudyError::Read {
-        path: name.clone(),
-        source,
-    })?;
-    let study = Study::from_str(&text, &name)?;
+    let (study, text) = read_study(path)?;
     let sweep = Sweep::from_study(&study)?
         .ok_or_else(|| McError::Usage(format!("{name}: has no [sweep]; nothing to map")))?;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
@@ -202,13 +198,7 @@ pub fn run_map(
         .iter()
         .map(|c| sweep.scenario(&study, c))
         .collect::<Result<Vec<_>, _>>()?;
-    let mut pool = rayon::ThreadPoolBuilder::new();
-    if let Some(t) = opts.threads {
-        pool = pool.num_threads(t);
-    }
-    let pool = pool
-        .build()
-        .map_err(|e| McError::Usage(format!("cannot start threads: {e}")))?;
+    let pool = thread_pool(opts.threads)?;
     let n = opts.samples;
     let progress = progress_bar(cells.len() as u64 * n, opts.progress);
     let mut summaries: Vec<CellSummary> = Vec::with_capacity(cells.len());

@@ -130,6 +130,27 @@ pub(crate) fn polars_err(path: &Path) -> impl Fn(polars::prelude::PolarsError) -
     }
 }
 
+/// Reads the study at `path`; returns it with its text (for the provenance hash).
+pub(crate) fn read_study(path: &Path) -> Result<(Study, String), McError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| pouch_sim::StudyError::Read {
+        path: name.clone(),
+        source,
+    })?;
+    let study = Study::from_str(&text, &name)?;
+    Ok((study, text))
+}
+
+/// A rayon pool of `threads` workers (default: every core).
+pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, McError> {
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = threads {
+        pool = pool.num_threads(t);
+    }
+    pool.build()
+        .map_err(|e| McError::Usage(format!("cannot start threads: {e}")))
+}
+
 /// Runs the study at `path`.
 pub fn run_study(
     path: &Path,
@@ -137,11 +158,7 @@ pub fn run_study(
     interrupt: &AtomicBool,
 ) -> Result<StudyResult, McError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| pouch_sim::StudyError::Read {
-        path: name.clone(),
-        source,
-    })?;
-    let study = Study::from_str(&text, &name)?;
+    let (study, text) = read_study(path)?;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
     if opts.samples == 0 {
         return Err(McError::Usage("--samples must be at least 1".into()));
@@ -185,13 +202,7 @@ pub fn run_study(
     provenance.complete = true;
     let started = Instant::now();
     let sampler = Sampler::new(&study, &unc, seed, opts.samples);
-    let mut pool = rayon::ThreadPoolBuilder::new();
-    if let Some(t) = opts.threads {
-        pool = pool.num_threads(t);
-    }
-    let pool = pool
-        .build()
-        .map_err(|e| McError::Usage(format!("cannot start threads: {e}")))?;
+    let pool = thread_pool(opts.threads)?;
     let partial = |f: &str| opts.out.join(format!(".{f}.partial"));
     let runs_tmp = partial("runs.parquet");
     let mut writer = RunsWriter::new(

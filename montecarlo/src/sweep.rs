@@ -256,18 +256,7 @@ impl Sweep {
 /// The controllers a `[sweep.<name>]` table addresses: a kind (every controller of it) or a
 /// 1-based position.
 fn controllers_named(study: &Study, name: &str) -> Result<Vec<usize>, StudyError> {
-    if let Ok(i) = name.parse::<usize>() {
-        if (1..=study.controllers.len()).contains(&i) {
-            return Ok(vec![i - 1]);
-        }
-    }
-    let hits: Vec<usize> = study
-        .controllers
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.kind().id() == name)
-        .map(|(i, _)| i)
-        .collect();
+    let hits = study.controllers_named(name);
     if hits.is_empty() {
         return Err(invalid(
             study,

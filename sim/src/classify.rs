@@ -115,17 +115,17 @@ impl HighPass {
         self.out = [y1, y2];
         self.sum_sq[half] += y2 * y2;
         self.count[half] += 1;
-        // Hysteresis from the RMS so far: a quarter of it.
+        // Hysteresis from the RMS so far: a quarter of it (compared squared).
         let n: usize = self.count.iter().sum();
-        let rms = ((self.sum_sq[0] + self.sum_sq[1]) / n as f64).sqrt();
-        let h = 0.25 * rms;
+        let h2 = 0.0625 * (self.sum_sq[0] + self.sum_sq[1]) / n as f64;
+        let beyond = y2 * y2 > h2;
         let c = &mut self.crossings;
-        if y2 > h && c.sign <= 0 {
+        if beyond && y2 > 0.0 && c.sign <= 0 {
             if c.sign < 0 {
                 c.count += 1;
             }
             c.sign = 1;
-        } else if y2 < -h && c.sign >= 0 {
+        } else if beyond && y2 < 0.0 && c.sign >= 0 {
             if c.sign > 0 {
                 c.count += 1;
             }

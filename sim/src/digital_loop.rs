@@ -25,6 +25,7 @@ use crate::controller::{AnyController, Controller, ControllerState, Measurement}
 use crate::digital::{Converter, DigitalSettings, quantize};
 use crate::observer::ObserverDiscretization;
 use crate::plant::{P1, P2, V, X};
+use crate::reference::RefPoint;
 use crate::stepper::{Drive, R1, R2, STATE_LEN, StepFailure, Stepper};
 use crate::units::{m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
 
@@ -77,6 +78,8 @@ pub struct DigitalLoop<'a> {
     observer: ObserverDiscretization,
     regulator_lag: bool,
     act: Actuation,
+    /// Set points before `t_on` (calibration pressure through the DAC).
+    rest: [f64; 2],
     sensors: Sensors,
     stepper: Stepper,
     small_signal: bool,
@@ -116,6 +119,7 @@ impl<'a> DigitalLoop<'a> {
             observer: d.observer,
             regulator_lag: d.regulator_tau > 0.0,
             act,
+            rest,
             sensors: Sensors {
                 position_step: d.position_step,
                 position_noise: d.position_noise,
@@ -142,11 +146,6 @@ impl<'a> DigitalLoop<'a> {
         self.k as f64 * self.ts
     }
 
-    /// The sampling period, s.
-    pub fn ts(&self) -> f64 {
-        self.ts
-    }
-
     /// The controller of the loop.
     pub fn controller(&self) -> &AnyController {
         &self.ctrl
@@ -157,12 +156,11 @@ impl<'a> DigitalLoop<'a> {
         self.t() >= self.scenario.t_on - 1e-9
     }
 
-    /// The set points of the controller for measurement `m` at the next update, after the
-    /// clamps and the DAC (none of them in small-signal form), and whether a clamp acted.
-    pub fn output(&self, m: &Measurement) -> ([f64; 2], bool) {
-        let raw = self
-            .ctrl
-            .set_points(m, &self.scenario.trajectory.at(self.t()), &self.z);
+    /// The set points of the controller for measurement `m` and reference `r` at the next
+    /// update, after the clamps and the DAC (none of them in small-signal form), and whether a
+    /// clamp acted.
+    pub fn output(&self, m: &Measurement, r: &RefPoint) -> ([f64; 2], bool) {
+        let raw = self.ctrl.set_points(m, r, &self.z);
         if self.small_signal {
             (raw, false)
         } else {
@@ -187,17 +185,14 @@ impl<'a> DigitalLoop<'a> {
         };
         let r = self.scenario.trajectory.at(t);
         let (sp, clamped, fd_hat) = if self.closed() {
-            let (sp, clamped) = self.output(&m);
+            let (sp, clamped) = self.output(&m, &r);
             let fd_hat = self.ctrl.disturbance_estimate(&m, &self.z);
             self.z = self
                 .ctrl
                 .advance(&m, &r, &self.z, clamped, self.ts, self.observer);
             (sp, clamped, fd_hat)
         } else {
-            let (rest, _) = self.act.output(
-                [mbar_gauge_to_pa(self.scenario.p_rest_mbar, self.scenario.plant.p_atm); 2],
-            );
-            (rest, false, None)
+            (self.rest, false, None)
         };
         self.pending.push_back((t + self.delay, sp));
         let sample = Sample {

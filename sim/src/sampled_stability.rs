@@ -256,7 +256,7 @@ pub fn jacobian_at(
     };
     lp.x_prev = Some(y[X] - y[V] * ts);
     lp.v_hat = y[V];
-    let (sp, _) = lp.output(&measurement(y));
+    let (sp, _) = lp.output(&measurement(y), &s.trajectory.at(ts * k as f64));
     lp.applied = sp;
     (lp.y[R1], lp.y[R2]) = (sp[0], sp[1]);
     // Commands of earlier updates that are still waiting at t_k.

@@ -387,6 +387,24 @@ impl Study {
         }
     }
 
+    /// Indices of the controllers `name` addresses: a 1-based position (one), or a kind (every
+    /// controller of it); empty when none matches.
+    pub fn controllers_named(&self, name: &str) -> Vec<usize> {
+        if let Ok(i) = name.parse::<usize>() {
+            return if (1..=self.controllers.len()).contains(&i) {
+                vec![i - 1]
+            } else {
+                Vec::new()
+            };
+        }
+        self.controllers
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.kind().id() == name)
+            .map(|(i, _)| i)
+            .collect()
+    }
+
     /// Index of the controller a user names: a kind (`nested`, when only one has it), or a
     /// 1-based position in the file.
     pub fn find_controller(&self, name: &str) -> Result<usize, StudyError> {
@@ -402,20 +420,7 @@ impl Study {
             kind: name.to_string(),
             available: available.clone(),
         };
-        if let Ok(i) = name.parse::<usize>() {
-            return if (1..=self.controllers.len()).contains(&i) {
-                Ok(i - 1)
-            } else {
-                Err(missing())
-            };
-        }
-        let hits: Vec<usize> = self
-            .controllers
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.kind().id() == name)
-            .map(|(i, _)| i)
-            .collect();
+        let hits = self.controllers_named(name);
         match hits.as_slice() {
             [i] => Ok(*i),
             [] => Err(missing()),
