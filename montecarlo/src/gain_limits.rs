@@ -120,11 +120,11 @@ mod tests {
         fn step(&self, z: [f64; 2]) -> [f64; 2] {
             let u = -self.kp * z[0] - self.kd * z[1];
             let h = self.ts / 4.0;
-            let coef = Exponential::none(1, h);
+            let coef = Exponential::none(h);
             let mut rhs = |_t: f64, s: &[f64; 2]| [s[1], u / self.m];
             let mut s = z;
             for i in 0..4 {
-                s = rk4_step(&mut rhs, i as f64 * h, &s, &coef);
+                s = rk4_step::<f64, 2, 1>(&mut rhs, i as f64 * h, &s, &coef);
             }
             s
         }

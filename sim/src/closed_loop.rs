@@ -144,6 +144,35 @@ pub fn simulate(scenario: &Scenario, mut on_sample: impl FnMut(&Sample)) -> RunO
     }
 }
 
+/// Runs every scenario (no time series), digital ones with the same settings, duration and
+/// `t_on` four at a time in lockstep ([`crate::lanes`]). Each outcome is bit-for-bit that of
+/// [`simulate`] on its scenario alone; only the speed differs.
+pub fn simulate_batch(scenarios: &[Scenario]) -> Vec<RunOutcome> {
+    let mut out = Vec::with_capacity(scenarios.len());
+    let mut rest = scenarios;
+    while let Some(first) = rest.first() {
+        let TimeMode::Digital(d) = first.time else {
+            out.push(simulate(first, |_| {}));
+            rest = &rest[1..];
+            continue;
+        };
+        let same = rest
+            .iter()
+            .take(crate::lanes::LANES)
+            .take_while(|s| {
+                s.time == first.time && s.duration == first.duration && s.t_on == first.t_on
+            })
+            .count();
+        let group: Vec<&Scenario> = rest[..same].iter().collect();
+        match crate::digital_loop::run_digital_lanes(&group, &d) {
+            Some(outcomes) => out.extend(outcomes),
+            None => out.extend(group.iter().map(|s| simulate(s, |_| {}))),
+        }
+        rest = &rest[same..];
+    }
+    out
+}
+
 pub(crate) fn initial_state(s: &Scenario) -> [f64; STATE_LEN] {
     let p = mbar_gauge_to_pa(s.p_rest_mbar, s.plant.p_atm);
     let mut y = [0.0; STATE_LEN];

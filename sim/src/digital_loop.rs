@@ -23,6 +23,8 @@ use crate::closed_loop::{
 };
 use crate::controller::{AnyController, Controller, ControllerState, Measurement};
 use crate::digital::{Converter, DigitalSettings, quantize};
+use crate::lane_stepper::{Lane, LaneStepper};
+use crate::lanes::LANES;
 use crate::observer::ObserverDiscretization;
 use crate::plant::{P1, P2, V, X};
 use crate::reference::RefPoint;
@@ -217,18 +219,8 @@ impl<'a> DigitalLoop<'a> {
         let f_d = |t: f64| self.scenario.disturbance.at(t);
         let mut t_now = t;
         loop {
-            while let Some(&(t_apply, next)) = self.pending.front() {
-                if t_apply <= t_now + 1e-12 {
-                    self.applied = next;
-                    self.pending.pop_front();
-                } else {
-                    break;
-                }
-            }
-            let t_stop = match self.pending.front() {
-                Some(&(t_apply, _)) if t_apply < t_next - 1e-12 => t_apply,
-                _ => t_next,
-            };
+            self.apply_pending(t_now);
+            let t_stop = self.interval_end(t_next);
             self.stepper.advance(
                 &mut self.y,
                 t_now,
@@ -264,6 +256,26 @@ impl<'a> DigitalLoop<'a> {
     pub fn stepper(&self) -> &Stepper {
         &self.stepper
     }
+
+    /// Applies the set points whose time has come by `t_now`.
+    fn apply_pending(&mut self, t_now: f64) {
+        while let Some(&(t_apply, next)) = self.pending.front() {
+            if t_apply <= t_now + 1e-12 {
+                self.applied = next;
+                self.pending.pop_front();
+            } else {
+                break;
+            }
+        }
+    }
+
+    /// Where the current held interval ends: the next set point's arrival or `t_next`.
+    fn interval_end(&self, t_next: f64) -> f64 {
+        match self.pending.front() {
+            Some(&(t_apply, _)) if t_apply < t_next - 1e-12 => t_apply,
+            _ => t_next,
+        }
+    }
 }
 
 /// Runs `s` in digital time, calling `on_sample` at every update.
@@ -291,4 +303,114 @@ pub(crate) fn run_digital(
         }
     }
     rec.outcome(None, n as f64 * d.ts, lp.stepper())
+}
+
+/// Runs up to [`LANES`] scenarios with the same digital settings, duration and `t_on` in
+/// lockstep ([`crate::lane_stepper`]): each outcome is bit-for-bit that of [`run_digital`].
+/// `None` when the plants cannot step together (cycling, regulator lag).
+pub(crate) fn run_digital_lanes(
+    scenarios: &[&Scenario],
+    d: &DigitalSettings,
+) -> Option<Vec<RunOutcome>> {
+    let used = scenarios.len();
+    assert!(
+        (1..=LANES).contains(&used),
+        "1 to {LANES} scenarios per batch"
+    );
+    let s0 = scenarios[0];
+    assert!(
+        scenarios
+            .iter()
+            .all(|s| s.duration == s0.duration && s.t_on == s0.t_on),
+        "a batch shares its duration and t_on"
+    );
+    let n = (s0.duration / d.ts).round() as usize;
+    // Unused lanes repeat the last run and are never active.
+    let pick = |i: usize| scenarios[i.min(used - 1)];
+    let mut loops: [DigitalLoop; LANES] =
+        std::array::from_fn(|i| DigitalLoop::new(pick(i), d, false));
+    let mut lane_stepper = LaneStepper::new(
+        std::array::from_fn(|i| &loops[i].stepper),
+        std::array::from_fn(|i| &pick(i).disturbance),
+    )?;
+    let mut recorders: [Recorder; LANES] =
+        std::array::from_fn(|i| Recorder::new(pick(i), d.ts, n as f64 * d.ts));
+    let mut active: [bool; LANES] = std::array::from_fn(|i| i < used);
+    let mut outcomes: Vec<Option<RunOutcome>> = vec![None; used];
+    // Every active lane is at the same update; `lead` is one of them.
+    while let Some(lead) = (0..LANES).find(|&i| active[i]) {
+        let closed = loops[lead].closed();
+        for i in (0..LANES).filter(|&i| active[i]) {
+            let (sample, clamped) = loops[i].update();
+            if closed {
+                recorders[i].push(&sample, clamped);
+            }
+        }
+        if loops[lead].k == n {
+            break;
+        }
+        let t = loops[lead].t();
+        let failures = integrate_lanes(&mut loops, &mut lane_stepper, &mut active, closed);
+        for (i, f) in failures.into_iter().enumerate() {
+            if let Some(f) = f {
+                outcomes[i] =
+                    Some(recorders[i].outcome(Some(failure_time(f)), t, loops[i].stepper()));
+            }
+        }
+    }
+    for i in (0..used).filter(|&i| active[i]) {
+        outcomes[i] = Some(recorders[i].outcome(None, n as f64 * d.ts, loops[i].stepper()));
+    }
+    Some(
+        outcomes
+            .into_iter()
+            .map(|o| o.expect("every lane ends"))
+            .collect(),
+    )
+}
+
+/// [`DigitalLoop::integrate`] for the active lanes at once; returns each lane's failure.
+fn integrate_lanes(
+    loops: &mut [DigitalLoop; LANES],
+    lane_stepper: &mut LaneStepper,
+    active: &mut [bool; LANES],
+    contact_fails: bool,
+) -> [Option<StepFailure>; LANES] {
+    let lead = (0..LANES).find(|&i| active[i]).expect("an active lane");
+    let t = loops[lead].t();
+    let t_next = t + loops[lead].ts;
+    let mut failures = [None; LANES];
+    let mut t_now = t;
+    loop {
+        for i in (0..LANES).filter(|&i| active[i]) {
+            loops[i].apply_pending(t_now);
+        }
+        let t_stop = loops[lead].interval_end(t_next);
+        let mut it = loops.iter_mut();
+        let mut lanes: [Lane; LANES] = std::array::from_fn(|i| {
+            let lp = it.next().expect("LANES loops");
+            Lane {
+                stepper: &mut lp.stepper,
+                y: &mut lp.y,
+                sp: lp.applied,
+                disturbance: &lp.scenario.disturbance,
+                active: active[i],
+            }
+        });
+        let failed = lane_stepper.advance(&mut lanes, t_now, t_stop, contact_fails);
+        for (i, f) in failed.into_iter().enumerate() {
+            if f.is_some() {
+                failures[i] = f;
+                active[i] = false;
+            }
+        }
+        t_now = t_stop;
+        if t_stop >= t_next - 1e-12 || !active.iter().any(|&a| a) {
+            break;
+        }
+    }
+    for (lp, _) in loops.iter_mut().zip(*active).filter(|(_, a)| *a) {
+        lp.k += 1;
+    }
+    failures
 }

@@ -17,6 +17,8 @@
 //! large `|λh|` stays accurate. On every other component, and with `λ = 0`, the formulas are
 //! classical RK4.
 
+use crate::lanes::{F4, LANES, Real};
+
 /// φ1, φ2, φ3 at `z`, by series near 0 and closed forms elsewhere.
 fn phi123(z: f64) -> (f64, f64, f64) {
     if z.abs() < 1.0 {
@@ -41,32 +43,29 @@ fn phi123(z: f64) -> (f64, f64, f64) {
     }
 }
 
-/// The exponential coefficients of one step size and one λ.
+/// The exponential coefficients of one step size and one λ (with `T = F4`, one λ per lane).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Exponential {
+pub struct Exponential<T = f64> {
     /// λ of the stiff mode, s⁻¹ (≤ 0); 0 gives classical RK4.
-    pub lambda: f64,
-    /// Index of the component the mode lives on.
-    pub index: usize,
+    pub lambda: T,
     /// The step the coefficients are for, s.
     pub h: f64,
-    e_half: f64,
-    g_half: f64,
-    e_full: f64,
-    w1: f64,
-    w2: f64,
-    w3: f64,
+    e_half: T,
+    g_half: T,
+    e_full: T,
+    w1: T,
+    w2: T,
+    w3: T,
 }
 
 impl Exponential {
     /// Coefficients for step `h`.
-    pub fn new(lambda: f64, index: usize, h: f64) -> Self {
+    pub fn new(lambda: f64, h: f64) -> Self {
         let z = lambda * h;
         let (q1, _, _) = phi123(0.5 * z);
         let (p1, p2, p3) = phi123(z);
         Self {
             lambda,
-            index,
             h,
             e_half: (0.5 * z).exp(),
             g_half: 0.5 * h * q1,
@@ -78,59 +77,93 @@ impl Exponential {
     }
 
     /// Classical RK4 (no mode treated exactly).
-    pub fn none(index: usize, h: f64) -> Self {
-        Self::new(0.0, index, h)
+    pub fn none(h: f64) -> Self {
+        Self::new(0.0, h)
+    }
+}
+
+impl Exponential<F4> {
+    /// The coefficients of each lane, all for the same step.
+    pub fn lanes(c: &[Exponential; LANES]) -> Self {
+        let g = |f: fn(&Exponential) -> f64| F4::from_fn(|i| f(&c[i]));
+        Self {
+            lambda: g(|c| c.lambda),
+            h: c[0].h,
+            e_half: g(|c| c.e_half),
+            g_half: g(|c| c.g_half),
+            e_full: g(|c| c.e_full),
+            w1: g(|c| c.w1),
+            w2: g(|c| c.w2),
+            w3: g(|c| c.w3),
+        }
     }
 }
 
 /// One step of size `coef.h` from `(t, y)` of `y' = f(t, y)`, the mode of `coef` treated
-/// exactly.
+/// exactly on component `I` (a constant, so that the stages stay in registers).
 ///
 /// `f` is called four times, at `t`, `t + h/2` (twice) and `t + h`.
 #[inline]
-pub fn rk4_step<const N: usize>(
-    f: &mut impl FnMut(f64, &[f64; N]) -> [f64; N],
+pub fn rk4_step<T: Real, const N: usize, const I: usize>(
+    f: &mut impl FnMut(f64, &[T; N]) -> [T; N],
     t: f64,
-    y: &[f64; N],
-    coef: &Exponential,
-) -> [f64; N] {
-    let i = coef.index;
+    y: &[T; N],
+    coef: &Exponential<T>,
+) -> [T; N] {
+    let first = f(t, y);
+    rk4_step_from::<T, N, I>(f, t, y, first, coef)
+}
+
+/// [`rk4_step`] given `first = f(t, y)`, already evaluated (e.g. together with a quantity that
+/// chose the step).
+#[inline]
+pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
+    f: &mut impl FnMut(f64, &[T; N]) -> [T; N],
+    t: f64,
+    y: &[T; N],
+    first: [T; N],
+    coef: &Exponential<T>,
+) -> [T; N] {
+    let i = I;
     let lam = coef.lambda;
     let h = coef.h;
     let hh = 0.5 * h;
+    let (h_t, hh_t) = (T::splat(h), T::splat(hh));
+    let two = T::splat(2.0);
 
-    let mut nu = f(t, y);
-    nu[i] -= lam * y[i];
-    let mut a = [0.0; N];
+    let mut nu = first;
+    nu[i] = nu[i] - lam * y[i];
+    let mut a = *y;
     for j in 0..N {
-        a[j] = y[j] + hh * nu[j];
+        a[j] = y[j] + hh_t * nu[j];
     }
     a[i] = coef.e_half * y[i] + coef.g_half * nu[i];
 
     let mut na = f(t + hh, &a);
-    na[i] -= lam * a[i];
-    let mut b = [0.0; N];
+    na[i] = na[i] - lam * a[i];
+    let mut b = *y;
     for j in 0..N {
-        b[j] = y[j] + hh * na[j];
+        b[j] = y[j] + hh_t * na[j];
     }
     b[i] = coef.e_half * y[i] + coef.g_half * na[i];
 
     let mut nb = f(t + hh, &b);
-    nb[i] -= lam * b[i];
-    let mut c = [0.0; N];
+    nb[i] = nb[i] - lam * b[i];
+    let mut c = *y;
     for j in 0..N {
-        c[j] = y[j] + h * nb[j];
+        c[j] = y[j] + h_t * nb[j];
     }
-    c[i] = coef.e_half * a[i] + coef.g_half * (2.0 * nb[i] - nu[i]);
+    c[i] = coef.e_half * a[i] + coef.g_half * (two * nb[i] - nu[i]);
 
     let mut nc = f(t + h, &c);
-    nc[i] -= lam * c[i];
-    let mut out = [0.0; N];
+    nc[i] = nc[i] - lam * c[i];
+    let mut out = *y;
+    let sixth = T::splat(h / 6.0);
     for j in 0..N {
-        out[j] = y[j] + h / 6.0 * (nu[j] + 2.0 * na[j] + 2.0 * nb[j] + nc[j]);
+        out[j] = y[j] + sixth * (nu[j] + two * na[j] + two * nb[j] + nc[j]);
     }
     out[i] =
-        coef.e_full * y[i] + coef.w1 * nu[i] + 2.0 * coef.w2 * (na[i] + nb[i]) + coef.w3 * nc[i];
+        coef.e_full * y[i] + coef.w1 * nu[i] + two * coef.w2 * (na[i] + nb[i]) + coef.w3 * nc[i];
     out
 }
 
@@ -147,14 +180,14 @@ mod tests {
         let (a, b, u) = (1667.0, 2.0e4, 3.0);
         let mut f = model(a, b, u);
         let lw = if exponential {
-            Exponential::new(-a, 1, h)
+            Exponential::new(-a, h)
         } else {
-            Exponential::none(1, h)
+            Exponential::none(h)
         };
         let mut y = [0.0, 0.0];
         let n = (t_end / h).round() as usize;
         for k in 0..n {
-            y = rk4_step(&mut f, k as f64 * h, &y, &lw);
+            y = rk4_step::<f64, 2, 1>(&mut f, k as f64 * h, &y, &lw);
         }
         y
     }

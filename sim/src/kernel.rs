@@ -5,30 +5,37 @@
 //! (and `w3` alike), `σ4 = 2 δL1 w4`, `F_p = −κ1 (P1 − P_atm) w4 + κ2 (P2 − P_atm) w3`,
 //! `V̇1 = −κ1 ẋ w4`, `V̇2 = κ2 ẋ w3`; constants are folded once. A test holds it to
 //! [`Plant::rates`] at 1e-12.
+//!
+//! [`PlantKernel::rates_and_stiffness`] also returns the stiffness of the mechanical mode
+//! ([`Plant::mechanical_stiffness`]) from the same intermediate values: with `σ4 = √(ν δL1)/ν`,
+//! `−∂F_p/∂x = 2ν (κ1 (P1 − P_atm) w4³ + κ2 (P2 − P_atm) w3³)` and the pneumatic springs are
+//! `γ κi² wi² Pi / Vi` (`w4` with motor 1, `w3` with motor 2).
 
+use crate::lanes::{F4, LANES, Real};
 use crate::params::Plant;
 use crate::plant::{DELTA_L_FLOOR, P1, P2, V, X};
 
-/// Constants of one [`Plant`] folded for [`PlantKernel::rates`].
+/// Constants of one [`Plant`] (or, with `T = F4`, of one plant per lane) folded for
+/// [`PlantKernel::rates`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PlantKernel {
-    upper: f64,
-    x0: f64,
-    nu: f64,
-    kappa1: f64,
-    kappa2: f64,
-    v0: f64,
-    p_atm: f64,
-    damping: f64,
-    inv_mass: f64,
-    gamma: f64,
-    rt: f64,
-    rho_c1: f64,
-    rho_c2: f64,
-    rho_c1_out: f64,
-    rho_c2_out: f64,
-    b: f64,
-    inv_one_minus_b: f64,
+pub struct PlantKernel<T = f64> {
+    upper: T,
+    x0: T,
+    nu: T,
+    kappa1: T,
+    kappa2: T,
+    v0: T,
+    p_atm: T,
+    damping: T,
+    inv_mass: T,
+    gamma: T,
+    rt: T,
+    rho_c1: T,
+    rho_c2: T,
+    rho_c1_out: T,
+    rho_c2_out: T,
+    b: T,
+    inv_one_minus_b: T,
 }
 
 impl PlantKernel {
@@ -54,47 +61,125 @@ impl PlantKernel {
             inv_one_minus_b: 1.0 / (1.0 - p.critical_ratio),
         }
     }
+}
 
+impl PlantKernel<F4> {
+    /// One kernel per lane.
+    pub fn lanes(k: &[PlantKernel; LANES]) -> Self {
+        let g = |f: fn(&PlantKernel) -> f64| F4::from_fn(|i| f(&k[i]));
+        Self {
+            upper: g(|k| k.upper),
+            x0: g(|k| k.x0),
+            nu: g(|k| k.nu),
+            kappa1: g(|k| k.kappa1),
+            kappa2: g(|k| k.kappa2),
+            v0: g(|k| k.v0),
+            p_atm: g(|k| k.p_atm),
+            damping: g(|k| k.damping),
+            inv_mass: g(|k| k.inv_mass),
+            gamma: g(|k| k.gamma),
+            rt: g(|k| k.rt),
+            rho_c1: g(|k| k.rho_c1),
+            rho_c2: g(|k| k.rho_c2),
+            rho_c1_out: g(|k| k.rho_c1_out),
+            rho_c2_out: g(|k| k.rho_c2_out),
+            b: g(|k| k.b),
+            inv_one_minus_b: g(|k| k.inv_one_minus_b),
+        }
+    }
+}
+
+impl<T: Real> PlantKernel<T> {
     /// Mass flow ρ0 Q (kg/s) through a line with `rho_c = ρ0 [C_in, C_out]`, ISO 6358 (17).
     #[inline(always)]
-    fn mass_flow(&self, p_up: f64, p: f64, rho_c: [f64; 2]) -> f64 {
-        let (hi, lo, sign, rho_c) = if p_up >= p {
-            (p_up, p, 1.0, rho_c[0])
-        } else {
-            (p, p_up, -1.0, rho_c[1])
-        };
+    fn mass_flow(&self, p_up: T, p: T, rho_c: [T; 2]) -> T {
+        // Filling (`P_up ≥ P`): r = P/P_up through C_in; emptying: r = P_up/P through C_out.
+        let hi = T::select_ge(p_up, p, p_up, p);
+        let lo = T::select_ge(p_up, p, p, p_up);
+        let sign = T::select_ge(p_up, p, T::splat(1.0), T::splat(-1.0));
+        let rho_c = T::select_ge(p_up, p, rho_c[0], rho_c[1]);
         let r = lo / hi;
-        let factor = if r > self.b {
-            let s = (r - self.b) * self.inv_one_minus_b;
-            (1.0 - s * s).max(0.0).sqrt()
-        } else {
-            1.0
-        };
+        let s = (r - self.b) * self.inv_one_minus_b;
+        let subsonic = (T::splat(1.0) - s * s).max(T::splat(0.0)).sqrt();
+        let factor = T::select_gt(r, self.b, subsonic, T::splat(1.0));
         sign * rho_c * hi * factor
     }
 
     /// `(ẋ, ẍ, Ṗ1, Ṗ2)` for state `y`, regulator outputs `p_up` (Pa) and disturbance `f_d` (N).
     #[inline(always)]
-    pub fn rates(&self, y: &[f64; 4], p_up: [f64; 2], f_d: f64) -> [f64; 4] {
+    pub fn rates(&self, y: &[T; 4], p_up: [T; 2], f_d: T) -> [T; 4] {
+        self.evaluate(y, p_up, f_d).0
+    }
+
+    /// [`Self::rates`] and the mechanical stiffness `k` (N/m) at `y`, for the same price but a
+    /// few multiplications.
+    #[inline(always)]
+    pub fn rates_and_stiffness(&self, y: &[T; 4], p_up: [T; 2], f_d: T) -> ([T; 4], T) {
+        let (rates, e) = self.evaluate(y, p_up, f_d);
+        let (w4, w3) = (e.w4, e.w3);
+        let geometric = T::splat(2.0)
+            * self.nu
+            * (self.kappa1 * (y[P1] - self.p_atm) * w4 * w4 * w4
+                + self.kappa2 * (y[P2] - self.p_atm) * w3 * w3 * w3);
+        let pneumatic = self.gamma
+            * (self.kappa1 * self.kappa1 * w4 * w4 * y[P1] * e.inv_vol1
+                + self.kappa2 * self.kappa2 * w3 * w3 * y[P2] * e.inv_vol2);
+        let abs = geometric.max(-geometric);
+        (rates, abs + pneumatic)
+    }
+
+    /// The inverse of the mass, 1/kg.
+    #[inline(always)]
+    pub fn inv_mass(&self) -> T {
+        self.inv_mass
+    }
+
+    /// −c/M, the rate of the velocity mode, 1/s.
+    #[inline(always)]
+    pub fn damping_rate(&self) -> T {
+        -(self.damping * self.inv_mass)
+    }
+
+    #[inline(always)]
+    fn evaluate(&self, y: &[T; 4], p_up: [T; 2], f_d: T) -> ([T; 4], Intermediates<T>) {
         let (x, v, p1, p2) = (y[X], y[V], y[P1], y[P2]);
-        let dl1 = (self.upper - x).max(DELTA_L_FLOOR);
-        let dl2 = (self.x0 + x).max(DELTA_L_FLOOR);
-        let w4 = 0.5 / (self.nu * dl1).sqrt();
-        let w3 = 0.5 / (self.nu * dl2).sqrt();
-        let vol1 = self.v0 + self.kappa1 * 2.0 * dl1 * w4;
-        let vol2 = self.v0 + self.kappa2 * 2.0 * dl2 * w3;
-        let f_p = -self.kappa1 * (p1 - self.p_atm) * w4 + self.kappa2 * (p2 - self.p_atm) * w3;
+        let floor = T::splat(DELTA_L_FLOOR);
+        let dl1 = (self.upper - x).max(floor);
+        let dl2 = (self.x0 + x).max(floor);
+        let w4 = T::splat(0.5) / (self.nu * dl1).sqrt();
+        let w3 = T::splat(0.5) / (self.nu * dl2).sqrt();
+        let two = T::splat(2.0);
+        let inv_vol1 = T::splat(1.0) / (self.v0 + self.kappa1 * two * dl1 * w4);
+        let inv_vol2 = T::splat(1.0) / (self.v0 + self.kappa2 * two * dl2 * w3);
+        let f_p = -(self.kappa1 * (p1 - self.p_atm) * w4) + self.kappa2 * (p2 - self.p_atm) * w3;
         let m1 = self.mass_flow(p_up[0], p1, [self.rho_c1, self.rho_c1_out]);
         let m2 = self.mass_flow(p_up[1], p2, [self.rho_c2, self.rho_c2_out]);
-        let dvol1 = -self.kappa1 * v * w4;
+        let dvol1 = -(self.kappa1 * v * w4);
         let dvol2 = self.kappa2 * v * w3;
-        [
-            v,
-            (-self.damping * v + f_p + f_d) * self.inv_mass,
-            (self.rt * m1 - self.gamma * p1 * dvol1) / vol1,
-            (self.rt * m2 - self.gamma * p2 * dvol2) / vol2,
-        ]
+        (
+            [
+                v,
+                (-(self.damping * v) + f_p + f_d) * self.inv_mass,
+                (self.rt * m1 - self.gamma * p1 * dvol1) * inv_vol1,
+                (self.rt * m2 - self.gamma * p2 * dvol2) * inv_vol2,
+            ],
+            Intermediates {
+                w4,
+                w3,
+                inv_vol1,
+                inv_vol2,
+            },
+        )
     }
+}
+
+/// Values of one evaluation that the stiffness reuses.
+#[derive(Debug, Clone, Copy)]
+struct Intermediates<T> {
+    w4: T,
+    w3: T,
+    inv_vol1: T,
+    inv_vol2: T,
 }
 
 #[cfg(test)]
@@ -128,8 +213,13 @@ mod tests {
                     plant.p_atm + rng.random_range(0.0..100_000.0),
                 ];
                 let f_d = rng.random_range(-1.0..1.0);
-                let a = k.rates(&y, p_up, f_d);
+                let (a, stiffness) = k.rates_and_stiffness(&y, p_up, f_d);
                 let b = plant.rates(&y, p_up, f_d);
+                let reference = plant.mechanical_stiffness(&y);
+                assert!(
+                    (stiffness - reference).abs() <= 1e-12 * reference,
+                    "stiffness {stiffness} vs {reference}"
+                );
                 // ẍ is a small difference of forces of a few N: compare at that scale.
                 let force_scale = (plant.damping * y[1].abs() + f_d.abs() + 10.0) / plant.mass;
                 // Ṗ is a difference of flow and compression: compare at the scale of the terms.

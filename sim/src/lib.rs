@@ -11,7 +11,8 @@
 //! | [`controller`] | §4 | `nested` (25), `simplified` (33) and `pid` behind one trait |
 //! | [`digital`] | §5 | quantizers, noise, DAC, latency, regulator lag of the digital loop |
 //! | [`reference`], [`disturbance`] | §6 | trajectories, disturbances |
-//! | [`integrator`] | §5 | fixed-step (Lawson) Runge–Kutta 4 with stability sub-steps |
+//! | [`integrator`] | §5 | fixed-step exponential Runge–Kutta 4 (ETDRK4) with stability sub-steps |
+//! | [`lanes`] | — | the same arithmetic on one run or four at once (bit-identical) |
 //! | [`closed_loop`] | §4.4, §5, §6 | the driver that owns time, sampling and recording |
 //! | [`digital_loop`] | §5 | the sampled loop, one control period at a time |
 //! | [`metrics`] | §7 | error statistics and run status |
@@ -33,6 +34,8 @@ pub mod error;
 pub mod flow;
 pub mod integrator;
 pub mod kernel;
+pub(crate) mod lane_stepper;
+pub mod lanes;
 pub mod linearize;
 pub mod metrics;
 pub mod observer;

@@ -11,7 +11,7 @@
 //! after it, the position is projected onto the stroke. With parameter cycling, c, M, κ1, κ2 of
 //! the plant alternate between `(1 + a)` and `(1 − a)` times their values at every step.
 
-use crate::integrator::{Exponential, rk4_step};
+use crate::integrator::{Exponential, rk4_step, rk4_step_from};
 use crate::kernel::PlantKernel;
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
@@ -102,7 +102,7 @@ impl Stepper {
             regulator_tau,
             steps: 0,
             contacts: 0,
-            cache: [Exponential::none(V, 0.0); 4],
+            cache: [Exponential::none(0.0); 4],
             cache_next: 0,
             last_disturbance: (f64::NAN, 0.0),
         }
@@ -131,18 +131,21 @@ impl Stepper {
             Drive::Closed { exact_damping, .. } => *exact_damping,
         };
         // Chunks of at most `max_step`; each is cut further for stability from its own start.
-        let chunks = (span / self.max_step * (1.0 - 1e-12)).ceil().max(1.0) as usize;
-        let chunk = span / chunks as f64;
+        let (chunks, chunk) = self.chunks(t0, t1);
         for c in 0..chunks {
             let start = t0 + c as f64 * chunk;
+            if let Drive::Held(sp) = drive
+                && self.regulator_tau == 0.0
+            {
+                let first = self.held_chunk_start(y, start, *sp, f_d);
+                self.held_chunk(y, start, chunk, *sp, first, contact_fails, f_d)?;
+                continue;
+            }
             let n = self.stability_substeps(y, chunk, exact_damping);
             let h = chunk / n as f64;
             for i in 0..n {
                 let t = start + i as f64 * h;
                 match drive {
-                    Drive::Held(sp) if self.regulator_tau == 0.0 => {
-                        self.held_step(y, t, h, *sp, f_d)
-                    }
                     Drive::Held(sp) => {
                         let sp = *sp;
                         self.full_step(y, t, h, true, &mut |_, _, _| (sp, [0.0; 2]), f_d)
@@ -158,9 +161,85 @@ impl Stepper {
         Ok(())
     }
 
+    /// Chunks of at most the longest step that cut `[t0, t1]` into equal parts: their number
+    /// and length.
+    #[inline]
+    pub(crate) fn chunks(&self, t0: f64, t1: f64) -> (usize, f64) {
+        let span = t1 - t0;
+        let chunks = (span / self.max_step * (1.0 - 1e-12)).ceil().max(1.0) as usize;
+        (chunks, span / chunks as f64)
+    }
+
+    /// Whether [`Self::held_chunk`] applies: no regulator lag and no parameter cycling (the
+    /// conditions under which runs can also be batched, [`crate::lane_stepper`]).
+    pub(crate) fn plain(&self) -> bool {
+        self.regulator_tau == 0.0 && self.plants[0] == self.plants[1]
+    }
+
+    /// The kernel of the plant (without cycling, both parities are the same).
+    pub(crate) fn kernel(&self) -> &PlantKernel {
+        &self.kernels[0]
+    }
+
+    /// −c/M of the plant, 1/s, as the held steps compute it.
+    pub(crate) fn damping_rate(&self) -> f64 {
+        -self.plants[0].damping / self.plants[0].mass
+    }
+
+    /// The longest step, s.
+    pub(crate) fn max_step(&self) -> f64 {
+        self.max_step
+    }
+
+    /// First-stage rates and mechanical stiffness at the start of a held chunk.
+    #[inline]
+    fn held_chunk_start(
+        &mut self,
+        y: &[f64; STATE_LEN],
+        start: f64,
+        sp: [f64; 2],
+        f_d: &impl Fn(f64) -> f64,
+    ) -> ([f64; 4], f64) {
+        let parity = (self.steps & 1) as usize;
+        let fd = self.disturbance(start, f_d);
+        self.kernels[parity].rates_and_stiffness(&[y[X], y[V], y[P1], y[P2]], sp, fd)
+    }
+
+    /// One chunk under held set points and ideal regulators, in as many equal steps as the
+    /// stiffness at its start asks for; `first` = (rates, stiffness) at the start.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub(crate) fn held_chunk(
+        &mut self,
+        y: &mut [f64; STATE_LEN],
+        start: f64,
+        chunk: f64,
+        sp: [f64; 2],
+        first: ([f64; 4], f64),
+        contact_fails: bool,
+        f_d: &impl Fn(f64) -> f64,
+    ) -> Result<(), StepFailure> {
+        let n = self.held_substeps(chunk, first.1);
+        let h = chunk / n as f64;
+        let mut rates = Some(first.0);
+        for i in 0..n {
+            let t = start + i as f64 * h;
+            self.held_step(y, t, h, sp, f_d, rates.take());
+            self.finish_step(y, t + h, contact_fails)?;
+        }
+        Ok(())
+    }
+
+    /// Steps of a held chunk of length `chunk` that start at stiffness `k` (N/m).
+    #[inline]
+    pub(crate) fn held_substeps(&self, chunk: f64, k: f64) -> usize {
+        let parity = (self.steps & 1) as usize;
+        Self::substeps(chunk, (k * self.kernels[parity].inv_mass()).sqrt())
+    }
+
     /// `F_d` at `t`, remembering the last value (a step's end is the next one's start).
     #[inline]
-    fn disturbance(&mut self, t: f64, f_d: &impl Fn(f64) -> f64) -> f64 {
+    pub(crate) fn disturbance(&mut self, t: f64, f_d: &impl Fn(f64) -> f64) -> f64 {
         if self.last_disturbance.0 == t {
             return self.last_disturbance.1;
         }
@@ -178,6 +257,7 @@ impl Stepper {
         h: f64,
         sp: [f64; 2],
         f_d: &impl Fn(f64) -> f64,
+        first: Option<[f64; 4]>,
     ) {
         let parity = (self.steps & 1) as usize;
         let coef = self.coefficients(-self.plants[parity].damping / self.plants[parity].mass, h);
@@ -198,7 +278,9 @@ impl Stepper {
             };
             kernel.rates(s, sp, d)
         };
-        let s = rk4_step(&mut rhs, t, &[y[X], y[V], y[P1], y[P2]], &coef);
+        let y0 = [y[X], y[V], y[P1], y[P2]];
+        let first = first.unwrap_or_else(|| rhs(t, &y0));
+        let s = rk4_step_from::<f64, 4, V>(&mut rhs, t, &y0, first, &coef);
         y[..4].copy_from_slice(&s);
     }
 
@@ -237,12 +319,12 @@ impl Stepper {
             };
             [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
         };
-        *y = rk4_step(&mut rhs, t, y, &coef);
+        *y = rk4_step::<f64, STATE_LEN, V>(&mut rhs, t, y, &coef);
     }
 
     /// Counts the step, checks finiteness and projects onto the stroke.
     #[inline]
-    fn finish_step(
+    pub(crate) fn finish_step(
         &mut self,
         y: &mut [f64; STATE_LEN],
         t: f64,
@@ -272,7 +354,7 @@ impl Stepper {
                 return *c;
             }
         }
-        let c = Exponential::new(lambda, V, h);
+        let c = Exponential::new(lambda, h);
         self.cache[self.cache_next] = c;
         self.cache_next = (self.cache_next + 1) % self.cache.len();
         c
@@ -289,6 +371,12 @@ impl Stepper {
         if self.regulator_tau > 0.0 {
             rho += 1.0 / self.regulator_tau;
         }
+        Self::substeps(span, rho)
+    }
+
+    /// Equal steps over `span` for an explicit step bound `h ≤ 2/ρ`.
+    #[inline]
+    fn substeps(span: f64, rho: f64) -> usize {
         let n = (span * rho / 2.0).ceil().max(1.0);
         if n.is_finite() { n as usize } else { 1 }
     }

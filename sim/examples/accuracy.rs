@@ -1,0 +1,57 @@
+//! Accuracy helper: `accuracy STUDY [ideal]` runs every controller at several integrator steps
+//! and prints RMSE and the largest position difference from the finest step.
+use pouch_sim::closed_loop::TimeMode;
+use pouch_sim::study::Study;
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let study = Study::from_path(std::path::Path::new(&a[1])).unwrap();
+    let ideal = a.iter().any(|s| s == "ideal");
+    let steps = [1.25e-4, 2.5e-4, 5e-4, 1e-3, 2e-3, 2.5e-3, 5e-3, 1e-2];
+    for i in 0..study.controllers.len() {
+        let mut s = study.scenario(i);
+        if ideal {
+            if let TimeMode::Digital(d) = &mut s.time {
+                d.position_step = 0.0;
+                d.pressure_bits = 0;
+                d.dac_bits = 0;
+            }
+        }
+        let run = |h: f64| {
+            let mut s = s.clone();
+            s.step = h;
+            let mut xs = Vec::new();
+            let t0 = std::time::Instant::now();
+            let out = pouch_sim::simulate(&s, |smp| xs.push((smp.x, smp.p1)));
+            (out, xs, t0.elapsed())
+        };
+        let (rf, xf, _) = run(steps[0]);
+        println!(
+            "controller {i}: ref RMSE {:.6} status {:?}",
+            rf.metrics.rmse_mm, rf.status
+        );
+        for &h in &steps[1..] {
+            let (o, x, el) = run(h);
+            let dx = x
+                .iter()
+                .zip(&xf)
+                .map(|(a, b)| (a.0 - b.0).abs())
+                .fold(0.0, f64::max);
+            let dp = x
+                .iter()
+                .zip(&xf)
+                .map(|(a, b)| (a.1 - b.1).abs())
+                .fold(0.0, f64::max);
+            println!(
+                "  h {:>6.3} ms RMSE {:.6} rel {:+.2e} max|dx| {:.2e} mm max|dp1| {:.2e} Pa {:?} steps {} {:?}",
+                h * 1e3,
+                o.metrics.rmse_mm,
+                o.metrics.rmse_mm / rf.metrics.rmse_mm - 1.0,
+                dx * 1e3,
+                dp,
+                o.status,
+                o.steps,
+                el
+            );
+        }
+    }
+}

@@ -1,0 +1,172 @@
+//! Four runs' plants integrated in lockstep under held set points ([`crate::lanes`]).
+//!
+//! A batch takes the steps of [`Stepper::advance`] for held set points and ideal regulators,
+//! lane by lane the same: the same chunks, the first-stage rates and stiffness at each chunk's
+//! start, the same ETDRK4 stages (each lane with its own λ = −c/M), the same projection onto the
+//! stroke after each step. While every running lane needs one step per chunk (almost always:
+//! more are needed only next to a stroke end), the lanes step together; otherwise each lane takes
+//! the chunk alone through [`Stepper::held_chunk`]. Either way each lane's state, counters and
+//! failures are those of the run alone.
+
+use crate::disturbance::Disturbance;
+use crate::integrator::{Exponential, rk4_step_from};
+use crate::kernel::PlantKernel;
+use crate::lanes::{F4, LANES};
+use crate::plant::{P1, P2, V, X};
+use crate::stepper::{STATE_LEN, StepFailure, Stepper};
+
+/// One run of a batch, as the lane stepper sees it.
+pub(crate) struct Lane<'a> {
+    /// The run's stepper (its kernel, counters and disturbance memory).
+    pub stepper: &'a mut Stepper,
+    /// The run's state.
+    pub y: &'a mut [f64; STATE_LEN],
+    /// Set points held over the interval, Pa absolute.
+    pub sp: [f64; 2],
+    /// The run's disturbance.
+    pub disturbance: &'a Disturbance,
+    /// Whether the run is still going (finished or failed lanes are carried along unchanged).
+    pub active: bool,
+}
+
+/// The batch's folded constants.
+#[derive(Debug, Clone)]
+pub(crate) struct LaneStepper {
+    kernel: PlantKernel<F4>,
+    lambda: [f64; LANES],
+    max_step: f64,
+    coefficients: Option<Exponential<F4>>,
+    shared_disturbance: bool,
+}
+
+impl LaneStepper {
+    /// A lane stepper for four steppers, or `None` when they cannot step together (parameter
+    /// cycling, regulator lag, different longest steps).
+    pub fn new(steppers: [&Stepper; LANES], disturbances: [&Disturbance; LANES]) -> Option<Self> {
+        let max_step = steppers[0].max_step();
+        if steppers
+            .iter()
+            .any(|s| !s.plain() || s.max_step() != max_step)
+        {
+            return None;
+        }
+        Some(Self {
+            kernel: PlantKernel::lanes(&steppers.map(|s| *s.kernel())),
+            lambda: steppers.map(|s| s.damping_rate()),
+            max_step,
+            coefficients: None,
+            shared_disturbance: disturbances.iter().all(|d| *d == disturbances[0]),
+        })
+    }
+
+    fn coefficients(&mut self, h: f64) -> Exponential<F4> {
+        match self.coefficients {
+            Some(c) if c.h == h => c,
+            _ => {
+                let c = Exponential::lanes(&self.lambda.map(|l| Exponential::new(l, h)));
+                self.coefficients = Some(c);
+                c
+            }
+        }
+    }
+
+    /// `F_d` of every lane at `t` (through each stepper's memory, as alone).
+    fn disturbances(&self, lanes: &mut [Lane; LANES], t: f64, remember: bool) -> F4 {
+        let shared = self.shared_disturbance.then(|| lanes[0].disturbance.at(t));
+        F4::from_fn(|i| {
+            let lane = &mut lanes[i];
+            let d = lane.disturbance;
+            match (shared, remember) {
+                (Some(v), false) => v,
+                (Some(v), true) => lane.stepper.disturbance(t, &|_| v),
+                (None, false) => d.at(t),
+                (None, true) => lane.stepper.disturbance(t, &|t| d.at(t)),
+            }
+        })
+    }
+
+    /// Advances every active lane from `t0` to `t1`; a lane that fails is made inactive and its
+    /// failure returned in its slot.
+    pub fn advance(
+        &mut self,
+        lanes: &mut [Lane; LANES],
+        t0: f64,
+        t1: f64,
+        contact_fails: bool,
+    ) -> [Option<StepFailure>; LANES] {
+        let mut failures = [None; LANES];
+        if t1 - t0 <= 0.0 {
+            return failures;
+        }
+        debug_assert!(lanes.iter().all(|l| l.stepper.max_step() == self.max_step));
+        let (chunks, chunk) = lanes[0].stepper.chunks(t0, t1);
+        let sp = [
+            F4::from_fn(|i| lanes[i].sp[0]),
+            F4::from_fn(|i| lanes[i].sp[1]),
+        ];
+        for c in 0..chunks {
+            let start = t0 + c as f64 * chunk;
+            let y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
+            let fd0 = self.disturbances(lanes, start, true);
+            let (first, k) = self.kernel.rates_and_stiffness(&y4, sp, fd0);
+            let together = (0..LANES)
+                .all(|i| !lanes[i].active || lanes[i].stepper.held_substeps(chunk, k.0[i]) == 1);
+            if together {
+                let h = chunk;
+                let coef = self.coefficients(h);
+                let (t_half, t_end) = (start + 0.5 * h, start + h);
+                let fd = [
+                    fd0,
+                    self.disturbances(lanes, t_half, false),
+                    self.disturbances(lanes, t_end, true),
+                ];
+                let kernel = &self.kernel;
+                let mut rhs = |tt: f64, s: &[F4; 4]| {
+                    let d = if tt == start {
+                        fd[0]
+                    } else if tt == t_half {
+                        fd[1]
+                    } else {
+                        fd[2]
+                    };
+                    kernel.rates(s, sp, d)
+                };
+                let out = rk4_step_from::<F4, 4, V>(&mut rhs, start, &y4, first, &coef);
+                for (i, lane) in lanes.iter_mut().enumerate() {
+                    if !lane.active {
+                        continue;
+                    }
+                    for (slot, v) in lane.y.iter_mut().zip(&out) {
+                        *slot = v.0[i];
+                    }
+                    if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
+                        failures[i] = Some(f);
+                        lane.active = false;
+                    }
+                }
+            } else {
+                for (i, lane) in lanes.iter_mut().enumerate() {
+                    if !lane.active {
+                        continue;
+                    }
+                    let rates = [first[0].0[i], first[1].0[i], first[2].0[i], first[3].0[i]];
+                    let d = lane.disturbance;
+                    let result = lane.stepper.held_chunk(
+                        lane.y,
+                        start,
+                        chunk,
+                        lane.sp,
+                        (rates, k.0[i]),
+                        contact_fails,
+                        &|t| d.at(t),
+                    );
+                    if let Err(f) = result {
+                        failures[i] = Some(f);
+                        lane.active = false;
+                    }
+                }
+            }
+        }
+        failures
+    }
+}

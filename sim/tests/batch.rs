@@ -1,0 +1,65 @@
+//! Batched runs ([`simulate_batch`], four plants in lockstep) are bit-for-bit the runs alone.
+mod common;
+
+use common::bundled;
+use pouch_sim::closed_loop::{Scenario, simulate, simulate_batch};
+use pouch_sim::disturbance::Disturbance;
+use pouch_sim::{RunStatus, TimeMode};
+
+/// The rig study's three controllers on plants off by a few percent, a diverging run among
+/// them, and an odd count so that the last batch is partly empty.
+fn scenarios() -> Vec<Scenario> {
+    let study = bundled("paper_rig.toml");
+    let mut out = Vec::new();
+    for k in 0..7 {
+        for c in 0..study.controllers.len() {
+            let mut s = study.scenario(c);
+            let f = 1.0 + 0.03 * (k as f64 - 3.0);
+            s.plant.mass *= f;
+            s.plant.damping /= f;
+            s.plant.kappa1 *= 2.0 - f;
+            s.seed = k;
+            if k == 5 {
+                s.disturbance = Disturbance::Constant(0.3);
+            }
+            if k == 5 && c == 1 {
+                // An α far beyond the sampled-loop limit: the block hits a stroke end.
+                s.controller.set_gain("alpha", 2000.0).unwrap();
+            }
+            out.push(s);
+        }
+    }
+    out.truncate(out.len() - 2);
+    out
+}
+
+#[test]
+fn batched_runs_equal_runs_alone_bit_for_bit() {
+    let scenarios = scenarios();
+    assert!(matches!(scenarios[0].time, TimeMode::Digital(_)));
+    let batched = simulate_batch(&scenarios);
+    assert_eq!(batched.len(), scenarios.len());
+    let mut statuses = Vec::new();
+    for (s, b) in scenarios.iter().zip(&batched) {
+        let alone = simulate(s, |_| {});
+        // Debug prints every f64 to the last bit (and NaN equal to NaN, unlike `==`).
+        assert_eq!(format!("{alone:?}"), format!("{b:?}"), "{:?}", s.controller);
+        statuses.push(alone.status);
+    }
+    assert!(statuses.contains(&RunStatus::Diverged), "{statuses:?}");
+    assert!(statuses.contains(&RunStatus::Ok), "{statuses:?}");
+}
+
+#[test]
+fn batches_fall_back_to_single_runs_where_lanes_cannot_be_shared() {
+    let study = bundled("paper_rig.toml");
+    let mut a = study.scenario(1);
+    a.cycling = 0.1;
+    let b = study.scenario(2);
+    let continuous = bundled("paper_sim.toml").scenario(0);
+    let scenarios = vec![a.clone(), b.clone(), continuous.clone(), a, b];
+    let batched = simulate_batch(&scenarios);
+    for (s, out) in scenarios.iter().zip(&batched) {
+        assert_eq!(format!("{:?}", simulate(s, |_| {})), format!("{out:?}"));
+    }
+}
