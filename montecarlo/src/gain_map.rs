@@ -22,7 +22,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use pouch_sim::RunStatus;
-use pouch_sim::closed_loop::simulate;
+use pouch_sim::closed_loop::simulate_batch;
+use pouch_sim::lanes::LANES;
 use pouch_sim::sampled_stability::{StabilityPrediction, predict};
 use pouch_sim::study::Study;
 use pouch_sim::theory::{Bound, bound};
@@ -215,25 +216,45 @@ pub fn run_map(
             let records = (first..last)
                 .into_par_iter()
                 .map(|c| {
-                    (0..n as usize)
+                    // Samples four at a time (lanes), each batch bit-for-bit its runs alone.
+                    let batches: Vec<Option<Vec<RunRecord>>> = (0..n as usize)
+                        .step_by(LANES)
+                        .collect::<Vec<_>>()
                         .into_par_iter()
-                        .map(|i| {
+                        .map(|i0| {
                             if interrupt.load(Ordering::Relaxed) {
                                 return None;
                             }
-                            let mut s = scenarios[c].clone();
-                            s.plant = draws[i].plant;
-                            s.disturbance = draws[i].disturbance.clone();
-                            s.seed = draws[i].seed;
-                            let o = simulate(&s, |_| {});
-                            progress.inc(1);
-                            Some(RunRecord {
-                                status: o.status,
-                                rmse_mm: o.metrics.rmse_mm,
-                                oscillation_hz: o.oscillation.frequency_hz,
-                            })
+                            let batch: Vec<_> = (i0..(i0 + LANES).min(n as usize))
+                                .map(|i| {
+                                    let mut s = scenarios[c].clone();
+                                    s.plant = draws[i].plant;
+                                    s.disturbance = draws[i].disturbance.clone();
+                                    s.seed = draws[i].seed;
+                                    s
+                                })
+                                .collect();
+                            let outcomes = simulate_batch(&batch);
+                            progress.inc(batch.len() as u64);
+                            Some(
+                                outcomes
+                                    .iter()
+                                    .map(|o| RunRecord {
+                                        status: o.status,
+                                        rmse_mm: o.metrics.rmse_mm,
+                                        oscillation_hz: o.oscillation.frequency_hz,
+                                    })
+                                    .collect(),
+                            )
                         })
-                        .collect()
+                        .collect();
+                    batches
+                        .into_iter()
+                        .flat_map(|b| match b {
+                            Some(records) => records.into_iter().map(Some).collect(),
+                            None => vec![None],
+                        })
+                        .collect::<Vec<_>>()
                 })
                 .collect();
             let predictions = (first..last)

@@ -1,7 +1,8 @@
 //! Runs a study's samples in parallel: every controller on every sampled plant.
 //!
-//! Samples are processed in chunks of [`CHUNK`]; within a chunk rayon runs them in parallel and
-//! collects them in index order, so results are bit-identical for any number of threads. Each
+//! Samples are processed in chunks of [`CHUNK`]; within a chunk rayon runs batches of
+//! [`LANES`] consecutive samples in parallel (each controller's four runs in lockstep,
+//! bit-for-bit the runs alone) and collects them in index order, so results are bit-identical for any number of threads. Each
 //! finished chunk goes to a sink (the Parquet writer) and is dropped: no time series and no
 //! more than one chunk of rows are held. An interrupt flag stops new samples; the finished ones
 //! of the current chunk are still handed over.
@@ -12,7 +13,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 
-use pouch_sim::closed_loop::{RunOutcome, simulate};
+use pouch_sim::closed_loop::{RunOutcome, Scenario, simulate, simulate_batch};
+use pouch_sim::lanes::LANES;
 use pouch_sim::study::Study;
 
 use crate::uncertainty::{Draw, DrawError, Sampler};
@@ -29,19 +31,39 @@ pub struct SampleResult {
     pub outcomes: Vec<RunOutcome>,
 }
 
-/// Runs one sample for every controller (common random numbers: same plant, disturbance and
-/// noise seed for all).
+/// The scenario of controller `c` on `draw` (common random numbers: same plant, disturbance
+/// and noise seed for every controller).
+fn scenario(study: &Study, c: usize, draw: &Draw) -> Scenario {
+    let mut s = study.scenario(c);
+    s.plant = draw.plant;
+    s.disturbance = draw.disturbance.clone();
+    s.seed = draw.seed;
+    s
+}
+
+/// Runs one sample for every controller.
 pub fn run_sample(study: &Study, draw: Draw) -> SampleResult {
     let outcomes = (0..study.controllers.len())
-        .map(|c| {
-            let mut s = study.scenario(c);
-            s.plant = draw.plant;
-            s.disturbance = draw.disturbance.clone();
-            s.seed = draw.seed;
-            simulate(&s, |_| {})
-        })
+        .map(|c| simulate(&scenario(study, c, &draw), |_| {}))
         .collect();
     SampleResult { draw, outcomes }
+}
+
+/// Runs up to [`LANES`] samples for every controller, each controller's runs four at a time
+/// in lockstep ([`simulate_batch`]: the same results as [`run_sample`], faster).
+pub fn run_samples(study: &Study, draws: Vec<Draw>) -> Vec<SampleResult> {
+    let mut outcomes: Vec<Vec<RunOutcome>> = vec![Vec::new(); draws.len()];
+    for c in 0..study.controllers.len() {
+        let batch: Vec<Scenario> = draws.iter().map(|d| scenario(study, c, d)).collect();
+        for (o, out) in outcomes.iter_mut().zip(simulate_batch(&batch)) {
+            o.push(out);
+        }
+    }
+    draws
+        .into_iter()
+        .zip(outcomes)
+        .map(|(draw, outcomes)| SampleResult { draw, outcomes })
+        .collect()
 }
 
 /// A progress bar on stderr, drawn only when stderr is a terminal.
@@ -73,22 +95,30 @@ pub fn run_range<E>(
     let mut start = range.start;
     while start < range.end {
         let end = (start + CHUNK).min(range.end);
-        let results: Vec<Option<Result<SampleResult, DrawError>>> = pool.install(|| {
+        // Batches of LANES consecutive samples; collected in index order.
+        let results: Vec<Option<Result<Vec<SampleResult>, DrawError>>> = pool.install(|| {
             (start..end)
+                .step_by(LANES)
+                .collect::<Vec<_>>()
                 .into_par_iter()
-                .map(|i| {
+                .map(|i0| {
                     if interrupt.load(Ordering::Relaxed) {
                         return None;
                     }
-                    let r = sampler.draw(i).map(|d| run_sample(study, d));
-                    progress.inc(1);
+                    let draws = (i0..(i0 + LANES as u64).min(end))
+                        .map(|i| sampler.draw(i))
+                        .collect::<Result<Vec<_>, _>>();
+                    let r = draws.map(|d| run_samples(study, d));
+                    if let Ok(done) = &r {
+                        progress.inc(done.len() as u64);
+                    }
                     Some(r)
                 })
                 .collect()
         });
-        let mut done = Vec::with_capacity(results.len());
+        let mut done = Vec::with_capacity((end - start) as usize);
         for r in results.into_iter().flatten() {
-            done.push(r.map_err(RunError::Draw)?);
+            done.extend(r.map_err(RunError::Draw)?);
         }
         sink(done).map_err(RunError::Sink)?;
         if interrupt.load(Ordering::Relaxed) {
