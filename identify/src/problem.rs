@@ -11,8 +11,8 @@
 //! A simulation that fails is an error value, never a large number.
 
 use pouch_sim::disturbance::Disturbance;
-use pouch_sim::open_loop::simulate_open_loop;
-use pouch_sim::params::PlantParams;
+use pouch_sim::open_loop::simulate_open_loop_batch;
+use pouch_sim::params::{Plant, PlantParams};
 
 use crate::data::{Recording, noise_sd};
 
@@ -115,28 +115,60 @@ impl FitProblem {
 
     /// Simulated `(x, ẋ, P1, P2)` of every recording at its sample times.
     pub fn simulate(&self, params: &PlantParams) -> Result<Vec<Vec<[f64; 4]>>, SimFailure> {
-        let plant = params.resolve().map_err(|e| SimFailure(e.to_string()))?;
-        self.recordings
+        self.simulate_many(std::slice::from_ref(params))
+            .pop()
+            .expect("one result per parameter set")
+    }
+
+    /// [`Self::simulate`] for several parameter sets, four plants at a time in lockstep
+    /// (bit-for-bit the sets alone).
+    pub fn simulate_many(
+        &self,
+        params: &[PlantParams],
+    ) -> Vec<Result<Vec<Vec<[f64; 4]>>, SimFailure>> {
+        let resolved: Vec<Result<Plant, SimFailure>> = params
             .iter()
-            .map(|r| {
-                let p0 = r.p.as_ref().map_or(r.cmd[0], |p| [p[0][0], p[1][0]]);
-                let schedule: Vec<(f64, [f64; 2])> =
-                    r.t.iter().copied().zip(r.cmd.iter().copied()).collect();
-                simulate_open_loop(
-                    &plant,
-                    r.t[0],
-                    [r.x[0], 0.0, p0[0], p0[1]],
-                    &schedule,
-                    &r.t,
-                    &Disturbance::None,
-                    FIT_STEP,
-                )
-                .map_err(|t| {
-                    SimFailure(format!(
-                        "{}: the simulation stopped being finite at t = {t} s",
-                        r.path
-                    ))
-                })
+            .map(|p| p.resolve().map_err(|e| SimFailure(e.to_string())))
+            .collect();
+        let plants: Vec<Plant> = resolved
+            .iter()
+            .filter_map(|r| r.as_ref().ok().copied())
+            .collect();
+        let mut per_plant: Vec<Result<Vec<Vec<[f64; 4]>>, SimFailure>> =
+            (0..plants.len()).map(|_| Ok(Vec::new())).collect();
+        for r in &self.recordings {
+            let p0 = r.p.as_ref().map_or(r.cmd[0], |p| [p[0][0], p[1][0]]);
+            let schedule: Vec<(f64, [f64; 2])> =
+                r.t.iter().copied().zip(r.cmd.iter().copied()).collect();
+            let runs = simulate_open_loop_batch(
+                &plants,
+                r.t[0],
+                [r.x[0], 0.0, p0[0], p0[1]],
+                &schedule,
+                &r.t,
+                &Disturbance::None,
+                FIT_STEP,
+            );
+            for (acc, run) in per_plant.iter_mut().zip(runs) {
+                if let Ok(sims) = acc {
+                    match run {
+                        Ok(sim) => sims.push(sim),
+                        Err(t) => {
+                            *acc = Err(SimFailure(format!(
+                                "{}: the simulation stopped being finite at t = {t} s",
+                                r.path
+                            )))
+                        }
+                    }
+                }
+            }
+        }
+        let mut per_plant = per_plant.into_iter();
+        resolved
+            .into_iter()
+            .map(|r| match r {
+                Ok(_) => per_plant.next().expect("a run per plant"),
+                Err(e) => Err(e),
             })
             .collect()
     }
@@ -144,8 +176,32 @@ impl FitProblem {
     /// Weighted residuals at log values `theta`.
     pub fn residuals(&self, theta: &[f64]) -> Result<Vec<f64>, SimFailure> {
         let sims = self.simulate(&self.params(theta)?)?;
+        Ok(self.weighted(&sims))
+    }
+
+    /// [`Self::residuals`] at several points, simulated four at a time.
+    pub fn residuals_many(&self, thetas: &[Vec<f64>]) -> Vec<Result<Vec<f64>, SimFailure>> {
+        let params: Vec<Result<PlantParams, SimFailure>> =
+            thetas.iter().map(|t| self.params(t)).collect();
+        let ok: Vec<PlantParams> = params
+            .iter()
+            .filter_map(|p| p.as_ref().ok().cloned())
+            .collect();
+        let mut sims = self.simulate_many(&ok).into_iter();
+        params
+            .into_iter()
+            .map(|p| {
+                p?;
+                let s = sims.next().expect("a simulation per parameter set")?;
+                Ok(self.weighted(&s))
+            })
+            .collect()
+    }
+
+    /// The weighted residuals of simulations `sims` (one per recording).
+    fn weighted(&self, sims: &[Vec<[f64; 4]>]) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.len());
-        for ((r, w), sim) in self.recordings.iter().zip(&self.weights).zip(&sims) {
+        for ((r, w), sim) in self.recordings.iter().zip(&self.weights).zip(sims) {
             out.extend(sim.iter().zip(&r.x).map(|(s, x)| (s[0] - x) / w.x));
             if let (Some(wp), Some(p)) = (w.p, &r.p) {
                 for ch in 0..2 {
@@ -157,7 +213,7 @@ impl FitProblem {
                 }
             }
         }
-        Ok(out)
+        out
     }
 
     /// Jacobian of the residuals in log space by central differences, column by column.
@@ -177,12 +233,17 @@ impl FitProblem {
         let m = self.len();
         let mut j = nalgebra::DMatrix::zeros(m, n);
         let h = 1e-4;
+        let mut points = Vec::with_capacity(2 * columns.len());
         for &k in columns {
-            let mut a = theta.to_vec();
-            let mut b = theta.to_vec();
-            a[k] += h;
-            b[k] -= h;
-            let (ra, rb) = (self.residuals(&a)?, self.residuals(&b)?);
+            for step in [h, -h] {
+                let mut a = theta.to_vec();
+                a[k] += step;
+                points.push(a);
+            }
+        }
+        let mut rs = self.residuals_many(&points).into_iter();
+        for &k in columns {
+            let (ra, rb) = (rs.next().expect("+h")?, rs.next().expect("-h")?);
             for i in 0..m {
                 j[(i, k)] = (ra[i] - rb[i]) / (2.0 * h);
             }
@@ -202,10 +263,16 @@ impl FitProblem {
         let m = self.len();
         let mut j = nalgebra::DMatrix::zeros(m, theta.len());
         let h = 1e-4;
-        for &k in columns {
-            let mut a = theta.to_vec();
-            a[k] += h;
-            let ra = self.residuals(&a)?;
+        let points: Vec<Vec<f64>> = columns
+            .iter()
+            .map(|&k| {
+                let mut a = theta.to_vec();
+                a[k] += h;
+                a
+            })
+            .collect();
+        for (&k, ra) in columns.iter().zip(self.residuals_many(&points)) {
+            let ra = ra?;
             for i in 0..m {
                 j[(i, k)] = (ra[i] - r0[i]) / h;
             }

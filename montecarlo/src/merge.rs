@@ -83,7 +83,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
     let runs = tables::sort_runs(&merged.expect("at least one"))
         .map_err(|e| McError::Merge(e.to_string()))?;
     let study = Study::from_str(&first.study_text, &first.study)?;
-    let figures = tables::figures_of(&runs).map_err(|e| McError::Merge(e.to_string()))?;
+    let figures = tables::figures_of(&runs, study.controllers.len()).map_err(McError::Merge)?;
     let provenance = Provenance {
         shard: None,
         first_sample: 0,

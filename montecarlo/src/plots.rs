@@ -10,7 +10,7 @@ use plotters::prelude::*;
 use pouch_sim::study::Study;
 
 use crate::McError;
-use crate::stats::RunFigures;
+use crate::stats::Figures;
 
 static FONT: Once = Once::new();
 
@@ -90,7 +90,7 @@ fn draw<DB: DrawingBackend>(
 }
 
 /// Writes `rmse_<controller>.png` and `.svg` into `out` (a position suffix when a kind repeats).
-pub fn rmse_histograms(study: &Study, figures: &[RunFigures], out: &Path) -> Result<(), McError> {
+pub fn rmse_histograms(study: &Study, figures: &Figures, out: &Path) -> Result<(), McError> {
     register_font();
     for (c, spec) in study.controllers.iter().enumerate() {
         let kind = spec.kind().id();
@@ -105,8 +105,8 @@ pub fn rmse_histograms(study: &Study, figures: &[RunFigures], out: &Path) -> Res
         } else {
             format!("rmse_{kind}")
         };
-        let mine: Vec<&RunFigures> = figures.iter().filter(|r| r.controller == c).collect();
-        let ok: Vec<f64> = mine.iter().filter(|r| r.ok).map(|r| r.metrics[0]).collect();
+        let runs = figures.runs(c).count();
+        let ok = figures.ok_values(c, 0);
         let gains: Vec<String> = spec
             .gains()
             .iter()
@@ -115,7 +115,7 @@ pub fn rmse_histograms(study: &Study, figures: &[RunFigures], out: &Path) -> Res
         let title = format!(
             "{kind} ({}): RMSE over {} samples, {} ok",
             gains.join(", "),
-            mine.len(),
+            runs,
             ok.len()
         );
         let bins = histogram(&ok, 40);

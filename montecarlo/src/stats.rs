@@ -27,8 +27,6 @@ pub struct RunFigures {
     pub sample: u64,
     /// Controller position in the study.
     pub controller: usize,
-    /// Whether the run is `ok`.
-    pub ok: bool,
     /// Its status.
     pub status: RunStatus,
     /// The [`METRICS`], in order.
@@ -41,7 +39,6 @@ impl RunFigures {
         Self {
             sample,
             controller,
-            ok: status == RunStatus::Ok,
             status,
             metrics: [
                 m.rmse_mm,
@@ -51,6 +48,89 @@ impl RunFigures {
                 m.peak_p2_mbar,
             ],
         }
+    }
+}
+
+/// The figures of every run of a study, column by column: a status byte and five metrics a run
+/// (41 bytes), the sample index once per sample. The runs themselves stream to `runs.parquet`;
+/// this is all that stays in memory, so that memory grows as little as exact quantiles allow.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figures {
+    samples: Vec<u64>,
+    status: Vec<Vec<RunStatus>>,
+    metrics: Vec<Vec<[f64; 5]>>,
+}
+
+/// A run out of (sample, controller) order: every sample needs every controller, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutOfOrder {
+    /// The offending run's sample.
+    pub sample: u64,
+    /// Its controller position (0-based).
+    pub controller: usize,
+}
+
+impl Figures {
+    /// Room for `samples` samples of `controllers` controllers.
+    pub fn with_capacity(controllers: usize, samples: usize) -> Self {
+        Self {
+            samples: Vec::with_capacity(samples),
+            status: (0..controllers)
+                .map(|_| Vec::with_capacity(samples))
+                .collect(),
+            metrics: (0..controllers)
+                .map(|_| Vec::with_capacity(samples))
+                .collect(),
+        }
+    }
+
+    /// Adds a run; runs come sample by sample, each with every controller in order.
+    pub fn push(&mut self, r: RunFigures) -> Result<(), OutOfOrder> {
+        let c = r.controller;
+        let expected = if c == 0 {
+            self.samples.len()
+        } else {
+            self.samples.len() - 1
+        };
+        let in_order = c < self.status.len()
+            && self.status[c].len() == expected
+            && (c == 0 || self.samples.last() == Some(&r.sample))
+            && (c > 0 || self.status.iter().all(|s| s.len() == expected));
+        if !in_order {
+            return Err(OutOfOrder {
+                sample: r.sample,
+                controller: c,
+            });
+        }
+        if c == 0 {
+            self.samples.push(r.sample);
+        }
+        self.status[c].push(r.status);
+        self.metrics[c].push(r.metrics);
+        Ok(())
+    }
+
+    /// Number of controllers.
+    pub fn controllers(&self) -> usize {
+        self.status.len()
+    }
+
+    /// Number of complete samples (every controller run).
+    pub fn complete_samples(&self) -> usize {
+        self.status.iter().map(Vec::len).min().unwrap_or(0)
+    }
+
+    /// Controller `c`'s runs in sample order: status and metrics.
+    pub fn runs(&self, c: usize) -> impl Iterator<Item = (RunStatus, &[f64; 5])> + '_ {
+        self.status[c].iter().copied().zip(&self.metrics[c])
+    }
+
+    /// Controller `c`'s metric `m` over its `ok` runs.
+    pub fn ok_values(&self, c: usize, m: usize) -> Vec<f64> {
+        self.runs(c)
+            .filter(|(st, _)| *st == RunStatus::Ok)
+            .map(|(_, v)| v[m])
+            .collect()
     }
 }
 
@@ -146,25 +226,21 @@ pub fn metric_stats(values: &mut [f64]) -> MetricStats {
     }
 }
 
-/// Per-controller summaries of `runs`.
-pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSummary> {
-    (0..controllers)
+/// Per-controller summaries.
+pub fn summarize(figures: &Figures) -> Vec<ControllerSummary> {
+    (0..figures.controllers())
         .map(|c| {
-            let mine: Vec<&RunFigures> = runs.iter().filter(|r| r.controller == c).collect();
-            let n = mine.len() as u64;
-            let ok: Vec<&&RunFigures> = mine.iter().filter(|r| r.ok).collect();
-            let n_ok = ok.len() as u64;
-            let count = |st: RunStatus| mine.iter().filter(|r| r.status == st).count() as u64;
+            let n = figures.status[c].len() as u64;
+            let count =
+                |st: RunStatus| figures.status[c].iter().filter(|&&r| r == st).count() as u64;
+            let n_ok = count(RunStatus::Ok);
             let n_failed = [
                 count(RunStatus::Diverged),
                 count(RunStatus::Oscillating),
                 count(RunStatus::Saturated),
             ];
             let metrics = (0..METRICS.len())
-                .map(|m| {
-                    let mut v: Vec<f64> = ok.iter().map(|r| r.metrics[m]).collect();
-                    metric_stats(&mut v)
-                })
+                .map(|m| metric_stats(&mut figures.ok_values(c, m)))
                 .collect();
             ControllerSummary {
                 index: c,
@@ -183,21 +259,17 @@ pub fn summarize(runs: &[RunFigures], controllers: usize) -> Vec<ControllerSumma
         .collect()
 }
 
-/// Paired comparisons of every pair of controllers; `runs` sorted by (sample, controller).
-pub fn paired(runs: &[RunFigures], controllers: usize) -> Vec<PairedSummary> {
+/// Paired comparisons of every pair of controllers over the samples.
+pub fn paired(figures: &Figures) -> Vec<PairedSummary> {
+    let controllers = figures.controllers();
     let mut out = Vec::new();
     for a in 0..controllers {
         for b in a + 1..controllers {
             let mut diffs = Vec::new();
             let (mut a_wins, mut b_wins) = (0u64, 0u64);
-            for group in runs.chunk_by(|x, y| x.sample == y.sample) {
-                let ra = group.iter().find(|r| r.controller == a);
-                let rb = group.iter().find(|r| r.controller == b);
-                if let (Some(ra), Some(rb)) = (ra, rb)
-                    && ra.ok
-                    && rb.ok
-                {
-                    let d = ra.metrics[0] - rb.metrics[0];
+            for ((sa, ma), (sb, mb)) in figures.runs(a).zip(figures.runs(b)) {
+                if sa == RunStatus::Ok && sb == RunStatus::Ok {
+                    let d = ma[0] - mb[0];
                     diffs.push(d);
                     if d < 0.0 {
                         a_wins += 1;
@@ -238,7 +310,6 @@ mod tests {
         RunFigures {
             sample,
             controller,
-            ok,
             status: if ok {
                 RunStatus::Ok
             } else {
@@ -267,7 +338,11 @@ mod tests {
             fig(2, 0, true, 5.0),
             fig(2, 1, true, 4.0),
         ];
-        let s = summarize(&runs, 2);
+        let mut figures = Figures::with_capacity(2, 0);
+        for r in runs {
+            figures.push(r).unwrap();
+        }
+        let s = summarize(&figures);
         assert_eq!((s[0].n, s[0].n_ok), (3, 3));
         assert_eq!((s[1].n, s[1].n_ok), (3, 2));
         let r = s[0].metrics[0];
@@ -277,11 +352,33 @@ mod tests {
         assert!((r.p90 - 4.6).abs() < 1e-12);
         assert_eq!(r.max, 5.0);
         assert_eq!(s[1].metrics[0].mean, 3.0, "the diverged run is left out");
-        let p = paired(&runs, 2);
+        let p = paired(&figures);
         assert_eq!(p[0].n_pairs, 2);
         assert_eq!(p[0].mean_rmse_diff_mm, 0.0); // (1 − 2 + 5 − 4)/2
         assert_eq!((p[0].fraction_a_wins, p[0].fraction_b_wins), (0.5, 0.5));
         // sd of {−1, 1} = √2, t(0.975, 1) = 12.706: half width 12.706.
         assert!((p[0].ci95_mm.1 - 12.706_204_736).abs() < 1e-6);
+    }
+
+    #[test]
+    fn runs_out_of_order_are_refused() {
+        let mut f = Figures::with_capacity(2, 2);
+        f.push(fig(0, 0, true, 1.0)).unwrap();
+        assert!(
+            f.push(fig(0, 0, true, 1.0)).is_err(),
+            "controller 1 missing"
+        );
+        f.push(fig(0, 1, true, 1.0)).unwrap();
+        assert!(
+            f.push(fig(1, 1, true, 1.0)).is_err(),
+            "controller 0 missing"
+        );
+        assert!(f.push(fig(1, 2, true, 1.0)).is_err(), "no third controller");
+        f.push(fig(1, 0, true, 1.0)).unwrap();
+        assert!(
+            f.push(fig(2, 1, true, 1.0)).is_err(),
+            "sample changed midway"
+        );
+        assert_eq!(f.complete_samples(), 1);
     }
 }

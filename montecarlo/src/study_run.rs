@@ -16,7 +16,7 @@ use pouch_sim::study::Study;
 
 use crate::McError;
 use crate::runner::{RunError, progress_bar, run_range};
-use crate::stats::{ControllerSummary, PairedSummary, RunFigures, paired, summarize};
+use crate::stats::{ControllerSummary, Figures, PairedSummary, RunFigures, paired, summarize};
 use crate::tables::{self, RunsWriter};
 use crate::uncertainty::{Sampler, Uncertainty};
 
@@ -209,10 +209,10 @@ pub fn run_study(
         &runs_tmp,
         &serde_json::to_string(&provenance).expect("serializes"),
     );
-    let mut figures: Vec<RunFigures> = Vec::new();
+    let nc = study.controllers.len();
+    let mut figures = Figures::with_capacity(nc, (range.end - range.start) as usize);
     let columns = unc.columns();
     let progress = progress_bar(range.end - range.start, opts.progress);
-    let nc = study.controllers.len();
     let interrupted = run_range(
         &study,
         &sampler,
@@ -225,7 +225,9 @@ pub fn run_study(
             writer.write(&df)?;
             for s in &chunk {
                 for (c, o) in s.outcomes.iter().enumerate() {
-                    figures.push(RunFigures::new(s.draw.index, c, o.status, &o.metrics));
+                    figures
+                        .push(RunFigures::new(s.draw.index, c, o.status, &o.metrics))
+                        .expect("runs arrive sample by sample, controllers in order");
                 }
             }
             Ok::<(), polars::prelude::PolarsError>(())
@@ -238,7 +240,7 @@ pub fn run_study(
     progress.finish_and_clear();
     let empty = tables::runs_frame(&study, &columns, &[]).map_err(polars_err(&runs_tmp))?;
     writer.finish(&empty).map_err(polars_err(&runs_tmp))?;
-    let done = (figures.len() / nc.max(1)) as u64;
+    let done = figures.complete_samples() as u64;
     if interrupted || done != provenance.samples_done {
         provenance.samples_done = done;
         provenance.complete = false;
@@ -261,13 +263,12 @@ pub fn finish(
     study: Study,
     out: &Path,
     provenance: Provenance,
-    figures: &[RunFigures],
+    figures: &Figures,
     runs_tmp: &Path,
     started: Instant,
 ) -> Result<StudyResult, McError> {
-    let nc = study.controllers.len();
-    let summaries = summarize(figures, nc);
-    let pairs = paired(figures, nc);
+    let summaries = summarize(figures);
+    let pairs = paired(figures);
     write_tables(&study, out, &provenance, &summaries, &pairs, figures)?;
     crate::output::rename_into_place(runs_tmp, &out.join("runs.parquet"))?;
     Ok(StudyResult {
@@ -286,7 +287,7 @@ pub fn write_tables(
     provenance: &Provenance,
     summaries: &[ControllerSummary],
     pairs: &[PairedSummary],
-    figures: &[RunFigures],
+    figures: &Figures,
 ) -> Result<(), McError> {
     let prov = serde_json::to_string(provenance).expect("serializes");
     for (file, df) in [

@@ -22,7 +22,7 @@ use pouch_sim::study::Study;
 use pouch_sim::theory;
 
 use crate::runner::SampleResult;
-use crate::stats::{ControllerSummary, METRICS, PairedSummary, RunFigures};
+use crate::stats::{ControllerSummary, Figures, METRICS, PairedSummary, RunFigures};
 
 /// Key of the provenance JSON in the Parquet metadata.
 pub const PROVENANCE_KEY: &str = "pouch.provenance";
@@ -125,16 +125,28 @@ pub fn runs_frame(
     DataFrame::new_infer_height(cols)
 }
 
-/// The statistics' view of a runs frame.
-pub fn figures_of(runs: &DataFrame) -> Result<Vec<RunFigures>, PolarsError> {
-    let sample = runs.column("sample")?.u64()?;
-    let pos = runs.column("controller_position")?.u32()?;
-    let status = runs.column("status")?.str()?;
+/// The statistics' view of a runs frame sorted by (sample, controller); an error names the
+/// first run out of that order.
+pub fn figures_of(runs: &DataFrame, controllers: usize) -> Result<Figures, String> {
+    let frame = |e: PolarsError| e.to_string();
+    let sample = runs
+        .column("sample")
+        .and_then(|c| c.u64().cloned())
+        .map_err(frame)?;
+    let pos = runs
+        .column("controller_position")
+        .and_then(|c| c.u32().cloned())
+        .map_err(frame)?;
+    let status = runs
+        .column("status")
+        .and_then(|c| c.str().cloned())
+        .map_err(frame)?;
     let metrics: Vec<_> = METRICS
         .iter()
         .map(|m| runs.column(m).and_then(|c| c.f64().cloned()))
-        .collect::<Result<_, _>>()?;
-    let mut out = Vec::with_capacity(runs.height());
+        .collect::<Result<_, _>>()
+        .map_err(frame)?;
+    let mut out = Figures::with_capacity(controllers, runs.height() / controllers.max(1));
     for i in 0..runs.height() {
         let mut m = [0.0; 5];
         for (k, col) in metrics.iter().enumerate() {
@@ -143,13 +155,19 @@ pub fn figures_of(runs: &DataFrame) -> Result<Vec<RunFigures>, PolarsError> {
         out.push(RunFigures {
             sample: sample.get(i).unwrap_or(0),
             controller: pos.get(i).unwrap_or(1) as usize - 1,
-            ok: status.get(i) == Some("ok"),
             status: status
                 .get(i)
                 .and_then(pouch_sim::RunStatus::parse)
                 .unwrap_or(pouch_sim::RunStatus::Diverged),
             metrics: m,
-        });
+        })
+        .map_err(|e| {
+            format!(
+                "run of sample {} and controller position {} is out of (sample, controller) order or its sample lacks a controller",
+                e.sample,
+                e.controller + 1
+            )
+        })?;
     }
     Ok(out)
 }

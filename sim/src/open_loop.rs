@@ -6,6 +6,8 @@
 //! sampled at the requested times.
 
 use crate::disturbance::Disturbance;
+use crate::lane_stepper::{Lane, LaneStepper};
+use crate::lanes::LANES;
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
 use crate::stepper::{Drive, R1, R2, STATE_LEN, StepFailure, Stepper};
@@ -60,6 +62,100 @@ pub fn simulate_open_loop(
     Ok(out)
 }
 
+/// [`simulate_open_loop`] for several plants under the same schedule, four at a time in
+/// lockstep ([`crate::lanes`]): each result is bit-for-bit that of the plant alone.
+pub fn simulate_open_loop_batch(
+    plants: &[Plant],
+    t0: f64,
+    initial: [f64; 4],
+    schedule: &[(f64, [f64; 2])],
+    sample_times: &[f64],
+    disturbance: &Disturbance,
+    max_step: f64,
+) -> Vec<Result<Vec<[f64; 4]>, f64>> {
+    let mut results = Vec::with_capacity(plants.len());
+    for group in plants.chunks(LANES) {
+        let pick = |i: usize| &group[i.min(group.len() - 1)];
+        let mut steppers: [Stepper; LANES] =
+            std::array::from_fn(|i| Stepper::new(pick(i), 0.0, max_step, 0.0));
+        let Some(mut lanes) =
+            LaneStepper::new(std::array::from_fn(|i| &steppers[i]), [disturbance; LANES])
+        else {
+            results.extend(group.iter().map(|p| {
+                simulate_open_loop(
+                    p,
+                    t0,
+                    initial,
+                    schedule,
+                    sample_times,
+                    disturbance,
+                    max_step,
+                )
+            }));
+            continue;
+        };
+        let mut y = [0.0; STATE_LEN];
+        y[..4].copy_from_slice(&initial);
+        (y[R1], y[R2]) = (initial[P1], initial[P2]);
+        let mut ys = [y; LANES];
+        let mut active: [bool; LANES] = std::array::from_fn(|i| i < group.len());
+        let mut failed: [Option<f64>; LANES] = [None; LANES];
+        let mut outs: Vec<Vec<[f64; 4]>> = vec![Vec::with_capacity(sample_times.len()); LANES];
+        let mut t = t0;
+        let mut next_cmd = 0;
+        let mut held = schedule
+            .first()
+            .map(|c| c.1)
+            .unwrap_or([initial[P1], initial[P2]]);
+        for &ts in sample_times {
+            loop {
+                while next_cmd < schedule.len() && schedule[next_cmd].0 <= t + 1e-12 {
+                    held = schedule[next_cmd].1;
+                    next_cmd += 1;
+                }
+                let stop = match schedule.get(next_cmd) {
+                    Some(&(tc, _)) if tc < ts - 1e-12 => tc,
+                    _ => ts,
+                };
+                let mut st = steppers.iter_mut();
+                let mut yi = ys.iter_mut();
+                let mut lane: [Lane; LANES] = std::array::from_fn(|i| Lane {
+                    stepper: st.next().expect("LANES steppers"),
+                    y: yi.next().expect("LANES states"),
+                    sp: held,
+                    disturbance,
+                    active: active[i],
+                });
+                for (i, f) in lanes
+                    .advance(&mut lane, t, stop, false)
+                    .into_iter()
+                    .enumerate()
+                {
+                    if let Some(StepFailure::NonFinite { t } | StepFailure::StrokeContact { t }) = f
+                    {
+                        failed[i] = Some(t);
+                        active[i] = false;
+                    }
+                }
+                t = stop;
+                if stop >= ts - 1e-12 {
+                    break;
+                }
+            }
+            for i in (0..LANES).filter(|&i| active[i]) {
+                outs[i].push([ys[i][X], ys[i][V], ys[i][P1], ys[i][P2]]);
+            }
+        }
+        for (i, out) in outs.into_iter().enumerate().take(group.len()) {
+            results.push(match failed[i] {
+                Some(t) => Err(t),
+                None => Ok(out),
+            });
+        }
+    }
+    results
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -98,5 +194,39 @@ mod tests {
             "x(3 s) = {} mm",
             out[0][0] * 1e3
         );
+    }
+
+    #[test]
+    fn batched_plants_equal_plants_alone_bit_for_bit() {
+        let base = Plant::default();
+        let pa = |m| mbar_gauge_to_pa(m, base.p_atm);
+        let plants: Vec<Plant> = (0..6)
+            .map(|k| Plant {
+                nu: base.nu * (1.0 + 0.1 * k as f64),
+                damping: base.damping * (1.0 - 0.05 * k as f64),
+                ..base
+            })
+            .collect();
+        let y0 = [0.0, 0.0, pa(150.0), pa(150.0)];
+        // A step to the stroke end and back: stiff stability sub-steps on the way.
+        let schedule = [
+            (0.0, [pa(150.0), pa(150.0)]),
+            (0.1, [pa(0.0), pa(900.0)]),
+            (0.6, [pa(400.0), pa(20.0)]),
+        ];
+        let times: Vec<f64> = (1..=120).map(|i| i as f64 * 0.01).collect();
+        let batch = simulate_open_loop_batch(
+            &plants,
+            0.0,
+            y0,
+            &schedule,
+            &times,
+            &Disturbance::None,
+            1e-3,
+        );
+        for (p, b) in plants.iter().zip(&batch) {
+            let alone = simulate_open_loop(p, 0.0, y0, &schedule, &times, &Disturbance::None, 1e-3);
+            assert_eq!(format!("{alone:?}"), format!("{b:?}"));
+        }
     }
 }
