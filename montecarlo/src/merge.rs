@@ -97,5 +97,5 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
     let tmp = out.join(".runs.parquet.partial");
     let mut runs = runs;
     tables::write_parquet(&tmp, &mut runs, &prov).map_err(polars_err(&target))?;
-    finish(study, out, provenance, &figures, &tmp, started)
+    finish(study, out, provenance, figures, &tmp, started)
 }

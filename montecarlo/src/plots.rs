@@ -10,7 +10,7 @@ use plotters::prelude::*;
 use pouch_sim::study::Study;
 
 use crate::McError;
-use crate::stats::Figures;
+use crate::stats::Statistics;
 
 static FONT: Once = Once::new();
 
@@ -90,7 +90,7 @@ fn draw<DB: DrawingBackend>(
 }
 
 /// Writes `rmse_<controller>.png` and `.svg` into `out` (a position suffix when a kind repeats).
-pub fn rmse_histograms(study: &Study, figures: &Figures, out: &Path) -> Result<(), McError> {
+pub fn rmse_histograms(study: &Study, stats: &Statistics, out: &Path) -> Result<(), McError> {
     register_font();
     for (c, spec) in study.controllers.iter().enumerate() {
         let kind = spec.kind().id();
@@ -105,8 +105,8 @@ pub fn rmse_histograms(study: &Study, figures: &Figures, out: &Path) -> Result<(
         } else {
             format!("rmse_{kind}")
         };
-        let runs = figures.runs(c).count();
-        let ok = figures.ok_values(c, 0);
+        let runs = stats.summaries[c].n;
+        let ok = &stats.ok_rmse[c];
         let gains: Vec<String> = spec
             .gains()
             .iter()
@@ -118,7 +118,7 @@ pub fn rmse_histograms(study: &Study, figures: &Figures, out: &Path) -> Result<(
             runs,
             ok.len()
         );
-        let bins = histogram(&ok, 40);
+        let bins = histogram(ok, 40);
         for ext in ["png", "svg"] {
             let target = out.join(format!("{stem}.{ext}"));
             let tmp = out.join(format!(".{stem}.partial.{ext}"));

@@ -52,13 +52,14 @@ impl RunFigures {
 }
 
 /// The figures of every run of a study, column by column: a status byte and five metrics a run
-/// (41 bytes), the sample index once per sample. The runs themselves stream to `runs.parquet`;
-/// this is all that stays in memory, so that memory grows as little as exact quantiles allow.
+/// (41 bytes). The runs themselves stream to `runs.parquet`; this is all that stays in memory,
+/// as little as exact quantiles allow, and [`Figures::statistics`] sorts the columns in place.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Figures {
-    samples: Vec<u64>,
+    last_sample: Option<u64>,
     status: Vec<Vec<RunStatus>>,
-    metrics: Vec<Vec<[f64; 5]>>,
+    /// `[controller][metric][sample]`.
+    metrics: Vec<[Vec<f64>; 5]>,
 }
 
 /// A run out of (sample, controller) order: every sample needs every controller, in order.
@@ -70,16 +71,28 @@ pub struct OutOfOrder {
     pub controller: usize,
 }
 
+/// What a study's figures say: per controller, per pair, and the `ok` RMSEs (sorted) that the
+/// histograms draw.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Statistics {
+    /// Per controller.
+    pub summaries: Vec<ControllerSummary>,
+    /// Per pair of controllers.
+    pub pairs: Vec<PairedSummary>,
+    /// Per controller, the RMSE of its `ok` runs, ascending, mm.
+    pub ok_rmse: Vec<Vec<f64>>,
+}
+
 impl Figures {
     /// Room for `samples` samples of `controllers` controllers.
     pub fn with_capacity(controllers: usize, samples: usize) -> Self {
         Self {
-            samples: Vec::with_capacity(samples),
+            last_sample: None,
             status: (0..controllers)
                 .map(|_| Vec::with_capacity(samples))
                 .collect(),
             metrics: (0..controllers)
-                .map(|_| Vec::with_capacity(samples))
+                .map(|_| std::array::from_fn(|_| Vec::with_capacity(samples)))
                 .collect(),
         }
     }
@@ -87,26 +100,24 @@ impl Figures {
     /// Adds a run; runs come sample by sample, each with every controller in order.
     pub fn push(&mut self, r: RunFigures) -> Result<(), OutOfOrder> {
         let c = r.controller;
-        let expected = if c == 0 {
-            self.samples.len()
-        } else {
-            self.samples.len() - 1
-        };
+        let done = self.complete_samples();
         let in_order = c < self.status.len()
-            && self.status[c].len() == expected
-            && (c == 0 || self.samples.last() == Some(&r.sample))
-            && (c > 0 || self.status.iter().all(|s| s.len() == expected));
+            && if c == 0 {
+                self.status.iter().all(|s| s.len() == done)
+            } else {
+                self.status[c].len() == done && self.last_sample == Some(r.sample)
+            };
         if !in_order {
             return Err(OutOfOrder {
                 sample: r.sample,
                 controller: c,
             });
         }
-        if c == 0 {
-            self.samples.push(r.sample);
-        }
+        self.last_sample = Some(r.sample);
         self.status[c].push(r.status);
-        self.metrics[c].push(r.metrics);
+        for (column, v) in self.metrics[c].iter_mut().zip(r.metrics) {
+            column.push(v);
+        }
         Ok(())
     }
 
@@ -120,17 +131,65 @@ impl Figures {
         self.status.iter().map(Vec::len).min().unwrap_or(0)
     }
 
-    /// Controller `c`'s runs in sample order: status and metrics.
-    pub fn runs(&self, c: usize) -> impl Iterator<Item = (RunStatus, &[f64; 5])> + '_ {
-        self.status[c].iter().copied().zip(&self.metrics[c])
+    /// The summaries and paired comparisons; sorts the columns in place on the way.
+    pub fn statistics(mut self) -> Statistics {
+        let pairs = paired(&self);
+        let summaries: Vec<ControllerSummary> =
+            (0..self.controllers()).map(|c| self.summarize(c)).collect();
+        let ok_rmse = self
+            .metrics
+            .into_iter()
+            .zip(&summaries)
+            .map(|([mut rmse, ..], s)| {
+                rmse.truncate(s.n_ok as usize);
+                rmse
+            })
+            .collect();
+        Statistics {
+            summaries,
+            pairs,
+            ok_rmse,
+        }
     }
 
-    /// Controller `c`'s metric `m` over its `ok` runs.
-    pub fn ok_values(&self, c: usize, m: usize) -> Vec<f64> {
-        self.runs(c)
-            .filter(|(st, _)| *st == RunStatus::Ok)
-            .map(|(_, v)| v[m])
-            .collect()
+    /// Controller `c`'s summary; leaves each metric column with its `ok` values first, sorted.
+    fn summarize(&mut self, c: usize) -> ControllerSummary {
+        let status = &self.status[c];
+        let n = status.len() as u64;
+        let count = |st: RunStatus| status.iter().filter(|&&r| r == st).count() as u64;
+        let n_ok = count(RunStatus::Ok);
+        let n_failed = [
+            count(RunStatus::Diverged),
+            count(RunStatus::Oscillating),
+            count(RunStatus::Saturated),
+        ];
+        let metrics = self.metrics[c]
+            .iter_mut()
+            .map(|column| {
+                // Move the ok runs' values to the front (stable), then sort them there.
+                let mut kept = 0;
+                for (i, st) in status.iter().enumerate() {
+                    if *st == RunStatus::Ok {
+                        column.swap(kept, i);
+                        kept += 1;
+                    }
+                }
+                metric_stats(&mut column[..kept])
+            })
+            .collect();
+        ControllerSummary {
+            index: c,
+            n,
+            n_ok,
+            n_failed,
+            fraction_ok: if n == 0 {
+                f64::NAN
+            } else {
+                n_ok as f64 / n as f64
+            },
+            fraction_ok_ci95: clopper_pearson(n_ok, n, 0.05),
+            metrics,
+        }
     }
 }
 
@@ -226,50 +285,18 @@ pub fn metric_stats(values: &mut [f64]) -> MetricStats {
     }
 }
 
-/// Per-controller summaries.
-pub fn summarize(figures: &Figures) -> Vec<ControllerSummary> {
-    (0..figures.controllers())
-        .map(|c| {
-            let n = figures.status[c].len() as u64;
-            let count =
-                |st: RunStatus| figures.status[c].iter().filter(|&&r| r == st).count() as u64;
-            let n_ok = count(RunStatus::Ok);
-            let n_failed = [
-                count(RunStatus::Diverged),
-                count(RunStatus::Oscillating),
-                count(RunStatus::Saturated),
-            ];
-            let metrics = (0..METRICS.len())
-                .map(|m| metric_stats(&mut figures.ok_values(c, m)))
-                .collect();
-            ControllerSummary {
-                index: c,
-                n,
-                n_ok,
-                n_failed,
-                fraction_ok: if n == 0 {
-                    f64::NAN
-                } else {
-                    n_ok as f64 / n as f64
-                },
-                fraction_ok_ci95: clopper_pearson(n_ok, n, 0.05),
-                metrics,
-            }
-        })
-        .collect()
-}
-
 /// Paired comparisons of every pair of controllers over the samples.
-pub fn paired(figures: &Figures) -> Vec<PairedSummary> {
+fn paired(figures: &Figures) -> Vec<PairedSummary> {
     let controllers = figures.controllers();
     let mut out = Vec::new();
     for a in 0..controllers {
         for b in a + 1..controllers {
             let mut diffs = Vec::new();
             let (mut a_wins, mut b_wins) = (0u64, 0u64);
-            for ((sa, ma), (sb, mb)) in figures.runs(a).zip(figures.runs(b)) {
-                if sa == RunStatus::Ok && sb == RunStatus::Ok {
-                    let d = ma[0] - mb[0];
+            let runs = |c: usize| figures.status[c].iter().zip(&figures.metrics[c][0]);
+            for ((sa, ra), (sb, rb)) in runs(a).zip(runs(b)) {
+                if *sa == RunStatus::Ok && *sb == RunStatus::Ok {
+                    let d = ra - rb;
                     diffs.push(d);
                     if d < 0.0 {
                         a_wins += 1;
@@ -342,7 +369,8 @@ mod tests {
         for r in runs {
             figures.push(r).unwrap();
         }
-        let s = summarize(&figures);
+        let stats = figures.statistics();
+        let s = &stats.summaries;
         assert_eq!((s[0].n, s[0].n_ok), (3, 3));
         assert_eq!((s[1].n, s[1].n_ok), (3, 2));
         let r = s[0].metrics[0];
@@ -352,7 +380,8 @@ mod tests {
         assert!((r.p90 - 4.6).abs() < 1e-12);
         assert_eq!(r.max, 5.0);
         assert_eq!(s[1].metrics[0].mean, 3.0, "the diverged run is left out");
-        let p = paired(&figures);
+        let p = &stats.pairs;
+        assert_eq!(stats.ok_rmse, vec![vec![1.0, 3.0, 5.0], vec![2.0, 4.0]]);
         assert_eq!(p[0].n_pairs, 2);
         assert_eq!(p[0].mean_rmse_diff_mm, 0.0); // (1 − 2 + 5 − 4)/2
         assert_eq!((p[0].fraction_a_wins, p[0].fraction_b_wins), (0.5, 0.5));

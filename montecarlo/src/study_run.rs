@@ -16,7 +16,7 @@ use pouch_sim::study::Study;
 
 use crate::McError;
 use crate::runner::{RunError, progress_bar, run_range};
-use crate::stats::{ControllerSummary, Figures, PairedSummary, RunFigures, paired, summarize};
+use crate::stats::{ControllerSummary, Figures, PairedSummary, RunFigures, Statistics};
 use crate::tables::{self, RunsWriter};
 use crate::uncertainty::{Sampler, Uncertainty};
 
@@ -254,7 +254,7 @@ pub fn run_study(
         .map_err(polars_err(&runs_tmp))?;
         crate::output::rename_into_place(&again, &runs_tmp)?;
     }
-    finish(study, &opts.out, provenance, &figures, &runs_tmp, started)
+    finish(study, &opts.out, provenance, figures, &runs_tmp, started)
 }
 
 /// Computes the statistics of `figures`, writes the small tables, the manifest and the plots,
@@ -263,13 +263,15 @@ pub fn finish(
     study: Study,
     out: &Path,
     provenance: Provenance,
-    figures: &Figures,
+    figures: Figures,
     runs_tmp: &Path,
     started: Instant,
 ) -> Result<StudyResult, McError> {
-    let summaries = summarize(figures);
-    let pairs = paired(figures);
-    write_tables(&study, out, &provenance, &summaries, &pairs, figures)?;
+    let stats = figures.statistics();
+    write_tables(&study, out, &provenance, &stats)?;
+    let Statistics {
+        summaries, pairs, ..
+    } = stats;
     crate::output::rename_into_place(runs_tmp, &out.join("runs.parquet"))?;
     Ok(StudyResult {
         provenance,
@@ -285,14 +287,15 @@ pub fn write_tables(
     study: &Study,
     out: &Path,
     provenance: &Provenance,
-    summaries: &[ControllerSummary],
-    pairs: &[PairedSummary],
-    figures: &Figures,
+    stats: &Statistics,
 ) -> Result<(), McError> {
     let prov = serde_json::to_string(provenance).expect("serializes");
     for (file, df) in [
-        ("summary.parquet", tables::summary_frame(study, summaries)),
-        ("paired.parquet", tables::paired_frame(study, pairs)),
+        (
+            "summary.parquet",
+            tables::summary_frame(study, &stats.summaries),
+        ),
+        ("paired.parquet", tables::paired_frame(study, &stats.pairs)),
     ] {
         let target = out.join(file);
         let tmp = out.join(format!(".{file}.partial"));
@@ -300,7 +303,7 @@ pub fn write_tables(
         tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
         crate::output::rename_into_place(&tmp, &target)?;
     }
-    crate::plots::rmse_histograms(study, figures, out)?;
+    crate::plots::rmse_histograms(study, stats, out)?;
     crate::output::write_atomically(&out.join("manifest.json"), true, |w| {
         writeln!(
             w,

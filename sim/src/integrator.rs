@@ -116,7 +116,7 @@ pub fn rk4_step<T: Real, const N: usize, const I: usize>(
 
 /// [`rk4_step`] given `first = f(t, y)`, already evaluated (e.g. together with a quantity that
 /// chose the step).
-#[inline]
+#[inline(always)]
 pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
     f: &mut impl FnMut(f64, &[T; N]) -> [T; N],
     t: f64,

@@ -11,7 +11,7 @@
 use crate::disturbance::Disturbance;
 use crate::integrator::{Exponential, rk4_step_from};
 use crate::kernel::PlantKernel;
-use crate::lanes::{F4, LANES};
+use crate::lanes::{F4, LANES, Real};
 use crate::plant::{P1, P2, V, X};
 use crate::stepper::{STATE_LEN, StepFailure, Stepper};
 
@@ -37,6 +37,7 @@ pub(crate) struct LaneStepper {
     max_step: f64,
     coefficients: Option<Exponential<F4>>,
     shared_disturbance: bool,
+    last_disturbance: Option<(f64, F4)>,
 }
 
 impl LaneStepper {
@@ -56,9 +57,11 @@ impl LaneStepper {
             max_step,
             coefficients: None,
             shared_disturbance: disturbances.iter().all(|d| *d == disturbances[0]),
+            last_disturbance: None,
         })
     }
 
+    #[inline(always)]
     fn coefficients(&mut self, h: f64) -> Exponential<F4> {
         match self.coefficients {
             Some(c) if c.h == h => c,
@@ -70,24 +73,58 @@ impl LaneStepper {
         }
     }
 
-    /// `F_d` of every lane at `t` (through each stepper's memory, as alone).
-    fn disturbances(&self, lanes: &mut [Lane; LANES], t: f64, remember: bool) -> F4 {
-        let shared = self.shared_disturbance.then(|| lanes[0].disturbance.at(t));
-        F4::from_fn(|i| {
-            let lane = &mut lanes[i];
-            let d = lane.disturbance;
-            match (shared, remember) {
-                (Some(v), false) => v,
-                (Some(v), true) => lane.stepper.disturbance(t, &|_| v),
-                (None, false) => d.at(t),
-                (None, true) => lane.stepper.disturbance(t, &|t| d.at(t)),
-            }
-        })
+    /// `F_d` of every lane at `t`: once for all when the lanes share their disturbance, and
+    /// remembered for the next call at the same time (a step's end is the next one's start).
+    /// The value is the same function of `t` as alone, so memory changes no result.
+    #[inline(always)]
+    fn disturbances(&mut self, lanes: &[Lane; LANES], t: f64) -> F4 {
+        if let Some((tl, v)) = self.last_disturbance
+            && tl == t
+        {
+            return v;
+        }
+        let v = if self.shared_disturbance {
+            F4::splat(lanes[0].disturbance.at(t))
+        } else {
+            F4::from_fn(|i| lanes[i].disturbance.at(t))
+        };
+        self.last_disturbance = Some((t, v));
+        v
     }
 
     /// Advances every active lane from `t0` to `t1`; a lane that fails is made inactive and its
     /// failure returned in its slot.
     pub fn advance(
+        &mut self,
+        lanes: &mut [Lane; LANES],
+        t0: f64,
+        t1: f64,
+        contact_fails: bool,
+    ) -> [Option<StepFailure>; LANES] {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.advance_avx2(lanes, t0, t1, contact_fails) };
+        }
+        self.advance_lanes(lanes, t0, t1, contact_fails)
+    }
+
+    /// [`Self::advance`] compiled for AVX2: four lanes per vector instruction instead of two.
+    /// The same IEEE operations (no fused multiply-adds), so the same bits.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn advance_avx2(
+        &mut self,
+        lanes: &mut [Lane; LANES],
+        t0: f64,
+        t1: f64,
+        contact_fails: bool,
+    ) -> [Option<StepFailure>; LANES] {
+        self.advance_lanes(lanes, t0, t1, contact_fails)
+    }
+
+    #[inline(always)]
+    fn advance_lanes(
         &mut self,
         lanes: &mut [Lane; LANES],
         t0: f64,
@@ -107,7 +144,7 @@ impl LaneStepper {
         for c in 0..chunks {
             let start = t0 + c as f64 * chunk;
             let y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
-            let fd0 = self.disturbances(lanes, start, true);
+            let fd0 = self.disturbances(lanes, start);
             let (first, k) = self.kernel.rates_and_stiffness(&y4, sp, fd0);
             let together = (0..LANES)
                 .all(|i| !lanes[i].active || lanes[i].stepper.held_substeps(chunk, k.0[i]) == 1);
@@ -117,8 +154,8 @@ impl LaneStepper {
                 let (t_half, t_end) = (start + 0.5 * h, start + h);
                 let fd = [
                     fd0,
-                    self.disturbances(lanes, t_half, false),
-                    self.disturbances(lanes, t_end, true),
+                    self.disturbances(lanes, t_half),
+                    self.disturbances(lanes, t_end),
                 ];
                 let kernel = &self.kernel;
                 let mut rhs = |tt: f64, s: &[F4; 4]| {

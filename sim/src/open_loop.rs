@@ -100,7 +100,9 @@ pub fn simulate_open_loop_batch(
         let mut ys = [y; LANES];
         let mut active: [bool; LANES] = std::array::from_fn(|i| i < group.len());
         let mut failed: [Option<f64>; LANES] = [None; LANES];
-        let mut outs: Vec<Vec<[f64; 4]>> = vec![Vec::with_capacity(sample_times.len()); LANES];
+        let mut outs: Vec<Vec<[f64; 4]>> = (0..LANES)
+            .map(|_| Vec::with_capacity(sample_times.len()))
+            .collect();
         let mut t = t0;
         let mut next_cmd = 0;
         let mut held = schedule
