@@ -91,15 +91,22 @@ pub struct FitResult {
     pub combinations: Vec<Combination>,
 }
 
-/// Runs LM from log values `theta0` with `fixed` indices held; returns (θ*, cost).
+/// Tolerance of the fit's LM runs on the predicted decrease, relative to `1 + cost`: a cost
+/// within ~1e-9 (1 + cost) of its minimum puts the estimate within ~0.002 standard errors.
+pub const FIT_TOL: f64 = 1e-9;
+
+/// Runs LM from log values `theta0` with `fixed` indices held, to tolerance `tol` (see
+/// [`FIT_TOL`]); returns (θ*, cost).
 pub fn local_fit(
     problem: &FitProblem,
     theta0: Vec<f64>,
     fixed: Vec<usize>,
+    tol: f64,
 ) -> Result<(Vec<f64>, f64), SimFailure> {
     let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
     let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
-    let solver = LevenbergMarquardt::new(lower, upper, fixed);
+    let mut solver = LevenbergMarquardt::new(lower, upper, fixed);
+    solver.tol = tol;
     let res = Executor::new(problem.clone(), solver)
         .configure(|s| s.param(theta0).max_iters(100))
         .ctrlc(false)
@@ -157,7 +164,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     points.extend(lhs_starts(problem, starts, seed));
     let results: Vec<Result<(Vec<f64>, f64), SimFailure>> = points
         .into_par_iter()
-        .map(|p| local_fit(problem, p, Vec::new()))
+        .map(|p| local_fit(problem, p, Vec::new(), FIT_TOL))
         .collect();
     let ok: Vec<(Vec<f64>, f64)> = results
         .iter()
@@ -392,7 +399,10 @@ fn profile_interval(
     let delta_chi2 = |value: f64, start: &[f64]| -> Result<(f64, Vec<f64>), SimFailure> {
         let mut t = start.to_vec();
         t[k] = value;
-        let (best, c) = local_fit(problem, t, vec![k])?;
+        // The same tolerance as the fit: along a ridge of non-separable parameters, looser re-fits
+        // stop short of the ridge's floor (measured on the shared data, the damping interval's
+        // lower end: 63.61 at 1e-6, 64.35 at 1e-7, 64.40 at 1e-8, 64.645 at 1e-9 and 1e-11).
+        let (best, c) = local_fit(problem, t, vec![k], FIT_TOL)?;
         let d = 2.0 * (c - cost) / s2;
         points.lock().expect("not poisoned").push((value, d));
         Ok((d, best))
