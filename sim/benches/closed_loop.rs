@@ -1,31 +1,48 @@
 //! `cargo bench -p pouch-sim`: wall time of one 22 s closed-loop run (issue target: ≤ 2 ms
-//! continuous, ≤ 1 ms digital at 100 Hz, on one core). A plain harness: warm up, then the
-//! median and the spread of repeated batches.
+//! continuous, ≤ 1 ms digital at 100 Hz, on one core), alone and, for digital runs, per run of a
+//! four-lane batch ([`simulate_batch`], what `pouch-mc` uses). A plain harness: warm up, then
+//! the median and the spread of repeated batches.
 
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
 
-use pouch_sim::closed_loop::simulate;
+use pouch_sim::closed_loop::{simulate, simulate_batch};
 use pouch_sim::study::Study;
 
-fn bench(label: &str, study: &str, controller: &str) {
+fn bench(label: &str, study: &str, controller: &str, lanes: bool) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../studies")
         .join(study);
     let study = Study::from_path(&path).expect("bundled study");
     let scenario = study.scenario(study.find_controller(controller).expect("controller"));
+    // Four copies with their own sensor-noise seeds: the lanes of one batch.
+    let group: Vec<_> = (0..4)
+        .map(|k| {
+            let mut s = scenario.clone();
+            s.seed += k;
+            s
+        })
+        .collect();
+    let once = || {
+        if lanes {
+            black_box(simulate_batch(black_box(&group)));
+        } else {
+            black_box(simulate(black_box(&scenario), |_| {}));
+        }
+    };
     for _ in 0..5 {
-        black_box(simulate(black_box(&scenario), |_| {}));
+        once();
     }
     let batch = 20;
+    let runs_per_call = if lanes { group.len() } else { 1 };
     let mut per_run: Vec<f64> = (0..15)
         .map(|_| {
             let t0 = Instant::now();
             for _ in 0..batch {
-                black_box(simulate(black_box(&scenario), |_| {}));
+                once();
             }
-            t0.elapsed().as_secs_f64() / batch as f64
+            t0.elapsed().as_secs_f64() / (batch * runs_per_call) as f64
         })
         .collect();
     per_run.sort_by(f64::total_cmp);
@@ -50,6 +67,7 @@ fn main() {
             &format!("continuous 22 s {controller} (paper_sim)"),
             "paper_sim.toml",
             controller,
+            false,
         );
     }
     for controller in ["nested", "simplified", "pid"] {
@@ -57,6 +75,13 @@ fn main() {
             &format!("digital 100 Hz 22 s {controller} (paper_rig)"),
             "paper_rig.toml",
             controller,
+            false,
+        );
+        bench(
+            "  same, per run of a 4-lane batch",
+            "paper_rig.toml",
+            controller,
+            true,
         );
     }
 }
