@@ -18,9 +18,11 @@ fn tempdir(name: &str) -> PathBuf {
     d
 }
 
+/// The reference recordings (a copy of `../shared/data`, carried so that the suite needs nothing
+/// outside the repository).
 fn shared(file: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data")
+        .join("../datasets/reference")
         .join(file)
         .to_str()
         .unwrap()
