@@ -207,3 +207,55 @@ impl LaneStepper {
         failures
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Plant;
+    use crate::units::mbar_gauge_to_pa;
+
+    /// Four plants from rest under a step, through `advance` (AVX2 where the CPU has it) or the
+    /// portable two-wide code; returns the states.
+    fn run(portable: bool) -> [[f64; STATE_LEN]; LANES] {
+        let base = Plant::default();
+        let pa = |m| mbar_gauge_to_pa(m, base.p_atm);
+        let plants: [Plant; LANES] = std::array::from_fn(|i| Plant {
+            mass: base.mass * (1.0 + 0.05 * i as f64),
+            ..base
+        });
+        let mut steppers = plants.map(|p| Stepper::new(&p, 0.0, 1e-3, 0.0));
+        let d = Disturbance::PaperLog;
+        let mut lane_stepper =
+            LaneStepper::new(std::array::from_fn(|i| &steppers[i]), [&d; LANES]).unwrap();
+        let mut y = [0.0; STATE_LEN];
+        (y[P1], y[P2]) = (pa(150.0), pa(150.0));
+        let mut ys = [y; LANES];
+        for k in 0..100 {
+            let (t0, t1) = (k as f64 * 0.01, (k + 1) as f64 * 0.01);
+            let mut st = steppers.iter_mut();
+            let mut yi = ys.iter_mut();
+            let mut lanes: [Lane; LANES] = std::array::from_fn(|_| Lane {
+                stepper: st.next().unwrap(),
+                y: yi.next().unwrap(),
+                sp: [pa(30.0), pa(350.0)],
+                disturbance: &d,
+                active: true,
+            });
+            let failures = if portable {
+                lane_stepper.advance_lanes(&mut lanes, t0, t1, false)
+            } else {
+                lane_stepper.advance(&mut lanes, t0, t1, false)
+            };
+            assert!(failures.iter().all(Option::is_none));
+        }
+        ys
+    }
+
+    #[test]
+    fn vector_width_changes_no_bit() {
+        let (wide, portable) = (run(false), run(true));
+        assert_eq!(format!("{wide:?}"), format!("{portable:?}"));
+        // The block moved toward motor 2 by millimetres (the step did something).
+        assert!(wide.iter().all(|y| y[X] > 1e-3), "{:?}", wide[0]);
+    }
+}

@@ -51,6 +51,28 @@ fn batched_runs_equal_runs_alone_bit_for_bit() {
 }
 
 #[test]
+fn batches_with_latency_and_sensor_noise_equal_runs_alone() {
+    // A latency that lands set points between updates (intervals split mid-period) and noisy
+    // sensors with a seed per lane.
+    let study = bundled("paper_rig.toml");
+    let scenarios: Vec<Scenario> = (0..6)
+        .map(|k| {
+            let mut s = study.scenario(k % 3);
+            if let TimeMode::Digital(d) = &mut s.time {
+                d.latency = 0.003;
+                d.position_noise = 0.005;
+                d.pressure_noise = 0.5;
+            }
+            s.seed = 11 + k as u64;
+            s
+        })
+        .collect();
+    for (s, b) in scenarios.iter().zip(simulate_batch(&scenarios)) {
+        assert_eq!(format!("{:?}", simulate(s, |_| {})), format!("{b:?}"));
+    }
+}
+
+#[test]
 fn batches_fall_back_to_single_runs_where_lanes_cannot_be_shared() {
     let study = bundled("paper_rig.toml");
     let mut a = study.scenario(1);
