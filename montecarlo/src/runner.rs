@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 
-use pouch_sim::closed_loop::{RunOutcome, Scenario, simulate, simulate_batch};
+use pouch_sim::closed_loop::{RunOutcome, Scenario, simulate_batch};
 use pouch_sim::lanes::LANES;
 use pouch_sim::study::Study;
 
@@ -41,16 +41,8 @@ fn scenario(study: &Study, c: usize, draw: &Draw) -> Scenario {
     s
 }
 
-/// Runs one sample for every controller.
-pub fn run_sample(study: &Study, draw: Draw) -> SampleResult {
-    let outcomes = (0..study.controllers.len())
-        .map(|c| simulate(&scenario(study, c, &draw), |_| {}))
-        .collect();
-    SampleResult { draw, outcomes }
-}
-
 /// Runs up to [`LANES`] samples for every controller, each controller's runs four at a time
-/// in lockstep ([`simulate_batch`]: the same results as [`run_sample`], faster).
+/// in lockstep ([`simulate_batch`]: bit-for-bit the runs alone, faster).
 pub fn run_samples(study: &Study, draws: Vec<Draw>) -> Vec<SampleResult> {
     let mut outcomes: Vec<Vec<RunOutcome>> = vec![Vec::new(); draws.len()];
     for c in 0..study.controllers.len() {

@@ -134,12 +134,6 @@ impl<T: Real> PlantKernel<T> {
         self.inv_mass
     }
 
-    /// −c/M, the rate of the velocity mode, 1/s.
-    #[inline(always)]
-    pub fn damping_rate(&self) -> T {
-        -(self.damping * self.inv_mass)
-    }
-
     #[inline(always)]
     fn evaluate(&self, y: &[T; 4], p_up: [T; 2], f_d: T) -> ([T; 4], Intermediates<T>) {
         let (x, v, p1, p2) = (y[X], y[V], y[P1], y[P2]);

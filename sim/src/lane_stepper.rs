@@ -9,11 +9,11 @@
 //! failures are those of the run alone.
 
 use crate::disturbance::Disturbance;
-use crate::integrator::{Exponential, rk4_step_from};
+use crate::integrator::Exponential;
 use crate::kernel::PlantKernel;
 use crate::lanes::{F4, LANES, Real};
 use crate::plant::{P1, P2, V, X};
-use crate::stepper::{STATE_LEN, StepFailure, Stepper};
+use crate::stepper::{STATE_LEN, StepFailure, Stepper, held_plant_step};
 
 /// One run of a batch, as the lane stepper sees it.
 pub(crate) struct Lane<'a> {
@@ -151,24 +151,13 @@ impl LaneStepper {
             if together {
                 let h = chunk;
                 let coef = self.coefficients(h);
-                let (t_half, t_end) = (start + 0.5 * h, start + h);
+                let t_end = start + h;
                 let fd = [
                     fd0,
-                    self.disturbances(lanes, t_half),
+                    self.disturbances(lanes, start + 0.5 * h),
                     self.disturbances(lanes, t_end),
                 ];
-                let kernel = &self.kernel;
-                let mut rhs = |tt: f64, s: &[F4; 4]| {
-                    let d = if tt == start {
-                        fd[0]
-                    } else if tt == t_half {
-                        fd[1]
-                    } else {
-                        fd[2]
-                    };
-                    kernel.rates(s, sp, d)
-                };
-                let out = rk4_step_from::<F4, 4, V>(&mut rhs, start, &y4, first, &coef);
+                let out = held_plant_step(&self.kernel, &y4, sp, fd, start, first, &coef);
                 for (i, lane) in lanes.iter_mut().enumerate() {
                     if !lane.active {
                         continue;

@@ -2,8 +2,9 @@
 //! recordings that identification fits; MODEL.md §9's open-loop anchor).
 //!
 //! Each command holds from its time until the next one; the plant is integrated with the same
-//! stepper as the closed loop (Lawson RK4, stability sub-steps, stroke-end projection) and
-//! sampled at the requested times.
+//! stepper as the closed loop (ETDRK4, stability sub-steps, stroke-end projection) and sampled
+//! at the requested times. [`HeldIntervals`] cuts the time line into the pieces between command
+//! switches and sample times; one plant and a batch of plants both walk it.
 
 use crate::disturbance::Disturbance;
 use crate::lane_stepper::{Lane, LaneStepper};
@@ -11,6 +12,92 @@ use crate::lanes::LANES;
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
 use crate::stepper::{Drive, R1, R2, STATE_LEN, StepFailure, Stepper};
+
+/// One piece of the time line over which the set points hold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct HeldInterval {
+    from: f64,
+    to: f64,
+    set_points: [f64; 2],
+    /// Whether `to` is the next sample time (the state is recorded there).
+    at_sample: bool,
+}
+
+/// The held intervals from `t0` to the last sample time, cut at command switches and samples.
+struct HeldIntervals<'a> {
+    schedule: &'a [(f64, [f64; 2])],
+    sample_times: &'a [f64],
+    next_cmd: usize,
+    next_sample: usize,
+    t: f64,
+    held: [f64; 2],
+}
+
+impl<'a> HeldIntervals<'a> {
+    /// Before the first command, the initial pressures hold.
+    fn new(
+        t0: f64,
+        initial: [f64; 4],
+        schedule: &'a [(f64, [f64; 2])],
+        sample_times: &'a [f64],
+    ) -> Self {
+        Self {
+            schedule,
+            sample_times,
+            next_cmd: 0,
+            next_sample: 0,
+            t: t0,
+            held: schedule
+                .first()
+                .map(|c| c.1)
+                .unwrap_or([initial[P1], initial[P2]]),
+        }
+    }
+}
+
+impl Iterator for HeldIntervals<'_> {
+    type Item = HeldInterval;
+
+    fn next(&mut self) -> Option<HeldInterval> {
+        let &ts = self.sample_times.get(self.next_sample)?;
+        while self.next_cmd < self.schedule.len()
+            && self.schedule[self.next_cmd].0 <= self.t + 1e-12
+        {
+            self.held = self.schedule[self.next_cmd].1;
+            self.next_cmd += 1;
+        }
+        let to = match self.schedule.get(self.next_cmd) {
+            Some(&(tc, _)) if tc < ts - 1e-12 => tc,
+            _ => ts,
+        };
+        let at_sample = to >= ts - 1e-12;
+        if at_sample {
+            self.next_sample += 1;
+        }
+        let from = std::mem::replace(&mut self.t, to);
+        Some(HeldInterval {
+            from,
+            to,
+            set_points: self.held,
+            at_sample,
+        })
+    }
+}
+
+/// The stepper's state vector for plant state `initial`, regulators at the pouch pressures.
+fn initial_state(initial: [f64; 4]) -> [f64; STATE_LEN] {
+    let mut y = [0.0; STATE_LEN];
+    y[..4].copy_from_slice(&initial);
+    (y[R1], y[R2]) = (initial[P1], initial[P2]);
+    y
+}
+
+/// When a failure happened.
+fn failure_time(f: StepFailure) -> f64 {
+    match f {
+        StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
+    }
+}
 
 /// The plant state `(x, ẋ, P1, P2)` at each sample time (all `≥ t0`), starting from `initial`
 /// at `t0`; or the time at which the state stopped being finite.
@@ -24,40 +111,17 @@ pub fn simulate_open_loop(
     max_step: f64,
 ) -> Result<Vec<[f64; 4]>, f64> {
     let mut stepper = Stepper::new(plant, 0.0, max_step, 0.0);
-    let mut y = [0.0; STATE_LEN];
-    y[..4].copy_from_slice(&initial);
-    (y[R1], y[R2]) = (initial[P1], initial[P2]);
+    let mut y = initial_state(initial);
     let f_d = |t: f64| disturbance.at(t);
     let mut out = Vec::with_capacity(sample_times.len());
-    let mut t = t0;
-    let mut next_cmd = 0;
-    let mut held = schedule
-        .first()
-        .map(|c| c.1)
-        .unwrap_or([initial[P1], initial[P2]]);
-    for &ts in sample_times {
-        // Advance to ts, switching commands at their times.
-        loop {
-            while next_cmd < schedule.len() && schedule[next_cmd].0 <= t + 1e-12 {
-                held = schedule[next_cmd].1;
-                next_cmd += 1;
-            }
-            let stop = match schedule.get(next_cmd) {
-                Some(&(tc, _)) if tc < ts - 1e-12 => tc,
-                _ => ts,
-            };
-            let mut drive = Drive::held(held);
-            stepper
-                .advance(&mut y, t, stop, &mut drive, false, &f_d)
-                .map_err(|f| match f {
-                    StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
-                })?;
-            t = stop;
-            if stop >= ts - 1e-12 {
-                break;
-            }
+    for iv in HeldIntervals::new(t0, initial, schedule, sample_times) {
+        let mut drive = Drive::held(iv.set_points);
+        stepper
+            .advance(&mut y, iv.from, iv.to, &mut drive, false, &f_d)
+            .map_err(failure_time)?;
+        if iv.at_sample {
+            out.push([y[X], y[V], y[P1], y[P2]]);
         }
-        out.push([y[X], y[V], y[P1], y[P2]]);
     }
     Ok(out)
 }
@@ -73,83 +137,60 @@ pub fn simulate_open_loop_batch(
     disturbance: &Disturbance,
     max_step: f64,
 ) -> Vec<Result<Vec<[f64; 4]>, f64>> {
+    let alone = |p: &Plant| {
+        simulate_open_loop(
+            p,
+            t0,
+            initial,
+            schedule,
+            sample_times,
+            disturbance,
+            max_step,
+        )
+    };
     let mut results = Vec::with_capacity(plants.len());
     for group in plants.chunks(LANES) {
+        // Unused lanes repeat the last plant and are never active.
         let pick = |i: usize| &group[i.min(group.len() - 1)];
         let mut steppers: [Stepper; LANES] =
             std::array::from_fn(|i| Stepper::new(pick(i), 0.0, max_step, 0.0));
         let Some(mut lanes) =
             LaneStepper::new(std::array::from_fn(|i| &steppers[i]), [disturbance; LANES])
         else {
-            results.extend(group.iter().map(|p| {
-                simulate_open_loop(
-                    p,
-                    t0,
-                    initial,
-                    schedule,
-                    sample_times,
-                    disturbance,
-                    max_step,
-                )
-            }));
+            results.extend(group.iter().map(alone));
             continue;
         };
-        let mut y = [0.0; STATE_LEN];
-        y[..4].copy_from_slice(&initial);
-        (y[R1], y[R2]) = (initial[P1], initial[P2]);
-        let mut ys = [y; LANES];
+        let mut ys = [initial_state(initial); LANES];
         let mut active: [bool; LANES] = std::array::from_fn(|i| i < group.len());
         let mut failed: [Option<f64>; LANES] = [None; LANES];
         let mut outs: Vec<Vec<[f64; 4]>> = (0..LANES)
             .map(|_| Vec::with_capacity(sample_times.len()))
             .collect();
-        let mut t = t0;
-        let mut next_cmd = 0;
-        let mut held = schedule
-            .first()
-            .map(|c| c.1)
-            .unwrap_or([initial[P1], initial[P2]]);
-        for &ts in sample_times {
-            loop {
-                while next_cmd < schedule.len() && schedule[next_cmd].0 <= t + 1e-12 {
-                    held = schedule[next_cmd].1;
-                    next_cmd += 1;
-                }
-                let stop = match schedule.get(next_cmd) {
-                    Some(&(tc, _)) if tc < ts - 1e-12 => tc,
-                    _ => ts,
-                };
-                let mut st = steppers.iter_mut();
-                let mut yi = ys.iter_mut();
-                let mut lane: [Lane; LANES] = std::array::from_fn(|i| Lane {
-                    stepper: st.next().expect("LANES steppers"),
-                    y: yi.next().expect("LANES states"),
-                    sp: held,
-                    disturbance,
-                    active: active[i],
-                });
-                for (i, f) in lanes
-                    .advance(&mut lane, t, stop, false)
-                    .into_iter()
-                    .enumerate()
-                {
-                    if let Some(StepFailure::NonFinite { t } | StepFailure::StrokeContact { t }) = f
-                    {
-                        failed[i] = Some(t);
-                        active[i] = false;
-                    }
-                }
-                t = stop;
-                if stop >= ts - 1e-12 {
-                    break;
+        for iv in HeldIntervals::new(t0, initial, schedule, sample_times) {
+            let mut st = steppers.iter_mut();
+            let mut yi = ys.iter_mut();
+            let mut lane: [Lane; LANES] = std::array::from_fn(|i| Lane {
+                stepper: st.next().expect("LANES steppers"),
+                y: yi.next().expect("LANES states"),
+                sp: iv.set_points,
+                disturbance,
+                active: active[i],
+            });
+            let failures = lanes.advance(&mut lane, iv.from, iv.to, false);
+            for (i, f) in failures.into_iter().enumerate() {
+                if let Some(f) = f {
+                    failed[i] = Some(failure_time(f));
+                    active[i] = false;
                 }
             }
-            for i in (0..LANES).filter(|&i| active[i]) {
-                outs[i].push([ys[i][X], ys[i][V], ys[i][P1], ys[i][P2]]);
+            if iv.at_sample {
+                for i in (0..LANES).filter(|&i| active[i]) {
+                    outs[i].push([ys[i][X], ys[i][V], ys[i][P1], ys[i][P2]]);
+                }
             }
         }
-        for (i, out) in outs.into_iter().enumerate().take(group.len()) {
-            results.push(match failed[i] {
+        for (out, failure) in outs.into_iter().zip(failed).take(group.len()) {
+            results.push(match failure {
                 Some(t) => Err(t),
                 None => Ok(out),
             });

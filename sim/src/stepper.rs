@@ -13,6 +13,7 @@
 
 use crate::integrator::{Exponential, rk4_step, rk4_step_from};
 use crate::kernel::PlantKernel;
+use crate::lanes::Real;
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
 
@@ -239,7 +240,7 @@ impl Stepper {
 
     /// `F_d` at `t`, remembering the last value (a step's end is the next one's start).
     #[inline]
-    pub(crate) fn disturbance(&mut self, t: f64, f_d: &impl Fn(f64) -> f64) -> f64 {
+    fn disturbance(&mut self, t: f64, f_d: &impl Fn(f64) -> f64) -> f64 {
         if self.last_disturbance.0 == t {
             return self.last_disturbance.1;
         }
@@ -261,26 +262,15 @@ impl Stepper {
     ) {
         let parity = (self.steps & 1) as usize;
         let coef = self.coefficients(-self.plants[parity].damping / self.plants[parity].mass, h);
-        let kernel = self.kernels[parity];
-        let (t_half, t_end) = (t + 0.5 * h, t + h);
         let fd = [
             self.disturbance(t, f_d),
-            f_d(t_half),
-            self.disturbance(t_end, f_d),
+            f_d(t + 0.5 * h),
+            self.disturbance(t + h, f_d),
         ];
-        let mut rhs = |tt: f64, s: &[f64; 4]| {
-            let d = if tt == t {
-                fd[0]
-            } else if tt == t_half {
-                fd[1]
-            } else {
-                fd[2]
-            };
-            kernel.rates(s, sp, d)
-        };
+        let kernel = &self.kernels[parity];
         let y0 = [y[X], y[V], y[P1], y[P2]];
-        let first = first.unwrap_or_else(|| rhs(t, &y0));
-        let s = rk4_step_from::<f64, 4, V>(&mut rhs, t, &y0, first, &coef);
+        let first = first.unwrap_or_else(|| kernel.rates(&y0, sp, fd[0]));
+        let s = held_plant_step(kernel, &y0, sp, fd, t, first, &coef);
         y[..4].copy_from_slice(&s);
     }
 
@@ -380,4 +370,32 @@ impl Stepper {
         let n = (span * rho / 2.0).ceil().max(1.0);
         if n.is_finite() { n as usize } else { 1 }
     }
+}
+
+/// One ETDRK4 step of the plant alone under held set points `sp` from `(t, y)`, of length
+/// `coef.h`, with `F_d` at the step's start, middle and end in `fd` and `first` = the rates at
+/// `(t, y)`: one plant (`T = f64`, [`Stepper`]) or one per lane (`T = F4`,
+/// [`crate::lane_stepper`]), the same operations either way.
+#[inline(always)]
+pub(crate) fn held_plant_step<T: Real>(
+    kernel: &PlantKernel<T>,
+    y: &[T; 4],
+    sp: [T; 2],
+    fd: [T; 3],
+    t: f64,
+    first: [T; 4],
+    coef: &Exponential<T>,
+) -> [T; 4] {
+    let t_half = t + 0.5 * coef.h;
+    let mut rhs = |tt: f64, s: &[T; 4]| {
+        let d = if tt == t {
+            fd[0]
+        } else if tt == t_half {
+            fd[1]
+        } else {
+            fd[2]
+        };
+        kernel.rates(s, sp, d)
+    };
+    rk4_step_from::<T, 4, V>(&mut rhs, t, y, first, coef)
 }
