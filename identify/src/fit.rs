@@ -103,12 +103,28 @@ pub fn local_fit(
     fixed: Vec<usize>,
     tol: f64,
 ) -> Result<(Vec<f64>, f64), SimFailure> {
+    local_fit_capped(problem, theta0, fixed, tol, 100)
+}
+
+/// Iterations a global-stage start may take: starts that reach the optimum take 7–25 (measured
+/// on the shared data); one that is still crawling after 50 is in a region where the linear model
+/// fails step after step (a stroke end, a bound) and would not win.
+pub const START_MAX_ITERS: u64 = 50;
+
+/// [`local_fit`] with at most `max_iters` iterations.
+fn local_fit_capped(
+    problem: &FitProblem,
+    theta0: Vec<f64>,
+    fixed: Vec<usize>,
+    tol: f64,
+    max_iters: u64,
+) -> Result<(Vec<f64>, f64), SimFailure> {
     let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
     let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
     let mut solver = LevenbergMarquardt::new(lower, upper, fixed);
     solver.tol = tol;
     let res = Executor::new(problem.clone(), solver)
-        .configure(|s| s.param(theta0).max_iters(100))
+        .configure(|s| s.param(theta0).max_iters(max_iters))
         .ctrlc(false)
         .run()
         .map_err(|e| SimFailure(e.to_string()))?;
@@ -164,7 +180,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     points.extend(lhs_starts(problem, starts, seed));
     let results: Vec<Result<(Vec<f64>, f64), SimFailure>> = points
         .into_par_iter()
-        .map(|p| local_fit(problem, p, Vec::new(), FIT_TOL))
+        .map(|p| local_fit_capped(problem, p, Vec::new(), FIT_TOL, START_MAX_ITERS))
         .collect();
     let ok: Vec<(Vec<f64>, f64)> = results
         .iter()
@@ -205,7 +221,15 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     // Profiles, in parallel over parameters.
     let profiles: Vec<Result<Profile, SimFailure>> = (0..n)
         .into_par_iter()
-        .map(|k| profile_interval(problem, &theta, cost, s2, k, se_log[k]))
+        .map(|k| {
+            let slope: Vec<f64> = (0..n)
+                .map(|j| match &cov {
+                    Some(c) if c[(k, k)] > 0.0 && j != k => c[(j, k)] / c[(k, k)],
+                    _ => f64::from(u8::from(j == k)),
+                })
+                .collect();
+            profile_interval(problem, &theta, cost, s2, k, se_log[k], &slope)
+        })
         .collect();
     let mut parameters = Vec::with_capacity(n);
     let mut combinations = Vec::new();
@@ -318,56 +342,103 @@ fn combination(
     }
 }
 
+/// A re-fitted profile point: the fixed parameter's log value, its `Δχ²`, and the other
+/// parameters' optimum there (log values, the fixed one included).
+#[derive(Debug, Clone)]
+struct ProfilePoint {
+    value: f64,
+    delta: f64,
+    best: Vec<f64>,
+}
+
+/// The start of the re-fit at `value`: the optima at `a` and `b` extended along their line to
+/// `value` (a linear predictor: on a straight ridge of non-separable parameters it lands on the
+/// floor, and the re-fit has only the curvature left to do), clamped into the log box.
+fn predicted_start(
+    a: &ProfilePoint,
+    b: &ProfilePoint,
+    value: f64,
+    k: usize,
+    lower: &[f64],
+    upper: &[f64],
+) -> Vec<f64> {
+    let s = if b.value != a.value {
+        (value - a.value) / (b.value - a.value)
+    } else {
+        0.0
+    };
+    let mut start: Vec<f64> = a
+        .best
+        .iter()
+        .zip(&b.best)
+        .enumerate()
+        .map(|(j, (pa, pb))| (pa + s * (pb - pa)).clamp(lower[j], upper[j]))
+        .collect();
+    start[k] = value;
+    start
+}
+
 /// Where the profile `Δχ²` crosses [`CHI2_95`] between `inside` (below) and `outside`
 /// (above), in log space: regula falsi with the Illinois modification, to `|Δχ² − 3.84| <
 /// 0.01` or a bracket of 1e-4 (the profile is smooth and near-quadratic there, so a handful of
-/// re-fits replaces bisection's dozen). A point that cannot be simulated counts as outside.
+/// re-fits replaces bisection's dozen), each re-fit started from the optima at the bracket's
+/// ends interpolated ([`predicted_start`]). A point that cannot be simulated counts as outside.
 fn crossing(
     delta_chi2: &impl Fn(f64, &[f64]) -> Result<(f64, Vec<f64>), SimFailure>,
-    mut inside: f64,
-    mut outside: f64,
-    mut start: Vec<f64>,
-) -> Result<f64, SimFailure> {
-    let (mut f_in, _) = delta_chi2(inside, &start)?;
-    f_in -= CHI2_95;
-    let mut f_out = match delta_chi2(outside, &start) {
-        Ok((d, _)) => d - CHI2_95,
-        Err(_) => 1.0,
+    mut inside: ProfilePoint,
+    mut outside: ProfilePoint,
+    k: usize,
+    bounds: (&[f64], &[f64]),
+) -> f64 {
+    let mut f_in = inside.delta - CHI2_95;
+    let mut f_out = if outside.delta.is_finite() {
+        outside.delta - CHI2_95
+    } else {
+        1.0
     };
     let mut last_side = 0i8;
     for _ in 0..10 {
-        if (outside - inside).abs() < 1e-4 {
+        if (outside.value - inside.value).abs() < 1e-4 {
             break;
         }
+        let (a, b) = (inside.value, outside.value);
         let denom = f_out - f_in;
         let mut x = if denom.abs() > 0.0 {
-            inside - f_in * (outside - inside) / denom
+            a - f_in * (b - a) / denom
         } else {
-            0.5 * (inside + outside)
+            0.5 * (a + b)
         };
-        if !x.is_finite() || (x - inside) * (x - outside) >= 0.0 {
-            x = 0.5 * (inside + outside);
+        if !x.is_finite() || (x - a) * (x - b) >= 0.0 {
+            x = 0.5 * (a + b);
         }
+        let start = predicted_start(&inside, &outside, x, k, bounds.0, bounds.1);
         match delta_chi2(x, &start) {
             Ok((d, best)) if d < CHI2_95 => {
                 let f = d - CHI2_95;
                 if f.abs() < 0.01 {
-                    return Ok(x);
+                    return x;
                 }
-                inside = x;
+                inside = ProfilePoint {
+                    value: x,
+                    delta: d,
+                    best,
+                };
                 f_in = f;
-                start = best;
                 if last_side == -1 {
                     f_out *= 0.5;
                 }
                 last_side = -1;
             }
-            Ok((d, _)) => {
+            Ok((d, best)) => {
                 let f = d - CHI2_95;
                 if f.abs() < 0.01 {
-                    return Ok(x);
+                    return x;
                 }
-                outside = x;
+                outside = ProfilePoint {
+                    value: x,
+                    delta: d,
+                    best,
+                };
                 f_out = f;
                 if last_side == 1 {
                     f_in *= 0.5;
@@ -375,16 +446,23 @@ fn crossing(
                 last_side = 1;
             }
             Err(_) => {
-                outside = x;
+                outside = ProfilePoint {
+                    value: x,
+                    delta: f64::INFINITY,
+                    best: inside.best.clone(),
+                };
                 f_out = 1.0;
                 last_side = 1;
             }
         }
     }
-    Ok(0.5 * (inside + outside))
+    0.5 * (inside.value + outside.value)
 }
 
 /// The profile-likelihood 95 % interval of parameter `k` and whether each side closed.
+/// `slope` is the covariance's first-order response of the log parameters to `θ_k`
+/// (`C_jk / C_kk`), the predictor of the first step out from the optimum.
+#[allow(clippy::too_many_arguments)]
 fn profile_interval(
     problem: &FitProblem,
     theta: &[f64],
@@ -392,20 +470,31 @@ fn profile_interval(
     s2: f64,
     k: usize,
     se_log: f64,
+    slope: &[f64],
 ) -> Result<Profile, SimFailure> {
-    let lo_bound = problem.spec.lower[k].ln();
-    let hi_bound = problem.spec.upper[k].ln();
+    let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
+    let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
+    let (lo_bound, hi_bound) = (lower[k], upper[k]);
     let points = std::sync::Mutex::new(vec![(theta[k], 0.0)]);
     let delta_chi2 = |value: f64, start: &[f64]| -> Result<(f64, Vec<f64>), SimFailure> {
         let mut t = start.to_vec();
         t[k] = value;
-        // The same tolerance as the fit: along a ridge of non-separable parameters, looser re-fits
-        // stop short of the ridge's floor (measured on the shared data, the damping interval's
-        // lower end: 63.61 at 1e-6, 64.35 at 1e-7, 64.40 at 1e-8, 64.645 at 1e-9 and 1e-11).
         let (best, c) = local_fit(problem, t, vec![k], FIT_TOL)?;
         let d = 2.0 * (c - cost) / s2;
         points.lock().expect("not poisoned").push((value, d));
         Ok((d, best))
+    };
+    let optimum = ProfilePoint {
+        value: theta[k],
+        delta: 0.0,
+        best: theta.to_vec(),
+    };
+    // A virtual point one log unit out along the covariance's direction: with the optimum, the
+    // line of the first predictor.
+    let along = ProfilePoint {
+        value: theta[k] + 1.0,
+        delta: f64::NAN,
+        best: theta.iter().zip(slope).map(|(t, s)| t + s).collect(),
     };
     // The two sides are independent: run them in parallel.
     let side = |sign: f64| -> Result<(f64, bool), SimFailure> {
@@ -415,24 +504,29 @@ fn profile_interval(
         } else {
             0.05
         };
-        let (mut inside, mut start) = (theta[k], theta.to_vec());
+        let (mut previous, mut inside) = (along.clone(), optimum.clone());
         let mut outside = None;
         // Where the model cannot be simulated the profile is unknown: the side stays open.
         let mut unknown = false;
         for _ in 0..40 {
             let next = if sign < 0.0 {
-                (inside - step).max(bound)
+                (inside.value - step).max(bound)
             } else {
-                (inside + step).min(bound)
+                (inside.value + step).min(bound)
             };
+            let start = predicted_start(&inside, &previous, next, k, &lower, &upper);
             match delta_chi2(next, &start) {
-                Ok((d, _)) if d >= CHI2_95 => {
-                    outside = Some(next);
-                    break;
-                }
-                Ok((_, best)) => {
-                    inside = next;
-                    start = best;
+                Ok((d, best)) => {
+                    let point = ProfilePoint {
+                        value: next,
+                        delta: d,
+                        best,
+                    };
+                    if d >= CHI2_95 {
+                        outside = Some(point);
+                        break;
+                    }
+                    previous = std::mem::replace(&mut inside, point);
                 }
                 Err(_) => {
                     unknown = true;
@@ -445,32 +539,49 @@ fn profile_interval(
             step *= 2.0;
         }
         // Follow the profile on to the bound: a second valley below the threshold opens it.
-        if let Some(o) = outside {
-            let mut probe = o;
+        if let Some(o) = &outside {
             let mut far_step = step;
-            let mut probe_start = start.clone();
-            while probe != bound {
-                probe = if sign < 0.0 {
-                    (probe - far_step).max(bound)
+            let (mut before, mut probe) = (inside.clone(), o.clone());
+            while probe.value != bound {
+                let next = if sign < 0.0 {
+                    (probe.value - far_step).max(bound)
                 } else {
-                    (probe + far_step).min(bound)
+                    (probe.value + far_step).min(bound)
                 };
                 far_step *= 2.0;
-                match delta_chi2(probe, &probe_start) {
+                let start = predicted_start(&probe, &before, next, k, &lower, &upper);
+                match delta_chi2(next, &start) {
                     Ok((d, _)) if d < CHI2_95 => {
                         outside = None;
                         break;
                     }
                     // Far up the wall: no valley of this profile comes back from there.
                     Ok((d, _)) if d > FOLLOW_LIMIT => break,
-                    Ok((_, best)) => probe_start = best,
+                    Ok((d, best)) => {
+                        let point = ProfilePoint {
+                            value: next,
+                            delta: d,
+                            best,
+                        };
+                        before = std::mem::replace(&mut probe, point);
+                    }
                     Err(_) => break,
                 }
             }
         }
         match outside {
-            None => Ok((if unknown { inside.exp() } else { bound.exp() }, false)),
-            Some(o) => Ok((crossing(&delta_chi2, inside, o, start)?.exp(), true)),
+            None => Ok((
+                if unknown {
+                    inside.value.exp()
+                } else {
+                    bound.exp()
+                },
+                false,
+            )),
+            Some(o) => Ok((
+                crossing(&delta_chi2, inside, o, k, (&lower, &upper)).exp(),
+                true,
+            )),
         }
     };
     let (low, high) = rayon::join(|| side(-1.0), || side(1.0));

@@ -1,14 +1,20 @@
 //! Levenberg–Marquardt with box bounds, written as an argmin [`Solver`].
 //!
 //! For residuals `r(θ)` with Jacobian `J`, each iteration solves
-//! `(JᵀJ + λ diag(JᵀJ)) δ = −Jᵀ r` (Marquardt's scaling), projects `θ + δ` onto the box, and
-//! accepts the step if the cost `½|r|²` falls (then `λ ← λ/3`), else rejects it (`λ ← 2λ`).
-//! A trial point whose simulation fails is rejected like a worse one. It stops when the
-//! decrease that the linear model predicts for the next step, `−gᵀδ − ½ δᵀJᵀJδ` with
-//! `g = Jᵀr`, is below `tol · (1 + cost)` (nothing left to gain: the usual LM test, which also
-//! ends the run of rejected steps after convergence), when the step is below 1e-10, or when λ
-//! grows past 1e12. Only the free parameters' Jacobian columns are computed, by forward
-//! differences.
+//! `(JᵀJ + λ diag(JᵀJ)) δ = −Jᵀ r` (Marquardt's scaling) over the free parameters that can
+//! move (one on a bound whose descent direction leaves the box is held for the step: the active
+//! set of a projected method), shortens `δ` to at most [`MAX_STEP`] in log space, projects
+//! `θ + δ` onto the box, and accepts the step if the cost `½|r|²` falls, else rejects it.
+//! λ follows the gain ratio `ρ` = actual / predicted decrease: `λ/10` when `ρ > 0.75`, `2λ` when
+//! `ρ < 0.25`; a rejection multiplies λ by 2, 4, 8, … for rejections in a row (Nielsen).
+//! A trial point whose simulation fails is rejected like a worse one. It stops, before
+//! simulating the trial, when the decrease that the linear model predicts for the step,
+//! `−gᵀδ − ½ δᵀJᵀJδ` with `g = Jᵀr`, is below `tol · (1 + cost)` (nothing left to gain: the
+//! usual LM test, which also ends a run of rejected steps after convergence), when the step is
+//! below 1e-10, or when λ grows past 1e12. Only the free parameters' Jacobian columns are
+//! computed, by forward differences, and at the trial point itself, in the trial's batch of
+//! simulations ([`FitProblem::residuals_with_jacobian`]): an accepted trial comes with its
+//! Jacobian, and with three free parameters trial and Jacobian are one four-lane batch.
 
 use argmin::core::{
     Error, IterState, KV, Problem, Solver, State, TerminationReason, TerminationStatus,
@@ -16,6 +22,10 @@ use argmin::core::{
 use nalgebra::{DMatrix, DVector};
 
 use crate::problem::FitProblem;
+
+/// Longest step in log space (a factor e² on any parameter): far from the optimum the linear
+/// model's steps are much longer than it can be trusted for.
+pub const MAX_STEP: f64 = 2.0;
 
 /// State of the solver in argmin's terms (parameters are the log values).
 pub type LmState = IterState<Vec<f64>, (), (), (), (), f64>;
@@ -33,6 +43,9 @@ pub struct LevenbergMarquardt {
     last_predicted: f64,
     last_cost: f64,
     last_step: f64,
+    converged: bool,
+    /// Factor of the next increase of λ (doubles with every rejection in a row).
+    growth: f64,
     /// Tolerance on the predicted decrease, relative to `1 + cost`.
     pub tol: f64,
 }
@@ -50,8 +63,15 @@ impl LevenbergMarquardt {
             last_predicted: f64::INFINITY,
             last_cost: f64::INFINITY,
             last_step: f64::INFINITY,
+            converged: false,
+            growth: 2.0,
             tol: 1e-9,
         }
+    }
+
+    /// Indices of the free parameters.
+    fn free(&self, n: usize) -> Vec<usize> {
+        (0..n).filter(|k| !self.fixed.contains(k)).collect()
     }
 
     fn project(&self, theta: &mut [f64]) {
@@ -84,9 +104,13 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
             .cloned()
             .ok_or_else(|| Error::msg("no starting point"))?;
         self.project(&mut theta);
-        let r = problem.problem("residuals", |p| p.residuals(&theta).map_err(err))?;
+        let free = self.free(theta.len());
+        let (r, j) = problem.problem("residuals", |p| {
+            p.residuals_with_jacobian(&theta, &free).map_err(err)
+        })?;
         let c = cost_of(&r);
         self.residuals = r;
+        self.jacobian = j;
         Ok((state.param(theta).cost(c), None))
     }
 
@@ -98,7 +122,7 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
         let theta = state.get_param().cloned().expect("set in init");
         let cost = state.get_cost();
         let n = theta.len();
-        let free: Vec<usize> = (0..n).filter(|k| !self.fixed.contains(k)).collect();
+        let free = self.free(n);
         let j = match self.jacobian.take() {
             Some(j) => j,
             None => problem.problem("jacobian", |p| {
@@ -106,22 +130,43 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
                     .map_err(err)
             })?,
         };
-        let jf = DMatrix::from_fn(j.nrows(), free.len(), |i, c| j[(i, free[c])]);
         let r = DVector::from_column_slice(&self.residuals);
+        // A parameter on a bound whose descent direction leaves the box stays there this step
+        // (the active set of a projected method): the others' step is then the box's own.
+        let moving: Vec<usize> = free
+            .iter()
+            .copied()
+            .filter(|&k| {
+                let g_k = j.column(k).dot(&r);
+                let at_lower = theta[k] <= self.lower[k] && g_k > 0.0;
+                let at_upper = theta[k] >= self.upper[k] && g_k < 0.0;
+                !(at_lower || at_upper)
+            })
+            .collect();
+        let jf = DMatrix::from_fn(j.nrows(), moving.len(), |i, c| j[(i, moving[c])]);
         let jtj = jf.transpose() * &jf;
         let g = jf.transpose() * &r;
         let mut a = jtj.clone();
-        for d in 0..free.len() {
+        for d in 0..moving.len() {
             a[(d, d)] += self.lambda * jtj[(d, d)].max(1e-12);
         }
-        let delta = a
+        let mut delta = a
             .lu()
             .solve(&(-&g))
-            .unwrap_or_else(|| DVector::zeros(free.len()));
+            .unwrap_or_else(|| DVector::zeros(moving.len()));
+        let longest = delta.amax();
+        if longest > MAX_STEP {
+            delta *= MAX_STEP / longest;
+        }
         self.last_predicted = -(g.dot(&delta) + 0.5 * delta.dot(&(&jtj * &delta)));
         self.last_cost = cost;
+        if self.last_predicted < self.tol * (1.0 + cost) {
+            self.converged = true;
+            self.jacobian = Some(j);
+            return Ok((state.param(theta).cost(cost), None));
+        }
         let mut trial = theta.clone();
-        for (c, &k) in free.iter().enumerate() {
+        for (c, &k) in moving.iter().enumerate() {
             trial[k] += delta[c];
         }
         self.project(&mut trial);
@@ -130,29 +175,37 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
             .zip(&theta)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
-        let tried = problem.problem("residuals", |p| Ok(p.residuals(&trial)))?;
+        self.last_step = step;
+        let tried =
+            problem.problem(
+                "residuals",
+                |p| Ok(p.residuals_with_jacobian(&trial, &free)),
+            )?;
         match tried {
-            Ok(rt) if cost_of(&rt) < cost => {
+            Ok((rt, jt)) if cost_of(&rt) < cost => {
                 let c = cost_of(&rt);
-                self.last_step = step;
+                let gain = (cost - c) / self.last_predicted;
                 self.residuals = rt;
-                self.lambda = (self.lambda / 3.0).max(1e-12);
+                self.jacobian = jt;
+                if gain > 0.75 {
+                    self.lambda = (self.lambda / 10.0).max(1e-12);
+                } else if gain < 0.25 {
+                    self.lambda *= 2.0;
+                }
+                self.growth = 2.0;
                 Ok((state.param(trial).cost(c), None))
             }
             _ => {
                 self.jacobian = Some(j);
-                self.lambda *= 2.0;
-                self.last_step = step;
+                self.lambda *= self.growth;
+                self.growth *= 2.0;
                 Ok((state.param(theta).cost(cost), None))
             }
         }
     }
 
     fn terminate(&mut self, _state: &LmState) -> TerminationStatus {
-        if self.lambda > 1e12
-            || self.last_predicted < self.tol * (1.0 + self.last_cost)
-            || self.last_step < 1e-10
-        {
+        if self.converged || self.lambda > 1e12 || self.last_step < 1e-10 {
             TerminationStatus::Terminated(TerminationReason::SolverConverged)
         } else {
             TerminationStatus::NotTerminated

@@ -22,6 +22,13 @@ use crate::data::{Recording, noise_sd};
 /// conductances) they moved an estimate by 0.6 of its standard error.
 pub const FIT_STEP: f64 = 1e-3;
 
+/// Step of the optimiser's forward-difference Jacobian, in log space. Forward differences are
+/// biased by `O(h)`: at 1e-4 that bias, not the data, set the gradient along the ν–conductance
+/// ridge, and LM stalled there with rejected steps (measured: tens of wasted iterations per
+/// start). The simulated residuals are smooth to ~1e-6 of the cost near the optimum (the
+/// stability sub-step count is the only discrete choice), so 1e-6 stays well above that noise.
+pub const FORWARD_STEP: f64 = 1e-6;
+
 /// Fitted parameters, their box (natural units) and the values of all others.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitSpec {
@@ -262,7 +269,7 @@ impl FitProblem {
     ) -> Result<nalgebra::DMatrix<f64>, SimFailure> {
         let m = self.len();
         let mut j = nalgebra::DMatrix::zeros(m, theta.len());
-        let h = 1e-4;
+        let h = FORWARD_STEP;
         let points: Vec<Vec<f64>> = columns
             .iter()
             .map(|&k| {
@@ -278,6 +285,37 @@ impl FitProblem {
             }
         }
         Ok(j)
+    }
+
+    /// The residuals at `theta` and, from the same batch of simulations, the Jacobian's
+    /// `columns` by forward differences there ([`FitProblem::jacobian_forward`]'s values): the
+    /// optimiser's trial point and the Jacobian it needs if the trial is accepted, four lanes
+    /// at a time. The Jacobian is `None` when one of its points cannot be simulated.
+    pub fn residuals_with_jacobian(
+        &self,
+        theta: &[f64],
+        columns: &[usize],
+    ) -> Result<(Vec<f64>, Option<nalgebra::DMatrix<f64>>), SimFailure> {
+        let h = FORWARD_STEP;
+        let mut points = vec![theta.to_vec()];
+        points.extend(columns.iter().map(|&k| {
+            let mut a = theta.to_vec();
+            a[k] += h;
+            a
+        }));
+        let mut results = self.residuals_many(&points).into_iter();
+        let r0 = results.next().expect("the trial point")?;
+        let m = self.len();
+        let mut j = nalgebra::DMatrix::zeros(m, theta.len());
+        for (&k, ra) in columns.iter().zip(results) {
+            let Ok(ra) = ra else {
+                return Ok((r0, None));
+            };
+            for i in 0..m {
+                j[(i, k)] = (ra[i] - r0[i]) / h;
+            }
+        }
+        Ok((r0, Some(j)))
     }
 
     /// RMSE of each channel (x in mm, pressures in mbar) at natural parameters `params`.

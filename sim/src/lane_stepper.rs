@@ -4,7 +4,8 @@
 //! lane by lane the same: the same chunks, the first-stage rates and stiffness at each chunk's
 //! start, the same ETDRK4 stages (each lane with its own λ = −c/M), the same projection onto the
 //! stroke after each step. While every running lane needs one step per chunk (almost always:
-//! more are needed only next to a stroke end), the lanes step together; otherwise each lane takes
+//! more are needed only next to a stroke end), or while they all need the same number of sub-steps
+//! (as neighbouring plants at a stroke end do), the lanes step together; otherwise each lane takes
 //! the chunk alone through [`Stepper::held_chunk`]. Either way each lane's state, counters and
 //! failures are those of the run alone.
 
@@ -35,7 +36,9 @@ pub(crate) struct LaneStepper {
     kernel: PlantKernel<F4>,
     lambda: [f64; LANES],
     max_step: f64,
-    coefficients: Option<Exponential<F4>>,
+    /// Coefficients of the last few step lengths (whole chunks and their sub-steps).
+    coefficients: [Option<Exponential<F4>>; 4],
+    coefficients_next: usize,
     shared_disturbance: bool,
     last_disturbance: Option<(f64, F4)>,
 }
@@ -55,7 +58,8 @@ impl LaneStepper {
             kernel: PlantKernel::lanes(&steppers.map(|s| *s.kernel())),
             lambda: steppers.map(|s| s.damping_rate()),
             max_step,
-            coefficients: None,
+            coefficients: [None; 4],
+            coefficients_next: 0,
             shared_disturbance: disturbances.iter().all(|d| *d == disturbances[0]),
             last_disturbance: None,
         })
@@ -63,14 +67,13 @@ impl LaneStepper {
 
     #[inline(always)]
     fn coefficients(&mut self, h: f64) -> Exponential<F4> {
-        match self.coefficients {
-            Some(c) if c.h == h => c,
-            _ => {
-                let c = Exponential::lanes(&self.lambda.map(|l| Exponential::new(l, h)));
-                self.coefficients = Some(c);
-                c
-            }
+        if let Some(c) = self.coefficients.iter().flatten().find(|c| c.h == h) {
+            return *c;
         }
+        let c = Exponential::lanes(&self.lambda.map(|l| Exponential::new(l, h)));
+        self.coefficients[self.coefficients_next] = Some(c);
+        self.coefficients_next = (self.coefficients_next + 1) % self.coefficients.len();
+        c
     }
 
     /// `F_d` of every lane at `t`: once for all when the lanes share their disturbance, and
@@ -146,28 +149,43 @@ impl LaneStepper {
             let y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
             let fd0 = self.disturbances(lanes, start);
             let (first, k) = self.kernel.rates_and_stiffness(&y4, sp, fd0);
-            let together = (0..LANES)
-                .all(|i| !lanes[i].active || lanes[i].stepper.held_substeps(chunk, k.0[i]) == 1);
-            if together {
-                let h = chunk;
+            // Every running lane's step count; the lanes step together when they agree.
+            let mut counts = (0..LANES)
+                .filter(|&i| lanes[i].active)
+                .map(|i| lanes[i].stepper.held_substeps(chunk, k.0[i]));
+            let common = counts.next().filter(|&n| counts.all(|m| m == n));
+            if let Some(n) = common {
+                let h = chunk / n as f64;
                 let coef = self.coefficients(h);
-                let t_end = start + h;
-                let fd = [
-                    fd0,
-                    self.disturbances(lanes, start + 0.5 * h),
-                    self.disturbances(lanes, t_end),
-                ];
-                let out = held_plant_step(&self.kernel, &y4, sp, fd, start, first, &coef);
-                for (i, lane) in lanes.iter_mut().enumerate() {
-                    if !lane.active {
-                        continue;
+                let mut y4 = y4;
+                let mut rates = Some(first);
+                for s in 0..n {
+                    let t = start + s as f64 * h;
+                    let t_end = t + h;
+                    let fd = [
+                        self.disturbances(lanes, t),
+                        self.disturbances(lanes, t + 0.5 * h),
+                        self.disturbances(lanes, t_end),
+                    ];
+                    let first = rates
+                        .take()
+                        .unwrap_or_else(|| self.kernel.rates(&y4, sp, fd[0]));
+                    let out = held_plant_step(&self.kernel, &y4, sp, fd, t, first, &coef);
+                    for (i, lane) in lanes.iter_mut().enumerate() {
+                        if !lane.active {
+                            continue;
+                        }
+                        for (slot, v) in lane.y.iter_mut().zip(&out) {
+                            *slot = v.0[i];
+                        }
+                        if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
+                            failures[i] = Some(f);
+                            lane.active = false;
+                        }
                     }
-                    for (slot, v) in lane.y.iter_mut().zip(&out) {
-                        *slot = v.0[i];
-                    }
-                    if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
-                        failures[i] = Some(f);
-                        lane.active = false;
+                    if s + 1 < n {
+                        // The projection onto the stroke may have changed a lane's state.
+                        y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
                     }
                 }
             } else {
