@@ -13,6 +13,7 @@
 use pouch_sim::disturbance::Disturbance;
 use pouch_sim::open_loop::simulate_open_loop_batch;
 use pouch_sim::params::{Plant, PlantParams};
+use pouch_sim::stepper::Stepper;
 
 use crate::data::{Recording, noise_sd};
 
@@ -74,6 +75,58 @@ pub struct FitProblem {
     pub spec: FitSpec,
     /// Per recording.
     pub weights: Vec<Weights>,
+    /// Per recording and row: sub-steps every 1 ms chunk of the interval from that row takes at
+    /// least ([`substep_floor`]).
+    pub min_substeps: Vec<Vec<usize>>,
+}
+
+/// Margin on the frequency `√(k/M)` of the recorded states when [`substep_floor`] picks the
+/// fit's sub-step count (1.5: 2.25 times the stiffness).
+pub const SUBSTEP_MARGIN: f64 = 1.5;
+
+/// Most sub-steps per chunk the floor asks for (0.0625 ms steps); the stepper's own stability
+/// rule still adds more where a simulated state needs them.
+pub const MAX_SUBSTEP_FLOOR: usize = 16;
+
+/// Rows either side of a recorded state whose sub-step need it covers: the simulated
+/// trajectory may lead or lag the recorded one by this many samples (20 ms at 100 Hz).
+pub const SUBSTEP_WINDOW: usize = 2;
+
+/// The sub-step floor of a recording, row by row: the stepper's stability rule (`h ≤ 2/ρ`,
+/// [`Stepper::substeps`]) at the recorded states (at rest, with the recorded pressures or else
+/// the set points) with the base parameters, the frequency raised by [`SUBSTEP_MARGIN`], the
+/// most over the rows within [`SUBSTEP_WINDOW`]. The interval that starts at a row takes at
+/// least that row's count in every 1 ms chunk.
+///
+/// Left to itself the stepper chooses each chunk's sub-steps from the simulated state, and where
+/// the count switches (2 ↔ 3 near a stroke end) the simulation jumps: the cost is then not a
+/// smooth function of the parameters, and near the shared recordings' stroke end re-fits stopped
+/// in false minima up to 2.7 in Δχ² above the profile (measured: at damping 64.4 re-fits from
+/// five starts found Δχ² 5.48–69.7; with a fixed count all five agree on 2.83). A floor taken
+/// from the data, not from the parameters being fitted, keeps the count fixed wherever the
+/// simulation stays near the recording.
+pub fn substep_floor(recording: &Recording, base: &PlantParams) -> Vec<usize> {
+    let n = recording.t.len();
+    let Ok(plant) = base.resolve() else {
+        return vec![1; n];
+    };
+    let need: Vec<usize> = (0..n)
+        .map(|i| {
+            let p = recording
+                .p
+                .as_ref()
+                .map_or(recording.cmd[i], |p| [p[0][i], p[1][i]]);
+            let k = plant.mechanical_stiffness(&[recording.x[i], 0.0, p[0], p[1]]);
+            Stepper::substeps(FIT_STEP, SUBSTEP_MARGIN * (k / plant.mass).sqrt())
+                .clamp(1, MAX_SUBSTEP_FLOOR)
+        })
+        .collect();
+    (0..n)
+        .map(|i| {
+            let window = i.saturating_sub(SUBSTEP_WINDOW)..(i + SUBSTEP_WINDOW + 1).min(n);
+            need[window].iter().copied().max().unwrap_or(1)
+        })
+        .collect()
 }
 
 impl FitProblem {
@@ -89,10 +142,15 @@ impl FitProblem {
                     .map(|p| [noise_sd(&p[0]), noise_sd(&p[1])]),
             })
             .collect();
+        let min_substeps = recordings
+            .iter()
+            .map(|r| substep_floor(r, &spec.base))
+            .collect();
         Self {
             recordings,
             spec,
             weights,
+            min_substeps,
         }
     }
 
@@ -143,7 +201,9 @@ impl FitProblem {
             .collect();
         let mut per_plant: Vec<Result<Vec<Vec<[f64; 4]>>, SimFailure>> =
             (0..plants.len()).map(|_| Ok(Vec::new())).collect();
-        for r in &self.recordings {
+        for (r, floor) in self.recordings.iter().zip(&self.min_substeps) {
+            // The row whose interval holds `t` (intervals start at rows).
+            let floor_at = |t: f64| floor[r.t.partition_point(|&s| s <= t).saturating_sub(1)];
             let p0 = r.p.as_ref().map_or(r.cmd[0], |p| [p[0][0], p[1][0]]);
             let schedule: Vec<(f64, [f64; 2])> =
                 r.t.iter().copied().zip(r.cmd.iter().copied()).collect();
@@ -155,6 +215,7 @@ impl FitProblem {
                 &r.t,
                 &Disturbance::None,
                 FIT_STEP,
+                floor_at,
             );
             for (acc, run) in per_plant.iter_mut().zip(runs) {
                 if let Ok(sims) = acc {

@@ -61,7 +61,16 @@ pub fn step_csv(plant: &Plant, test: &StepTest) -> Result<String, f64> {
     };
     let schedule: Vec<(f64, [f64; 2])> = times.iter().map(|&t| (t, cmd(t).map(pa))).collect();
     let y0 = [0.0, 0.0, pa(test.rest_mbar[0]), pa(test.rest_mbar[1])];
-    let states = simulate_open_loop(plant, 0.0, y0, &schedule, &times, &Disturbance::None, 1e-4)?;
+    let states = simulate_open_loop(
+        plant,
+        0.0,
+        y0,
+        &schedule,
+        &times,
+        &Disturbance::None,
+        1e-4,
+        |_| 1,
+    )?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(test.seed);
     let normal = Normal::new(0.0, 0.5).expect("valid");
     let sensor = Converter::new(14, 1034.0);

@@ -100,7 +100,11 @@ fn failure_time(f: StepFailure) -> f64 {
 }
 
 /// The plant state `(x, ẋ, P1, P2)` at each sample time (all `≥ t0`), starting from `initial`
-/// at `t0`; or the time at which the state stopped being finite.
+/// at `t0`; or the time at which the state stopped being finite. Steps are at most `max_step`
+/// long, and every `max_step` chunk of the held interval that starts at `t` takes at least
+/// `min_substeps(t)` of them ([`Stepper::set_min_substeps`]; `|_| 1` for the stability rule
+/// alone).
+#[allow(clippy::too_many_arguments)]
 pub fn simulate_open_loop(
     plant: &Plant,
     t0: f64,
@@ -109,12 +113,14 @@ pub fn simulate_open_loop(
     sample_times: &[f64],
     disturbance: &Disturbance,
     max_step: f64,
+    min_substeps: impl Fn(f64) -> usize,
 ) -> Result<Vec<[f64; 4]>, f64> {
     let mut stepper = Stepper::new(plant, 0.0, max_step, 0.0);
     let mut y = initial_state(initial);
     let f_d = |t: f64| disturbance.at(t);
     let mut out = Vec::with_capacity(sample_times.len());
     for iv in HeldIntervals::new(t0, initial, schedule, sample_times) {
+        stepper.set_min_substeps(min_substeps(iv.from));
         let mut drive = Drive::held(iv.set_points);
         stepper
             .advance(&mut y, iv.from, iv.to, &mut drive, false, &f_d)
@@ -128,6 +134,7 @@ pub fn simulate_open_loop(
 
 /// [`simulate_open_loop`] for several plants under the same schedule, four at a time in
 /// lockstep ([`crate::lanes`]): each result is bit-for-bit that of the plant alone.
+#[allow(clippy::too_many_arguments)]
 pub fn simulate_open_loop_batch(
     plants: &[Plant],
     t0: f64,
@@ -136,6 +143,7 @@ pub fn simulate_open_loop_batch(
     sample_times: &[f64],
     disturbance: &Disturbance,
     max_step: f64,
+    min_substeps: impl Fn(f64) -> usize,
 ) -> Vec<Result<Vec<[f64; 4]>, f64>> {
     let alone = |p: &Plant| {
         simulate_open_loop(
@@ -146,6 +154,7 @@ pub fn simulate_open_loop_batch(
             sample_times,
             disturbance,
             max_step,
+            &min_substeps,
         )
     };
     let mut results = Vec::with_capacity(plants.len());
@@ -167,6 +176,10 @@ pub fn simulate_open_loop_batch(
             .map(|_| Vec::with_capacity(sample_times.len()))
             .collect();
         for iv in HeldIntervals::new(t0, initial, schedule, sample_times) {
+            let floor = min_substeps(iv.from);
+            for s in &mut steppers {
+                s.set_min_substeps(floor);
+            }
             let mut st = steppers.iter_mut();
             let mut yi = ys.iter_mut();
             let mut lane: [Lane; LANES] = std::array::from_fn(|i| Lane {
@@ -220,6 +233,7 @@ mod tests {
             &[3.0, 6.0],
             &Disturbance::None,
             1e-3,
+            |_| 1,
         )
         .unwrap();
         let ratio: f64 = (30.0f64 / 350.0).powi(2);
@@ -258,18 +272,24 @@ mod tests {
             (0.6, [pa(400.0), pa(20.0)]),
         ];
         let times: Vec<f64> = (1..=120).map(|i| i as f64 * 0.01).collect();
-        let batch = simulate_open_loop_batch(
-            &plants,
-            0.0,
-            y0,
-            &schedule,
-            &times,
-            &Disturbance::None,
-            1e-3,
-        );
-        for (p, b) in plants.iter().zip(&batch) {
-            let alone = simulate_open_loop(p, 0.0, y0, &schedule, &times, &Disturbance::None, 1e-3);
-            assert_eq!(format!("{alone:?}"), format!("{b:?}"));
+        // Without a floor, with one of 3 sub-steps, and with 3 after 0.3 s only (as fits use).
+        let floors: [fn(f64) -> usize; 3] = [|_| 1, |_| 3, |t| if t < 0.3 { 1 } else { 3 }];
+        for floor in floors {
+            let batch = simulate_open_loop_batch(
+                &plants,
+                0.0,
+                y0,
+                &schedule,
+                &times,
+                &Disturbance::None,
+                1e-3,
+                floor,
+            );
+            for (p, b) in plants.iter().zip(&batch) {
+                let none = &Disturbance::None;
+                let alone = simulate_open_loop(p, 0.0, y0, &schedule, &times, none, 1e-3, floor);
+                assert_eq!(format!("{alone:?}"), format!("{b:?}"));
+            }
         }
     }
 }

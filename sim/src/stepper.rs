@@ -82,6 +82,7 @@ pub struct Stepper {
     cache: [Exponential; 4],
     cache_next: usize,
     last_disturbance: (f64, f64),
+    min_substeps: usize,
 }
 
 impl Stepper {
@@ -106,7 +107,17 @@ impl Stepper {
             cache: [Exponential::none(0.0); 4],
             cache_next: 0,
             last_disturbance: (f64::NAN, 0.0),
+            min_substeps: 1,
         }
+    }
+
+    /// From now on every chunk of at most the longest step is cut into at least `n` steps
+    /// (default 1: the stability rule alone decides). A floor above what the stability rule asks
+    /// for makes the step count, and with it the result, independent of the state: a run is
+    /// then a smooth function of the plant's parameters, as fits need (the count's switches are
+    /// jumps).
+    pub fn set_min_substeps(&mut self, n: usize) {
+        self.min_substeps = n.max(1);
     }
 
     /// Advances `y` from `t0` to `t1` under `drive` with disturbance `f_d(t)`; a stroke-end
@@ -235,7 +246,7 @@ impl Stepper {
     #[inline]
     pub(crate) fn held_substeps(&self, chunk: f64, k: f64) -> usize {
         let parity = (self.steps & 1) as usize;
-        Self::substeps(chunk, (k * self.kernels[parity].inv_mass()).sqrt())
+        Self::substeps(chunk, (k * self.kernels[parity].inv_mass()).sqrt()).max(self.min_substeps)
     }
 
     /// `F_d` at `t`, remembering the last value (a step's end is the next one's start).
@@ -361,12 +372,12 @@ impl Stepper {
         if self.regulator_tau > 0.0 {
             rho += 1.0 / self.regulator_tau;
         }
-        Self::substeps(span, rho)
+        Self::substeps(span, rho).max(self.min_substeps)
     }
 
     /// Equal steps over `span` for an explicit step bound `h ≤ 2/ρ`.
     #[inline]
-    fn substeps(span: f64, rho: f64) -> usize {
+    pub fn substeps(span: f64, rho: f64) -> usize {
         let n = (span * rho / 2.0).ceil().max(1.0);
         if n.is_finite() { n as usize } else { 1 }
     }

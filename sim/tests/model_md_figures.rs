@@ -73,7 +73,17 @@ fn open_loop_step_matches_section_9() {
     let pa = |m| mbar_gauge_to_pa(m, p.p_atm);
     let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.5, [pa(30.0), pa(350.0)])];
     let y0 = [0.0, 0.0, pa(150.0), pa(150.0)];
-    let out = simulate_open_loop(&p, 0.0, y0, &schedule, &[3.0], &Disturbance::None, 1e-3).unwrap();
+    let out = simulate_open_loop(
+        &p,
+        0.0,
+        y0,
+        &schedule,
+        &[3.0],
+        &Disturbance::None,
+        1e-3,
+        |_| 1,
+    )
+    .unwrap();
     let x_mm = out[0][0] * 1e3;
     assert!((x_mm - 5.420).abs() < 0.005, "x(3 s) = {x_mm} mm");
 }
