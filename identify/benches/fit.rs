@@ -14,17 +14,7 @@ fn main() {
         return;
     }
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../datasets/reference");
-    let opts = FitOptions {
-        data: vec![data.join("step_up.csv"), data.join("step_down.csv")],
-        params: None,
-        fit: ["nu", "damping", "conductance1", "conductance2"]
-            .map(String::from)
-            .to_vec(),
-        position_only: false,
-        directional: false,
-        starts: 8,
-        seed: 1,
-    };
+    let opts = FitOptions::new(vec![data.join("step_up.csv"), data.join("step_down.csv")]);
     let fit = || {
         let t0 = Instant::now();
         let (_, result) = run_fit(&opts).expect("the reference fit runs");

@@ -109,6 +109,25 @@ pub struct FitOptions {
     pub seed: u64,
 }
 
+impl FitOptions {
+    /// `pouch-id fit`'s defaults for recordings `data`: the four default parameters
+    /// (`nu, damping, conductance1, conductance2`) from MODEL.md values, pressures used where
+    /// recorded, one conductance per line, 8 Latin-hypercube starts with seed 1.
+    pub fn new(data: Vec<PathBuf>) -> Self {
+        Self {
+            data,
+            params: None,
+            fit: ["nu", "damping", "conductance1", "conductance2"]
+                .map(String::from)
+                .to_vec(),
+            position_only: false,
+            directional: false,
+            starts: 8,
+            seed: 1,
+        }
+    }
+}
+
 /// The problem `opts` describe.
 pub fn build_problem(opts: &FitOptions) -> Result<FitProblem, IdError> {
     let base = read_params(opts.params.as_deref())?;

@@ -11,17 +11,7 @@ use pouch_identify::fit::{FIT_TOL, local_fit};
 #[test]
 fn refits_at_a_fixed_damping_agree_from_starts_along_the_ridge() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../datasets/reference");
-    let opts = FitOptions {
-        data: vec![data.join("step_up.csv"), data.join("step_down.csv")],
-        params: None,
-        fit: ["nu", "damping", "conductance1", "conductance2"]
-            .map(String::from)
-            .to_vec(),
-        position_only: false,
-        directional: false,
-        starts: 0,
-        seed: 1,
-    };
+    let opts = FitOptions::new(vec![data.join("step_up.csv"), data.join("step_down.csv")]);
     let problem = build_problem(&opts).expect("the reference problem");
     // Near the optimum (ν 4.40, c 78.2, C1 6.27e-11, C2 4.26e-11), damping held at 64.4: the
     // ridge ν·C2² = const, c/C1 = const, entered from ν at 0.7 … 1.3 times.
