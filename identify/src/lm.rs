@@ -10,8 +10,9 @@
 //! A trial point whose simulation fails is rejected like a worse one. It stops, before
 //! simulating the trial, when the decrease that the linear model predicts for the step,
 //! `−gᵀδ − ½ δᵀJᵀJδ` with `g = Jᵀr`, is below `tol · (1 + cost)` (nothing left to gain: the
-//! usual LM test, which also ends a run of rejected steps after convergence), when the step is
-//! below 1e-10, or when λ grows past 1e12. Only the free parameters' Jacobian columns are
+//! usual LM test, which also ends a run of rejected steps after convergence) and, when λ > 1
+//! (a short, damped step predicts little wherever it starts), the undamped Gauss–Newton step's
+//! predicted decrease is below it too; when the step is below 1e-10, or when λ grows past 1e12. Only the free parameters' Jacobian columns are
 //! computed, by forward differences, and at the trial point itself, in the trial's batch of
 //! simulations ([`FitProblem::residuals_with_jacobian`]): an accepted trial comes with its
 //! Jacobian, and with three free parameters trial and Jacobian are one four-lane batch.
@@ -160,7 +161,21 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
         }
         self.last_predicted = -(g.dot(&delta) + 0.5 * delta.dot(&(&jtj * &delta)));
         self.last_cost = cost;
-        if self.last_predicted < self.tol * (1.0 + cost) {
+        let threshold = self.tol * (1.0 + cost);
+        // A large λ shrinks the step, and with it the predicted decrease, wherever the solver
+        // stands: only when the undamped (Gauss–Newton) step has nothing left to gain either is
+        // the fit converged.
+        let nothing_left = self.last_predicted < threshold
+            && (self.lambda <= 1.0 || {
+                let mut a0 = jtj.clone();
+                for d in 0..moving.len() {
+                    a0[(d, d)] += 1e-12 * jtj[(d, d)].max(1e-12);
+                }
+                a0.lu()
+                    .solve(&(-&g))
+                    .is_none_or(|d0| -(g.dot(&d0) + 0.5 * d0.dot(&(&jtj * &d0))) < threshold)
+            });
+        if nothing_left {
             self.converged = true;
             self.jacobian = Some(j);
             return Ok((state.param(theta).cost(cost), None));
