@@ -290,7 +290,7 @@ fn run_continuous(
     let mut rec = Recorder::new(s, dt, n as f64 * dt);
     let f_d = |t: f64| s.disturbance.at(t);
     let mut y = initial_state(s);
-    let command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> ([f64; 2], bool, [f64; 2]) {
+    let command_now = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> ([f64; 2], bool, [f64; 2]) {
         let m = measurement(y);
         let r = s.trajectory.at_on_side(t, side);
         let z = ControllerState {
@@ -301,6 +301,23 @@ fn run_continuous(
         let dz = ctrl.state_rate(&m, &r, &z, clamped);
         (sp, clamped, [dz.f_hat, dz.integral])
     };
+    // The sample at `t` asks for the command at `(t, y)` on the side the first step's first
+    // stage asks for next: remembered, it is computed once (the same bits either way).
+    type Command = ([f64; 2], bool, [f64; 2]);
+    type Remembered = (f64, f64, [f64; STATE_LEN], Command);
+    let last: std::cell::Cell<Option<Remembered>> = std::cell::Cell::new(None);
+    let command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> Command {
+        if let Some((lt, ls, ly, c)) = last.get()
+            && lt == t
+            && ls == side
+            && ly == *y
+        {
+            return c;
+        }
+        let c = command_now(t, side, y);
+        last.set(Some((t, side, *y, c)));
+        c
+    };
     for j in 0..=n {
         let t = j as f64 * dt;
         let closed = j >= on_index;
@@ -309,7 +326,8 @@ fn run_continuous(
             y[INTEGRAL] = 0.0;
         }
         let (sp, clamped, fd_hat) = if closed {
-            let (sp, clamped, _) = command(t, t + 0.5 * dt, &y);
+            // The middle of the first step as the stepper computes it (one chunk of `t1 − t0`).
+            let (sp, clamped, _) = command(t, t + 0.5 * ((t + dt) - t), &y);
             let z = ControllerState {
                 f_hat: y[F_HAT],
                 integral: y[INTEGRAL],

@@ -178,7 +178,10 @@ impl Stepper {
     #[inline]
     pub(crate) fn chunks(&self, t0: f64, t1: f64) -> (usize, f64) {
         let span = t1 - t0;
-        let chunks = (span / self.max_step * (1.0 - 1e-12)).ceil().max(1.0) as usize;
+        // `t1 − t0` of a nominal `max_step` interval is off by rounding of the times: up to
+        // ~4e-15 s at t ≈ 20 s, 3.5e-12 relative to 1 ms. A tolerance of 1e-12 turned a quarter
+        // of such intervals into two chunks (28 000 steps where 22 000 were due, measured).
+        let chunks = (span / self.max_step * (1.0 - 1e-9)).ceil().max(1.0) as usize;
         (chunks, span / chunks as f64)
     }
 
