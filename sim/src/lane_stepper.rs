@@ -95,6 +95,49 @@ impl LaneStepper {
         v
     }
 
+    /// One ETDRK4 step of all lanes from `(t, y4)` of length `coef.h`, with `F_d` at the step's
+    /// start and middle in `fd` and `first` = the rates at `(t, y4)`.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn step_together(
+        &mut self,
+        lanes: &[Lane; LANES],
+        y4: &[F4; 4],
+        sp: [F4; 2],
+        fd: [F4; 2],
+        first: [F4; 4],
+        t: f64,
+        coef: &Exponential<F4>,
+    ) -> [F4; 4] {
+        let fd = [fd[0], fd[1], self.disturbances(lanes, t + coef.h)];
+        held_plant_step(&self.kernel, y4, sp, fd, t, first, coef)
+    }
+
+    /// Writes the step's result `out` (ending at `t_end`) into the active lanes and finishes
+    /// their steps; a lane that fails is made inactive and its failure recorded.
+    #[inline(always)]
+    fn finish_together(
+        &self,
+        lanes: &mut [Lane; LANES],
+        out: &[F4; 4],
+        t_end: f64,
+        contact_fails: bool,
+        failures: &mut [Option<StepFailure>; LANES],
+    ) {
+        for (i, lane) in lanes.iter_mut().enumerate() {
+            if !lane.active {
+                continue;
+            }
+            for (slot, v) in lane.y.iter_mut().zip(out) {
+                *slot = v.0[i];
+            }
+            if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
+                failures[i] = Some(f);
+                lane.active = false;
+            }
+        }
+    }
+
     /// Advances every active lane from `t0` to `t1`; a lane that fails is made inactive and its
     /// failure returned in its slot.
     pub fn advance(
@@ -157,37 +200,24 @@ impl LaneStepper {
             if let Some(n) = common {
                 let h = chunk / n as f64;
                 let coef = self.coefficients(h);
-                let mut y4 = y4;
-                let mut rates = Some(first);
-                for s in 0..n {
+                let fd0 = [fd0, self.disturbances(lanes, start + 0.5 * h)];
+                let mut y4 = self.step_together(lanes, &y4, sp, fd0, first, start, &coef);
+                // Each step ends at its start + h, as alone ([`Stepper::held_chunk`]).
+                let mut t_end = start + h;
+                for s in 1..n {
+                    self.finish_together(lanes, &y4, t_end, contact_fails, &mut failures);
+                    // The projection onto the stroke may have changed a lane's state.
+                    y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
                     let t = start + s as f64 * h;
-                    let t_end = t + h;
                     let fd = [
                         self.disturbances(lanes, t),
                         self.disturbances(lanes, t + 0.5 * h),
-                        self.disturbances(lanes, t_end),
                     ];
-                    let first = rates
-                        .take()
-                        .unwrap_or_else(|| self.kernel.rates(&y4, sp, fd[0]));
-                    let out = held_plant_step(&self.kernel, &y4, sp, fd, t, first, &coef);
-                    for (i, lane) in lanes.iter_mut().enumerate() {
-                        if !lane.active {
-                            continue;
-                        }
-                        for (slot, v) in lane.y.iter_mut().zip(&out) {
-                            *slot = v.0[i];
-                        }
-                        if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
-                            failures[i] = Some(f);
-                            lane.active = false;
-                        }
-                    }
-                    if s + 1 < n {
-                        // The projection onto the stroke may have changed a lane's state.
-                        y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
-                    }
+                    let first = self.kernel.rates(&y4, sp, fd[0]);
+                    y4 = self.step_together(lanes, &y4, sp, fd, first, t, &coef);
+                    t_end = t + h;
                 }
+                self.finish_together(lanes, &y4, t_end, contact_fails, &mut failures);
             } else {
                 for (i, lane) in lanes.iter_mut().enumerate() {
                     if !lane.active {
