@@ -5,8 +5,8 @@
 //! start, the same ETDRK4 stages (each lane with its own λ = −c/M), the same projection onto the
 //! stroke after each step. While every running lane needs one step per chunk (almost always:
 //! more are needed only next to a stroke end), or while they all need the same number of sub-steps
-//! (as neighbouring plants at a stroke end do), the lanes step together; otherwise each lane takes
-//! the chunk alone through [`Stepper::held_chunk`]. Either way each lane's state, counters and
+//! (neighbouring plants at a stroke end, a fit's sub-step floor), the lanes step together;
+//! otherwise each lane takes the chunk alone through [`Stepper::held_chunk`]. Either way each lane's state, counters and
 //! failures are those of the run alone.
 
 use crate::disturbance::Disturbance;
@@ -30,15 +30,24 @@ pub(crate) struct Lane<'a> {
     pub active: bool,
 }
 
+/// The step count every active lane needs for a chunk of length `chunk` from stiffness `k`,
+/// when they agree (as neighbouring plants at a stroke end do, or a fit's sub-step floor).
+fn common_substeps(lanes: &[Lane; LANES], chunk: f64, k: &F4) -> Option<usize> {
+    let mut counts = (0..LANES)
+        .filter(|&i| lanes[i].active)
+        .map(|i| lanes[i].stepper.held_substeps(chunk, k.0[i]));
+    counts.next().filter(|&n| counts.all(|m| m == n))
+}
+
 /// The batch's folded constants.
 #[derive(Debug, Clone)]
 pub(crate) struct LaneStepper {
     kernel: PlantKernel<F4>,
     lambda: [f64; LANES],
     max_step: f64,
-    /// Coefficients of the last few step lengths (whole chunks and their sub-steps).
-    coefficients: [Option<Exponential<F4>>; 4],
-    coefficients_next: usize,
+    coefficients: Option<Exponential<F4>>,
+    /// Those of the last sub-step length.
+    sub_coefficients: Option<Exponential<F4>>,
     shared_disturbance: bool,
     last_disturbance: Option<(f64, F4)>,
 }
@@ -58,8 +67,8 @@ impl LaneStepper {
             kernel: PlantKernel::lanes(&steppers.map(|s| *s.kernel())),
             lambda: steppers.map(|s| s.damping_rate()),
             max_step,
-            coefficients: [None; 4],
-            coefficients_next: 0,
+            coefficients: None,
+            sub_coefficients: None,
             shared_disturbance: disturbances.iter().all(|d| *d == disturbances[0]),
             last_disturbance: None,
         })
@@ -67,13 +76,14 @@ impl LaneStepper {
 
     #[inline(always)]
     fn coefficients(&mut self, h: f64) -> Exponential<F4> {
-        if let Some(c) = self.coefficients.iter().flatten().find(|c| c.h == h) {
-            return *c;
+        match self.coefficients {
+            Some(c) if c.h == h => c,
+            _ => {
+                let c = Exponential::lanes(&self.lambda.map(|l| Exponential::new(l, h)));
+                self.coefficients = Some(c);
+                c
+            }
         }
-        let c = Exponential::lanes(&self.lambda.map(|l| Exponential::new(l, h)));
-        self.coefficients[self.coefficients_next] = Some(c);
-        self.coefficients_next = (self.coefficients_next + 1) % self.coefficients.len();
-        c
     }
 
     /// `F_d` of every lane at `t`: once for all when the lanes share their disturbance, and
@@ -93,49 +103,6 @@ impl LaneStepper {
         };
         self.last_disturbance = Some((t, v));
         v
-    }
-
-    /// One ETDRK4 step of all lanes from `(t, y4)` of length `coef.h`, with `F_d` at the step's
-    /// start and middle in `fd` and `first` = the rates at `(t, y4)`.
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn step_together(
-        &mut self,
-        lanes: &[Lane; LANES],
-        y4: &[F4; 4],
-        sp: [F4; 2],
-        fd: [F4; 2],
-        first: [F4; 4],
-        t: f64,
-        coef: &Exponential<F4>,
-    ) -> [F4; 4] {
-        let fd = [fd[0], fd[1], self.disturbances(lanes, t + coef.h)];
-        held_plant_step(&self.kernel, y4, sp, fd, t, first, coef)
-    }
-
-    /// Writes the step's result `out` (ending at `t_end`) into the active lanes and finishes
-    /// their steps; a lane that fails is made inactive and its failure recorded.
-    #[inline(always)]
-    fn finish_together(
-        &self,
-        lanes: &mut [Lane; LANES],
-        out: &[F4; 4],
-        t_end: f64,
-        contact_fails: bool,
-        failures: &mut [Option<StepFailure>; LANES],
-    ) {
-        for (i, lane) in lanes.iter_mut().enumerate() {
-            if !lane.active {
-                continue;
-            }
-            for (slot, v) in lane.y.iter_mut().zip(out) {
-                *slot = v.0[i];
-            }
-            if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
-                failures[i] = Some(f);
-                lane.active = false;
-            }
-        }
     }
 
     /// Advances every active lane from `t0` to `t1`; a lane that fails is made inactive and its
@@ -192,32 +159,42 @@ impl LaneStepper {
             let y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
             let fd0 = self.disturbances(lanes, start);
             let (first, k) = self.kernel.rates_and_stiffness(&y4, sp, fd0);
-            // Every running lane's step count; the lanes step together when they agree.
-            let mut counts = (0..LANES)
-                .filter(|&i| lanes[i].active)
-                .map(|i| lanes[i].stepper.held_substeps(chunk, k.0[i]));
-            let common = counts.next().filter(|&n| counts.all(|m| m == n));
-            if let Some(n) = common {
-                let h = chunk / n as f64;
+            let together = (0..LANES)
+                .all(|i| !lanes[i].active || lanes[i].stepper.held_substeps(chunk, k.0[i]) == 1);
+            if together {
+                let h = chunk;
                 let coef = self.coefficients(h);
-                let fd0 = [fd0, self.disturbances(lanes, start + 0.5 * h)];
-                let mut y4 = self.step_together(lanes, &y4, sp, fd0, first, start, &coef);
-                // Each step ends at its start + h, as alone ([`Stepper::held_chunk`]).
-                let mut t_end = start + h;
-                for s in 1..n {
-                    self.finish_together(lanes, &y4, t_end, contact_fails, &mut failures);
-                    // The projection onto the stroke may have changed a lane's state.
-                    y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
-                    let t = start + s as f64 * h;
-                    let fd = [
-                        self.disturbances(lanes, t),
-                        self.disturbances(lanes, t + 0.5 * h),
-                    ];
-                    let first = self.kernel.rates(&y4, sp, fd[0]);
-                    y4 = self.step_together(lanes, &y4, sp, fd, first, t, &coef);
-                    t_end = t + h;
+                let t_end = start + h;
+                let fd = [
+                    fd0,
+                    self.disturbances(lanes, start + 0.5 * h),
+                    self.disturbances(lanes, t_end),
+                ];
+                let out = held_plant_step(&self.kernel, &y4, sp, fd, start, first, &coef);
+                for (i, lane) in lanes.iter_mut().enumerate() {
+                    if !lane.active {
+                        continue;
+                    }
+                    for (slot, v) in lane.y.iter_mut().zip(&out) {
+                        *slot = v.0[i];
+                    }
+                    if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
+                        failures[i] = Some(f);
+                        lane.active = false;
+                    }
                 }
-                self.finish_together(lanes, &y4, t_end, contact_fails, &mut failures);
+            } else if let Some(n) = common_substeps(lanes, chunk, &k) {
+                self.substeps_together(
+                    lanes,
+                    y4,
+                    sp,
+                    first,
+                    start,
+                    chunk / n as f64,
+                    n,
+                    contact_fails,
+                    &mut failures,
+                );
             } else {
                 for (i, lane) in lanes.iter_mut().enumerate() {
                     if !lane.active {
@@ -242,6 +219,61 @@ impl LaneStepper {
             }
         }
         failures
+    }
+
+    /// `n > 1` equal steps of length `h` of every active lane together, from `y4` at `start`
+    /// with `first` = the rates there: the steps [`Stepper::held_chunk`] takes alone, in the same
+    /// order and with the same times. Kept out of line: the one-step path stays as it was.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(never)]
+    fn substeps_together(
+        &mut self,
+        lanes: &mut [Lane; LANES],
+        mut y4: [F4; 4],
+        sp: [F4; 2],
+        first: [F4; 4],
+        start: f64,
+        h: f64,
+        n: usize,
+        contact_fails: bool,
+        failures: &mut [Option<StepFailure>; LANES],
+    ) {
+        let coef = match self.sub_coefficients {
+            Some(c) if c.h == h => c,
+            _ => {
+                let c = Exponential::lanes(&self.lambda.map(|l| Exponential::new(l, h)));
+                self.sub_coefficients = Some(c);
+                c
+            }
+        };
+        let mut rates = Some(first);
+        for s in 0..n {
+            let t = start + s as f64 * h;
+            let t_end = t + h;
+            let fd = [
+                self.disturbances(lanes, t),
+                self.disturbances(lanes, t + 0.5 * h),
+                self.disturbances(lanes, t_end),
+            ];
+            let first = rates
+                .take()
+                .unwrap_or_else(|| self.kernel.rates(&y4, sp, fd[0]));
+            let out = held_plant_step(&self.kernel, &y4, sp, fd, t, first, &coef);
+            for (i, lane) in lanes.iter_mut().enumerate() {
+                if !lane.active {
+                    continue;
+                }
+                for (slot, v) in lane.y.iter_mut().zip(&out) {
+                    *slot = v.0[i];
+                }
+                if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
+                    failures[i] = Some(f);
+                    lane.active = false;
+                }
+            }
+            // The projection onto the stroke may have changed a lane's state.
+            y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
+        }
     }
 }
 
