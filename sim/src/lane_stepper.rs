@@ -6,8 +6,8 @@
 //! stroke after each step. While every running lane needs one step per chunk (almost always:
 //! more are needed only next to a stroke end), or while they all need the same number of sub-steps
 //! (neighbouring plants at a stroke end, a fit's sub-step floor), the lanes step together;
-//! otherwise each lane takes the chunk alone through [`Stepper::held_chunk`]. Either way each lane's state, counters and
-//! failures are those of the run alone.
+//! otherwise each lane takes the chunk alone through [`Stepper::held_chunk`]. Either way each
+//! lane's state, counters and failures are those of the run alone.
 
 use crate::disturbance::Disturbance;
 use crate::integrator::Exponential;
@@ -37,6 +37,31 @@ fn common_substeps(lanes: &[Lane; LANES], chunk: f64, k: &F4) -> Option<usize> {
         .filter(|&i| lanes[i].active)
         .map(|i| lanes[i].stepper.held_substeps(chunk, k.0[i]));
     counts.next().filter(|&n| counts.all(|m| m == n))
+}
+
+/// Writes one together step's result `out` (ending at `t_end`) into the active lanes and
+/// finishes their steps as alone ([`Stepper::finish_step`]); a lane that fails is made inactive
+/// and its failure recorded.
+#[inline(always)]
+fn finish_lanes(
+    lanes: &mut [Lane; LANES],
+    out: &[F4; 4],
+    t_end: f64,
+    contact_fails: bool,
+    failures: &mut [Option<StepFailure>; LANES],
+) {
+    for (i, lane) in lanes.iter_mut().enumerate() {
+        if !lane.active {
+            continue;
+        }
+        for (slot, v) in lane.y.iter_mut().zip(out) {
+            *slot = v.0[i];
+        }
+        if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
+            failures[i] = Some(f);
+            lane.active = false;
+        }
+    }
 }
 
 /// The batch's folded constants.
@@ -74,13 +99,19 @@ impl LaneStepper {
         })
     }
 
+    /// The lanes' coefficients for steps of `h`, from `slot` (whole chunks and sub-steps each
+    /// keep their own: both repeat chunk after chunk).
     #[inline(always)]
-    fn coefficients(&mut self, h: f64) -> Exponential<F4> {
-        match self.coefficients {
+    fn coefficients(
+        lambda: &[f64; LANES],
+        slot: &mut Option<Exponential<F4>>,
+        h: f64,
+    ) -> Exponential<F4> {
+        match *slot {
             Some(c) if c.h == h => c,
             _ => {
-                let c = Exponential::lanes(&self.lambda.map(|l| Exponential::new(l, h)));
-                self.coefficients = Some(c);
+                let c = Exponential::lanes(&lambda.map(|l| Exponential::new(l, h)));
+                *slot = Some(c);
                 c
             }
         }
@@ -163,7 +194,7 @@ impl LaneStepper {
                 .all(|i| !lanes[i].active || lanes[i].stepper.held_substeps(chunk, k.0[i]) == 1);
             if together {
                 let h = chunk;
-                let coef = self.coefficients(h);
+                let coef = Self::coefficients(&self.lambda, &mut self.coefficients, h);
                 let t_end = start + h;
                 let fd = [
                     fd0,
@@ -171,18 +202,7 @@ impl LaneStepper {
                     self.disturbances(lanes, t_end),
                 ];
                 let out = held_plant_step(&self.kernel, &y4, sp, fd, start, first, &coef);
-                for (i, lane) in lanes.iter_mut().enumerate() {
-                    if !lane.active {
-                        continue;
-                    }
-                    for (slot, v) in lane.y.iter_mut().zip(&out) {
-                        *slot = v.0[i];
-                    }
-                    if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
-                        failures[i] = Some(f);
-                        lane.active = false;
-                    }
-                }
+                finish_lanes(lanes, &out, t_end, contact_fails, &mut failures);
             } else if let Some(n) = common_substeps(lanes, chunk, &k) {
                 self.substeps_together(
                     lanes,
@@ -238,14 +258,7 @@ impl LaneStepper {
         contact_fails: bool,
         failures: &mut [Option<StepFailure>; LANES],
     ) {
-        let coef = match self.sub_coefficients {
-            Some(c) if c.h == h => c,
-            _ => {
-                let c = Exponential::lanes(&self.lambda.map(|l| Exponential::new(l, h)));
-                self.sub_coefficients = Some(c);
-                c
-            }
-        };
+        let coef = Self::coefficients(&self.lambda, &mut self.sub_coefficients, h);
         let mut rates = Some(first);
         for s in 0..n {
             let t = start + s as f64 * h;
@@ -259,18 +272,7 @@ impl LaneStepper {
                 .take()
                 .unwrap_or_else(|| self.kernel.rates(&y4, sp, fd[0]));
             let out = held_plant_step(&self.kernel, &y4, sp, fd, t, first, &coef);
-            for (i, lane) in lanes.iter_mut().enumerate() {
-                if !lane.active {
-                    continue;
-                }
-                for (slot, v) in lane.y.iter_mut().zip(&out) {
-                    *slot = v.0[i];
-                }
-                if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
-                    failures[i] = Some(f);
-                    lane.active = false;
-                }
-            }
+            finish_lanes(lanes, &out, t_end, contact_fails, failures);
             // The projection onto the stroke may have changed a lane's state.
             y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
         }
