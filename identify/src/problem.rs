@@ -328,24 +328,8 @@ impl FitProblem {
         r0: &[f64],
         columns: &[usize],
     ) -> Result<nalgebra::DMatrix<f64>, SimFailure> {
-        let m = self.len();
-        let mut j = nalgebra::DMatrix::zeros(m, theta.len());
-        let h = FORWARD_STEP;
-        let points: Vec<Vec<f64>> = columns
-            .iter()
-            .map(|&k| {
-                let mut a = theta.to_vec();
-                a[k] += h;
-                a
-            })
-            .collect();
-        for (&k, ra) in columns.iter().zip(self.residuals_many(&points)) {
-            let ra = ra?;
-            for i in 0..m {
-                j[(i, k)] = (ra[i] - r0[i]) / h;
-            }
-        }
-        Ok(j)
+        let points: Vec<Vec<f64>> = forward_points(theta, columns).collect();
+        self.forward_columns(theta.len(), r0, columns, self.residuals_many(&points))
     }
 
     /// The residuals at `theta` and, from the same batch of simulations, the Jacobian's
@@ -357,26 +341,36 @@ impl FitProblem {
         theta: &[f64],
         columns: &[usize],
     ) -> Result<(Vec<f64>, Option<nalgebra::DMatrix<f64>>), SimFailure> {
-        let h = FORWARD_STEP;
-        let mut points = vec![theta.to_vec()];
-        points.extend(columns.iter().map(|&k| {
-            let mut a = theta.to_vec();
-            a[k] += h;
-            a
-        }));
-        let mut results = self.residuals_many(&points).into_iter();
-        let r0 = results.next().expect("the trial point")?;
+        let points: Vec<Vec<f64>> = std::iter::once(theta.to_vec())
+            .chain(forward_points(theta, columns))
+            .collect();
+        let mut results = self.residuals_many(&points);
+        let shifted = results.split_off(1);
+        let r0 = results.pop().expect("the trial point")?;
+        let j = self
+            .forward_columns(theta.len(), &r0, columns, shifted)
+            .ok();
+        Ok((r0, j))
+    }
+
+    /// The Jacobian (`n` columns, those not in `columns` zero) from the residuals `r0` at θ and
+    /// `shifted`, those at θ + [`FORWARD_STEP`] along each of `columns`.
+    fn forward_columns(
+        &self,
+        n: usize,
+        r0: &[f64],
+        columns: &[usize],
+        shifted: Vec<Result<Vec<f64>, SimFailure>>,
+    ) -> Result<nalgebra::DMatrix<f64>, SimFailure> {
         let m = self.len();
-        let mut j = nalgebra::DMatrix::zeros(m, theta.len());
-        for (&k, ra) in columns.iter().zip(results) {
-            let Ok(ra) = ra else {
-                return Ok((r0, None));
-            };
+        let mut j = nalgebra::DMatrix::zeros(m, n);
+        for (&k, ra) in columns.iter().zip(shifted) {
+            let ra = ra?;
             for i in 0..m {
-                j[(i, k)] = (ra[i] - r0[i]) / h;
+                j[(i, k)] = (ra[i] - r0[i]) / FORWARD_STEP;
             }
         }
-        Ok((r0, Some(j)))
+        Ok(j)
     }
 
     /// RMSE of each channel (x in mm, pressures in mbar) at natural parameters `params`.
@@ -406,4 +400,16 @@ impl FitProblem {
         }
         Ok(out)
     }
+}
+
+/// `theta` shifted by [`FORWARD_STEP`] along each of `columns`, in order.
+fn forward_points<'a>(
+    theta: &'a [f64],
+    columns: &'a [usize],
+) -> impl Iterator<Item = Vec<f64>> + 'a {
+    columns.iter().map(|&k| {
+        let mut a = theta.to_vec();
+        a[k] += FORWARD_STEP;
+        a
+    })
 }
