@@ -99,18 +99,33 @@ impl Exponential<F4> {
     }
 }
 
+/// A right-hand side `y' = f(t, y)`: any closure, or a type whose [`Rhs::rates`] is marked
+/// `#[inline(always)]` so that the stages are compiled into the step (a closure called four
+/// times is often kept out of line, and then runs without the caller's vector instructions).
+pub trait Rhs<T, const N: usize> {
+    /// `f(t, y)`.
+    fn rates(&mut self, t: f64, y: &[T; N]) -> [T; N];
+}
+
+impl<T, const N: usize, F: FnMut(f64, &[T; N]) -> [T; N]> Rhs<T, N> for F {
+    #[inline(always)]
+    fn rates(&mut self, t: f64, y: &[T; N]) -> [T; N] {
+        self(t, y)
+    }
+}
+
 /// One step of size `coef.h` from `(t, y)` of `y' = f(t, y)`, the mode of `coef` treated
 /// exactly on component `I` (a constant, so that the stages stay in registers).
 ///
 /// `f` is called four times, at `t`, `t + h/2` (twice) and `t + h`.
 #[inline]
 pub fn rk4_step<T: Real, const N: usize, const I: usize>(
-    f: &mut impl FnMut(f64, &[T; N]) -> [T; N],
+    f: &mut impl Rhs<T, N>,
     t: f64,
     y: &[T; N],
     coef: &Exponential<T>,
 ) -> [T; N] {
-    let first = f(t, y);
+    let first = f.rates(t, y);
     rk4_step_from::<T, N, I>(f, t, y, first, coef)
 }
 
@@ -118,7 +133,7 @@ pub fn rk4_step<T: Real, const N: usize, const I: usize>(
 /// chose the step).
 #[inline(always)]
 pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
-    f: &mut impl FnMut(f64, &[T; N]) -> [T; N],
+    f: &mut impl Rhs<T, N>,
     t: f64,
     y: &[T; N],
     first: [T; N],
@@ -139,7 +154,7 @@ pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
     }
     a[i] = coef.e_half * y[i] + coef.g_half * nu[i];
 
-    let mut na = f(t + hh, &a);
+    let mut na = f.rates(t + hh, &a);
     na[i] = na[i] - lam * a[i];
     let mut b = *y;
     for j in 0..N {
@@ -147,7 +162,7 @@ pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
     }
     b[i] = coef.e_half * y[i] + coef.g_half * na[i];
 
-    let mut nb = f(t + hh, &b);
+    let mut nb = f.rates(t + hh, &b);
     nb[i] = nb[i] - lam * b[i];
     let mut c = *y;
     for j in 0..N {
@@ -155,7 +170,7 @@ pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
     }
     c[i] = coef.e_half * a[i] + coef.g_half * (two * nb[i] - nu[i]);
 
-    let mut nc = f(t + h, &c);
+    let mut nc = f.rates(t + h, &c);
     nc[i] = nc[i] - lam * c[i];
     let mut out = *y;
     let sixth = T::splat(h / 6.0);

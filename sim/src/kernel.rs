@@ -1,10 +1,11 @@
 //! The plant's right-hand side for the integrator's hot path.
 //!
 //! The same equations as [`Plant::rates`] (MODEL.md §2, (13)–(17)), rearranged so that each
-//! evaluation needs four square roots and six divisions: with `w4 = 1/(2ν σ4) = ½/√(ν δL1)`
-//! (and `w3` alike), `σ4 = 2 δL1 w4`, `F_p = −κ1 (P1 − P_atm) w4 + κ2 (P2 − P_atm) w3`,
-//! `V̇1 = −κ1 ẋ w4`, `V̇2 = κ2 ẋ w3`; constants are folded once. A test holds it to
-//! [`Plant::rates`] at 1e-12.
+//! evaluation needs four square roots and one division: with `σ4 = √(δL1/ν)`,
+//! `w4 = 1/(2ν σ4)` (and `σ3`, `w3` alike), `F_p = −κ1 (P1 − P_atm) w4 + κ2 (P2 − P_atm) w3`,
+//! `V̇1 = −κ1 ẋ w4`, `V̇2 = κ2 ẋ w3`; `w4`, `w3`, `1/V1`, `1/V2` come from the one reciprocal
+//! `1/(2ν σ4 V1 · 2ν σ3 V2)`, and the flow law needs none (see `mass_flow`); constants are
+//! folded once. A test holds it to [`Plant::rates`] at 1e-12.
 //!
 //! [`PlantKernel::rates_and_stiffness`] also returns the stiffness of the mechanical mode
 //! ([`Plant::mechanical_stiffness`]) from the same intermediate values: with `σ4 = √(ν δL1)/ν`,
@@ -22,6 +23,8 @@ pub struct PlantKernel<T = f64> {
     upper: T,
     x0: T,
     nu: T,
+    inv_nu: T,
+    two_nu: T,
     kappa1: T,
     kappa2: T,
     v0: T,
@@ -35,6 +38,7 @@ pub struct PlantKernel<T = f64> {
     rho_c1_out: T,
     rho_c2_out: T,
     b: T,
+    one_minus_2b: T,
     inv_one_minus_b: T,
 }
 
@@ -45,6 +49,8 @@ impl PlantKernel {
             upper: p.stroke - p.x0,
             x0: p.x0,
             nu: p.nu,
+            inv_nu: 1.0 / p.nu,
+            two_nu: 2.0 * p.nu,
             kappa1: p.kappa1,
             kappa2: p.kappa2,
             v0: p.dead_volume,
@@ -58,6 +64,7 @@ impl PlantKernel {
             rho_c1_out: p.rho_anr * p.conductance1_out,
             rho_c2_out: p.rho_anr * p.conductance2_out,
             b: p.critical_ratio,
+            one_minus_2b: 1.0 - 2.0 * p.critical_ratio,
             inv_one_minus_b: 1.0 / (1.0 - p.critical_ratio),
         }
     }
@@ -71,6 +78,8 @@ impl PlantKernel<F4> {
             upper: g(|k| k.upper),
             x0: g(|k| k.x0),
             nu: g(|k| k.nu),
+            inv_nu: g(|k| k.inv_nu),
+            two_nu: g(|k| k.two_nu),
             kappa1: g(|k| k.kappa1),
             kappa2: g(|k| k.kappa2),
             v0: g(|k| k.v0),
@@ -84,25 +93,26 @@ impl PlantKernel<F4> {
             rho_c1_out: g(|k| k.rho_c1_out),
             rho_c2_out: g(|k| k.rho_c2_out),
             b: g(|k| k.b),
+            one_minus_2b: g(|k| k.one_minus_2b),
             inv_one_minus_b: g(|k| k.inv_one_minus_b),
         }
     }
 }
 
 impl<T: Real> PlantKernel<T> {
-    /// Mass flow ρ0 Q (kg/s) through a line with `rho_c = ρ0 [C_in, C_out]`, ISO 6358 (17).
+    /// Mass flow ρ0 Q (kg/s) through a line with `rho_c = ρ0 [C_in, C_out]`, ISO 6358 (17),
+    /// without a division: with `hi`, `lo` the higher and lower of `P_up`, `P` and `r = lo/hi`,
+    /// `hi √(1 − ((r − b)/(1 − b))²) = √((hi − lo)((1 − 2b) hi + lo)) / (1 − b)`, whose first
+    /// factor is exact where `r → 1`.
     #[inline(always)]
     fn mass_flow(&self, p_up: T, p: T, rho_c: [T; 2]) -> T {
-        // Filling (`P_up ≥ P`): r = P/P_up through C_in; emptying: r = P_up/P through C_out.
+        // Filling (`P_up ≥ P`) through C_in; emptying through C_out.
         let hi = T::select_ge(p_up, p, p_up, p);
         let lo = T::select_ge(p_up, p, p, p_up);
-        let sign = T::select_ge(p_up, p, T::splat(1.0), T::splat(-1.0));
-        let rho_c = T::select_ge(p_up, p, rho_c[0], rho_c[1]);
-        let r = lo / hi;
-        let s = (r - self.b) * self.inv_one_minus_b;
-        let subsonic = (T::splat(1.0) - s * s).max(T::splat(0.0)).sqrt();
-        let factor = T::select_gt(r, self.b, subsonic, T::splat(1.0));
-        sign * rho_c * hi * factor
+        let rho_c = T::select_ge(p_up, p, rho_c[0], -rho_c[1]);
+        let product = (hi - lo) * (self.one_minus_2b * hi + lo);
+        let subsonic = product.max(T::splat(0.0)).sqrt() * self.inv_one_minus_b;
+        rho_c * T::select_gt(lo, self.b * hi, subsonic, hi)
     }
 
     /// `(ẋ, ẍ, Ṗ1, Ṗ2)` for state `y`, regulator outputs `p_up` (Pa) and disturbance `f_d` (N).
@@ -140,11 +150,20 @@ impl<T: Real> PlantKernel<T> {
         let floor = T::splat(DELTA_L_FLOOR);
         let dl1 = (self.upper - x).max(floor);
         let dl2 = (self.x0 + x).max(floor);
-        let w4 = T::splat(0.5) / (self.nu * dl1).sqrt();
-        let w3 = T::splat(0.5) / (self.nu * dl2).sqrt();
-        let two = T::splat(2.0);
-        let inv_vol1 = T::splat(1.0) / (self.v0 + self.kappa1 * two * dl1 * w4);
-        let inv_vol2 = T::splat(1.0) / (self.v0 + self.kappa2 * two * dl2 * w3);
+        // σ4 = √(δL1/ν), 1/w4 = 2ν σ4, V1 = V0 + κ1 σ4 (and motor 2 alike); the four
+        // reciprocals from one division.
+        let sigma4 = (dl1 * self.inv_nu).sqrt();
+        let sigma3 = (dl2 * self.inv_nu).sqrt();
+        let (d4, d3) = (self.two_nu * sigma4, self.two_nu * sigma3);
+        let (vol1, vol2) = (
+            self.v0 + self.kappa1 * sigma4,
+            self.v0 + self.kappa2 * sigma3,
+        );
+        let (motor1, motor2) = (d4 * vol1, d3 * vol2);
+        let inv = T::splat(1.0) / (motor1 * motor2);
+        let (inv1, inv2) = (inv * motor2, inv * motor1);
+        let (w4, inv_vol1) = (inv1 * vol1, inv1 * d4);
+        let (w3, inv_vol2) = (inv2 * vol2, inv2 * d3);
         let f_p = -(self.kappa1 * (p1 - self.p_atm) * w4) + self.kappa2 * (p2 - self.p_atm) * w3;
         let m1 = self.mass_flow(p_up[0], p1, [self.rho_c1, self.rho_c1_out]);
         let m2 = self.mass_flow(p_up[1], p2, [self.rho_c2, self.rho_c2_out]);

@@ -11,7 +11,7 @@
 //! after it, the position is projected onto the stroke. With parameter cycling, c, M, κ1, κ2 of
 //! the plant alternate between `(1 + a)` and `(1 − a)` times their values at every step.
 
-use crate::integrator::{Exponential, rk4_step, rk4_step_from};
+use crate::integrator::{Exponential, Rhs, rk4_step, rk4_step_from};
 use crate::kernel::PlantKernel;
 use crate::lanes::Real;
 use crate::params::Plant;
@@ -400,16 +400,36 @@ pub(crate) fn held_plant_step<T: Real>(
     first: [T; 4],
     coef: &Exponential<T>,
 ) -> [T; 4] {
-    let t_half = t + 0.5 * coef.h;
-    let mut rhs = |tt: f64, s: &[T; 4]| {
-        let d = if tt == t {
-            fd[0]
-        } else if tt == t_half {
-            fd[1]
-        } else {
-            fd[2]
-        };
-        kernel.rates(s, sp, d)
+    let mut rhs = HeldRhs {
+        kernel,
+        sp,
+        fd,
+        t,
+        t_half: t + 0.5 * coef.h,
     };
     rk4_step_from::<T, 4, V>(&mut rhs, t, y, first, coef)
+}
+
+/// The plant's rates under held set points over one step from `t`, with `F_d` at the step's
+/// start, middle and end.
+struct HeldRhs<'a, T> {
+    kernel: &'a PlantKernel<T>,
+    sp: [T; 2],
+    fd: [T; 3],
+    t: f64,
+    t_half: f64,
+}
+
+impl<T: Real> Rhs<T, 4> for HeldRhs<'_, T> {
+    #[inline(always)]
+    fn rates(&mut self, tt: f64, s: &[T; 4]) -> [T; 4] {
+        let d = if tt == self.t {
+            self.fd[0]
+        } else if tt == self.t_half {
+            self.fd[1]
+        } else {
+            self.fd[2]
+        };
+        self.kernel.rates(s, self.sp, d)
+    }
 }
