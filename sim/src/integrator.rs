@@ -84,7 +84,7 @@ impl Exponential {
 
 impl Exponential<F4> {
     /// The coefficients of each lane, all for the same step.
-    pub fn lanes(c: &[Exponential; LANES]) -> Self {
+    pub(crate) fn lanes(c: &[Exponential; LANES]) -> Self {
         let g = |f: fn(&Exponential) -> f64| F4::from_fn(|i| f(&c[i]));
         Self {
             lambda: g(|c| c.lambda),

@@ -72,7 +72,7 @@ impl PlantKernel {
 
 impl PlantKernel<F4> {
     /// One kernel per lane.
-    pub fn lanes(k: &[PlantKernel; LANES]) -> Self {
+    pub(crate) fn lanes(k: &[PlantKernel; LANES]) -> Self {
         let g = |f: fn(&PlantKernel) -> f64| F4::from_fn(|i| f(&k[i]));
         Self {
             upper: g(|k| k.upper),

@@ -35,7 +35,7 @@ pub(crate) struct Lane<'a> {
 fn common_substeps(lanes: &[Lane; LANES], chunk: f64, k: &F4) -> Option<usize> {
     let mut counts = (0..LANES)
         .filter(|&i| lanes[i].active)
-        .map(|i| lanes[i].stepper.held_substeps(chunk, k.0[i]));
+        .map(|i| lanes[i].stepper.held_substeps(chunk, k.lane(i)));
     counts.next().filter(|&n| counts.all(|m| m == n))
 }
 
@@ -55,7 +55,7 @@ fn finish_lanes(
             continue;
         }
         for (slot, v) in lane.y.iter_mut().zip(out) {
-            *slot = v.0[i];
+            *slot = v.lane(i);
         }
         if let Err(f) = lane.stepper.finish_step(lane.y, t_end, contact_fails) {
             failures[i] = Some(f);
@@ -80,7 +80,12 @@ pub(crate) struct LaneStepper {
 impl LaneStepper {
     /// A lane stepper for four steppers, or `None` when they cannot step together (parameter
     /// cycling, regulator lag, different longest steps).
+    /// Also `None` when the CPU cannot run batches ([`crate::lanes::available`]): nothing of
+    /// the lanes is made then.
     pub fn new(steppers: [&Stepper; LANES], disturbances: [&Disturbance; LANES]) -> Option<Self> {
+        if !crate::lanes::available() {
+            return None;
+        }
         let max_step = steppers[0].max_step();
         if steppers
             .iter()
@@ -145,11 +150,10 @@ impl LaneStepper {
         t1: f64,
         contact_fails: bool,
     ) -> [Option<StepFailure>; LANES] {
+        // SAFETY: a lane stepper exists only where the CPU has AVX2 (`Self::new`).
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
-            return unsafe { self.advance_avx2(lanes, t0, t1, contact_fails) };
-        }
+        return unsafe { self.advance_avx2(lanes, t0, t1, contact_fails) };
+        #[cfg(not(target_arch = "x86_64"))]
         self.advance_lanes(lanes, t0, t1, contact_fails)
     }
 
@@ -191,7 +195,7 @@ impl LaneStepper {
             let fd0 = self.disturbances(lanes, start);
             let (first, k) = self.kernel.rates_and_stiffness(&y4, sp, fd0);
             let together = (0..LANES)
-                .all(|i| !lanes[i].active || lanes[i].stepper.held_substeps(chunk, k.0[i]) == 1);
+                .all(|i| !lanes[i].active || lanes[i].stepper.held_substeps(chunk, k.lane(i)) == 1);
             if together {
                 let h = chunk;
                 let coef = Self::coefficients(&self.lambda, &mut self.coefficients, h);
@@ -220,14 +224,14 @@ impl LaneStepper {
                     if !lane.active {
                         continue;
                     }
-                    let rates = [first[0].0[i], first[1].0[i], first[2].0[i], first[3].0[i]];
+                    let rates = first.map(|r| r.lane(i));
                     let d = lane.disturbance;
                     let result = lane.stepper.held_chunk(
                         lane.y,
                         start,
                         chunk,
                         lane.sp,
-                        (rates, k.0[i]),
+                        (rates, k.lane(i)),
                         contact_fails,
                         &|t| d.at(t),
                     );

@@ -1,12 +1,18 @@
 //! Lane arithmetic: the same floating-point code on one run (`f64`) or on [`LANES`] runs at once
-//! ([`F4`]).
+//! (`F4`, crate-internal).
 //!
 //! The plant's right-hand side and the integrator's stages are written once over [`Real`].
-//! Every operation of [`F4`] is the `f64` operation applied lane by lane (IEEE add, multiply,
+//! Every operation of `F4` is the `f64` operation applied lane by lane (IEEE add, multiply,
 //! divide and square root are correctly rounded, and Rust never contracts `a * b + c` into a
 //! fused multiply-add), so lane `i` of a batched run is bit-for-bit the run alone: batching
 //! changes the speed, never a result. Branches become selections ([`Real::select_ge`]) that
-//! pick the value the branch would have computed.
+//! pick the value the branch would have computed; [`Real::max`] is `if a > b { a } else { b }`
+//! in both, the vector instruction's rule.
+//!
+//! On x86-64 `F4` is one 256-bit AVX register and its operations are single instructions
+//! (LLVM left the portable four-element arrays as scalar and two-wide code, measured). They
+//! need AVX at run time: `F4` values exist only behind [`available`], which the lane stepper
+//! checks before it makes any. Elsewhere `F4` is the portable array.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -26,7 +32,7 @@ pub trait Real:
     fn splat(v: f64) -> Self;
     /// Square root, lane by lane.
     fn sqrt(self) -> Self;
-    /// [`f64::max`], lane by lane.
+    /// `if self > other { self } else { other }`, lane by lane.
     fn max(self, other: Self) -> Self;
     /// `if a >= b { x } else { y }`, lane by lane.
     fn select_ge(a: Self, b: Self, x: Self, y: Self) -> Self;
@@ -45,7 +51,7 @@ impl Real for f64 {
     }
     #[inline(always)]
     fn max(self, other: f64) -> f64 {
-        f64::max(self, other)
+        if self > other { self } else { other }
     }
     #[inline(always)]
     fn select_ge(a: f64, b: f64, x: f64, y: f64) -> f64 {
@@ -57,81 +63,211 @@ impl Real for f64 {
     }
 }
 
-/// [`LANES`] values, one per run of a batch.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[repr(align(32))]
-pub struct F4(pub [f64; LANES]);
-
-impl F4 {
-    /// Lanes from a function of the lane index.
-    #[inline(always)]
-    pub fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
-        F4(std::array::from_fn(f))
+/// Whether this CPU can run batches (`F4` needs AVX2-era x86-64; always true elsewhere).
+#[inline]
+pub fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        true
     }
 }
 
-macro_rules! lane_op {
-    ($trait:ident, $method:ident, $op:tt) => {
-        impl $trait for F4 {
-            type Output = F4;
-            #[inline(always)]
-            fn $method(self, r: F4) -> F4 {
-                let (a, b) = (self.0, r.0);
-                F4([a[0] $op b[0], a[1] $op b[1], a[2] $op b[2], a[3] $op b[3]])
+#[cfg(target_arch = "x86_64")]
+pub(crate) use avx::F4;
+#[cfg(not(target_arch = "x86_64"))]
+pub(crate) use portable::F4;
+
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    //! `F4` as one AVX register. SAFETY (every `unsafe` below): the intrinsics need AVX, and an
+    //! `F4` is only ever made after [`super::available`] said the CPU has AVX2.
+    use super::{LANES, Real};
+    use std::arch::x86_64::*;
+    use std::ops::{Add, Div, Mul, Neg, Sub};
+
+    /// [`LANES`] values, one per run of a batch.
+    #[derive(Clone, Copy)]
+    #[repr(transparent)]
+    pub(crate) struct F4(__m256d);
+
+    impl F4 {
+        /// Lanes from a function of the lane index.
+        #[inline(always)]
+        pub(crate) fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+            let a: [f64; LANES] = std::array::from_fn(f);
+            unsafe { F4(_mm256_loadu_pd(a.as_ptr())) }
+        }
+
+        /// The lanes as an array.
+        #[inline(always)]
+        pub(crate) fn to_array(self) -> [f64; LANES] {
+            let mut a = [0.0; LANES];
+            unsafe { _mm256_storeu_pd(a.as_mut_ptr(), self.0) };
+            a
+        }
+
+        /// Lane `i`.
+        #[inline(always)]
+        pub(crate) fn lane(self, i: usize) -> f64 {
+            self.to_array()[i]
+        }
+    }
+
+    impl std::fmt::Debug for F4 {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "F4({:?})", self.to_array())
+        }
+    }
+
+    impl PartialEq for F4 {
+        fn eq(&self, other: &F4) -> bool {
+            self.to_array() == other.to_array()
+        }
+    }
+
+    macro_rules! lane_op {
+        ($trait:ident, $method:ident, $intrinsic:ident) => {
+            impl $trait for F4 {
+                type Output = F4;
+                #[inline(always)]
+                fn $method(self, r: F4) -> F4 {
+                    unsafe { F4($intrinsic(self.0, r.0)) }
+                }
+            }
+        };
+    }
+    lane_op!(Add, add, _mm256_add_pd);
+    lane_op!(Sub, sub, _mm256_sub_pd);
+    lane_op!(Mul, mul, _mm256_mul_pd);
+    lane_op!(Div, div, _mm256_div_pd);
+
+    impl Neg for F4 {
+        type Output = F4;
+        #[inline(always)]
+        fn neg(self) -> F4 {
+            // The sign bit flipped, as `-x` does.
+            unsafe { F4(_mm256_xor_pd(self.0, _mm256_set1_pd(-0.0))) }
+        }
+    }
+
+    impl Real for F4 {
+        #[inline(always)]
+        fn splat(v: f64) -> F4 {
+            unsafe { F4(_mm256_set1_pd(v)) }
+        }
+        #[inline(always)]
+        fn sqrt(self) -> F4 {
+            unsafe { F4(_mm256_sqrt_pd(self.0)) }
+        }
+        #[inline(always)]
+        fn max(self, other: F4) -> F4 {
+            // `a > b ? a : b`, the second operand when unordered: the scalar rule.
+            unsafe { F4(_mm256_max_pd(self.0, other.0)) }
+        }
+        #[inline(always)]
+        fn select_ge(a: F4, b: F4, x: F4, y: F4) -> F4 {
+            unsafe {
+                F4(_mm256_blendv_pd(
+                    y.0,
+                    x.0,
+                    _mm256_cmp_pd::<_CMP_GE_OQ>(a.0, b.0),
+                ))
             }
         }
-    };
-}
-lane_op!(Add, add, +);
-lane_op!(Sub, sub, -);
-lane_op!(Mul, mul, *);
-lane_op!(Div, div, /);
-
-impl Neg for F4 {
-    type Output = F4;
-    #[inline(always)]
-    fn neg(self) -> F4 {
-        F4(self.0.map(|v| -v))
+        #[inline(always)]
+        fn select_gt(a: F4, b: F4, x: F4, y: F4) -> F4 {
+            unsafe {
+                F4(_mm256_blendv_pd(
+                    y.0,
+                    x.0,
+                    _mm256_cmp_pd::<_CMP_GT_OQ>(a.0, b.0),
+                ))
+            }
+        }
     }
 }
 
-impl Real for F4 {
-    #[inline(always)]
-    fn splat(v: f64) -> F4 {
-        F4([v; LANES])
-    }
-    #[inline(always)]
-    fn sqrt(self) -> F4 {
-        F4(self.0.map(f64::sqrt))
-    }
-    #[inline(always)]
-    fn max(self, other: F4) -> F4 {
-        F4::from_fn(|i| self.0[i].max(other.0[i]))
-    }
-    #[inline(always)]
-    fn select_ge(a: F4, b: F4, x: F4, y: F4) -> F4 {
-        blend(F4::from_fn(|i| mask(a.0[i] >= b.0[i])), x, y)
-    }
-    #[inline(always)]
-    fn select_gt(a: F4, b: F4, x: F4, y: F4) -> F4 {
-        blend(F4::from_fn(|i| mask(a.0[i] > b.0[i])), x, y)
-    }
-}
+#[cfg(not(target_arch = "x86_64"))]
+mod portable {
+    //! `F4` as four `f64`s, lane by lane.
+    use super::{LANES, Real};
+    use std::ops::{Add, Div, Mul, Neg, Sub};
 
-/// All ones (as an f64's bits) where `c`, zero elsewhere: a comparison result the vector units
-/// produce without branches.
-#[inline(always)]
-fn mask(c: bool) -> f64 {
-    f64::from_bits(if c { u64::MAX } else { 0 })
-}
+    /// [`LANES`] values, one per run of a batch.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    #[repr(align(32))]
+    pub(crate) struct F4([f64; LANES]);
 
-/// `x` where `m` is all ones, `y` where it is zero, bit by bit.
-#[inline(always)]
-fn blend(m: F4, x: F4, y: F4) -> F4 {
-    F4::from_fn(|i| {
-        let m = m.0[i].to_bits();
-        f64::from_bits((x.0[i].to_bits() & m) | (y.0[i].to_bits() & !m))
-    })
+    impl F4 {
+        /// Lanes from a function of the lane index.
+        #[inline(always)]
+        pub(crate) fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+            F4(std::array::from_fn(f))
+        }
+
+        /// The lanes as an array.
+        #[inline(always)]
+        pub(crate) fn to_array(self) -> [f64; LANES] {
+            self.0
+        }
+
+        /// Lane `i`.
+        #[inline(always)]
+        pub(crate) fn lane(self, i: usize) -> f64 {
+            self.0[i]
+        }
+    }
+
+    macro_rules! lane_op {
+        ($trait:ident, $method:ident, $op:tt) => {
+            impl $trait for F4 {
+                type Output = F4;
+                #[inline(always)]
+                fn $method(self, r: F4) -> F4 {
+                    F4::from_fn(|i| self.0[i] $op r.0[i])
+                }
+            }
+        };
+    }
+    lane_op!(Add, add, +);
+    lane_op!(Sub, sub, -);
+    lane_op!(Mul, mul, *);
+    lane_op!(Div, div, /);
+
+    impl Neg for F4 {
+        type Output = F4;
+        #[inline(always)]
+        fn neg(self) -> F4 {
+            F4(self.0.map(|v| -v))
+        }
+    }
+
+    impl Real for F4 {
+        #[inline(always)]
+        fn splat(v: f64) -> F4 {
+            F4([v; LANES])
+        }
+        #[inline(always)]
+        fn sqrt(self) -> F4 {
+            F4(self.0.map(f64::sqrt))
+        }
+        #[inline(always)]
+        fn max(self, other: F4) -> F4 {
+            F4::from_fn(|i| Real::max(self.0[i], other.0[i]))
+        }
+        #[inline(always)]
+        fn select_ge(a: F4, b: F4, x: F4, y: F4) -> F4 {
+            F4::from_fn(|i| if a.0[i] >= b.0[i] { x.0[i] } else { y.0[i] })
+        }
+        #[inline(always)]
+        fn select_gt(a: F4, b: F4, x: F4, y: F4) -> F4 {
+            F4::from_fn(|i| if a.0[i] > b.0[i] { x.0[i] } else { y.0[i] })
+        }
+    }
 }
 
 #[cfg(test)]
@@ -142,8 +278,9 @@ mod tests {
     fn scalar(a: f64, b: f64) -> f64 {
         let (hi, lo) = if a >= b { (a, b) } else { (b, a) };
         let r = lo / hi;
+        let s = 1.0 - r * r;
         let f = if r > 0.5 {
-            (1.0 - r * r).max(0.0).sqrt()
+            (if s > 0.0 { s } else { 0.0 }).sqrt()
         } else {
             1.0
         };
@@ -161,12 +298,26 @@ mod tests {
 
     #[test]
     fn lanes_are_bit_identical_to_scalar_code() {
+        if !available() {
+            return;
+        }
         let a = [1.0, 2.5, 3.0, 1e-300];
         let b = [2.0, 2.5, 0.1, 7.0];
-        let lanes = generic(F4(a), F4(b));
+        let lanes = generic(F4::from_fn(|i| a[i]), F4::from_fn(|i| b[i]));
         for i in 0..LANES {
-            assert_eq!(lanes.0[i].to_bits(), scalar(a[i], b[i]).to_bits());
+            assert_eq!(lanes.lane(i).to_bits(), scalar(a[i], b[i]).to_bits());
             assert_eq!(generic(a[i], b[i]).to_bits(), scalar(a[i], b[i]).to_bits());
+        }
+        // Negation flips the sign bit, zeros included; max takes the second when unordered.
+        let z = -F4::from_fn(|i| [0.0, -0.0, 1.5, f64::NAN][i]);
+        let expect = [-0.0f64, 0.0, -1.5];
+        for (i, e) in expect.iter().enumerate() {
+            assert_eq!(z.lane(i).to_bits(), e.to_bits());
+        }
+        let m = F4::from_fn(|i| [f64::NAN, 1.0, 2.0, 3.0][i]).max(F4::splat(2.0));
+        for i in 0..LANES {
+            let x = [f64::NAN, 1.0, 2.0, 3.0][i];
+            assert_eq!(m.lane(i).to_bits(), Real::max(x, 2.0).to_bits());
         }
     }
 }
