@@ -297,8 +297,7 @@ fn run_continuous(
             f_hat: y[F_HAT],
             integral: y[INTEGRAL],
         };
-        let (sp, clamped) = act.output(ctrl.set_points(&m, &r, &z));
-        let dz = ctrl.state_rate(&m, &r, &z, clamped);
+        let (sp, clamped, dz) = ctrl.command(&m, &r, &z, |raw| act.output(raw));
         (sp, clamped, [dz.f_hat, dz.integral])
     };
     // The sample at `t` asks for the command at `(t, y)` on the side the first step's first

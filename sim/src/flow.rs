@@ -41,14 +41,19 @@ pub fn flow(p_up: f64, p: f64, conductance: f64, b: f64) -> f64 {
 /// pressure at which the outflow saturates.
 #[inline]
 pub fn inverse(q_wanted: f64, p: f64, conductance: f64, b: f64) -> f64 {
-    let q = q_wanted / (conductance * p);
-    if q >= 1.0 / b {
-        q_wanted / conductance
+    inverse_of_ratio(q_wanted / (conductance * p), p, b)
+}
+
+/// [`inverse`] given the relative flow `q = Q/(C P)`; each branch without a division but the
+/// subsonic inflow's `P_up = P a / (b + √(b² − a(2b − 1)))`.
+#[inline]
+pub fn inverse_of_ratio(q: f64, p: f64, b: f64) -> f64 {
+    if q * b >= 1.0 {
+        q * p
     } else if q >= 0.0 {
         let one_b = 1.0 - b;
         let a = 1.0 + q * q * one_b * one_b;
-        let r = (b + (b * b - a * (2.0 * b - 1.0)).max(0.0).sqrt()) / a;
-        p / r
+        p * a / (b + (b * b - a * (2.0 * b - 1.0)).max(0.0).sqrt())
     } else if q > -1.0 {
         p * (b + (1.0 - b) * (1.0 - q * q).sqrt())
     } else {

@@ -93,6 +93,25 @@ pub trait Controller {
         clamped: bool,
     ) -> ControllerState;
 
+    /// What continuous time asks at every stage: the set points after `clamp` (which also says
+    /// whether a set point is at a limit) and then the state rate with that verdict. The
+    /// default calls [`Controller::set_points`] and [`Controller::state_rate`]; a law may share
+    /// work between the two.
+    #[inline]
+    fn command(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
+    ) -> ([f64; 2], bool, ControllerState)
+    where
+        Self: Sized,
+    {
+        let (sp, clamped) = clamp(self.set_points(m, r, s));
+        (sp, clamped, self.state_rate(m, r, s, clamped))
+    }
+
     /// The internal states one sampling period `dt` later (digital time). The default is a
     /// forward-Euler step of [`Controller::state_rate`].
     fn advance(

@@ -16,42 +16,136 @@ use super::{
 use crate::flow;
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
+use crate::plant::DELTA_L_FLOOR;
 use crate::reference::RefPoint;
 
 /// The nested-sliding-surface controller (25).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Nested {
-    /// K1, s⁻¹.
-    pub k1: f64,
-    /// K2, s⁻¹.
-    pub k2: f64,
-    /// The I&I observer (gain α).
-    pub observer: Observer,
-    /// The parameters the controller believes.
-    pub model: Plant,
+    k1: f64,
+    k2: f64,
+    observer: Observer,
+    model: Plant,
+    folded: Folded,
+}
+
+/// The model's constants as the law's hot path uses them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Folded {
+    upper: f64,
+    inv_nu: f64,
+    two_nu: f64,
+    rt: f64,
+    inv_mass: f64,
+    /// `1/(ρ0 C)` of each line: `[motor][inflow, outflow]`.
+    inv_rho_c: [[f64; 2]; 2],
+}
+
+/// What one evaluation of the law gives: the relative flows `Q/(C P)` wanted into each pouch
+/// (through the conductance of their direction) and the model's force `F_p`, N.
+#[derive(Debug, Clone, Copy)]
+struct LawOutput {
+    relative_flows: [f64; 2],
+    force: f64,
 }
 
 impl Nested {
+    /// The law with gains `k1`, `k2` (s⁻¹) and observer gain `alpha`, believing `model`.
+    pub fn new(k1: f64, k2: f64, alpha: f64, model: &Plant) -> Self {
+        let inv = |c: f64| 1.0 / (model.rho_anr * c);
+        Self {
+            k1,
+            k2,
+            observer: Observer { alpha },
+            model: *model,
+            folded: Folded {
+                upper: model.stroke - model.x0,
+                inv_nu: 1.0 / model.nu,
+                two_nu: 2.0 * model.nu,
+                rt: model.gas_factor(),
+                inv_mass: 1.0 / model.mass,
+                inv_rho_c: [
+                    [inv(model.conductance1), inv(model.conductance1_out)],
+                    [inv(model.conductance2), inv(model.conductance2_out)],
+                ],
+            },
+        }
+    }
+
     /// The mass flow `u` into motor 1 (kg/s) that imposes `τ̇ = −K2 τ`.
     pub fn mass_flow(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> f64 {
+        let q = self.law(m, r, s).relative_flows[0];
+        let c = if q >= 0.0 {
+            self.model.conductance1
+        } else {
+            self.model.conductance1_out
+        };
+        q * self.model.rho_anr * c * m.p1
+    }
+
+    /// The law, its divisions shared: with `σ4 = √(δL1/ν)`, `w4 = 1/(2ν σ4)` and `1/V1` (motor 2
+    /// alike) from one reciprocal, `F_p = −κ1 (P1 − P_atm) w4 + κ2 (P2 − P_atm) w3`,
+    /// `∂F_p/∂x = −2ν (κ1 (P1 − P_atm) w4³ + κ2 (P2 − P_atm) w3³)`, `∂F_p/∂P1 = −κ1 w4`,
+    /// `∂F_p/∂P2 = κ2 w3`, `V̇1 = −κ1 ẋ w4`, `V̇2 = κ2 ẋ w3`; then `u = num/den` and the relative
+    /// flows `u/(ρ0 C1 P1)`, `−u/(ρ0 C2 P2)` from one more reciprocal, `1/(den P1 P2)`.
+    #[inline]
+    fn law(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> LawOutput {
         let p = &self.model;
-        let g = p.geometry(m.x);
-        let f_p = p.force(&g, m.p1, m.p2);
-        let d = p.force_partials(&g, m.p1, m.p2);
+        let f = &self.folded;
+        let dl1 = (f.upper - m.x).max(DELTA_L_FLOOR);
+        let dl2 = (p.x0 + m.x).max(DELTA_L_FLOOR);
+        let sigma4 = (dl1 * f.inv_nu).sqrt();
+        let sigma3 = (dl2 * f.inv_nu).sqrt();
+        let (d4, d3) = (f.two_nu * sigma4, f.two_nu * sigma3);
+        let (vol1, vol2) = (
+            p.dead_volume + p.kappa1 * sigma4,
+            p.dead_volume + p.kappa2 * sigma3,
+        );
+        let (motor1, motor2) = (d4 * vol1, d3 * vol2);
+        let inv = 1.0 / (motor1 * motor2);
+        let (inv1, inv2) = (inv * motor2, inv * motor1);
+        let (w4, inv_vol1) = (inv1 * vol1, inv1 * d4);
+        let (w3, inv_vol2) = (inv2 * vol2, inv2 * d3);
+        let (g1, g2) = (m.p1 - p.p_atm, m.p2 - p.p_atm);
+        let force = -(p.kappa1 * g1 * w4) + p.kappa2 * g2 * w3;
+        let dfdx = -(f.two_nu * (p.kappa1 * g1 * w4 * w4 * w4 + p.kappa2 * g2 * w3 * w3 * w3));
+        let (dfdp1, dfdp2) = (-(p.kappa1 * w4), p.kappa2 * w3);
         let f_tot = self.observer.estimate(p, s.f_hat, m.xdot);
-        let xdd_hat = (-p.damping * m.xdot + f_p + f_tot) / p.mass;
+        let xdd_hat = (-(p.damping * m.xdot) + force + f_tot) * f.inv_mass;
         let (k1, k2) = (self.k1, self.k2);
         let e = r.x - m.x;
         let ed = r.v - m.xdot;
         let edd = r.a - xdd_hat;
         let jerk = r.j + (k1 + 2.0 * k2) * edd + (2.0 * k1 * k2 + k2 * k2) * ed + k1 * k2 * k2 * e;
-        let (dv1, dv2) = p.volume_rates(&g, m.xdot);
-        let rt = p.gas_factor();
-        let (a1, a2) = (rt / g.v1, rt / g.v2);
-        let (b1, b2) = (-p.gamma * m.p1 * dv1 / g.v1, -p.gamma * m.p2 * dv2 / g.v2);
-        let num = p.mass * jerk + p.damping * xdd_hat - d.dx * m.xdot - d.dp1 * b1 - d.dp2 * b2;
-        let den = d.dp1 * a1 - d.dp2 * a2;
-        num / den
+        let (dv1, dv2) = (-(p.kappa1 * m.xdot * w4), p.kappa2 * m.xdot * w3);
+        let (a1, a2) = (f.rt * inv_vol1, f.rt * inv_vol2);
+        let (b1, b2) = (
+            -(p.gamma * m.p1 * dv1 * inv_vol1),
+            -(p.gamma * m.p2 * dv2 * inv_vol2),
+        );
+        let num = p.mass * jerk + p.damping * xdd_hat - dfdx * m.xdot - dfdp1 * b1 - dfdp2 * b2;
+        let den = dfdp1 * a1 - dfdp2 * a2;
+        // u/(P1 P2) = num · inv_den; motor 1 fills when u ≥ 0, motor 2 when u ≤ 0.
+        let scaled = num * (1.0 / (den * m.p1 * m.p2));
+        let into1 = if scaled >= 0.0 { 0 } else { 1 };
+        let into2 = if -scaled >= 0.0 { 0 } else { 1 };
+        LawOutput {
+            relative_flows: [
+                scaled * m.p2 * f.inv_rho_c[0][into1],
+                -scaled * m.p1 * f.inv_rho_c[1][into2],
+            ],
+            force,
+        }
+    }
+
+    /// Set points (Pa absolute) of the relative flows, by (19).
+    #[inline]
+    fn set_points_of(&self, law: &LawOutput, m: &Measurement) -> [f64; 2] {
+        let b = self.model.critical_ratio;
+        [
+            flow::inverse_of_ratio(law.relative_flows[0], m.p1, b),
+            flow::inverse_of_ratio(law.relative_flows[1], m.p2, b),
+        ]
     }
 }
 
@@ -61,13 +155,24 @@ impl Controller for Nested {
     }
 
     fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
-        let p = &self.model;
-        let q = self.mass_flow(m, r, s) / p.rho_anr;
-        let b = p.critical_ratio;
-        [
-            flow::inverse_directional(q, m.p1, p.conductance1, p.conductance1_out, b),
-            flow::inverse_directional(-q, m.p2, p.conductance2, p.conductance2_out, b),
-        ]
+        self.set_points_of(&self.law(m, r, s), m)
+    }
+
+    #[inline]
+    fn command(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
+    ) -> ([f64; 2], bool, ControllerState) {
+        let law = self.law(m, r, s);
+        let (sp, clamped) = clamp(self.set_points_of(&law, m));
+        let rate = ControllerState {
+            f_hat: self.observer.rate(&self.model, s.f_hat, m.xdot, law.force),
+            integral: 0.0,
+        };
+        (sp, clamped, rate)
     }
 
     fn state_rate(
@@ -98,5 +203,75 @@ impl Controller for Nested {
 
     fn cancels_damping(&self) -> bool {
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// The law as MODEL.md §4.1 writes it, through the plant's own functions.
+    fn reference_mass_flow(c: &Nested, m: &Measurement, r: &RefPoint, s: &ControllerState) -> f64 {
+        let p = &c.model;
+        let g = p.geometry(m.x);
+        let f_p = p.force(&g, m.p1, m.p2);
+        let d = p.force_partials(&g, m.p1, m.p2);
+        let f_tot = c.observer.estimate(p, s.f_hat, m.xdot);
+        let xdd_hat = (-p.damping * m.xdot + f_p + f_tot) / p.mass;
+        let (k1, k2) = (c.k1, c.k2);
+        let jerk = r.j
+            + (k1 + 2.0 * k2) * (r.a - xdd_hat)
+            + (2.0 * k1 * k2 + k2 * k2) * (r.v - m.xdot)
+            + k1 * k2 * k2 * (r.x - m.x);
+        let (dv1, dv2) = p.volume_rates(&g, m.xdot);
+        let rt = p.gas_factor();
+        let (b1, b2) = (-p.gamma * m.p1 * dv1 / g.v1, -p.gamma * m.p2 * dv2 / g.v2);
+        let num = p.mass * jerk + p.damping * xdd_hat - d.dx * m.xdot - d.dp1 * b1 - d.dp2 * b2;
+        num / (d.dp1 * rt / g.v1 - d.dp2 * rt / g.v2)
+    }
+
+    #[test]
+    fn the_folded_law_matches_the_reference_equations() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let model = crate::params::PlantParams {
+            conductance1_out: Some(3.1e-11),
+            ..Default::default()
+        }
+        .resolve()
+        .unwrap();
+        let c = Nested::new(320.0, 360.0, 40.0, &model);
+        for _ in 0..5000 {
+            let m = Measurement {
+                x: rng.random_range(model.x_min()..model.x_max()),
+                xdot: rng.random_range(-0.05..0.05),
+                p1: model.p_atm + rng.random_range(3e3..4e4),
+                p2: model.p_atm + rng.random_range(3e3..4e4),
+            };
+            let r = RefPoint {
+                x: rng.random_range(-1e-3..1e-3),
+                v: rng.random_range(-1e-3..1e-3),
+                a: rng.random_range(-1e-3..1e-3),
+                j: rng.random_range(-1e-3..1e-3),
+            };
+            let s = ControllerState {
+                f_hat: rng.random_range(-0.5..0.5),
+                integral: 0.0,
+            };
+            let u = c.mass_flow(&m, &r, &s);
+            let want = reference_mass_flow(&c, &m, &r, &s);
+            assert!((u - want).abs() <= 1e-10 * want.abs(), "u {u} vs {want}");
+            // The set points are (19) of that flow into motor 1 and out of motor 2.
+            let sp = c.set_points(&m, &r, &s);
+            let q = want / model.rho_anr;
+            let b = model.critical_ratio;
+            let expect = [
+                flow::inverse_directional(q, m.p1, model.conductance1, model.conductance1_out, b),
+                flow::inverse_directional(-q, m.p2, model.conductance2, model.conductance2_out, b),
+            ];
+            for (a, e) in sp.iter().zip(expect) {
+                assert!((a - e).abs() <= 1e-9 * e, "set point {a} vs {e}");
+            }
+        }
     }
 }

@@ -193,12 +193,9 @@ impl ControllerSpec {
     /// The controller, believing `model`.
     pub fn build(&self, model: &Plant) -> AnyController {
         match *self {
-            ControllerSpec::Nested(g) => AnyController::Nested(Nested {
-                k1: g.k1,
-                k2: g.k2,
-                observer: Observer { alpha: g.alpha },
-                model: *model,
-            }),
+            ControllerSpec::Nested(g) => {
+                AnyController::Nested(Nested::new(g.k1, g.k2, g.alpha, model))
+            }
             ControllerSpec::Simplified(g) => AnyController::Simplified(Simplified {
                 k1: g.k1,
                 beta: g.beta * PA_PER_MBAR,
@@ -255,6 +252,17 @@ impl Controller for AnyController {
         clamped: bool,
     ) -> ControllerState {
         dispatch!(self, c => c.state_rate(m, r, s, clamped))
+    }
+
+    #[inline]
+    fn command(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
+    ) -> ([f64; 2], bool, ControllerState) {
+        dispatch!(self, c => c.command(m, r, s, &clamp))
     }
 
     #[inline]
