@@ -120,17 +120,21 @@ pub(crate) struct Actuation {
 }
 
 impl Actuation {
-    /// Clamps to `[P_min, P_max]` and passes the DAC; returns the set points and whether a
-    /// clamp acted.
-    #[inline]
+    /// Clamps to `[P_min, P_max]` and passes the DAC (an ideal one passes the value as it is);
+    /// returns the set points and whether a clamp acted.
+    #[inline(always)]
     pub(crate) fn output(&self, raw: [f64; 2]) -> ([f64; 2], bool) {
         let mut clamped = false;
         let mut out = [0.0; 2];
         for (o, r) in out.iter_mut().zip(raw) {
             let c = r.clamp(self.lo, self.hi);
             clamped |= c != r || r.is_nan();
-            let gauge_mbar = (c - self.p_atm) / PA_PER_MBAR;
-            *o = self.p_atm + self.dac.convert(gauge_mbar) * PA_PER_MBAR;
+            *o = if self.dac.lsb == 0.0 {
+                c
+            } else {
+                let gauge_mbar = (c - self.p_atm) / PA_PER_MBAR;
+                self.p_atm + self.dac.convert(gauge_mbar) * PA_PER_MBAR
+            };
         }
         (out, clamped)
     }
@@ -301,20 +305,24 @@ fn run_continuous(
         (sp, clamped, [dz.f_hat, dz.integral])
     };
     // The sample at `t` asks for the command at `(t, y)` on the side the first step's first
-    // stage asks for next: remembered, it is computed once (the same bits either way).
+    // stage asks for next: remembered, it is computed once (the same bits either way). Only
+    // a stage at the sample's time can match, so the time is compared first.
     type Command = ([f64; 2], bool, [f64; 2]);
-    type Remembered = (f64, f64, [f64; STATE_LEN], Command);
-    let last: std::cell::Cell<Option<Remembered>> = std::cell::Cell::new(None);
+    let remembered: std::cell::Cell<(f64, f64)> = std::cell::Cell::new((f64::NAN, f64::NAN));
+    let remembered_at: std::cell::Cell<[f64; STATE_LEN]> = std::cell::Cell::new([0.0; STATE_LEN]);
+    let remembered_command: std::cell::Cell<Command> =
+        std::cell::Cell::new(([0.0; 2], false, [0.0; 2]));
     let command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> Command {
-        if let Some((lt, ls, ly, c)) = last.get()
-            && lt == t
-            && ls == side
-            && ly == *y
-        {
-            return c;
+        if remembered.get() == (t, side) && remembered_at.get() == *y {
+            return remembered_command.get();
         }
+        command_now(t, side, y)
+    };
+    let sample_command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> Command {
         let c = command_now(t, side, y);
-        last.set(Some((t, side, *y, c)));
+        remembered.set((t, side));
+        remembered_at.set(*y);
+        remembered_command.set(c);
         c
     };
     for j in 0..=n {
@@ -326,7 +334,7 @@ fn run_continuous(
         }
         let (sp, clamped, fd_hat) = if closed {
             // The middle of the first step as the stepper computes it (one chunk of `t1 − t0`).
-            let (sp, clamped, _) = command(t, t + 0.5 * ((t + dt) - t), &y);
+            let (sp, clamped, _) = sample_command(t, t + 0.5 * ((t + dt) - t), &y);
             let z = ControllerState {
                 f_hat: y[F_HAT],
                 integral: y[INTEGRAL],

@@ -309,19 +309,12 @@ impl Stepper {
             0.0
         };
         let coef = self.coefficients(lambda, h);
-        let kernel = self.kernels[parity];
-        let tau = self.regulator_tau;
-        let side = t + 0.5 * h;
-        let mut rhs = |tt: f64, s: &[f64; STATE_LEN]| {
-            let (sp, dz) = input(tt, side, s);
-            let p_up = if tau > 0.0 { [s[R1], s[R2]] } else { sp };
-            let d = kernel.rates(&[s[X], s[V], s[P1], s[P2]], p_up, f_d(tt));
-            let (dr1, dr2) = if tau > 0.0 {
-                ((sp[0] - s[R1]) / tau, (sp[1] - s[R2]) / tau)
-            } else {
-                (0.0, 0.0)
-            };
-            [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
+        let mut rhs = ClosedRhs {
+            kernel: &self.kernels[parity],
+            tau: self.regulator_tau,
+            side: t + 0.5 * h,
+            input,
+            f_d,
         };
         *y = rk4_step::<f64, STATE_LEN, V>(&mut rhs, t, y, &coef);
     }
@@ -383,6 +376,38 @@ impl Stepper {
     pub fn substeps(span: f64, rho: f64) -> usize {
         let n = (span * rho / 2.0).ceil().max(1.0);
         if n.is_finite() { n as usize } else { 1 }
+    }
+}
+
+/// The whole state's rates with a controller (or regulator lags) in the loop; `side` is the
+/// middle of the step, for inputs with jumps.
+struct ClosedRhs<'a, F, D> {
+    kernel: &'a PlantKernel,
+    tau: f64,
+    side: f64,
+    input: &'a mut F,
+    f_d: &'a D,
+}
+
+impl<F, D> Rhs<f64, STATE_LEN> for ClosedRhs<'_, F, D>
+where
+    F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
+    D: Fn(f64) -> f64,
+{
+    #[inline(always)]
+    fn rates(&mut self, tt: f64, s: &[f64; STATE_LEN]) -> [f64; STATE_LEN] {
+        let (sp, dz) = (self.input)(tt, self.side, s);
+        let lag = self.tau > 0.0;
+        let p_up = if lag { [s[R1], s[R2]] } else { sp };
+        let d = self
+            .kernel
+            .rates(&[s[X], s[V], s[P1], s[P2]], p_up, (self.f_d)(tt));
+        let (dr1, dr2) = if lag {
+            ((sp[0] - s[R1]) / self.tau, (sp[1] - s[R2]) / self.tau)
+        } else {
+            (0.0, 0.0)
+        };
+        [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
     }
 }
 

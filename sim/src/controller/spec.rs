@@ -262,7 +262,7 @@ impl Controller for AnyController {
         s: &ControllerState,
         clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
     ) -> ([f64; 2], bool, ControllerState) {
-        dispatch!(self, c => c.command(m, r, s, &clamp))
+        dispatch!(self, c => c.command(m, r, s, clamp))
     }
 
     #[inline]
