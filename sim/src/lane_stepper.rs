@@ -194,8 +194,7 @@ impl LaneStepper {
             let y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
             let fd0 = self.disturbances(lanes, start);
             let (first, k) = self.kernel.rates_and_stiffness(&y4, sp, fd0);
-            let together = (0..LANES)
-                .all(|i| !lanes[i].active || lanes[i].stepper.held_substeps(chunk, k.lane(i)) == 1);
+            let together = self.one_step_each(lanes, chunk, k);
             if together {
                 let h = chunk;
                 let coef = Self::coefficients(&self.lambda, &mut self.coefficients, h);
@@ -243,6 +242,17 @@ impl LaneStepper {
             }
         }
         failures
+    }
+
+    /// Whether every active lane takes a chunk of length `chunk` from stiffness `k` in one step
+    /// ([`Stepper::held_substeps`] is 1): `⌈chunk √(k/M) / 2⌉ ≤ 1` and no sub-step floor, the
+    /// square roots in one vector instruction.
+    #[inline(always)]
+    fn one_step_each(&self, lanes: &[Lane; LANES], chunk: f64, k: F4) -> bool {
+        // (chunk ρ)/2 = ρ (chunk/2) exactly: halving is exact.
+        let x = ((k * self.kernel.inv_mass()).sqrt() * F4::splat(0.5 * chunk)).to_array();
+        (0..LANES)
+            .all(|i| !lanes[i].active || (!(x[i] > 1.0) && lanes[i].stepper.min_substeps() == 1))
     }
 
     /// `n > 1` equal steps of length `h` of every active lane together, from `y4` at `start`

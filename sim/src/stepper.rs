@@ -120,6 +120,11 @@ impl Stepper {
         self.min_substeps = n.max(1);
     }
 
+    /// The sub-step floor ([`Self::set_min_substeps`]).
+    pub(crate) fn min_substeps(&self) -> usize {
+        self.min_substeps
+    }
+
     /// Advances `y` from `t0` to `t1` under `drive` with disturbance `f_d(t)`; a stroke-end
     /// contact is a failure when `contact_fails`.
     pub fn advance<F>(
