@@ -251,8 +251,10 @@ impl LaneStepper {
     fn one_step_each(&self, lanes: &[Lane; LANES], chunk: f64, k: F4) -> bool {
         // (chunk ρ)/2 = ρ (chunk/2) exactly: halving is exact.
         let x = ((k * self.kernel.inv_mass()).sqrt() * F4::splat(0.5 * chunk)).to_array();
-        (0..LANES)
-            .all(|i| !lanes[i].active || (!(x[i] > 1.0) && lanes[i].stepper.min_substeps() == 1))
+        (0..LANES).all(|i| {
+            !lanes[i].active
+                || ((x[i] <= 1.0 || x[i].is_nan()) && lanes[i].stepper.min_substeps() == 1)
+        })
     }
 
     /// `n > 1` equal steps of length `h` of every active lane together, from `y4` at `start`
