@@ -379,7 +379,12 @@ impl Stepper {
     /// Equal steps over `span` for an explicit step bound `h ≤ 2/ρ`.
     #[inline]
     pub fn substeps(span: f64, rho: f64) -> usize {
-        let n = (span * rho / 2.0).ceil().max(1.0);
+        let x = span * rho / 2.0;
+        // The usual case without a call to `ceil` (a library call on baseline x86-64).
+        if x <= 1.0 || x.is_nan() {
+            return 1;
+        }
+        let n = x.ceil();
         if n.is_finite() { n as usize } else { 1 }
     }
 }

@@ -12,19 +12,69 @@ use super::{
 };
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
+use crate::plant::DELTA_L_FLOOR;
 use crate::reference::RefPoint;
 
 /// The simplified controller (33).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Simplified {
-    /// K1, s⁻¹.
-    pub k1: f64,
-    /// β: the gauge pressure sum P1 + P2, Pa.
-    pub beta: f64,
-    /// The I&I observer (gain α).
-    pub observer: Observer,
-    /// The parameters the controller believes.
-    pub model: Plant,
+    k1: f64,
+    beta: f64,
+    observer: Observer,
+    model: Plant,
+    upper: f64,
+    inv_nu: f64,
+    two_nu: f64,
+}
+
+/// One evaluation of the law: the gauge set point of motor 1, Pa, and the model's force, N.
+#[derive(Debug, Clone, Copy)]
+struct LawOutput {
+    p1_gauge: f64,
+    force: f64,
+}
+
+impl Simplified {
+    /// The law with gain `k1` (s⁻¹), gauge pressure sum `beta` (Pa) and observer gain `alpha`,
+    /// believing `model`.
+    pub fn new(k1: f64, beta: f64, alpha: f64, model: &Plant) -> Self {
+        Self {
+            k1,
+            beta,
+            observer: Observer { alpha },
+            model: *model,
+            upper: model.stroke - model.x0,
+            inv_nu: 1.0 / model.nu,
+            two_nu: 2.0 * model.nu,
+        }
+    }
+
+    /// The law with its divisions shared: with `d4 = 2ν σ4`, `d3 = 2ν σ3`,
+    /// `P1_g = N d4 d3 / (κ1 d3 + κ2 d4)` for the numerator `N` of (33), and
+    /// `F_p = (−κ1 (P1 − P_atm) d3 + κ2 (P2 − P_atm) d4) / (d4 d3)`.
+    #[inline]
+    fn law(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> LawOutput {
+        let p = &self.model;
+        let dl1 = (self.upper - m.x).max(DELTA_L_FLOOR);
+        let dl2 = (p.x0 + m.x).max(DELTA_L_FLOOR);
+        let d4 = self.two_nu * (dl1 * self.inv_nu).sqrt();
+        let d3 = self.two_nu * (dl2 * self.inv_nu).sqrt();
+        let f_tot = self.observer.estimate(p, s.f_hat, m.xdot);
+        let e = r.x - m.x;
+        let ed = r.v - m.xdot;
+        let xdd_star = r.a + 2.0 * self.k1 * ed + self.k1 * self.k1 * e;
+        let num = -(p.damping * m.xdot) + f_tot - p.mass * xdd_star;
+        let (k1d3, k2d4) = (p.kappa1 * d3, p.kappa2 * d4);
+        let p1_gauge = (k2d4 * self.beta + num * d4 * d3) / (k1d3 + k2d4);
+        let force = (-(k1d3 * (m.p1 - p.p_atm)) + k2d4 * (m.p2 - p.p_atm)) / (d4 * d3);
+        LawOutput { p1_gauge, force }
+    }
+
+    #[inline]
+    fn set_points_of(&self, law: &LawOutput) -> [f64; 2] {
+        let p_atm = self.model.p_atm;
+        [p_atm + law.p1_gauge, p_atm + (self.beta - law.p1_gauge)]
+    }
 }
 
 impl Controller for Simplified {
@@ -33,19 +83,24 @@ impl Controller for Simplified {
     }
 
     fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
-        let p = &self.model;
-        let g = p.geometry(m.x);
-        let f_tot = self.observer.estimate(p, s.f_hat, m.xdot);
-        let e = r.x - m.x;
-        let ed = r.v - m.xdot;
-        let xdd_star = r.a + 2.0 * self.k1 * ed + self.k1 * self.k1 * e;
-        let two_nu = 2.0 * p.nu;
-        let w1 = p.kappa1 / (two_nu * g.sigma4);
-        let w2 = p.kappa2 / (two_nu * g.sigma3);
-        let p1_gauge =
-            (w2 * self.beta - p.damping * m.xdot + f_tot - p.mass * xdd_star) / (w1 + w2);
-        let p2_gauge = self.beta - p1_gauge;
-        [p.p_atm + p1_gauge, p.p_atm + p2_gauge]
+        self.set_points_of(&self.law(m, r, s))
+    }
+
+    #[inline]
+    fn command(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
+    ) -> ([f64; 2], bool, ControllerState) {
+        let law = self.law(m, r, s);
+        let (sp, clamped) = clamp(self.set_points_of(&law));
+        let rate = ControllerState {
+            f_hat: self.observer.rate(&self.model, s.f_hat, m.xdot, law.force),
+            integral: 0.0,
+        };
+        (sp, clamped, rate)
     }
 
     fn state_rate(
@@ -76,5 +131,49 @@ impl Controller for Simplified {
 
     fn cancels_damping(&self) -> bool {
         true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    #[test]
+    fn the_folded_law_matches_the_reference_equations() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+        let p = Plant::default();
+        let c = Simplified::new(180.0, 30_000.0, 40.0, &p);
+        for _ in 0..5000 {
+            let m = Measurement {
+                x: rng.random_range(p.x_min()..p.x_max()),
+                xdot: rng.random_range(-0.05..0.05),
+                p1: p.p_atm + rng.random_range(3e3..4e4),
+                p2: p.p_atm + rng.random_range(3e3..4e4),
+            };
+            let r = RefPoint {
+                x: rng.random_range(-1e-3..1e-3),
+                v: rng.random_range(-1e-3..1e-3),
+                a: rng.random_range(-1e-3..1e-3),
+                j: 0.0,
+            };
+            let s = ControllerState {
+                f_hat: rng.random_range(-0.5..0.5),
+                integral: 0.0,
+            };
+            // (33) as MODEL.md §4.2 writes it.
+            let g = p.geometry(m.x);
+            let f_tot = c.observer.estimate(&p, s.f_hat, m.xdot);
+            let xdd_star = r.a + 2.0 * c.k1 * (r.v - m.xdot) + c.k1 * c.k1 * (r.x - m.x);
+            let (w1, w2) = (
+                p.kappa1 / (2.0 * p.nu * g.sigma4),
+                p.kappa2 / (2.0 * p.nu * g.sigma3),
+            );
+            let want = (w2 * c.beta - p.damping * m.xdot + f_tot - p.mass * xdd_star) / (w1 + w2);
+            let law = c.law(&m, &r, &s);
+            assert!((law.p1_gauge - want).abs() <= 1e-9 * want.abs().max(1.0));
+            let force = p.force(&g, m.p1, m.p2);
+            assert!((law.force - force).abs() <= 1e-12 * force.abs().max(1.0));
+        }
     }
 }

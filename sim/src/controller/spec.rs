@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{Controller, ControllerState, Measurement, Nested, Pid, Simplified};
-use crate::observer::{Observer, ObserverDiscretization};
+use crate::observer::ObserverDiscretization;
 use crate::params::Plant;
 use crate::reference::RefPoint;
 use crate::units::PA_PER_MBAR;
@@ -196,12 +196,12 @@ impl ControllerSpec {
             ControllerSpec::Nested(g) => {
                 AnyController::Nested(Nested::new(g.k1, g.k2, g.alpha, model))
             }
-            ControllerSpec::Simplified(g) => AnyController::Simplified(Simplified {
-                k1: g.k1,
-                beta: g.beta * PA_PER_MBAR,
-                observer: Observer { alpha: g.alpha },
-                model: *model,
-            }),
+            ControllerSpec::Simplified(g) => AnyController::Simplified(Simplified::new(
+                g.k1,
+                g.beta * PA_PER_MBAR,
+                g.alpha,
+                model,
+            )),
             ControllerSpec::Pid(g) => AnyController::Pid(Pid {
                 kp: g.kp,
                 ki: g.ki,
