@@ -32,6 +32,7 @@ pub(crate) struct Lane<'a> {
 
 /// The step count every active lane needs for a chunk of length `chunk` from stiffness `k`,
 /// when they agree (as neighbouring plants at a stroke end do, or a fit's sub-step floor).
+#[inline(always)]
 fn common_substeps(lanes: &[Lane; LANES], chunk: f64, k: &F4) -> Option<usize> {
     let mut counts = (0..LANES)
         .filter(|&i| lanes[i].active)
@@ -207,17 +208,22 @@ impl LaneStepper {
                 let out = held_plant_step(&self.kernel, &y4, sp, fd, start, first, &coef);
                 finish_lanes(lanes, &out, t_end, contact_fails, &mut failures);
             } else if let Some(n) = common_substeps(lanes, chunk, &k) {
-                self.substeps_together(
-                    lanes,
-                    y4,
-                    sp,
-                    first,
-                    start,
-                    chunk / n as f64,
-                    n,
-                    contact_fails,
-                    &mut failures,
-                );
+                // SAFETY: on x86-64 this is compiled for AVX2, which a lane stepper's CPU has
+                // (`Self::new`).
+                #[allow(unused_unsafe)]
+                unsafe {
+                    self.substeps_together(
+                        lanes,
+                        y4,
+                        sp,
+                        first,
+                        start,
+                        chunk / n as f64,
+                        n,
+                        contact_fails,
+                        &mut failures,
+                    )
+                };
             } else {
                 for (i, lane) in lanes.iter_mut().enumerate() {
                     if !lane.active {
@@ -259,9 +265,13 @@ impl LaneStepper {
 
     /// `n > 1` equal steps of length `h` of every active lane together, from `y4` at `start`
     /// with `first` = the rates there: the steps [`Stepper::held_chunk`] takes alone, in the same
-    /// order and with the same times. Kept out of line: the one-step path stays as it was.
+    /// order and with the same times. Kept out of line (the one-step path stays as it was) and
+    /// so compiled for AVX2 itself: `F4`'s intrinsics are inlined only into AVX2 code, and
+    /// elsewhere each would be a call (measured: a fit, whose sub-step floor takes this path,
+    /// ran ten times slower).
     #[allow(clippy::too_many_arguments)]
     #[inline(never)]
+    #[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
     fn substeps_together(
         &mut self,
         lanes: &mut [Lane; LANES],

@@ -12,7 +12,10 @@
 //! On x86-64 `F4` is one 256-bit AVX register and its operations are single instructions
 //! (LLVM left the portable four-element arrays as scalar and two-wide code, measured). They
 //! need AVX at run time: `F4` values exist only behind [`available`], which the lane stepper
-//! checks before it makes any. Elsewhere `F4` is the portable array.
+//! checks before it makes any. They are single instructions only where they are inlined into
+//! code compiled for AVX2 (the lane stepper's `advance_avx2` and `substeps_together`);
+//! anywhere else each would be a function call. Elsewhere than x86-64 `F4` is the portable
+//! array.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 

@@ -91,14 +91,15 @@ fn halving_the_integrator_step_changes_rmse_by_less_than_one_percent() {
 }
 
 #[test]
-fn digital_nested_at_100_hz_depends_on_the_step_through_pressure_chatter() {
+fn digital_nested_at_100_hz_depends_on_the_step_through_its_limit_cycle() {
     // Known limitation, measured: (25) at 100 Hz with a 0.01 mm encoder chatters between the
-    // clamps (velocity estimates in steps of 1 mm/s times 2K1K2 + K2² = 3.6e5). While a pouch
-    // sits at its regulator pressure, the square-root flow law has an infinite slope and an
-    // explicit step leaves a chatter of about (k h / 2)² Pa that crosses pressure-sensor codes,
-    // so this run's RMSE moves by up to ~1.5 % with the step (and not under a 1e-6 change of a
-    // parameter, which moves it linearly). Bounded here at 3 % until the flow is integrated
-    // implicitly.
+    // clamps (velocity estimates in steps of 1 mm/s times 2K1K2 + K2² = 3.6e5), a limit cycle
+    // in which a small change of the integration moves which sensor codes are crossed, so this
+    // run's RMSE moves by up to ~1.5 % with the step (and not under a 1e-6 change of a
+    // parameter, which moves it linearly). Not the explicit flow law's chatter at the regulator
+    // pressure: with the flow integrated implicitly (an IMEX ARK3 experiment, branch
+    // `ark3-experiment`) the RMSE moved as much (−1.4 % at 1 ms, −0.2 % at 0.25 ms against
+    // 0.125 ms steps), and the two integrators' 0.125 ms results differ by 0.7 %. Bounded at 3 %.
     let rig = include_str!("../../studies/paper_rig.toml");
     let a = rmse_with_step(rig, 0, 1e-3);
     let b = rmse_with_step(rig, 0, 5e-4);
