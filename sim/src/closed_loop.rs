@@ -14,6 +14,7 @@ use crate::classify::{ClassifySettings, Oscillation, OscillationDetector};
 use crate::controller::{AnyController, Controller, ControllerSpec, ControllerState, Measurement};
 use crate::digital::{Converter, DigitalSettings};
 use crate::disturbance::Disturbance;
+use crate::lanes::Real;
 use crate::metrics::{Metrics, MetricsAccumulator, RunStatus};
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
@@ -120,6 +121,26 @@ pub(crate) struct Actuation {
 }
 
 impl Actuation {
+    /// [`Self::output`] with an ideal DAC (continuous time), for one run or one per lane: the
+    /// set points clamped as `f64::clamp` does, and 1 where a clamp acted (or a set point is
+    /// NaN), else 0.
+    #[inline(always)]
+    pub(crate) fn clamp_ideal<T: Real>(&self, raw: [T; 2]) -> ([T; 2], T) {
+        debug_assert!(self.dac.lsb == 0.0, "an ideal DAC");
+        let (lo, hi) = (T::splat(self.lo), T::splat(self.hi));
+        let (zero, one) = (T::splat(0.0), T::splat(1.0));
+        let clamp = |r: T| {
+            let low = T::select_gt(lo, r, lo, r);
+            let c = T::select_gt(low, hi, hi, low);
+            // Inside [lo, hi] (false for NaN): not clamped.
+            let inside = T::select_ge(r, lo, T::select_gt(r, hi, one, zero), one);
+            (c, inside)
+        };
+        let (c1, f1) = clamp(raw[0]);
+        let (c2, f2) = clamp(raw[1]);
+        ([c1, c2], f1.max(f2))
+    }
+
     /// Clamps to `[P_min, P_max]` and passes the DAC (an ideal one passes the value as it is);
     /// returns the set points and whether a clamp acted.
     #[inline(always)]
@@ -297,12 +318,9 @@ fn run_continuous(
     let command_now = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> ([f64; 2], bool, [f64; 2]) {
         let m = measurement(y);
         let r = s.trajectory.at_on_side(t, side);
-        let z = ControllerState {
-            f_hat: y[F_HAT],
-            integral: y[INTEGRAL],
-        };
-        let (sp, clamped, dz) = ctrl.command(&m, &r, &z, |raw| act.output(raw));
-        (sp, clamped, [dz.f_hat, dz.integral])
+        let (sp, flag, dz) =
+            ctrl.stage(&m, &r, [y[F_HAT], y[INTEGRAL]], |raw| act.clamp_ideal(raw));
+        (sp, flag > 0.5, dz)
     };
     // The sample at `t` asks for the command at `(t, y)` on the side the first step's first
     // stage asks for next: remembered, it is computed once (the same bits either way). Only

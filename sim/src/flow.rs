@@ -14,6 +14,8 @@
 //! q ≤ −1:       P_up = b P      (choked outflow: the flow saturates at −C P)
 //! ```
 
+use crate::lanes::Real;
+
 /// Subsonic flow factor `√(1 − ((r − b)/(1 − b))²)` for `b < r ≤ 1`, and 1 when choked.
 #[inline]
 fn flow_factor(r: f64, b: f64) -> f64 {
@@ -45,20 +47,35 @@ pub fn inverse(q_wanted: f64, p: f64, conductance: f64, b: f64) -> f64 {
 }
 
 /// [`inverse`] given the relative flow `q = Q/(C P)`; each branch without a division but the
-/// subsonic inflow's `P_up = P a / (b + √(b² − a(2b − 1)))`.
-#[inline]
-pub fn inverse_of_ratio(q: f64, p: f64, b: f64) -> f64 {
-    if q * b >= 1.0 {
-        q * p
-    } else if q >= 0.0 {
-        let one_b = 1.0 - b;
-        let a = 1.0 + q * q * one_b * one_b;
-        p * a / (b + (b * b - a * (2.0 * b - 1.0)).max(0.0).sqrt())
-    } else if q > -1.0 {
-        p * (b + (1.0 - b) * (1.0 - q * q).sqrt())
-    } else {
-        b * p
-    }
+/// subsonic inflow's `P_up = P a / (b + √(b² − a(2b − 1)))`. One run (`f64`) or one per lane.
+#[inline(always)]
+pub fn inverse_of_ratio<T: Real>(q: T, p: T, b: f64) -> T {
+    let (one, zero, bt) = (T::splat(1.0), T::splat(0.0), T::splat(b));
+    T::choose_gt(
+        q,
+        T::splat(-1.0),
+        || {
+            T::choose_ge(
+                q,
+                zero,
+                || {
+                    T::choose_ge(
+                        q * bt,
+                        one,
+                        || q * p,
+                        || {
+                            let one_b = T::splat(1.0 - b);
+                            let a = one + q * q * one_b * one_b;
+                            let disc = (T::splat(b * b) - a * T::splat(2.0 * b - 1.0)).max(zero);
+                            p * a / (bt + disc.sqrt())
+                        },
+                    )
+                },
+                || p * (bt + T::splat(1.0 - b) * (one - q * q).sqrt()),
+            )
+        },
+        || bt * p,
+    )
 }
 
 /// [`flow`] through a line whose conductance depends on the direction: `c_in` while the pouch

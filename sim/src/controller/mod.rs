@@ -24,16 +24,17 @@ use crate::reference::RefPoint;
 
 /// What the controller reads: position, velocity (true in continuous time, estimated in
 /// digital time) and absolute pouch pressures, SI.
+/// One run's (`f64`) or, inside the crate's batches, one per lane.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Measurement {
+pub struct Measurement<T = f64> {
     /// x, m.
-    pub x: f64,
+    pub x: T,
     /// ẋ, m/s.
-    pub xdot: f64,
+    pub xdot: T,
     /// P1, Pa absolute.
-    pub p1: f64,
+    pub p1: T,
     /// P2, Pa absolute.
-    pub p2: f64,
+    pub p2: T,
 }
 
 /// Internal states of a controller.
@@ -58,6 +59,21 @@ pub fn observer_rate(
         f_hat: observer.rate(model, s.f_hat, m.xdot, f_p),
         integral: 0.0,
     }
+}
+
+/// `dF̂/dt` of (20)–(22) given the model's force `f_p`: [`crate::observer::Observer::rate`]'s
+/// operations, for one run or one per lane.
+#[inline(always)]
+pub(crate) fn observer_rate_of<T: crate::lanes::Real>(
+    observer: &crate::observer::Observer,
+    model: &crate::params::Plant,
+    f_hat: T,
+    xdot: T,
+    f_p: T,
+) -> T {
+    let a = observer.alpha;
+    let k = T::splat;
+    k(-a) * (f_hat + k(model.mass * a) * xdot) - k(a) * (k(-model.damping) * xdot + f_p)
 }
 
 /// The observer state one sampling period later, as a controller state.
@@ -92,25 +108,6 @@ pub trait Controller {
         s: &ControllerState,
         clamped: bool,
     ) -> ControllerState;
-
-    /// What continuous time asks at every stage: the set points after `clamp` (which also says
-    /// whether a set point is at a limit) and then the state rate with that verdict. The
-    /// default calls [`Controller::set_points`] and [`Controller::state_rate`]; a law may share
-    /// work between the two.
-    #[inline]
-    fn command(
-        &self,
-        m: &Measurement,
-        r: &RefPoint,
-        s: &ControllerState,
-        clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
-    ) -> ([f64; 2], bool, ControllerState)
-    where
-        Self: Sized,
-    {
-        let (sp, clamped) = clamp(self.set_points(m, r, s));
-        (sp, clamped, self.state_rate(m, r, s, clamped))
-    }
 
     /// The internal states one sampling period `dt` later (digital time). The default is a
     /// forward-Euler step of [`Controller::state_rate`].

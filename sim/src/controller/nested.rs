@@ -12,8 +12,10 @@
 
 use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
+    observer_rate_of,
 };
 use crate::flow;
+use crate::lanes::Real;
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
 use crate::plant::DELTA_L_FLOOR;
@@ -44,9 +46,9 @@ struct Folded {
 /// What one evaluation of the law gives: the relative flows `Q/(C P)` wanted into each pouch
 /// (through the conductance of their direction) and the model's force `F_p`, N.
 #[derive(Debug, Clone, Copy)]
-struct LawOutput {
-    relative_flows: [f64; 2],
-    force: f64,
+struct LawOutput<T> {
+    relative_flows: [T; 2],
+    force: T,
 }
 
 impl Nested {
@@ -74,7 +76,7 @@ impl Nested {
 
     /// The mass flow `u` into motor 1 (kg/s) that imposes `τ̇ = −K2 τ`.
     pub fn mass_flow(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> f64 {
-        let q = self.law(m, r, s).relative_flows[0];
+        let q = self.law(m, r, s.f_hat).relative_flows[0];
         let c = if q >= 0.0 {
             self.model.conductance1
         } else {
@@ -88,64 +90,79 @@ impl Nested {
     /// `∂F_p/∂x = −2ν (κ1 (P1 − P_atm) w4³ + κ2 (P2 − P_atm) w3³)`, `∂F_p/∂P1 = −κ1 w4`,
     /// `∂F_p/∂P2 = κ2 w3`, `V̇1 = −κ1 ẋ w4`, `V̇2 = κ2 ẋ w3`; then `u = num/den` and the relative
     /// flows `u/(ρ0 C1 P1)`, `−u/(ρ0 C2 P2)` from one more reciprocal, `1/(den P1 P2)`.
-    #[inline]
-    fn law(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> LawOutput {
+    /// One run (`T = f64`) or one per lane, the same operations.
+    #[inline(always)]
+    fn law<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> LawOutput<T> {
         let p = &self.model;
         let f = &self.folded;
-        let dl1 = (f.upper - m.x).max(DELTA_L_FLOOR);
-        let dl2 = (p.x0 + m.x).max(DELTA_L_FLOOR);
-        let sigma4 = (dl1 * f.inv_nu).sqrt();
-        let sigma3 = (dl2 * f.inv_nu).sqrt();
-        let (d4, d3) = (f.two_nu * sigma4, f.two_nu * sigma3);
+        let k = T::splat;
+        let floor = k(DELTA_L_FLOOR);
+        let dl1 = (k(f.upper) - m.x).max(floor);
+        let dl2 = (k(p.x0) + m.x).max(floor);
+        let sigma4 = (dl1 * k(f.inv_nu)).sqrt();
+        let sigma3 = (dl2 * k(f.inv_nu)).sqrt();
+        let (d4, d3) = (k(f.two_nu) * sigma4, k(f.two_nu) * sigma3);
         let (vol1, vol2) = (
-            p.dead_volume + p.kappa1 * sigma4,
-            p.dead_volume + p.kappa2 * sigma3,
+            k(p.dead_volume) + k(p.kappa1) * sigma4,
+            k(p.dead_volume) + k(p.kappa2) * sigma3,
         );
         let (motor1, motor2) = (d4 * vol1, d3 * vol2);
-        let inv = 1.0 / (motor1 * motor2);
+        let inv = k(1.0) / (motor1 * motor2);
         let (inv1, inv2) = (inv * motor2, inv * motor1);
         let (w4, inv_vol1) = (inv1 * vol1, inv1 * d4);
         let (w3, inv_vol2) = (inv2 * vol2, inv2 * d3);
-        let (g1, g2) = (m.p1 - p.p_atm, m.p2 - p.p_atm);
-        let force = -(p.kappa1 * g1 * w4) + p.kappa2 * g2 * w3;
-        let dfdx = -(f.two_nu * (p.kappa1 * g1 * w4 * w4 * w4 + p.kappa2 * g2 * w3 * w3 * w3));
-        let (dfdp1, dfdp2) = (-(p.kappa1 * w4), p.kappa2 * w3);
-        let f_tot = self.observer.estimate(p, s.f_hat, m.xdot);
-        let xdd_hat = (-(p.damping * m.xdot) + force + f_tot) * f.inv_mass;
+        let (g1, g2) = (m.p1 - k(p.p_atm), m.p2 - k(p.p_atm));
+        let (kappa1, kappa2) = (k(p.kappa1), k(p.kappa2));
+        let force = -(kappa1 * g1 * w4) + kappa2 * g2 * w3;
+        let dfdx = -(k(f.two_nu) * (kappa1 * g1 * w4 * w4 * w4 + kappa2 * g2 * w3 * w3 * w3));
+        let (dfdp1, dfdp2) = (-(kappa1 * w4), kappa2 * w3);
+        let f_tot = f_hat + k(p.mass * self.observer.alpha) * m.xdot;
+        let xdd_hat = (-(k(p.damping) * m.xdot) + force + f_tot) * k(f.inv_mass);
         let (k1, k2) = (self.k1, self.k2);
-        let e = r.x - m.x;
-        let ed = r.v - m.xdot;
-        let edd = r.a - xdd_hat;
-        let jerk = r.j + (k1 + 2.0 * k2) * edd + (2.0 * k1 * k2 + k2 * k2) * ed + k1 * k2 * k2 * e;
-        let (dv1, dv2) = (-(p.kappa1 * m.xdot * w4), p.kappa2 * m.xdot * w3);
-        let (a1, a2) = (f.rt * inv_vol1, f.rt * inv_vol2);
+        let e = k(r.x) - m.x;
+        let ed = k(r.v) - m.xdot;
+        let edd = k(r.a) - xdd_hat;
+        let jerk =
+            k(r.j) + k(k1 + 2.0 * k2) * edd + k(2.0 * k1 * k2 + k2 * k2) * ed + k(k1 * k2 * k2) * e;
+        let (dv1, dv2) = (-(kappa1 * m.xdot * w4), kappa2 * m.xdot * w3);
+        let (a1, a2) = (k(f.rt) * inv_vol1, k(f.rt) * inv_vol2);
+        let gamma = k(p.gamma);
         let (b1, b2) = (
-            -(p.gamma * m.p1 * dv1 * inv_vol1),
-            -(p.gamma * m.p2 * dv2 * inv_vol2),
+            -(gamma * m.p1 * dv1 * inv_vol1),
+            -(gamma * m.p2 * dv2 * inv_vol2),
         );
-        let num = p.mass * jerk + p.damping * xdd_hat - dfdx * m.xdot - dfdp1 * b1 - dfdp2 * b2;
+        let num =
+            k(p.mass) * jerk + k(p.damping) * xdd_hat - dfdx * m.xdot - dfdp1 * b1 - dfdp2 * b2;
         let den = dfdp1 * a1 - dfdp2 * a2;
         // u/(P1 P2) = num · inv_den; motor 1 fills when u ≥ 0, motor 2 when u ≤ 0.
-        let scaled = num * (1.0 / (den * m.p1 * m.p2));
-        let into1 = if scaled >= 0.0 { 0 } else { 1 };
-        let into2 = if -scaled >= 0.0 { 0 } else { 1 };
+        let scaled = num * (k(1.0) / (den * m.p1 * m.p2));
+        let zero = k(0.0);
+        let c = &f.inv_rho_c;
+        let into1 = T::select_ge(scaled, zero, k(c[0][0]), k(c[0][1]));
+        let into2 = T::select_ge(-scaled, zero, k(c[1][0]), k(c[1][1]));
         LawOutput {
-            relative_flows: [
-                scaled * m.p2 * f.inv_rho_c[0][into1],
-                -scaled * m.p1 * f.inv_rho_c[1][into2],
-            ],
+            relative_flows: [scaled * m.p2 * into1, -scaled * m.p1 * into2],
             force,
         }
     }
 
     /// Set points (Pa absolute) of the relative flows, by (19).
-    #[inline]
-    fn set_points_of(&self, law: &LawOutput, m: &Measurement) -> [f64; 2] {
+    #[inline(always)]
+    fn set_points_of<T: Real>(&self, law: &LawOutput<T>, m: &Measurement<T>) -> [T; 2] {
         let b = self.model.critical_ratio;
         [
             flow::inverse_of_ratio(law.relative_flows[0], m.p1, b),
             flow::inverse_of_ratio(law.relative_flows[1], m.p2, b),
         ]
+    }
+
+    /// Continuous time's evaluation at one stage: the raw set points and the observer's rate
+    /// `dF̂/dt` (MODEL.md §3), from one evaluation of the law.
+    #[inline(always)]
+    pub(crate) fn stage<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> ([T; 2], T) {
+        let law = self.law(m, r, f_hat);
+        let rate = observer_rate_of(&self.observer, &self.model, f_hat, m.xdot, law.force);
+        (self.set_points_of(&law, m), rate)
     }
 }
 
@@ -155,24 +172,7 @@ impl Controller for Nested {
     }
 
     fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
-        self.set_points_of(&self.law(m, r, s), m)
-    }
-
-    #[inline]
-    fn command(
-        &self,
-        m: &Measurement,
-        r: &RefPoint,
-        s: &ControllerState,
-        clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
-    ) -> ([f64; 2], bool, ControllerState) {
-        let law = self.law(m, r, s);
-        let (sp, clamped) = clamp(self.set_points_of(&law, m));
-        let rate = ControllerState {
-            f_hat: self.observer.rate(&self.model, s.f_hat, m.xdot, law.force),
-            integral: 0.0,
-        };
-        (sp, clamped, rate)
+        self.set_points_of(&self.law(m, r, s.f_hat), m)
     }
 
     fn state_rate(

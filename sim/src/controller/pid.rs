@@ -5,8 +5,9 @@
 //! point is clamped (anti-windup).
 
 use super::{Controller, ControllerKind, ControllerState, Measurement};
+use crate::lanes::Real;
 use crate::reference::RefPoint;
-use crate::units::{PA_PER_MBAR, m_to_mm};
+use crate::units::{M_PER_MM, PA_PER_MBAR, m_to_mm};
 
 /// Pascal per bar.
 const PA_PER_BAR: f64 = 1000.0 * PA_PER_MBAR;
@@ -22,6 +23,27 @@ pub struct Pid {
     pub kd: f64,
     /// P_mid, absolute Pa.
     pub p_mid: f64,
+}
+
+impl Pid {
+    /// Continuous time's evaluation at one stage: the raw set points and `d∫e/dt`, which is 0
+    /// where `clamped` (1 where a set point is at a limit, else 0; its value after the clamp,
+    /// so passed as a function of the raw set points). One run or one per lane.
+    #[inline(always)]
+    pub(crate) fn stage<T: Real>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        integral: T,
+        clamped: impl FnOnce([T; 2]) -> ([T; 2], T),
+    ) -> ([T; 2], T, T) {
+        let k = T::splat;
+        let e = (k(r.x) - m.x) / k(M_PER_MM);
+        let ed = (k(r.v) - m.xdot) / k(M_PER_MM);
+        let u = (k(self.kp) * e + k(self.ki) * integral + k(self.kd) * ed) * k(PA_PER_BAR);
+        let (sp, flag) = clamped([k(self.p_mid) - u, k(self.p_mid) + u]);
+        (sp, flag, T::select_gt(flag, k(0.5), k(0.0), e))
+    }
 }
 
 impl Controller for Pid {

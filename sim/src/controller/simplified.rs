@@ -9,7 +9,9 @@
 
 use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
+    observer_rate_of,
 };
+use crate::lanes::Real;
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
 use crate::plant::DELTA_L_FLOOR;
@@ -29,9 +31,9 @@ pub struct Simplified {
 
 /// One evaluation of the law: the gauge set point of motor 1, Pa, and the model's force, N.
 #[derive(Debug, Clone, Copy)]
-struct LawOutput {
-    p1_gauge: f64,
-    force: f64,
+struct LawOutput<T> {
+    p1_gauge: T,
+    force: T,
 }
 
 impl Simplified {
@@ -51,29 +53,42 @@ impl Simplified {
 
     /// The law with its divisions shared: with `d4 = 2ν σ4`, `d3 = 2ν σ3`,
     /// `P1_g = N d4 d3 / (κ1 d3 + κ2 d4)` for the numerator `N` of (33), and
-    /// `F_p = (−κ1 (P1 − P_atm) d3 + κ2 (P2 − P_atm) d4) / (d4 d3)`.
-    #[inline]
-    fn law(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> LawOutput {
+    /// `F_p = (−κ1 (P1 − P_atm) d3 + κ2 (P2 − P_atm) d4) / (d4 d3)`; one run or one per lane.
+    #[inline(always)]
+    fn law<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> LawOutput<T> {
         let p = &self.model;
-        let dl1 = (self.upper - m.x).max(DELTA_L_FLOOR);
-        let dl2 = (p.x0 + m.x).max(DELTA_L_FLOOR);
-        let d4 = self.two_nu * (dl1 * self.inv_nu).sqrt();
-        let d3 = self.two_nu * (dl2 * self.inv_nu).sqrt();
-        let f_tot = self.observer.estimate(p, s.f_hat, m.xdot);
-        let e = r.x - m.x;
-        let ed = r.v - m.xdot;
-        let xdd_star = r.a + 2.0 * self.k1 * ed + self.k1 * self.k1 * e;
-        let num = -(p.damping * m.xdot) + f_tot - p.mass * xdd_star;
-        let (k1d3, k2d4) = (p.kappa1 * d3, p.kappa2 * d4);
-        let p1_gauge = (k2d4 * self.beta + num * d4 * d3) / (k1d3 + k2d4);
-        let force = (-(k1d3 * (m.p1 - p.p_atm)) + k2d4 * (m.p2 - p.p_atm)) / (d4 * d3);
+        let k = T::splat;
+        let floor = k(DELTA_L_FLOOR);
+        let dl1 = (k(self.upper) - m.x).max(floor);
+        let dl2 = (k(p.x0) + m.x).max(floor);
+        let d4 = k(self.two_nu) * (dl1 * k(self.inv_nu)).sqrt();
+        let d3 = k(self.two_nu) * (dl2 * k(self.inv_nu)).sqrt();
+        let f_tot = f_hat + k(p.mass * self.observer.alpha) * m.xdot;
+        let e = k(r.x) - m.x;
+        let ed = k(r.v) - m.xdot;
+        let xdd_star = k(r.a) + k(2.0 * self.k1) * ed + k(self.k1 * self.k1) * e;
+        let num = -(k(p.damping) * m.xdot) + f_tot - k(p.mass) * xdd_star;
+        let (k1d3, k2d4) = (k(p.kappa1) * d3, k(p.kappa2) * d4);
+        let p1_gauge = (k2d4 * k(self.beta) + num * d4 * d3) / (k1d3 + k2d4);
+        let force = (-(k1d3 * (m.p1 - k(p.p_atm))) + k2d4 * (m.p2 - k(p.p_atm))) / (d4 * d3);
         LawOutput { p1_gauge, force }
     }
 
-    #[inline]
-    fn set_points_of(&self, law: &LawOutput) -> [f64; 2] {
-        let p_atm = self.model.p_atm;
-        [p_atm + law.p1_gauge, p_atm + (self.beta - law.p1_gauge)]
+    #[inline(always)]
+    fn set_points_of<T: Real>(&self, law: &LawOutput<T>) -> [T; 2] {
+        let p_atm = T::splat(self.model.p_atm);
+        [
+            p_atm + law.p1_gauge,
+            p_atm + (T::splat(self.beta) - law.p1_gauge),
+        ]
+    }
+
+    /// Continuous time's evaluation at one stage: the raw set points and `dF̂/dt`.
+    #[inline(always)]
+    pub(crate) fn stage<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> ([T; 2], T) {
+        let law = self.law(m, r, f_hat);
+        let rate = observer_rate_of(&self.observer, &self.model, f_hat, m.xdot, law.force);
+        (self.set_points_of(&law), rate)
     }
 }
 
@@ -83,24 +98,7 @@ impl Controller for Simplified {
     }
 
     fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
-        self.set_points_of(&self.law(m, r, s))
-    }
-
-    #[inline]
-    fn command(
-        &self,
-        m: &Measurement,
-        r: &RefPoint,
-        s: &ControllerState,
-        clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
-    ) -> ([f64; 2], bool, ControllerState) {
-        let law = self.law(m, r, s);
-        let (sp, clamped) = clamp(self.set_points_of(&law));
-        let rate = ControllerState {
-            f_hat: self.observer.rate(&self.model, s.f_hat, m.xdot, law.force),
-            integral: 0.0,
-        };
-        (sp, clamped, rate)
+        self.set_points_of(&self.law(m, r, s.f_hat))
     }
 
     fn state_rate(
@@ -170,7 +168,7 @@ mod tests {
                 p.kappa2 / (2.0 * p.nu * g.sigma3),
             );
             let want = (w2 * c.beta - p.damping * m.xdot + f_tot - p.mass * xdd_star) / (w1 + w2);
-            let law = c.law(&m, &r, &s);
+            let law = c.law(&m, &r, s.f_hat);
             assert!((law.p1_gauge - want).abs() <= 1e-9 * want.abs().max(1.0));
             let force = p.force(&g, m.p1, m.p2);
             assert!((law.force - force).abs() <= 1e-12 * force.abs().max(1.0));

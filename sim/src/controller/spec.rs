@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::{Controller, ControllerState, Measurement, Nested, Pid, Simplified};
+use crate::lanes::Real;
 use crate::observer::ObserverDiscretization;
 use crate::params::Plant;
 use crate::reference::RefPoint;
@@ -233,6 +234,39 @@ macro_rules! dispatch {
     };
 }
 
+impl AnyController {
+    /// Continuous time's evaluation at one stage from the state `(x, ẋ, P1, P2)`, the
+    /// controller's states `(F̂, ∫e)` and the reference `r`: the set points after `clamp` (which
+    /// also returns 1 where a set point is at a limit, else 0), that flag, and the states' rates.
+    /// One run (`T = f64`) or one per lane, the same operations.
+    #[inline(always)]
+    pub(crate) fn stage<T: Real>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        z: [T; 2],
+        clamp: impl FnOnce([T; 2]) -> ([T; 2], T),
+    ) -> ([T; 2], T, [T; 2]) {
+        let zero = T::splat(0.0);
+        match self {
+            AnyController::Nested(c) => {
+                let (raw, rate) = c.stage(m, r, z[0]);
+                let (sp, flag) = clamp(raw);
+                (sp, flag, [rate, zero])
+            }
+            AnyController::Simplified(c) => {
+                let (raw, rate) = c.stage(m, r, z[0]);
+                let (sp, flag) = clamp(raw);
+                (sp, flag, [rate, zero])
+            }
+            AnyController::Pid(c) => {
+                let (sp, flag, rate) = c.stage(m, r, z[1], clamp);
+                (sp, flag, [zero, rate])
+            }
+        }
+    }
+}
+
 impl Controller for AnyController {
     fn kind(&self) -> ControllerKind {
         dispatch!(self, c => c.kind())
@@ -252,17 +286,6 @@ impl Controller for AnyController {
         clamped: bool,
     ) -> ControllerState {
         dispatch!(self, c => c.state_rate(m, r, s, clamped))
-    }
-
-    #[inline]
-    fn command(
-        &self,
-        m: &Measurement,
-        r: &RefPoint,
-        s: &ControllerState,
-        clamp: impl Fn([f64; 2]) -> ([f64; 2], bool),
-    ) -> ([f64; 2], bool, ControllerState) {
-        dispatch!(self, c => c.command(m, r, s, clamp))
     }
 
     #[inline]
