@@ -169,18 +169,14 @@ pub fn simulate(scenario: &Scenario, mut on_sample: impl FnMut(&Sample)) -> RunO
     }
 }
 
-/// Runs every scenario (no time series), digital ones with the same settings, duration and
-/// `t_on` four at a time in lockstep ([`crate::lanes`]). Each outcome is bit-for-bit that of
+/// Runs every scenario (no time series), four at a time in lockstep ([`crate::lanes`]):
+/// digital ones with the same settings, duration and `t_on`, continuous ones with the same
+/// controller, model, reference and limits as well. Each outcome is bit-for-bit that of
 /// [`simulate`] on its scenario alone; only the speed differs.
 pub fn simulate_batch(scenarios: &[Scenario]) -> Vec<RunOutcome> {
     let mut out = Vec::with_capacity(scenarios.len());
     let mut rest = scenarios;
     while let Some(first) = rest.first() {
-        let TimeMode::Digital(d) = first.time else {
-            out.push(simulate(first, |_| {}));
-            rest = &rest[1..];
-            continue;
-        };
         let same = rest
             .iter()
             .take(crate::lanes::LANES)
@@ -189,7 +185,11 @@ pub fn simulate_batch(scenarios: &[Scenario]) -> Vec<RunOutcome> {
             })
             .count();
         let group: Vec<&Scenario> = rest[..same].iter().collect();
-        match crate::digital_loop::run_digital_lanes(&group, &d) {
+        let batched = match first.time {
+            TimeMode::Digital(d) => crate::digital_loop::run_digital_lanes(&group, &d),
+            TimeMode::Continuous => crate::continuous_lanes::run_continuous_lanes(&group),
+        };
+        match batched {
             Some(outcomes) => out.extend(outcomes),
             None => out.extend(group.iter().map(|s| simulate(s, |_| {}))),
         }
@@ -318,8 +318,7 @@ fn run_continuous(
     let command_now = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> ([f64; 2], bool, [f64; 2]) {
         let m = measurement(y);
         let r = s.trajectory.at_on_side(t, side);
-        let (sp, flag, dz) =
-            ctrl.stage(&m, &r, [y[F_HAT], y[INTEGRAL]], |raw| act.clamp_ideal(raw));
+        let (sp, flag, dz) = ctrl.stage(&m, &r, [y[F_HAT], y[INTEGRAL]], &act);
         (sp, flag > 0.5, dz)
     };
     // The sample at `t` asks for the command at `(t, y)` on the side the first step's first

@@ -47,35 +47,68 @@ pub fn inverse(q_wanted: f64, p: f64, conductance: f64, b: f64) -> f64 {
 }
 
 /// [`inverse`] given the relative flow `q = Q/(C P)`; each branch without a division but the
-/// subsonic inflow's `P_up = P a / (b + √(b² − a(2b − 1)))`. One run (`f64`) or one per lane.
+/// subsonic inflow's `P_up = P a / (b + √(b² − a(2b − 1)))`.
 #[inline(always)]
-pub fn inverse_of_ratio<T: Real>(q: T, p: T, b: f64) -> T {
-    let (one, zero, bt) = (T::splat(1.0), T::splat(0.0), T::splat(b));
-    T::choose_gt(
-        q,
-        T::splat(-1.0),
-        || {
-            T::choose_ge(
-                q,
-                zero,
-                || {
-                    T::choose_ge(
-                        q * bt,
-                        one,
-                        || q * p,
-                        || {
-                            let one_b = T::splat(1.0 - b);
-                            let a = one + q * q * one_b * one_b;
-                            let disc = (T::splat(b * b) - a * T::splat(2.0 * b - 1.0)).max(zero);
-                            p * a / (bt + disc.sqrt())
-                        },
-                    )
-                },
-                || p * (bt + T::splat(1.0 - b) * (one - q * q).sqrt()),
-            )
-        },
-        || bt * p,
-    )
+pub fn inverse_of_ratio(q: f64, p: f64, b: f64) -> f64 {
+    InverseOfRatio::inverse_of_ratio(q, p, b)
+}
+
+/// (19) given the relative flow, for one run (`f64`: only the branch taken is computed) or one
+/// value per lane (every branch computed, then selected): the same formulas either way, so the
+/// same bits.
+pub trait InverseOfRatio: Real {
+    /// The regulator pressure for relative flow `q` into a pouch at `p`, critical ratio `b`.
+    fn inverse_of_ratio(q: Self, p: Self, b: f64) -> Self;
+}
+
+/// Choked inflow, `q ≥ 1/b`: `P_up = Q/C = q P`.
+#[inline(always)]
+fn choked_inflow<T: Real>(q: T, p: T) -> T {
+    q * p
+}
+
+/// Subsonic inflow, `0 ≤ q < 1/b`.
+#[inline(always)]
+fn subsonic_inflow<T: Real>(q: T, p: T, b: f64) -> T {
+    let one_b = T::splat(1.0 - b);
+    let a = T::splat(1.0) + q * q * one_b * one_b;
+    let disc = (T::splat(b * b) - a * T::splat(2.0 * b - 1.0)).max(T::splat(0.0));
+    p * a / (T::splat(b) + disc.sqrt())
+}
+
+/// Subsonic outflow, `−1 < q < 0`.
+#[inline(always)]
+fn subsonic_outflow<T: Real>(q: T, p: T, b: f64) -> T {
+    p * (T::splat(b) + T::splat(1.0 - b) * (T::splat(1.0) - q * q).sqrt())
+}
+
+impl InverseOfRatio for f64 {
+    #[inline(always)]
+    fn inverse_of_ratio(q: f64, p: f64, b: f64) -> f64 {
+        if q > -1.0 {
+            if q >= 0.0 {
+                if q * b >= 1.0 {
+                    choked_inflow(q, p)
+                } else {
+                    subsonic_inflow(q, p, b)
+                }
+            } else {
+                subsonic_outflow(q, p, b)
+            }
+        } else {
+            b * p
+        }
+    }
+}
+
+impl InverseOfRatio for crate::lanes::F4 {
+    #[inline(always)]
+    fn inverse_of_ratio(q: Self, p: Self, b: f64) -> Self {
+        let (one, zero, bt) = (Self::splat(1.0), Self::splat(0.0), Self::splat(b));
+        let inflow = Self::select_ge(q * bt, one, choked_inflow(q, p), subsonic_inflow(q, p, b));
+        let open = Self::select_ge(q, zero, inflow, subsonic_outflow(q, p, b));
+        Self::select_gt(q, Self::splat(-1.0), open, bt * p)
+    }
 }
 
 /// [`flow`] through a line whose conductance depends on the direction: `c_in` while the pouch

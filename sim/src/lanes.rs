@@ -41,11 +41,6 @@ pub trait Real:
     fn select_ge(a: Self, b: Self, x: Self, y: Self) -> Self;
     /// `if a > b { x } else { y }`, lane by lane.
     fn select_gt(a: Self, b: Self, x: Self, y: Self) -> Self;
-    /// `if a >= b { x() } else { y() }`, lane by lane: one run computes only the branch it
-    /// takes, a batch computes both and selects.
-    fn choose_ge(a: Self, b: Self, x: impl FnOnce() -> Self, y: impl FnOnce() -> Self) -> Self;
-    /// `if a > b { x() } else { y() }`, as [`Real::choose_ge`].
-    fn choose_gt(a: Self, b: Self, x: impl FnOnce() -> Self, y: impl FnOnce() -> Self) -> Self;
 }
 
 impl Real for f64 {
@@ -68,14 +63,6 @@ impl Real for f64 {
     #[inline(always)]
     fn select_gt(a: f64, b: f64, x: f64, y: f64) -> f64 {
         if a > b { x } else { y }
-    }
-    #[inline(always)]
-    fn choose_ge(a: f64, b: f64, x: impl FnOnce() -> f64, y: impl FnOnce() -> f64) -> f64 {
-        if a >= b { x() } else { y() }
-    }
-    #[inline(always)]
-    fn choose_gt(a: f64, b: f64, x: impl FnOnce() -> f64, y: impl FnOnce() -> f64) -> f64 {
-        if a > b { x() } else { y() }
     }
 }
 
@@ -204,14 +191,6 @@ mod avx {
                 ))
             }
         }
-        #[inline(always)]
-        fn choose_ge(a: F4, b: F4, x: impl FnOnce() -> F4, y: impl FnOnce() -> F4) -> F4 {
-            Self::select_ge(a, b, x(), y())
-        }
-        #[inline(always)]
-        fn choose_gt(a: F4, b: F4, x: impl FnOnce() -> F4, y: impl FnOnce() -> F4) -> F4 {
-            Self::select_gt(a, b, x(), y())
-        }
     }
 }
 
@@ -290,14 +269,6 @@ mod portable {
         #[inline(always)]
         fn select_gt(a: F4, b: F4, x: F4, y: F4) -> F4 {
             F4::from_fn(|i| if a.0[i] > b.0[i] { x.0[i] } else { y.0[i] })
-        }
-        #[inline(always)]
-        fn choose_ge(a: F4, b: F4, x: impl FnOnce() -> F4, y: impl FnOnce() -> F4) -> F4 {
-            Self::select_ge(a, b, x(), y())
-        }
-        #[inline(always)]
-        fn choose_gt(a: F4, b: F4, x: impl FnOnce() -> F4, y: impl FnOnce() -> F4) -> F4 {
-            Self::select_gt(a, b, x(), y())
         }
     }
 }

@@ -26,6 +26,7 @@
 
 pub mod classify;
 pub mod closed_loop;
+pub(crate) mod continuous_lanes;
 pub mod controller;
 pub mod digital;
 pub mod digital_loop;

@@ -143,10 +143,6 @@ impl Stepper {
         if span <= 0.0 {
             return Ok(());
         }
-        let exact_damping = match drive {
-            Drive::Held(_) => true,
-            Drive::Closed { exact_damping, .. } => *exact_damping,
-        };
         // Chunks of at most `max_step`; each is cut further for stability from its own start.
         let (chunks, chunk) = self.chunks(t0, t1);
         for c in 0..chunks {
@@ -158,22 +154,47 @@ impl Stepper {
                 self.held_chunk(y, start, chunk, *sp, first, contact_fails, f_d)?;
                 continue;
             }
-            let n = self.stability_substeps(y, chunk, exact_damping);
-            let h = chunk / n as f64;
-            for i in 0..n {
-                let t = start + i as f64 * h;
-                match drive {
-                    Drive::Held(sp) => {
-                        let sp = *sp;
-                        self.full_step(y, t, h, true, &mut |_, _, _| (sp, [0.0; 2]), f_d)
-                    }
-                    Drive::Closed {
-                        input,
-                        exact_damping,
-                    } => self.full_step(y, t, h, *exact_damping, input, f_d),
+            match drive {
+                Drive::Held(sp) => {
+                    let sp = *sp;
+                    let mut input = |_: f64, _: f64, _: &[f64; STATE_LEN]| (sp, [0.0; 2]);
+                    self.closed_chunk(y, start, chunk, &mut input, true, contact_fails, f_d)?;
                 }
-                self.finish_step(y, t + h, contact_fails)?;
+                Drive::Closed {
+                    input,
+                    exact_damping,
+                } => {
+                    let exact = *exact_damping;
+                    self.closed_chunk(y, start, chunk, input, exact, contact_fails, f_d)?;
+                }
             }
+        }
+        Ok(())
+    }
+
+    /// One chunk with an input inside the right-hand side (or regulator lags): as many equal
+    /// steps as the stability rule asks for at its start.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub(crate) fn closed_chunk<F>(
+        &mut self,
+        y: &mut [f64; STATE_LEN],
+        start: f64,
+        chunk: f64,
+        input: &mut F,
+        exact_damping: bool,
+        contact_fails: bool,
+        f_d: &impl Fn(f64) -> f64,
+    ) -> Result<(), StepFailure>
+    where
+        F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
+    {
+        let n = self.stability_substeps(y, chunk, exact_damping);
+        let h = chunk / n as f64;
+        for i in 0..n {
+            let t = start + i as f64 * h;
+            self.full_step(y, t, h, exact_damping, input, f_d);
+            self.finish_step(y, t + h, contact_fails)?;
         }
         Ok(())
     }
@@ -363,7 +384,12 @@ impl Stepper {
     }
 
     /// Number of equal steps that keep `span` seconds from state `y` explicitly stable.
-    fn stability_substeps(&self, y: &[f64; STATE_LEN], span: f64, exact_damping: bool) -> usize {
+    pub(crate) fn stability_substeps(
+        &self,
+        y: &[f64; STATE_LEN],
+        span: f64,
+        exact_damping: bool,
+    ) -> usize {
         let plant = &self.plants[0];
         let k = plant.mechanical_stiffness(&[y[X], y[V], y[P1], y[P2]]);
         let mut rho = (k / plant.mass).sqrt();

@@ -85,3 +85,41 @@ fn batches_fall_back_to_single_runs_where_lanes_cannot_be_shared() {
         assert_eq!(format!("{:?}", simulate(s, |_| {})), format!("{out:?}"));
     }
 }
+
+/// Continuous-time runs (the controller inside the right-hand side of every lane): each
+/// controller of the simulation study on plants and disturbances off by a few percent, a run
+/// that hits a stroke end among them, and an odd count; grouped as `pouch-mc` groups them
+/// (one controller per batch).
+#[test]
+fn continuous_batches_equal_runs_alone_bit_for_bit() {
+    let study = bundled("paper_sim.toml");
+    let mut statuses = Vec::new();
+    for c in 0..study.controllers.len() {
+        let scenarios: Vec<Scenario> = (0..6)
+            .map(|k| {
+                let mut s = study.scenario(c);
+                let f = 1.0 + 0.04 * (k as f64 - 2.5);
+                s.plant.mass *= f;
+                s.plant.damping /= f;
+                s.plant.conductance2 *= 2.0 - f;
+                if k == 3 {
+                    s.disturbance = Disturbance::Constant(0.2);
+                }
+                if k == 4 {
+                    // Far beyond what the pouches can hold: the block reaches a stroke end.
+                    s.disturbance = Disturbance::Constant(60.0);
+                }
+                s
+            })
+            .collect();
+        let batched = simulate_batch(&scenarios);
+        assert_eq!(batched.len(), scenarios.len());
+        for (s, b) in scenarios.iter().zip(&batched) {
+            let alone = simulate(s, |_| {});
+            assert_eq!(format!("{alone:?}"), format!("{b:?}"), "{:?}", s.controller);
+            statuses.push(alone.status);
+        }
+    }
+    assert!(statuses.contains(&RunStatus::Diverged), "{statuses:?}");
+    assert!(statuses.contains(&RunStatus::Ok), "{statuses:?}");
+}

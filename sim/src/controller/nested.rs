@@ -14,8 +14,7 @@ use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
     observer_rate_of,
 };
-use crate::flow;
-use crate::lanes::Real;
+use crate::flow::InverseOfRatio;
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
 use crate::plant::DELTA_L_FLOOR;
@@ -92,7 +91,7 @@ impl Nested {
     /// flows `u/(ρ0 C1 P1)`, `−u/(ρ0 C2 P2)` from one more reciprocal, `1/(den P1 P2)`.
     /// One run (`T = f64`) or one per lane, the same operations.
     #[inline(always)]
-    fn law<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> LawOutput<T> {
+    fn law<T: InverseOfRatio>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> LawOutput<T> {
         let p = &self.model;
         let f = &self.folded;
         let k = T::splat;
@@ -148,18 +147,23 @@ impl Nested {
 
     /// Set points (Pa absolute) of the relative flows, by (19).
     #[inline(always)]
-    fn set_points_of<T: Real>(&self, law: &LawOutput<T>, m: &Measurement<T>) -> [T; 2] {
+    fn set_points_of<T: InverseOfRatio>(&self, law: &LawOutput<T>, m: &Measurement<T>) -> [T; 2] {
         let b = self.model.critical_ratio;
         [
-            flow::inverse_of_ratio(law.relative_flows[0], m.p1, b),
-            flow::inverse_of_ratio(law.relative_flows[1], m.p2, b),
+            T::inverse_of_ratio(law.relative_flows[0], m.p1, b),
+            T::inverse_of_ratio(law.relative_flows[1], m.p2, b),
         ]
     }
 
     /// Continuous time's evaluation at one stage: the raw set points and the observer's rate
     /// `dF̂/dt` (MODEL.md §3), from one evaluation of the law.
     #[inline(always)]
-    pub(crate) fn stage<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> ([T; 2], T) {
+    pub(crate) fn stage<T: InverseOfRatio>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        f_hat: T,
+    ) -> ([T; 2], T) {
         let law = self.law(m, r, f_hat);
         let rate = observer_rate_of(&self.observer, &self.model, f_hat, m.xdot, law.force);
         (self.set_points_of(&law, m), rate)
@@ -209,6 +213,7 @@ impl Controller for Nested {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::flow;
     use rand::{RngExt, SeedableRng};
 
     /// The law as MODEL.md §4.1 writes it, through the plant's own functions.

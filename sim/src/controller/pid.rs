@@ -5,6 +5,7 @@
 //! point is clamped (anti-windup).
 
 use super::{Controller, ControllerKind, ControllerState, Measurement};
+use crate::closed_loop::Actuation;
 use crate::lanes::Real;
 use crate::reference::RefPoint;
 use crate::units::{M_PER_MM, PA_PER_MBAR, m_to_mm};
@@ -26,22 +27,22 @@ pub struct Pid {
 }
 
 impl Pid {
-    /// Continuous time's evaluation at one stage: the raw set points and `d∫e/dt`, which is 0
-    /// where `clamped` (1 where a set point is at a limit, else 0; its value after the clamp,
-    /// so passed as a function of the raw set points). One run or one per lane.
+    /// Continuous time's evaluation at one stage: the set points clamped by `act`, the clamp's
+    /// flag (1 where a set point is at a limit, else 0) and `d∫e/dt`, which is 0 where the flag
+    /// is set. One run or one per lane.
     #[inline(always)]
     pub(crate) fn stage<T: Real>(
         &self,
         m: &Measurement<T>,
         r: &RefPoint,
         integral: T,
-        clamped: impl FnOnce([T; 2]) -> ([T; 2], T),
+        act: &Actuation,
     ) -> ([T; 2], T, T) {
         let k = T::splat;
         let e = (k(r.x) - m.x) / k(M_PER_MM);
         let ed = (k(r.v) - m.xdot) / k(M_PER_MM);
         let u = (k(self.kp) * e + k(self.ki) * integral + k(self.kd) * ed) * k(PA_PER_BAR);
-        let (sp, flag) = clamped([k(self.p_mid) - u, k(self.p_mid) + u]);
+        let (sp, flag) = act.clamp_ideal([k(self.p_mid) - u, k(self.p_mid) + u]);
         (sp, flag, T::select_gt(flag, k(0.5), k(0.0), e))
     }
 }

@@ -4,7 +4,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::{Controller, ControllerState, Measurement, Nested, Pid, Simplified};
-use crate::lanes::Real;
+use crate::closed_loop::Actuation;
+use crate::flow::InverseOfRatio;
 use crate::observer::ObserverDiscretization;
 use crate::params::Plant;
 use crate::reference::RefPoint;
@@ -236,31 +237,32 @@ macro_rules! dispatch {
 
 impl AnyController {
     /// Continuous time's evaluation at one stage from the state `(x, ẋ, P1, P2)`, the
-    /// controller's states `(F̂, ∫e)` and the reference `r`: the set points after `clamp` (which
-    /// also returns 1 where a set point is at a limit, else 0), that flag, and the states' rates.
-    /// One run (`T = f64`) or one per lane, the same operations.
+    /// controller's states `(F̂, ∫e)` and the reference `r`: the set points after the clamp of
+    /// `act` ([`Actuation::clamp_ideal`]), its flag (1 where a set point is at a limit, else 0),
+    /// and the states' rates. One run (`T = f64`) or one per lane, the same operations (and no
+    /// closures: a lane's operations must stay inline in vector code).
     #[inline(always)]
-    pub(crate) fn stage<T: Real>(
+    pub(crate) fn stage<T: InverseOfRatio>(
         &self,
         m: &Measurement<T>,
         r: &RefPoint,
         z: [T; 2],
-        clamp: impl FnOnce([T; 2]) -> ([T; 2], T),
+        act: &Actuation,
     ) -> ([T; 2], T, [T; 2]) {
         let zero = T::splat(0.0);
         match self {
             AnyController::Nested(c) => {
                 let (raw, rate) = c.stage(m, r, z[0]);
-                let (sp, flag) = clamp(raw);
+                let (sp, flag) = act.clamp_ideal(raw);
                 (sp, flag, [rate, zero])
             }
             AnyController::Simplified(c) => {
                 let (raw, rate) = c.stage(m, r, z[0]);
-                let (sp, flag) = clamp(raw);
+                let (sp, flag) = act.clamp_ideal(raw);
                 (sp, flag, [rate, zero])
             }
             AnyController::Pid(c) => {
-                let (sp, flag, rate) = c.stage(m, r, z[1], clamp);
+                let (sp, flag, rate) = c.stage(m, r, z[1], act);
                 (sp, flag, [zero, rate])
             }
         }

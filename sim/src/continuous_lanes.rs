@@ -1,0 +1,339 @@
+//! Four continuous-time runs in lockstep (MODEL.md §5, continuous): each lane's controller sits
+//! inside its right-hand side, evaluated at every stage for all four at once.
+//!
+//! The lanes take the steps the run alone takes (`closed_loop::run_continuous`): the same 1 ms
+//! sampling, the same chunks and stability sub-steps, the same ETDRK4 stages over the whole
+//! state, with the controllers' stage written once over [`Real`]
+//! ([`AnyController::stage`], [`Actuation::clamp_ideal`]). While every running lane needs the
+//! same number of sub-steps for a chunk (almost always one) the lanes step together; otherwise
+//! each takes the chunk alone through [`Stepper::closed_chunk`]. Before `t_on` the plants run
+//! open loop through the held-interval lane stepper. So every outcome is bit-for-bit the run
+//! alone. A batch needs the same controller, model, reference, limits, duration, `t_on` and
+//! longest step in every lane, and no parameter cycling; otherwise the runs go alone.
+
+use crate::closed_loop::{
+    Actuation, CONTINUOUS_SAMPLE, Recorder, RunOutcome, Sample, Scenario, actuation, failure_time,
+    initial_state, measurement,
+};
+use crate::controller::{AnyController, Controller, ControllerState, Measurement};
+use crate::digital::Converter;
+use crate::disturbance::Disturbance;
+use crate::integrator::{Exponential, Rhs, rk4_step_from};
+use crate::kernel::PlantKernel;
+use crate::lane_stepper::{Lane, LaneStepper};
+use crate::lanes::{F4, LANES, Real};
+use crate::plant::{P1, P2, V, X};
+use crate::reference::Trajectory;
+use crate::stepper::{F_HAT, INTEGRAL, STATE_LEN, StepFailure, Stepper};
+use crate::units::mbar_gauge_to_pa;
+
+/// One lane's run.
+struct Run<'a> {
+    scenario: &'a Scenario,
+    stepper: Stepper,
+    y: [f64; STATE_LEN],
+    rec: Recorder,
+    rest: [f64; 2],
+    active: bool,
+    outcome: Option<RunOutcome>,
+}
+
+/// What all lanes share.
+struct Shared<'a> {
+    ctrl: AnyController,
+    act: Actuation,
+    trajectory: &'a Trajectory,
+    exact_damping: bool,
+    kernel: PlantKernel<F4>,
+    lambda: [f64; LANES],
+    coefficients: Option<Exponential<F4>>,
+    disturbances: [&'a Disturbance; LANES],
+    shared_disturbance: bool,
+}
+
+/// The lanes' closed-loop rates: the controllers' stage and the plants' rates.
+struct ClosedLanes<'a, 'b> {
+    shared: &'b Shared<'a>,
+    side: f64,
+}
+
+impl Rhs<F4, STATE_LEN> for ClosedLanes<'_, '_> {
+    #[inline(always)]
+    fn rates(&mut self, tt: f64, s: &[F4; STATE_LEN]) -> [F4; STATE_LEN] {
+        let sh = self.shared;
+        let m = Measurement {
+            x: s[X],
+            xdot: s[V],
+            p1: s[P1],
+            p2: s[P2],
+        };
+        let r = sh.trajectory.at_on_side(tt, self.side);
+        let act = &sh.act;
+        let (sp, _, dz) = sh.ctrl.stage(&m, &r, [s[F_HAT], s[INTEGRAL]], act);
+        let fd = if sh.shared_disturbance {
+            F4::splat(sh.disturbances[0].at(tt))
+        } else {
+            F4::from_fn(|i| sh.disturbances[i].at(tt))
+        };
+        let d = sh.kernel.rates(&[s[X], s[V], s[P1], s[P2]], sp, fd);
+        let zero = F4::splat(0.0);
+        [d[0], d[1], d[2], d[3], zero, zero, dz[0], dz[1]]
+    }
+}
+
+/// The command of one run alone at `(t, side, y)`, as `closed_loop::run_continuous` computes
+/// it.
+#[inline(always)]
+fn command_alone(
+    sh: &Shared,
+    t: f64,
+    side: f64,
+    y: &[f64; STATE_LEN],
+) -> ([f64; 2], bool, [f64; 2]) {
+    let m = measurement(y);
+    let r = sh.trajectory.at_on_side(t, side);
+    let (sp, flag, dz) = sh.ctrl.stage(&m, &r, [y[F_HAT], y[INTEGRAL]], &sh.act);
+    (sp, flag > 0.5, dz)
+}
+
+/// Runs up to [`LANES`] continuous-time scenarios in lockstep; each outcome is bit-for-bit that
+/// of the run alone. `None` when they cannot share a batch (see the module docs).
+pub(crate) fn run_continuous_lanes(scenarios: &[&Scenario]) -> Option<Vec<RunOutcome>> {
+    let used = scenarios.len();
+    assert!(
+        (1..=LANES).contains(&used),
+        "1 to {LANES} scenarios per batch"
+    );
+    if !crate::lanes::available() {
+        return None;
+    }
+    let s0 = scenarios[0];
+    let ctrl = s0.controller.build(&s0.model);
+    let dt = CONTINUOUS_SAMPLE;
+    let alike = |s: &&Scenario| {
+        s.duration == s0.duration
+            && s.t_on == s0.t_on
+            && s.step == s0.step
+            && s.cycling == 0.0
+            && s.trajectory == s0.trajectory
+            && s.controller.build(&s.model) == ctrl
+            && s.p_min_mbar == s0.p_min_mbar
+            && s.p_max_mbar == s0.p_max_mbar
+            && s.plant.p_atm == s0.plant.p_atm
+    };
+    if !scenarios.iter().all(alike) {
+        return None;
+    }
+    let pick = |i: usize| scenarios[i.min(used - 1)];
+    let mut runs: [Run; LANES] = std::array::from_fn(|i| {
+        let s = pick(i);
+        let n = (s.duration / dt).round() as usize;
+        Run {
+            scenario: s,
+            stepper: Stepper::new(&s.plant, s.cycling, s.step.min(dt), 0.0),
+            y: initial_state(s),
+            rec: Recorder::new(s, dt, n as f64 * dt),
+            rest: [mbar_gauge_to_pa(s.p_rest_mbar, s.plant.p_atm); 2],
+            active: i < used,
+            outcome: None,
+        }
+    });
+    let disturbances = std::array::from_fn(|i| &pick(i).disturbance);
+    let mut held = LaneStepper::new(std::array::from_fn(|i| &runs[i].stepper), disturbances)?;
+    let mut shared = Shared {
+        ctrl,
+        act: actuation(s0, Converter::new(0, 1.0)),
+        trajectory: &s0.trajectory,
+        exact_damping: !ctrl.cancels_damping(),
+        kernel: PlantKernel::lanes(&std::array::from_fn(|i| *runs[i].stepper.kernel())),
+        lambda: std::array::from_fn(|i| runs[i].stepper.damping_rate()),
+        coefficients: None,
+        disturbances,
+        shared_disturbance: disturbances.iter().all(|d| *d == disturbances[0]),
+    };
+    let n = (s0.duration / dt).round() as usize;
+    let on_index = ((s0.t_on / dt) - 1e-9).ceil().max(0.0) as usize;
+    for j in 0..=n {
+        if !runs.iter().any(|r| r.active) {
+            break;
+        }
+        let t = j as f64 * dt;
+        let closed = j >= on_index;
+        if j == on_index {
+            for r in &mut runs {
+                r.y[F_HAT] = 0.0;
+                r.y[INTEGRAL] = 0.0;
+            }
+        }
+        record_samples(&mut runs, &shared, t, closed);
+        if j == n {
+            break;
+        }
+        if closed {
+            // SAFETY: compiled for AVX2, which this CPU has (`lanes::available` above).
+            #[allow(unused_unsafe)]
+            unsafe {
+                advance_closed(&mut runs, &mut shared, t, t + dt)
+            };
+        } else {
+            advance_held(&mut runs, &mut held, t, t + dt);
+        }
+    }
+    for r in runs.iter_mut().filter(|r| r.active) {
+        r.outcome = Some(r.rec.outcome(None, n as f64 * dt, &r.stepper));
+    }
+    Some(
+        runs.into_iter()
+            .take(used)
+            .map(|r| r.outcome.expect("every lane ends"))
+            .collect(),
+    )
+}
+
+/// The samples at `t` of every active lane (the command at `(t, y)` on the side of the next
+/// step's first stage, as the run alone computes it).
+fn record_samples(runs: &mut [Run; LANES], sh: &Shared, t: f64, closed: bool) {
+    let dt = CONTINUOUS_SAMPLE;
+    for r in runs.iter_mut().filter(|r| r.active) {
+        let y = r.y;
+        let (sp, clamped, fd_hat) = if closed {
+            let (sp, clamped, _) = command_alone(sh, t, t + 0.5 * ((t + dt) - t), &y);
+            let z = ControllerState {
+                f_hat: y[F_HAT],
+                integral: y[INTEGRAL],
+            };
+            (
+                sp,
+                clamped,
+                sh.ctrl.disturbance_estimate(&measurement(&y), &z),
+            )
+        } else {
+            (r.rest, false, None)
+        };
+        let sample = Sample {
+            t,
+            x: y[X],
+            xdot: y[V],
+            xd: sh.trajectory.at(t).x,
+            p1: y[P1],
+            p2: y[P2],
+            p1_cmd: sp[0],
+            p2_cmd: sp[1],
+            fd_hat,
+        };
+        if closed {
+            r.rec.push(&sample, clamped);
+        }
+    }
+}
+
+/// Ends lane `r` at the failure `f` of the interval that starts at `t`.
+fn fail(r: &mut Run, f: StepFailure, t: f64) {
+    r.outcome = Some(r.rec.outcome(Some(failure_time(f)), t, &r.stepper));
+    r.active = false;
+}
+
+/// `[t0, t1]` open loop under the calibration set points (before `t_on`).
+fn advance_held(runs: &mut [Run; LANES], held: &mut LaneStepper, t0: f64, t1: f64) {
+    let mut it = runs.iter_mut();
+    let mut lanes: [Lane; LANES] = std::array::from_fn(|_| {
+        let r = it.next().expect("LANES runs");
+        Lane {
+            stepper: &mut r.stepper,
+            y: &mut r.y,
+            sp: r.rest,
+            disturbance: &r.scenario.disturbance,
+            active: r.active,
+        }
+    });
+    let failures = held.advance(&mut lanes, t0, t1, false);
+    for (r, f) in runs.iter_mut().zip(failures) {
+        if let Some(f) = f {
+            fail(r, f, t0);
+        }
+    }
+}
+
+/// `[t0, t1]` in closed loop, the lanes together where they agree on the sub-steps.
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
+fn advance_closed(runs: &mut [Run; LANES], sh: &mut Shared, t0: f64, t1: f64) {
+    let lead = runs.iter().position(|r| r.active).expect("an active lane");
+    let (chunks, chunk) = runs[lead].stepper.chunks(t0, t1);
+    for c in 0..chunks {
+        let start = t0 + c as f64 * chunk;
+        let mut counts = runs
+            .iter()
+            .filter(|r| r.active)
+            .map(|r| r.stepper.stability_substeps(&r.y, chunk, sh.exact_damping));
+        let first = counts.next();
+        let common = first.filter(|&n| counts.all(|m| m == n));
+        match common {
+            Some(n) => {
+                let h = chunk / n as f64;
+                let coef = lane_coefficients(sh, h);
+                for k in 0..n {
+                    let t = start + k as f64 * h;
+                    let y: [F4; STATE_LEN] = std::array::from_fn(|j| F4::from_fn(|i| runs[i].y[j]));
+                    let mut rhs = ClosedLanes {
+                        shared: sh,
+                        side: t + 0.5 * h,
+                    };
+                    let first = rhs.rates(t, &y);
+                    let out = rk4_step_from::<F4, STATE_LEN, V>(&mut rhs, t, &y, first, &coef);
+                    for (i, r) in runs.iter_mut().enumerate().filter(|(_, r)| r.active) {
+                        for (slot, v) in r.y.iter_mut().zip(&out) {
+                            *slot = v.lane(i);
+                        }
+                        if let Err(f) = r.stepper.finish_step(&mut r.y, t + h, true) {
+                            fail(r, f, t0);
+                        }
+                    }
+                }
+            }
+            None => {
+                for r in runs.iter_mut().filter(|r| r.active) {
+                    let sh: &Shared = sh;
+                    let mut input = |t: f64, side: f64, y: &[f64; STATE_LEN]| {
+                        let (sp, _, dz) = command_alone(sh, t, side, y);
+                        (sp, dz)
+                    };
+                    let d = &r.scenario.disturbance;
+                    let exact = sh.exact_damping;
+                    let result = r.stepper.closed_chunk(
+                        &mut r.y,
+                        start,
+                        chunk,
+                        &mut input,
+                        exact,
+                        true,
+                        &|t| d.at(t),
+                    );
+                    if let Err(f) = result {
+                        fail(r, f, t0);
+                    }
+                }
+            }
+        }
+        if !runs.iter().any(|r| r.active) {
+            return;
+        }
+    }
+}
+
+/// The lanes' ETDRK4 coefficients for steps of `h`: `λ = −c/M` of each lane's plant where the
+/// law leaves the damping to the plant, 0 where it cancels it (as `Stepper::full_step`).
+#[inline(always)]
+fn lane_coefficients(sh: &mut Shared, h: f64) -> Exponential<F4> {
+    match sh.coefficients {
+        Some(c) if c.h == h => c,
+        _ => {
+            let exact = sh.exact_damping;
+            let c = Exponential::lanes(
+                &sh.lambda
+                    .map(|l| Exponential::new(if exact { l } else { 0.0 }, h)),
+            );
+            sh.coefficients = Some(c);
+            c
+        }
+    }
+}
