@@ -128,16 +128,8 @@ impl Actuation {
     pub(crate) fn clamp_ideal<T: Real>(&self, raw: [T; 2]) -> ([T; 2], T) {
         debug_assert!(self.dac.lsb == 0.0, "an ideal DAC");
         let (lo, hi) = (T::splat(self.lo), T::splat(self.hi));
-        let (zero, one) = (T::splat(0.0), T::splat(1.0));
-        let clamp = |r: T| {
-            let low = T::select_gt(lo, r, lo, r);
-            let c = T::select_gt(low, hi, hi, low);
-            // Inside [lo, hi] (false for NaN): not clamped.
-            let inside = T::select_ge(r, lo, T::select_gt(r, hi, one, zero), one);
-            (c, inside)
-        };
-        let (c1, f1) = clamp(raw[0]);
-        let (c2, f2) = clamp(raw[1]);
+        let (c1, f1) = clamp_one(raw[0], lo, hi);
+        let (c2, f2) = clamp_one(raw[1], lo, hi);
         ([c1, c2], f1.max(f2))
     }
 
@@ -159,6 +151,18 @@ impl Actuation {
         }
         (out, clamped)
     }
+}
+
+/// `r` clamped to `[lo, hi]` as `f64::clamp` does, and 1 where the clamp acted or `r` is NaN,
+/// else 0 (a function, not a closure: it must stay inline in vector code).
+#[inline(always)]
+fn clamp_one<T: Real>(r: T, lo: T, hi: T) -> (T, T) {
+    let (zero, one) = (T::splat(0.0), T::splat(1.0));
+    let low = T::select_gt(lo, r, lo, r);
+    let c = T::select_gt(low, hi, hi, low);
+    // Inside [lo, hi] (false for NaN): not clamped.
+    let flag = T::select_ge(r, lo, T::select_gt(r, hi, one, zero), one);
+    (c, flag)
 }
 
 /// Runs `scenario`, calling `on_sample` at every sample; keeps no time series itself.

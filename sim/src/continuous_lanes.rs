@@ -57,9 +57,10 @@ struct ClosedLanes<'a, 'b> {
     side: f64,
 }
 
-impl Rhs<F4, STATE_LEN> for ClosedLanes<'_, '_> {
+impl ClosedLanes<'_, '_> {
+    /// The set points, their clamp flag and the rates at `(tt, s)`.
     #[inline(always)]
-    fn rates(&mut self, tt: f64, s: &[F4; STATE_LEN]) -> [F4; STATE_LEN] {
+    fn evaluate(&self, tt: f64, s: &[F4; STATE_LEN]) -> ([F4; 2], F4, [F4; STATE_LEN]) {
         let sh = self.shared;
         let m = Measurement {
             x: s[X],
@@ -68,8 +69,7 @@ impl Rhs<F4, STATE_LEN> for ClosedLanes<'_, '_> {
             p2: s[P2],
         };
         let r = sh.trajectory.at_on_side(tt, self.side);
-        let act = &sh.act;
-        let (sp, _, dz) = sh.ctrl.stage(&m, &r, [s[F_HAT], s[INTEGRAL]], act);
+        let (sp, flag, dz) = sh.ctrl.stage(&m, &r, [s[F_HAT], s[INTEGRAL]], &sh.act);
         let fd = if sh.shared_disturbance {
             F4::splat(sh.disturbances[0].at(tt))
         } else {
@@ -77,7 +77,14 @@ impl Rhs<F4, STATE_LEN> for ClosedLanes<'_, '_> {
         };
         let d = sh.kernel.rates(&[s[X], s[V], s[P1], s[P2]], sp, fd);
         let zero = F4::splat(0.0);
-        [d[0], d[1], d[2], d[3], zero, zero, dz[0], dz[1]]
+        (sp, flag, [d[0], d[1], d[2], d[3], zero, zero, dz[0], dz[1]])
+    }
+}
+
+impl Rhs<F4, STATE_LEN> for ClosedLanes<'_, '_> {
+    #[inline(always)]
+    fn rates(&mut self, tt: f64, s: &[F4; STATE_LEN]) -> [F4; STATE_LEN] {
+        self.evaluate(tt, s).2
     }
 }
 
@@ -165,18 +172,18 @@ pub(crate) fn run_continuous_lanes(scenarios: &[&Scenario]) -> Option<Vec<RunOut
                 r.y[INTEGRAL] = 0.0;
             }
         }
-        record_samples(&mut runs, &shared, t, closed);
-        if j == n {
-            break;
-        }
         if closed {
             // SAFETY: compiled for AVX2, which this CPU has (`lanes::available` above).
             #[allow(unused_unsafe)]
             unsafe {
-                advance_closed(&mut runs, &mut shared, t, t + dt)
+                closed_interval(&mut runs, &mut shared, t, j < n)
             };
-        } else {
+        } else if j < n {
+            // Samples before `t_on` enter no metric.
             advance_held(&mut runs, &mut held, t, t + dt);
+        }
+        if j == n {
+            break;
         }
     }
     for r in runs.iter_mut().filter(|r| r.active) {
@@ -190,40 +197,58 @@ pub(crate) fn run_continuous_lanes(scenarios: &[&Scenario]) -> Option<Vec<RunOut
     )
 }
 
-/// The samples at `t` of every active lane (the command at `(t, y)` on the side of the next
-/// step's first stage, as the run alone computes it).
-fn record_samples(runs: &mut [Run; LANES], sh: &Shared, t: f64, closed: bool) {
-    let dt = CONTINUOUS_SAMPLE;
-    for r in runs.iter_mut().filter(|r| r.active) {
+/// The samples at `t` of every active lane in closed loop, from the lanes' `evaluation` at
+/// `(t, y)` (the command on the side of the next step's first stage, as the run alone computes
+/// it).
+#[inline(always)]
+fn record_closed_samples(
+    runs: &mut [Run; LANES],
+    sh: &Shared,
+    t: f64,
+    evaluation: &([F4; 2], F4, [F4; STATE_LEN]),
+) {
+    let xd = sh.trajectory.at(t).x;
+    let (sp, flag, _) = evaluation;
+    for (i, r) in runs.iter_mut().enumerate().filter(|(_, r)| r.active) {
         let y = r.y;
-        let (sp, clamped, fd_hat) = if closed {
-            let (sp, clamped, _) = command_alone(sh, t, t + 0.5 * ((t + dt) - t), &y);
-            let z = ControllerState {
-                f_hat: y[F_HAT],
-                integral: y[INTEGRAL],
-            };
-            (
-                sp,
-                clamped,
-                sh.ctrl.disturbance_estimate(&measurement(&y), &z),
-            )
-        } else {
-            (r.rest, false, None)
+        let z = ControllerState {
+            f_hat: y[F_HAT],
+            integral: y[INTEGRAL],
         };
         let sample = Sample {
             t,
             x: y[X],
             xdot: y[V],
-            xd: sh.trajectory.at(t).x,
+            xd,
             p1: y[P1],
             p2: y[P2],
-            p1_cmd: sp[0],
-            p2_cmd: sp[1],
-            fd_hat,
+            p1_cmd: sp[0].lane(i),
+            p2_cmd: sp[1].lane(i),
+            fd_hat: sh.ctrl.disturbance_estimate(&measurement(&y), &z),
         };
-        if closed {
-            r.rec.push(&sample, clamped);
-        }
+        r.rec.push(&sample, flag.lane(i) > 0.5);
+    }
+}
+
+/// The lanes' states as vectors.
+#[inline(always)]
+fn gather(runs: &[Run; LANES]) -> [F4; STATE_LEN] {
+    std::array::from_fn(|j| F4::from_fn(|i| runs[i].y[j]))
+}
+
+/// The closed-loop sample at `t` and, when `advance`, the interval `[t, t + 1 ms]`: the first
+/// step's first stage is the sample's evaluation where both ask for the same side (one chunk,
+/// one step), as the run alone remembers it.
+#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
+fn closed_interval(runs: &mut [Run; LANES], sh: &mut Shared, t: f64, advance: bool) {
+    let dt = CONTINUOUS_SAMPLE;
+    let t1 = t + dt;
+    let side = t + 0.5 * (t1 - t);
+    let y = gather(runs);
+    let evaluation = ClosedLanes { shared: sh, side }.evaluate(t, &y);
+    record_closed_samples(runs, sh, t, &evaluation);
+    if advance {
+        advance_closed(runs, sh, t, t1, (side, evaluation.2));
     }
 }
 
@@ -254,9 +279,16 @@ fn advance_held(runs: &mut [Run; LANES], held: &mut LaneStepper, t0: f64, t1: f6
     }
 }
 
-/// `[t0, t1]` in closed loop, the lanes together where they agree on the sub-steps.
-#[cfg_attr(target_arch = "x86_64", target_feature(enable = "avx2"))]
-fn advance_closed(runs: &mut [Run; LANES], sh: &mut Shared, t0: f64, t1: f64) {
+/// `[t0, t1]` in closed loop, the lanes together where they agree on the sub-steps; `known` is
+/// the lanes' rates at `(t0, y)` on the side it names.
+#[inline(always)]
+fn advance_closed(
+    runs: &mut [Run; LANES],
+    sh: &mut Shared,
+    t0: f64,
+    t1: f64,
+    known: (f64, [F4; STATE_LEN]),
+) {
     let lead = runs.iter().position(|r| r.active).expect("an active lane");
     let (chunks, chunk) = runs[lead].stepper.chunks(t0, t1);
     for c in 0..chunks {
@@ -273,12 +305,14 @@ fn advance_closed(runs: &mut [Run; LANES], sh: &mut Shared, t0: f64, t1: f64) {
                 let coef = lane_coefficients(sh, h);
                 for k in 0..n {
                     let t = start + k as f64 * h;
-                    let y: [F4; STATE_LEN] = std::array::from_fn(|j| F4::from_fn(|i| runs[i].y[j]));
-                    let mut rhs = ClosedLanes {
-                        shared: sh,
-                        side: t + 0.5 * h,
+                    let y = gather(runs);
+                    let side = t + 0.5 * h;
+                    let mut rhs = ClosedLanes { shared: sh, side };
+                    let first = if c == 0 && k == 0 && side == known.0 {
+                        known.1
+                    } else {
+                        rhs.rates(t, &y)
                     };
-                    let first = rhs.rates(t, &y);
                     let out = rk4_step_from::<F4, STATE_LEN, V>(&mut rhs, t, &y, first, &coef);
                     for (i, r) in runs.iter_mut().enumerate().filter(|(_, r)| r.active) {
                         for (slot, v) in r.y.iter_mut().zip(&out) {
