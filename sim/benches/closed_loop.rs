@@ -1,7 +1,7 @@
 //! `cargo bench -p pouch-sim`: wall time of one 22 s closed-loop run (issue target: ≤ 2 ms
-//! continuous, ≤ 1 ms digital at 100 Hz, on one core), alone and, for digital runs, per run of a
-//! four-lane batch ([`simulate_batch`], what `pouch-mc` uses). A plain harness: warm up, then
-//! the median and the spread of repeated batches.
+//! continuous, ≤ 1 ms digital at 100 Hz, on one core), alone and per run of a four-lane batch
+//! ([`simulate_batch`], what `pouch-mc` uses). A plain harness: warm up, then the median and
+//! the spread of repeated batches.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -68,6 +68,12 @@ fn main() {
             "paper_sim.toml",
             controller,
             false,
+        );
+        bench(
+            "  same, per run of a 4-lane batch",
+            "paper_sim.toml",
+            controller,
+            true,
         );
     }
     for controller in ["nested", "simplified", "pid"] {
