@@ -4,9 +4,10 @@
 //! The lanes take the steps the run alone takes (`closed_loop::run_continuous`): the same 1 ms
 //! sampling, the same chunks and stability sub-steps, the same ETDRK4 stages over the whole
 //! state, with the controllers' stage written once over [`Real`]
-//! ([`AnyController::stage`], [`Actuation::clamp_ideal`]). While every running lane needs the
-//! same number of sub-steps for a chunk (almost always one) the lanes step together; otherwise
-//! each takes the chunk alone through [`Stepper::closed_chunk`]. Before `t_on` the plants run
+//! ([`AnyController::stage`], [`Actuation::clamp_ideal`]). Lanes that need the same number of
+//! stability sub-steps for a chunk step together (almost always all of them, one step; where
+//! plants differ near the rule's threshold, one vector pass per count, the other lanes carried
+//! along unchanged). Before `t_on` the plants run
 //! open loop through the held-interval lane stepper. So every outcome is bit-for-bit the run
 //! alone. A batch needs the same controller, model, reference, limits, duration, `t_on` and
 //! longest step in every lane, and no parameter cycling; otherwise the runs go alone.
@@ -46,7 +47,8 @@ struct Shared<'a> {
     exact_damping: bool,
     kernel: PlantKernel<F4>,
     lambda: [f64; LANES],
-    coefficients: Option<Exponential<F4>>,
+    /// The coefficients of the last two step lengths (whole chunks and sub-steps).
+    coefficients: [Option<Exponential<F4>>; 2],
     disturbances: [&'a Disturbance; LANES],
     shared_disturbance: bool,
 }
@@ -86,21 +88,6 @@ impl Rhs<F4, STATE_LEN> for ClosedLanes<'_, '_> {
     fn rates(&mut self, tt: f64, s: &[F4; STATE_LEN]) -> [F4; STATE_LEN] {
         self.evaluate(tt, s).2
     }
-}
-
-/// The command of one run alone at `(t, side, y)`, as `closed_loop::run_continuous` computes
-/// it.
-#[inline(always)]
-fn command_alone(
-    sh: &Shared,
-    t: f64,
-    side: f64,
-    y: &[f64; STATE_LEN],
-) -> ([f64; 2], bool, [f64; 2]) {
-    let m = measurement(y);
-    let r = sh.trajectory.at_on_side(t, side);
-    let (sp, flag, dz) = sh.ctrl.stage(&m, &r, [y[F_HAT], y[INTEGRAL]], &sh.act);
-    (sp, flag > 0.5, dz)
 }
 
 /// Runs up to [`LANES`] continuous-time scenarios in lockstep; each outcome is bit-for-bit that
@@ -154,7 +141,7 @@ pub(crate) fn run_continuous_lanes(scenarios: &[&Scenario]) -> Option<Vec<RunOut
         exact_damping: !ctrl.cancels_damping(),
         kernel: PlantKernel::lanes(&std::array::from_fn(|i| *runs[i].stepper.kernel())),
         lambda: std::array::from_fn(|i| runs[i].stepper.damping_rate()),
-        coefficients: None,
+        coefficients: [None; 2],
         disturbances,
         shared_disturbance: disturbances.iter().all(|d| *d == disturbances[0]),
     };
@@ -293,63 +280,67 @@ fn advance_closed(
     let (chunks, chunk) = runs[lead].stepper.chunks(t0, t1);
     for c in 0..chunks {
         let start = t0 + c as f64 * chunk;
-        let mut counts = runs
-            .iter()
-            .filter(|r| r.active)
-            .map(|r| r.stepper.stability_substeps(&r.y, chunk, sh.exact_damping));
-        let first = counts.next();
-        let common = first.filter(|&n| counts.all(|m| m == n));
-        match common {
-            Some(n) => {
-                let h = chunk / n as f64;
-                let coef = lane_coefficients(sh, h);
-                for k in 0..n {
-                    let t = start + k as f64 * h;
-                    let y = gather(runs);
-                    let side = t + 0.5 * h;
-                    let mut rhs = ClosedLanes { shared: sh, side };
-                    let first = if c == 0 && k == 0 && side == known.0 {
-                        known.1
-                    } else {
-                        rhs.rates(t, &y)
-                    };
-                    let out = rk4_step_from::<F4, STATE_LEN, V>(&mut rhs, t, &y, first, &coef);
-                    for (i, r) in runs.iter_mut().enumerate().filter(|(_, r)| r.active) {
-                        for (slot, v) in r.y.iter_mut().zip(&out) {
-                            *slot = v.lane(i);
-                        }
-                        if let Err(f) = r.stepper.finish_step(&mut r.y, t + h, true) {
-                            fail(r, f, t0);
-                        }
-                    }
-                }
+        // Each lane's stability sub-steps; lanes that agree step together, one group per count
+        // (almost always a single group).
+        let counts: [Option<usize>; LANES] = std::array::from_fn(|i| {
+            let r = &runs[i];
+            r.active
+                .then(|| r.stepper.stability_substeps(&r.y, chunk, sh.exact_damping))
+        });
+        let mut done = [false; LANES];
+        for i in 0..LANES {
+            let Some(n) = counts[i].filter(|_| !done[i]) else {
+                continue;
+            };
+            let members: [bool; LANES] = std::array::from_fn(|l| !done[l] && counts[l] == Some(n));
+            for (d, m) in done.iter_mut().zip(members) {
+                *d |= m;
             }
-            None => {
-                for r in runs.iter_mut().filter(|r| r.active) {
-                    let sh: &Shared = sh;
-                    let mut input = |t: f64, side: f64, y: &[f64; STATE_LEN]| {
-                        let (sp, _, dz) = command_alone(sh, t, side, y);
-                        (sp, dz)
-                    };
-                    let d = &r.scenario.disturbance;
-                    let exact = sh.exact_damping;
-                    let result = r.stepper.closed_chunk(
-                        &mut r.y,
-                        start,
-                        chunk,
-                        &mut input,
-                        exact,
-                        true,
-                        &|t| d.at(t),
-                    );
-                    if let Err(f) = result {
-                        fail(r, f, t0);
-                    }
-                }
-            }
+            let known = (c == 0).then_some(&known);
+            steps_together(runs, sh, members, start, chunk / n as f64, n, known, t0);
         }
         if !runs.iter().any(|r| r.active) {
             return;
+        }
+    }
+}
+
+/// `n` steps of `h` from `start` of the lanes in `members` (the others are carried along
+/// unchanged); `known` is the rates at `(start, y)` on the side it names, if known. A lane that
+/// fails ends at the interval start `t0`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn steps_together(
+    runs: &mut [Run; LANES],
+    sh: &mut Shared,
+    members: [bool; LANES],
+    start: f64,
+    h: f64,
+    n: usize,
+    known: Option<&(f64, [F4; STATE_LEN])>,
+    t0: f64,
+) {
+    let coef = lane_coefficients(sh, h);
+    for k in 0..n {
+        let t = start + k as f64 * h;
+        let y = gather(runs);
+        let side = t + 0.5 * h;
+        let mut rhs = ClosedLanes { shared: sh, side };
+        let first = match known {
+            Some((s, rates)) if k == 0 && *s == side => *rates,
+            _ => rhs.rates(t, &y),
+        };
+        let out = rk4_step_from::<F4, STATE_LEN, V>(&mut rhs, t, &y, first, &coef);
+        for (i, r) in runs.iter_mut().enumerate() {
+            if !(members[i] && r.active) {
+                continue;
+            }
+            for (slot, v) in r.y.iter_mut().zip(&out) {
+                *slot = v.lane(i);
+            }
+            if let Err(f) = r.stepper.finish_step(&mut r.y, t + h, true) {
+                fail(r, f, t0);
+            }
         }
     }
 }
@@ -358,16 +349,14 @@ fn advance_closed(
 /// law leaves the damping to the plant, 0 where it cancels it (as `Stepper::full_step`).
 #[inline(always)]
 fn lane_coefficients(sh: &mut Shared, h: f64) -> Exponential<F4> {
-    match sh.coefficients {
-        Some(c) if c.h == h => c,
-        _ => {
-            let exact = sh.exact_damping;
-            let c = Exponential::lanes(
-                &sh.lambda
-                    .map(|l| Exponential::new(if exact { l } else { 0.0 }, h)),
-            );
-            sh.coefficients = Some(c);
-            c
-        }
+    if let Some(c) = sh.coefficients.iter().flatten().find(|c| c.h == h) {
+        return *c;
     }
+    let exact = sh.exact_damping;
+    let c = Exponential::lanes(
+        &sh.lambda
+            .map(|l| Exponential::new(if exact { l } else { 0.0 }, h)),
+    );
+    sh.coefficients = [Some(c), sh.coefficients[0]];
+    c
 }

@@ -119,6 +119,12 @@ fn continuous_batches_equal_runs_alone_bit_for_bit() {
             assert_eq!(format!("{alone:?}"), format!("{b:?}"), "{:?}", s.controller);
             statuses.push(alone.status);
         }
+        if c < 2 {
+            // c/M off by ±20 % straddles the stability rule's threshold for the laws that
+            // leave the damping mode explicit: lanes of one batch take different sub-steps.
+            let steps: Vec<u64> = batched[..4].iter().map(|o| o.steps).collect();
+            assert!(steps.iter().any(|&n| n != steps[0]), "{steps:?}");
+        }
     }
     assert!(statuses.contains(&RunStatus::Diverged), "{statuses:?}");
     assert!(statuses.contains(&RunStatus::Ok), "{statuses:?}");
