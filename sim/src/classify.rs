@@ -29,7 +29,7 @@ pub struct ClassifySettings {
     pub highpass_hz: f64,
     /// RMS of the filtered error above which the loop oscillates, mm [0.01, one encoder step].
     pub error_rms_mm: f64,
-    /// RMS of the filtered differential command above which the loop oscillates, mbar [20].
+    /// RMS of the filtered differential command above which the loop oscillates, mbar (default 20).
     pub command_rms_mbar: f64,
     /// Share of the time after `t_on` at a clamp above which a run is saturated [0.25].
     pub saturation_share: f64,

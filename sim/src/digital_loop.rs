@@ -7,7 +7,7 @@
 //! The plant is integrated between updates, switching set points as they arrive.
 //!
 //! [`DigitalLoop`] holds everything that carries over from one period to the next, so that the
-//! loop can be run ([`run_digital`]) and also linearised over a period
+//! loop can be run (`run_digital`) and also linearised over a period
 //! ([`crate::sampled_stability`]): in its *small-signal* form the sensors are exact and the
 //! clamps and the DAC are left out (quantizers have zero slope almost everywhere, which would
 //! hide the feedback).

@@ -1,4 +1,4 @@
-//! External disturbances `F_d` along +x, N (MODEL.md §2 [choice] and §6).
+//! External disturbances `F_d` along +x, N (MODEL.md §2 **\[choice\]** and §6).
 //!
 //! - `paper_log`: `F_d = −0.2 ln(0.1 (1 + t))` (the article's `F = 0.2 ln(0.1(1+t))` enters (13)
 //!   as `+F = 0`), `|Ḟ_d| ≤ 0.2` N/s;

@@ -10,7 +10,7 @@
 //! | [`observer`] | §3 | the immersion-and-invariance disturbance observer (20)–(22) |
 //! | [`controller`] | §4 | `nested` (25), `simplified` (33) and `pid` behind one trait |
 //! | [`digital`] | §5 | quantizers, noise, DAC, latency, regulator lag of the digital loop |
-//! | [`reference`], [`disturbance`] | §6 | trajectories, disturbances |
+//! | [`reference`](mod@reference), [`disturbance`] | §6 | trajectories, disturbances |
 //! | [`integrator`] | §5 | fixed-step exponential Runge–Kutta 4 (ETDRK4) with stability sub-steps |
 //! | [`lanes`] | — | the same arithmetic on one run or four at once (bit-identical) |
 //! | [`closed_loop`] | §4.4, §5, §6 | the driver that owns time, sampling and recording |

@@ -3,7 +3,7 @@
 //!
 //! Each command holds from its time until the next one; the plant is integrated with the same
 //! stepper as the closed loop (ETDRK4, stability sub-steps, stroke-end projection) and sampled
-//! at the requested times. [`HeldIntervals`] cuts the time line into the pieces between command
+//! at the requested times. `HeldIntervals` cuts the time line into the pieces between command
 //! switches and sample times; one plant and a batch of plants both walk it.
 
 use crate::disturbance::Disturbance;

@@ -8,7 +8,7 @@
 //! Ṗi = γ (R_s T0 ṁi − Pi V̇i) / Vi,  V̇1 = −κ1 ẋ/(2ν σ4),  V̇2 = +κ2 ẋ/(2ν σ3)   (14)–(16)
 //! ```
 //! with `ṁi = ρ0 Qi` from [`crate::flow`]. Forces use gauge pressure, gas law and orifice
-//! absolute pressure (§2 [choice]). The state is `y = (x, ẋ, P1, P2)`.
+//! absolute pressure (§2 **\[choice\]**). The state is `y = (x, ẋ, P1, P2)`.
 
 use crate::flow;
 use crate::params::Plant;
