@@ -24,7 +24,7 @@ use crate::kernel::PlantKernel;
 use crate::lane_stepper::{Lane, LaneStepper};
 use crate::lanes::{F4, LANES, Real};
 use crate::plant::{P1, P2, V, X};
-use crate::reference::Trajectory;
+use crate::reference::{RefPoint, Trajectory};
 use crate::stepper::{F_HAT, INTEGRAL, STATE_LEN, StepFailure, Stepper};
 use crate::units::mbar_gauge_to_pa;
 
@@ -57,12 +57,45 @@ struct Shared<'a> {
 struct ClosedLanes<'a, 'b> {
     shared: &'b Shared<'a>,
     side: f64,
+    /// The reference and the disturbances at the last stage time (the two middle stages share
+    /// theirs): the same functions of the time, so remembering them changes no bit.
+    last: Option<(f64, RefPoint, F4)>,
+}
+
+impl<'a, 'b> ClosedLanes<'a, 'b> {
+    fn new(shared: &'b Shared<'a>, side: f64) -> Self {
+        Self {
+            shared,
+            side,
+            last: None,
+        }
+    }
+
+    /// The reference and the lanes' disturbances at `tt`.
+    #[inline(always)]
+    fn inputs(&mut self, tt: f64) -> (RefPoint, F4) {
+        if let Some((t, r, fd)) = self.last
+            && t == tt
+        {
+            return (r, fd);
+        }
+        let sh = self.shared;
+        let r = sh.trajectory.at_on_side(tt, self.side);
+        let fd = if sh.shared_disturbance {
+            F4::splat(sh.disturbances[0].at(tt))
+        } else {
+            F4::from_fn(|i| sh.disturbances[i].at(tt))
+        };
+        self.last = Some((tt, r, fd));
+        (r, fd)
+    }
 }
 
 impl ClosedLanes<'_, '_> {
     /// The set points, their clamp flag and the rates at `(tt, s)`.
     #[inline(always)]
-    fn evaluate(&self, tt: f64, s: &[F4; STATE_LEN]) -> ([F4; 2], F4, [F4; STATE_LEN]) {
+    fn evaluate(&mut self, tt: f64, s: &[F4; STATE_LEN]) -> ([F4; 2], F4, [F4; STATE_LEN]) {
+        let (r, fd) = self.inputs(tt);
         let sh = self.shared;
         let m = Measurement {
             x: s[X],
@@ -70,13 +103,7 @@ impl ClosedLanes<'_, '_> {
             p1: s[P1],
             p2: s[P2],
         };
-        let r = sh.trajectory.at_on_side(tt, self.side);
         let (sp, flag, dz) = sh.ctrl.stage(&m, &r, [s[F_HAT], s[INTEGRAL]], &sh.act);
-        let fd = if sh.shared_disturbance {
-            F4::splat(sh.disturbances[0].at(tt))
-        } else {
-            F4::from_fn(|i| sh.disturbances[i].at(tt))
-        };
         let d = sh.kernel.rates(&[s[X], s[V], s[P1], s[P2]], sp, fd);
         let zero = F4::splat(0.0);
         (sp, flag, [d[0], d[1], d[2], d[3], zero, zero, dz[0], dz[1]])
@@ -220,7 +247,12 @@ fn record_closed_samples(
 /// The lanes' states as vectors.
 #[inline(always)]
 fn gather(runs: &[Run; LANES]) -> [F4; STATE_LEN] {
-    std::array::from_fn(|j| F4::from_fn(|i| runs[i].y[j]))
+    // A loop, not `array::from_fn`: that one was kept out of line, outside the AVX2 code.
+    let mut y = [F4::splat(0.0); STATE_LEN];
+    for (j, v) in y.iter_mut().enumerate() {
+        *v = F4::from_fn(|i| runs[i].y[j]);
+    }
+    y
 }
 
 /// The closed-loop sample at `t` and, when `advance`, the interval `[t, t + 1 ms]`: the first
@@ -232,7 +264,7 @@ fn closed_interval(runs: &mut [Run; LANES], sh: &mut Shared, t: f64, advance: bo
     let t1 = t + dt;
     let side = t + 0.5 * (t1 - t);
     let y = gather(runs);
-    let evaluation = ClosedLanes { shared: sh, side }.evaluate(t, &y);
+    let evaluation = ClosedLanes::new(sh, side).evaluate(t, &y);
     record_closed_samples(runs, sh, t, &evaluation);
     if advance {
         advance_closed(runs, sh, t, t1, (side, evaluation.2));
@@ -282,11 +314,7 @@ fn advance_closed(
         let start = t0 + c as f64 * chunk;
         // Each lane's stability sub-steps; lanes that agree step together, one group per count
         // (almost always a single group).
-        let counts: [Option<usize>; LANES] = std::array::from_fn(|i| {
-            let r = &runs[i];
-            r.active
-                .then(|| r.stepper.stability_substeps(&r.y, chunk, sh.exact_damping))
-        });
+        let counts = stability_substeps(runs, sh, chunk);
         let mut done = [false; LANES];
         for i in 0..LANES {
             let Some(n) = counts[i].filter(|_| !done[i]) else {
@@ -303,6 +331,23 @@ fn advance_closed(
             return;
         }
     }
+}
+
+/// Each active lane's stability sub-steps for `chunk` ([`Stepper::stability_substeps`], the
+/// stiffness and `√(k/M) + c/M` for the four plants at once, the same operations).
+#[inline(always)]
+fn stability_substeps(runs: &[Run; LANES], sh: &Shared, chunk: f64) -> [Option<usize>; LANES] {
+    let y = gather(runs);
+    let k = sh.kernel.stiffness(&[y[X], y[V], y[P1], y[P2]]);
+    let mut rho = (k * sh.kernel.inv_mass()).sqrt();
+    if !sh.exact_damping {
+        rho = rho + F4::from_fn(|i| -sh.lambda[i]);
+    }
+    let rho = rho.to_array();
+    std::array::from_fn(|i| {
+        let r = &runs[i];
+        r.active.then(|| r.stepper.substeps_for(chunk, rho[i]))
+    })
 }
 
 /// `n` steps of `h` from `start` of the lanes in `members` (the others are carried along
@@ -325,7 +370,7 @@ fn steps_together(
         let t = start + k as f64 * h;
         let y = gather(runs);
         let side = t + 0.5 * h;
-        let mut rhs = ClosedLanes { shared: sh, side };
+        let mut rhs = ClosedLanes::new(sh, side);
         let first = match known {
             Some((s, rates)) if k == 0 && *s == side => *rates,
             _ => rhs.rates(t, &y),

@@ -126,6 +126,18 @@ impl<T: Real> PlantKernel<T> {
     #[inline(always)]
     pub fn rates_and_stiffness(&self, y: &[T; 4], p_up: [T; 2], f_d: T) -> ([T; 4], T) {
         let (rates, e) = self.evaluate(y, p_up, f_d);
+        (rates, self.stiffness_from(y, &e))
+    }
+
+    /// The mechanical stiffness `k` (N/m) at `y` alone (the stability rule of steps with an
+    /// input inside the right-hand side).
+    #[inline(always)]
+    pub fn stiffness(&self, y: &[T; 4]) -> T {
+        self.stiffness_from(y, &self.geometry(y[X]))
+    }
+
+    #[inline(always)]
+    fn stiffness_from(&self, y: &[T; 4], e: &Intermediates<T>) -> T {
         let (w4, w3) = (e.w4, e.w3);
         let geometric = T::splat(2.0)
             * self.nu
@@ -135,7 +147,7 @@ impl<T: Real> PlantKernel<T> {
             * (self.kappa1 * self.kappa1 * w4 * w4 * y[P1] * e.inv_vol1
                 + self.kappa2 * self.kappa2 * w3 * w3 * y[P2] * e.inv_vol2);
         let abs = geometric.max(-geometric);
-        (rates, abs + pneumatic)
+        abs + pneumatic
     }
 
     /// The inverse of the mass, 1/kg.
@@ -144,14 +156,13 @@ impl<T: Real> PlantKernel<T> {
         self.inv_mass
     }
 
+    /// `w4`, `w3`, `1/V1`, `1/V2` at `x`: with `σ4 = √(δL1/ν)`, `1/w4 = 2ν σ4`,
+    /// `V1 = V0 + κ1 σ4` (and motor 2 alike), the four reciprocals from one division.
     #[inline(always)]
-    fn evaluate(&self, y: &[T; 4], p_up: [T; 2], f_d: T) -> ([T; 4], Intermediates<T>) {
-        let (x, v, p1, p2) = (y[X], y[V], y[P1], y[P2]);
+    fn geometry(&self, x: T) -> Intermediates<T> {
         let floor = T::splat(DELTA_L_FLOOR);
         let dl1 = (self.upper - x).max(floor);
         let dl2 = (self.x0 + x).max(floor);
-        // σ4 = √(δL1/ν), 1/w4 = 2ν σ4, V1 = V0 + κ1 σ4 (and motor 2 alike); the four
-        // reciprocals from one division.
         let sigma4 = (dl1 * self.inv_nu).sqrt();
         let sigma3 = (dl2 * self.inv_nu).sqrt();
         let (d4, d3) = (self.two_nu * sigma4, self.two_nu * sigma3);
@@ -162,8 +173,19 @@ impl<T: Real> PlantKernel<T> {
         let (motor1, motor2) = (d4 * vol1, d3 * vol2);
         let inv = T::splat(1.0) / (motor1 * motor2);
         let (inv1, inv2) = (inv * motor2, inv * motor1);
-        let (w4, inv_vol1) = (inv1 * vol1, inv1 * d4);
-        let (w3, inv_vol2) = (inv2 * vol2, inv2 * d3);
+        Intermediates {
+            w4: inv1 * vol1,
+            w3: inv2 * vol2,
+            inv_vol1: inv1 * d4,
+            inv_vol2: inv2 * d3,
+        }
+    }
+
+    #[inline(always)]
+    fn evaluate(&self, y: &[T; 4], p_up: [T; 2], f_d: T) -> ([T; 4], Intermediates<T>) {
+        let (v, p1, p2) = (y[V], y[P1], y[P2]);
+        let g = self.geometry(y[X]);
+        let (w4, w3, inv_vol1, inv_vol2) = (g.w4, g.w3, g.inv_vol1, g.inv_vol2);
         let f_p = -(self.kappa1 * (p1 - self.p_atm) * w4) + self.kappa2 * (p2 - self.p_atm) * w3;
         let m1 = self.mass_flow(p_up[0], p1, [self.rho_c1, self.rho_c1_out]);
         let m2 = self.mass_flow(p_up[1], p2, [self.rho_c2, self.rho_c2_out]);

@@ -390,15 +390,22 @@ impl Stepper {
         span: f64,
         exact_damping: bool,
     ) -> usize {
-        let plant = &self.plants[0];
-        let k = plant.mechanical_stiffness(&[y[X], y[V], y[P1], y[P2]]);
-        let mut rho = (k / plant.mass).sqrt();
+        // The kernel's stiffness and `√(k/M) + c/M` in the operations `continuous_lanes` uses
+        // for four plants at once, so that both take the same steps.
+        let kernel = &self.kernels[0];
+        let mut rho = (kernel.stiffness(&[y[X], y[V], y[P1], y[P2]]) * kernel.inv_mass()).sqrt();
         if !exact_damping {
-            rho += plant.damping / plant.mass;
+            rho += -self.damping_rate();
         }
         if self.regulator_tau > 0.0 {
             rho += 1.0 / self.regulator_tau;
         }
+        self.substeps_for(span, rho)
+    }
+
+    /// Steps over `span` for the stability bound `ρ` (1/s), at least the floor.
+    #[inline]
+    pub(crate) fn substeps_for(&self, span: f64, rho: f64) -> usize {
         Self::substeps(span, rho).max(self.min_substeps)
     }
 
