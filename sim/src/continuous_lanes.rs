@@ -7,10 +7,10 @@
 //! ([`AnyController::stage`], [`Actuation::clamp_ideal`]). Lanes that need the same number of
 //! stability sub-steps for a chunk step together (almost always all of them, one step; where
 //! plants differ near the rule's threshold, one vector pass per count, the other lanes carried
-//! along unchanged). Before `t_on` the plants run
-//! open loop through the held-interval lane stepper. So every outcome is bit-for-bit the run
-//! alone. A batch needs the same controller, model, reference, limits, duration, `t_on` and
-//! longest step in every lane, and no parameter cycling; otherwise the runs go alone.
+//! along unchanged). Before `t_on` the plants run open loop through the held-interval lane
+//! stepper. So every outcome is bit-for-bit the run alone. A batch needs the same controller,
+//! model, reference, limits, duration, `t_on` and longest step in every lane, and no parameter
+//! cycling; otherwise the runs go alone.
 
 use crate::closed_loop::{
     Actuation, CONTINUOUS_SAMPLE, Recorder, RunOutcome, Sample, Scenario, actuation, failure_time,
