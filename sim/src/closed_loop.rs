@@ -140,8 +140,8 @@ impl Actuation {
         let mut clamped = false;
         let mut out = [0.0; 2];
         for (o, r) in out.iter_mut().zip(raw) {
-            let c = r.clamp(self.lo, self.hi);
-            clamped |= c != r || r.is_nan();
+            let (c, flag) = clamp_one(r, self.lo, self.hi);
+            clamped |= flag > 0.5;
             *o = if self.dac.lsb == 0.0 {
                 c
             } else {

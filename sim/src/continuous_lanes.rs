@@ -46,9 +46,15 @@ struct Shared<'a> {
     trajectory: &'a Trajectory,
     exact_damping: bool,
     kernel: PlantKernel<F4>,
+    /// `c/M` of each lane's plant, 1/s (the stability rule, where the law leaves that mode
+    /// explicit).
+    damping_rate: F4,
+    /// The stiff mode each lane's ETDRK4 steps treat exactly: `−c/M` where the law leaves the
+    /// damping to the plant, 0 where it cancels it (as `Stepper::full_step`).
     lambda: [f64; LANES],
-    /// The coefficients of the last two step lengths (whole chunks and sub-steps).
-    coefficients: [Option<Exponential<F4>>; 2],
+    /// Coefficients of whole chunks and of sub-steps (each repeats step after step).
+    coefficients: Option<Exponential<F4>>,
+    sub_coefficients: Option<Exponential<F4>>,
     disturbances: [&'a Disturbance; LANES],
     shared_disturbance: bool,
 }
@@ -167,8 +173,16 @@ pub(crate) fn run_continuous_lanes(scenarios: &[&Scenario]) -> Option<Vec<RunOut
         trajectory: &s0.trajectory,
         exact_damping: !ctrl.cancels_damping(),
         kernel: PlantKernel::lanes(&std::array::from_fn(|i| *runs[i].stepper.kernel())),
-        lambda: std::array::from_fn(|i| runs[i].stepper.damping_rate()),
-        coefficients: [None; 2],
+        damping_rate: F4::from_fn(|i| -runs[i].stepper.damping_rate()),
+        lambda: std::array::from_fn(|i| {
+            if ctrl.cancels_damping() {
+                0.0
+            } else {
+                runs[i].stepper.damping_rate()
+            }
+        }),
+        coefficients: None,
+        sub_coefficients: None,
         disturbances,
         shared_disturbance: disturbances.iter().all(|d| *d == disturbances[0]),
     };
@@ -341,7 +355,7 @@ fn stability_substeps(runs: &[Run; LANES], sh: &Shared, chunk: f64) -> [Option<u
     let k = sh.kernel.stiffness(&[y[X], y[V], y[P1], y[P2]]);
     let mut rho = (k * sh.kernel.inv_mass()).sqrt();
     if !sh.exact_damping {
-        rho = rho + F4::from_fn(|i| -sh.lambda[i]);
+        rho = rho + sh.damping_rate;
     }
     let rho = rho.to_array();
     std::array::from_fn(|i| {
@@ -365,7 +379,12 @@ fn steps_together(
     known: Option<&(f64, [F4; STATE_LEN])>,
     t0: f64,
 ) {
-    let coef = lane_coefficients(sh, h);
+    let slot = if n == 1 {
+        &mut sh.coefficients
+    } else {
+        &mut sh.sub_coefficients
+    };
+    let coef = LaneStepper::coefficients(&sh.lambda, slot, h);
     for k in 0..n {
         let t = start + k as f64 * h;
         let y = gather(runs);
@@ -388,20 +407,4 @@ fn steps_together(
             }
         }
     }
-}
-
-/// The lanes' ETDRK4 coefficients for steps of `h`: `λ = −c/M` of each lane's plant where the
-/// law leaves the damping to the plant, 0 where it cancels it (as `Stepper::full_step`).
-#[inline(always)]
-fn lane_coefficients(sh: &mut Shared, h: f64) -> Exponential<F4> {
-    if let Some(c) = sh.coefficients.iter().flatten().find(|c| c.h == h) {
-        return *c;
-    }
-    let exact = sh.exact_damping;
-    let c = Exponential::lanes(
-        &sh.lambda
-            .map(|l| Exponential::new(if exact { l } else { 0.0 }, h)),
-    );
-    sh.coefficients = [Some(c), sh.coefficients[0]];
-    c
 }

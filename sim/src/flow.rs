@@ -43,17 +43,11 @@ pub fn flow(p_up: f64, p: f64, conductance: f64, b: f64) -> f64 {
 /// pressure at which the outflow saturates.
 #[inline]
 pub fn inverse(q_wanted: f64, p: f64, conductance: f64, b: f64) -> f64 {
-    inverse_of_ratio(q_wanted / (conductance * p), p, b)
+    f64::inverse_of_ratio(q_wanted / (conductance * p), p, b)
 }
 
-/// [`inverse`] given the relative flow `q = Q/(C P)`; each branch without a division but the
-/// subsonic inflow's `P_up = P a / (b + √(b² − a(2b − 1)))`.
-#[inline(always)]
-pub fn inverse_of_ratio(q: f64, p: f64, b: f64) -> f64 {
-    InverseOfRatio::inverse_of_ratio(q, p, b)
-}
-
-/// (19) given the relative flow, for one run (`f64`: only the branch taken is computed) or one
+/// (19) given the relative flow `q = Q/(C P)`, each branch without a division but the subsonic
+/// inflow's `P_up = P a / (b + √(b² − a(2b − 1)))`; for one run (`f64`: only the branch taken is computed) or one
 /// value per lane (every branch computed, then selected): the same formulas either way, so the
 /// same bits.
 pub trait InverseOfRatio: Real {

@@ -108,7 +108,7 @@ impl LaneStepper {
     /// The lanes' coefficients for steps of `h`, from `slot` (whole chunks and sub-steps each
     /// keep their own: both repeat chunk after chunk).
     #[inline(always)]
-    fn coefficients(
+    pub(crate) fn coefficients(
         lambda: &[f64; LANES],
         slot: &mut Option<Exponential<F4>>,
         h: f64,

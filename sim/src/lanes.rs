@@ -173,24 +173,18 @@ mod avx {
         }
         #[inline(always)]
         fn select_ge(a: F4, b: F4, x: F4, y: F4) -> F4 {
-            unsafe {
-                F4(_mm256_blendv_pd(
-                    y.0,
-                    x.0,
-                    _mm256_cmp_pd::<_CMP_GE_OQ>(a.0, b.0),
-                ))
-            }
+            blend_where::<_CMP_GE_OQ>(a, b, x, y)
         }
         #[inline(always)]
         fn select_gt(a: F4, b: F4, x: F4, y: F4) -> F4 {
-            unsafe {
-                F4(_mm256_blendv_pd(
-                    y.0,
-                    x.0,
-                    _mm256_cmp_pd::<_CMP_GT_OQ>(a.0, b.0),
-                ))
-            }
+            blend_where::<_CMP_GT_OQ>(a, b, x, y)
         }
+    }
+
+    /// `x` where the comparison `CMP` of `a` and `b` holds, `y` elsewhere, lane by lane.
+    #[inline(always)]
+    fn blend_where<const CMP: i32>(a: F4, b: F4, x: F4, y: F4) -> F4 {
+        unsafe { F4(_mm256_blendv_pd(y.0, x.0, _mm256_cmp_pd::<CMP>(a.0, b.0))) }
     }
 }
 

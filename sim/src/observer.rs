@@ -7,6 +7,7 @@
 //! so that `Δ = F̂_tot − F_d` obeys `Δ̇ = −α Δ − Ḟ_d`. The observer uses the controller's model
 //! parameters, never the plant's, and starts at the enable time with `F̂ = 0`.
 
+use crate::lanes::Real;
 use crate::params::Plant;
 
 /// How the digital loop advances the observer over one sampling period.
@@ -28,17 +29,20 @@ pub struct Observer {
 }
 
 impl Observer {
-    /// The estimate `F̂_tot = F̂ + M α ẋ` of the disturbance, N.
-    #[inline]
-    pub fn estimate(&self, model: &Plant, f_hat: f64, xdot: f64) -> f64 {
-        f_hat + model.mass * self.alpha * xdot
+    /// The estimate `F̂_tot = F̂ + M α ẋ` of the disturbance, N; one run (`f64`) or one per
+    /// lane.
+    #[inline(always)]
+    pub fn estimate<T: Real>(&self, model: &Plant, f_hat: T, xdot: T) -> T {
+        f_hat + T::splat(model.mass * self.alpha) * xdot
     }
 
-    /// `dF̂/dt` given the measured velocity and the model's pneumatic force `f_p`.
-    #[inline]
-    pub fn rate(&self, model: &Plant, f_hat: f64, xdot: f64, f_p: f64) -> f64 {
+    /// `dF̂/dt` given the measured velocity and the model's pneumatic force `f_p`; one run or
+    /// one per lane.
+    #[inline(always)]
+    pub fn rate<T: Real>(&self, model: &Plant, f_hat: T, xdot: T, f_p: T) -> T {
         let a = self.alpha;
-        -a * (f_hat + model.mass * a * xdot) - a * (-model.damping * xdot + f_p)
+        let k = T::splat;
+        k(-a) * (f_hat + k(model.mass * a) * xdot) - k(a) * (k(-model.damping) * xdot + f_p)
     }
 
     /// `F̂` one sampling period `dt` later, inputs held, with the chosen discretization.

@@ -61,21 +61,6 @@ pub fn observer_rate(
     }
 }
 
-/// `dF̂/dt` of (20)–(22) given the model's force `f_p`: [`crate::observer::Observer::rate`]'s
-/// operations, for one run or one per lane.
-#[inline(always)]
-pub(crate) fn observer_rate_of<T: crate::lanes::Real>(
-    observer: &crate::observer::Observer,
-    model: &crate::params::Plant,
-    f_hat: T,
-    xdot: T,
-    f_p: T,
-) -> T {
-    let a = observer.alpha;
-    let k = T::splat;
-    k(-a) * (f_hat + k(model.mass * a) * xdot) - k(a) * (k(-model.damping) * xdot + f_p)
-}
-
 /// The observer state one sampling period later, as a controller state.
 pub fn observer_advance(
     observer: &crate::observer::Observer,
@@ -134,4 +119,31 @@ pub trait Controller {
     /// simplified do, PID does not). The integrator then leaves the `−c/M` mode to the explicit
     /// stages instead of treating it exactly.
     fn cancels_damping(&self) -> bool;
+}
+
+/// Random measurements, references and observer states around the operating range of `p`,
+/// for the laws' tests against their reference equations.
+#[cfg(test)]
+pub(crate) fn random_inputs(
+    rng: &mut impl rand::Rng,
+    p: &crate::params::Plant,
+) -> (Measurement, RefPoint, ControllerState) {
+    use rand::RngExt;
+    let m = Measurement {
+        x: rng.random_range(p.x_min()..p.x_max()),
+        xdot: rng.random_range(-0.05..0.05),
+        p1: p.p_atm + rng.random_range(3e3..4e4),
+        p2: p.p_atm + rng.random_range(3e3..4e4),
+    };
+    let r = RefPoint {
+        x: rng.random_range(-1e-3..1e-3),
+        v: rng.random_range(-1e-3..1e-3),
+        a: rng.random_range(-1e-3..1e-3),
+        j: rng.random_range(-1e-3..1e-3),
+    };
+    let s = ControllerState {
+        f_hat: rng.random_range(-0.5..0.5),
+        integral: 0.0,
+    };
+    (m, r, s)
 }

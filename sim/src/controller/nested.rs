@@ -12,7 +12,6 @@
 
 use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
-    observer_rate_of,
 };
 use crate::flow::InverseOfRatio;
 use crate::observer::{Observer, ObserverDiscretization};
@@ -46,6 +45,8 @@ struct Folded {
 /// (through the conductance of their direction) and the model's force `F_p`, N.
 #[derive(Debug, Clone, Copy)]
 struct LawOutput<T> {
+    /// `u = num/den`, kg/s (not needed for the set points: unused, it is not computed).
+    mass_flow: T,
     relative_flows: [T; 2],
     force: T,
 }
@@ -75,13 +76,7 @@ impl Nested {
 
     /// The mass flow `u` into motor 1 (kg/s) that imposes `τ̇ = −K2 τ`.
     pub fn mass_flow(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> f64 {
-        let q = self.law(m, r, s.f_hat).relative_flows[0];
-        let c = if q >= 0.0 {
-            self.model.conductance1
-        } else {
-            self.model.conductance1_out
-        };
-        q * self.model.rho_anr * c * m.p1
+        self.law(m, r, s.f_hat).mass_flow
     }
 
     /// The law, its divisions shared: with `σ4 = √(δL1/ν)`, `w4 = 1/(2ν σ4)` and `1/V1` (motor 2
@@ -115,7 +110,7 @@ impl Nested {
         let force = -(kappa1 * g1 * w4) + kappa2 * g2 * w3;
         let dfdx = -(k(f.two_nu) * (kappa1 * g1 * w4 * w4 * w4 + kappa2 * g2 * w3 * w3 * w3));
         let (dfdp1, dfdp2) = (-(kappa1 * w4), kappa2 * w3);
-        let f_tot = f_hat + k(p.mass * self.observer.alpha) * m.xdot;
+        let f_tot = self.observer.estimate(p, f_hat, m.xdot);
         let xdd_hat = (-(k(p.damping) * m.xdot) + force + f_tot) * k(f.inv_mass);
         let (k1, k2) = (self.k1, self.k2);
         let e = k(r.x) - m.x;
@@ -140,6 +135,7 @@ impl Nested {
         let into1 = T::select_ge(scaled, zero, k(c[0][0]), k(c[0][1]));
         let into2 = T::select_ge(-scaled, zero, k(c[1][0]), k(c[1][1]));
         LawOutput {
+            mass_flow: num / den,
             relative_flows: [scaled * m.p2 * into1, -scaled * m.p1 * into2],
             force,
         }
@@ -165,7 +161,7 @@ impl Nested {
         f_hat: T,
     ) -> ([T; 2], T) {
         let law = self.law(m, r, f_hat);
-        let rate = observer_rate_of(&self.observer, &self.model, f_hat, m.xdot, law.force);
+        let rate = self.observer.rate(&self.model, f_hat, m.xdot, law.force);
         (self.set_points_of(&law, m), rate)
     }
 }
@@ -214,7 +210,7 @@ impl Controller for Nested {
 mod tests {
     use super::*;
     use crate::flow;
-    use rand::{RngExt, SeedableRng};
+    use rand::SeedableRng;
 
     /// The law as MODEL.md §4.1 writes it, through the plant's own functions.
     fn reference_mass_flow(c: &Nested, m: &Measurement, r: &RefPoint, s: &ControllerState) -> f64 {
@@ -247,22 +243,7 @@ mod tests {
         .unwrap();
         let c = Nested::new(320.0, 360.0, 40.0, &model);
         for _ in 0..5000 {
-            let m = Measurement {
-                x: rng.random_range(model.x_min()..model.x_max()),
-                xdot: rng.random_range(-0.05..0.05),
-                p1: model.p_atm + rng.random_range(3e3..4e4),
-                p2: model.p_atm + rng.random_range(3e3..4e4),
-            };
-            let r = RefPoint {
-                x: rng.random_range(-1e-3..1e-3),
-                v: rng.random_range(-1e-3..1e-3),
-                a: rng.random_range(-1e-3..1e-3),
-                j: rng.random_range(-1e-3..1e-3),
-            };
-            let s = ControllerState {
-                f_hat: rng.random_range(-0.5..0.5),
-                integral: 0.0,
-            };
+            let (m, r, s) = crate::controller::random_inputs(&mut rng, &model);
             let u = c.mass_flow(&m, &r, &s);
             let want = reference_mass_flow(&c, &m, &r, &s);
             assert!((u - want).abs() <= 1e-10 * want.abs(), "u {u} vs {want}");

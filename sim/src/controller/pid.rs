@@ -8,7 +8,7 @@ use super::{Controller, ControllerKind, ControllerState, Measurement};
 use crate::closed_loop::Actuation;
 use crate::lanes::Real;
 use crate::reference::RefPoint;
-use crate::units::{M_PER_MM, PA_PER_MBAR, m_to_mm};
+use crate::units::{M_PER_MM, PA_PER_MBAR};
 
 /// Pascal per bar.
 const PA_PER_BAR: f64 = 1000.0 * PA_PER_MBAR;
@@ -27,6 +27,22 @@ pub struct Pid {
 }
 
 impl Pid {
+    /// The error in mm, `(x_d − x) / (1 mm)`; one run or one per lane.
+    #[inline(always)]
+    fn error_mm<T: Real>(x: T, r: f64) -> T {
+        (T::splat(r) - x) / T::splat(M_PER_MM)
+    }
+
+    /// The raw set points `P_mid ∓ u` and the error in mm.
+    #[inline(always)]
+    fn law<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, integral: T) -> ([T; 2], T) {
+        let k = T::splat;
+        let e = Self::error_mm(m.x, r.x);
+        let ed = Self::error_mm(m.xdot, r.v);
+        let u = (k(self.kp) * e + k(self.ki) * integral + k(self.kd) * ed) * k(PA_PER_BAR);
+        ([k(self.p_mid) - u, k(self.p_mid) + u], e)
+    }
+
     /// Continuous time's evaluation at one stage: the set points clamped by `act`, the clamp's
     /// flag (1 where a set point is at a limit, else 0) and `d∫e/dt`, which is 0 where the flag
     /// is set. One run or one per lane.
@@ -38,12 +54,13 @@ impl Pid {
         integral: T,
         act: &Actuation,
     ) -> ([T; 2], T, T) {
-        let k = T::splat;
-        let e = (k(r.x) - m.x) / k(M_PER_MM);
-        let ed = (k(r.v) - m.xdot) / k(M_PER_MM);
-        let u = (k(self.kp) * e + k(self.ki) * integral + k(self.kd) * ed) * k(PA_PER_BAR);
-        let (sp, flag) = act.clamp_ideal([k(self.p_mid) - u, k(self.p_mid) + u]);
-        (sp, flag, T::select_gt(flag, k(0.5), k(0.0), e))
+        let (raw, e) = self.law(m, r, integral);
+        let (sp, flag) = act.clamp_ideal(raw);
+        (
+            sp,
+            flag,
+            T::select_gt(flag, T::splat(0.5), T::splat(0.0), e),
+        )
     }
 }
 
@@ -53,10 +70,7 @@ impl Controller for Pid {
     }
 
     fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
-        let e = m_to_mm(r.x - m.x);
-        let ed = m_to_mm(r.v - m.xdot);
-        let u = (self.kp * e + self.ki * s.integral + self.kd * ed) * PA_PER_BAR;
-        [self.p_mid - u, self.p_mid + u]
+        self.law(m, r, s.integral).0
     }
 
     fn state_rate(
@@ -66,7 +80,11 @@ impl Controller for Pid {
         _s: &ControllerState,
         clamped: bool,
     ) -> ControllerState {
-        let integral = if clamped { 0.0 } else { m_to_mm(r.x - m.x) };
+        let integral = if clamped {
+            0.0
+        } else {
+            Self::error_mm(m.x, r.x)
+        };
         ControllerState {
             f_hat: 0.0,
             integral,

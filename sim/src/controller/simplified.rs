@@ -9,7 +9,6 @@
 
 use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
-    observer_rate_of,
 };
 use crate::lanes::Real;
 use crate::observer::{Observer, ObserverDiscretization};
@@ -63,7 +62,7 @@ impl Simplified {
         let dl2 = (k(p.x0) + m.x).max(floor);
         let d4 = k(self.two_nu) * (dl1 * k(self.inv_nu)).sqrt();
         let d3 = k(self.two_nu) * (dl2 * k(self.inv_nu)).sqrt();
-        let f_tot = f_hat + k(p.mass * self.observer.alpha) * m.xdot;
+        let f_tot = self.observer.estimate(p, f_hat, m.xdot);
         let e = k(r.x) - m.x;
         let ed = k(r.v) - m.xdot;
         let xdd_star = k(r.a) + k(2.0 * self.k1) * ed + k(self.k1 * self.k1) * e;
@@ -87,7 +86,7 @@ impl Simplified {
     #[inline(always)]
     pub(crate) fn stage<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> ([T; 2], T) {
         let law = self.law(m, r, f_hat);
-        let rate = observer_rate_of(&self.observer, &self.model, f_hat, m.xdot, law.force);
+        let rate = self.observer.rate(&self.model, f_hat, m.xdot, law.force);
         (self.set_points_of(&law), rate)
     }
 }
@@ -135,7 +134,7 @@ impl Controller for Simplified {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{RngExt, SeedableRng};
+    use rand::SeedableRng;
 
     #[test]
     fn the_folded_law_matches_the_reference_equations() {
@@ -143,22 +142,7 @@ mod tests {
         let p = Plant::default();
         let c = Simplified::new(180.0, 30_000.0, 40.0, &p);
         for _ in 0..5000 {
-            let m = Measurement {
-                x: rng.random_range(p.x_min()..p.x_max()),
-                xdot: rng.random_range(-0.05..0.05),
-                p1: p.p_atm + rng.random_range(3e3..4e4),
-                p2: p.p_atm + rng.random_range(3e3..4e4),
-            };
-            let r = RefPoint {
-                x: rng.random_range(-1e-3..1e-3),
-                v: rng.random_range(-1e-3..1e-3),
-                a: rng.random_range(-1e-3..1e-3),
-                j: 0.0,
-            };
-            let s = ControllerState {
-                f_hat: rng.random_range(-0.5..0.5),
-                integral: 0.0,
-            };
+            let (m, r, s) = crate::controller::random_inputs(&mut rng, &p);
             // (33) as MODEL.md §4.2 writes it.
             let g = p.geometry(m.x);
             let f_tot = c.observer.estimate(&p, s.f_hat, m.xdot);
