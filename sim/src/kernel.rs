@@ -20,14 +20,8 @@ use crate::plant::{DELTA_L_FLOOR, P1, P2, V, X};
 /// [`PlantKernel::rates`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantKernel<T = f64> {
-    upper: T,
-    x0: T,
+    geometry: GeometryConstants<T>,
     nu: T,
-    inv_nu: T,
-    two_nu: T,
-    kappa1: T,
-    kappa2: T,
-    v0: T,
     p_atm: T,
     damping: T,
     inv_mass: T,
@@ -46,14 +40,8 @@ impl PlantKernel {
     /// Folds the constants of `p`.
     pub fn new(p: &Plant) -> Self {
         Self {
-            upper: p.stroke - p.x0,
-            x0: p.x0,
+            geometry: GeometryConstants::of(p),
             nu: p.nu,
-            inv_nu: 1.0 / p.nu,
-            two_nu: 2.0 * p.nu,
-            kappa1: p.kappa1,
-            kappa2: p.kappa2,
-            v0: p.dead_volume,
             p_atm: p.p_atm,
             damping: p.damping,
             inv_mass: 1.0 / p.mass,
@@ -75,14 +63,16 @@ impl PlantKernel<F4> {
     pub(crate) fn lanes(k: &[PlantKernel; LANES]) -> Self {
         let g = |f: fn(&PlantKernel) -> f64| F4::from_fn(|i| f(&k[i]));
         Self {
-            upper: g(|k| k.upper),
-            x0: g(|k| k.x0),
+            geometry: GeometryConstants {
+                upper: g(|k| k.geometry.upper),
+                x0: g(|k| k.geometry.x0),
+                inv_nu: g(|k| k.geometry.inv_nu),
+                two_nu: g(|k| k.geometry.two_nu),
+                v0: g(|k| k.geometry.v0),
+                kappa1: g(|k| k.geometry.kappa1),
+                kappa2: g(|k| k.geometry.kappa2),
+            },
             nu: g(|k| k.nu),
-            inv_nu: g(|k| k.inv_nu),
-            two_nu: g(|k| k.two_nu),
-            kappa1: g(|k| k.kappa1),
-            kappa2: g(|k| k.kappa2),
-            v0: g(|k| k.v0),
             p_atm: g(|k| k.p_atm),
             damping: g(|k| k.damping),
             inv_mass: g(|k| k.inv_mass),
@@ -141,11 +131,11 @@ impl<T: Real> PlantKernel<T> {
         let (w4, w3) = (e.w4, e.w3);
         let geometric = T::splat(2.0)
             * self.nu
-            * (self.kappa1 * (y[P1] - self.p_atm) * w4 * w4 * w4
-                + self.kappa2 * (y[P2] - self.p_atm) * w3 * w3 * w3);
+            * (self.geometry.kappa1 * (y[P1] - self.p_atm) * w4 * w4 * w4
+                + self.geometry.kappa2 * (y[P2] - self.p_atm) * w3 * w3 * w3);
         let pneumatic = self.gamma
-            * (self.kappa1 * self.kappa1 * w4 * w4 * y[P1] * e.inv_vol1
-                + self.kappa2 * self.kappa2 * w3 * w3 * y[P2] * e.inv_vol2);
+            * (self.geometry.kappa1 * self.geometry.kappa1 * w4 * w4 * y[P1] * e.inv_vol1
+                + self.geometry.kappa2 * self.geometry.kappa2 * w3 * w3 * y[P2] * e.inv_vol2);
         let abs = geometric.max(-geometric);
         abs + pneumatic
     }
@@ -156,29 +146,10 @@ impl<T: Real> PlantKernel<T> {
         self.inv_mass
     }
 
-    /// `w4`, `w3`, `1/V1`, `1/V2` at `x`: with `σ4 = √(δL1/ν)`, `1/w4 = 2ν σ4`,
-    /// `V1 = V0 + κ1 σ4` (and motor 2 alike), the four reciprocals from one division.
+    /// `w4`, `w3`, `1/V1`, `1/V2` at `x` ([`GeometryConstants::at`]).
     #[inline(always)]
     fn geometry(&self, x: T) -> Intermediates<T> {
-        let floor = T::splat(DELTA_L_FLOOR);
-        let dl1 = (self.upper - x).max(floor);
-        let dl2 = (self.x0 + x).max(floor);
-        let sigma4 = (dl1 * self.inv_nu).sqrt();
-        let sigma3 = (dl2 * self.inv_nu).sqrt();
-        let (d4, d3) = (self.two_nu * sigma4, self.two_nu * sigma3);
-        let (vol1, vol2) = (
-            self.v0 + self.kappa1 * sigma4,
-            self.v0 + self.kappa2 * sigma3,
-        );
-        let (motor1, motor2) = (d4 * vol1, d3 * vol2);
-        let inv = T::splat(1.0) / (motor1 * motor2);
-        let (inv1, inv2) = (inv * motor2, inv * motor1);
-        Intermediates {
-            w4: inv1 * vol1,
-            w3: inv2 * vol2,
-            inv_vol1: inv1 * d4,
-            inv_vol2: inv2 * d3,
-        }
+        self.geometry.at(x)
     }
 
     #[inline(always)]
@@ -186,11 +157,12 @@ impl<T: Real> PlantKernel<T> {
         let (v, p1, p2) = (y[V], y[P1], y[P2]);
         let g = self.geometry(y[X]);
         let (w4, w3, inv_vol1, inv_vol2) = (g.w4, g.w3, g.inv_vol1, g.inv_vol2);
-        let f_p = -(self.kappa1 * (p1 - self.p_atm) * w4) + self.kappa2 * (p2 - self.p_atm) * w3;
+        let f_p = -(self.geometry.kappa1 * (p1 - self.p_atm) * w4)
+            + self.geometry.kappa2 * (p2 - self.p_atm) * w3;
         let m1 = self.mass_flow(p_up[0], p1, [self.rho_c1, self.rho_c1_out]);
         let m2 = self.mass_flow(p_up[1], p2, [self.rho_c2, self.rho_c2_out]);
-        let dvol1 = -(self.kappa1 * v * w4);
-        let dvol2 = self.kappa2 * v * w3;
+        let dvol1 = -(self.geometry.kappa1 * v * w4);
+        let dvol2 = self.geometry.kappa2 * v * w3;
         (
             [
                 v,
@@ -208,13 +180,87 @@ impl<T: Real> PlantKernel<T> {
     }
 }
 
-/// Values of one evaluation that the stiffness reuses.
+/// Values of one evaluation that the stiffness (and the nested law) reuse: `w4 = 1/(2ν σ4)`,
+/// `w3 = 1/(2ν σ3)`, `1/V1`, `1/V2`.
 #[derive(Debug, Clone, Copy)]
-struct Intermediates<T> {
-    w4: T,
-    w3: T,
-    inv_vol1: T,
-    inv_vol2: T,
+pub(crate) struct Intermediates<T> {
+    pub(crate) w4: T,
+    pub(crate) w3: T,
+    pub(crate) inv_vol1: T,
+    pub(crate) inv_vol2: T,
+}
+
+/// What the geometry at a position needs of one plant (or, with `T = F4`, of one per lane).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct GeometryConstants<T> {
+    pub(crate) upper: T,
+    pub(crate) x0: T,
+    pub(crate) inv_nu: T,
+    pub(crate) two_nu: T,
+    pub(crate) v0: T,
+    pub(crate) kappa1: T,
+    pub(crate) kappa2: T,
+}
+
+impl GeometryConstants<f64> {
+    /// Those of `p`.
+    pub(crate) fn of(p: &Plant) -> Self {
+        Self {
+            upper: p.stroke - p.x0,
+            x0: p.x0,
+            inv_nu: 1.0 / p.nu,
+            two_nu: 2.0 * p.nu,
+            v0: p.dead_volume,
+            kappa1: p.kappa1,
+            kappa2: p.kappa2,
+        }
+    }
+
+    /// The same in every lane.
+    #[inline(always)]
+    pub(crate) fn splat<T: Real>(&self) -> GeometryConstants<T> {
+        GeometryConstants {
+            upper: T::splat(self.upper),
+            x0: T::splat(self.x0),
+            inv_nu: T::splat(self.inv_nu),
+            two_nu: T::splat(self.two_nu),
+            v0: T::splat(self.v0),
+            kappa1: T::splat(self.kappa1),
+            kappa2: T::splat(self.kappa2),
+        }
+    }
+}
+
+impl<T: Real> GeometryConstants<T> {
+    /// `σ4 = √(δL1/ν)` and `σ3 = √(δL2/ν)` at `x`, the contractions floored (MODEL.md §2, §2.4).
+    #[inline(always)]
+    pub(crate) fn sigmas(&self, x: T) -> (T, T) {
+        let floor = T::splat(DELTA_L_FLOOR);
+        let dl1 = (self.upper - x).max(floor);
+        let dl2 = (self.x0 + x).max(floor);
+        ((dl1 * self.inv_nu).sqrt(), (dl2 * self.inv_nu).sqrt())
+    }
+
+    /// `w4`, `w3`, `1/V1`, `1/V2` at `x`: with `σ4 = √(δL1/ν)`, `1/w4 = 2ν σ4`,
+    /// `V1 = V0 + κ1 σ4` (and motor 2 alike), the four reciprocals from one division.
+    #[inline(always)]
+    pub(crate) fn at(&self, x: T) -> Intermediates<T> {
+        let (sigma4, sigma3) = self.sigmas(x);
+        let (d4, d3) = (self.two_nu * sigma4, self.two_nu * sigma3);
+        let (vol1, vol2) = (
+            self.v0 + self.kappa1 * sigma4,
+            self.v0 + self.kappa2 * sigma3,
+        );
+        let (motor1, motor2) = (d4 * vol1, d3 * vol2);
+        let inv = T::splat(1.0) / (motor1 * motor2);
+        let (inv1, inv2) = (inv * motor2, inv * motor1);
+        Intermediates {
+            w4: inv1 * vol1,
+            w3: inv2 * vol2,
+            inv_vol1: inv1 * d4,
+            inv_vol2: inv2 * d3,
+        }
+    }
 }
 
 #[cfg(test)]

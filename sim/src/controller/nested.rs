@@ -14,9 +14,9 @@ use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
 };
 use crate::flow::InverseOfRatio;
+use crate::kernel::{GeometryConstants, Intermediates};
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
-use crate::plant::DELTA_L_FLOOR;
 use crate::reference::RefPoint;
 
 /// The nested-sliding-surface controller (25).
@@ -32,9 +32,7 @@ pub struct Nested {
 /// The model's constants as the law's hot path uses them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Folded {
-    upper: f64,
-    inv_nu: f64,
-    two_nu: f64,
+    geometry: GeometryConstants<f64>,
     rt: f64,
     inv_mass: f64,
     /// `1/(ρ0 C)` of each line: `[motor][inflow, outflow]`.
@@ -61,9 +59,7 @@ impl Nested {
             observer: Observer { alpha },
             model: *model,
             folded: Folded {
-                upper: model.stroke - model.x0,
-                inv_nu: 1.0 / model.nu,
-                two_nu: 2.0 * model.nu,
+                geometry: GeometryConstants::of(model),
                 rt: model.gas_factor(),
                 inv_mass: 1.0 / model.mass,
                 inv_rho_c: [
@@ -79,8 +75,8 @@ impl Nested {
         self.law(m, r, s.f_hat).mass_flow
     }
 
-    /// The law, its divisions shared: with `σ4 = √(δL1/ν)`, `w4 = 1/(2ν σ4)` and `1/V1` (motor 2
-    /// alike) from one reciprocal, `F_p = −κ1 (P1 − P_atm) w4 + κ2 (P2 − P_atm) w3`,
+    /// The law, its divisions shared: `w4 = 1/(2ν σ4)`, `w3` and `1/V1`, `1/V2` from the
+    /// plant kernel's geometry ([`GeometryConstants::at`], one reciprocal), `F_p = −κ1 (P1 − P_atm) w4 + κ2 (P2 − P_atm) w3`,
     /// `∂F_p/∂x = −2ν (κ1 (P1 − P_atm) w4³ + κ2 (P2 − P_atm) w3³)`, `∂F_p/∂P1 = −κ1 w4`,
     /// `∂F_p/∂P2 = κ2 w3`, `V̇1 = −κ1 ẋ w4`, `V̇2 = κ2 ẋ w3`; then `u = num/den` and the relative
     /// flows `u/(ρ0 C1 P1)`, `−u/(ρ0 C2 P2)` from one more reciprocal, `1/(den P1 P2)`.
@@ -90,25 +86,17 @@ impl Nested {
         let p = &self.model;
         let f = &self.folded;
         let k = T::splat;
-        let floor = k(DELTA_L_FLOOR);
-        let dl1 = (k(f.upper) - m.x).max(floor);
-        let dl2 = (k(p.x0) + m.x).max(floor);
-        let sigma4 = (dl1 * k(f.inv_nu)).sqrt();
-        let sigma3 = (dl2 * k(f.inv_nu)).sqrt();
-        let (d4, d3) = (k(f.two_nu) * sigma4, k(f.two_nu) * sigma3);
-        let (vol1, vol2) = (
-            k(p.dead_volume) + k(p.kappa1) * sigma4,
-            k(p.dead_volume) + k(p.kappa2) * sigma3,
-        );
-        let (motor1, motor2) = (d4 * vol1, d3 * vol2);
-        let inv = k(1.0) / (motor1 * motor2);
-        let (inv1, inv2) = (inv * motor2, inv * motor1);
-        let (w4, inv_vol1) = (inv1 * vol1, inv1 * d4);
-        let (w3, inv_vol2) = (inv2 * vol2, inv2 * d3);
+        let Intermediates {
+            w4,
+            w3,
+            inv_vol1,
+            inv_vol2,
+        } = f.geometry.splat::<T>().at(m.x);
         let (g1, g2) = (m.p1 - k(p.p_atm), m.p2 - k(p.p_atm));
         let (kappa1, kappa2) = (k(p.kappa1), k(p.kappa2));
         let force = -(kappa1 * g1 * w4) + kappa2 * g2 * w3;
-        let dfdx = -(k(f.two_nu) * (kappa1 * g1 * w4 * w4 * w4 + kappa2 * g2 * w3 * w3 * w3));
+        let dfdx =
+            -(k(f.geometry.two_nu) * (kappa1 * g1 * w4 * w4 * w4 + kappa2 * g2 * w3 * w3 * w3));
         let (dfdp1, dfdp2) = (-(kappa1 * w4), kappa2 * w3);
         let f_tot = self.observer.estimate(p, f_hat, m.xdot);
         let xdd_hat = (-(k(p.damping) * m.xdot) + force + f_tot) * k(f.inv_mass);

@@ -10,10 +10,10 @@
 use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
 };
+use crate::kernel::GeometryConstants;
 use crate::lanes::Real;
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
-use crate::plant::DELTA_L_FLOOR;
 use crate::reference::RefPoint;
 
 /// The simplified controller (33).
@@ -23,9 +23,7 @@ pub struct Simplified {
     beta: f64,
     observer: Observer,
     model: Plant,
-    upper: f64,
-    inv_nu: f64,
-    two_nu: f64,
+    geometry: GeometryConstants<f64>,
 }
 
 /// One evaluation of the law: the gauge set point of motor 1, Pa, and the model's force, N.
@@ -44,9 +42,7 @@ impl Simplified {
             beta,
             observer: Observer { alpha },
             model: *model,
-            upper: model.stroke - model.x0,
-            inv_nu: 1.0 / model.nu,
-            two_nu: 2.0 * model.nu,
+            geometry: GeometryConstants::of(model),
         }
     }
 
@@ -57,11 +53,9 @@ impl Simplified {
     fn law<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> LawOutput<T> {
         let p = &self.model;
         let k = T::splat;
-        let floor = k(DELTA_L_FLOOR);
-        let dl1 = (k(self.upper) - m.x).max(floor);
-        let dl2 = (k(p.x0) + m.x).max(floor);
-        let d4 = k(self.two_nu) * (dl1 * k(self.inv_nu)).sqrt();
-        let d3 = k(self.two_nu) * (dl2 * k(self.inv_nu)).sqrt();
+        let (sigma4, sigma3) = self.geometry.splat::<T>().sigmas(m.x);
+        let two_nu = k(self.geometry.two_nu);
+        let (d4, d3) = (two_nu * sigma4, two_nu * sigma3);
         let f_tot = self.observer.estimate(p, f_hat, m.xdot);
         let e = k(r.x) - m.x;
         let ed = k(r.v) - m.xdot;
