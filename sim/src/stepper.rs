@@ -275,7 +275,7 @@ impl Stepper {
     #[inline]
     pub(crate) fn held_substeps(&self, chunk: f64, k: f64) -> usize {
         let parity = (self.steps & 1) as usize;
-        Self::substeps(chunk, (k * self.kernels[parity].inv_mass()).sqrt()).max(self.min_substeps)
+        self.substeps_for(chunk, (k * self.kernels[parity].inv_mass()).sqrt())
     }
 
     /// `F_d` at `t`, remembering the last value (a step's end is the next one's start).
