@@ -125,6 +125,15 @@ fn bad_studies_exit_2_name_the_key_and_write_nothing() {
             "ts",
         ),
         ("[[controller]]\nkind = \"lqr\"\n", "lqr"),
+        // Parts the trace does not run are checked too: a Monte-Carlo run would refuse them.
+        (
+            "[[controller]]\nkind = \"pid\"\n[uncertainty.plant]\ndamping = { dist = \"uniform\", rel = 2.0 }\n",
+            "damping",
+        ),
+        (
+            "[[controller]]\nkind = \"pid\"\n[sweep]\nzeta = [0.1, 0.2]\n",
+            "zeta",
+        ),
     ];
     for (i, (text, key)) in cases.iter().enumerate() {
         let study = dir.join(format!("bad{i}.toml"));

@@ -149,6 +149,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             force,
         }) => {
             let study_file = Study::from_path(&study)?;
+            trace::check_whole_study(&study_file)?;
             let index = study_file.find_controller(&controller)?;
             output::check_writable(&out, force)?;
             let scenario = study_file.scenario(index);

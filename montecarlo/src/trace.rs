@@ -11,9 +11,19 @@ use pouch_sim::units::{m_to_mm, pa_to_mbar_gauge};
 
 use crate::McError;
 use crate::output::write_atomically;
+use crate::sweep::Sweep;
+use crate::uncertainty::Uncertainty;
 
 /// The CSV header.
 pub const HEADER: &str = "t_s,x_mm,xd_mm,p1_mbar,p2_mbar,p1_cmd_mbar,p2_cmd_mbar,fd_hat_n";
+
+/// Checks the parts of `study` a trace does not use (`[uncertainty]`, `[sweep]`), so that a
+/// trace also validates the file a Monte-Carlo run or a gain map would read.
+pub fn check_whole_study(study: &pouch_sim::study::Study) -> Result<(), McError> {
+    Uncertainty::from_study(study).map_err(McError::Uncertainty)?;
+    Sweep::from_study(study)?;
+    Ok(())
+}
 
 /// Runs `scenario` and keeps its samples.
 pub fn run(scenario: &Scenario) -> (RunOutcome, Vec<Sample>) {

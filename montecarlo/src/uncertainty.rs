@@ -99,6 +99,30 @@ pub struct UncertaintyError {
     pub message: String,
 }
 
+/// Probability left in each tail when checking what a distribution can draw.
+const SUPPORT_TAIL: f64 = 1e-9;
+
+/// Refuses a distribution of plant parameter `name` whose draws can leave the parameter's
+/// admissible range: its values at probability [`SUPPORT_TAIL`] and `1 − SUPPORT_TAIL` (the
+/// ends of a uniform, ±6σ of a normal) must each make a valid plant with the study's other
+/// values. Otherwise whether the study runs would depend on the seed and the sample count.
+fn check_support(study: &Study, name: &str, dist: &Dist) -> Result<(), String> {
+    for (u, end) in [(SUPPORT_TAIL, "lower"), (1.0 - SUPPORT_TAIL, "upper")] {
+        let v = dist.quantile(u);
+        let mut params = study.plant_params.clone();
+        let checked = params
+            .set(name, v)
+            .and_then(|()| params.resolve().map(|_| ()));
+        if let Err(e) = checked {
+            return Err(format!(
+                "at the {end} end of its draws (probability {SUPPORT_TAIL:e}), {e}; narrow it, \
+                 or bound it (`low`/`high` of a uniform or truncated_normal)"
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl Uncertainty {
     /// No uncertainty: every sample is the nominal plant.
     pub fn none() -> Self {
@@ -142,10 +166,9 @@ impl Uncertainty {
                     ),
                 )
             })?;
-            plant.push((
-                name.clone(),
-                spec.resolve(nom).map_err(|m| err(&section, m))?,
-            ));
+            let dist = spec.resolve(nom).map_err(|m| err(&section, m))?;
+            check_support(study, name, &dist).map_err(|m| err(&section, m))?;
+            plant.push((name.clone(), dist));
         }
         let mut disturbance = Vec::new();
         for (name, spec) in &file.disturbance {
@@ -524,6 +547,18 @@ mod tests {
                 "[uncertainty]\n[uncertainty.plant]\ndamping = { dist = \"uniform\", rel = -0.1 }",
                 "rel",
             ),
+            (
+                "[uncertainty]\n[uncertainty.plant]\ndamping = { dist = \"uniform\", rel = 1.5 }",
+                "lower end",
+            ),
+            (
+                "[uncertainty]\n[uncertainty.plant]\nmass = { dist = \"normal\", rel_sd = 0.2 }",
+                "`mass` must be a finite number > 0",
+            ),
+            (
+                "[uncertainty]\n[uncertainty.plant]\ncritical_ratio = { dist = \"uniform\", low = 0.5, high = 1.2 }",
+                "upper end",
+            ),
             ("[uncertainty]\nplan = \"sobol\"", "sobol"),
             (
                 "[uncertainty]\nfrom_fit = \"missing-fit.toml\"",
@@ -537,6 +572,19 @@ mod tests {
                 e.contains(what) && e.starts_with("s.toml") || e.contains("missing-fit"),
                 "{what}: {e}"
             );
+        }
+    }
+
+    #[test]
+    fn distributions_within_the_admissible_range_are_accepted() {
+        for text in [
+            "damping = { dist = \"uniform\", rel = 1.0 }",
+            "mass = { dist = \"normal\", rel_sd = 0.15 }",
+            "mass = { dist = \"truncated_normal\", rel_sd = 0.5, low = 0.01 }",
+            "nu = { dist = \"lognormal\", sigma = 1.0 }",
+        ] {
+            let s = study(&format!("[uncertainty]\n[uncertainty.plant]\n{text}"));
+            assert!(Uncertainty::from_study(&s).is_ok(), "{text}");
         }
     }
 
