@@ -152,6 +152,20 @@ fn results_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
         &out("bad"),
     ]);
     assert_eq!(o.status.code(), Some(2));
+    // A shard with no samples (more shards than samples) is refused, and creates nothing.
+    let o = run(&[
+        "--samples",
+        "2",
+        "--shard",
+        "0/3",
+        s,
+        "--out",
+        &out("empty"),
+    ]);
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{msg}");
+    assert!(msg.contains("--shard 0/3 holds none"), "{msg}");
+    assert!(!std::path::Path::new(&out("empty")).exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -212,12 +212,20 @@ pub fn run_study(
             "--shard {k}/{n}: need 0 ≤ K < N (K is 0-based)"
         )));
     }
+    let range = shard_range(opts.samples, opts.shard);
+    if let Some((k, n)) = opts.shard
+        && range.is_empty()
+    {
+        return Err(McError::Usage(format!(
+            "--shard {k}/{n} holds none of the {} samples: use at most as many shards as samples",
+            opts.samples
+        )));
+    }
     if opts.threads == Some(0) {
         return Err(McError::Usage("--threads must be at least 1".into()));
     }
     prepare_output(&opts.out, opts.force)?;
     let seed = opts.seed.unwrap_or(study.run.seed);
-    let range = shard_range(opts.samples, opts.shard);
     let mut provenance = Provenance {
         tool: "pouch-mc".into(),
         version: env!("CARGO_PKG_VERSION").into(),
