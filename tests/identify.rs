@@ -213,6 +213,22 @@ fn grid_search_over_nu_finds_the_truth_when_the_rest_is_true() {
         "0.1",
     ]);
     assert_eq!(bad.status.code(), Some(2));
+    // An unknown parameter is named with the option it came from.
+    let bad = run(&[
+        "grid",
+        &shared("step_up.csv"),
+        "--param",
+        "nuu",
+        "--from",
+        "1",
+        "--to",
+        "2",
+        "--step",
+        "0.5",
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(e.contains("--param: unknown parameter `nuu`"), "{e}");
 }
 
 #[test]
@@ -346,7 +362,17 @@ fn bad_recordings_exit_2_naming_file_row_and_column() {
         (good.replace("x_mm", "x_cm"), "unknown unit `cm`"),
         (
             good.replacen("0.0100,150.0,150.0,0.00", "0.0100,150.0,150.0,NaN", 1),
-            "row 2",
+            "line 3, column `x_mm`",
+        ),
+        (
+            good.replace("t_s", "t_ms")
+                .replacen("0.0300,", "0.0100,", 1),
+            "line 5: `t_ms` = 0.01 does not increase (the line before has 0.02)",
+        ),
+        (good.replace("x_mm", "x_m"), "is the column's unit right"),
+        (
+            good.replacen("0.0200,150.0,150.0", "0.0200,-1500.0,150.0", 1),
+            "below vacuum",
         ),
         (
             good.replacen("0.0200,150.0,150.0,0.00", "0.0200,150.0,150.0,", 1),

@@ -164,6 +164,18 @@ impl FitOptions {
     }
 }
 
+/// Refuses a parameter name that `PlantParams` does not know, naming the option it came from.
+pub fn check_parameter_name(option: &str, name: &str) -> Result<(), IdError> {
+    if PlantParams::NAMES.contains(&name) {
+        Ok(())
+    } else {
+        Err(IdError::Usage(format!(
+            "{option}: unknown parameter `{name}`; known: {}",
+            PlantParams::NAMES.join(", ")
+        )))
+    }
+}
+
 /// The problem `opts` describe.
 pub fn build_problem(opts: &FitOptions) -> Result<FitProblem, IdError> {
     let base = read_params(opts.params.as_deref())?;
@@ -171,7 +183,7 @@ pub fn build_problem(opts: &FitOptions) -> Result<FitProblem, IdError> {
     let recordings = opts
         .data
         .iter()
-        .map(|p| read_recording(p, plant.p_atm))
+        .map(|p| read_recording(p, &plant))
         .collect::<Result<Vec<_>, _>>()?;
     let mut names = opts.fit.clone();
     if opts.directional {

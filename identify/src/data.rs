@@ -9,6 +9,7 @@
 use std::path::Path;
 
 use polars::prelude::{CsvReadOptions, DataType, SerReader};
+use pouch_sim::Plant;
 
 /// One recording in SI.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,27 +72,31 @@ pub enum DataError {
         known: String,
     },
     /// A cell that is empty or not a finite number.
-    #[error("{path}: row {row}, column `{column}`: {problem}")]
+    #[error("{path}: line {line}, column `{column}`: {problem}")]
     BadCell {
         /// File.
         path: String,
-        /// 1-based data row (the header is row 0).
-        row: usize,
+        /// 1-based line of the file (the header's is 1 unless blank lines precede it).
+        line: usize,
         /// Header.
         column: String,
         /// What is wrong.
         problem: String,
     },
     /// Time that does not increase.
-    #[error("{path}: row {row}: time {t} does not increase (previous {previous})")]
+    #[error(
+        "{path}: line {line}: `{column}` = {t} does not increase (the line before has {previous})"
+    )]
     TimeNotIncreasing {
         /// File.
         path: String,
-        /// Row.
-        row: usize,
-        /// Time there.
+        /// 1-based line of the file.
+        line: usize,
+        /// The time column's header.
+        column: String,
+        /// Time there, in the column's unit.
         t: f64,
-        /// Time before.
+        /// Time before, in the column's unit.
         previous: f64,
     },
     /// Too few rows to fit anything.
@@ -108,6 +113,15 @@ pub enum DataError {
 
 /// Fewest rows accepted.
 pub const MIN_ROWS: usize = 10;
+
+/// How far (in strokes) a recorded position may lie beyond the plant's stroke ends: a little,
+/// for an encoder's zero set off the model's calibration point.
+pub const STROKE_SLACK: f64 = 0.05;
+
+/// `v` rounded to 12 significant digits: a value converted to SI and back, as the file had it.
+fn as_written(v: f64) -> f64 {
+    format!("{v:.11e}").parse().unwrap_or(v)
+}
 
 fn scale_of(quantity: &str, unit: &str) -> Option<f64> {
     match (quantity, unit) {
@@ -133,14 +147,19 @@ fn known_units(quantity: &str) -> &'static str {
 }
 
 /// Reads and checks a recording; pressures become absolute with `p_atm`.
-pub fn read_recording(path: &Path, p_atm: f64) -> Result<Recording, DataError> {
+///
+/// Positions more than [`STROKE_SLACK`] strokes beyond `plant`'s stroke ends are refused.
+pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError> {
+    let p_atm = plant.p_atm;
     let name = path.display().to_string();
     let read_err = |message: String| DataError::Read {
         path: name.clone(),
         message,
     };
     // Rows whose field count differs from the header's, named by line before the CSV reader
-    // reports them in its own terms (recordings are plain numbers: no quoted commas).
+    // reports them in its own terms (recordings are plain numbers: no quoted commas). The
+    // lines of the data rows are kept, so that errors name lines of the file.
+    let mut data_lines: Vec<usize> = Vec::new();
     if let Ok(text) = std::fs::read_to_string(path) {
         let mut lines = text
             .lines()
@@ -148,15 +167,20 @@ pub fn read_recording(path: &Path, p_atm: f64) -> Result<Recording, DataError> {
             .filter(|(_, l)| !l.trim().is_empty());
         if let Some((_, header)) = lines.next() {
             let m = header.split(',').count();
-            if let Some((i, l)) = lines.find(|(_, l)| l.split(',').count() != m) {
-                return Err(read_err(format!(
-                    "line {} has {} fields, the header has {m}",
-                    i + 1,
-                    l.split(',').count()
-                )));
+            for (i, l) in lines {
+                if l.split(',').count() != m {
+                    return Err(read_err(format!(
+                        "line {} has {} fields, the header has {m}",
+                        i + 1,
+                        l.split(',').count()
+                    )));
+                }
+                data_lines.push(i + 1);
             }
         }
     }
+    // Data row `i` (0-based) is on this line of the file.
+    let line_of = |i: usize| data_lines.get(i).copied().unwrap_or(i + 2);
     let df = CsvReadOptions::default()
         .with_has_header(true)
         .with_infer_schema_length(Some(0))
@@ -207,8 +231,8 @@ pub fn read_recording(path: &Path, p_atm: f64) -> Result<Recording, DataError> {
     };
     let t_col = need("t", "t", "t_s")?;
     let x_col = need("x", "x", "x_mm")?;
-    let c1 = need("p1_cmd", "p", "p1_cmd_mbar")?;
-    let c2 = need("p2_cmd", "p", "p2_cmd_mbar")?;
+    let c1_col = need("p1_cmd", "p", "p1_cmd_mbar")?;
+    let c2_col = need("p2_cmd", "p", "p2_cmd_mbar")?;
     let m1 = find("p1", "p")?;
     let m2 = find("p2", "p")?;
     let values = |(col, scale): &(String, f64)| -> Result<Vec<f64>, DataError> {
@@ -222,7 +246,7 @@ pub fn read_recording(path: &Path, p_atm: f64) -> Result<Recording, DataError> {
             .map(|(i, v)| {
                 let bad = |problem: &str| DataError::BadCell {
                     path: name.clone(),
-                    row: i + 1,
+                    line: line_of(i),
                     column: col.clone(),
                     problem: problem.to_string(),
                 };
@@ -253,14 +277,49 @@ pub fn read_recording(path: &Path, p_atm: f64) -> Result<Recording, DataError> {
         if t[i] <= t[i - 1] {
             return Err(DataError::TimeNotIncreasing {
                 path: name.clone(),
-                row: i + 1,
-                t: t[i],
-                previous: t[i - 1],
+                line: line_of(i),
+                column: t_col.0.clone(),
+                t: as_written(t[i] / t_col.1),
+                previous: as_written(t[i - 1] / t_col.1),
             });
         }
     }
     let x = values(&x_col)?;
-    let (c1, c2) = (values(&c1)?, values(&c2)?);
+    // A position beyond the stroke cannot be fitted; far beyond, the unit is likely wrong.
+    let (lo, hi) = (plant.x_min(), plant.x_max());
+    let slack = STROKE_SLACK * plant.stroke;
+    if let Some(i) = x.iter().position(|&v| v < lo - slack || v > hi + slack) {
+        return Err(DataError::BadCell {
+            path: name.clone(),
+            line: line_of(i),
+            column: x_col.0.clone(),
+            problem: format!(
+                "position {} mm lies beyond the stroke ({:.3}..{:.3} mm from the calibration \
+                 point): is the column's unit right, or the plant's `stroke` and `x0`?",
+                x[i] * 1e3,
+                lo * 1e3,
+                hi * 1e3
+            ),
+        });
+    }
+    let below_vacuum = |col: &(String, f64), v: &[f64]| -> Result<(), DataError> {
+        match v.iter().position(|&g| p_atm + g < 0.0) {
+            Some(i) => Err(DataError::BadCell {
+                path: name.clone(),
+                line: line_of(i),
+                column: col.0.clone(),
+                problem: format!(
+                    "{} mbar gauge is below vacuum ({} mbar): is the column's unit right?",
+                    v[i] / 100.0,
+                    -p_atm / 100.0
+                ),
+            }),
+            None => Ok(()),
+        }
+    };
+    let (c1, c2) = (values(&c1_col)?, values(&c2_col)?);
+    below_vacuum(&c1_col, &c1)?;
+    below_vacuum(&c2_col, &c2)?;
     let cmd = c1
         .iter()
         .zip(&c2)
@@ -268,7 +327,10 @@ pub fn read_recording(path: &Path, p_atm: f64) -> Result<Recording, DataError> {
         .collect();
     let p = match (m1, m2) {
         (Some(a), Some(b)) => {
-            let (a, b) = (values(&a)?, values(&b)?);
+            let (a_values, b_values) = (values(&a)?, values(&b)?);
+            below_vacuum(&a, &a_values)?;
+            below_vacuum(&b, &b_values)?;
+            let (a, b) = (a_values, b_values);
             Some([
                 a.iter().map(|v| p_atm + v).collect(),
                 b.iter().map(|v| p_atm + v).collect(),

@@ -6,8 +6,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 use pouch_identify::cli::{
-    FitOptions, IdError, build_problem, check_file_destination, fit_table, fit_toml, read_params,
-    run_fit, write_file,
+    FitOptions, IdError, build_problem, check_file_destination, check_parameter_name, fit_table,
+    fit_toml, read_params, run_fit, write_file,
 };
 use pouch_identify::grid;
 use pouch_identify::synth::{StepTest, step_csv};
@@ -217,6 +217,7 @@ fn run(cli: Cli) -> Result<(), IdError> {
             json,
             force,
         } => {
+            check_parameter_name("--param", &param)?;
             let values = grid::grid_values(from, to, step)?;
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(format!("grid_{param}")));
             let opts = FitOptions {
