@@ -37,7 +37,7 @@ use crate::error::StudyError;
 use crate::params::{Plant, PlantParams};
 use crate::reference::Trajectory;
 use crate::theory::TheoryConstants;
-use crate::units::mm_to_m;
+use crate::units::{m_to_mm, mm_to_m, pa_to_mbar_gauge};
 
 /// The reference kinds of MODEL.md §6.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -334,6 +334,9 @@ impl Study {
                 ));
             }
         }
+        study
+            .check_physical_range()
+            .map_err(|m| invalid("run", m))?;
         // A run that would not end in reasonable time is refused rather than left to hang.
         let steps = study.duration() / study.solver.step.min(crate::closed_loop::CONTINUOUS_SAMPLE);
         if steps > MAX_STEPS {
@@ -356,6 +359,42 @@ impl Study {
             TrajectoryKind::Sine => 24.0,
             _ => 22.0,
         })
+    }
+
+    /// Refuses set-point limits or a rest pressure below vacuum, and a reference that leaves
+    /// the plant's stroke (runs that could only fail).
+    fn check_physical_range(&self) -> Result<(), String> {
+        let r = &self.run;
+        let vacuum_mbar = pa_to_mbar_gauge(0.0, self.plant.p_atm);
+        for (key, v) in [("p_min", r.p_min), ("p_rest", r.p_rest)] {
+            if v < vacuum_mbar {
+                return Err(format!(
+                    "`{key}` = {v} mbar gauge is below vacuum ({vacuum_mbar} mbar at the \
+                     plant's p_atm)"
+                ));
+            }
+        }
+        let (key, lo, hi) = match r.trajectory {
+            TrajectoryKind::Cubic | TrajectoryKind::Sine => {
+                ("amplitude", -mm_to_m(r.amplitude), mm_to_m(r.amplitude))
+            }
+            TrajectoryKind::Hold => (
+                "hold_position",
+                mm_to_m(r.hold_position),
+                mm_to_m(r.hold_position),
+            ),
+        };
+        let (x_min, x_max) = (self.plant.x_min(), self.plant.x_max());
+        if lo < x_min || hi > x_max {
+            return Err(format!(
+                "`{key}` takes the reference to {} mm, beyond the stroke ({:.4}..{:.4} mm from \
+                 the calibration point)",
+                m_to_mm(if lo < x_min { lo } else { hi }),
+                m_to_mm(x_min),
+                m_to_mm(x_max)
+            ));
+        }
+        Ok(())
     }
 
     /// The reference of `[run]`.
@@ -578,6 +617,13 @@ mod tests {
             ("[model]\nnuu = 2.0\n", "nuu"),
             ("[run]\ntrajectory = \"square\"\n", "square"),
             ("[solver]\nstep = 0.0\n", "step"),
+            ("[run]\np_min = -1500.0\n", "below vacuum"),
+            ("[run]\np_rest = -2000.0\n", "`p_rest`"),
+            ("[run]\namplitude = 6.0\n", "beyond the stroke"),
+            (
+                "[run]\ntrajectory = \"hold\"\nhold_position = -5.6\n",
+                "hold_position",
+            ),
             ("[run]\nduration = 1e300\n", "step"),
             ("[solver]\nstep = 1e-9\n", "step"),
             ("[[controller]]\nkind = \"pid\"\np_mid = 1e6\n", "p_mid"),
