@@ -1,13 +1,21 @@
 //! Accuracy helper: `accuracy STUDY [ideal] [fine]` runs every controller at several integrator
 //! steps and prints RMSE and the largest position difference from the finest step (`fine`:
-//! steps from 31.25 µs to 0.25 ms, to see whether the reference itself has converged).
+//! steps from 31.25 µs to 0.25 ms, to see whether the reference itself has converged;
+//! `steps=a,b,c`: these steps, the first as the reference).
 use pouch_sim::closed_loop::TimeMode;
 use pouch_sim::study::Study;
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     let study = Study::from_path(std::path::Path::new(&a[1])).unwrap();
     let ideal = a.iter().any(|s| s == "ideal");
-    let steps: &[f64] = if a.iter().any(|s| s == "fine") {
+    // `steps=1.25e-4,1e-3,2e-3`: the first is the reference.
+    let given: Option<Vec<f64>> = a
+        .iter()
+        .find_map(|s| s.strip_prefix("steps="))
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect());
+    let steps: &[f64] = if let Some(g) = &given {
+        g
+    } else if a.iter().any(|s| s == "fine") {
         &[3.125e-5, 6.25e-5, 1.25e-4, 2.5e-4]
     } else {
         &[1.25e-4, 2.5e-4, 5e-4, 1e-3, 2e-3, 2.5e-3, 5e-3, 1e-2]
