@@ -31,6 +31,8 @@ pub enum IdError {
         path: String,
         /// Why.
         message: String,
+        /// Whether the user can fix it (permission, a missing folder, …): exit status 2.
+        users: bool,
     },
 }
 
@@ -38,8 +40,27 @@ impl IdError {
     /// Exit status.
     pub fn exit_code(&self) -> u8 {
         match self {
+            IdError::Write { users: true, .. } => 2,
             IdError::Write { .. } | IdError::Fit(_) => 1,
             _ => 2,
+        }
+    }
+
+    /// A write to `path` that failed with `e`.
+    pub fn write_io(path: &Path, e: &std::io::Error) -> Self {
+        IdError::Write {
+            path: path.display().to_string(),
+            message: e.to_string(),
+            users: pouch_sim::error::io_error_is_users(e.kind()),
+        }
+    }
+
+    /// A write to `path` that failed for a reason other than the file system's (encoding).
+    pub fn write_other(path: &Path, message: String) -> Self {
+        IdError::Write {
+            path: path.display().to_string(),
+            message,
+            users: false,
         }
     }
 }
@@ -115,10 +136,7 @@ pub fn write_file(path: &Path, text: &str, force: bool) -> Result<(), IdError> {
             .map(|n| n.to_string_lossy())
             .unwrap_or_default()
     ));
-    let w = |e: std::io::Error| IdError::Write {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
+    let w = |e: std::io::Error| IdError::write_io(path, &e);
     let mut f = std::fs::File::create(&tmp).map_err(w)?;
     f.write_all(text.as_bytes()).map_err(w)?;
     f.sync_all().map_err(w)?;
@@ -374,4 +392,21 @@ pub fn fit_table(r: &FitResult) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::IdError;
+    use std::io::{Error, ErrorKind};
+    use std::path::Path;
+
+    #[test]
+    fn a_write_the_user_can_fix_exits_2_a_machine_failure_1() {
+        let path = Path::new("fit.toml");
+        let io = |kind| IdError::write_io(path, &Error::from(kind)).exit_code();
+        assert_eq!(io(ErrorKind::PermissionDenied), 2);
+        assert_eq!(io(ErrorKind::NotFound), 2);
+        assert_eq!(io(ErrorKind::StorageFull), 1);
+        assert_eq!(IdError::write_other(path, "png".into()).exit_code(), 1);
+    }
 }

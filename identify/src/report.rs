@@ -35,10 +35,7 @@ pub fn register_font() {
 }
 
 fn write_err(path: &Path) -> impl Fn(String) -> IdError + '_ {
-    move |message| IdError::Write {
-        path: path.display().to_string(),
-        message,
-    }
+    move |message| IdError::write_other(path, message)
 }
 
 fn stem(path: &str) -> String {
@@ -82,7 +79,7 @@ pub fn check_report(
 }
 
 fn rename(tmp: &Path, target: &Path) -> Result<(), IdError> {
-    std::fs::rename(tmp, target).map_err(|e| write_err(target)(e.to_string()))
+    std::fs::rename(tmp, target).map_err(|e| IdError::write_io(target, &e))
 }
 
 /// Writes the report of `result` into `dir`.
@@ -93,7 +90,7 @@ pub fn write_report(
     force: bool,
 ) -> Result<(), IdError> {
     check_report(problem, result, dir, force)?;
-    std::fs::create_dir_all(dir).map_err(|e| write_err(dir)(e.to_string()))?;
+    std::fs::create_dir_all(dir).map_err(|e| IdError::write_io(dir, &e))?;
     register_font();
     let theta: Vec<f64> = result.parameters.iter().map(|p| p.estimate.ln()).collect();
     let params = problem
@@ -113,7 +110,7 @@ pub fn write_report(
         residual_frame(problem, &sims, &gauge).map_err(|e| write_err(&target)(e.to_string()))?;
     let tmp = dir.join(".residuals.parquet.partial");
     {
-        let file = std::fs::File::create(&tmp).map_err(|e| write_err(&target)(e.to_string()))?;
+        let file = std::fs::File::create(&tmp).map_err(|e| IdError::write_io(&target, &e))?;
         ParquetWriter::new(file)
             .finish(&mut df)
             .map_err(|e| write_err(&target)(e.to_string()))?;

@@ -29,7 +29,9 @@ pub mod uncertainty;
 
 use thiserror::Error;
 
-/// Errors of `pouch-mc`: user errors (exit status 2) and failures of the machine (exit 1).
+/// Errors of `pouch-mc`: user errors (exit status 2) and failures of the machine (exit 1); a
+/// write that fails for want of permission or of a folder is the user's
+/// ([`pouch_sim::error::io_error_is_users`]).
 #[derive(Debug, Error)]
 pub enum McError {
     /// A study file that cannot be run.
@@ -69,7 +71,31 @@ impl McError {
             | McError::Uncertainty(_)
             | McError::Usage(_)
             | McError::Merge(_) => 2,
-            McError::Write { .. } => 1,
+            McError::Write { source, .. } => {
+                if pouch_sim::error::io_error_is_users(source.kind()) {
+                    2
+                } else {
+                    1
+                }
+            }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::McError;
+    use std::io::{Error, ErrorKind};
+
+    #[test]
+    fn a_write_the_user_can_fix_exits_2_a_machine_failure_1() {
+        let write = |kind| McError::Write {
+            path: "out/runs.parquet".into(),
+            source: Error::from(kind),
+        };
+        assert_eq!(write(ErrorKind::PermissionDenied).exit_code(), 2);
+        assert_eq!(write(ErrorKind::ReadOnlyFilesystem).exit_code(), 2);
+        assert_eq!(write(ErrorKind::StorageFull).exit_code(), 1);
+        assert_eq!(McError::Usage("x".into()).exit_code(), 2);
     }
 }
