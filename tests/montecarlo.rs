@@ -152,6 +152,24 @@ fn results_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
         &out("bad"),
     ]);
     assert_eq!(o.status.code(), Some(2));
+    // A shard whose runs are not the ones its manifest names (copied from another shard).
+    let forged = dir.join("forged");
+    std::fs::create_dir_all(&forged).unwrap();
+    for (from, file) in [("shard1", "manifest.json"), ("shard0", "runs.parquet")] {
+        std::fs::copy(dir.join(from).join(file), forged.join(file)).unwrap();
+    }
+    let o = run(&[
+        "merge",
+        &out("shard0"),
+        forged.to_str().unwrap(),
+        &out("shard2"),
+        "--out",
+        &out("forged_merge"),
+    ]);
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{msg}");
+    assert!(msg.contains("but its manifest says samples"), "{msg}");
+    assert!(!std::path::Path::new(&out("forged_merge")).exists());
     // A shard with no samples (more shards than samples) is refused, and creates nothing.
     let o = run(&[
         "--samples",

@@ -17,6 +17,43 @@ fn read_manifest(dir: &Path) -> Result<Provenance, McError> {
         .map_err(|e| McError::Merge(format!("{}: not a pouch-mc manifest: {e}", path.display())))
 }
 
+/// Checks that a shard's runs are the ones its manifest describes: every sample of its range,
+/// once per controller (a runs file copied from another shard or cut short is refused).
+fn check_runs_match(
+    runs: &polars::prelude::DataFrame,
+    m: &Provenance,
+    controllers: u64,
+) -> Result<(), String> {
+    let column = runs
+        .column("sample")
+        .and_then(|c| c.u64().cloned())
+        .map_err(|e| e.to_string())?;
+    let mut samples: Vec<u64> = column.iter().map(|v| v.unwrap_or(u64::MAX)).collect();
+    samples.sort_unstable();
+    let (min, max) = (samples.first().copied(), samples.last().copied());
+    samples.dedup();
+    let unique = samples.len() as u64;
+    let wanted = m.end_sample - m.first_sample;
+    let matches = runs.height() as u64 == wanted * controllers
+        && unique == wanted
+        && (wanted == 0 || (min == Some(m.first_sample) && max == Some(m.end_sample - 1)));
+    if matches {
+        Ok(())
+    } else {
+        Err(format!(
+            "holds {} runs of {unique} samples ({}), but its manifest says samples {}..{} for \
+             {controllers} controllers",
+            runs.height(),
+            match (min, max) {
+                (Some(a), Some(b)) => format!("{a}..={b}"),
+                _ => "none".into(),
+            },
+            m.first_sample,
+            m.end_sample
+        ))
+    }
+}
+
 /// Merges shard folders `dirs` into `out`.
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, McError> {
     let started = std::time::Instant::now();
@@ -67,12 +104,20 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
             "shards {seen:?} given; need each of 0..{n} exactly once"
         )));
     }
-    prepare_output(out, force)?;
-    let mut merged: Option<polars::prelude::DataFrame> = None;
-    for d in dirs {
+    let controllers = first.controllers.len() as u64;
+    let mut shards = Vec::with_capacity(dirs.len());
+    for (m, d) in manifests.iter().zip(dirs) {
         let path = d.join("runs.parquet");
         let df = tables::read_parquet(&path)
             .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
+        check_runs_match(&df, m, controllers)
+            .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
+        shards.push(df);
+    }
+    prepare_output(out, force)?;
+    let mut merged: Option<polars::prelude::DataFrame> = None;
+    for (d, df) in dirs.iter().zip(shards) {
+        let path = d.join("runs.parquet");
         merged = Some(match merged {
             None => df,
             Some(m) => m
