@@ -344,6 +344,10 @@ fn bad_input_exits_2_and_overwrites_nothing() {
     let s = study.to_str().unwrap();
     let r = run(&["--samples", "0", s, "--out", o]);
     assert_eq!(r.status.code(), Some(2));
+    // Two study files: one per run, said plainly (clap took the second for a subcommand).
+    let r = run(&["--samples", "2", s, s, "--out", o]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("one study per run, got 2"));
     // Outputs that cannot be: a file where the folder goes, a trace into a missing folder.
     let file = dir.join("a-file");
     std::fs::write(&file, "x").unwrap();

@@ -29,8 +29,9 @@ struct Cli {
 
 #[derive(Args, Clone)]
 struct RunArgs {
-    /// The study file (TOML).
-    study: Option<PathBuf>,
+    /// The study file (TOML). One per run: more are refused with a message that says so.
+    #[arg(value_name = "STUDY")]
+    studies: Vec<PathBuf>,
     /// Samples of the whole study (every controller runs on each); with [sweep], per cell.
     #[arg(long, default_value_t = 1000)]
     samples: u64,
@@ -177,9 +178,22 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
 }
 
 fn run(args: RunArgs) -> Result<ExitCode, McError> {
-    let study = args.study.ok_or_else(|| {
-        McError::Usage("no study file given: pouch-mc --samples N STUDY.toml (see --help)".into())
-    })?;
+    let study = match args.studies.as_slice() {
+        [] => {
+            return Err(McError::Usage(
+                "no study file given: pouch-mc --samples N STUDY.toml (see --help)".into(),
+            ));
+        }
+        [one] => one.clone(),
+        many => {
+            let names: Vec<String> = many.iter().map(|p| p.display().to_string()).collect();
+            return Err(McError::Usage(format!(
+                "one study per run, got {}: {}; run each on its own, with its own --out",
+                many.len(),
+                names.join(", ")
+            )));
+        }
+    };
     let out = args.out.unwrap_or_else(|| {
         let stem = study
             .file_stem()
