@@ -51,7 +51,7 @@ impl IdError {
         IdError::Write {
             path: path.display().to_string(),
             message: e.to_string(),
-            users: pouch_sim::error::io_error_is_users(e.kind()),
+            users: pouch_sim::files::io_error_is_users(e.kind()),
         }
     }
 
@@ -107,22 +107,10 @@ pub fn read_params(path: Option<&Path>) -> Result<PlantParams, IdError> {
 /// Refuses, before any work, a file path that cannot be written: a folder, or one whose folder
 /// does not exist (user errors).
 pub fn check_file_destination(path: &Path) -> Result<(), IdError> {
-    if path.is_dir() {
-        return Err(IdError::Usage(format!(
-            "{}: is a folder; name the file to write",
-            path.display()
-        )));
+    match pouch_sim::files::destination_problem(path) {
+        Some(problem) => Err(IdError::Usage(problem)),
+        None => Ok(()),
     }
-    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty())
-        && !parent.is_dir()
-    {
-        return Err(IdError::Usage(format!(
-            "{}: the folder {} does not exist",
-            path.display(),
-            parent.display()
-        )));
-    }
-    Ok(())
 }
 
 /// Writes `text` to `path` unless it exists and not `force`; whole or not at all.

@@ -12,21 +12,8 @@ use crate::McError;
 /// Refuses an existing `path` unless `force`, and a path that cannot be a file: a folder, or
 /// one whose folder does not exist (user errors, before any work).
 pub fn check_writable(path: &Path, force: bool) -> Result<(), McError> {
-    if path.is_dir() {
-        return Err(McError::Usage(format!(
-            "{}: is a folder; name the file to write",
-            path.display()
-        )));
-    }
-    let parent = path.parent().filter(|p| !p.as_os_str().is_empty());
-    if let Some(parent) = parent
-        && !parent.is_dir()
-    {
-        return Err(McError::Usage(format!(
-            "{}: the folder {} does not exist",
-            path.display(),
-            parent.display()
-        )));
+    if let Some(problem) = pouch_sim::files::destination_problem(path) {
+        return Err(McError::Usage(problem));
     }
     if path.exists() && !force {
         return Err(McError::OutputExists {

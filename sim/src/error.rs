@@ -67,36 +67,3 @@ pub enum StudyError {
         available: String,
     },
 }
-
-/// Whether a failed read or write is the user's to fix (exit status 2 in the binaries): a
-/// path that is missing, not a folder where one is needed or a folder where a file goes,
-/// without permission, or on a read-only file system. A full disk or an interrupted write is
-/// the machine's (exit 1).
-pub fn io_error_is_users(kind: std::io::ErrorKind) -> bool {
-    use std::io::ErrorKind as K;
-    matches!(
-        kind,
-        K::NotFound
-            | K::PermissionDenied
-            | K::AlreadyExists
-            | K::NotADirectory
-            | K::IsADirectory
-            | K::ReadOnlyFilesystem
-            | K::InvalidFilename
-    )
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::io::ErrorKind;
-
-    #[test]
-    fn io_errors_the_user_can_fix_are_told_apart() {
-        assert!(io_error_is_users(ErrorKind::PermissionDenied));
-        assert!(io_error_is_users(ErrorKind::ReadOnlyFilesystem));
-        assert!(io_error_is_users(ErrorKind::NotFound));
-        assert!(!io_error_is_users(ErrorKind::StorageFull));
-        assert!(!io_error_is_users(ErrorKind::Interrupted));
-    }
-}

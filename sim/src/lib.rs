@@ -32,6 +32,7 @@ pub mod digital;
 pub mod digital_loop;
 pub mod disturbance;
 pub mod error;
+pub mod files;
 pub mod flow;
 pub mod integrator;
 pub mod kernel;
