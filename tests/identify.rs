@@ -47,6 +47,18 @@ fn check_against(v: &serde_json::Value, truth: &[(&str, f64)]) {
             p["ci95"][1].as_f64().unwrap(),
         );
         let inside = lo <= *t && *t <= hi;
+        let verdict = p["verdict"].as_str().unwrap();
+        let closed =
+            p["ci95_closed"][0].as_bool().unwrap() && p["ci95_closed"][1].as_bool().unwrap();
+        assert_eq!(
+            verdict == "identifiable",
+            p["identifiable"].as_bool().unwrap(),
+            "{name}: {verdict}"
+        );
+        assert!(
+            verdict != "only_in_combination" || closed,
+            "{name}: only in combination with an open profile"
+        );
         assert!(
             inside || !p["identifiable"].as_bool().unwrap(),
             "{name}: truth {t} outside [{lo}, {hi}] yet called identifiable"

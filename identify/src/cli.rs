@@ -309,6 +309,15 @@ pub fn fit_toml(problem: &FitProblem, r: &FitResult, sources: &[PathBuf]) -> Str
                 .collect()
         )
     ));
+    s.push_str(&format!(
+        "verdict = {}\n",
+        list(
+            r.parameters
+                .iter()
+                .map(|p| format!("\"{}\"", p.verdict.words()))
+                .collect()
+        )
+    ));
     s.push_str(&format!("reduced_chi2 = {:e}\n", r.reduced_chi2));
     s.push_str("covariance = [\n");
     for (a, pa) in r.parameters.iter().enumerate() {
@@ -339,11 +348,7 @@ pub fn fit_table(r: &FitResult) -> String {
             p.ci95[1],
             if p.ci95_closed[1] { "" } else { "≥" }
         );
-        let verdict = if p.identifiable {
-            "identifiable".to_string()
-        } else {
-            format!("NOT identifiable: {}", p.note.clone().unwrap_or_default())
-        };
+        let verdict = p.verdict_with_note();
         s.push_str(&format!(
             "{:<14}{:>14.5e}{:>14.3e}{:>30}  {}\n",
             p.name, p.estimate, p.std_error, ci, verdict
@@ -351,7 +356,7 @@ pub fn fit_table(r: &FitResult) -> String {
     }
     for c in &r.combinations {
         s.push_str(&format!(
-            "determined: {} = {:.5e} (± {:.2} %)\n",
+            "determined: {} = {:.5e} (± {:.2} %, one standard error)\n",
             c.expression,
             c.value,
             100.0 * c.relative_std_error
@@ -369,14 +374,21 @@ pub fn fit_table(r: &FitResult) -> String {
     for (ch, v) in &r.channel_rmse {
         s.push_str(&format!("RMSE {ch} = {v:.5}\n"));
     }
-    s.push_str("correlation:\n");
-    for row in &r.correlation {
+    // Rows named, columns numbered as the rows: names are too long for column heads.
+    s.push_str(&format!(
+        "correlation:\n  {:<18}{}\n",
+        "",
+        (1..=r.parameters.len())
+            .map(|i| format!("{:>7}", format!("[{i}]")))
+            .collect::<String>()
+    ));
+    for (i, (row, p)) in r.correlation.iter().zip(&r.parameters).enumerate() {
         s.push_str(&format!(
-            "  {}\n",
+            "  {:<18}{}\n",
+            format!("[{}] {}", i + 1, p.name),
             row.iter()
-                .map(|v| format!("{v:+.3}"))
-                .collect::<Vec<_>>()
-                .join(" ")
+                .map(|v| format!("{:>7}", format!("{v:+.3}")))
+                .collect::<String>()
         ));
     }
     s

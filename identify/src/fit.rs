@@ -17,7 +17,10 @@
 //!    *not identifiable* and its interval reaches the bound it could not leave.
 //! 4. **Verdict**: identifiable iff both sides of the profile close and no correlation exceeds
 //!    0.99 in magnitude; for such a pair the well-determined combination `p_i · p_j^a` (the
-//!    eigenvector of the smallest eigenvalue of their 2 × 2 log covariance) is reported.
+//!    eigenvector of the smallest eigenvalue of their 2 × 2 log covariance) is reported. In
+//!    words ([`Verdict`]): `identifiable`; `only in combination` (the profile closes, but the
+//!    parameter trades off with another: alone it is known to its interval, the combination
+//!    far better); `NOT identifiable` (the profile does not close).
 
 use argmin::core::{Executor, State};
 use rayon::prelude::*;
@@ -46,13 +49,59 @@ pub struct ParamResult {
     pub ci95: [f64; 2],
     /// Whether each side of the profile closed inside the box.
     pub ci95_closed: [bool; 2],
-    /// The verdict.
+    /// Identifiable: [`Verdict::Identifiable`].
     pub identifiable: bool,
+    /// The verdict.
+    pub verdict: Verdict,
     /// Why not, when not.
     pub note: Option<String>,
     /// The profile's points `(value, Δχ²)`, in value order (for plots).
     #[serde(skip)]
     pub profile: Vec<(f64, f64)>,
+}
+
+/// What the data say of one parameter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Both sides of the profile close and no correlation exceeds 0.99.
+    Identifiable,
+    /// The profile closes, but the parameter trades off with another (|correlation| > 0.99):
+    /// alone it is known to its interval, a combination of the two far better.
+    OnlyInCombination,
+    /// The profile does not close inside the bounds.
+    NotIdentifiable,
+}
+
+impl Verdict {
+    /// The verdict of a parameter whose profile closed on each side as `closed`, with or
+    /// without a correlation beyond 0.99.
+    pub fn of(closed: [bool; 2], correlated: bool) -> Self {
+        match (closed, correlated) {
+            ([true, true], false) => Verdict::Identifiable,
+            ([true, true], true) => Verdict::OnlyInCombination,
+            _ => Verdict::NotIdentifiable,
+        }
+    }
+
+    /// In words, for tables and plots.
+    pub fn words(self) -> &'static str {
+        match self {
+            Verdict::Identifiable => "identifiable",
+            Verdict::OnlyInCombination => "only in combination",
+            Verdict::NotIdentifiable => "NOT identifiable",
+        }
+    }
+}
+
+impl ParamResult {
+    /// The verdict with its note, for tables.
+    pub fn verdict_with_note(&self) -> String {
+        match &self.note {
+            Some(note) => format!("{}: {note}", self.verdict.words()),
+            None => self.verdict.words().to_string(),
+        }
+    }
 }
 
 /// A combination the data determine when two parameters are not separable.
@@ -241,6 +290,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             .map(|b| (b, corr[k][b].abs()))
             .max_by(|a, b| a.1.total_cmp(&b.1));
         let mut note = None;
+        let mut correlated = false;
         if !(closed[0] && closed[1]) {
             note = Some(format!(
                 "profile does not close inside the bounds or cannot be followed ({}): the data do not bound it",
@@ -254,8 +304,9 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
         if let Some((b, r)) = worst
             && (r > 0.99 || !r.is_finite())
         {
+            correlated = true;
             note = Some(format!(
-                "not separable from `{}` (correlation {:.3})",
+                "trades off with `{}` (correlation {:.3})",
                 problem.spec.names[b], corr[k][b]
             ));
             if k < b
@@ -277,6 +328,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             ci95: ci,
             ci95_closed: closed,
             identifiable,
+            verdict: Verdict::of(closed, correlated),
             note,
             profile,
         });
@@ -591,4 +643,17 @@ fn profile_interval(
     points.dedup_by(|a, b| a.0 == b.0);
     let points = points.into_iter().map(|(v, d)| (v.exp(), d)).collect();
     Ok(([lo, hi], [lo_closed, hi_closed], points))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Verdict;
+
+    #[test]
+    fn verdicts_follow_the_profile_and_the_correlation() {
+        assert_eq!(Verdict::of([true, true], false), Verdict::Identifiable);
+        assert_eq!(Verdict::of([true, true], true), Verdict::OnlyInCombination);
+        assert_eq!(Verdict::of([true, false], true), Verdict::NotIdentifiable);
+        assert_eq!(Verdict::of([false, true], false), Verdict::NotIdentifiable);
+    }
 }

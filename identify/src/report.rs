@@ -332,11 +332,7 @@ fn profile<DB: DrawingBackend>(
     } else {
         (lo * 0.5, lo * 2.0)
     };
-    let verdict = if p.identifiable {
-        "identifiable"
-    } else {
-        "NOT identifiable"
-    };
+    let verdict = p.verdict.words();
     let mut c = ChartBuilder::on(root)
         .caption(
             format!("profile of {}: {verdict}", p.name),
