@@ -72,6 +72,37 @@ pub fn best(points: &[GridPoint]) -> Option<&GridPoint> {
         .min_by(|a, b| a.cost.total_cmp(&b.cost))
 }
 
+/// A reduced χ² of the best point above this says the model does not fit the recordings
+/// with the other parameters where they are (noise alone gives about 1).
+pub const POOR_FIT_CHI2: f64 = 10.0;
+
+/// What a reader of the grid should be warned of: a lowest cost on the grid's edge (the
+/// minimum may lie beyond it), or a best point that still fits badly.
+pub fn warnings(name: &str, points: &[GridPoint], residuals: usize) -> Vec<String> {
+    let mut out = Vec::new();
+    let Some(b) = best(points) else {
+        out.push("no grid value could be simulated".into());
+        return out;
+    };
+    let finite: Vec<&GridPoint> = points.iter().filter(|p| p.cost.is_finite()).collect();
+    if finite.len() > 1 && (b.value == finite[0].value || b.value == finite[finite.len() - 1].value)
+    {
+        out.push(format!(
+            "the lowest cost is at the grid's edge ({name} = {}): the minimum may lie beyond; \
+             widen --from/--to",
+            b.value
+        ));
+    }
+    let chi2 = 2.0 * b.cost / residuals.max(1) as f64;
+    if chi2 > POOR_FIT_CHI2 {
+        out.push(format!(
+            "χ²/n = {chi2:.1} at the lowest cost (about 1 for noise alone): with the other \
+             parameters at their values (--params) the model does not fit these recordings"
+        ));
+    }
+    out
+}
+
 /// The grid as a table.
 pub fn grid_frame(
     points: &[GridPoint],
@@ -251,6 +282,9 @@ pub fn grid_table(name: &str, points: &[GridPoint], residuals: usize) -> String 
             }
         ));
     }
+    for w in warnings(name, points, residuals) {
+        s.push_str(&format!("warning: {w}\n"));
+    }
     s
 }
 
@@ -265,5 +299,29 @@ mod tests {
         assert!((v[40] - 5.0).abs() < 1e-9);
         assert!(grid_values(2.0, 1.0, 0.1).is_err());
         assert!(grid_values(1.0, 2.0, 0.0).is_err());
+    }
+
+    #[test]
+    fn a_minimum_on_the_edge_or_a_poor_fit_is_warned_of() {
+        let point = |value: f64, cost: f64| GridPoint {
+            value,
+            cost,
+            rmse: Vec::new(),
+        };
+        // 100 residuals: χ²/n = cost / 50.
+        let inside = [point(1.0, 80.0), point(2.0, 50.0), point(3.0, 70.0)];
+        assert!(warnings("nu", &inside, 100).is_empty());
+        let edge = [point(1.0, 80.0), point(2.0, 70.0), point(3.0, 50.0)];
+        let w = warnings("nu", &edge, 100);
+        assert!(
+            w.len() == 1 && w[0].contains("grid's edge (nu = 3)"),
+            "{w:?}"
+        );
+        // The last finite point counts as the edge when later ones failed.
+        let failed_end = [point(1.0, 80.0), point(2.0, 50.0), point(3.0, f64::NAN)];
+        assert_eq!(warnings("nu", &failed_end, 100).len(), 1);
+        let poor = [point(1.0, 900.0), point(2.0, 800.0), point(3.0, 900.0)];
+        let w = warnings("nu", &poor, 100);
+        assert!(w.len() == 1 && w[0].contains("χ²/n = 16.0"), "{w:?}");
     }
 }

@@ -239,6 +239,7 @@ fn run(cli: Cli) -> Result<(), IdError> {
                         "param": param,
                         "out": out.display().to_string(),
                         "best": grid::best(&points).map(|b| b.value),
+                        "warnings": grid::warnings(&param, &points, problem.len()),
                         "points": points,
                     })
                 );
