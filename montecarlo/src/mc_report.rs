@@ -120,7 +120,11 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
             peak
         ));
     }
-    s.push_str("  (RMSE and max|e| in mm from t_on over ok runs; peak pressure in mbar gauge)\n");
+    s.push_str(
+        "  (RMSE and max|e| in mm from t_on over ok runs; max|e| is often the drift at t_on, \
+         before the controller acts; peak P p95: the larger of the two pouches' p95 peak \
+         pressures, mbar gauge)\n",
+    );
     for sm in r.summaries.iter().filter(|sm| sm.n_ok < sm.n) {
         s.push_str(&format!(
             "  not ok, {}: {} diverged, {} oscillating, {} saturated\n",
