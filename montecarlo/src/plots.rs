@@ -6,6 +6,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use pouch_sim::study::Study;
 
@@ -58,6 +59,7 @@ fn draw<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
     bins: &[(f64, f64, u32)],
+    empty_note: &str,
 ) -> Result<(), String> {
     area.fill(&WHITE).map_err(|e| e.to_string())?;
     let (lo, hi) = match (bins.first(), bins.last()) {
@@ -86,6 +88,20 @@ fn draw<DB: DrawingBackend>(
             Rectangle::new([(a, 0), (b, c)], RGBColor(40, 100, 170).mix(0.75).filled())
         }))
         .map_err(|e| e.to_string())?;
+    if bins.is_empty() {
+        // Empty axes alone would read as a plot that failed; say why there is nothing.
+        let (w, h) = area.dim_in_pixel();
+        let style = ("sans-serif", 18)
+            .into_font()
+            .color(&RGBColor(150, 30, 30))
+            .pos(Pos::new(HPos::Center, VPos::Center));
+        area.draw(&Text::new(
+            empty_note.to_string(),
+            (w as i32 / 2, h as i32 / 2),
+            style,
+        ))
+        .map_err(|e| e.to_string())?;
+    }
     area.present().map_err(|e| e.to_string())
 }
 
@@ -142,6 +158,10 @@ pub fn rmse_histograms(
             ok.len()
         );
         let bins = histogram(ok, 40);
+        let [diverged, oscillating, saturated] = stats.summaries[c].n_failed;
+        let empty_note = format!(
+            "no ok runs: {diverged} diverged, {oscillating} oscillating, {saturated} saturated"
+        );
         for ext in ["png", "svg"] {
             let target = PathBuf::from(rmse_plot_name(study, c, ext));
             let tmp = set.path(&rmse_plot_name(study, c, ext));
@@ -150,12 +170,14 @@ pub fn rmse_histograms(
                     &BitMapBackend::new(&tmp, (900, 540)).into_drawing_area(),
                     &title,
                     &bins,
+                    &empty_note,
                 )
             } else {
                 draw(
                     &SVGBackend::new(&tmp, (900, 540)).into_drawing_area(),
                     &title,
                     &bins,
+                    &empty_note,
                 )
             };
             result.map_err(draw_err(&target))?;
