@@ -239,7 +239,7 @@ fn overlay<DB: DrawingBackend>(
     );
     let mut c = ChartBuilder::on(&top)
         .caption(
-            format!("{}: measured (dots) and fitted model (line)", r.path),
+            format!("{}: measured (dots) and fitted model (lines)", r.path),
             ("sans-serif", 18),
         )
         .margin(10)
@@ -256,14 +256,25 @@ fn overlay<DB: DrawingBackend>(
     c.draw_series(
         r.t.iter()
             .zip(&r.x)
-            .map(|(t, x)| Circle::new((*t, m_to_mm(*x)), 2, BLACK.filled())),
+            .map(|(t, x)| Circle::new((*t, m_to_mm(*x)), 2, BLACK.mix(0.45).filled())),
     )
-    .map_err(e)?;
+    .map_err(e)?
+    .label("x measured")
+    .legend(|(x, y)| Circle::new((x + 9, y), 3, BLACK.mix(0.45).filled()));
     c.draw_series(LineSeries::new(
         r.t.iter().zip(sim).map(|(t, s)| (*t, m_to_mm(s[0]))),
         RED.stroke_width(2),
     ))
-    .map_err(e)?;
+    .map_err(e)?
+    .label("x fitted")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED.stroke_width(2)));
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font(("sans-serif", 13))
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.85))
+        .draw()
+        .map_err(e)?;
     let mut all = sim
         .iter()
         .flat_map(|s| [gauge(s[2]), gauge(s[3])])
@@ -284,29 +295,52 @@ fn overlay<DB: DrawingBackend>(
         .axis_desc_style(("sans-serif", 14))
         .draw()
         .map_err(e)?;
-    for (ch, colour) in [(0usize, BLUE), (1, GREEN)] {
+    // Measured: light dots; fitted: a dark line of the same hue, drawn over them.
+    let channels = [
+        (0usize, RGBColor(90, 140, 230), RGBColor(0, 30, 120)),
+        (1, RGBColor(110, 200, 110), RGBColor(0, 90, 0)),
+    ];
+    for (ch, light, dark) in channels {
         if let Some(p) = &r.p {
             c.draw_series(
                 r.t.iter()
                     .zip(&p[ch])
-                    .map(|(t, v)| Circle::new((*t, gauge(*v)), 2, colour.mix(0.5).filled())),
+                    .map(|(t, v)| Circle::new((*t, gauge(*v)), 2, light.mix(0.6).filled())),
             )
-            .map_err(e)?;
+            .map_err(e)?
+            .label(format!("P{} measured", ch + 1))
+            .legend(move |(x, y)| Circle::new((x + 9, y), 3, light.filled()));
         }
         c.draw_series(LineSeries::new(
             r.t.iter().zip(sim).map(|(t, s)| (*t, gauge(s[2 + ch]))),
-            colour.stroke_width(2),
+            dark.stroke_width(2),
         ))
         .map_err(e)?
-        .label(format!("P{}", ch + 1))
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+        .label(format!("P{} fitted", ch + 1))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], dark.stroke_width(2)));
     }
     c.configure_series_labels()
+        .position(SeriesLabelPosition::MiddleRight)
         .label_font(("sans-serif", 13))
         .border_style(BLACK)
+        .background_style(WHITE.mix(0.85))
         .draw()
         .map_err(e)?;
     root.present().map_err(e)
+}
+
+/// A value printed with 4 significant digits, in scientific notation outside 1e-3..1e4.
+struct Short(f64);
+
+impl std::fmt::Display for Short {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let v = self.0;
+        if (1e-3..1e4).contains(&v.abs()) {
+            write!(f, "{}", format!("{v:.4}").trim_end_matches('0').trim_end_matches('.'))
+        } else {
+            write!(f, "{v:.3e}")
+        }
+    }
 }
 
 fn profile<DB: DrawingBackend>(
@@ -335,7 +369,12 @@ fn profile<DB: DrawingBackend>(
     let verdict = p.verdict.words();
     let mut c = ChartBuilder::on(root)
         .caption(
-            format!("profile of {}: {verdict}", p.name),
+            format!(
+                "profile of {}: {verdict}; 95 % interval [{}, {}]",
+                p.name,
+                Short(p.ci95[0]),
+                Short(p.ci95[1])
+            ),
             ("sans-serif", 18),
         )
         .margin(12)
@@ -361,7 +400,9 @@ fn profile<DB: DrawingBackend>(
         pts.iter().map(|q| (q.0, q.1.min(cap))),
         BLUE.stroke_width(2),
     ))
-    .map_err(e)?;
+    .map_err(e)?
+    .label("profile: the others re-fitted")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
     c.draw_series(
         pts.iter()
             .map(|q| Circle::new((q.0, q.1.min(cap)), 3, BLUE.filled())),
@@ -373,16 +414,33 @@ fn profile<DB: DrawingBackend>(
         4,
         RED.stroke_width(2),
     ))
-    .map_err(e)?;
-    for v in p.ci95 {
-        c.draw_series(LineSeries::new([(v, 0.0), (v, cap)], BLACK.mix(0.6)))
+    .map_err(e)?
+    .label("Δχ² = 3.84 (95 %)")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED.stroke_width(2)));
+    for (i, v) in p.ci95.into_iter().enumerate() {
+        let line = c
+            .draw_series(LineSeries::new([(v, 0.0), (v, cap)], BLACK.mix(0.6)))
             .map_err(e)?;
+        if i == 0 {
+            line.label("95 % interval").legend(|(x, y)| {
+                PathElement::new(vec![(x + 9, y - 6), (x + 9, y + 6)], BLACK.mix(0.6))
+            });
+        }
     }
     c.draw_series(std::iter::once(TriangleMarker::new(
         (p.estimate, 0.0),
         8,
         RED.filled(),
     )))
-    .map_err(e)?;
+    .map_err(e)?
+    .label("estimate")
+    .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, RED.filled()));
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperMiddle)
+        .label_font(("sans-serif", 12))
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.85))
+        .draw()
+        .map_err(e)?;
     root.present().map_err(e)
 }
