@@ -336,7 +336,13 @@ impl std::fmt::Display for Short {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let v = self.0;
         if (1e-3..1e4).contains(&v.abs()) {
-            write!(f, "{}", format!("{v:.4}").trim_end_matches('0').trim_end_matches('.'))
+            write!(
+                f,
+                "{}",
+                format!("{v:.4}")
+                    .trim_end_matches('0')
+                    .trim_end_matches('.')
+            )
         } else {
             write!(f, "{v:.3e}")
         }

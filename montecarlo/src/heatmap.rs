@@ -1,6 +1,6 @@
 //! Heatmaps of a gain map (PNG and SVG), one per controller and setting of its third and
 //! further axes: the first gain across, the sampling period (or the second axis) up; each cell
-//! coloured by its p95 RMSE (log scale, viridis), labelled with its share of ok samples and the
+//! coloured by its p95 RMSE (log scale over the ok cells, viridis, saturating above), labelled with its share of ok samples and the
 //! dominant failure (D diverged, O oscillating, S saturated), framed in red where the
 //! linearised loop is predicted unstable (ρ ≥ 1), marked `!` where prediction and simulation
 //! disagree. On an `alpha` axis the article's condition `α > α_min` (MODEL.md §8) is drawn as a
@@ -152,19 +152,37 @@ fn failure_mark(s: &CellSummary) -> &'static str {
     if worst.0 == 0 { "" } else { worst.1 }
 }
 
+/// `v` to three significant digits, without an exponent (0.0525, 1.11, 12.3).
+fn three_digits(v: f64) -> String {
+    let decimals = (2 - v.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    format!("{v:.decimals$}")
+}
+
 fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result<(), String> {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
     let (nx, ny) = (f.x_values.len() as f64, f.y_values.len() as f64);
-    let logs: Vec<f64> = f
-        .cells
-        .iter()
-        .map(|c| c.2.rmse_p95_mm)
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .map(f64::log10)
-        .collect();
+    // The colour scale spans the ok cells (the failed ones, far worse, would flatten it) and
+    // saturates above; with no ok cell it spans them all.
+    let log_rmse = |ok_only: bool| -> Vec<f64> {
+        f.cells
+            .iter()
+            .filter(|c| c.2.cell_ok || !ok_only)
+            .map(|c| c.2.rmse_p95_mm)
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .map(f64::log10)
+            .collect()
+    };
+    let logs = match log_rmse(true) {
+        ok if !ok.is_empty() => ok,
+        _ => log_rmse(false),
+    };
     let lo = logs.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let saturates = f
+        .cells
+        .iter()
+        .any(|c| c.2.rmse_p95_mm.is_finite() && c.2.rmse_p95_mm.log10() > hi);
     let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0 as i32 - 150);
     let mut chart = ChartBuilder::on(&plot)
         .caption(&f.title, ("sans-serif", 20))
@@ -192,7 +210,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
             return RGBColor(190, 190, 190);
         }
         let t = if hi > lo {
-            (v.log10() - lo) / (hi - lo)
+            ((v.log10() - lo) / (hi - lo)).clamp(0.0, 1.0)
         } else {
             0.5
         };
@@ -301,21 +319,27 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     }
     let small = ("sans-serif", 12).into_font();
     if hi.is_finite() {
-        lg.draw(&Text::new(
-            format!("{:.2e} mm", 10f64.powf(hi)),
-            (26, 0),
-            small.clone(),
-        ))
-        .map_err(e)?;
-        lg.draw(&Text::new(
-            format!("{:.2e} mm", 10f64.powf(lo)),
-            (26, bar_h - 12),
-            small.clone(),
-        ))
-        .map_err(e)?;
+        // Five ticks, evenly spaced in log RMSE; the top one "≥" where failed cells saturate.
+        let ticks = if hi > lo { 4 } else { 0 };
+        for k in 0..=ticks {
+            let share = if ticks == 0 {
+                0.0
+            } else {
+                k as f64 / ticks as f64
+            };
+            let value = 10f64.powf(hi - share * (hi - lo));
+            let y = (share * (bar_h - 12) as f64) as i32;
+            let prefix = if k == 0 && saturates { "≥ " } else { "" };
+            lg.draw(&Text::new(
+                format!("{prefix}{} mm", three_digits(value)),
+                (26, y),
+                small.clone(),
+            ))
+            .map_err(e)?;
+        }
     }
     let notes = [
-        "p95 RMSE (log)",
+        "p95 RMSE (log; ok cells)",
         "% = samples ok",
         "D diverged",
         "O oscillating",
@@ -374,6 +398,14 @@ pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scale_ticks_have_three_significant_digits() {
+        assert_eq!(three_digits(0.052_47), "0.0525");
+        assert_eq!(three_digits(1.114), "1.11");
+        assert_eq!(three_digits(12.34), "12.3");
+        assert_eq!(three_digits(250.0), "250");
+    }
 
     #[test]
     fn log_positions_between_grid_values() {
