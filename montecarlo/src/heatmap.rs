@@ -1,6 +1,7 @@
 //! Heatmaps of a gain map (PNG and SVG), one per controller and setting of its third and
 //! further axes: the first gain across, the sampling period (or the second axis) up; each cell
-//! coloured by its p95 RMSE (log scale over the ok cells, viridis, saturating above), labelled with its share of ok samples and the
+//! coloured by its p95 RMSE (log scale over the ok cells, viridis, saturating above),
+//! labelled with its share of ok samples and the
 //! dominant failure (D diverged, O oscillating, S saturated), framed in red where the
 //! linearised loop is predicted unstable (ρ ≥ 1), marked `!` where prediction and simulation
 //! disagree. On an `alpha` axis the article's condition `α > α_min` (MODEL.md §8) is drawn as a
