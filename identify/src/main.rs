@@ -107,7 +107,7 @@ enum Command {
         #[arg(long)]
         params: Option<PathBuf>,
         /// Set points after the step, mbar gauge: P1,P2.
-        #[arg(long, value_delimiter = ',', default_values_t = [30.0, 350.0])]
+        #[arg(long, value_delimiter = ',', default_value = "30,350")]
         step: Vec<f64>,
         /// Record exact values instead of the sensors' noise and quantization.
         #[arg(long)]
