@@ -233,6 +233,33 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
                 )))
                 .map_err(e)?;
         }
+    }
+    // The §8 condition α > α_min, where α runs across.
+    if f.x_name == "alpha" {
+        for j in 0..f.y_values.len() {
+            let Some(a_min) = f
+                .cells
+                .iter()
+                .find(|c| c.1 == j)
+                .and_then(|c| c.2.bound.map(|b| b.alpha_min))
+            else {
+                continue;
+            };
+            if let Some(px) = position(&f.x_values, a_min) {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(px, j as f64), (px, j as f64 + 1.0)],
+                        6,
+                        4,
+                        BLACK.stroke_width(3),
+                    ))
+                    .map_err(e)?;
+            }
+        }
+    }
+    // Cell labels last, over the α_min line.
+    for (i, j, s) in &f.cells {
+        let (x, y) = (*i as f64, *j as f64);
         let t = if v_brightness(colour(s.rmse_p95_mm)) < 0.5 {
             WHITE
         } else {
@@ -281,29 +308,6 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
             let (px, py) = chart.backend_coord(&(0.0, j as f64 + 0.5));
             plot.draw(&Text::new(fmt(*v), (px - 6, py), ylabel.clone()))
                 .map_err(e)?;
-        }
-    }
-    // The §8 condition α > α_min, where α runs across.
-    if f.x_name == "alpha" {
-        for j in 0..f.y_values.len() {
-            let Some(a_min) = f
-                .cells
-                .iter()
-                .find(|c| c.1 == j)
-                .and_then(|c| c.2.bound.map(|b| b.alpha_min))
-            else {
-                continue;
-            };
-            if let Some(px) = position(&f.x_values, a_min) {
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        [(px, j as f64), (px, j as f64 + 1.0)],
-                        6,
-                        4,
-                        BLACK.stroke_width(3),
-                    ))
-                    .map_err(e)?;
-            }
         }
     }
     // Legend: the colour scale and the marks.
