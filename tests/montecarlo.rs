@@ -125,7 +125,7 @@ fn results_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
             &format!("{k}/3"),
         ]));
     }
-    ok(&run(&[
+    let merged = ok(&run(&[
         "merge",
         &out("shard0"),
         &out("shard2"),
@@ -133,6 +133,7 @@ fn results_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
         "--out",
         &out("merged"),
     ]));
+    assert!(merged.contains("merged from 3 shards"), "{merged}");
     for f in ["runs.parquet", "summary.parquet", "paired.parquet"] {
         let (a, b) = (
             read(&dir.join("one").join(f)),

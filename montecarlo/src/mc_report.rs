@@ -65,7 +65,8 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
     json!({
         "study": p.study, "study_sha256": p.study_sha256, "seed": p.seed, "samples": p.samples,
         "shard": p.shard, "samples_done": p.samples_done, "complete": p.complete,
-        "seconds": r.seconds, "out": out, "controllers": controllers, "paired": paired,
+        "seconds": r.seconds, "merged_shards": r.merged_shards, "out": out,
+        "controllers": controllers, "paired": paired,
     })
 }
 
@@ -73,7 +74,7 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
 pub fn to_table(r: &StudyResult, out: &str) -> String {
     let p = &r.provenance;
     let mut s = format!(
-        "study {}: {} of {} samples{}, seed {}, {:.1} s{}\n\n",
+        "study {}: {} of {} samples{}, seed {}, {}{}\n\n",
         p.study,
         p.samples_done,
         p.end_sample - p.first_sample,
@@ -81,7 +82,11 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
             .map(|[k, n]| format!(" (shard {k}/{n})"))
             .unwrap_or_default(),
         p.seed,
-        r.seconds,
+        if r.merged_shards > 0 {
+            format!("merged from {} shards", r.merged_shards)
+        } else {
+            format!("{:.1} s", r.seconds)
+        },
         if p.complete {
             ""
         } else {

@@ -143,5 +143,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
     let tmp = set.path("runs.parquet");
     let mut runs = runs;
     tables::write_parquet(&tmp, &mut runs, &prov).map_err(polars_err(&target))?;
-    finish(study, out, provenance, figures, set, started)
+    let mut result = finish(study, out, provenance, figures, set, started)?;
+    result.merged_shards = dirs.len();
+    Ok(result)
 }

@@ -97,6 +97,8 @@ pub struct StudyResult {
     pub seconds: f64,
     /// The study (for labels).
     pub study: Study,
+    /// Shards merged into this result (0: a run).
+    pub merged_shards: usize,
 }
 
 /// The half-open sample range of shard `k` of `n`.
@@ -341,6 +343,7 @@ pub fn finish(
         pairs,
         seconds: started.elapsed().as_secs_f64(),
         study,
+        merged_shards: 0,
     })
 }
 
