@@ -114,7 +114,10 @@ impl CellSummary {
                 "DISAGREE: predicted unstable (ρ = {:.3}, {:.1} Hz) but {sim}; the clamps, the quantizers or the flow law's saturation bound the growth",
                 p.rho_max, p.frequency_hz
             ),
-            (None, _) => format!("no prediction (continuous time); {sim}"),
+            (None, _) => format!(
+                "no prediction (continuous time, or a delay beyond {} sampling periods); {sim}",
+                pouch_sim::sampled_stability::MAX_PREDICTION_DELAY_PERIODS
+            ),
         }
     }
 }

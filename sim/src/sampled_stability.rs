@@ -172,12 +172,22 @@ impl SampledLoop for Period<'_> {
     }
 }
 
+/// The longest delay (latency plus regulator dead time), in sampling periods, that the
+/// prediction linearises: each waiting set point is two more dimensions of the period map,
+/// whose Jacobian and eigenvalues cost about the cube of the count (measured: a 4 s latency at
+/// 100 Hz took 13 s for 4 samples of 3 cells).
+pub const MAX_PREDICTION_DELAY_PERIODS: f64 = 100.0;
+
 /// The spectral-radius prediction for `s` in digital time with `d`, linearised every
-/// `spacing` seconds along the continuous-time nominal run; `None` without a digital loop.
+/// `spacing` seconds along the continuous-time nominal run; `None` without a digital loop or
+/// with a delay beyond [`MAX_PREDICTION_DELAY_PERIODS`].
 pub fn predict(s: &Scenario, spacing: f64) -> Option<StabilityPrediction> {
     let TimeMode::Digital(d) = s.time else {
         return None;
     };
+    if (d.latency + d.regulator_dead_time) / d.ts > MAX_PREDICTION_DELAY_PERIODS {
+        return None;
+    }
     let ts = d.ts;
     let first = s.t_on + 0.5;
     let mut targets = Vec::new();

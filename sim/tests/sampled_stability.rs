@@ -62,3 +62,18 @@ fn predictions_are_none_in_continuous_time() {
     s.time = TimeMode::Continuous;
     assert!(predict(&s, 1.0).is_none());
 }
+
+#[test]
+fn predictions_are_none_beyond_the_longest_delay() {
+    // 100 periods of latency are linearised, 150 are not (their cost grows with its cube).
+    let mut s = scenario("pid", &[], 0.01);
+    let TimeMode::Digital(mut d) = s.time else {
+        unreachable!()
+    };
+    d.latency = 1.0;
+    s.time = TimeMode::Digital(d);
+    assert!(predict(&s, 5.0).is_some());
+    d.latency = 1.5;
+    s.time = TimeMode::Digital(d);
+    assert!(predict(&s, 5.0).is_none());
+}
