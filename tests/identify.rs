@@ -382,6 +382,11 @@ fn bad_recordings_exit_2_naming_file_row_and_column() {
             "line 5: `t_ms` = 0.01 does not increase (the line before has 0.02)",
         ),
         (good.replace("x_mm", "x_m"), "is the column's unit right"),
+        // Blank lines are skipped, and do not shift the lines errors name.
+        (
+            good.replacen("0.0100,150.0,150.0,0.00", "\n\n0.0100,150.0,150.0,NaN", 1),
+            "line 5, column `x_mm`",
+        ),
         (
             good.replacen("0.0200,150.0,150.0", "0.0200,-1500.0,150.0", 1),
             "below vacuum",

@@ -156,36 +156,39 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
         path: name.clone(),
         message,
     };
-    // Rows whose field count differs from the header's, named by line before the CSV reader
-    // reports them in its own terms (recordings are plain numbers: no quoted commas). The
-    // lines of the data rows are kept, so that errors name lines of the file.
+    // The file is read here, its blank lines dropped (the CSV reader would take each for a row
+    // of empty cells) and its rows' field counts checked against the header's, so that errors
+    // name lines of the file rather than rows in the CSV reader's terms (recordings are plain
+    // numbers: no quoted commas). `data_lines[i]` is the file line of data row `i`.
+    let text = std::fs::read_to_string(path).map_err(|e| read_err(format!("cannot read: {e}")))?;
+    let mut kept = String::with_capacity(text.len());
     let mut data_lines: Vec<usize> = Vec::new();
-    if let Ok(text) = std::fs::read_to_string(path) {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty());
-        if let Some((_, header)) = lines.next() {
-            let m = header.split(',').count();
-            for (i, l) in lines {
-                if l.split(',').count() != m {
-                    return Err(read_err(format!(
-                        "line {} has {} fields, the header has {m}",
-                        i + 1,
-                        l.split(',').count()
-                    )));
-                }
-                data_lines.push(i + 1);
+    let mut fields = None;
+    for (i, l) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let n = l.split(',').count();
+        match fields {
+            None => fields = Some(n),
+            Some(m) if n != m => {
+                return Err(read_err(format!(
+                    "line {} has {n} fields, the header has {m}",
+                    i + 1
+                )));
             }
+            Some(_) => data_lines.push(i + 1),
         }
+        kept.push_str(l);
+        kept.push('\n');
     }
-    // Data row `i` (0-based) is on this line of the file.
     let line_of = |i: usize| data_lines.get(i).copied().unwrap_or(i + 2);
     let df = CsvReadOptions::default()
         .with_has_header(true)
         .with_infer_schema_length(Some(0))
-        .try_into_reader_with_file_path(Some(path.to_path_buf()))
-        .and_then(|r| r.finish())
+        .into_reader_with_file_handle(std::io::Cursor::new(kept.into_bytes()))
+        .finish()
         .map_err(|e| read_err(e.to_string()))?;
     let headers: Vec<String> = df
         .get_column_names()

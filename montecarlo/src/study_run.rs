@@ -163,8 +163,21 @@ pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
 pub(crate) fn polars_err(path: &Path) -> impl Fn(polars::prelude::PolarsError) -> McError + '_ {
     move |e| McError::Write {
         path: path.display().to_string(),
-        source: std::io::Error::other(e.to_string()),
+        // The kind of an I/O error inside (permission, read-only…) decides the exit status.
+        source: std::io::Error::new(io_kind_within(&e), e.to_string()),
     }
+}
+
+/// The kind of the first I/O error in `e`'s chain of sources (`Other` without one).
+fn io_kind_within(e: &(dyn std::error::Error + 'static)) -> std::io::ErrorKind {
+    let mut cause = Some(e);
+    while let Some(c) = cause {
+        if let Some(io) = c.downcast_ref::<std::io::Error>() {
+            return io.kind();
+        }
+        cause = c.source();
+    }
+    std::io::ErrorKind::Other
 }
 
 /// Reads the study at `path`; returns it with its text (for the provenance hash).
@@ -375,4 +388,19 @@ pub fn write_tables(
             serde_json::to_string_pretty(provenance).expect("serializes")
         )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_polars_write_error_keeps_its_io_kind() {
+        let io = std::io::Error::from(std::io::ErrorKind::ReadOnlyFilesystem);
+        let e = polars::prelude::PolarsError::from(io);
+        let err = polars_err(Path::new("runs.parquet"))(e);
+        assert_eq!(err.exit_code(), 2, "{err}");
+        let e = polars::prelude::PolarsError::ComputeError("not a file system's".into());
+        assert_eq!(polars_err(Path::new("runs.parquet"))(e).exit_code(), 1);
+    }
 }
