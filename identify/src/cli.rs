@@ -314,7 +314,7 @@ pub fn fit_toml(problem: &FitProblem, r: &FitResult, sources: &[PathBuf]) -> Str
         list(
             r.parameters
                 .iter()
-                .map(|p| format!("\"{}\"", p.verdict.words()))
+                .map(|p| format!("\"{}\"", p.verdict.id()))
                 .collect()
         )
     ));
@@ -375,8 +375,9 @@ pub fn fit_table(r: &FitResult) -> String {
         s.push_str(&format!("RMSE {ch} = {v:.5}\n"));
     }
     // Rows named, columns numbered as the rows: names are too long for column heads.
+    let width = r.parameters.iter().map(|p| p.name.len()).max().unwrap_or(0) + 6;
     s.push_str(&format!(
-        "correlation:\n  {:<18}{}\n",
+        "correlation:\n  {:<width$}{}\n",
         "",
         (1..=r.parameters.len())
             .map(|i| format!("{:>7}", format!("[{i}]")))
@@ -384,7 +385,7 @@ pub fn fit_table(r: &FitResult) -> String {
     ));
     for (i, (row, p)) in r.correlation.iter().zip(&r.parameters).enumerate() {
         s.push_str(&format!(
-            "  {:<18}{}\n",
+            "  {:<width$}{}\n",
             format!("[{}] {}", i + 1, p.name),
             row.iter()
                 .map(|v| format!("{:>7}", format!("{v:+.3}")))

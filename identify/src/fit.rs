@@ -84,6 +84,15 @@ impl Verdict {
         }
     }
 
+    /// As in JSON and `fit.toml`: `identifiable`, `only_in_combination`, `not_identifiable`.
+    pub fn id(self) -> &'static str {
+        match self {
+            Verdict::Identifiable => "identifiable",
+            Verdict::OnlyInCombination => "only_in_combination",
+            Verdict::NotIdentifiable => "not_identifiable",
+        }
+    }
+
     /// In words, for tables and plots.
     pub fn words(self) -> &'static str {
         match self {
@@ -301,8 +310,17 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
                 }
             ));
         }
-        if let Some((b, r)) = worst
-            && (r > 0.99 || !r.is_finite())
+        let mut singular = false;
+        if let Some((_, r)) = worst
+            && !r.is_finite()
+        {
+            // No covariance: some direction of the parameters is not fixed by the data at all.
+            singular = true;
+            note = Some(
+                "the Jacobian is singular (no covariance): the data leave some combination of the parameters free".into(),
+            );
+        } else if let Some((b, r)) = worst
+            && r > 0.99
         {
             correlated = true;
             note = Some(format!(
@@ -328,7 +346,11 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             ci95: ci,
             ci95_closed: closed,
             identifiable,
-            verdict: Verdict::of(closed, correlated),
+            verdict: if singular {
+                Verdict::NotIdentifiable
+            } else {
+                Verdict::of(closed, correlated)
+            },
             note,
             profile,
         });

@@ -336,13 +336,8 @@ impl std::fmt::Display for Short {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let v = self.0;
         if (1e-3..1e4).contains(&v.abs()) {
-            write!(
-                f,
-                "{}",
-                format!("{v:.4}")
-                    .trim_end_matches('0')
-                    .trim_end_matches('.')
-            )
+            let decimals = (3 - v.abs().log10().floor() as i32).max(0) as usize;
+            write!(f, "{v:.decimals$}")
         } else {
             write!(f, "{v:.3e}")
         }
@@ -376,10 +371,12 @@ fn profile<DB: DrawingBackend>(
     let mut c = ChartBuilder::on(root)
         .caption(
             format!(
-                "profile of {}: {verdict}; 95 % interval [{}, {}]",
+                "profile of {}: {verdict}; 95 % interval [{}{}, {}{}]",
                 p.name,
+                if p.ci95_closed[0] { "" } else { "≤" },
                 Short(p.ci95[0]),
-                Short(p.ci95[1])
+                Short(p.ci95[1]),
+                if p.ci95_closed[1] { "" } else { "≥" }
             ),
             ("sans-serif", 18),
         )
@@ -449,4 +446,17 @@ fn profile<DB: DrawingBackend>(
         .draw()
         .map_err(e)?;
     root.present().map_err(e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Short;
+
+    #[test]
+    fn short_values_have_four_significant_digits() {
+        assert_eq!(Short(4.24805).to_string(), "4.248");
+        assert_eq!(Short(0.005_501).to_string(), "0.005501");
+        assert_eq!(Short(79.7048).to_string(), "79.70");
+        assert_eq!(Short(6.38448e-11).to_string(), "6.384e-11");
+    }
 }

@@ -180,10 +180,13 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     };
     let lo = logs.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let saturates = f
-        .cells
-        .iter()
-        .any(|c| c.2.rmse_p95_mm.is_finite() && c.2.rmse_p95_mm.log10() > hi);
+    let beyond = |outside: &dyn Fn(f64) -> bool| {
+        f.cells.iter().any(|c| {
+            let v = c.2.rmse_p95_mm;
+            v.is_finite() && v > 0.0 && outside(v.log10())
+        })
+    };
+    let (saturates_high, saturates_low) = (beyond(&|l| l > hi), beyond(&|l| l < lo));
     let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0 as i32 - 150);
     let mut chart = ChartBuilder::on(&plot)
         .caption(&f.title, ("sans-serif", 20))
@@ -324,7 +327,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     }
     let small = ("sans-serif", 12).into_font();
     if hi.is_finite() {
-        // Five ticks, evenly spaced in log RMSE; the top one "≥" where failed cells saturate.
+        // Five ticks, evenly spaced in log RMSE; an end "≥" or "≤" where failed cells saturate.
         let ticks = if hi > lo { 4 } else { 0 };
         for k in 0..=ticks {
             let share = if ticks == 0 {
@@ -334,7 +337,11 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
             };
             let value = 10f64.powf(hi - share * (hi - lo));
             let y = (share * (bar_h - 12) as f64) as i32;
-            let prefix = if k == 0 && saturates { "≥ " } else { "" };
+            let prefix = match k {
+                0 if saturates_high => "≥ ",
+                _ if k == ticks && saturates_low => "≤ ",
+                _ => "",
+            };
             lg.draw(&Text::new(
                 format!("{prefix}{} mm", three_digits(value)),
                 (26, y),

@@ -24,17 +24,28 @@ fn check_runs_match(
     m: &Provenance,
     controllers: u64,
 ) -> Result<(), String> {
-    let column = runs
-        .column("sample")
-        .and_then(|c| c.u64().cloned())
-        .map_err(|e| e.to_string())?;
-    let mut samples: Vec<u64> = column.iter().map(|v| v.unwrap_or(u64::MAX)).collect();
-    samples.sort_unstable();
-    let (min, max) = (samples.first().copied(), samples.last().copied());
-    samples.dedup();
-    let unique = samples.len() as u64;
+    let column = |name: &str| {
+        runs.column(name)
+            .and_then(|c| c.cast(&polars::prelude::DataType::UInt64))
+            .and_then(|c| c.u64().cloned())
+            .map_err(|e| e.to_string())
+    };
+    let (sample, position) = (column("sample")?, column("controller_position")?);
+    let mut pairs: Vec<(u64, u64)> = sample
+        .iter()
+        .zip(position.iter())
+        .map(|(s, c)| (s.unwrap_or(u64::MAX), c.unwrap_or(u64::MAX)))
+        .collect();
+    pairs.sort_unstable();
+    let (min, max) = (pairs.first().map(|p| p.0), pairs.last().map(|p| p.0));
+    let rows = pairs.len() as u64;
+    pairs.dedup();
+    let distinct_pairs = pairs.len() as u64;
+    pairs.dedup_by_key(|p| p.0);
+    let unique = pairs.len() as u64;
     let wanted = m.end_sample - m.first_sample;
-    let matches = runs.height() as u64 == wanted * controllers
+    let matches = rows == wanted * controllers
+        && distinct_pairs == rows
         && unique == wanted
         && (wanted == 0 || (min == Some(m.first_sample) && max == Some(m.end_sample - 1)));
     if matches {
@@ -43,7 +54,7 @@ fn check_runs_match(
         Err(format!(
             "holds {} runs of {unique} samples ({}), but its manifest says samples {}..{} for \
              {controllers} controllers",
-            runs.height(),
+            rows,
             match (min, max) {
                 (Some(a), Some(b)) => format!("{a}..={b}"),
                 _ => "none".into(),

@@ -105,14 +105,17 @@ const SUPPORT_TAIL: f64 = 1e-9;
 /// Refuses a distribution of plant parameter `name` whose draws can leave the parameter's
 /// admissible range: its values at probability [`SUPPORT_TAIL`] and `1 − SUPPORT_TAIL` (the
 /// ends of a uniform, ±6σ of a normal) must each make a valid plant with the study's other
-/// values. Otherwise whether the study runs would depend on the seed and the sample count.
+/// values, whose stroke holds the reference. Otherwise whether the study runs would depend on
+/// the seed and the sample count. (Parameters are checked one at a time, not jointly.)
 fn check_support(study: &Study, name: &str, dist: &Dist) -> Result<(), String> {
     for (u, end) in [(SUPPORT_TAIL, "lower"), (1.0 - SUPPORT_TAIL, "upper")] {
         let v = dist.quantile(u);
         let mut params = study.plant_params.clone();
         let checked = params
             .set(name, v)
-            .and_then(|()| params.resolve().map(|_| ()));
+            .and_then(|()| params.resolve())
+            .map_err(|e| e.to_string())
+            .and_then(|plant| study.reference_within_stroke(&plant));
         if let Err(e) = checked {
             return Err(format!(
                 "at the {end} end of its draws (probability {SUPPORT_TAIL:e}), {e}; narrow it, \
@@ -558,6 +561,10 @@ mod tests {
             (
                 "[uncertainty]\n[uncertainty.plant]\ncritical_ratio = { dist = \"uniform\", low = 0.5, high = 1.2 }",
                 "upper end",
+            ),
+            (
+                "[uncertainty]\n[uncertainty.plant]\nx0 = { dist = \"uniform\", low = 0.0004, high = 0.0008 }",
+                "beyond the stroke",
             ),
             ("[uncertainty]\nplan = \"sobol\"", "sobol"),
             (

@@ -22,12 +22,10 @@ fn main() {
     };
     for i in 0..study.controllers.len() {
         let mut s = study.scenario(i);
-        if ideal {
-            if let TimeMode::Digital(d) = &mut s.time {
-                d.position_step = 0.0;
-                d.pressure_bits = 0;
-                d.dac_bits = 0;
-            }
+        if ideal && let TimeMode::Digital(d) = &mut s.time {
+            d.position_step = 0.0;
+            d.pressure_bits = 0;
+            d.dac_bits = 0;
         }
         let run = |h: f64| {
             let mut s = s.clone();

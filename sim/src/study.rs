@@ -374,6 +374,13 @@ impl Study {
                 ));
             }
         }
+        self.reference_within_stroke(&self.plant)
+    }
+
+    /// Refuses a reference of `[run]` that leaves the stroke of `plant` (the study's, or a
+    /// plant an `[uncertainty]` can draw).
+    pub fn reference_within_stroke(&self, plant: &Plant) -> Result<(), String> {
+        let r = &self.run;
         let (key, lo, hi) = match r.trajectory {
             TrajectoryKind::Cubic | TrajectoryKind::Sine => {
                 ("amplitude", -mm_to_m(r.amplitude), mm_to_m(r.amplitude))
@@ -384,7 +391,7 @@ impl Study {
                 mm_to_m(r.hold_position),
             ),
         };
-        let (x_min, x_max) = (self.plant.x_min(), self.plant.x_max());
+        let (x_min, x_max) = (plant.x_min(), plant.x_max());
         if lo < x_min || hi > x_max {
             return Err(format!(
                 "`{key}` takes the reference to {} mm, beyond the stroke ({:.4}..{:.4} mm from \
