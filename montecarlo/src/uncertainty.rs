@@ -106,7 +106,7 @@ const SUPPORT_TAIL: f64 = 1e-9;
 /// admissible range: its values at probability [`SUPPORT_TAIL`] and `1 − SUPPORT_TAIL` (the
 /// ends of a uniform, ±6σ of a normal) must each make a valid plant with the study's other
 /// values, whose stroke holds the reference. Otherwise whether the study runs would depend on
-/// the seed and the sample count. (Parameters are checked one at a time, not jointly.)
+/// the seed and the sample count. Jointly: [`check_joint_support`].
 fn check_support(study: &Study, name: &str, dist: &Dist) -> Result<(), String> {
     for (u, end) in [(SUPPORT_TAIL, "lower"), (1.0 - SUPPORT_TAIL, "upper")] {
         let v = dist.quantile(u);
@@ -120,6 +120,54 @@ fn check_support(study: &Study, name: &str, dist: &Dist) -> Result<(), String> {
             return Err(format!(
                 "at the {end} end of its draws (probability {SUPPORT_TAIL:e}), {e}; narrow it, \
                  or bound it (`low`/`high` of a uniform or truncated_normal)"
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The most sampled plant parameters whose joint ends are all checked (2^n corners).
+const MAX_JOINT_CHECK: usize = 12;
+
+/// Refuses sampled plant parameters whose draws, each admissible alone ([`check_support`]),
+/// can together make an invalid plant or one whose stroke does not hold the reference (`x0`
+/// and `stroke` both drawn, say): every corner of their ends is checked, for up to
+/// [`MAX_JOINT_CHECK`] parameters.
+fn check_joint_support(study: &Study, plant: &[(String, Dist)]) -> Result<(), String> {
+    let n = plant.len();
+    if !(2..=MAX_JOINT_CHECK).contains(&n) {
+        return Ok(());
+    }
+    let ends: Vec<[f64; 2]> = plant
+        .iter()
+        .map(|(_, d)| [d.quantile(SUPPORT_TAIL), d.quantile(1.0 - SUPPORT_TAIL)])
+        .collect();
+    for corner in 0..(1usize << n) {
+        let mut params = study.plant_params.clone();
+        let checked = plant
+            .iter()
+            .zip(&ends)
+            .enumerate()
+            .try_for_each(|(k, ((name, _), e))| params.set(name, e[(corner >> k) & 1]))
+            .and_then(|()| params.resolve())
+            .map_err(|e| e.to_string())
+            .and_then(|p| study.reference_within_stroke(&p));
+        if let Err(e) = checked {
+            let at: Vec<String> = plant
+                .iter()
+                .enumerate()
+                .map(|(k, (name, _))| {
+                    let end = if (corner >> k) & 1 == 0 {
+                        "lower"
+                    } else {
+                        "upper"
+                    };
+                    format!("`{name}` at its {end} end")
+                })
+                .collect();
+            return Err(format!(
+                "with {} (probability {SUPPORT_TAIL:e} each), {e}; narrow them",
+                at.join(", ")
             ));
         }
     }
@@ -173,6 +221,7 @@ impl Uncertainty {
             check_support(study, name, &dist).map_err(|m| err(&section, m))?;
             plant.push((name.clone(), dist));
         }
+        check_joint_support(study, &plant).map_err(|m| err(".plant", m))?;
         let mut disturbance = Vec::new();
         for (name, spec) in &file.disturbance {
             let section = format!(".disturbance.{name}");
@@ -565,6 +614,11 @@ mod tests {
             (
                 "[uncertainty]\n[uncertainty.plant]\nx0 = { dist = \"uniform\", low = 0.0004, high = 0.0008 }",
                 "beyond the stroke",
+            ),
+            // Each admissible alone, not together: x0 near the top of a short stroke.
+            (
+                "[uncertainty]\n[uncertainty.plant]\nx0 = { dist = \"uniform\", low = 0.004, high = 0.0065 }\nstroke = { dist = \"uniform\", low = 0.0075, high = 0.011 }",
+                "`stroke` at its lower end, `x0` at its upper end",
             ),
             ("[uncertainty]\nplan = \"sobol\"", "sobol"),
             (
