@@ -10,6 +10,7 @@
 //! Every draw is `quantile(u)` of a uniform `u`, so random and Latin-hypercube plans share one
 //! path; `mean`/`median` default to the nominal value.
 
+use pouch_sim::tagged_table::{Numbers, TableError};
 use serde::Deserialize;
 
 use crate::special::{normal_cdf, normal_quantile};
@@ -74,31 +75,26 @@ enum DistKind {
 
 impl<'de> Deserialize<'de> for DistSpec {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        deserializer.deserialize_map(DistTable)
+        pouch_sim::tagged_table::deserialize_tagged(
+            deserializer,
+            "dist",
+            "a distribution table: `dist` and its fields",
+            DistSpec::from_table,
+        )
     }
 }
 
-/// Reads one distribution table key by key ([`DistSpec`]).
-struct DistTable;
-
-impl<'de> serde::de::Visitor<'de> for DistTable {
-    type Value = DistSpec;
-
-    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str("a distribution table: `dist` and its fields")
-    }
-
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<DistSpec, A::Error> {
-        use serde::de::Error;
-        let (kind, fields) = pouch_sim::tagged_table::tag_and_numbers::<_, DistKind>(map, "dist")?;
-        let allowed: &[&str] = match kind {
+impl DistSpec {
+    /// The distribution `kind` with `fields` (read key by key, [`pouch_sim::tagged_table`]).
+    fn from_table(kind: DistKind, fields: Numbers) -> Result<Self, TableError> {
+        let allowed: &'static [&'static str] = match kind {
             DistKind::Uniform => &["rel", "low", "high"],
             DistKind::Normal => &["mean", "sd", "rel_sd"],
             DistKind::Lognormal => &["median", "sigma"],
             DistKind::TruncatedNormal => &["mean", "sd", "rel_sd", "low", "high"],
         };
         if let Some((key, _)) = fields.iter().find(|(k, _)| !allowed.contains(&k.as_str())) {
-            return Err(A::Error::unknown_field(key, allowed));
+            return Err(TableError::UnknownField(key.clone(), allowed));
         }
         let get = |name: &str| fields.iter().find(|(k, _)| k == name).map(|&(_, v)| v);
         Ok(match kind {
@@ -114,7 +110,7 @@ impl<'de> serde::de::Visitor<'de> for DistTable {
             }),
             DistKind::Lognormal => DistSpec::Lognormal(LogNormalSpec {
                 median: get("median"),
-                sigma: get("sigma").ok_or_else(|| A::Error::missing_field("sigma"))?,
+                sigma: get("sigma").ok_or(TableError::MissingField("sigma"))?,
             }),
             DistKind::TruncatedNormal => DistSpec::TruncatedNormal(TruncatedNormalSpec {
                 mean: get("mean"),

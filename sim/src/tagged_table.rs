@@ -4,6 +4,8 @@
 //! Read key by key, so that a wrong type is reported at its value and with its key: serde's
 //! derived internally tagged enums buffer the table first and lose both.
 
+use std::marker::PhantomData;
+
 use serde::Deserialize;
 use serde::de::{Error, MapAccess};
 
@@ -29,4 +31,59 @@ where
     }
     let kind = kind.ok_or_else(|| A::Error::missing_field(tag))?;
     Ok((kind, numbers))
+}
+
+/// What a table's builder can refuse, reported in the format's terms (with the line).
+#[derive(Debug)]
+pub enum TableError {
+    /// A key the tag does not take, and those it does.
+    UnknownField(String, &'static [&'static str]),
+    /// A key the tag needs.
+    MissingField(&'static str),
+    /// Anything else, in words.
+    Other(String),
+}
+
+/// Deserializes a table of a tag (under `tag`) and numbers, key by key, through `build`;
+/// `expecting` says what the table is in the format's error for a value that is not one.
+pub fn deserialize_tagged<'de, D, K, T>(
+    deserializer: D,
+    tag: &'static str,
+    expecting: &'static str,
+    build: fn(K, Numbers) -> Result<T, TableError>,
+) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    K: Deserialize<'de>,
+{
+    deserializer.deserialize_map(TaggedVisitor {
+        tag,
+        expecting,
+        build,
+        kind: PhantomData,
+    })
+}
+
+struct TaggedVisitor<K, T> {
+    tag: &'static str,
+    expecting: &'static str,
+    build: fn(K, Numbers) -> Result<T, TableError>,
+    kind: PhantomData<K>,
+}
+
+impl<'de, K: Deserialize<'de>, T> serde::de::Visitor<'de> for TaggedVisitor<K, T> {
+    type Value = T;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(self.expecting)
+    }
+
+    fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<T, A::Error> {
+        let (kind, numbers) = tag_and_numbers::<A, K>(map, self.tag)?;
+        (self.build)(kind, numbers).map_err(|e| match e {
+            TableError::UnknownField(key, allowed) => A::Error::unknown_field(&key, allowed),
+            TableError::MissingField(key) => A::Error::missing_field(key),
+            TableError::Other(m) => A::Error::custom(m),
+        })
+    }
 }

@@ -126,28 +126,19 @@ pub enum ControllerSpec {
 
 impl<'de> Deserialize<'de> for ControllerSpec {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        deserializer.deserialize_map(SpecTable)
-    }
-}
-
-/// Reads a `[[controller]]` table key by key ([`ControllerSpec`]).
-struct SpecTable;
-
-impl<'de> serde::de::Visitor<'de> for SpecTable {
-    type Value = ControllerSpec;
-
-    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str("a controller table: `kind` and its gains")
-    }
-
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<ControllerSpec, A::Error> {
-        use serde::de::Error;
-        let (kind, gains) = crate::tagged_table::tag_and_numbers(map, "kind")?;
-        let mut spec = ControllerSpec::with_defaults(kind);
-        for (key, value) in gains {
-            spec.set_gain(&key, value).map_err(A::Error::custom)?;
-        }
-        Ok(spec)
+        crate::tagged_table::deserialize_tagged(
+            deserializer,
+            "kind",
+            "a controller table: `kind` and its gains",
+            |kind, gains| {
+                let mut spec = ControllerSpec::with_defaults(kind);
+                for (key, value) in gains {
+                    spec.set_gain(&key, value)
+                        .map_err(|e| crate::tagged_table::TableError::Other(e.to_string()))?;
+                }
+                Ok(spec)
+            },
+        )
     }
 }
 
