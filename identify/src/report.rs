@@ -222,6 +222,21 @@ fn span(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The chart's series legend at `at`, boxed on a light background, in `size`-point text.
+fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    c: &mut ChartContext<'a, DB, CT>,
+    at: SeriesLabelPosition,
+    size: u32,
+) -> Result<(), String> {
+    c.configure_series_labels()
+        .position(at)
+        .label_font(("sans-serif", size))
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.85))
+        .draw()
+        .map_err(|e| e.to_string())
+}
+
 fn overlay<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     r: &crate::data::Recording,
@@ -268,13 +283,14 @@ fn overlay<DB: DrawingBackend>(
     .map_err(e)?
     .label("x fitted")
     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED.stroke_width(2)));
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .label_font(("sans-serif", 13))
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.85))
-        .draw()
-        .map_err(e)?;
+    // The legend in the corner the position leaves free at the end of the recording.
+    let ends_high = r.x.last().is_some_and(|x| m_to_mm(*x) > 0.5 * (lo + hi));
+    let corner = if ends_high {
+        SeriesLabelPosition::LowerRight
+    } else {
+        SeriesLabelPosition::UpperRight
+    };
+    legend(&mut c, corner, 13)?;
     let mut all = sim
         .iter()
         .flat_map(|s| [gauge(s[2]), gauge(s[3])])
@@ -319,13 +335,7 @@ fn overlay<DB: DrawingBackend>(
         .label(format!("P{} fitted", ch + 1))
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], dark.stroke_width(2)));
     }
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::MiddleRight)
-        .label_font(("sans-serif", 13))
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.85))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::MiddleRight, 13)?;
     root.present().map_err(e)
 }
 
@@ -438,13 +448,7 @@ fn profile<DB: DrawingBackend>(
     .map_err(e)?
     .label("estimate")
     .legend(|(x, y)| TriangleMarker::new((x + 9, y), 6, RED.filled()));
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperMiddle)
-        .label_font(("sans-serif", 12))
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.85))
-        .draw()
-        .map_err(e)?;
+    legend(&mut c, SeriesLabelPosition::UpperMiddle, 12)?;
     root.present().map_err(e)
 }
 
