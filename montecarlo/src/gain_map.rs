@@ -178,23 +178,11 @@ pub fn run_map(
     let sweep = Sweep::from_study(&study)?
         .ok_or_else(|| McError::Usage(format!("{name}: has no [sweep]; nothing to map")))?;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
-    if opts.samples == 0 {
-        return Err(McError::Usage("--samples must be at least 1".into()));
-    }
-    if opts.samples > crate::study_run::MAX_SAMPLES {
-        return Err(McError::Usage(format!(
-            "--samples is at most {} (at about a millisecond a run, weeks of computing), got {}",
-            crate::study_run::MAX_SAMPLES,
-            opts.samples
-        )));
-    }
+    opts.check_counts()?;
     if opts.shard.is_some() {
         return Err(McError::Usage(
             "--shard is for Monte-Carlo studies; a [sweep] map runs whole (split its grid into several study files to spread it)".into(),
         ));
-    }
-    if opts.threads == Some(0) {
-        return Err(McError::Usage("--threads must be at least 1".into()));
     }
     prepare_map_output(&opts.out, opts.force)?;
     let started = Instant::now();

@@ -84,6 +84,27 @@ pub struct RunOptions {
     pub progress: bool,
 }
 
+impl RunOptions {
+    /// Refuses a sample count of 0 or above [`MAX_SAMPLES`], and 0 threads (a study's and a
+    /// map's alike).
+    pub fn check_counts(&self) -> Result<(), McError> {
+        if self.samples == 0 {
+            return Err(McError::Usage("--samples must be at least 1".into()));
+        }
+        if self.samples > MAX_SAMPLES {
+            return Err(McError::Usage(format!(
+                "--samples is at most {MAX_SAMPLES} (at about a millisecond a run, weeks of \
+                 computing), got {}",
+                self.samples
+            )));
+        }
+        if self.threads == Some(0) {
+            return Err(McError::Usage("--threads must be at least 1".into()));
+        }
+        Ok(())
+    }
+}
+
 /// What a study run produced.
 #[derive(Debug, Clone)]
 pub struct StudyResult {
@@ -210,16 +231,7 @@ pub fn run_study(
     let name = path.display().to_string();
     let (study, text) = read_study(path)?;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
-    if opts.samples == 0 {
-        return Err(McError::Usage("--samples must be at least 1".into()));
-    }
-    if opts.samples > crate::study_run::MAX_SAMPLES {
-        return Err(McError::Usage(format!(
-            "--samples is at most {} (at about a millisecond a run, weeks of computing), got {}",
-            crate::study_run::MAX_SAMPLES,
-            opts.samples
-        )));
-    }
+    opts.check_counts()?;
     if let Some((k, n)) = opts.shard
         && (n == 0 || k >= n)
     {
@@ -235,9 +247,6 @@ pub fn run_study(
             "--shard {k}/{n} holds none of the {} samples: use at most as many shards as samples",
             opts.samples
         )));
-    }
-    if opts.threads == Some(0) {
-        return Err(McError::Usage("--threads must be at least 1".into()));
     }
     prepare_output(&opts.out, opts.force)?;
     let seed = opts.seed.unwrap_or(study.run.seed);
