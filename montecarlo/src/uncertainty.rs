@@ -109,14 +109,7 @@ const SUPPORT_TAIL: f64 = 1e-9;
 /// the seed and the sample count. Jointly: [`check_joint_support`].
 fn check_support(study: &Study, name: &str, dist: &Dist) -> Result<(), String> {
     for (u, end) in [(SUPPORT_TAIL, "lower"), (1.0 - SUPPORT_TAIL, "upper")] {
-        let v = dist.quantile(u);
-        let mut params = study.plant_params.clone();
-        let checked = params
-            .set(name, v)
-            .and_then(|()| params.resolve())
-            .map_err(|e| e.to_string())
-            .and_then(|plant| study.reference_within_stroke(&plant));
-        if let Err(e) = checked {
+        if let Err(e) = plant_with(study, [(name, dist.quantile(u))]) {
             return Err(format!(
                 "at the {end} end of its draws (probability {SUPPORT_TAIL:e}), {e}; narrow it, \
                  or bound it (`low`/`high` of a uniform or truncated_normal)"
@@ -124,6 +117,19 @@ fn check_support(study: &Study, name: &str, dist: &Dist) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// Whether the study's plant with `values` set is valid and its stroke holds the reference.
+fn plant_with<'a>(
+    study: &Study,
+    values: impl IntoIterator<Item = (&'a str, f64)>,
+) -> Result<(), String> {
+    let mut params = study.plant_params.clone();
+    for (name, v) in values {
+        params.set(name, v).map_err(|e| e.to_string())?;
+    }
+    let plant = params.resolve().map_err(|e| e.to_string())?;
+    study.reference_within_stroke(&plant)
 }
 
 /// The most sampled plant parameters whose joint ends are all checked (2^n corners).
@@ -143,16 +149,12 @@ fn check_joint_support(study: &Study, plant: &[(String, Dist)]) -> Result<(), St
         .map(|(_, d)| [d.quantile(SUPPORT_TAIL), d.quantile(1.0 - SUPPORT_TAIL)])
         .collect();
     for corner in 0..(1usize << n) {
-        let mut params = study.plant_params.clone();
-        let checked = plant
+        let values = plant
             .iter()
             .zip(&ends)
             .enumerate()
-            .try_for_each(|(k, ((name, _), e))| params.set(name, e[(corner >> k) & 1]))
-            .and_then(|()| params.resolve())
-            .map_err(|e| e.to_string())
-            .and_then(|p| study.reference_within_stroke(&p));
-        if let Err(e) = checked {
+            .map(|(k, ((name, _), e))| (name.as_str(), e[(corner >> k) & 1]));
+        if let Err(e) = plant_with(study, values) {
             let at: Vec<String> = plant
                 .iter()
                 .enumerate()
