@@ -226,10 +226,10 @@ pub fn build_problem(opts: &FitOptions) -> Result<FitProblem, IdError> {
                 "`pouches` is a count and cannot be fitted".into(),
             ));
         }
+        check_parameter_name("--fit", name)?;
         let v = base.value(name).ok_or_else(|| {
             IdError::Usage(format!(
-                "--fit: unknown parameter `{name}`; known: {}",
-                PlantParams::NAMES.join(", ")
+                "--fit: `{name}` has no value: the --params do not resolve"
             ))
         })?;
         let (lo, hi) = default_bounds(name, v);
