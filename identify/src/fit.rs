@@ -29,6 +29,9 @@ use serde::Serialize;
 use crate::lm::LevenbergMarquardt;
 use crate::problem::{FitProblem, SimFailure};
 
+/// Beyond this magnitude of correlation two parameters are not told apart.
+pub const MAX_CORRELATION: f64 = 0.99;
+
 /// χ²₁ 95 % quantile.
 pub const CHI2_95: f64 = 3.841_458_820_694_124;
 
@@ -74,13 +77,16 @@ pub enum Verdict {
 }
 
 impl Verdict {
-    /// The verdict of a parameter whose profile closed on each side as `closed`, with or
-    /// without a correlation beyond 0.99.
-    pub fn of(closed: [bool; 2], correlated: bool) -> Self {
-        match (closed, correlated) {
-            ([true, true], false) => Verdict::Identifiable,
-            ([true, true], true) => Verdict::OnlyInCombination,
-            _ => Verdict::NotIdentifiable,
+    /// The verdict of a parameter whose profile closed on each side as `closed` and whose
+    /// largest correlation with another has magnitude `r` (not finite: no covariance, a singular
+    /// Jacobian, which leaves some direction free).
+    pub fn of(closed: [bool; 2], r: f64) -> Self {
+        if closed != [true, true] || !r.is_finite() {
+            Verdict::NotIdentifiable
+        } else if r > MAX_CORRELATION {
+            Verdict::OnlyInCombination
+        } else {
+            Verdict::Identifiable
         }
     }
 
@@ -298,8 +304,9 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             .filter(|&b| b != k)
             .map(|b| (b, corr[k][b].abs()))
             .max_by(|a, b| a.1.total_cmp(&b.1));
+        let r_worst = worst.map_or(0.0, |(_, r)| r);
+        let verdict = Verdict::of(closed, r_worst);
         let mut note = None;
-        let mut correlated = false;
         if !(closed[0] && closed[1]) {
             note = Some(format!(
                 "profile does not close inside the bounds or cannot be followed ({}): the data do not bound it",
@@ -310,19 +317,13 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
                 }
             ));
         }
-        let mut singular = false;
-        if let Some((_, r)) = worst
-            && !r.is_finite()
-        {
-            // No covariance: some direction of the parameters is not fixed by the data at all.
-            singular = true;
+        if !r_worst.is_finite() {
             note = Some(
                 "the Jacobian is singular (no covariance): the data leave some combination of the parameters free".into(),
             );
         } else if let Some((b, r)) = worst
-            && r > 0.99
+            && r > MAX_CORRELATION
         {
-            correlated = true;
             note = Some(format!(
                 "trades off with `{}` (correlation {:.3})",
                 problem.spec.names[b], corr[k][b]
@@ -335,7 +336,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
         }
         // A profile much wider than the Jacobian's ±1.96 se means the cost is far from
         // quadratic there: say so, so that the standard error is not read as the precision.
-        let identifiable = note.is_none();
+        let identifiable = verdict == Verdict::Identifiable;
         if identifiable && (ci[1].ln() - ci[0].ln()) > 4.0 * 1.96 * se_log[k] {
             note = Some("profile interval much wider than ±1.96 standard errors: the standard error understates the uncertainty".into());
         }
@@ -346,11 +347,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             ci95: ci,
             ci95_closed: closed,
             identifiable,
-            verdict: if singular {
-                Verdict::NotIdentifiable
-            } else {
-                Verdict::of(closed, correlated)
-            },
+            verdict,
             note,
             profile,
         });
@@ -673,9 +670,13 @@ mod tests {
 
     #[test]
     fn verdicts_follow_the_profile_and_the_correlation() {
-        assert_eq!(Verdict::of([true, true], false), Verdict::Identifiable);
-        assert_eq!(Verdict::of([true, true], true), Verdict::OnlyInCombination);
-        assert_eq!(Verdict::of([true, false], true), Verdict::NotIdentifiable);
-        assert_eq!(Verdict::of([false, true], false), Verdict::NotIdentifiable);
+        assert_eq!(Verdict::of([true, true], 0.5), Verdict::Identifiable);
+        assert_eq!(Verdict::of([true, true], 0.999), Verdict::OnlyInCombination);
+        assert_eq!(Verdict::of([true, false], 0.999), Verdict::NotIdentifiable);
+        assert_eq!(Verdict::of([false, true], 0.5), Verdict::NotIdentifiable);
+        assert_eq!(
+            Verdict::of([true, true], f64::NAN),
+            Verdict::NotIdentifiable
+        );
     }
 }
