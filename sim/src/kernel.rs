@@ -34,6 +34,8 @@ pub struct PlantKernel<T = f64> {
     b: T,
     one_minus_2b: T,
     inv_one_minus_b: T,
+    b_lam: T,
+    laminar_gain: T,
 }
 
 impl PlantKernel {
@@ -54,6 +56,8 @@ impl PlantKernel {
             b: p.critical_ratio,
             one_minus_2b: 1.0 - 2.0 * p.critical_ratio,
             inv_one_minus_b: 1.0 / (1.0 - p.critical_ratio),
+            b_lam: p.laminar_ratio,
+            laminar_gain: p.flow_law().laminar_gain(),
         }
     }
 }
@@ -85,15 +89,18 @@ impl PlantKernel<F4> {
             b: g(|k| k.b),
             one_minus_2b: g(|k| k.one_minus_2b),
             inv_one_minus_b: g(|k| k.inv_one_minus_b),
+            b_lam: g(|k| k.b_lam),
+            laminar_gain: g(|k| k.laminar_gain),
         }
     }
 }
 
 impl<T: Real> PlantKernel<T> {
-    /// Mass flow ρ0 Q (kg/s) through a line with `rho_c = ρ0 [C_in, C_out]`, ISO 6358 (17),
-    /// without a division: with `hi`, `lo` the higher and lower of `P_up`, `P` and `r = lo/hi`,
+    /// Mass flow ρ0 Q (kg/s) through a line with `rho_c = ρ0 [C_in, C_out]`, ISO 6358 (17)
+    /// with its laminar branch (MODEL.md §2.1), without a division: with `hi`, `lo` the higher
+    /// and lower of `P_up`, `P` and `r = lo/hi`, subsonic
     /// `hi √(1 − ((r − b)/(1 − b))²) = √((hi − lo)((1 − 2b) hi + lo)) / (1 − b)`, whose first
-    /// factor is exact where `r → 1`.
+    /// factor is exact where `r → 1`; laminar (`lo > b_lam hi`) `k_lam (hi − lo)/(1 − b_lam)`.
     #[inline(always)]
     fn mass_flow(&self, p_up: T, p: T, rho_c: [T; 2]) -> T {
         // Filling (`P_up ≥ P`) through C_in; emptying through C_out.
@@ -102,7 +109,9 @@ impl<T: Real> PlantKernel<T> {
         let rho_c = T::select_ge(p_up, p, rho_c[0], -rho_c[1]);
         let product = (hi - lo) * (self.one_minus_2b * hi + lo);
         let subsonic = product.max(T::splat(0.0)).sqrt() * self.inv_one_minus_b;
-        rho_c * T::select_gt(lo, self.b * hi, subsonic, hi)
+        let turbulent = T::select_gt(lo, self.b * hi, subsonic, hi);
+        let laminar = (hi - lo) * self.laminar_gain;
+        rho_c * T::select_gt(lo, self.b_lam * hi, laminar, turbulent)
     }
 
     /// `(ẋ, ẍ, Ṗ1, Ṗ2)` for state `y`, regulator outputs `p_up` (Pa) and disturbance `f_d` (N).
@@ -271,10 +280,11 @@ mod tests {
     #[test]
     fn matches_the_reference_equations() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-        for nu in [1.5, 3.5, 4.2] {
+        for (nu, laminar_ratio) in [(1.5, 0.999), (3.5, 1.0), (4.2, 0.999), (3.5, 0.99)] {
             // Outflow through a narrower line than inflow, so both directions are checked.
             let plant = crate::params::PlantParams {
                 nu,
+                laminar_ratio,
                 conductance1_out: Some(3.1e-11),
                 conductance2_out: Some(2.2e-11),
                 ..Default::default()
@@ -289,10 +299,15 @@ mod tests {
                     plant.p_atm + rng.random_range(0.0..50_000.0),
                     plant.p_atm + rng.random_range(0.0..50_000.0),
                 ];
-                let p_up = [
-                    plant.p_atm + rng.random_range(0.0..100_000.0),
-                    plant.p_atm + rng.random_range(0.0..100_000.0),
-                ];
+                // Half the set points within 300 Pa of the pouch: the laminar branch.
+                let near = |rng: &mut rand::rngs::StdRng, p: f64| {
+                    if rng.random_range(0.0..1.0) < 0.5 {
+                        p + rng.random_range(-300.0..300.0)
+                    } else {
+                        plant.p_atm + rng.random_range(0.0..100_000.0)
+                    }
+                };
+                let p_up = [near(&mut rng, y[2]), near(&mut rng, y[3])];
                 let f_d = rng.random_range(-1.0..1.0);
                 let (a, stiffness) = k.rates_and_stiffness(&y, p_up, f_d);
                 let b = plant.rates(&y, p_up, f_d);

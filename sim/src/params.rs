@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::ParamError;
+use crate::flow::FlowLaw;
 
 /// The §1 parameters as they appear in files (`[plant]`, `[model]`, `fit.toml`).
 ///
@@ -60,6 +61,9 @@ pub struct PlantParams {
     pub line_length2: f64,
     /// Critical pressure ratio b (ISO 6358).
     pub critical_ratio: f64,
+    /// Laminar ratio b_lam (MODEL.md §2.1): above this pressure ratio the flow is linear in
+    /// the pressure difference; `b < b_lam ≤ 1`, 1 for the article's pure (17).
+    pub laminar_ratio: f64,
     /// ANR reference density ρ0, kg/m³ (ISO 8778); mass flow = ρ0 Q.
     pub rho_anr: f64,
     /// Gas temperature T0, K.
@@ -99,6 +103,7 @@ impl Default for PlantParams {
             line_length1: 100.0,
             line_length2: 150.0,
             critical_ratio: 0.528,
+            laminar_ratio: 0.999,
             rho_anr: 1.185,
             temperature: 298.0,
             p_atm: 101_325.0,
@@ -126,7 +131,7 @@ pub fn volume_coefficient(pouches: u32, length: f64, d: f64, big_d: f64) -> f64 
 
 impl PlantParams {
     /// The names of the parameters in files, for messages and for samplers.
-    pub const NAMES: [&'static str; 25] = [
+    pub const NAMES: [&'static str; 26] = [
         "mass",
         "damping",
         "pouch_length",
@@ -145,6 +150,7 @@ impl PlantParams {
         "line_length1",
         "line_length2",
         "critical_ratio",
+        "laminar_ratio",
         "rho_anr",
         "temperature",
         "p_atm",
@@ -177,6 +183,7 @@ impl PlantParams {
             "line_length1" => self.line_length1,
             "line_length2" => self.line_length2,
             "critical_ratio" => self.critical_ratio,
+            "laminar_ratio" => self.laminar_ratio,
             "rho_anr" => self.rho_anr,
             "temperature" => self.temperature,
             "p_atm" => self.p_atm,
@@ -220,6 +227,7 @@ impl PlantParams {
             "line_length1" => self.line_length1 = value,
             "line_length2" => self.line_length2 = value,
             "critical_ratio" => self.critical_ratio = value,
+            "laminar_ratio" => self.laminar_ratio = value,
             "rho_anr" => self.rho_anr = value,
             "temperature" => self.temperature = value,
             "p_atm" => self.p_atm = value,
@@ -268,6 +276,16 @@ impl PlantParams {
                 key: "critical_ratio",
                 value: self.critical_ratio,
                 expected: "0 < b < 1".into(),
+            });
+        }
+        if !(self.laminar_ratio > self.critical_ratio && self.laminar_ratio <= 1.0) {
+            return Err(ParamError::OutOfRange {
+                key: "laminar_ratio",
+                value: self.laminar_ratio,
+                expected: format!(
+                    "critical_ratio = {} < laminar_ratio ≤ 1 (1: no laminar branch)",
+                    self.critical_ratio
+                ),
             });
         }
         if !(self.gamma > 1.0 && self.gamma.is_finite()) {
@@ -325,6 +343,7 @@ impl PlantParams {
             conductance1_out,
             conductance2_out,
             critical_ratio: self.critical_ratio,
+            laminar_ratio: self.laminar_ratio,
             rho_anr: self.rho_anr,
             temperature: self.temperature,
             p_atm: self.p_atm,
@@ -363,6 +382,8 @@ pub struct Plant {
     pub conductance2_out: f64,
     /// b.
     pub critical_ratio: f64,
+    /// b_lam (1: no laminar branch).
+    pub laminar_ratio: f64,
     /// ρ0, kg/m³.
     pub rho_anr: f64,
     /// T0, K.
@@ -373,6 +394,13 @@ pub struct Plant {
     pub gamma: f64,
     /// R_s, J/(kg K).
     pub gas_constant: f64,
+}
+
+impl Plant {
+    /// The flow law of the supply lines (MODEL.md §2.1): `b` and `b_lam`.
+    pub fn flow_law(&self) -> FlowLaw {
+        FlowLaw::new(self.critical_ratio, self.laminar_ratio)
+    }
 }
 
 impl Default for Plant {

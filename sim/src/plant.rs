@@ -119,12 +119,12 @@ impl Plant {
     /// Mass flows (ṁ1, ṁ2), kg/s, from the regulator outputs `p_up` into pouches at `p1`, `p2`.
     #[inline]
     pub fn mass_flows(&self, p_up: [f64; 2], p1: f64, p2: f64) -> (f64, f64) {
-        let b = self.critical_ratio;
+        let law = self.flow_law();
         (
             self.rho_anr
-                * flow::flow_directional(p_up[0], p1, self.conductance1, self.conductance1_out, b),
+                * flow::flow_directional(p_up[0], p1, self.conductance1, self.conductance1_out, &law),
             self.rho_anr
-                * flow::flow_directional(p_up[1], p2, self.conductance2, self.conductance2_out, b),
+                * flow::flow_directional(p_up[1], p2, self.conductance2, self.conductance2_out, &law),
         )
     }
 

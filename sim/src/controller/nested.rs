@@ -13,7 +13,7 @@
 use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
 };
-use crate::flow::InverseOfRatio;
+use crate::flow::{FlowLaw, InverseOfRatio};
 use crate::kernel::{GeometryConstants, Intermediates};
 use crate::observer::{Observer, ObserverDiscretization};
 use crate::params::Plant;
@@ -37,6 +37,8 @@ struct Folded {
     inv_mass: f64,
     /// `1/(ρ0 C)` of each line: `[motor][inflow, outflow]`.
     inv_rho_c: [[f64; 2]; 2],
+    /// The model's flow law, for (19).
+    law: FlowLaw,
 }
 
 /// What one evaluation of the law gives: the relative flows `Q/(C P)` wanted into each pouch
@@ -66,6 +68,7 @@ impl Nested {
                     [inv(model.conductance1), inv(model.conductance1_out)],
                     [inv(model.conductance2), inv(model.conductance2_out)],
                 ],
+                law: model.flow_law(),
             },
         }
     }
@@ -132,10 +135,10 @@ impl Nested {
     /// Set points (Pa absolute) of the relative flows, by (19).
     #[inline(always)]
     fn set_points_of<T: InverseOfRatio>(&self, law: &LawOutput<T>, m: &Measurement<T>) -> [T; 2] {
-        let b = self.model.critical_ratio;
+        let flow_law = &self.folded.law;
         [
-            T::inverse_of_ratio(law.relative_flows[0], m.p1, b),
-            T::inverse_of_ratio(law.relative_flows[1], m.p2, b),
+            T::inverse_of_ratio(law.relative_flows[0], m.p1, flow_law),
+            T::inverse_of_ratio(law.relative_flows[1], m.p2, flow_law),
         ]
     }
 
@@ -238,10 +241,10 @@ mod tests {
             // The set points are (19) of that flow into motor 1 and out of motor 2.
             let sp = c.set_points(&m, &r, &s);
             let q = want / model.rho_anr;
-            let b = model.critical_ratio;
+            let b = model.flow_law();
             let expect = [
-                flow::inverse_directional(q, m.p1, model.conductance1, model.conductance1_out, b),
-                flow::inverse_directional(-q, m.p2, model.conductance2, model.conductance2_out, b),
+                flow::inverse_directional(q, m.p1, model.conductance1, model.conductance1_out, &b),
+                flow::inverse_directional(-q, m.p2, model.conductance2, model.conductance2_out, &b),
             ];
             for (a, e) in sp.iter().zip(expect) {
                 assert!((a - e).abs() <= 1e-9 * e, "set point {a} vs {e}");
