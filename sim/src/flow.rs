@@ -234,10 +234,9 @@ mod tests {
             for q in [-2e-6, -1e-7, -1e-9, 0.0, 1e-9, 1e-7, 4e-6] {
                 let up = inverse_directional(q, p, c_in, c_out, &law);
                 let back = flow_directional(up, p, c_in, c_out, &law);
-                assert!(
-                    (back - q).abs() <= 1e-10 * q.abs().max(1e-9),
-                    "{q} -> {back}"
-                );
+                // Normalised by the choked flow (see the round-trip test for the pure law's
+                // loss of digits near zero flow).
+                assert!((back - q).abs() <= 1e-11 * c_out * p, "{q} -> {back}");
             }
             let eps = 1e-3;
             // Within 1 mPa of equilibrium, both sides are below 0.1 % of the choked flow.
@@ -261,19 +260,28 @@ mod tests {
             for edge in [-law.k_lam(), law.k_lam() / law.laminar_ratio, 1.0 / B] {
                 qs.extend([-1e-9, 0.0, 1e-9].map(|d| edge * (1.0 + d) + d));
             }
-            let mut worst: f64 = 0.0;
+            // The pure law's infinite slope at zero flow costs digits there: with
+            // `δ = (P_up − P)/P` rounded to ε ≈ 1.1e-16, `q ≈ √(2δ/(1 − b))` is off by about
+            // `ε/((1 − b) q)`. The laminar branch is linear: no loss.
+            let allowed = |q: f64| {
+                if law.is_laminar() {
+                    1e-12
+                } else {
+                    1e-12 + 1e-15 / q.abs()
+                }
+            };
             for p in [101_325.0 + 3_000.0, 116_325.0, 141_325.0, 200_000.0] {
                 for &q in qs.iter().filter(|&&q| q > -1.0) {
                     let q_wanted = q * C * p;
                     let back = flow(inverse(q_wanted, p, C, &law), p, C, &law);
-                    worst = worst.max((back - q_wanted).abs() / (C * p));
+                    let error = (back - q_wanted).abs() / (C * p);
+                    assert!(
+                        error < allowed(q),
+                        "b_lam {}, q = {q:e}: normalised round-trip error {error:e}",
+                        law.laminar_ratio
+                    );
                 }
             }
-            assert!(
-                worst < 1e-12,
-                "b_lam {}: worst normalised round-trip error {worst:e}",
-                law.laminar_ratio
-            );
         }
     }
 
@@ -337,8 +345,10 @@ mod tests {
         let slope = C * law.laminar_gain();
         assert!((law.laminar_gain() - 65.0).abs() < 0.1, "{}", law.laminar_gain());
         for dp in [1e-3, 1.0, 50.0, 110.0] {
-            assert!((flow(p + dp, p, C, &law) - slope * dp).abs() <= 1e-12 * slope * dp);
-            assert!((flow(p - dp, p, C, &law) + slope * dp).abs() <= 1e-12 * slope * dp);
+            // The differences as rounded: (p ± dp) ∓ p.
+            let (up, down) = ((p + dp) - p, p - (p - dp));
+            assert!((flow(p + dp, p, C, &law) - slope * up).abs() <= 1e-12 * slope * up);
+            assert!((flow(p - dp, p, C, &law) + slope * down).abs() <= 1e-12 * slope * down);
         }
         // Beyond it, (17) again.
         let dp = 500.0;

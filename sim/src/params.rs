@@ -470,6 +470,29 @@ mod tests {
     }
 
     #[test]
+    fn laminar_ratio_lies_above_the_critical_ratio_and_at_most_one() {
+        for ok in [0.999, 1.0, 0.6] {
+            let p = PlantParams {
+                laminar_ratio: ok,
+                ..Default::default()
+            };
+            assert_eq!(p.resolve().unwrap().laminar_ratio, ok);
+        }
+        for bad in [0.528, 0.3, 1.0 + 1e-12, f64::NAN] {
+            let err = PlantParams {
+                laminar_ratio: bad,
+                ..Default::default()
+            }
+            .resolve()
+            .unwrap_err();
+            assert!(err.to_string().contains("`laminar_ratio`"), "{err}");
+        }
+        let p: PlantParams = toml::from_str("laminar_ratio = 1.0").unwrap();
+        assert_eq!(p.value("laminar_ratio"), Some(1.0));
+        assert_eq!(PlantParams::default().value("laminar_ratio"), Some(0.999));
+    }
+
+    #[test]
     fn every_name_can_be_set_and_read_back_from_the_resolved_plant() {
         let mut p = PlantParams::default();
         p.set("damping", 80.0).unwrap();
