@@ -61,12 +61,31 @@ pub struct Scenario {
     pub p_rest_mbar: f64,
     /// Continuous or digital.
     pub time: TimeMode,
-    /// Longest integrator step, s.
+    /// Longest integrator step, s: the study's `[solver] step` (∞ when the study leaves the
+    /// step to the engine). The engine takes the shorter of it and
+    /// [`crate::step_rule::automatic_step`], unless `fixed_step`.
     pub step: f64,
+    /// Take `step` as it is, beyond the automatic step (for studies of the integrator itself).
+    pub fixed_step: bool,
     /// Seed of the sensor noise.
     pub seed: u64,
     /// Thresholds of the oscillating / saturated classification.
     pub classify: ClassifySettings,
+}
+
+impl Scenario {
+    /// The integrator's longest step for intervals of `interval` seconds (the control period or
+    /// the continuous sampling): the shorter of the interval, `step` and, unless `fixed_step`,
+    /// the step the flow laws allow ([`crate::step_rule::automatic_step`]).
+    pub fn plant_step(&self, interval: f64) -> f64 {
+        let step = if self.fixed_step {
+            self.step
+        } else {
+            self.step
+                .min(crate::step_rule::automatic_step(&self.plant, &self.model))
+        };
+        step.min(interval)
+    }
 }
 
 /// One recorded instant (SI, absolute pressures).
@@ -315,7 +334,7 @@ fn run_continuous(
     let dt = CONTINUOUS_SAMPLE;
     let n = (s.duration / dt).round() as usize;
     let on_index = ((s.t_on / dt) - 1e-9).ceil().max(0.0) as usize;
-    let mut stepper = Stepper::new(&s.plant, s.cycling, s.step.min(dt), 0.0);
+    let mut stepper = Stepper::new(&s.plant, s.cycling, s.plant_step(dt), 0.0);
     let mut rec = Recorder::new(s, dt, n as f64 * dt);
     let f_d = |t: f64| s.disturbance.at(t);
     let mut y = initial_state(s);

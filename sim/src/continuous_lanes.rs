@@ -140,7 +140,7 @@ pub(crate) fn run_continuous_lanes(scenarios: &[&Scenario]) -> Option<Vec<RunOut
     let alike = |s: &&Scenario| {
         s.duration == s0.duration
             && s.t_on == s0.t_on
-            && s.step == s0.step
+            && s.plant_step(dt) == s0.plant_step(dt)
             && s.cycling == 0.0
             && s.trajectory == s0.trajectory
             && s.controller.build(&s.model) == ctrl
@@ -157,7 +157,7 @@ pub(crate) fn run_continuous_lanes(scenarios: &[&Scenario]) -> Option<Vec<RunOut
         let n = (s.duration / dt).round() as usize;
         Run {
             scenario: s,
-            stepper: Stepper::new(&s.plant, s.cycling, s.step.min(dt), 0.0),
+            stepper: Stepper::new(&s.plant, s.cycling, s.plant_step(dt), 0.0),
             y: initial_state(s),
             rec: Recorder::new(s, dt, n as f64 * dt),
             rest: [mbar_gauge_to_pa(s.p_rest_mbar, s.plant.p_atm); 2],

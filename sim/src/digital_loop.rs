@@ -131,7 +131,7 @@ impl<'a> DigitalLoop<'a> {
                 rng: StdRng::seed_from_u64(s.seed),
                 exact: small_signal,
             },
-            stepper: Stepper::new(&s.plant, s.cycling, s.step.min(d.ts), d.regulator_tau),
+            stepper: Stepper::new(&s.plant, s.cycling, s.plant_step(d.ts), d.regulator_tau),
             small_signal,
             k: 0,
             y: initial_state(s),

@@ -332,7 +332,10 @@ mod tests {
         for q_edge in [-law.k_lam(), law.k_lam() / 0.999] {
             let q = q_edge * C * p;
             let [a, b] = [1.0 - 1e-12, 1.0 + 1e-12].map(|f| inverse(q * f, p, C, &law));
-            assert!(((a - b) / b).abs() < 1e-9, "inverse at q = {q_edge}: {a} vs {b}");
+            assert!(
+                ((a - b) / b).abs() < 1e-9,
+                "inverse at q = {q_edge}: {a} vs {b}"
+            );
         }
     }
 
@@ -343,7 +346,11 @@ mod tests {
         // Below (1 − b_lam) P ≈ 1.16 mbar the flow is proportional to the difference, with
         // slope C k_lam/(1 − b_lam) either way (k_lam = 0.0650: 65 C).
         let slope = C * law.laminar_gain();
-        assert!((law.laminar_gain() - 65.0).abs() < 0.1, "{}", law.laminar_gain());
+        assert!(
+            (law.laminar_gain() - 65.0).abs() < 0.1,
+            "{}",
+            law.laminar_gain()
+        );
         for dp in [1e-3, 1.0, 50.0, 110.0] {
             // The differences as rounded: (p ± dp) ∓ p.
             let (up, down) = ((p + dp) - p, p - (p - dp));
@@ -359,8 +366,16 @@ mod tests {
         // The pure law's secant slope at P_up = P grows without bound as the step shrinks.
         let pure = FlowLaw::pure(B);
         let secant = |dp: f64| flow(p + dp, p, C, &pure) / dp;
-        assert!(secant(1e-4) > 100.0 * secant(1.0), "{} {}", secant(1e-4), secant(1.0));
-        assert!(secant(1.0) > slope, "the pure law is steeper than the laminar one");
+        assert!(
+            secant(1e-4) > 100.0 * secant(1.0),
+            "{} {}",
+            secant(1e-4),
+            secant(1.0)
+        );
+        assert!(
+            secant(1.0) > slope,
+            "the pure law is steeper than the laminar one"
+        );
     }
 
     #[test]

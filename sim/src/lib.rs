@@ -5,13 +5,14 @@
 //! | module | MODEL.md | what |
 //! |---|---|---|
 //! | [`params`] | §1 | typed parameters, derived κ and conductances |
-//! | [`flow`] | §2.1–2.2 | ISO 6358 flow law (17) and its inverse (19) |
+//! | [`flow`] | §2.1–2.2 | ISO 6358 flow law (17) with its laminar branch, and its inverse (19) |
 //! | [`plant`] | §2 | geometry, force (11)–(12), dynamics (13)–(16), stroke ends |
 //! | [`observer`] | §3 | the immersion-and-invariance disturbance observer (20)–(22) |
 //! | [`controller`] | §4 | `nested` (25), `simplified` (33) and `pid` behind one trait |
 //! | [`digital`] | §5 | quantizers, noise, DAC, latency, regulator lag of the digital loop |
 //! | [`reference`](mod@reference), [`disturbance`] | §6 | trajectories, disturbances |
 //! | [`integrator`] | §5 | fixed-step exponential Runge–Kutta 4 (ETDRK4) with stability sub-steps |
+//! | [`step_rule`] | §5 | the integrator step the flow law allows |
 //! | [`lanes`] | — | the same arithmetic on one run or four at once (bit-identical) |
 //! | [`closed_loop`] | §4.4, §5, §6 | the driver that owns time, sampling and recording |
 //! | [`digital_loop`] | §5 | the sampled loop, one control period at a time |
@@ -46,6 +47,7 @@ pub mod params;
 pub mod plant;
 pub mod reference;
 pub mod sampled_stability;
+pub mod step_rule;
 pub mod stepper;
 pub mod study;
 pub mod tagged_table;

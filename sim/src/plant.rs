@@ -122,9 +122,21 @@ impl Plant {
         let law = self.flow_law();
         (
             self.rho_anr
-                * flow::flow_directional(p_up[0], p1, self.conductance1, self.conductance1_out, &law),
+                * flow::flow_directional(
+                    p_up[0],
+                    p1,
+                    self.conductance1,
+                    self.conductance1_out,
+                    &law,
+                ),
             self.rho_anr
-                * flow::flow_directional(p_up[1], p2, self.conductance2, self.conductance2_out, &law),
+                * flow::flow_directional(
+                    p_up[1],
+                    p2,
+                    self.conductance2,
+                    self.conductance2_out,
+                    &law,
+                ),
         )
     }
 

@@ -11,7 +11,7 @@
 //! [digital]                  # MODEL.md §5 knobs (s, mm, mbar); omitted = the rig's defaults
 //! ts = 0.01
 //! [solver]
-//! step = 0.001               # s, longest integrator step
+//! step = 0.001               # s, an upper bound on the engine's step (omitted: the engine's)
 //! [theory]                   # constants of the §8 bounds
 //! [classify]                 # thresholds of `oscillating` and `saturated` (crate::classify)
 //! [plant]                    # MODEL.md §1 names; omitted = defaults
@@ -150,16 +150,19 @@ impl Default for RunSection {
 }
 
 /// `[solver]`: integrator settings.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverSection {
-    /// Longest integrator step, s.
-    pub step: f64,
+    /// Longest integrator step, s: an upper bound on the step the engine chooses
+    /// ([`crate::step_rule`]); `None` leaves the step to the engine.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub step: Option<f64>,
 }
 
-impl Default for SolverSection {
-    fn default() -> Self {
-        Self { step: 1e-3 }
+impl SolverSection {
+    /// The upper bound, s (∞ when none is given).
+    pub fn longest_step(&self) -> f64 {
+        self.step.unwrap_or(f64::INFINITY)
     }
 }
 
@@ -255,13 +258,12 @@ impl Study {
         file.digital
             .validate()
             .map_err(|(k, m)| invalid("digital", format!("`{k}` {m}")))?;
-        if !(file.solver.step.is_finite() && file.solver.step > 0.0) {
+        if let Some(step) = file.solver.step
+            && !(step.is_finite() && step > 0.0)
+        {
             return Err(invalid(
                 "solver",
-                format!(
-                    "`step` must be a finite number > 0, got {}",
-                    file.solver.step
-                ),
+                format!("`step` must be a finite number > 0, got {step}"),
             ));
         }
         for (key, v) in [
@@ -338,14 +340,15 @@ impl Study {
             .check_physical_range()
             .map_err(|m| invalid("run", m))?;
         // A run that would not end in reasonable time is refused rather than left to hang.
-        let steps = study.duration() / study.solver.step.min(crate::closed_loop::CONTINUOUS_SAMPLE);
+        let longest = study.solver.longest_step();
+        let steps = study.duration() / longest.min(crate::closed_loop::CONTINUOUS_SAMPLE);
         if steps > MAX_STEPS {
             return Err(invalid(
                 "solver",
                 format!(
                     "`step` = {} s over the run's {} s is {steps:.3e} steps; at most {MAX_STEPS:e} \
                      (a 22 s run at 1 ms is 22 000)",
-                    study.solver.step,
+                    longest,
                     study.duration()
                 ),
             ));
@@ -447,7 +450,8 @@ impl Study {
                 TimeKind::Continuous => TimeMode::Continuous,
                 TimeKind::Digital => TimeMode::Digital(self.digital),
             },
-            step: self.solver.step,
+            step: self.solver.longest_step(),
+            fixed_step: false,
             seed: r.seed,
             classify: self.classify,
         }

@@ -1,4 +1,6 @@
-//! The figures of MODEL.md §9 (an independent implementation), reproduced.
+//! The figures of MODEL.md §9 (an independent implementation), reproduced: those for the
+//! article's pure (17) (`laminar_ratio = 1`, plant and model) and those for the default laminar
+//! branch of §2.1.
 
 mod common;
 
@@ -8,7 +10,7 @@ use pouch_sim::disturbance::Disturbance;
 use pouch_sim::open_loop::simulate_open_loop;
 use pouch_sim::params::Plant;
 use pouch_sim::units::mbar_gauge_to_pa;
-use pouch_sim::{ControllerKind, RunStatus};
+use pouch_sim::{ControllerKind, RunStatus, Scenario};
 
 /// Within a few percent, allowing for the two significant digits MODEL.md prints.
 fn close(ours: f64, theirs: f64, what: &str) {
@@ -18,11 +20,18 @@ fn close(ours: f64, theirs: f64, what: &str) {
     );
 }
 
+/// `s` with the article's pure (17) in the plant and the model (`laminar_ratio = 1`).
+fn pure(mut s: Scenario) -> Scenario {
+    s.plant.laminar_ratio = 1.0;
+    s.model.laminar_ratio = 1.0;
+    s
+}
+
 #[test]
 fn continuous_table_1_runs_match_section_9() {
     let study = bundled("paper_sim.toml");
     for (i, c) in study.controllers.iter().enumerate() {
-        let (out, samples) = run(&study.scenario(i));
+        let (out, samples) = run(&pure(study.scenario(i)));
         assert_eq!(out.status, RunStatus::Ok);
         let (from_4_5, from_4) = match c.kind() {
             ControllerKind::Nested => (1.1e-4, 0.0093),
@@ -53,7 +62,7 @@ fn continuous_table_1_runs_match_section_9() {
 #[test]
 fn nested_with_alpha_10_matches_section_9() {
     let study = bundled("paper_sim.toml");
-    let mut s = study.scenario(0);
+    let mut s = pure(study.scenario(0));
     s.controller = ControllerSpec::Nested(NestedGains {
         k1: 320.0,
         k2: 360.0,
@@ -69,12 +78,26 @@ fn nested_with_alpha_10_matches_section_9() {
 
 #[test]
 fn open_loop_step_matches_section_9() {
-    let p = Plant::default();
+    for laminar_ratio in [1.0, 0.999] {
+        let p = Plant {
+            laminar_ratio,
+            ..Plant::default()
+        };
+        let x_mm = open_loop_x_at_3_s(&p);
+        assert!(
+            (x_mm - 5.420).abs() < 0.005,
+            "laminar_ratio {laminar_ratio}: x(3 s) = {x_mm} mm"
+        );
+    }
+}
+
+/// Open loop from 150/150 mbar, step to 30/350 mbar at 0.5 s: x(3 s), mm.
+fn open_loop_x_at_3_s(p: &Plant) -> f64 {
     let pa = |m| mbar_gauge_to_pa(m, p.p_atm);
     let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.5, [pa(30.0), pa(350.0)])];
     let y0 = [0.0, 0.0, pa(150.0), pa(150.0)];
     let out = simulate_open_loop(
-        &p,
+        p,
         0.0,
         y0,
         &schedule,
@@ -84,15 +107,57 @@ fn open_loop_step_matches_section_9() {
         |_| 1,
     )
     .unwrap();
-    let x_mm = out[0][0] * 1e3;
-    assert!((x_mm - 5.420).abs() < 0.005, "x(3 s) = {x_mm} mm");
+    out[0][0] * 1e3
 }
 
 #[test]
 fn digital_pid_matches_the_section_9_anchor() {
     let study = bundled("paper_rig.toml");
     let i = study.find_controller("pid").unwrap();
-    let (out, _) = run(&study.scenario(i));
+    let (out, _) = run(&pure(study.scenario(i)));
     assert_eq!(out.status, RunStatus::Ok);
     close(out.metrics.rmse_mm, 0.069, "digital pid RMSE t ≥ 4 s");
+}
+
+#[test]
+fn continuous_table_1_runs_with_the_laminar_law_match_section_9() {
+    let study = bundled("paper_sim.toml");
+    assert_eq!(study.plant.laminar_ratio, 0.999, "the default law");
+    for (i, c) in study.controllers.iter().enumerate() {
+        let (out, _) = run(&study.scenario(i));
+        assert_eq!(out.status, RunStatus::Ok);
+        let from_4 = match c.kind() {
+            ControllerKind::Nested => 0.0094,
+            ControllerKind::Simplified => 0.0150,
+            ControllerKind::Pid => 0.0671,
+        };
+        close(
+            out.metrics.rmse_mm,
+            from_4,
+            &format!("laminar {} RMSE t ≥ 4 s", c.kind()),
+        );
+    }
+}
+
+#[test]
+fn digital_table_2_runs_with_the_laminar_law_match_section_9() {
+    // The rig's defaults of §5 (0.01 mm encoder, 14-bit sensors, 12-bit DAC) at 100 Hz, with
+    // the engine's automatic step.
+    let study = bundled("paper_rig.toml");
+    assert_eq!(study.plant.laminar_ratio, 0.999, "the default law");
+    for (i, c) in study.controllers.iter().enumerate() {
+        let (out, _) = run(&study.scenario(i));
+        let (want, status) = match c.kind() {
+            // A limit cycle between the clamps.
+            ControllerKind::Nested => (0.092, RunStatus::Oscillating),
+            ControllerKind::Simplified => (0.0176, RunStatus::Ok),
+            ControllerKind::Pid => (0.0682, RunStatus::Ok),
+        };
+        assert_eq!(out.status, status, "{}", c.kind());
+        close(
+            out.metrics.rmse_mm,
+            want,
+            &format!("laminar digital {} RMSE t ≥ 4 s", c.kind()),
+        );
+    }
 }

@@ -3,9 +3,9 @@
 
 mod common;
 
-use common::{rel, rmse_from, run, slope, study};
+use common::{bundled, rel, rmse_from, run, slope, study};
 use pouch_sim::RunStatus;
-use pouch_sim::closed_loop::TimeMode;
+use pouch_sim::closed_loop::{CONTINUOUS_SAMPLE, Scenario, TimeMode};
 use pouch_sim::digital::DigitalSettings;
 
 #[test]
@@ -70,25 +70,110 @@ fn rmse_with_step(text: &str, index: usize, step: f64) -> f64 {
     out.metrics.rmse_mm
 }
 
+/// The step the engine takes for `s`'s intervals (the control period or the 1 ms sampling).
+fn engine_step(s: &Scenario) -> f64 {
+    s.plant_step(match s.time {
+        TimeMode::Digital(d) => d.ts,
+        TimeMode::Continuous => CONTINUOUS_SAMPLE,
+    })
+}
+
+/// RMSE of `s` at its engine step and at half of it, mean over sensor-noise seeds `seeds`.
+fn rmse_at_step_and_half(s: &Scenario, seeds: std::ops::RangeInclusive<u64>) -> (f64, f64) {
+    let h = engine_step(s);
+    let mean_at = |step: f64| {
+        let n = seeds.clone().count() as f64;
+        seeds
+            .clone()
+            .map(|seed| {
+                let mut s = Scenario { seed, ..s.clone() };
+                s.step = step;
+                let (out, _) = run(&s);
+                assert_ne!(out.status, RunStatus::Diverged);
+                out.metrics.rmse_mm
+            })
+            .sum::<f64>()
+            / n
+    };
+    (mean_at(h), mean_at(h / 2.0))
+}
+
 #[test]
-fn halving_the_integrator_step_changes_rmse_by_less_than_one_percent() {
-    let sim = include_str!("../../studies/paper_sim.toml");
-    let rig = include_str!("../../studies/paper_rig.toml");
-    // Continuous: all three; digital: simplified and pid (nested at 100 Hz is chaotic, below).
-    for (name, text, step, controllers) in [
-        ("continuous", sim, 1e-3, 0..3),
-        ("digital", rig, 1e-3, 1..3),
-    ] {
+fn halving_the_automatic_step_changes_rmse_by_less_than_one_percent() {
+    // MODEL.md §5, with the engine's own step (the default laminar law: 2.5 ms in digital
+    // time, the 1 ms sampling in continuous time). Continuous: all three; digital without
+    // noise: simplified and pid (nested at 100 Hz is a limit cycle, below). With noisy pressure
+    // sensors (rig_noise) any change of the integration flips sensor codes somewhere, so one
+    // run's RMSE moves by up to 1.4 % even between 1 ms and 0.5 ms steps (measured, with the
+    // pure law too): the rule is checked on the mean over eight noise seeds, for all three.
+    let cases = [
+        ("paper_sim.toml", 0..3, 1..=1),
+        ("paper_rig.toml", 1..3, 1..=1),
+        ("rig_noise.toml", 0..3, 1..=8),
+    ];
+    for (name, controllers, seeds) in cases {
+        let study = bundled(name);
         for i in controllers {
-            let a = rmse_with_step(text, i, step);
-            let b = rmse_with_step(text, i, step / 2.0);
+            let s = study.scenario(i);
+            let (a, b) = rmse_at_step_and_half(&s, seeds.clone());
             assert!(
                 rel(a, b) < 0.01,
-                "{name} controller {i}: RMSE {a} at h, {b} at h/2"
+                "{name} controller {i}: RMSE {a} at h = {} s, {b} at h/2",
+                engine_step(&s)
             );
         }
     }
 }
+
+#[test]
+fn the_engine_step_per_bundled_study() {
+    // A snapshot: the step the engine takes and the integrator steps of each bundled study's
+    // nominal runs, per controller (digital time: 2.5 ms with the default laminar law, four
+    // per 10 ms period; continuous time: the 1 ms sampling; the pure law falls back to 1 ms).
+    let counts: Vec<(String, f64, Vec<u64>)> = [
+        "paper_sim.toml",
+        "paper_uncertainty.toml",
+        "paper_rig.toml",
+        "rig_noise.toml",
+        "gain_limits.toml",
+    ]
+    .iter()
+    .map(|name| {
+        let study = bundled(name);
+        let steps = (0..study.controllers.len())
+            .map(|i| run(&study.scenario(i)).0.steps)
+            .collect();
+        (name.to_string(), engine_step(&study.scenario(0)), steps)
+    })
+    .collect();
+    let want: Vec<(String, f64, Vec<u64>)> = SNAPSHOT
+        .iter()
+        .map(|(n, h, s)| (n.to_string(), *h, s.to_vec()))
+        .collect();
+    assert_eq!(counts, want);
+    let mut pure = bundled("paper_rig.toml").scenario(2);
+    pure.plant.laminar_ratio = 1.0;
+    pure.model.laminar_ratio = 1.0;
+    assert_eq!(engine_step(&pure), 1e-3);
+    assert_eq!(run(&pure).0.steps, 22_000);
+    // `[solver] step` is an upper bound.
+    let capped = study(
+        "[run]\ntime = \"digital\"\n[solver]\nstep = 0.001\n[[controller]]\nkind = \"pid\"\n",
+    );
+    assert_eq!(engine_step(&capped.scenario(0)), 1e-3);
+    let loose =
+        study("[run]\ntime = \"digital\"\n[solver]\nstep = 0.1\n[[controller]]\nkind = \"pid\"\n");
+    assert_eq!(engine_step(&loose.scenario(0)), 2.5e-3);
+}
+
+/// Bundled study, the engine's step (s) and the integrator steps per controller.
+const SNAPSHOT: [(&str, f64, &[u64]); 5] = [
+    ("paper_sim.toml", 1e-3, &[22_000, 22_000, 22_000]),
+    ("paper_uncertainty.toml", 1e-3, &[22_000, 22_000, 22_000]),
+    ("paper_rig.toml", 2.5e-3, &[8_800, 8_800, 8_800]),
+    ("rig_noise.toml", 2.5e-3, &[8_800, 8_800, 8_800]),
+    ("gain_limits.toml", 2.5e-3, &[8_800, 8_800, 8_800]),
+];
 
 #[test]
 fn digital_nested_at_100_hz_depends_on_the_step_through_its_limit_cycle() {

@@ -1,0 +1,65 @@
+//! The integrator's step, chosen by the engine (MODEL.md §5: halving the plant step must move a
+//! run's RMSE by less than 1 %).
+//!
+//! What limits the step of the fixed-step ETDRK4 ([`crate::integrator`]) is the smoothness of
+//! the flow law where a pouch sits on its regulator pressure (MODEL.md §2.1). With the article's
+//! pure (17) (`laminar_ratio = 1`) the flow is `∝ √(P_up − P)` there, the solution is not
+//! smooth and every fixed-step method loses its order: the 1 % halving rule holds at
+//! [`PURE_LAW_STEP`] = 1 ms and fails beyond (measured with `examples/accuracy`, see the
+//! README's "Numerical notes"). With the default laminar branch (`laminar_ratio = 0.999`) the
+//! flow is linear within `(1 − b_lam) P ≈ 1.2 mbar` of the regulator pressure, with time
+//! constant `V (1 − b_lam) / (γ R_s T0 ρ0 C k_lam) ≈ 4 ms` at mid-stroke, and the rule holds up to
+//! [`LAMINAR_STEP`], the longest step measured to keep it for every bundled study and for the
+//! quantized digital runs. A narrower laminar region (`0.999 < b_lam < 1`) is steeper and
+//! falls back to the pure law's step; a wider one keeps [`LAMINAR_STEP`].
+//!
+//! Explicit stability is not this rule's business: the stepper cuts every step further where
+//! the mechanical stiffness asks for it ([`crate::stepper`]), and the study's `[solver] step`
+//! is an upper bound on top.
+
+use crate::params::Plant;
+
+/// The step with the article's pure (17), s.
+pub const PURE_LAW_STEP: f64 = 1e-3;
+
+/// The step with the default laminar branch, s.
+pub const LAMINAR_STEP: f64 = 2.5e-3;
+
+/// The widest laminar ratio for which [`LAMINAR_STEP`] was measured (the default).
+pub const LAMINAR_STEP_RATIO: f64 = 0.999;
+
+/// The step for a run whose plant is `plant` and whose controllers believe `model` (the
+/// nested law's inverse (19) sits inside the right-hand side in continuous time): the shorter
+/// of the two laws' steps.
+pub fn automatic_step(plant: &Plant, model: &Plant) -> f64 {
+    let law_step = |p: &Plant| {
+        if p.laminar_ratio <= LAMINAR_STEP_RATIO {
+            LAMINAR_STEP
+        } else {
+            PURE_LAW_STEP
+        }
+    };
+    law_step(plant).min(law_step(model))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pure_law_falls_back_to_one_millisecond() {
+        let laminar = Plant::default();
+        let pure = Plant {
+            laminar_ratio: 1.0,
+            ..laminar
+        };
+        assert_eq!(automatic_step(&laminar, &laminar), LAMINAR_STEP);
+        assert_eq!(automatic_step(&pure, &laminar), PURE_LAW_STEP);
+        assert_eq!(automatic_step(&laminar, &pure), PURE_LAW_STEP);
+        let narrow = Plant {
+            laminar_ratio: 0.9999,
+            ..laminar
+        };
+        assert_eq!(automatic_step(&narrow, &narrow), PURE_LAW_STEP);
+    }
+}
