@@ -19,12 +19,15 @@
 //! conserved air mass of `nested`) predicts a loop that tracks, above it one that does not.
 //! The frequency is that of the dominant eigenvalue of one period, `|arg λ| / (2π T_s)`.
 //!
-//! **Finite-difference steps of one resolution step** (0.01 mm, 1 mm/s, 1 mbar, 1 mN): the
-//! ISO 6358 flow law (§2.1) has an infinite slope at zero pressure drop, so where a pouch sits
-//! at its set point the infinitesimal linearisation does not exist (measured: ρ of the `pid`
-//! loop at 100 Hz moves from 0.99 to 27 as the step shrinks from 1 mbar to 0.01 Pa). The
-//! secant over one resolution step is the small-signal gain that the rig's quantized loop
-//! sees, and it is what is reported.
+//! **Finite-difference steps.** With the default laminar branch of the flow law (§2.1,
+//! `laminar_ratio < 1` in plant and model) the map is differentiable where a pouch sits at its
+//! set point (the flow is linear within `(1 − b_lam) P ≈ 1.2 mbar` of it), and the Jacobian is
+//! the derivative: central differences of `10⁻⁶` times the typical magnitudes (0.01 Pa,
+//! 1 nm, …), deep inside the laminar region. With the article's pure (17)
+//! (`laminar_ratio = 1`) the slope at zero pressure drop is infinite and the infinitesimal
+//! linearisation does not exist (measured: ρ of the `pid` loop at 100 Hz moved from 0.99 to 27
+//! as the step shrank from 1 mbar to 0.01 Pa); the steps are then one resolution step
+//! (0.01 mm, 1 mm/s, 1 mbar, 1 mN), the secant gain that the rig's quantized loop sees.
 
 use crate::closed_loop::{Scenario, TimeMode, measurement, simulate_continuous};
 use crate::controller::{Controller, ControllerKind, ControllerState};
@@ -65,6 +68,9 @@ impl StabilityPrediction {
 /// One period of the small-signal loop from a given state, at a fixed update index.
 struct Period<'a> {
     lp: DigitalLoop<'a>,
+    /// Whether the flow laws of plant and model are differentiable at zero pressure drop
+    /// (laminar branch): infinitesimal rather than resolution-step differences.
+    differentiable: bool,
     k0: usize,
     periods: usize,
     slots: Vec<usize>,
@@ -135,6 +141,9 @@ impl SampledLoop for Period<'_> {
     }
 
     fn fd_steps(&self) -> Vec<f64> {
+        if self.differentiable {
+            return self.scales().iter().map(|s| 1e-6 * s).collect();
+        }
         let mut s: Vec<f64> = self
             .slots
             .iter()
@@ -285,6 +294,7 @@ pub fn jacobian_at(
         _ => Internal::FHat,
     };
     let mut period = Period {
+        differentiable: s.plant.flow_law().is_laminar() && s.model.flow_law().is_laminar(),
         slots: lp.plant_slots(),
         pending: lp.pending.len(),
         lp,
