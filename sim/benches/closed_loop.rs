@@ -1,7 +1,10 @@
 //! `cargo bench -p pouch-sim`: wall time of one 22 s closed-loop run (issue target: ≤ 2 ms
 //! continuous, ≤ 1 ms digital at 100 Hz, on one core), alone and per run of a four-lane batch
 //! ([`simulate_batch`], what `pouch-mc` uses). A plain harness: warm up, then the median and
-//! the spread of repeated batches.
+//! the spread of repeated batches. Each run is timed with the default laminar flow law
+//! (MODEL.md §2.1, the engine's 2.5 ms digital step) and with the article's pure (17)
+//! (`laminar_ratio = 1`: the law and the 1 ms step of the engine before the laminar branch),
+//! with its step count and RMSE, so that a change of the model is not read as a speed-up.
 
 use std::hint::black_box;
 use std::path::Path;
@@ -10,12 +13,14 @@ use std::time::Instant;
 use pouch_sim::closed_loop::{simulate, simulate_batch};
 use pouch_sim::study::Study;
 
-fn bench(label: &str, study: &str, controller: &str, lanes: bool) {
+fn bench(label: &str, study: &str, controller: &str, lanes: bool, laminar_ratio: f64) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../studies")
         .join(study);
     let study = Study::from_path(&path).expect("bundled study");
-    let scenario = study.scenario(study.find_controller(controller).expect("controller"));
+    let mut scenario = study.scenario(study.find_controller(controller).expect("controller"));
+    scenario.plant.laminar_ratio = laminar_ratio;
+    scenario.model.laminar_ratio = laminar_ratio;
     // Four copies with their own sensor-noise seeds: the lanes of one batch.
     let group: Vec<_> = (0..4)
         .map(|k| {
@@ -48,7 +53,7 @@ fn bench(label: &str, study: &str, controller: &str, lanes: bool) {
     per_run.sort_by(f64::total_cmp);
     let out = simulate(&scenario, |_| {});
     println!(
-        "{label:<40} median {:>7.3} ms  (min {:.3}, max {:.3})  {} steps, RMSE {:.5} mm",
+        "{label:<40} b_lam {laminar_ratio:<5} median {:>7.3} ms  (min {:.3}, max {:.3})  {} steps, RMSE {:.5} mm",
         per_run[per_run.len() / 2] * 1e3,
         per_run[0] * 1e3,
         per_run[per_run.len() - 1] * 1e3,
@@ -62,32 +67,27 @@ fn main() {
     if !std::env::args().any(|a| a == "--bench") {
         return;
     }
-    for controller in ["nested", "simplified", "pid"] {
-        bench(
-            &format!("continuous 22 s {controller} (paper_sim)"),
-            "paper_sim.toml",
-            controller,
-            false,
-        );
-        bench(
-            "  same, per run of a 4-lane batch",
-            "paper_sim.toml",
-            controller,
-            true,
-        );
-    }
-    for controller in ["nested", "simplified", "pid"] {
-        bench(
-            &format!("digital 100 Hz 22 s {controller} (paper_rig)"),
-            "paper_rig.toml",
-            controller,
-            false,
-        );
-        bench(
-            "  same, per run of a 4-lane batch",
-            "paper_rig.toml",
-            controller,
-            true,
-        );
+    for (study, time) in [
+        ("paper_sim.toml", "continuous"),
+        ("paper_rig.toml", "digital 100 Hz"),
+    ] {
+        for controller in ["nested", "simplified", "pid"] {
+            for laminar_ratio in [0.999, 1.0] {
+                bench(
+                    &format!("{time} 22 s {controller}"),
+                    study,
+                    controller,
+                    false,
+                    laminar_ratio,
+                );
+                bench(
+                    "  same, per run of a 4-lane batch",
+                    study,
+                    controller,
+                    true,
+                    laminar_ratio,
+                );
+            }
+        }
     }
 }
