@@ -291,9 +291,7 @@ impl Recorder {
 }
 
 pub(crate) fn failure_time(f: StepFailure) -> f64 {
-    match f {
-        StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
-    }
+    f.time()
 }
 
 /// The continuous-time run of `s`, whatever time mode it names; `on_sample` also sees the

@@ -328,7 +328,16 @@ fn advance_closed(
         let start = t0 + c as f64 * chunk;
         // Each lane's stability sub-steps; lanes that agree step together, one group per count
         // (almost always a single group).
-        let counts = stability_substeps(runs, sh, chunk);
+        let mut counts = stability_substeps(runs, sh, chunk);
+        // A lane too stiff to follow fails as it does alone ([`Stepper::check_substeps`]).
+        for (r, n) in runs.iter_mut().zip(counts.iter_mut()) {
+            if let Some(m) = *n
+                && let Err(f) = Stepper::check_substeps(chunk, m, start)
+            {
+                fail(r, f, t0);
+                *n = None;
+            }
+        }
         let mut done = [false; LANES];
         for i in 0..LANES {
             let Some(n) = counts[i].filter(|_| !done[i]) else {
@@ -405,6 +414,10 @@ fn steps_together(
             if let Err(f) = r.stepper.finish_step(&mut r.y, t + h, true) {
                 fail(r, f, t0);
             }
+        }
+        if !(0..LANES).any(|i| members[i] && runs[i].active) {
+            // Every member failed: the rest of the sub-steps would change nothing.
+            break;
         }
     }
 }

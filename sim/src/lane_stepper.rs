@@ -37,7 +37,10 @@ fn common_substeps(lanes: &[Lane; LANES], chunk: f64, k: &F4) -> Option<usize> {
     let mut counts = (0..LANES)
         .filter(|&i| lanes[i].active)
         .map(|i| lanes[i].stepper.held_substeps(chunk, k.lane(i)));
-    counts.next().filter(|&n| counts.all(|m| m == n))
+    // A count too stiff to follow is left to each lane alone, which fails as it would alone.
+    counts
+        .next()
+        .filter(|&n| counts.all(|m| m == n) && !Stepper::too_stiff(chunk, n))
 }
 
 /// Writes one together step's result `out` (ending at `t_end`) into the active lanes and
@@ -191,6 +194,9 @@ impl LaneStepper {
             F4::from_fn(|i| lanes[i].sp[1]),
         ];
         for c in 0..chunks {
+            if !lanes.iter().any(|l| l.active) {
+                break;
+            }
             let start = t0 + c as f64 * chunk;
             let y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
             let fd0 = self.disturbances(lanes, start);
@@ -299,6 +305,10 @@ impl LaneStepper {
                 .unwrap_or_else(|| self.kernel.rates(&y4, sp, fd[0]));
             let out = held_plant_step(&self.kernel, &y4, sp, fd, t, first, &coef);
             finish_lanes(lanes, &out, t_end, contact_fails, failures);
+            if !lanes.iter().any(|l| l.active) {
+                // Every lane failed: the rest of the sub-steps would change nothing.
+                break;
+            }
             // The projection onto the stroke may have changed a lane's state.
             y4 = [X, V, P1, P2].map(|j| F4::from_fn(|i| lanes[i].y[j]));
         }

@@ -94,9 +94,7 @@ fn initial_state(initial: [f64; 4]) -> [f64; STATE_LEN] {
 
 /// When a failure happened.
 fn failure_time(f: StepFailure) -> f64 {
-    match f {
-        StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
-    }
+    f.time()
 }
 
 /// The plant state `(x, ẋ, P1, P2)` at each sample time (all `≥ t0`), starting from `initial`

@@ -41,7 +41,31 @@ pub enum StepFailure {
         /// s.
         t: f64,
     },
+    /// The state at time `t` was so stiff that the stability rule asked for sub-steps shorter
+    /// than [`MIN_SUBSTEP`]: no plant of physical size does (a pouch's pneumatic spring rings
+    /// at a few kHz, `ρ` ~ 3e4 1/s, against the 2e6 1/s this bound allows), and following it
+    /// would take unbounded time. The run has diverged.
+    Stiff {
+        /// s.
+        t: f64,
+    },
 }
+
+impl StepFailure {
+    /// When it happened, s.
+    pub fn time(self) -> f64 {
+        match self {
+            StepFailure::NonFinite { t }
+            | StepFailure::StrokeContact { t }
+            | StepFailure::Stiff { t } => t,
+        }
+    }
+}
+
+/// The shortest sub-step the stability rule may ask for, s (`ρ ≤ 2/h = 2e6` 1/s); a state that
+/// asks for shorter ones fails ([`StepFailure::Stiff`]) instead of being followed in billions of
+/// steps, alone and in a batch the same.
+pub const MIN_SUBSTEP: f64 = 1e-6;
 
 /// What drives the plant over an interval.
 pub enum Drive<F> {
@@ -190,6 +214,7 @@ impl Stepper {
         F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
     {
         let n = self.stability_substeps(y, chunk, exact_damping);
+        Self::check_substeps(chunk, n, start)?;
         let h = chunk / n as f64;
         for i in 0..n {
             let t = start + i as f64 * h;
@@ -261,6 +286,7 @@ impl Stepper {
         f_d: &impl Fn(f64) -> f64,
     ) -> Result<(), StepFailure> {
         let n = self.held_substeps(chunk, first.1);
+        Self::check_substeps(chunk, n, start)?;
         let h = chunk / n as f64;
         let mut rates = Some(first.0);
         for i in 0..n {
@@ -269,6 +295,22 @@ impl Stepper {
             self.finish_step(y, t + h, contact_fails)?;
         }
         Ok(())
+    }
+
+    /// Refuses `n` sub-steps of a chunk of length `chunk` that starts at `t` when they would be
+    /// shorter than [`MIN_SUBSTEP`].
+    #[inline]
+    pub(crate) fn check_substeps(chunk: f64, n: usize, t: f64) -> Result<(), StepFailure> {
+        if Self::too_stiff(chunk, n) {
+            return Err(StepFailure::Stiff { t });
+        }
+        Ok(())
+    }
+
+    /// Whether `n` sub-steps of `chunk` are shorter than [`MIN_SUBSTEP`].
+    #[inline]
+    pub(crate) fn too_stiff(chunk: f64, n: usize) -> bool {
+        n > 1 && chunk / (n as f64) < MIN_SUBSTEP
     }
 
     /// Steps of a held chunk of length `chunk` that start at stiffness `k` (N/m).

@@ -129,3 +129,43 @@ fn continuous_batches_equal_runs_alone_bit_for_bit() {
     assert!(statuses.contains(&RunStatus::Diverged), "{statuses:?}");
     assert!(statuses.contains(&RunStatus::Ok), "{statuses:?}");
 }
+
+/// Runs that blow up or stiffen without bound (issue 15: a 1e6 N disturbance, and `nu` drawn
+/// from a lognormal with σ = 50 hung `pouch-mc run` while `trace` returned) end as `diverged`
+/// in a batch exactly as alone, after a bounded number of steps, in digital and continuous time.
+#[test]
+fn runaway_runs_end_as_diverged_in_batches_as_alone() {
+    for study in ["paper_rig.toml", "paper_sim.toml"] {
+        let study = bundled(study);
+        let mut scenarios = Vec::new();
+        for c in 0..study.controllers.len() {
+            for k in 0..4 {
+                let mut s = study.scenario(c);
+                match k {
+                    0 => s.disturbance = Disturbance::Constant(1e6),
+                    1 => s.plant.nu *= 1e40,
+                    2 => s.plant.nu /= 1e40,
+                    _ => {}
+                }
+                scenarios.push(s);
+            }
+        }
+        let batched = simulate_batch(&scenarios);
+        for (i, (s, b)) in scenarios.iter().zip(&batched).enumerate() {
+            let alone = simulate(s, |_| {});
+            assert_eq!(format!("{alone:?}"), format!("{b:?}"), "{:?}", s.controller);
+            // A batch of one (what `pouch-mc run --samples 1` runs): the other lanes idle.
+            let single = simulate_batch(std::slice::from_ref(s));
+            assert_eq!(format!("{alone:?}"), format!("{:?}", single[0]));
+            // 22 000 one-millisecond chunks, a few sub-steps each where a run is stiff: a
+            // runaway run must not take more than a normal one's order of steps.
+            assert!(b.steps < 200_000, "{i}: {} steps", b.steps);
+            if i % 4 < 2 {
+                assert_eq!(b.status, RunStatus::Diverged, "{i}: {b:?}");
+            }
+            if i % 4 == 3 {
+                assert_ne!(b.status, RunStatus::Diverged, "{i}: {b:?}");
+            }
+        }
+    }
+}
