@@ -17,6 +17,9 @@ use pouch_sim::closed_loop::{Scenario, TimeMode};
 use pouch_sim::digital::KNOBS;
 use pouch_sim::study::{Study, TimeKind};
 
+/// The most cells a `[sweep]` may have over all its controllers (each runs every sample).
+pub const MAX_CELLS: usize = 10_000;
+
 /// One swept knob and its grid values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Axis {
@@ -173,6 +176,23 @@ impl Sweep {
         if knobs.is_empty() {
             return Err(invalid(study, "[sweep] names no knob to sweep".into()));
         }
+        // Counted before any cell is made: a 1000 × 1000 × 1000 grid is refused in
+        // microseconds instead of filling the memory.
+        let total = axes.iter().fold(0usize, |sum, a| {
+            let cells = a
+                .iter()
+                .fold(1usize, |n, axis| n.saturating_mul(axis.values.len()));
+            sum.saturating_add(cells)
+        });
+        if total > MAX_CELLS {
+            return Err(invalid(
+                study,
+                format!(
+                    "the grid has {total} cells (the product of each controller's axes, summed); \
+                     at most {MAX_CELLS} (the bundled gain_limits.toml has 230)"
+                ),
+            ));
+        }
         let sweep = Sweep {
             axes,
             knobs,
@@ -310,6 +330,7 @@ mod tests {
             ("[sweep.lqr]\nk = [1.0]\n", "lqr"),
             ("[sweep]\nalpha = [-1.0]\n", "alpha"),
             ("[sweep]\ndac_bits = [10.5]\n", "dac_bits"),
+            ("[sweep]\nts = [1e-7, 0.01]\n", "control updates"),
         ] {
             let err = Sweep::from_study(&study(extra)).unwrap_err().to_string();
             assert!(err.starts_with("s.toml: [sweep]"), "{err}");
@@ -327,5 +348,37 @@ mod tests {
                 .contains("continuous")
         );
         assert!(Sweep::from_study(&study("")).unwrap().is_none());
+    }
+
+    #[test]
+    fn a_huge_grid_is_refused_before_it_is_made() {
+        // Issue 15: 1000 × 1000 × 1000 cells took 3 GB in 3 s, even in `trace`.
+        let axis = |name: &str, scale: f64| {
+            let v: Vec<String> = (1..=1000)
+                .map(|i| format!("{}", i as f64 * scale))
+                .collect();
+            format!("{name} = [{}]\n", v.join(", "))
+        };
+        let extra = format!(
+            "[sweep.pid]\n{}{}{}",
+            axis("kp", 1e-3),
+            axis("ki", 1e-3),
+            axis("kd", 1e-5)
+        );
+        let start = std::time::Instant::now();
+        let err = Sweep::from_study(&study(&extra)).unwrap_err().to_string();
+        assert!(
+            err.contains("has 1000000001 cells") && err.contains("at most 10000"),
+            "{err}"
+        );
+        assert!(start.elapsed().as_secs_f64() < 5.0, "{:?}", start.elapsed());
+        // Within the bound a grid is accepted (the nested controller's one cell, 99 × 100 pid).
+        let v = |n: usize| {
+            let v: Vec<String> = (1..=n).map(|i| format!("{}", i as f64 * 1e-3)).collect();
+            v.join(", ")
+        };
+        let ok = format!("[sweep.pid]\nkp = [{}]\nki = [{}]\n", v(99), v(100));
+        let sw = Sweep::from_study(&study(&ok)).unwrap().unwrap();
+        assert_eq!(sw.cells().len(), 9901);
     }
 }

@@ -25,6 +25,12 @@ use crate::units::{PA_PER_MBAR, m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
 /// Sample spacing of continuous-time runs, s (MODEL.md §7).
 pub const CONTINUOUS_SAMPLE: f64 = 1e-3;
 
+/// The most samples one run may record (control updates in digital time, `duration /`
+/// [`CONTINUOUS_SAMPLE`] in continuous time): each is a row of a trace, and the classifier's
+/// final window holds up to that many. Two million rows are a 2000 s continuous run, or a 22 s
+/// run sampled every 11 µs (the rig's is 2200 rows at 10 ms); a trace of them is ~140 MB of CSV.
+pub const MAX_ROWS: f64 = 2e6;
+
 /// Continuous or digital time (MODEL.md §5).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TimeMode {

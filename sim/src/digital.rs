@@ -10,6 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::closed_loop::MAX_ROWS;
 use crate::observer::ObserverDiscretization;
 
 /// Knobs of the digital loop, in the units of study files (s, mm, mbar gauge).
@@ -127,8 +128,8 @@ impl DigitalSettings {
         }
     }
 
-    /// Checks the knobs that must fit inside a run of `duration` s (`ts`, `latency`); returns
-    /// the key and the problem.
+    /// Checks the knobs that must fit inside a run of `duration` s (`ts`, `latency`), and that
+    /// the run's control updates are at most [`MAX_ROWS`]; returns the key and the problem.
     pub fn fits_in(&self, duration: f64) -> Result<(), (&'static str, String)> {
         for (key, value) in [("ts", self.ts), ("latency", self.latency)] {
             if value > duration {
@@ -137,6 +138,17 @@ impl DigitalSettings {
                     format!("= {value} s is longer than the run ({duration} s)"),
                 ));
             }
+        }
+        let updates = duration / self.ts;
+        if updates > MAX_ROWS {
+            return Err((
+                "ts",
+                format!(
+                    "= {} s is {updates:.3e} control updates over the run's {duration} s; at most \
+                     {MAX_ROWS:e} (a recorded row each; the rig's 22 s at 10 ms is 2200)",
+                    self.ts
+                ),
+            ));
         }
         Ok(())
     }

@@ -43,9 +43,12 @@ pub enum Disturbance {
 }
 
 impl Disturbance {
-    /// A bounded-rate random disturbance over `[0, duration]`: `|F_d| ≤ amplitude`,
-    /// `|Ḟ_d| ≤ rate`, knots `spacing` apart, drawn from `seed`.
+    /// A bounded-rate random disturbance over `[0, duration]`: `|F_d| ≤ |amplitude|` (a
+    /// signal symmetric about 0 has no sign; a drawn amplitude may be negative), `|Ḟ_d| ≤ rate`,
+    /// knots `spacing` apart, drawn from `seed`. The study bounds the knot count
+    /// ([`crate::study::MAX_KNOTS`]).
     pub fn random(amplitude: f64, rate: f64, spacing: f64, duration: f64, seed: u64) -> Self {
+        let amplitude = amplitude.abs();
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let n = (duration / spacing).ceil() as usize + 2;
         let mut knots = Vec::with_capacity(n);
@@ -124,5 +127,18 @@ mod tests {
             "same seed, same signal"
         );
         assert_ne!(d, Disturbance::random(a, rate, 0.1, 22.0, 8));
+    }
+
+    #[test]
+    fn a_negative_random_amplitude_bounds_by_its_size() {
+        // Issue 15: a drawn `disturbance_amplitude` below 0 panicked in `clamp` (min > max).
+        let d = Disturbance::random(-0.3, 5.0, 0.1, 22.0, 7);
+        assert_eq!(d, Disturbance::random(0.3, 5.0, 0.1, 22.0, 7));
+        let Disturbance::Random { knots, .. } = &d else {
+            unreachable!()
+        };
+        let peak = knots.iter().fold(0.0f64, |m, k| m.max(k.abs()));
+        // A rate of 5 N/s over 0.1 s knots reaches the 0.3 N bound and stays within it.
+        assert!(peak <= 0.3 && peak > 0.25, "{peak}");
     }
 }

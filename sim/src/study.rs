@@ -29,7 +29,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::classify::ClassifySettings;
-use crate::closed_loop::{Scenario, TimeMode};
+use crate::closed_loop::{CONTINUOUS_SAMPLE, MAX_ROWS, Scenario, TimeMode};
 use crate::controller::ControllerSpec;
 use crate::digital::DigitalSettings;
 use crate::disturbance::Disturbance;
@@ -337,8 +337,52 @@ impl Study {
         study
             .check_physical_range()
             .map_err(|m| invalid("run", m))?;
-        // A run that would not end in reasonable time is refused rather than left to hang.
-        let steps = study.duration() / study.solver.step.min(crate::closed_loop::CONTINUOUS_SAMPLE);
+        study.check_size()?;
+        Ok(study)
+    }
+
+    /// Refuses a run that would not end in reasonable time or memory rather than leave it to
+    /// hang: more than [`MAX_ROWS`] recorded samples, [`MAX_STEPS`] integrator steps or
+    /// [`MAX_KNOTS`] knots of a random disturbance.
+    fn check_size(&self) -> Result<(), StudyError> {
+        let invalid = |section: &str, message: String| StudyError::Invalid {
+            path: self.path.clone(),
+            section: section.to_string(),
+            message,
+        };
+        let study = self;
+        let sample = match study.run.time {
+            // Control updates are bounded by `DigitalSettings::fits_in`.
+            TimeKind::Digital => study.digital.ts,
+            TimeKind::Continuous => CONTINUOUS_SAMPLE,
+        };
+        let rows = study.duration() / CONTINUOUS_SAMPLE;
+        if study.run.time == TimeKind::Continuous && rows > MAX_ROWS {
+            return Err(invalid(
+                "run",
+                format!(
+                    "`duration` = {} s is {rows:.3e} recorded samples at one per ms; at most \
+                     {MAX_ROWS:e} (a {} s run)",
+                    study.duration(),
+                    MAX_ROWS * CONTINUOUS_SAMPLE
+                ),
+            ));
+        }
+        if study.run.disturbance == DisturbanceKind::Random {
+            let knots = study.duration() / study.run.disturbance_spacing;
+            if knots > MAX_KNOTS {
+                return Err(invalid(
+                    "run",
+                    format!(
+                        "`disturbance_spacing` = {} s is {knots:.3e} knots of the random \
+                         disturbance over the run's {} s; at most {MAX_KNOTS:e}",
+                        study.run.disturbance_spacing,
+                        study.duration()
+                    ),
+                ));
+            }
+        }
+        let steps = study.duration() / study.solver.step.min(sample);
         if steps > MAX_STEPS {
             return Err(invalid(
                 "solver",
@@ -350,7 +394,7 @@ impl Study {
                 ),
             ));
         }
-        Ok(study)
+        Ok(())
     }
 
     /// Run length, s.
@@ -545,8 +589,12 @@ fn merge_model(plant: &PlantParams, model: Option<&toml::Table>) -> Result<Plant
         .map_err(|e| e.to_string().trim_end().to_string())
 }
 
-/// The most integrator steps one run may take (`duration / step`): about a minute of computing.
-pub const MAX_STEPS: f64 = 1e8;
+/// The most integrator steps one run may take (`duration / step`, the step no longer than the
+/// sampling period): about a second of computing alone (~100 ns a step), 450 times the rig's run.
+pub const MAX_STEPS: f64 = 1e7;
+
+/// The most knots of a random disturbance (`duration / disturbance_spacing`): 800 kB a run.
+pub const MAX_KNOTS: f64 = 1e5;
 
 fn validate_run(r: &RunSection) -> Result<(), String> {
     let positive = |key: &str, v: f64| {
@@ -631,7 +679,17 @@ mod tests {
                 "[run]\ntrajectory = \"hold\"\nhold_position = -5.6\n",
                 "hold_position",
             ),
-            ("[run]\nduration = 1e300\n", "step"),
+            ("[run]\nduration = 1e300\n", "duration"),
+            ("[run]\nduration = 1e5\n", "duration"),
+            (
+                "[run]\ntime = \"digital\"\n[digital]\nts = 1e-7\n",
+                "control updates",
+            ),
+            (
+                "[run]\ndisturbance = \"random\"\ndisturbance_spacing = 1e-9\n",
+                "disturbance_spacing",
+            ),
+            ("[solver]\nstep = 1e-7\n", "step"),
             ("[solver]\nstep = 1e-9\n", "step"),
             ("[[controller]]\nkind = \"pid\"\np_mid = 1e6\n", "p_mid"),
             (
