@@ -131,7 +131,10 @@ fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pouch-id: error: {e}");
+            eprintln!(
+                "pouch-id: error: {}",
+                pouch_sim::error::excerpt(&e.to_string())
+            );
             ExitCode::from(e.exit_code())
         }
     }

@@ -35,7 +35,7 @@ use crate::special::clopper_pearson;
 use crate::stats::quantile;
 use crate::study_run::{RunOptions, polars_err, read_study, sha256_hex, thread_pool};
 use crate::sweep::{Cell, Sweep};
-use crate::uncertainty::{Draw, Sampler, Uncertainty};
+use crate::uncertainty::{DrawError, Sampler, Uncertainty};
 
 /// The files a map writes into its folder (besides its heatmaps).
 pub const MAP_OUTPUTS: [&str; 3] = ["gain_map.parquet", "gain_limits.parquet", "manifest.json"];
@@ -188,10 +188,13 @@ pub fn run_map(
     let started = Instant::now();
     let seed = opts.seed.unwrap_or(study.run.seed);
     let sampler = Sampler::new(&study, &unc, seed, opts.samples);
-    let draws: Vec<Draw> = (0..opts.samples)
-        .map(|i| sampler.draw(i))
-        .collect::<Result<_, _>>()
-        .map_err(|d| McError::Usage(format!("{name}: {d}")))?;
+    // Every draw is checked once up front, but none is kept: each cell draws its samples again
+    // as it runs them, four at a time (the same function of the seed and the index), so memory
+    // does not grow with the sample count.
+    let draw_error = |d: DrawError| McError::Usage(format!("{name}: {d}"));
+    for i in 0..opts.samples {
+        sampler.draw(i).map_err(draw_error)?;
+    }
     let cells = sweep.cells();
     let scenarios = cells
         .iter()
@@ -208,14 +211,14 @@ pub fn run_map(
         }
         let last = (first + batch).min(cells.len());
         let (records, predictions): (
-            Vec<Vec<Option<RunRecord>>>,
+            Vec<Vec<Option<Result<RunRecord, DrawError>>>>,
             Vec<Option<StabilityPrediction>>,
         ) = pool.install(|| {
             let records = (first..last)
                 .into_par_iter()
                 .map(|c| {
                     // Samples four at a time (lanes), each batch bit-for-bit its runs alone.
-                    let batches: Vec<Option<Vec<RunRecord>>> = (0..n as usize)
+                    let batches: Vec<Option<Result<Vec<RunRecord>, DrawError>>> = (0..n as usize)
                         .step_by(LANES)
                         .collect::<Vec<_>>()
                         .into_par_iter()
@@ -223,33 +226,37 @@ pub fn run_map(
                             if interrupt.load(Ordering::Relaxed) {
                                 return None;
                             }
-                            let batch: Vec<_> = (i0..(i0 + LANES).min(n as usize))
+                            let batch = (i0..(i0 + LANES).min(n as usize))
                                 .map(|i| {
+                                    let d = sampler.draw(i as u64)?;
                                     let mut s = scenarios[c].clone();
-                                    s.plant = draws[i].plant;
-                                    s.disturbance = draws[i].disturbance.clone();
-                                    s.seed = draws[i].seed;
-                                    s
+                                    s.plant = d.plant;
+                                    s.disturbance = d.disturbance;
+                                    s.seed = d.seed;
+                                    Ok(s)
                                 })
-                                .collect();
+                                .collect::<Result<Vec<_>, DrawError>>();
+                            let batch = match batch {
+                                Ok(b) => b,
+                                Err(e) => return Some(Err(e)),
+                            };
                             let outcomes = simulate_batch(&batch);
                             progress.inc(batch.len() as u64);
-                            Some(
-                                outcomes
-                                    .iter()
-                                    .map(|o| RunRecord {
-                                        status: o.status,
-                                        rmse_mm: o.metrics.rmse_mm,
-                                        oscillation_hz: o.oscillation.frequency_hz,
-                                    })
-                                    .collect(),
-                            )
+                            Some(Ok(outcomes
+                                .iter()
+                                .map(|o| RunRecord {
+                                    status: o.status,
+                                    rmse_mm: o.metrics.rmse_mm,
+                                    oscillation_hz: o.oscillation.frequency_hz,
+                                })
+                                .collect::<Vec<_>>()))
                         })
                         .collect();
                     batches
                         .into_iter()
                         .flat_map(|b| match b {
-                            Some(records) => records.into_iter().map(Some).collect(),
+                            Some(Ok(records)) => records.into_iter().map(|r| Some(Ok(r))).collect(),
+                            Some(Err(e)) => vec![Some(Err(e))],
                             None => vec![None],
                         })
                         .collect::<Vec<_>>()
@@ -265,6 +272,10 @@ pub fn run_map(
             let Some(runs) = runs.into_iter().collect::<Option<Vec<_>>>() else {
                 break;
             };
+            let runs = runs
+                .into_iter()
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(draw_error)?;
             summaries.push(summarize_cell(
                 &cells[c],
                 &runs,

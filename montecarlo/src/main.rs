@@ -114,7 +114,10 @@ fn main() -> ExitCode {
     match dispatch(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("pouch-mc: error: {e}");
+            eprintln!(
+                "pouch-mc: error: {}",
+                pouch_sim::error::excerpt(&e.to_string())
+            );
             ExitCode::from(e.exit_code() as u8)
         }
     }

@@ -24,6 +24,16 @@ use crate::uncertainty::{Sampler, Uncertainty};
 /// at about a millisecond a run this is years of computing.
 pub const MAX_SAMPLES: u64 = 1_000_000_000;
 
+/// The most samples one process runs (a shard's range, or a map's samples per cell): what it
+/// holds grows by a few hundred bytes a sample (its figures for the summaries' quantiles), so
+/// 1e7 is a few GB at most and, at about a millisecond a run, hours of computing; more go in
+/// shards.
+pub const MAX_SAMPLES_PER_RUN: u64 = 10_000_000;
+
+/// The most worker threads: more than any machine's cores gains nothing (results do not depend
+/// on the count), and a million hung while the threads were started.
+pub const MAX_THREADS: usize = 1024;
+
 /// The files a study writes into its folder.
 pub const OUTPUTS: [&str; 4] = [
     "runs.parquet",
@@ -85,8 +95,9 @@ pub struct RunOptions {
 }
 
 impl RunOptions {
-    /// Refuses a sample count of 0 or above [`MAX_SAMPLES`], and 0 threads (a study's and a
-    /// map's alike).
+    /// Refuses a sample count of 0 or above [`MAX_SAMPLES`] (or above [`MAX_SAMPLES_PER_RUN`]
+    /// in this process), and 0 threads or more than [`MAX_THREADS`] (a study's and a map's
+    /// alike).
     pub fn check_counts(&self) -> Result<(), McError> {
         if self.samples == 0 {
             return Err(McError::Usage("--samples must be at least 1".into()));
@@ -98,8 +109,26 @@ impl RunOptions {
                 self.samples
             )));
         }
-        if self.threads == Some(0) {
-            return Err(McError::Usage("--threads must be at least 1".into()));
+        let in_this_run = shard_range(self.samples, self.shard);
+        let in_this_run = in_this_run.end - in_this_run.start;
+        if in_this_run > MAX_SAMPLES_PER_RUN {
+            return Err(McError::Usage(format!(
+                "--samples {} puts {in_this_run} samples in one process; at most \
+                 {MAX_SAMPLES_PER_RUN} (memory grows with them): split the study with --shard K/N \
+                 and merge the shards",
+                self.samples
+            )));
+        }
+        match self.threads {
+            Some(0) => return Err(McError::Usage("--threads must be at least 1".into())),
+            Some(t) if t > MAX_THREADS => {
+                let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+                return Err(McError::Usage(format!(
+                    "--threads {t} is more than {MAX_THREADS}; this machine has {cores} cores \
+                     (results do not depend on the thread count)"
+                )));
+            }
+            _ => {}
         }
         Ok(())
     }

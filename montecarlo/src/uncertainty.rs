@@ -249,7 +249,10 @@ impl Uncertainty {
             None => None,
             Some(p) => {
                 let base = Path::new(&study.path).parent().unwrap_or(Path::new("."));
-                Some(read_fit(&base.join(p))?)
+                // The fit file's own error, named from the study that asks for it.
+                Some(read_fit(&base.join(p)).map_err(|e| {
+                    err("", format!("from_fit = \"{p}\": {}: {}", e.path, e.message))
+                })?)
             }
         };
         if let Some(f) = &fit
@@ -292,7 +295,7 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
         section: ".from_fit".into(),
         message,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let text = pouch_sim::files::read_text(path).map_err(|e| err(format!("cannot read: {e}")))?;
     let table: toml::Table = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
     let fit = table
         .get("fit")

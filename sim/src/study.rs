@@ -224,7 +224,7 @@ impl Study {
     /// Reads and validates a study file.
     pub fn from_path(path: &Path) -> Result<Self, StudyError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| StudyError::Read {
+        let text = crate::files::read_text(path).map_err(|source| StudyError::Read {
             path: name.clone(),
             source,
         })?;
