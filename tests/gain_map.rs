@@ -136,7 +136,7 @@ fn the_map_has_its_columns_and_its_verdicts_hold_with_four_times_the_samples() {
     // tracks with kd = 0.005 and oscillates with kd = 0.02 (0.01 mm encoder).
     let v = verdicts(&b);
     assert_eq!(v, vec![false, false, true, true, true, true, false, false]);
-    let n_osc = b.column("n_oscillating").unwrap().u64().unwrap().get(0);
+    let n_osc = b.column("n_oscillating").unwrap().i64().unwrap().get(0);
     assert_eq!(
         n_osc,
         Some(24),

@@ -214,8 +214,8 @@ fn summary_matches_a_hand_computation_and_json_reports_it() {
             .map(|i| rmse.get(i).unwrap())
             .collect();
         x.sort_by(f64::total_cmp);
-        let n_ok = summary.column("n_ok").unwrap().u64().unwrap().get(row);
-        assert_eq!(n_ok, Some(x.len() as u64), "{name} n_ok");
+        let n_ok = summary.column("n_ok").unwrap().i64().unwrap().get(row);
+        assert_eq!(n_ok, Some(x.len() as i64), "{name} n_ok");
         if x.len() < 3 {
             // (25) at 100 Hz chatters at the clamps: no ok run to take statistics of.
             continue;

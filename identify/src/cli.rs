@@ -249,7 +249,13 @@ pub fn build_problem(opts: &FitOptions) -> Result<FitProblem, IdError> {
 pub fn run_fit(opts: &FitOptions) -> Result<(FitProblem, FitResult), IdError> {
     let problem = build_problem(opts)?;
     let result = fit(&problem, opts.starts, opts.seed)
-        .map_err(|e| IdError::Fit(format!("no start could be simulated: {e}")))?;
+        // Every start failing is the data's or the parameters' doing (a set point or a
+        // recorded state the model cannot follow): the user's to fix, exit status 2.
+        .map_err(|e| {
+            IdError::Usage(format!(
+                "no start could be simulated: {e}; check the recordings' values and --params"
+            ))
+        })?;
     Ok((problem, result))
 }
 

@@ -118,6 +118,62 @@ pub const MIN_ROWS: usize = 10;
 /// for an encoder's zero set off the model's calibration point.
 pub const STROKE_SLACK: f64 = 0.05;
 
+/// The longest recording accepted, s: a step test lasts seconds (the shared ones 3 s), and a
+/// fit simulates every recording thousands of times; longer is most often times written in ms
+/// under a `t_s` header.
+pub const MAX_SPAN_S: f64 = 600.0;
+
+/// The range of the regulators' set points, mbar gauge (MODEL.md §5: a DAC over 0–9000 mbar).
+pub const SET_POINT_RANGE_MBAR: (f64, f64) = (0.0, 9000.0);
+
+/// A sampling interval this many times the recording's median (and over a second) is a bad
+/// timestamp, not a pause: the fit would simulate the whole gap.
+pub const GAP_FACTOR: f64 = 100.0;
+
+/// Refuses sample times (s, increasing) with one interval far beyond the others, or a span
+/// beyond [`MAX_SPAN_S`]; `line_of(i)` is the file line of row `i`.
+fn check_timing(
+    t: &[f64],
+    name: &str,
+    t_col: &(String, f64),
+    line_of: &dyn Fn(usize) -> usize,
+) -> Result<(), DataError> {
+    let bad = |i: usize, problem: String| DataError::BadCell {
+        path: name.to_string(),
+        line: line_of(i),
+        column: t_col.0.clone(),
+        problem,
+    };
+    let dt: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    let at = |i: usize| as_written(t[i] / t_col.1);
+    let mut sorted = dt.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    if let Some(k) = dt.iter().position(|&d| d > GAP_FACTOR * median && d > 1.0) {
+        return Err(bad(
+            k + 1,
+            format!(
+                "time jumps from {} to {} (the median interval is {} s): a bad timestamp?",
+                at(k),
+                at(k + 1),
+                as_written(median)
+            ),
+        ));
+    }
+    let span = t[t.len() - 1] - t[0];
+    if span > MAX_SPAN_S {
+        return Err(bad(
+            t.len() - 1,
+            format!(
+                "the recording spans {} s; at most {MAX_SPAN_S} s (a step test lasts seconds: \
+                 are the times in ms? then name the column `t_ms`)",
+                as_written(span)
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// `v` rounded to 12 significant digits: a value converted to SI and back, as the file had it.
 fn as_written(v: f64) -> f64 {
     format!("{v:.11e}").parse().unwrap_or(v)
@@ -171,7 +227,24 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
     {
         let n = l.split(',').count();
         match fields {
-            None => fields = Some(n),
+            None => {
+                // A header naming one column twice: named as in the file (the CSV reader would
+                // rename the second to `<name>_duplicated_0`, a name the file does not have).
+                let names: Vec<&str> = l.split(',').map(str::trim).collect();
+                if let Some((k, dup)) = names
+                    .iter()
+                    .enumerate()
+                    .find(|(k, h)| names[..*k].contains(h))
+                {
+                    return Err(read_err(format!(
+                        "line {}: column `{dup}` appears twice in the header (fields {} and {})",
+                        i + 1,
+                        names.iter().position(|h| h == dup).unwrap_or(0) + 1,
+                        k + 1
+                    )));
+                }
+                fields = Some(n)
+            }
             Some(m) if n != m => {
                 return Err(read_err(format!(
                     "line {} has {n} fields, the header has {m}",
@@ -287,6 +360,7 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
             });
         }
     }
+    check_timing(&t, &name, &t_col, &line_of)?;
     let x = values(&x_col)?;
     // A position beyond the stroke cannot be fitted; far beyond, the unit is likely wrong.
     let (lo, hi) = (plant.x_min(), plant.x_max());
@@ -321,8 +395,21 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
         }
     };
     let (c1, c2) = (values(&c1_col)?, values(&c2_col)?);
-    below_vacuum(&c1_col, &c1)?;
-    below_vacuum(&c2_col, &c2)?;
+    for (col, v) in [(&c1_col, &c1), (&c2_col, &c2)] {
+        let (lo, hi) = SET_POINT_RANGE_MBAR;
+        if let Some(i) = v.iter().position(|&g| !(lo..=hi).contains(&(g / 100.0))) {
+            return Err(DataError::BadCell {
+                path: name.clone(),
+                line: line_of(i),
+                column: col.0.clone(),
+                problem: format!(
+                    "set point {} mbar gauge is outside the regulators' range ({lo}..{hi} mbar, \
+                     MODEL.md §5): is the column's unit right?",
+                    as_written(v[i] / 100.0)
+                ),
+            });
+        }
+    }
     let cmd = c1
         .iter()
         .zip(&c2)

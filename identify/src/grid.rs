@@ -10,7 +10,7 @@ use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use polars::prelude::{Column, DataFrame, ParquetWriter};
+use polars::prelude::{Column, DataFrame};
 use rayon::prelude::*;
 
 use crate::cli::IdError;
@@ -103,11 +103,22 @@ pub fn warnings(name: &str, points: &[GridPoint], residuals: usize) -> Vec<Strin
     out
 }
 
-/// The grid as a table.
+/// The grid as a table; each channel's RMSE column is named by its recording's file stem
+/// (`rmse step_up:x_mm`, [`crate::provenance::recording_names`]), its path is in the file's
+/// metadata.
 pub fn grid_frame(
     points: &[GridPoint],
     residuals: usize,
+    recordings: &[String],
 ) -> Result<DataFrame, polars::prelude::PolarsError> {
+    let names = crate::provenance::recording_names(recordings);
+    let column = |channel: &str| match channel.rsplit_once(':') {
+        Some((path, ch)) => match recordings.iter().position(|r| r == path) {
+            Some(k) => format!("rmse {}:{ch}", names[k]),
+            None => format!("rmse {channel}"),
+        },
+        None => format!("rmse {channel}"),
+    };
     let mut cols = vec![
         Column::new(
             "value".into(),
@@ -128,7 +139,7 @@ pub fn grid_frame(
     if let Some(first) = points.iter().find(|p| !p.rmse.is_empty()) {
         for (k, (name, _)) in first.rmse.iter().enumerate() {
             cols.push(Column::new(
-                format!("rmse {name}").as_str().into(),
+                column(name).as_str().into(),
                 points
                     .iter()
                     .map(|p| p.rmse.get(k).map(|r| r.1))
@@ -223,6 +234,7 @@ pub fn write_grid(
     name: &str,
     points: &[GridPoint],
     residuals: usize,
+    recordings: &[String],
     force: bool,
 ) -> Result<(), IdError> {
     let files = ["grid.parquet", "grid.png", "grid.svg"].map(|f| dir.join(f));
@@ -233,13 +245,14 @@ pub fn write_grid(
     std::fs::create_dir_all(dir).map_err(|e| IdError::write_io(dir, &e))?;
     crate::report::register_font();
     let tmp = dir.join(".grid.parquet.partial");
-    let mut df = grid_frame(points, residuals).map_err(|e| werr(&files[0], e.to_string()))?;
-    {
-        let f = std::fs::File::create(&tmp).map_err(|e| IdError::write_io(&files[0], &e))?;
-        ParquetWriter::new(f)
-            .finish(&mut df)
-            .map_err(|e| werr(&files[0], e.to_string()))?;
-    }
+    let df =
+        grid_frame(points, residuals, recordings).map_err(|e| werr(&files[0], e.to_string()))?;
+    let provenance = crate::provenance::provenance(
+        "grid",
+        recordings,
+        serde_json::json!({ "parameter": name, "values": points.len() }),
+    );
+    crate::report::write_parquet(&tmp, &files[0], &df, &provenance)?;
     std::fs::rename(&tmp, &files[0]).map_err(|e| IdError::write_io(&files[0], &e))?;
     let tmp = dir.join(".grid.partial.png");
     {

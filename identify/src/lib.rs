@@ -14,6 +14,7 @@ pub mod fit;
 pub mod grid;
 pub mod lm;
 pub mod problem;
+pub mod provenance;
 pub mod report;
 pub mod synth;
 

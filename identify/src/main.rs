@@ -234,7 +234,9 @@ fn run(cli: Cli) -> Result<(), IdError> {
             };
             let problem = build_problem(&opts)?;
             let points = grid::run_grid(&problem, &values);
-            grid::write_grid(&out, &param, &points, problem.len(), force)?;
+            let recordings: Vec<String> =
+                problem.recordings.iter().map(|r| r.path.clone()).collect();
+            grid::write_grid(&out, &param, &points, problem.len(), &recordings, force)?;
             if json {
                 println!(
                     "{}",

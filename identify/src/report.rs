@@ -16,7 +16,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use polars::prelude::{Column, DataFrame, ParquetWriter};
+use polars::prelude::{Column, DataFrame};
 
 use pouch_sim::units::{PA_PER_MBAR, m_to_mm};
 
@@ -78,6 +78,23 @@ pub fn check_report(
     Ok(())
 }
 
+/// Writes `df` to `tmp` (to be renamed to `target`, which errors name) with `provenance`
+/// ([`pouch_parquet`]: signed integers, plain strings, the file system's own error).
+pub(crate) fn write_parquet(
+    tmp: &Path,
+    target: &Path,
+    df: &DataFrame,
+    provenance: &str,
+) -> Result<(), IdError> {
+    let file = std::fs::File::create(tmp).map_err(|e| IdError::write_io(target, &e))?;
+    pouch_parquet::write(file, df, &[(pouch_parquet::PROVENANCE_KEY, provenance)]).map_err(|e| {
+        match e {
+            pouch_parquet::WriteError::Io(io) => IdError::write_io(target, &io),
+            other => IdError::write_other(target, other.to_string()),
+        }
+    })
+}
+
 fn rename(tmp: &Path, target: &Path) -> Result<(), IdError> {
     std::fs::rename(tmp, target).map_err(|e| IdError::write_io(target, &e))
 }
@@ -106,15 +123,18 @@ pub fn write_report(
     let gauge = |p: f64| (p - p_atm) / PA_PER_MBAR;
     // Residuals table.
     let target = dir.join("residuals.parquet");
-    let mut df =
+    let df =
         residual_frame(problem, &sims, &gauge).map_err(|e| write_err(&target)(e.to_string()))?;
     let tmp = dir.join(".residuals.parquet.partial");
-    {
-        let file = std::fs::File::create(&tmp).map_err(|e| IdError::write_io(&target, &e))?;
-        ParquetWriter::new(file)
-            .finish(&mut df)
-            .map_err(|e| write_err(&target)(e.to_string()))?;
-    }
+    let paths: Vec<String> = problem.recordings.iter().map(|r| r.path.clone()).collect();
+    let fitted: serde_json::Map<String, serde_json::Value> = result
+        .parameters
+        .iter()
+        .map(|p| (p.name.clone(), serde_json::json!(p.estimate)))
+        .collect();
+    let provenance =
+        crate::provenance::provenance("fit", &paths, serde_json::json!({ "estimates": fitted }));
+    write_parquet(&tmp, &target, &df, &provenance)?;
     rename(&tmp, &target)?;
     // Overlays.
     for (k, (r, sim)) in problem.recordings.iter().zip(&sims).enumerate() {

@@ -1,7 +1,7 @@
 //! RMSE distribution plots, one per controller (PNG and SVG), with a bundled font (DejaVu
 //! Sans, `assets/`), so that labels render on any machine.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Once;
 
 use plotters::coord::Shift;
@@ -163,8 +163,9 @@ pub fn rmse_histograms(
             "no ok runs: {diverged} diverged, {oscillating} oscillating, {saturated} saturated"
         );
         for ext in ["png", "svg"] {
-            let target = PathBuf::from(rmse_plot_name(study, c, ext));
             let tmp = set.path(&rmse_plot_name(study, c, ext));
+            // Errors name the file in its folder, as it will be called there.
+            let target = tmp.with_file_name(rmse_plot_name(study, c, ext));
             let result = if ext == "png" {
                 draw(
                     &BitMapBackend::new(&tmp, (900, 540)).into_drawing_area(),

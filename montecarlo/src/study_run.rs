@@ -10,7 +10,6 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 use pouch_sim::study::Study;
 
@@ -204,10 +203,7 @@ fn earlier_plots(out: &Path) -> Vec<PathBuf> {
 }
 
 pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
+    pouch_parquet::sha256_hex(bytes)
 }
 
 pub(crate) fn polars_err(path: &Path) -> impl Fn(polars::prelude::PolarsError) -> McError + '_ {

@@ -1,4 +1,5 @@
-//! The Parquet outputs of a study, written with polars.
+//! The Parquet outputs of a study, written with polars through [`pouch_parquet`] (signed
+//! integers, plain strings: every reader opens and sorts them).
 //!
 //! - `runs.parquet`: one row per (sample, controller): `sample`, `controller`,
 //!   `controller_position` (1-based, file order), the gains, every drawn parameter, `status`,
@@ -12,10 +13,8 @@
 use std::fs::File;
 use std::path::Path;
 
-use polars::io::parquet::write::BatchedWriter;
 use polars::prelude::{
-    Column, DataFrame, KeyValueMetadata, ParquetReader, ParquetWriter, PolarsError, SerReader,
-    SortMultipleOptions,
+    Column, DataFrame, DataType, ParquetReader, PolarsError, SerReader, SortMultipleOptions,
 };
 
 use pouch_sim::study::Study;
@@ -25,7 +24,7 @@ use crate::runner::SampleResult;
 use crate::stats::{ControllerSummary, Figures, METRICS, PairedSummary, RunFigures};
 
 /// Key of the provenance JSON in the Parquet metadata.
-pub const PROVENANCE_KEY: &str = "pouch.provenance";
+pub const PROVENANCE_KEY: &str = pouch_parquet::PROVENANCE_KEY;
 
 /// Gain names of the study's controllers, in order of first appearance.
 pub fn gain_columns(study: &Study) -> Vec<&'static str> {
@@ -131,10 +130,13 @@ pub fn figures_of(runs: &DataFrame, controllers: usize) -> Result<Figures, Strin
     let frame = |e: PolarsError| e.to_string();
     let sample = runs
         .column("sample")
+        // Written signed (readers without unsigned types); the indices are never negative.
+        .and_then(|c| c.cast(&DataType::UInt64))
         .and_then(|c| c.u64().cloned())
         .map_err(frame)?;
     let pos = runs
         .column("controller_position")
+        .and_then(|c| c.cast(&DataType::UInt32))
         .and_then(|c| c.u32().cloned())
         .map_err(frame)?;
     let status = runs
@@ -327,25 +329,17 @@ pub fn paired_frame(study: &Study, pairs: &[PairedSummary]) -> Result<DataFrame,
     ])
 }
 
-fn metadata(provenance: &str) -> Option<KeyValueMetadata> {
-    Some(KeyValueMetadata::from_static(vec![(
-        PROVENANCE_KEY.to_string(),
-        provenance.to_string(),
-    )]))
-}
-
-/// Writes `df` to `path` in one go, with the provenance.
+/// Writes `df` to `path` in one go, with the provenance ([`pouch_parquet`]: signed integers,
+/// plain strings, the file system's own error).
 pub fn write_parquet(path: &Path, df: &mut DataFrame, provenance: &str) -> Result<(), PolarsError> {
     let file = File::create(path)?;
-    ParquetWriter::new(file)
-        .with_key_value_metadata(metadata(provenance))
-        .finish(df)?;
+    pouch_parquet::write(file, df, &[(PROVENANCE_KEY, provenance)])?;
     Ok(())
 }
 
 /// A streaming writer of `runs.parquet`.
 pub struct RunsWriter {
-    writer: Option<BatchedWriter<File>>,
+    writer: Option<pouch_parquet::BatchWriter<File>>,
     path: std::path::PathBuf,
     provenance: String,
 }
@@ -364,12 +358,9 @@ impl RunsWriter {
     pub fn write(&mut self, df: &DataFrame) -> Result<(), PolarsError> {
         if self.writer.is_none() {
             let file = File::create(&self.path)?;
-            let w = ParquetWriter::new(file)
-                .with_key_value_metadata(metadata(&self.provenance))
-                .batched(df.schema())?;
-            self.writer = Some(w);
+            self.writer = Some(pouch_parquet::BatchWriter::new(file, df)?);
         }
-        self.writer.as_mut().expect("created above").write_batch(df)
+        Ok(self.writer.as_mut().expect("created above").write(df)?)
     }
 
     /// Closes the file (writing `empty` first if nothing was written).
@@ -377,7 +368,8 @@ impl RunsWriter {
         if self.writer.is_none() {
             self.write(empty)?;
         }
-        self.writer.expect("created above").finish()?;
+        let writer = self.writer.expect("created above");
+        writer.finish(&[(PROVENANCE_KEY, &self.provenance)])?;
         Ok(())
     }
 }

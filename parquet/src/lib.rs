@@ -193,6 +193,18 @@ pub fn write(
     Ok(())
 }
 
+/// The key of the provenance JSON in a file's key-value metadata.
+pub const PROVENANCE_KEY: &str = "pouch.provenance";
+
+/// SHA-256 of `bytes` in lower-case hex (the provenance's fingerprint of an input file).
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest as _;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 /// The Arrow schema stored in the Parquet file at `path` as it is stored (what pyarrow reads;
 /// polars' own reader turns every string into a view), with the file's key-value metadata.
 pub fn stored_schema(
