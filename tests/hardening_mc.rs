@@ -106,7 +106,11 @@ fn runs_too_large_to_finish_are_refused_with_the_reason() {
         axis("ki"),
         axis("kd")
     );
-    refused(&dir, &sweep, &["[sweep]", "the grid has 100000000", "at most 10000"]);
+    refused(
+        &dir,
+        &sweep,
+        &["[sweep]", "the grid has 100000000", "at most 10000"],
+    );
     // An endless fit file: named from the study, refused after 1 MiB.
     let fit = format!(
         "{}\n[uncertainty]\nfrom_fit = \"/dev/zero\"\n",
