@@ -122,3 +122,22 @@ pub fn assert_sane(r: &Ran, what: &str) {
         r.stderr.len()
     );
 }
+
+/// The fuzz tests' settings: `POUCH_FUZZ_CASES` (default `default`) cases from
+/// `POUCH_FUZZ_SEED` (default 15).
+pub fn fuzz_settings(default: usize) -> (usize, u64) {
+    let var = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
+    (
+        var("POUCH_FUZZ_CASES").map_or(default, |n| n as usize),
+        var("POUCH_FUZZ_SEED").unwrap_or(15),
+    )
+}
+
+/// `text` cut at byte `at`, moved back to a character boundary.
+pub fn truncate_at(text: &str, mut at: usize) -> String {
+    at = at.min(text.len());
+    while !text.is_char_boundary(at) {
+        at -= 1;
+    }
+    text[..at].to_string()
+}
