@@ -3,7 +3,7 @@
 //! timeout, without a panic, with exit status 0, 1 or 2 and a bounded message, and write
 //! nothing after a failure.
 //!
-//! `POUCH_FUZZ_CASES` (default 12, about a minute in the test profile) and `POUCH_FUZZ_SEED`
+//! `POUCH_FUZZ_CASES` (default 24, under a minute in the test profile) and `POUCH_FUZZ_SEED`
 //! choose the cases; the long run of the README is
 //! `POUCH_FUZZ_CASES=200 cargo test --release -p pouch-identify --test fuzz_recordings`.
 
@@ -92,7 +92,7 @@ fn mutate(rng: &mut StdRng, base: &str) -> String {
 
 #[test]
 fn mutated_recordings_never_panic_hang_or_leave_partial_output() {
-    let (cases, seed) = fuzz_settings(12);
+    let (cases, seed) = fuzz_settings(24);
     let mut rng = StdRng::seed_from_u64(seed);
     let bases = ["step_up.csv", "step_down.csv"]
         .map(|f| std::fs::read_to_string(repo(&format!("datasets/reference/{f}"))).unwrap());
