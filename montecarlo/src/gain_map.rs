@@ -184,7 +184,13 @@ pub fn run_map(
             "--shard is for Monte-Carlo studies; a [sweep] map runs whole (split its grid into several study files to spread it)".into(),
         ));
     }
-    prepare_map_output(&opts.out, opts.force)?;
+    if opts.resume {
+        return Err(McError::Usage(
+            "--resume continues Monte-Carlo studies; a [sweep] map runs whole".into(),
+        ));
+    }
+    let mut folder = crate::folder::ResultFolder::open(&opts.out, opts.force)?;
+    folder.notes.iter().for_each(|n| (opts.note)(n));
     let started = Instant::now();
     let seed = opts.seed.unwrap_or(study.run.seed);
     let sampler = Sampler::new(&study, &unc, seed, opts.samples);
@@ -294,53 +300,11 @@ pub fn run_map(
         provenance,
         seconds: 0.0,
     };
-    write_map(&result, &opts.out)?;
+    write_map(&result, &mut folder)?;
     Ok(MapResult {
         seconds: started.elapsed().as_secs_f64(),
         ..result
     })
-}
-
-/// Refuses a folder with an earlier map unless `force`; creates it.
-fn prepare_map_output(out: &Path, force: bool) -> Result<(), McError> {
-    if !force
-        && let Some(f) = MAP_OUTPUTS
-            .iter()
-            .chain(crate::study_run::OUTPUTS.iter())
-            .map(|f| out.join(f))
-            .find(|p| p.exists())
-    {
-        return Err(McError::OutputExists {
-            path: f.display().to_string(),
-        });
-    }
-    if out.exists() && !out.is_dir() {
-        return Err(McError::Usage(format!(
-            "--out {}: exists and is not a folder",
-            out.display()
-        )));
-    }
-    std::fs::create_dir_all(out).map_err(|source| McError::Write {
-        path: out.display().to_string(),
-        source,
-    })?;
-    if !force {
-        return Ok(());
-    }
-    // With --force, heatmaps of an earlier grid must not outlive it.
-    let entries = std::fs::read_dir(out).map_err(|source| McError::Write {
-        path: out.display().to_string(),
-        source,
-    })?;
-    for e in entries.flatten() {
-        if crate::heatmap::is_heatmap(&e.file_name().to_string_lossy()) {
-            std::fs::remove_file(e.path()).map_err(|source| McError::Write {
-                path: e.path().display().to_string(),
-                source,
-            })?;
-        }
-    }
-    Ok(())
 }
 
 fn summarize_cell(
@@ -523,26 +487,22 @@ pub fn limits_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
     DataFrame::new_infer_height(cols)
 }
 
-fn write_map(r: &MapResult, out: &Path) -> Result<(), McError> {
+/// Stages the tables and heatmaps and commits them with the manifest ([`crate::folder`]).
+fn write_map(r: &MapResult, folder: &mut crate::folder::ResultFolder) -> Result<(), McError> {
     let prov = serde_json::to_string(&r.provenance).expect("serializes");
+    let mut set = folder.staging();
     for (file, df) in [
         ("gain_map.parquet", map_frame(r)),
         ("gain_limits.parquet", limits_frame(r)),
     ] {
-        let target = out.join(file);
-        let tmp = out.join(format!(".{file}.partial"));
+        let target = folder.path().join(file);
+        let tmp = set.path(file)?;
         let mut df = df.map_err(polars_err(&target))?;
         crate::tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
-        crate::output::rename_into_place(&tmp, &target)?;
+        set.sync(file)?;
     }
-    crate::heatmap::draw_maps(r, out)?;
-    crate::output::write_atomically(&out.join("manifest.json"), true, |w| {
-        writeln!(
-            w,
-            "{}",
-            serde_json::to_string_pretty(&r.provenance).expect("serializes")
-        )
-    })
+    crate::heatmap::draw_maps(r, folder.path(), &mut set)?;
+    folder.commit(set, &r.provenance)
 }
 
 /// A table for people: one line per cell, then the gain limits.

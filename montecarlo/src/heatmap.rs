@@ -381,8 +381,12 @@ pub fn is_heatmap(name: &str) -> bool {
     name.starts_with("map_") && (name.ends_with(".png") || name.ends_with(".svg"))
 }
 
-/// Draws every heatmap of `r` into `out` as PNG and SVG.
-pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
+/// Draws every heatmap of `r` as PNG and SVG into `set`, a staging in folder `out`.
+pub fn draw_maps(
+    r: &MapResult,
+    out: &Path,
+    set: &mut crate::output::Staging,
+) -> Result<(), McError> {
     crate::plots::register_font();
     for f in figures(r) {
         let size = (
@@ -390,19 +394,19 @@ pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
             (140 + 60 * f.y_values.len() as u32).max(420),
         );
         let png = out.join(format!("{}.png", f.file));
-        let tmp = out.join(format!(".{}.png.partial.png", f.file));
+        let tmp = set.path(&format!("{}.png", f.file))?;
         {
             let root = BitMapBackend::new(&tmp, size).into_drawing_area();
             draw(&root, &f).map_err(draw_err(&png))?;
         }
-        crate::output::rename_into_place(&tmp, &png)?;
+        set.sync(&format!("{}.png", f.file))?;
         let svg = out.join(format!("{}.svg", f.file));
-        let tmp = out.join(format!(".{}.svg.partial.svg", f.file));
+        let tmp = set.path(&format!("{}.svg", f.file))?;
         {
             let root = SVGBackend::new(&tmp, size).into_drawing_area();
             draw(&root, &f).map_err(draw_err(&svg))?;
         }
-        crate::output::rename_into_place(&tmp, &svg)?;
+        set.sync(&format!("{}.svg", f.file))?;
     }
     Ok(())
 }

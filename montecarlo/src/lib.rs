@@ -2,14 +2,17 @@
 //!
 //! - `pouch-mc [run] --samples N STUDY`: every controller on N sampled plants ([`uncertainty`],
 //!   [`runner`], [`stats`], [`tables`], [`plots`], [`study_run`]); `merge` joins shards
-//!   ([`merge`]);
+//!   ([`merge`]); output folders are locked, committed by their manifest ([`folder`]) and
+//!   checkpointed for `--resume` ([`checkpoint`]);
 //! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
 //!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
 //! - `pouch-mc trace`: one nominal run's time series, §7 metrics and §8 bound ([`trace`],
 //!   [`report`]).
 #![warn(missing_docs)]
 
+pub mod checkpoint;
 pub mod distribution;
+pub mod folder;
 pub mod gain_limits;
 pub mod gain_map;
 pub mod heatmap;

@@ -53,6 +53,13 @@ struct RunArgs {
     /// Replace earlier results in the output folder.
     #[arg(long)]
     force: bool,
+    /// Continue the interrupted run in the output folder (same study, seed, samples, shard);
+    /// in a folder without one, start it.
+    #[arg(long, conflicts_with = "force")]
+    resume: bool,
+    /// No table and no progress bar: errors only (for batch jobs).
+    #[arg(long, conflicts_with = "json")]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -120,6 +127,11 @@ fn main() -> ExitCode {
     }
 }
 
+/// A note to the user on stderr (what was found in an output folder).
+fn note(text: &str) {
+    eprintln!("pouch-mc: {text}");
+}
+
 fn print_result(r: &StudyResult, out: &str, json: bool) {
     if json {
         println!("{}", mc_report::to_json(r, out));
@@ -138,7 +150,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             json,
             force,
         }) => {
-            let r = merge::merge(&dirs, &out, force)?;
+            let r = merge::merge(&dirs, &out, force, note)?;
             print_result(&r, &out.display().to_string(), json);
             Ok(ExitCode::SUCCESS)
         }
@@ -201,6 +213,9 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
             .unwrap_or("study".into());
         PathBuf::from("results").join(stem)
     });
+    // SIGINT, SIGTERM and SIGHUP (what Slurm and Kubernetes send) alike (ctrlc's
+    // `termination`): the finished samples are checkpointed and committed, flagged
+    // incomplete, and `--resume` continues.
     let interrupt = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupt.clone();
@@ -208,7 +223,9 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
             if flag.swap(true, Ordering::SeqCst) {
                 std::process::exit(130);
             }
-            eprintln!("\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)");
+            eprintln!(
+                "\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)"
+            );
         });
     }
     let opts = RunOptions {
@@ -218,14 +235,16 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         threads: args.threads,
         shard: args.shard,
         force: args.force,
-        progress: std::io::stderr().is_terminal(),
+        progress: !args.quiet && std::io::stderr().is_terminal(),
+        resume: args.resume,
+        note: if args.quiet { |_| {} } else { note },
     };
     if Study::from_path(&study)?.sweep.is_some() {
         let r = gain_map::run_map(&study, &opts, &interrupt)?;
         let out = out.display().to_string();
         if args.json {
             println!("{}", gain_map::to_json(&r, &out));
-        } else {
+        } else if !args.quiet {
             print!("{}", gain_map::to_table(&r, &out));
         }
         return Ok(if r.provenance.complete {
@@ -235,7 +254,9 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         });
     }
     let r = run_study(&study, &opts, &interrupt)?;
-    print_result(&r, &out.display().to_string(), args.json);
+    if !args.quiet {
+        print_result(&r, &out.display().to_string(), args.json);
+    }
     Ok(if r.provenance.complete {
         ExitCode::SUCCESS
     } else {

@@ -6,15 +6,20 @@ use std::path::{Path, PathBuf};
 use pouch_sim::study::Study;
 
 use crate::McError;
-use crate::study_run::{Provenance, StudyResult, finish, polars_err, prepare_output};
+use crate::folder::ResultFolder;
+use crate::study_run::{Provenance, StudyResult, finish, polars_err};
 use crate::tables;
 
+/// A shard's committed manifest: a folder without one (a run still writing, or killed while
+/// it wrote) holds no results to merge.
 fn read_manifest(dir: &Path) -> Result<Provenance, McError> {
-    let path = dir.join("manifest.json");
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| McError::Merge(format!("{}: cannot read: {e}", path.display())))?;
-    serde_json::from_str(&text)
-        .map_err(|e| McError::Merge(format!("{}: not a pouch-mc manifest: {e}", path.display())))
+    crate::folder::read_manifest(dir)?.ok_or_else(|| {
+        McError::Merge(format!(
+            "{}: no complete manifest.json, so no finished results (a run still writing \
+             there, or one that was killed: `pouch-mc run … --resume` finishes it)",
+            dir.display()
+        ))
+    })
 }
 
 /// Checks that a shard's runs are the ones its manifest describes: every sample of its range,
@@ -65,8 +70,14 @@ fn check_runs_match(
     }
 }
 
-/// Merges shard folders `dirs` into `out`.
-pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, McError> {
+/// Merges shard folders `dirs` into `out`; `note` hears what was found in `out` (a stale
+/// lock, leftovers).
+pub fn merge(
+    dirs: &[PathBuf],
+    out: &Path,
+    force: bool,
+    note: fn(&str),
+) -> Result<StudyResult, McError> {
     let started = std::time::Instant::now();
     if dirs.is_empty() {
         return Err(McError::Usage(
@@ -125,7 +136,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
             .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
         shards.push(df);
     }
-    prepare_output(out, force)?;
+    let mut folder = ResultFolder::open(out, force)?;
+    folder.notes.iter().for_each(|n| note(n));
     let mut merged: Option<polars::prelude::DataFrame> = None;
     for (d, df) in dirs.iter().zip(shards) {
         let path = d.join("runs.parquet");
@@ -150,11 +162,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
     };
     let prov = serde_json::to_string(&provenance).expect("serializes");
     let target = out.join("runs.parquet");
-    let mut set = crate::output::Staging::new(out);
-    let tmp = set.path("runs.parquet");
+    let mut set = folder.staging();
+    let tmp = set.path("runs.parquet")?;
     let mut runs = runs;
     tables::write_parquet(&tmp, &mut runs, &prov).map_err(polars_err(&target))?;
-    let mut result = finish(study, out, provenance, figures, set, started)?;
+    set.sync("runs.parquet")?;
+    let mut result = finish(study, &mut folder, provenance, figures, set, started)?;
     result.merged_shards = dirs.len();
     Ok(result)
 }

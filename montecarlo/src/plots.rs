@@ -164,7 +164,7 @@ pub fn rmse_histograms(
         );
         for ext in ["png", "svg"] {
             let target = PathBuf::from(rmse_plot_name(study, c, ext));
-            let tmp = set.path(&rmse_plot_name(study, c, ext));
+            let tmp = set.path(&rmse_plot_name(study, c, ext))?;
             let result = if ext == "png" {
                 draw(
                     &BitMapBackend::new(&tmp, (900, 540)).into_drawing_area(),
@@ -181,6 +181,7 @@ pub fn rmse_histograms(
                 )
             };
             result.map_err(draw_err(&target))?;
+            set.sync(&rmse_plot_name(study, c, ext))?;
         }
     }
     Ok(())

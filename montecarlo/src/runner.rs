@@ -5,7 +5,8 @@
 //! bit-for-bit the runs alone) and collects them in index order, so results are bit-identical for any number of threads. Each
 //! finished chunk goes to a sink (the Parquet writer) and is dropped: no time series and no
 //! more than one chunk of rows are held. An interrupt flag stops new samples; the finished ones
-//! of the current chunk are still handed over.
+//! of the current chunk up to the first that did not run are still handed over. The progress
+//! bar's rate is printed to three significant figures ([`three_significant`]).
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -66,11 +67,35 @@ pub fn progress_bar(len: u64, show: bool) -> ProgressBar {
     let pb = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
     pb.set_style(
         ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} samples ({per_sec}, ETA {eta})",
+            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} samples ({rate} samples/s, ETA {eta})",
         )
-        .expect("valid template"),
+        .expect("valid template")
+        .with_key(
+            "rate",
+            |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = w.write_str(&three_significant(state.per_sec()));
+            },
+        ),
     );
     pb
+}
+
+/// `x` to three significant figures, in plain decimal notation (`1234.5` → `1230`,
+/// `12.345` → `12.3`, `0.012345` → `0.0123`).
+pub fn three_significant(x: f64) -> String {
+    if !x.is_finite() {
+        return "–".into();
+    }
+    if x == 0.0 {
+        return "0".into();
+    }
+    let digits = |v: f64| v.abs().log10().floor() as i32;
+    let scale = |v: f64| 10f64.powi(digits(v) - 2);
+    let mut rounded = (x / scale(x)).round() * scale(x);
+    // Rounding up to the next power of ten (999.7 → 1000) takes the coarser step.
+    rounded = (rounded / scale(rounded)).round() * scale(rounded);
+    let decimals = (2 - digits(rounded)).max(0) as usize;
+    format!("{rounded:.decimals$}")
 }
 
 /// Runs samples `range`, handing each finished chunk to `sink`; returns whether it was
@@ -108,8 +133,10 @@ pub fn run_range<E>(
                 })
                 .collect()
         });
+        // Only the finished batches before the first unstarted one: what is kept (and
+        // checkpointed) is always a contiguous range of samples.
         let mut done = Vec::with_capacity((end - start) as usize);
-        for r in results.into_iter().flatten() {
+        for r in results.into_iter().map_while(|r| r) {
             done.extend(r.map_err(RunError::Draw)?);
         }
         sink(done).map_err(RunError::Sink)?;
@@ -128,4 +155,26 @@ pub enum RunError<E> {
     Draw(DrawError),
     /// The sink failed.
     Sink(E),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::three_significant;
+
+    #[test]
+    fn rates_have_three_significant_figures() {
+        for (x, want) in [
+            (1234.5, "1230"),
+            (123.45, "123"),
+            (12.345, "12.3"),
+            (1.0, "1.00"),
+            (0.012345, "0.0123"),
+            (999.7, "1000"),
+            (99.96, "100"),
+            (48_213.0, "48200"),
+            (0.0, "0"),
+        ] {
+            assert_eq!(three_significant(x), want, "{x}");
+        }
+    }
 }

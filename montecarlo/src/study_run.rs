@@ -1,9 +1,11 @@
 //! `pouch-mc run`: a whole Monte-Carlo study, from study file to output folder.
 //!
 //! Output folder: `runs.parquet`, `summary.parquet`, `paired.parquet`, `manifest.json` (the
-//! provenance, also in each Parquet file's metadata), `rmse_<controller>.png/.svg`. Everything
-//! is written under temporary names and renamed into place at the end; a folder that holds an
-//! earlier study's results is refused without `force`.
+//! provenance, also in each Parquet file's metadata, and the list of committed files),
+//! `rmse_<controller>.png/.svg`. The folder is locked for the run and its results are committed
+//! together, manifest last ([`crate::folder`]); finished samples are checkpointed as the run
+//! goes, so that `--resume` continues a run that was stopped or killed ([`crate::checkpoint`]).
+//! A folder that holds earlier results is refused without `force`.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -15,6 +17,8 @@ use sha2::{Digest, Sha256};
 use pouch_sim::study::Study;
 
 use crate::McError;
+use crate::checkpoint::{Checkpoint, RunIdentity, read_chunk};
+use crate::folder::{ResultFolder, read_manifest};
 use crate::runner::{RunError, progress_bar, run_range};
 use crate::stats::{ControllerSummary, Figures, PairedSummary, RunFigures, Statistics};
 use crate::tables::{self, RunsWriter};
@@ -82,6 +86,11 @@ pub struct RunOptions {
     pub force: bool,
     /// Draw a progress bar.
     pub progress: bool,
+    /// Continue the interrupted run in `out` (`--resume`).
+    pub resume: bool,
+    /// Where notes go (a stale lock taken over, leftovers removed): stderr, or nowhere with
+    /// `--quiet`.
+    pub note: fn(&str),
 }
 
 impl RunOptions {
@@ -102,6 +111,20 @@ impl RunOptions {
             return Err(McError::Usage("--threads must be at least 1".into()));
         }
         Ok(())
+    }
+}
+
+impl Provenance {
+    /// What makes two runs the same run (for `--resume`).
+    pub fn identity(&self) -> RunIdentity {
+        RunIdentity {
+            study: self.study.clone(),
+            study_sha256: self.study_sha256.clone(),
+            seed: self.seed,
+            samples: self.samples,
+            shard: self.shard,
+            version: self.version.clone(),
+        }
     }
 }
 
@@ -132,46 +155,6 @@ pub fn shard_range(samples: u64, shard: Option<(u64, u64)>) -> std::ops::Range<u
             at(k)..at(k + 1)
         }
     }
-}
-
-/// Refuses a folder with earlier results (the tables, the manifest or any RMSE plot) unless
-/// `force`; creates it.
-pub fn prepare_output(out: &Path, force: bool) -> Result<(), McError> {
-    if !force
-        && let Some(f) = OUTPUTS
-            .iter()
-            .map(|f| out.join(f))
-            .chain(earlier_plots(out))
-            .find(|p| p.exists())
-    {
-        return Err(McError::OutputExists {
-            path: f.display().to_string(),
-        });
-    }
-    if out.exists() && !out.is_dir() {
-        return Err(McError::Usage(format!(
-            "--out {}: exists and is not a folder",
-            out.display()
-        )));
-    }
-    std::fs::create_dir_all(out).map_err(|source| McError::Write {
-        path: out.display().to_string(),
-        source,
-    })
-}
-
-/// The RMSE plots already in `out` (of any study).
-fn earlier_plots(out: &Path) -> Vec<PathBuf> {
-    let Ok(entries) = std::fs::read_dir(out) else {
-        return Vec::new();
-    };
-    let mut plots: Vec<PathBuf> = entries
-        .flatten()
-        .filter(|e| crate::plots::is_rmse_plot(&e.file_name().to_string_lossy()))
-        .map(|e| e.path())
-        .collect();
-    plots.sort();
-    plots
 }
 
 pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
@@ -248,7 +231,6 @@ pub fn run_study(
             opts.samples
         )));
     }
-    prepare_output(&opts.out, opts.force)?;
     let seed = opts.seed.unwrap_or(study.run.seed);
     let mut provenance = Provenance {
         tool: "pouch-mc".into(),
@@ -270,36 +252,60 @@ pub fn run_study(
             .collect(),
         parameters: unc.columns(),
     };
-    // The runs file is written as it goes: its metadata assumes the range completes and is
-    // rewritten below if it does not.
-    provenance.samples_done = range.end - range.start;
-    provenance.complete = true;
+    let mut folder = ResultFolder::open(&opts.out, opts.force || opts.resume)?;
+    folder.notes.iter().for_each(|n| (opts.note)(n));
     let started = Instant::now();
+    let identity = provenance.identity();
+    let mut checkpoint = if opts.resume {
+        match resume_point(&folder, &identity)? {
+            Resume::From(cp) => cp,
+            Resume::Complete(earlier) => return reread(study, &folder, *earlier, started),
+        }
+    } else {
+        if Checkpoint::exists(&opts.out) {
+            if !opts.force {
+                let done = Checkpoint::open(&opts.out)
+                    .map(|cp| format!(" ({} samples done)", cp.done_until() - range.start))
+                    .unwrap_or_default();
+                return Err(McError::Usage(format!(
+                    "{}: holds the checkpoint of an interrupted run{done}; pass --resume to \
+                     continue it, or --force to start over",
+                    opts.out.display()
+                )));
+            }
+            Checkpoint::discard(&opts.out)?;
+        }
+        Checkpoint::start(&opts.out, identity, range.start)?
+    };
     let sampler = Sampler::new(&study, &unc, seed, opts.samples);
     let pool = thread_pool(opts.threads)?;
-    let partial = |f: &str| opts.out.join(format!(".{f}.partial"));
-    let runs_tmp = partial("runs.parquet");
-    // From here on an early return (an error) removes the runs file written so far.
-    let mut set = crate::output::Staging::new(&opts.out);
-    set.adopt(&runs_tmp, "runs.parquet");
-    let mut writer = RunsWriter::new(
-        &runs_tmp,
-        &serde_json::to_string(&provenance).expect("serializes"),
-    );
     let nc = study.controllers.len();
-    let mut figures = Figures::with_capacity(nc, (range.end - range.start) as usize);
     let columns = unc.columns();
+    let chunk_prov = serde_json::to_string(&provenance).expect("serializes");
+    // The figures of the samples checkpointed before, then of each new chunk.
+    let mut figures = Figures::with_capacity(nc, 0);
+    for chunk in checkpoint.chunk_files() {
+        tables::push_figures(&read_chunk(&chunk)?, &mut figures)
+            .map_err(|e| McError::Usage(format!("{}: {e}", chunk.display())))?;
+    }
+    let resumed_at = checkpoint.done_until();
     let progress = progress_bar(range.end - range.start, opts.progress);
+    progress.set_position(resumed_at - range.start);
     let interrupted = run_range(
         &study,
         &sampler,
-        range.clone(),
+        resumed_at..range.end,
         &pool,
         &progress,
         interrupt,
         |chunk| {
-            let df = tables::runs_frame(&study, &columns, &chunk)?;
-            writer.write(&df)?;
+            let Some(first) = chunk.first().map(|s| s.draw.index) else {
+                return Ok(());
+            };
+            let mut df = tables::runs_frame(&study, &columns, &chunk).map_err(Sink::Table)?;
+            checkpoint
+                .append(first, first + chunk.len() as u64, &mut df, &chunk_prov)
+                .map_err(Sink::Folder)?;
             for s in &chunk {
                 for (c, o) in s.outcomes.iter().enumerate() {
                     figures
@@ -307,39 +313,160 @@ pub fn run_study(
                         .expect("runs arrive sample by sample, controllers in order");
                 }
             }
-            Ok::<(), polars::prelude::PolarsError>(())
+            Ok(())
         },
     )
     .map_err(|e| match e {
         RunError::Draw(d) => McError::Usage(format!("{name}: {d}")),
-        RunError::Sink(p) => polars_err(&runs_tmp)(p),
+        RunError::Sink(Sink::Table(p)) => polars_err(&opts.out.join("runs.parquet"))(p),
+        RunError::Sink(Sink::Folder(e)) => e,
     })?;
     progress.finish_and_clear();
-    let empty = tables::runs_frame(&study, &columns, &[]).map_err(polars_err(&runs_tmp))?;
-    writer.finish(&empty).map_err(polars_err(&runs_tmp))?;
-    let done = figures.complete_samples() as u64;
-    if interrupted || done != provenance.samples_done {
-        provenance.samples_done = done;
-        provenance.complete = false;
-        let mut df = tables::read_parquet(&runs_tmp).map_err(polars_err(&runs_tmp))?;
-        let again = partial("runs.parquet.final");
-        tables::write_parquet(
-            &again,
-            &mut df,
-            &serde_json::to_string(&provenance).expect("serializes"),
-        )
-        .map_err(polars_err(&runs_tmp))?;
-        crate::output::rename_into_place(&again, &runs_tmp)?;
+    provenance.samples_done = figures.complete_samples() as u64;
+    provenance.complete = !interrupted && provenance.samples_done == range.end - range.start;
+    let mut set = folder.staging();
+    let runs_tmp = set.path("runs.parquet")?;
+    assemble_runs(&checkpoint, &runs_tmp, &provenance, &study, &columns)?;
+    set.sync("runs.parquet")?;
+    let complete = provenance.complete;
+    let result = finish(study, &mut folder, provenance, figures, set, started)?;
+    if complete {
+        Checkpoint::discard(&opts.out)?;
     }
-    finish(study, &opts.out, provenance, figures, set, started)
+    Ok(result)
+}
+
+/// Why a chunk could not be kept.
+enum Sink {
+    Table(polars::prelude::PolarsError),
+    Folder(McError),
+}
+
+/// Where a `--resume` starts.
+enum Resume {
+    /// From the end of this checkpoint.
+    From(Checkpoint),
+    /// Nowhere: the folder holds this run's complete results.
+    Complete(Box<Provenance>),
+}
+
+/// Checks that a `--resume` continues the same run as the one in `folder` (refused, naming
+/// what differs, when it does not) and finds where it starts: the folder's checkpoint, a new
+/// one for a folder with no results, or none when the results are complete.
+fn resume_point(folder: &ResultFolder, now: &RunIdentity) -> Result<Resume, McError> {
+    let out = folder.path();
+    let refuse = |then: &RunIdentity, what: &str| {
+        let d = then.differences(now);
+        (!d.is_empty()).then(|| {
+            McError::Usage(format!(
+                "--resume: {} holds {what} of another run; different are {}. Run with the \
+                 same study, --seed, --samples and --shard, or --force to start over",
+                out.display(),
+                d.join("; ")
+            ))
+        })
+    };
+    if Checkpoint::exists(out) {
+        let cp = Checkpoint::open(out)?;
+        if let Some(e) = refuse(cp.identity(), "the checkpoint") {
+            return Err(e);
+        }
+        return Ok(Resume::From(cp));
+    }
+    if let Some(earlier) = read_manifest::<Provenance>(out)? {
+        if let Some(e) = refuse(&earlier.identity(), "the results") {
+            return Err(e);
+        }
+        if earlier.complete {
+            return Ok(Resume::Complete(Box::new(earlier)));
+        }
+        return Err(McError::Usage(format!(
+            "--resume: {} holds incomplete results ({} of {} samples) but no checkpoint to \
+             continue them from; --force runs it again",
+            out.display(),
+            earlier.samples_done,
+            earlier.end_sample - earlier.first_sample
+        )));
+    }
+    if folder.had_results() {
+        return Err(McError::Usage(format!(
+            "--resume: {} holds results without a complete manifest, not a run to continue; \
+             --force replaces them",
+            out.display()
+        )));
+    }
+    Ok(Resume::From(Checkpoint::start(
+        out,
+        now.clone(),
+        shard_range(now.samples, now.shard.map(|[k, n]| (k, n))).start,
+    )?))
+}
+
+/// The result of a run that had completed, read back from its folder (a `--resume` of it).
+fn reread(
+    study: Study,
+    folder: &ResultFolder,
+    provenance: Provenance,
+    started: Instant,
+) -> Result<StudyResult, McError> {
+    let path = folder.path().join("runs.parquet");
+    let runs = tables::read_parquet(&path).map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
+    let figures = tables::figures_of(&runs, study.controllers.len()).map_err(McError::Merge)?;
+    let Statistics {
+        summaries, pairs, ..
+    } = figures.statistics();
+    Ok(StudyResult {
+        provenance,
+        summaries,
+        pairs,
+        seconds: started.elapsed().as_secs_f64(),
+        study,
+        merged_shards: 0,
+    })
+}
+
+/// Writes `runs.parquet` to `path` from the checkpoint's chunks, in row groups of
+/// [`crate::runner::CHUNK`] samples from the range's start whatever the chunks were (a resumed
+/// run's file is the uninterrupted run's, byte for byte). At most two chunks are held.
+fn assemble_runs(
+    checkpoint: &Checkpoint,
+    path: &Path,
+    provenance: &Provenance,
+    study: &Study,
+    columns: &[String],
+) -> Result<(), McError> {
+    let err = polars_err(path);
+    let mut writer = RunsWriter::new(path, &serde_json::to_string(provenance).expect("serializes"));
+    let rows = crate::runner::CHUNK as usize * study.controllers.len();
+    let mut pending: Option<polars::prelude::DataFrame> = None;
+    for chunk in checkpoint.chunk_files() {
+        let df = read_chunk(&chunk)?;
+        let mut all = match pending.take() {
+            None => df,
+            Some(p) => p.vstack(&df).map_err(&err)?,
+        };
+        while all.height() >= rows {
+            let mut batch = all.slice(0, rows);
+            batch.rechunk_mut();
+            writer.write(&batch).map_err(&err)?;
+            all = all.slice(rows as i64, all.height() - rows);
+        }
+        pending = Some(all);
+    }
+    if let Some(mut last) = pending.filter(|p| p.height() > 0) {
+        last.rechunk_mut();
+        writer.write(&last).map_err(&err)?;
+    }
+    let empty = tables::runs_frame(study, columns, &[]).map_err(&err)?;
+    writer.finish(&empty).map_err(&err)
 }
 
 /// Computes the statistics of `figures`, stages the small tables, the plots and the manifest
-/// into `set` (which holds the finished runs file) and moves them all into place together (or,
-/// on a failure, none of them: [`crate::output::Staging`]).
+/// into `set` (which holds the finished runs file) and commits them all to `folder` together
+/// (or, on a failure, none of them: [`ResultFolder::commit`]).
 pub fn finish(
     study: Study,
-    out: &Path,
+    folder: &mut ResultFolder,
     provenance: Provenance,
     figures: Figures,
     mut set: crate::output::Staging,
@@ -347,15 +474,7 @@ pub fn finish(
 ) -> Result<StudyResult, McError> {
     let stats = figures.statistics();
     write_tables(&study, &mut set, &provenance, &stats)?;
-    set.commit()?;
-    // Plots of an earlier study in this folder (replaced with --force) would read as this one's.
-    let ours = crate::plots::rmse_plot_names(&study);
-    for stale in earlier_plots(out) {
-        let name = stale.file_name().map(|n| n.to_string_lossy().into_owned());
-        if name.is_some_and(|n| !ours.contains(&n)) {
-            let _ = std::fs::remove_file(&stale);
-        }
-    }
+    folder.commit(set, &provenance)?;
     let Statistics {
         summaries, pairs, ..
     } = stats;
@@ -369,7 +488,7 @@ pub fn finish(
     })
 }
 
-/// Stages summary, paired, plots and, last, the manifest into `set`.
+/// Stages summary, paired and the plots into `set` (the manifest is the commit's).
 pub fn write_tables(
     study: &Study,
     set: &mut crate::output::Staging,
@@ -384,19 +503,13 @@ pub fn write_tables(
         ),
         ("paired.parquet", tables::paired_frame(study, &stats.pairs)),
     ] {
-        let tmp = set.path(file);
+        let tmp = set.path(file)?;
         let target = Path::new(file);
         let mut df = df.map_err(polars_err(target))?;
         tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(target))?;
+        set.sync(file)?;
     }
-    crate::plots::rmse_histograms(study, stats, set)?;
-    set.write("manifest.json", |w| {
-        writeln!(
-            w,
-            "{}",
-            serde_json::to_string_pretty(provenance).expect("serializes")
-        )
-    })
+    crate::plots::rmse_histograms(study, stats, set)
 }
 
 #[cfg(test)]

@@ -128,6 +128,14 @@ pub fn runs_frame(
 /// The statistics' view of a runs frame sorted by (sample, controller); an error names the
 /// first run out of that order.
 pub fn figures_of(runs: &DataFrame, controllers: usize) -> Result<Figures, String> {
+    let mut out = Figures::with_capacity(controllers, runs.height() / controllers.max(1));
+    push_figures(runs, &mut out)?;
+    Ok(out)
+}
+
+/// Adds the runs of a frame sorted by (sample, controller) to `out` (which holds the samples
+/// before them).
+pub fn push_figures(runs: &DataFrame, out: &mut Figures) -> Result<(), String> {
     let frame = |e: PolarsError| e.to_string();
     let sample = runs
         .column("sample")
@@ -146,7 +154,6 @@ pub fn figures_of(runs: &DataFrame, controllers: usize) -> Result<Figures, Strin
         .map(|m| runs.column(m).and_then(|c| c.f64().cloned()))
         .collect::<Result<_, _>>()
         .map_err(frame)?;
-    let mut out = Figures::with_capacity(controllers, runs.height() / controllers.max(1));
     for i in 0..runs.height() {
         let mut m = [0.0; 5];
         for (k, col) in metrics.iter().enumerate() {
@@ -169,7 +176,7 @@ pub fn figures_of(runs: &DataFrame, controllers: usize) -> Result<Figures, Strin
             )
         })?;
     }
-    Ok(out)
+    Ok(())
 }
 
 /// The summary table.
