@@ -169,7 +169,12 @@ fn results_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
     ]);
     let msg = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{msg}");
-    assert!(msg.contains("but its manifest says samples"), "{msg}");
+    // Caught by the manifest's file list (another size), or by the sample check behind it.
+    assert!(
+        msg.contains("but its manifest says samples") || msg.contains("is not the file"),
+        "{msg}"
+    );
+    assert!(msg.contains("forged/runs.parquet"), "{msg}");
     assert!(!std::path::Path::new(&out("forged_merge")).exists());
     // A shard with no samples (more shards than samples) is refused, and creates nothing.
     let o = run(&[

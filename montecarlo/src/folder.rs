@@ -158,6 +158,7 @@ impl ResultFolder {
             .expect("serializes")
             + "\n";
         set.write(MANIFEST, |w| w.write_all(manifest.as_bytes()))?;
+        set.0.check_targets()?;
         let put = set.names();
         let journal = Journal {
             manifest_sha256: crate::study_run::sha256_hex(manifest.as_bytes()),
@@ -288,7 +289,9 @@ fn roll_back(out: &Path) -> Result<Option<String>, McError> {
         Ok(j) if done.as_deref() == Some(j.manifest_sha256.as_str()) => None,
         Ok(j) => {
             for f in j.put.iter().chain(&j.remove) {
-                remove(&out.join(f))?;
+                if !out.join(f).is_dir() {
+                    remove(&out.join(f))?;
+                }
             }
             Some(format!(
                 "{}: removed the results of a run killed while it wrote them (they had no \

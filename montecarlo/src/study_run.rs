@@ -232,7 +232,7 @@ pub fn run_study(
         )));
     }
     let seed = opts.seed.unwrap_or(study.run.seed);
-    let mut provenance = Provenance {
+    let provenance = Provenance {
         tool: "pouch-mc".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         study: name.clone(),
@@ -277,7 +277,52 @@ pub fn run_study(
         }
         Checkpoint::start(&opts.out, identity, range.start)?
     };
-    let sampler = Sampler::new(&study, &unc, seed, opts.samples);
+    let resumed = checkpoint.done_until() > range.start;
+    let result = run_checkpointed(
+        study,
+        &unc,
+        opts,
+        provenance,
+        &mut folder,
+        &mut checkpoint,
+        interrupt,
+        started,
+    );
+    match &result {
+        Ok(r) if r.provenance.complete => Checkpoint::discard(&opts.out)?,
+        Ok(_) => {}
+        // A failure of the machine (a full disk…) after samples finished keeps them for
+        // `--resume`; anything else leaves nothing of a run that started here.
+        Err(e) if e.exit_code() == 1 && checkpoint.done_until() > range.start => (opts.note)(
+            &format!(
+                "{}: the {} finished samples are kept; `--resume` continues once the cause \
+                 is fixed",
+                opts.out.display(),
+                checkpoint.done_until() - range.start
+            ),
+        ),
+        Err(_) if !resumed => Checkpoint::discard(&opts.out)?,
+        Err(_) => {}
+    }
+    result
+}
+
+/// Runs the samples after the checkpoint's, checkpointing each chunk, and commits the results
+/// (complete or, when interrupted, flagged incomplete) from the checkpoint.
+#[allow(clippy::too_many_arguments)]
+fn run_checkpointed(
+    study: Study,
+    unc: &Uncertainty,
+    opts: &RunOptions,
+    mut provenance: Provenance,
+    folder: &mut ResultFolder,
+    checkpoint: &mut Checkpoint,
+    interrupt: &AtomicBool,
+    started: Instant,
+) -> Result<StudyResult, McError> {
+    let name = provenance.study.clone();
+    let range = provenance.first_sample..provenance.end_sample;
+    let sampler = Sampler::new(&study, unc, provenance.seed, opts.samples);
     let pool = thread_pool(opts.threads)?;
     let nc = study.controllers.len();
     let columns = unc.columns();
@@ -328,12 +373,7 @@ pub fn run_study(
     let runs_tmp = set.path("runs.parquet")?;
     assemble_runs(&checkpoint, &runs_tmp, &provenance, &study, &columns)?;
     set.sync("runs.parquet")?;
-    let complete = provenance.complete;
-    let result = finish(study, &mut folder, provenance, figures, set, started)?;
-    if complete {
-        Checkpoint::discard(&opts.out)?;
-    }
-    Ok(result)
+    finish(study, folder, provenance, figures, set, started)
 }
 
 /// Why a chunk could not be kept.

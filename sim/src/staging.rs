@@ -117,19 +117,28 @@ impl Staging {
         self.files.iter().map(|(t, f)| (f.as_str(), t.as_ref()))
     }
 
-    /// Moves every file onto its target, in the order they were added, then fsyncs the
-    /// folder. A folder in a target's place is refused before the first rename.
-    pub fn commit(self) -> Result<(), WriteFailure> {
-        if let Some((_, f)) = self
+    /// Refuses a set with a folder in a target's place (the user's to move: exit 2).
+    pub fn check_targets(&self) -> Result<(), WriteFailure> {
+        match self
             .files
             .iter()
             .find(|(_, f)| self.folder.join(f).is_dir())
         {
-            return Err(WriteFailure::new(
+            Some((_, f)) => Err(WriteFailure::new(
                 self.folder.join(f),
-                std::io::Error::other("a folder is in the way of this result file"),
-            ));
+                std::io::Error::new(
+                    std::io::ErrorKind::IsADirectory,
+                    "a folder is in the way of this result file",
+                ),
+            )),
+            None => Ok(()),
         }
+    }
+
+    /// Moves every file onto its target, in the order they were added, then fsyncs the
+    /// folder. A folder in a target's place is refused before the first rename.
+    pub fn commit(self) -> Result<(), WriteFailure> {
+        self.check_targets()?;
         for (tmp, file) in self.files {
             let target = self.folder.join(&file);
             // A failure drops the rest of the temporaries (removing them).
