@@ -158,7 +158,10 @@ impl Checkpoint {
         let text = std::fs::read_to_string(&path).map_err(|e| bad(e.to_string()))?;
         let state: State = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
         let listed: Vec<&str> = state.chunks.iter().map(|c| c.file.as_str()).collect();
-        for e in std::fs::read_dir(&dir).map_err(|e| bad(e.to_string()))?.flatten() {
+        for e in std::fs::read_dir(&dir)
+            .map_err(|e| bad(e.to_string()))?
+            .flatten()
+        {
             let name = e.file_name().to_string_lossy().into_owned();
             if name != STATE && !listed.contains(&name.as_str()) {
                 let _ = std::fs::remove_file(e.path());
@@ -260,7 +263,11 @@ mod tests {
             ..identity()
         };
         let d = a.differences(&b).join("; ");
-        for what in ["study file", "seed: 2 now, 1 then", "sample count: 20 now, 10 then"] {
+        for what in [
+            "study file",
+            "seed: 2 now, 1 then",
+            "sample count: 20 now, 10 then",
+        ] {
             assert!(d.contains(what), "{what}: {d}");
         }
         assert!(d.contains("shard: 0/2 now, none then"), "{d}");

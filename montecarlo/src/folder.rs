@@ -171,14 +171,16 @@ impl ResultFolder {
             put,
         };
         let text = serde_json::to_string(&journal).expect("serializes");
-        write_file(&self.out.join(JOURNAL), true, |w| w.write_all(text.as_bytes()))?;
+        write_file(&self.out.join(JOURNAL), true, |w| {
+            w.write_all(text.as_bytes())
+        })?;
         let moved = (|| {
             // From here the folder holds no complete result until the new manifest lands.
             remove(&self.out.join(MANIFEST))?;
             for f in &journal.remove {
                 remove(&self.out.join(f))?;
             }
-            set.0.commit()?;
+            set.0.commit_with(kill_after_renames_for_tests())?;
             Ok::<(), McError>(())
         })();
         if let Err(e) = moved {
@@ -192,6 +194,23 @@ impl ResultFolder {
         })?;
         self.earlier = journal.put;
         Ok(())
+    }
+}
+
+/// Fault injection for the tests: with `POUCH_MC_FAULT_KILL_AFTER_RENAMES=k` in the
+/// environment, the process sends itself SIGKILL after the k-th rename of a commit (a kill
+/// during the final writes, at a point chosen rather than hoped for).
+fn kill_after_renames_for_tests() -> impl FnMut(usize) {
+    let at: Option<usize> = std::env::var("POUCH_MC_FAULT_KILL_AFTER_RENAMES")
+        .ok()
+        .and_then(|v| v.parse().ok());
+    move |done| {
+        if Some(done) == at {
+            // SAFETY: kill(2) on this process; no memory is touched.
+            unsafe {
+                libc::kill(libc::getpid(), libc::SIGKILL);
+            }
+        }
     }
 }
 
@@ -210,7 +229,10 @@ pub fn read_manifest<P: for<'de> Deserialize<'de>>(out: &Path) -> Result<Option<
         }
     };
     let c: Committed<P> = serde_json::from_str(&text).map_err(|e| {
-        McError::Merge(format!("{}: not a complete pouch-mc manifest: {e}", path.display()))
+        McError::Merge(format!(
+            "{}: not a complete pouch-mc manifest: {e}",
+            path.display()
+        ))
     })?;
     for f in &c.files {
         let file = out.join(&f.name);
@@ -267,7 +289,11 @@ fn earlier_results(out: &Path, names: &[String]) -> Vec<String> {
             .filter(|n| names.contains(n))
             .chain(std::iter::once(MANIFEST.to_string()))
             .collect(),
-        None => names.iter().filter(|n| is_result_name(n)).cloned().collect(),
+        None => names
+            .iter()
+            .filter(|n| is_result_name(n))
+            .cloned()
+            .collect(),
     };
     // A manifest first: the file a refusal names.
     earlier.sort_by_key(|n| (n != MANIFEST, n.clone()));
@@ -364,10 +390,14 @@ mod tests {
         // With it, another kind of result: the earlier files go, the user's stay.
         let mut f = ResultFolder::open(out, true).unwrap();
         let mut set = f.staging();
-        set.write("gain_map.parquet", |w| w.write_all(b"map")).unwrap();
+        set.write("gain_map.parquet", |w| w.write_all(b"map"))
+            .unwrap();
         f.commit(set, Prov { seed: 2 }).unwrap();
         drop(f);
-        assert_eq!(names(out), vec!["gain_map.parquet", "manifest.json", "notes.txt"]);
+        assert_eq!(
+            names(out),
+            vec!["gain_map.parquet", "manifest.json", "notes.txt"]
+        );
         // A file changed after the commit is not taken for the committed one.
         fs::write(out.join("gain_map.parquet"), "other content").unwrap();
         assert!(read_manifest::<Prov>(out).is_err());

@@ -57,6 +57,9 @@ struct RunArgs {
     /// in a folder without one, start it.
     #[arg(long, conflicts_with = "force")]
     resume: bool,
+    /// Samples per checkpoint chunk: what a kill can lose at most (see --resume).
+    #[arg(long, default_value_t = pouch_montecarlo::runner::CHUNK, value_name = "N")]
+    checkpoint_every: u64,
     /// No table and no progress bar: errors only (for batch jobs).
     #[arg(long, conflicts_with = "json")]
     quiet: bool,
@@ -223,9 +226,7 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
             if flag.swap(true, Ordering::SeqCst) {
                 std::process::exit(130);
             }
-            eprintln!(
-                "\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)"
-            );
+            eprintln!("\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)");
         });
     }
     let opts = RunOptions {
@@ -237,6 +238,7 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         force: args.force,
         progress: !args.quiet && std::io::stderr().is_terminal(),
         resume: args.resume,
+        checkpoint_every: args.checkpoint_every,
         note: if args.quiet { |_| {} } else { note },
     };
     if Study::from_path(&study)?.sweep.is_some() {

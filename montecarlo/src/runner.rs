@@ -20,8 +20,12 @@ use pouch_sim::study::Study;
 
 use crate::uncertainty::{Draw, DrawError, Sampler};
 
-/// Samples per chunk.
+/// Samples per chunk by default (`--checkpoint-every`); also the row-group size of
+/// `runs.parquet`.
 pub const CHUNK: u64 = 2048;
+
+/// The most samples a chunk may have (`--checkpoint-every`): a chunk's rows are held in memory.
+pub const MAX_CHUNK: u64 = 65_536;
 
 /// One sample's draw and its runs, one per controller in study order.
 #[derive(Debug, Clone)]
@@ -98,12 +102,14 @@ pub fn three_significant(x: f64) -> String {
     format!("{rounded:.decimals$}")
 }
 
-/// Runs samples `range`, handing each finished chunk to `sink`; returns whether it was
-/// interrupted.
+/// Runs samples `range` in chunks of `chunk` samples, handing each finished chunk to `sink`;
+/// returns whether it was interrupted.
+#[allow(clippy::too_many_arguments)]
 pub fn run_range<E>(
     study: &Study,
     sampler: &Sampler,
     range: Range<u64>,
+    chunk: u64,
     pool: &rayon::ThreadPool,
     progress: &ProgressBar,
     interrupt: &AtomicBool,
@@ -111,7 +117,7 @@ pub fn run_range<E>(
 ) -> Result<bool, RunError<E>> {
     let mut start = range.start;
     while start < range.end {
-        let end = (start + CHUNK).min(range.end);
+        let end = (start + chunk.max(1)).min(range.end);
         // Batches of LANES consecutive samples; collected in index order.
         let results: Vec<Option<Result<Vec<SampleResult>, DrawError>>> = pool.install(|| {
             (start..end)

@@ -88,6 +88,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Continue the interrupted run in `out` (`--resume`).
     pub resume: bool,
+    /// Samples per checkpoint chunk (`--checkpoint-every`, default [`crate::runner::CHUNK`]).
+    pub checkpoint_every: u64,
     /// Where notes go (a stale lock taken over, leftovers removed): stderr, or nowhere with
     /// `--quiet`.
     pub note: fn(&str),
@@ -105,6 +107,13 @@ impl RunOptions {
                 "--samples is at most {MAX_SAMPLES} (at about a millisecond a run, weeks of \
                  computing), got {}",
                 self.samples
+            )));
+        }
+        if !(1..=crate::runner::MAX_CHUNK).contains(&self.checkpoint_every) {
+            return Err(McError::Usage(format!(
+                "--checkpoint-every is 1 to {} samples, got {}",
+                crate::runner::MAX_CHUNK,
+                self.checkpoint_every
             )));
         }
         if self.threads == Some(0) {
@@ -293,14 +302,14 @@ pub fn run_study(
         Ok(_) => {}
         // A failure of the machine (a full disk…) after samples finished keeps them for
         // `--resume`; anything else leaves nothing of a run that started here.
-        Err(e) if e.exit_code() == 1 && checkpoint.done_until() > range.start => (opts.note)(
-            &format!(
+        Err(e) if e.exit_code() == 1 && checkpoint.done_until() > range.start => {
+            (opts.note)(&format!(
                 "{}: the {} finished samples are kept; `--resume` continues once the cause \
                  is fixed",
                 opts.out.display(),
                 checkpoint.done_until() - range.start
-            ),
-        ),
+            ))
+        }
         Err(_) if !resumed => Checkpoint::discard(&opts.out)?,
         Err(_) => {}
     }
@@ -340,6 +349,7 @@ fn run_checkpointed(
         &study,
         &sampler,
         resumed_at..range.end,
+        opts.checkpoint_every,
         &pool,
         &progress,
         interrupt,
@@ -450,7 +460,8 @@ fn reread(
     started: Instant,
 ) -> Result<StudyResult, McError> {
     let path = folder.path().join("runs.parquet");
-    let runs = tables::read_parquet(&path).map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
+    let runs = tables::read_parquet(&path)
+        .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
     let figures = tables::figures_of(&runs, study.controllers.len()).map_err(McError::Merge)?;
     let Statistics {
         summaries, pairs, ..
@@ -476,7 +487,10 @@ fn assemble_runs(
     columns: &[String],
 ) -> Result<(), McError> {
     let err = polars_err(path);
-    let mut writer = RunsWriter::new(path, &serde_json::to_string(provenance).expect("serializes"));
+    let mut writer = RunsWriter::new(
+        path,
+        &serde_json::to_string(provenance).expect("serializes"),
+    );
     let rows = crate::runner::CHUNK as usize * study.controllers.len();
     let mut pending: Option<polars::prelude::DataFrame> = None;
     for chunk in checkpoint.chunk_files() {

@@ -156,13 +156,20 @@ mod tests {
     fn a_lock_file_nobody_holds_is_taken_over() {
         let dir = tempfile::tempdir().unwrap();
         // What a writer killed outright leaves: the file, its record, no flock.
-        fs::write(dir.path().join(LOCK_FILE), "pid 4242 on elsewhere, pouch-mc run").unwrap();
+        fs::write(
+            dir.path().join(LOCK_FILE),
+            "pid 4242 on elsewhere, pouch-mc run",
+        )
+        .unwrap();
         let lock = FolderLock::acquire(dir.path()).unwrap();
         assert_eq!(
             lock.taken_over_from.as_deref(),
             Some("pid 4242 on elsewhere, pouch-mc run")
         );
         let now = fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
-        assert!(now.starts_with(&format!("pid {} ", std::process::id())), "{now}");
+        assert!(
+            now.starts_with(&format!("pid {} ", std::process::id())),
+            "{now}"
+        );
     }
 }

@@ -138,12 +138,19 @@ impl Staging {
     /// Moves every file onto its target, in the order they were added, then fsyncs the
     /// folder. A folder in a target's place is refused before the first rename.
     pub fn commit(self) -> Result<(), WriteFailure> {
+        self.commit_with(|_| {})
+    }
+
+    /// [`Staging::commit`], calling `after` with the count of files moved after each rename
+    /// (fault injection: the tests kill a writer in the middle of its renames).
+    pub fn commit_with(self, mut after: impl FnMut(usize)) -> Result<(), WriteFailure> {
         self.check_targets()?;
-        for (tmp, file) in self.files {
+        for (i, (tmp, file)) in self.files.into_iter().enumerate() {
             let target = self.folder.join(&file);
             // A failure drops the rest of the temporaries (removing them).
             tmp.persist(&target)
                 .map_err(|e| WriteFailure::new(&target, e.error))?;
+            after(i + 1);
         }
         sync_folder(&self.folder).map_err(|e| WriteFailure::new(&self.folder, e))
     }
