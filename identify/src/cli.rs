@@ -1,6 +1,5 @@
 //! The commands of `pouch-id`, over the library (argument structs live in `main.rs`).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use pouch_sim::params::PlantParams;
@@ -113,22 +112,19 @@ pub fn check_file_destination(path: &Path) -> Result<(), IdError> {
     }
 }
 
-/// Writes `text` to `path` unless it exists and not `force`; whole or not at all.
+/// Writes `text` to `path` unless it exists and not `force` (also one that appears meanwhile);
+/// whole or not at all ([`pouch_sim::staging::write_file`]).
 pub fn write_file(path: &Path, text: &str, force: bool) -> Result<(), IdError> {
     if path.exists() && !force {
         return Err(IdError::Exists(path.display().to_string()));
     }
-    let tmp = path.with_file_name(format!(
-        ".{}.partial",
-        path.file_name()
-            .map(|n| n.to_string_lossy())
-            .unwrap_or_default()
-    ));
-    let w = |e: std::io::Error| IdError::write_io(path, &e);
-    let mut f = std::fs::File::create(&tmp).map_err(w)?;
-    f.write_all(text.as_bytes()).map_err(w)?;
-    f.sync_all().map_err(w)?;
-    std::fs::rename(&tmp, path).map_err(w)
+    pouch_sim::staging::write_file(path, force, |w| w.write_all(text.as_bytes())).map_err(|e| {
+        if e.source.kind() == std::io::ErrorKind::AlreadyExists && !force {
+            IdError::Exists(path.display().to_string())
+        } else {
+            e.into()
+        }
+    })
 }
 
 /// Options of `fit`.

@@ -230,9 +230,13 @@ pub fn write_grid(
         return Err(IdError::Exists(f.display().to_string()));
     }
     let werr = |path: &Path, m: String| IdError::write_other(path, m);
-    std::fs::create_dir_all(dir).map_err(|e| IdError::write_io(dir, &e))?;
+    let folder = crate::folder::OutFolder::open(dir)?;
+    if !force && let Some(f) = files.iter().find(|f| f.exists()) {
+        return Err(IdError::Exists(f.display().to_string()));
+    }
+    let mut set = folder.staging();
     crate::report::register_font();
-    let tmp = dir.join(".grid.parquet.partial");
+    let tmp = set.path("grid.parquet")?;
     let mut df = grid_frame(points, residuals).map_err(|e| werr(&files[0], e.to_string()))?;
     {
         let f = std::fs::File::create(&tmp).map_err(|e| IdError::write_io(&files[0], &e))?;
@@ -240,19 +244,20 @@ pub fn write_grid(
             .finish(&mut df)
             .map_err(|e| werr(&files[0], e.to_string()))?;
     }
-    std::fs::rename(&tmp, &files[0]).map_err(|e| IdError::write_io(&files[0], &e))?;
-    let tmp = dir.join(".grid.partial.png");
+    set.sync("grid.parquet")?;
+    let tmp = set.path("grid.png")?;
     {
         let root = BitMapBackend::new(&tmp, (820, 500)).into_drawing_area();
         draw(&root, name, points).map_err(|m| werr(&files[1], m))?;
     }
-    std::fs::rename(&tmp, &files[1]).map_err(|e| IdError::write_io(&files[1], &e))?;
-    let tmp = dir.join(".grid.partial.svg");
+    set.sync("grid.png")?;
+    let tmp = set.path("grid.svg")?;
     {
         let root = SVGBackend::new(&tmp, (820, 500)).into_drawing_area();
         draw(&root, name, points).map_err(|m| werr(&files[2], m))?;
     }
-    std::fs::rename(&tmp, &files[2]).map_err(|e| IdError::write_io(&files[2], &e))
+    set.sync("grid.svg")?;
+    folder.commit(set)
 }
 
 /// A table for people.

@@ -11,6 +11,7 @@
 pub mod cli;
 pub mod data;
 pub mod fit;
+pub mod folder;
 pub mod grid;
 pub mod lm;
 pub mod problem;

@@ -8,8 +8,8 @@
 //! - `profile_<parameter>.png/.svg`: the profile `Δχ²` against the parameter, the
 //!   95 % threshold 3.84 and the interval it gives.
 //!
-//! Every file is written under a temporary name and renamed into place; existing files are
-//! refused without `force`.
+//! Every file is written under a temporary name and the set is renamed into place together,
+//! in a locked folder ([`crate::folder`]); existing files are refused without `force`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -78,10 +78,6 @@ pub fn check_report(
     Ok(())
 }
 
-fn rename(tmp: &Path, target: &Path) -> Result<(), IdError> {
-    std::fs::rename(tmp, target).map_err(|e| IdError::write_io(target, &e))
-}
-
 /// Writes the report of `result` into `dir`.
 pub fn write_report(
     problem: &FitProblem,
@@ -90,7 +86,10 @@ pub fn write_report(
     force: bool,
 ) -> Result<(), IdError> {
     check_report(problem, result, dir, force)?;
-    std::fs::create_dir_all(dir).map_err(|e| IdError::write_io(dir, &e))?;
+    let folder = crate::folder::OutFolder::open(dir)?;
+    // Checked again under the lock: another run may have written here meanwhile.
+    check_report(problem, result, dir, force)?;
+    let mut set = folder.staging();
     register_font();
     let theta: Vec<f64> = result.parameters.iter().map(|p| p.estimate.ln()).collect();
     let params = problem
@@ -108,19 +107,19 @@ pub fn write_report(
     let target = dir.join("residuals.parquet");
     let mut df =
         residual_frame(problem, &sims, &gauge).map_err(|e| write_err(&target)(e.to_string()))?;
-    let tmp = dir.join(".residuals.parquet.partial");
+    let tmp = set.path("residuals.parquet")?;
     {
         let file = std::fs::File::create(&tmp).map_err(|e| IdError::write_io(&target, &e))?;
         ParquetWriter::new(file)
             .finish(&mut df)
             .map_err(|e| write_err(&target)(e.to_string()))?;
     }
-    rename(&tmp, &target)?;
+    set.sync("residuals.parquet")?;
     // Overlays.
     for (k, (r, sim)) in problem.recordings.iter().zip(&sims).enumerate() {
         let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
         save(
-            dir,
+            &mut set,
             &name,
             (900, 640),
             |root| overlay(root, r, sim, &gauge),
@@ -131,38 +130,40 @@ pub fn write_report(
     for p in &result.parameters {
         let name = format!("profile_{}", p.name);
         save(
-            dir,
+            &mut set,
             &name,
             (760, 480),
             |root| profile(root, p),
             |root| profile(root, p),
         )?;
     }
-    Ok(())
+    folder.commit(set)
 }
 
-/// Draws one figure as PNG and SVG under temporary names, then renames both into place.
+/// Draws one figure as PNG and SVG into the staging `set`.
 fn save(
-    dir: &Path,
+    set: &mut pouch_sim::staging::Staging,
     name: &str,
     size: (u32, u32),
     png: impl Fn(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>,
     svg: impl Fn(&DrawingArea<SVGBackend, Shift>) -> Result<(), String>,
 ) -> Result<(), IdError> {
-    let target = dir.join(format!("{name}.png"));
-    let tmp = dir.join(format!(".{name}.partial.png"));
+    let file = format!("{name}.png");
+    let target = set.folder().join(&file);
+    let tmp = set.path(&file)?;
     {
         let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         png(&root).map_err(write_err(&target))?;
     }
-    rename(&tmp, &target)?;
-    let target = dir.join(format!("{name}.svg"));
-    let tmp = dir.join(format!(".{name}.partial.svg"));
+    set.sync(&file)?;
+    let file = format!("{name}.svg");
+    let target = set.folder().join(&file);
+    let tmp = set.path(&file)?;
     {
         let root = SVGBackend::new(&tmp, size).into_drawing_area();
         svg(&root).map_err(write_err(&target))?;
     }
-    rename(&tmp, &target)
+    Ok(set.sync(&file)?)
 }
 
 fn residual_frame(
