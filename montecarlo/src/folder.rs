@@ -135,6 +135,11 @@ impl ResultFolder {
         &self.out
     }
 
+    /// The files of the results it held when it was opened (the manifest first).
+    pub fn earlier(&self) -> &[String] {
+        &self.earlier
+    }
+
     /// Whether the folder held results when it was opened.
     pub fn had_results(&self) -> bool {
         !self.earlier.is_empty()

@@ -261,7 +261,9 @@ pub fn run_study(
             .collect(),
         parameters: unc.columns(),
     };
-    let mut folder = ResultFolder::open(&opts.out, opts.force || opts.resume)?;
+    // Opened without refusing earlier results: what to say about them depends on the
+    // checkpoint beside them.
+    let mut folder = ResultFolder::open(&opts.out, true)?;
     folder.notes.iter().for_each(|n| (opts.note)(n));
     let started = Instant::now();
     let identity = provenance.identity();
@@ -283,6 +285,11 @@ pub fn run_study(
                 )));
             }
             Checkpoint::discard(&opts.out)?;
+        }
+        if !opts.force && let Some(f) = folder.earlier().first() {
+            return Err(McError::OutputExists {
+                path: opts.out.join(f).display().to_string(),
+            });
         }
         Checkpoint::start(&opts.out, identity, range.start)?
     };

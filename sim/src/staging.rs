@@ -72,7 +72,10 @@ impl Staging {
     /// A new, empty temporary file for target `file` (a name in the folder), for writers that
     /// open a path themselves; the caller writes it whole before [`Staging::commit`].
     pub fn path(&mut self, file: &str) -> Result<PathBuf, WriteFailure> {
+        // Readable as any file this process creates (0666 less the umask), not tempfile's 0600:
+        // results are shared.
         let tmp = tempfile::Builder::new()
+            .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666))
             .prefix(STAGED_PREFIX)
             .suffix(&format!("-{file}"))
             .tempfile_in(&self.folder)
@@ -221,6 +224,11 @@ mod tests {
         set.commit().unwrap();
         assert_eq!(fs::read_to_string(dir.join("a.txt")).unwrap(), "new a");
         assert_eq!(names(dir), vec!["a.txt", "b.txt"]);
+        // As readable as a file made with File::create (not tempfile's private 0600).
+        use std::os::unix::fs::PermissionsExt;
+        fs::write(dir.join("plain"), "").unwrap();
+        let mode = |f: &str| fs::metadata(dir.join(f)).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode("b.txt"), mode("plain"));
     }
 
     #[test]
