@@ -50,7 +50,11 @@ fn everything(dir: &Path) -> Vec<String> {
     for e in std::fs::read_dir(dir).unwrap().flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         if e.file_type().unwrap().is_dir() {
-            v.extend(everything(&e.path()).into_iter().map(|n| format!("{name}/{n}")));
+            v.extend(
+                everything(&e.path())
+                    .into_iter()
+                    .map(|n| format!("{name}/{n}")),
+            );
         }
         v.push(name);
     }
@@ -104,10 +108,16 @@ kind = "simplified"
             .unwrap()
     };
     let o = run(args(&out));
-    assert_eq!(o.status.code(), Some(1), "a full disk is the machine's: {}", stderr(&o));
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "a full disk is the machine's: {}",
+        stderr(&o)
+    );
     let left = everything(&out);
     assert!(
-        left.iter().all(|n| n == ".checkpoint" || n.starts_with(".checkpoint/")),
+        left.iter()
+            .all(|n| n == ".checkpoint" || n.starts_with(".checkpoint/")),
         "only the checkpoint stays: {left:?}"
     );
     if !left.is_empty() {
@@ -120,7 +130,12 @@ kind = "simplified"
     assert!(o.status.success(), "{}", stderr(&o));
     let whole = disk.0.join("whole");
     assert!(run(args(&whole)).status.success());
-    for f in ["runs.parquet", "summary.parquet", "paired.parquet", "manifest.json"] {
+    for f in [
+        "runs.parquet",
+        "summary.parquet",
+        "paired.parquet",
+        "manifest.json",
+    ] {
         assert!(
             std::fs::read(out.join(f)).unwrap() == std::fs::read(whole.join(f)).unwrap(),
             "{f} differs from the run that never failed"

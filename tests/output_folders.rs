@@ -305,7 +305,7 @@ fn sigterm_commits_what_finished_and_resume_completes_it() {
         serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(manifest["complete"], false);
     let done = manifest["samples_done"].as_u64().unwrap();
-    assert!(done >= 16 && done < 160, "{done}");
+    assert!((16..160).contains(&done), "{done}");
     assert!(!out.join(".pouch.lock").exists(), "the lock is released");
     // A resume of another run is refused, naming what differs, and changes nothing.
     let before = files(&out);

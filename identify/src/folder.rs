@@ -105,7 +105,6 @@ impl Drop for OutFolder {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::io::Write;
 
     #[test]
     fn a_failed_write_leaves_no_folder_it_made_and_no_file() {

@@ -72,7 +72,9 @@ pub fn is_result_name(name: &str) -> bool {
 #[derive(Debug)]
 pub struct ResultFolder {
     out: PathBuf,
-    _lock: FolderLock,
+    lock: Option<FolderLock>,
+    /// Whether this run made the folder (removed again if it ends empty).
+    created: bool,
     /// The files of earlier results (removed at the commit unless replaced).
     earlier: Vec<String>,
     /// What was found and done on opening (a stale lock taken over, leftovers removed).
@@ -89,11 +91,16 @@ impl ResultFolder {
                 out.display()
             )));
         }
+        let created = !out.exists();
         std::fs::create_dir_all(out).map_err(|source| McError::Write {
             path: out.display().to_string(),
             source,
         })?;
-        let lock = FolderLock::acquire(out)?;
+        let lock = FolderLock::acquire(out).inspect_err(|_| {
+            if created {
+                let _ = std::fs::remove_dir(out);
+            }
+        })?;
         let mut notes = Vec::new();
         if let Some(holder) = &lock.taken_over_from {
             notes.push(format!(
@@ -124,7 +131,8 @@ impl ResultFolder {
         }
         Ok(ResultFolder {
             out: out.to_path_buf(),
-            _lock: lock,
+            lock: Some(lock),
+            created,
             earlier,
             notes,
         })
@@ -215,6 +223,17 @@ fn kill_after_renames_for_tests() -> impl FnMut(usize) {
             unsafe {
                 libc::kill(libc::getpid(), libc::SIGKILL);
             }
+        }
+    }
+}
+
+impl Drop for ResultFolder {
+    fn drop(&mut self) {
+        // Unlocked first (its lock file goes); then a folder this run made and left empty (a
+        // run refused or failed before anything was kept) goes too.
+        self.lock = None;
+        if self.created {
+            let _ = std::fs::remove_dir(&self.out);
         }
     }
 }
@@ -362,7 +381,6 @@ impl From<LockError> for McError {
 mod tests {
     use super::*;
     use std::fs;
-    use std::io::Write;
 
     fn names(dir: &Path) -> Vec<String> {
         names_in(dir).unwrap()

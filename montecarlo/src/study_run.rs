@@ -286,7 +286,9 @@ pub fn run_study(
             }
             Checkpoint::discard(&opts.out)?;
         }
-        if !opts.force && let Some(f) = folder.earlier().first() {
+        if !opts.force
+            && let Some(f) = folder.earlier().first()
+        {
             return Err(McError::OutputExists {
                 path: opts.out.join(f).display().to_string(),
             });
@@ -344,7 +346,7 @@ fn run_checkpointed(
     let columns = unc.columns();
     let chunk_prov = serde_json::to_string(&provenance).expect("serializes");
     // The figures of the samples checkpointed before, then of each new chunk.
-    let mut figures = Figures::with_capacity(nc, 0);
+    let mut figures = Figures::with_capacity(nc, (range.end - range.start) as usize);
     for chunk in checkpoint.chunk_files() {
         tables::push_figures(&read_chunk(&chunk)?, &mut figures)
             .map_err(|e| McError::Usage(format!("{}: {e}", chunk.display())))?;
@@ -388,7 +390,7 @@ fn run_checkpointed(
     provenance.complete = !interrupted && provenance.samples_done == range.end - range.start;
     let mut set = folder.staging();
     let runs_tmp = set.path("runs.parquet")?;
-    assemble_runs(&checkpoint, &runs_tmp, &provenance, &study, &columns)?;
+    assemble_runs(checkpoint, &runs_tmp, &provenance, &study, &columns)?;
     set.sync("runs.parquet")?;
     finish(study, folder, provenance, figures, set, started)
 }
