@@ -69,6 +69,16 @@ fn whole(dir: &Path, study: &Path, samples: &str) -> DataFrame {
     runs(&out.join("runs.parquet"))
 }
 
+/// Checks that a merge command succeeded and that its result equals the unsharded run.
+fn merged_equals_whole(o: &std::process::Output, merged: &Path, dir: &Path, study: &Path, n: &str) {
+    assert!(
+        o.status.success(),
+        "merge: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(runs(&merged.join("runs.parquet")), whole(dir, study, n));
+}
+
 /// A folder with `pouch-mc` in it, to put first on PATH.
 fn bin_dir(dir: &Path) -> PathBuf {
     let bin = dir.join("bin");
@@ -205,15 +215,7 @@ fn k8s_manifests_have_the_readme_fields_and_their_commands_merge_into_the_whole(
         .env("SHARDS", "3")
         .output()
         .unwrap();
-    assert!(
-        o.status.success(),
-        "merge: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    assert_eq!(
-        runs(&dir.join("results/all/runs.parquet")),
-        whole(&dir, &study, "30")
-    );
+    merged_equals_whole(&o, &dir.join("results/all"), &dir, &study, "30");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -259,15 +261,7 @@ fn the_sbatch_scripts_shard_resume_and_merge_into_the_whole() {
         .env("OUT", &out)
         .output()
         .unwrap();
-    assert!(
-        o.status.success(),
-        "merge: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    assert_eq!(
-        runs(&out.join("all/runs.parquet")),
-        whole(&dir, &study, "24")
-    );
+    merged_equals_whole(&o, &out.join("all"), &dir, &study, "24");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -154,6 +154,23 @@ pub struct StudyResult {
     pub merged_shards: usize,
 }
 
+impl StudyResult {
+    /// The result of a run (not a merge) that started at `started`.
+    fn new(study: Study, provenance: Provenance, stats: Statistics, started: Instant) -> Self {
+        let Statistics {
+            summaries, pairs, ..
+        } = stats;
+        StudyResult {
+            provenance,
+            summaries,
+            pairs,
+            seconds: started.elapsed().as_secs_f64(),
+            study,
+            merged_shards: 0,
+        }
+    }
+}
+
 /// The half-open sample range of shard `k` of `n`.
 pub fn shard_range(samples: u64, shard: Option<(u64, u64)>) -> std::ops::Range<u64> {
     match shard {
@@ -472,17 +489,12 @@ fn reread(
     let runs = tables::read_parquet(&path)
         .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
     let figures = tables::figures_of(&runs, study.controllers.len()).map_err(McError::Merge)?;
-    let Statistics {
-        summaries, pairs, ..
-    } = figures.statistics();
-    Ok(StudyResult {
-        provenance,
-        summaries,
-        pairs,
-        seconds: started.elapsed().as_secs_f64(),
+    Ok(StudyResult::new(
         study,
-        merged_shards: 0,
-    })
+        provenance,
+        figures.statistics(),
+        started,
+    ))
 }
 
 /// Writes `runs.parquet` to `path` from the checkpoint's chunks, in row groups of
@@ -538,17 +550,7 @@ pub fn finish(
     let stats = figures.statistics();
     write_tables(&study, &mut set, &provenance, &stats)?;
     folder.commit(set, &provenance)?;
-    let Statistics {
-        summaries, pairs, ..
-    } = stats;
-    Ok(StudyResult {
-        provenance,
-        summaries,
-        pairs,
-        seconds: started.elapsed().as_secs_f64(),
-        study,
-        merged_shards: 0,
-    })
+    Ok(StudyResult::new(study, provenance, stats, started))
 }
 
 /// Stages summary, paired and the plots into `set` (the manifest is the commit's).
