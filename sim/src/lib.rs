@@ -19,6 +19,7 @@
 //! | [`classify`] | §7+ | oscillating and saturated runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
 //! | [`study`] | — | the TOML study file that describes one scenario |
+//! | [`files`], [`staging`], [`folder_lock`] | — | what the binaries write: unusable paths, result sets written whole, one writer per folder |
 //!
 //! Everything inside is SI (m, s, kg, N, Pa absolute); [`units`] converts mm and mbar gauge at
 //! the edges.
