@@ -53,6 +53,16 @@ struct RunArgs {
     /// Replace earlier results in the output folder.
     #[arg(long)]
     force: bool,
+    /// Continue the interrupted run in the output folder (same study, seed, samples, shard);
+    /// in a folder without one, start it.
+    #[arg(long, conflicts_with = "force")]
+    resume: bool,
+    /// Samples per checkpoint chunk: what a kill can lose at most (see --resume).
+    #[arg(long, default_value_t = pouch_montecarlo::runner::CHUNK, value_name = "N")]
+    checkpoint_every: u64,
+    /// No table and no progress bar: errors only (for batch jobs).
+    #[arg(long, conflicts_with = "json")]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -123,6 +133,11 @@ fn main() -> ExitCode {
     }
 }
 
+/// A note to the user on stderr (what was found in an output folder).
+fn note(text: &str) {
+    eprintln!("pouch-mc: {text}");
+}
+
 fn print_result(r: &StudyResult, out: &str, json: bool) {
     if json {
         println!("{}", mc_report::to_json(r, out));
@@ -141,7 +156,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             json,
             force,
         }) => {
-            let r = merge::merge(&dirs, &out, force)?;
+            let r = merge::merge(&dirs, &out, force, note)?;
             print_result(&r, &out.display().to_string(), json);
             Ok(ExitCode::SUCCESS)
         }
@@ -204,6 +219,9 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
             .unwrap_or("study".into());
         PathBuf::from("results").join(stem)
     });
+    // SIGINT, SIGTERM and SIGHUP (what Slurm and Kubernetes send) alike (ctrlc's
+    // `termination`): the finished samples are checkpointed and committed, flagged
+    // incomplete, and `--resume` continues.
     let interrupt = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupt.clone();
@@ -221,14 +239,17 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         threads: args.threads,
         shard: args.shard,
         force: args.force,
-        progress: std::io::stderr().is_terminal(),
+        progress: !args.quiet && std::io::stderr().is_terminal(),
+        resume: args.resume,
+        checkpoint_every: args.checkpoint_every,
+        note: if args.quiet { |_| {} } else { note },
     };
     if Study::from_path(&study)?.sweep.is_some() {
         let r = gain_map::run_map(&study, &opts, &interrupt)?;
         let out = out.display().to_string();
         if args.json {
             println!("{}", gain_map::to_json(&r, &out));
-        } else {
+        } else if !args.quiet {
             print!("{}", gain_map::to_table(&r, &out));
         }
         return Ok(if r.provenance.complete {
@@ -238,7 +259,9 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         });
     }
     let r = run_study(&study, &opts, &interrupt)?;
-    print_result(&r, &out.display().to_string(), args.json);
+    if !args.quiet {
+        print_result(&r, &out.display().to_string(), args.json);
+    }
     Ok(if r.provenance.complete {
         ExitCode::SUCCESS
     } else {

@@ -163,7 +163,7 @@ pub fn rmse_histograms(
             "no ok runs: {diverged} diverged, {oscillating} oscillating, {saturated} saturated"
         );
         for ext in ["png", "svg"] {
-            let tmp = set.path(&rmse_plot_name(study, c, ext));
+            let tmp = set.path(&rmse_plot_name(study, c, ext))?;
             // Errors name the file in its folder, as it will be called there.
             let target = tmp.with_file_name(rmse_plot_name(study, c, ext));
             let result = if ext == "png" {
@@ -182,6 +182,7 @@ pub fn rmse_histograms(
                 )
             };
             result.map_err(draw_err(&target))?;
+            set.sync(&rmse_plot_name(study, c, ext))?;
         }
     }
     Ok(())

@@ -20,6 +20,7 @@
 //! | [`classify`] | §7+ | oscillating and saturated runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
 //! | [`study`] | — | the TOML study file that describes one scenario |
+//! | [`files`], [`staging`], [`folder_lock`] | — | what the binaries write: unusable paths, result sets written whole, one writer per folder |
 //!
 //! Everything inside is SI (m, s, kg, N, Pa absolute); [`units`] converts mm and mbar gauge at
 //! the edges.
@@ -35,6 +36,7 @@ pub mod disturbance;
 pub mod error;
 pub mod files;
 pub mod flow;
+pub mod folder_lock;
 pub mod integrator;
 pub mod kernel;
 pub(crate) mod lane_stepper;
@@ -48,6 +50,7 @@ pub mod plant;
 pub mod reference;
 pub mod sampled_stability;
 pub mod step_rule;
+pub mod staging;
 pub mod stepper;
 pub mod study;
 pub mod tagged_table;
