@@ -1,22 +1,41 @@
-//! Run classification beyond `ok` and `diverged` (MODEL.md §7, extended): `oscillating` and
-//! `saturated`.
+//! Run classification beyond `ok` and `diverged` (MODEL.md §7, extended): `oscillating`,
+//! `saturated` and `poor_tracking`.
 //!
-//! **Oscillating** — a persistent limit cycle after the transient. Over the last `window`
-//! seconds of the run (a run with less than a window after `t_on` is never oscillating), the tracking error `e` (mm) and the differential command
-//! `u = (P1_cmd − P2_cmd)/2` (mbar) pass two cascaded first-order high-pass filters at
-//! `highpass_hz` (`y_k = a (y_{k−1} + x_k − x_{k−1})`, `a = 1/(1 + 2π f_c Δt)`), which remove
-//! the reference's slow motion and the drift of the disturbance. A run oscillates when, in
-//! **both halves** of the window (so a decaying transient does not count), the RMS of the
-//! filtered error exceeds `error_rms_mm` or the RMS of the filtered command exceeds
-//! `command_rms_mbar`. The dominant frequency is the rate of sign changes of the filtered
-//! signal that triggered (error first), with a hysteresis of a quarter of its RMS:
-//! `f = crossings / (2 · window)`.
+//! **Oscillating** — a *self-sustained* limit cycle after the transient: what the reference and
+//! the disturbance do not explain. Over the last `window` seconds of the run (a run with less
+//! than a window after `t_on` is never oscillating), the tracking error `e` (mm) and the
+//! differential command `u = (P1_cmd − P2_cmd)/2` (mbar) pass two cascaded first-order high-pass
+//! filters at `highpass_hz` (`y_k = a (y_{k−1} + x_k − x_{k−1})`, `a = 1/(1 + 2π f_c Δt)`),
+//! which remove the reference's slow motion and the drift of the disturbance.
+//!
+//! When the study forces the loop periodically — a `sine` reference of frequency `f_r`, a `sine`
+//! disturbance of frequency `f_d` — the loop's forced response is periodic at those frequencies
+//! and their harmonics, and would pass the filters (a 0.5 Hz reference passes at ~50 %). Its
+//! part is removed by least squares: the filtered signal `y` is fitted over the window by
+//! `Σ_{f, k ≤ harmonics} a_{f,k} cos(2π k f t) + b_{f,k} sin(2π k f t)` (harmonics below the
+//! Nyquist frequency), and the residual `r = y − ŷ` is what is judged. (The filters then start
+//! `1/highpass_hz` seconds before the window, so that their own start transient, not periodic,
+//! has died out.) A limit cycle within about `1/window` Hz of a removed harmonic cannot be told
+//! from the forced response.
+//!
+//! A run oscillates when, in **both halves** of the window (so a decaying transient does not
+//! count), the RMS of the (residual) filtered error exceeds `error_rms_mm` or the RMS of the
+//! (residual) filtered command exceeds `command_rms_mbar`. The dominant frequency is the rate
+//! of sign changes of the signal that triggered (error first), with a hysteresis of a quarter
+//! of its running RMS: `f = crossings / (2 · window)`.
 //!
 //! **Saturated** — a set point sat at a clamp for more than `saturation_share` of the time
 //! from `t_on` to the end.
 //!
-//! Precedence: `diverged` > `oscillating` > `saturated` > `ok`.
+//! **Poor tracking** — the run neither diverges nor oscillates nor saturates, but its RMSE from
+//! `t_on` exceeds `tracking_share` times the RMS of the reference over the same samples,
+//! `√(mean x_d²)` (the block starts at rest at 0, so a loop that does not act at all scores
+//! about 1). A reference that does not move from 0 (`hold` at 0) has nothing to track and no
+//! run is called poor for it.
+//!
+//! Precedence: `diverged` > `oscillating` > `saturated` > `poor_tracking` > `ok`.
 
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 /// `[classify]`: the thresholds of the classification (defaults in brackets).
@@ -33,6 +52,10 @@ pub struct ClassifySettings {
     pub command_rms_mbar: f64,
     /// Share of the time after `t_on` at a clamp above which a run is saturated [0.25].
     pub saturation_share: f64,
+    /// Harmonics of a periodic reference or disturbance removed as forced response [3].
+    pub harmonics: u32,
+    /// RMSE, as a share of the reference's RMS, above which a run tracks poorly [0.3].
+    pub tracking_share: f64,
 }
 
 impl Default for ClassifySettings {
@@ -43,6 +66,8 @@ impl Default for ClassifySettings {
             error_rms_mm: 0.01,
             command_rms_mbar: 20.0,
             saturation_share: 0.25,
+            harmonics: 3,
+            tracking_share: 0.3,
         }
     }
 }
@@ -55,6 +80,7 @@ impl ClassifySettings {
             ("highpass_hz", self.highpass_hz),
             ("error_rms_mm", self.error_rms_mm),
             ("command_rms_mbar", self.command_rms_mbar),
+            ("tracking_share", self.tracking_share),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err((key, format!("must be a finite number > 0, got {v}")));
@@ -66,28 +92,28 @@ impl ClassifySettings {
                 format!("must be in [0, 1], got {}", self.saturation_share),
             ));
         }
+        if self.harmonics > 50 {
+            return Err((
+                "harmonics",
+                format!("must be at most 50, got {}", self.harmonics),
+            ));
+        }
         Ok(())
+    }
+
+    /// Whether a run with this RMSE, over a reference of this RMS (both mm), tracks poorly.
+    pub fn tracks_poorly(&self, rmse_mm: f64, reference_rms_mm: f64) -> bool {
+        reference_rms_mm > 0.0 && rmse_mm > self.tracking_share * reference_rms_mm
     }
 }
 
-/// Two cascaded first-order high-pass filters with sums of squares per window half and a
-/// hysteretic sign-change counter.
+/// Two cascaded first-order high-pass filters.
 #[derive(Debug, Clone)]
 struct HighPass {
     a: f64,
     prev_in: [f64; 2],
     out: [f64; 2],
     started: bool,
-    sum_sq: [f64; 2],
-    count: [usize; 2],
-    crossings: Crossings,
-}
-
-/// Sign changes of a signal, with a hysteresis set from its running RMS.
-#[derive(Debug, Clone, Default)]
-struct Crossings {
-    sign: i8,
-    count: usize,
 }
 
 impl HighPass {
@@ -97,14 +123,12 @@ impl HighPass {
             prev_in: [0.0; 2],
             out: [0.0; 2],
             started: false,
-            sum_sq: [0.0; 2],
-            count: [0; 2],
-            crossings: Crossings::default(),
         }
     }
 
-    /// Filters `x`, accumulating into window half `half`.
-    fn push(&mut self, x: f64, half: usize) {
+    /// Filters `x`.
+    #[inline]
+    fn push(&mut self, x: f64) -> f64 {
         if !self.started {
             self.prev_in = [x, 0.0];
             self.started = true;
@@ -113,23 +137,36 @@ impl HighPass {
         let y2 = self.a * (self.out[1] + y1 - self.prev_in[1]);
         self.prev_in = [x, y1];
         self.out = [y1, y2];
-        self.sum_sq[half] += y2 * y2;
+        y2
+    }
+}
+
+/// Sums of squares of a signal per window half, and its sign changes with a hysteresis of a
+/// quarter of its running RMS.
+#[derive(Debug, Clone, Default)]
+struct Judge {
+    sum_sq: [f64; 2],
+    count: [usize; 2],
+    sign: i8,
+    crossings: usize,
+}
+
+impl Judge {
+    #[inline]
+    fn push(&mut self, y: f64, half: usize) {
+        self.sum_sq[half] += y * y;
         self.count[half] += 1;
         // Hysteresis from the RMS so far: a quarter of it (compared squared).
         let n: usize = self.count.iter().sum();
         let h2 = 0.0625 * (self.sum_sq[0] + self.sum_sq[1]) / n as f64;
-        let beyond = y2 * y2 > h2;
-        let c = &mut self.crossings;
-        if beyond && y2 > 0.0 && c.sign <= 0 {
-            if c.sign < 0 {
-                c.count += 1;
+        if y * y > h2 {
+            let s = if y > 0.0 { 1 } else { -1 };
+            if s != self.sign {
+                if self.sign != 0 {
+                    self.crossings += 1;
+                }
+                self.sign = s;
             }
-            c.sign = 1;
-        } else if beyond && y2 < 0.0 && c.sign >= 0 {
-            if c.sign > 0 {
-                c.count += 1;
-            }
-            c.sign = -1;
         }
     }
 
@@ -154,9 +191,9 @@ impl HighPass {
 /// What the oscillation detector found.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Oscillation {
-    /// RMS of the high-passed error over the window, mm.
+    /// RMS of the high-passed error over the window (less the forced response), mm.
     pub error_rms_mm: f64,
-    /// RMS of the high-passed differential command over the window, mbar.
+    /// RMS of the high-passed differential command over the window (less the forced response), mbar.
     pub command_rms_mbar: f64,
     /// Dominant frequency of the oscillation, Hz (NaN when the loop does not oscillate).
     pub frequency_hz: f64,
@@ -173,6 +210,13 @@ pub struct OscillationDetector {
     too_short: bool,
     error: HighPass,
     command: HighPass,
+    /// Frequencies of the forced response to remove (harmonics included), Hz.
+    forced_hz: Vec<f64>,
+    /// Filters run from here (before `start` when there is a forced response to remove).
+    warm_up: f64,
+    /// The window's filtered samples `(t, e, u)`, kept only to remove a forced response.
+    kept: Vec<[f64; 3]>,
+    judged: [Judge; 2],
 }
 
 impl OscillationDetector {
@@ -188,40 +232,107 @@ impl OscillationDetector {
             too_short: start < t_first - 1e-9,
             error: HighPass::new(settings.highpass_hz, dt),
             command: HighPass::new(settings.highpass_hz, dt),
+            forced_hz: Vec::new(),
+            warm_up: start,
+            kept: Vec::new(),
+            judged: Default::default(),
         }
+    }
+
+    /// The same, told the frequencies (Hz) at which the study forces the loop (a sine
+    /// reference, a sine disturbance): their first `harmonics` multiples below the Nyquist
+    /// frequency `1/(2 dt)` are removed as forced response.
+    pub fn with_forcing(mut self, forcing_hz: &[f64], dt: f64) -> Self {
+        let nyquist = 0.5 / dt;
+        for &f in forcing_hz.iter().filter(|f| f.is_finite() && **f > 0.0) {
+            for k in 1..=self.settings.harmonics {
+                let h = f * f64::from(k);
+                if h < nyquist * (1.0 - 1e-9) && !self.forced_hz.contains(&h) {
+                    self.forced_hz.push(h);
+                }
+            }
+        }
+        if !self.forced_hz.is_empty() {
+            self.warm_up = self.start - 1.0 / self.settings.highpass_hz;
+            self.kept.reserve((self.settings.window / dt) as usize + 2);
+        }
+        self
     }
 
     /// Adds the sample at `t`: error (mm) and differential command (mbar).
     #[inline]
     pub fn push(&mut self, t: f64, e_mm: f64, u_mbar: f64) {
+        if t < self.warm_up - 1e-9 {
+            return;
+        }
+        let (e, u) = (self.error.push(e_mm), self.command.push(u_mbar));
         if t < self.start - 1e-9 {
             return;
         }
-        let half = usize::from(t >= self.middle - 1e-9);
-        self.error.push(e_mm, half);
-        self.command.push(u_mbar, half);
+        if self.forced_hz.is_empty() {
+            let half = usize::from(t >= self.middle - 1e-9);
+            self.judged[0].push(e, half);
+            self.judged[1].push(u, half);
+        } else {
+            self.kept.push([t, e, u]);
+        }
     }
 
     /// The verdict over the samples seen.
     pub fn finish(&self) -> Oscillation {
+        let judged = if self.forced_hz.is_empty() {
+            self.judged.clone()
+        } else {
+            self.judge_residuals()
+        };
         let s = &self.settings;
-        let error_osc = !self.too_short && (0..2).all(|h| self.error.rms(h) > s.error_rms_mm);
-        let command_osc =
-            !self.too_short && (0..2).all(|h| self.command.rms(h) > s.command_rms_mbar);
+        let [error, command] = &judged;
+        let error_osc = !self.too_short && (0..2).all(|h| error.rms(h) > s.error_rms_mm);
+        let command_osc = !self.too_short && (0..2).all(|h| command.rms(h) > s.command_rms_mbar);
         let span = 2.0 * (self.middle - self.start);
         let frequency_hz = if error_osc {
-            self.error.crossings.count as f64 / (2.0 * span)
+            error.crossings as f64 / (2.0 * span)
         } else if command_osc {
-            self.command.crossings.count as f64 / (2.0 * span)
+            command.crossings as f64 / (2.0 * span)
         } else {
             f64::NAN
         };
         Oscillation {
-            error_rms_mm: self.error.rms_all(),
-            command_rms_mbar: self.command.rms_all(),
+            error_rms_mm: error.rms_all(),
+            command_rms_mbar: command.rms_all(),
             frequency_hz,
             persistent: error_osc || command_osc,
         }
+    }
+
+    /// The kept samples less their least-squares fit by the forced harmonics, judged.
+    fn judge_residuals(&self) -> [Judge; 2] {
+        let n = self.kept.len();
+        let m = 2 * self.forced_hz.len();
+        let mut judged: [Judge; 2] = Default::default();
+        if n == 0 {
+            return judged;
+        }
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let basis = DMatrix::from_fn(n, m, |i, j| {
+            let phase = two_pi * self.forced_hz[j / 2] * (self.kept[i][0] - self.start);
+            if j % 2 == 0 { phase.cos() } else { phase.sin() }
+        });
+        // Least squares by SVD: harmonics closer than 1/window are nearly collinear.
+        let svd = basis.clone().svd(true, true);
+        let tolerance = 1e-9 * svd.singular_values.max().max(f64::MIN_POSITIVE);
+        for (signal, judge) in judged.iter_mut().enumerate() {
+            let y = DVector::from_fn(n, |i, _| self.kept[i][1 + signal]);
+            let residual = match svd.solve(&y, tolerance) {
+                Ok(c) => &y - &basis * c,
+                Err(_) => y,
+            };
+            for (i, r) in residual.iter().enumerate() {
+                let half = usize::from(self.kept[i][0] >= self.middle - 1e-9);
+                judge.push(*r, half);
+            }
+        }
+        judged
     }
 }
 

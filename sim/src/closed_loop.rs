@@ -69,6 +69,21 @@ pub struct Scenario {
     pub classify: ClassifySettings,
 }
 
+impl Scenario {
+    /// The frequencies at which the study forces the loop periodically, Hz: a `sine`
+    /// reference's and a `sine` disturbance's ([`crate::classify`] removes their harmonics).
+    pub fn forcing_hz(&self) -> Vec<f64> {
+        let mut f = Vec::new();
+        if let Trajectory::Sine { frequency, .. } = self.trajectory {
+            f.push(frequency);
+        }
+        if let Disturbance::Sine { frequency, .. } = self.disturbance {
+            f.push(frequency);
+        }
+        f
+    }
+}
+
 /// One recorded instant (SI, absolute pressures).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
@@ -242,7 +257,8 @@ impl Recorder {
     pub(crate) fn new(s: &Scenario, dt: f64, t_end: f64) -> Self {
         Self {
             acc: MetricsAccumulator::default(),
-            detector: OscillationDetector::new(s.classify, s.t_on, t_end, dt),
+            detector: OscillationDetector::new(s.classify, s.t_on, t_end, dt)
+                .with_forcing(&s.forcing_hz(), dt),
             settings: s.classify,
             p_atm: s.plant.p_atm,
             dt,
@@ -253,8 +269,9 @@ impl Recorder {
     #[inline]
     pub(crate) fn push(&mut self, s: &Sample, clamped: bool) {
         let e_mm = m_to_mm(s.xd - s.x);
-        self.acc.push(
+        self.acc.push_with_reference(
             e_mm,
+            m_to_mm(s.xd),
             pa_to_mbar_gauge(s.p1, self.p_atm),
             pa_to_mbar_gauge(s.p2, self.p_atm),
             clamped,
@@ -275,6 +292,11 @@ impl Recorder {
             RunStatus::Oscillating
         } else if clamp_share > self.settings.saturation_share {
             RunStatus::Saturated
+        } else if self
+            .settings
+            .tracks_poorly(metrics.rmse_mm, metrics.reference_rms_mm)
+        {
+            RunStatus::PoorTracking
         } else {
             RunStatus::Ok
         };

@@ -2,9 +2,10 @@
 //!
 //! Errors `e = x_d − x` from `t_on` on, sampled at every control update (digital) or every
 //! 1 ms (continuous): max |e|, MAE = mean |e|, RMSE = √(mean e²); peak gauge pressures over the
-//! same samples; the time during which a set point sits at a clamp. A run is `diverged` when its
-//! state stops being finite or the block hits a stroke end after `t_on`; `oscillating` and
-//! `saturated` are decided by [`crate::classify`]; otherwise it is `ok`.
+//! same samples; the time during which a set point sits at a clamp; and the RMS of the reference
+//! `√(mean x_d²)` over the same samples (the scale of `poor_tracking`). A run is `diverged` when
+//! its state stops being finite or the block hits a stroke end after `t_on`; `oscillating`,
+//! `saturated` and `poor_tracking` are decided by [`crate::classify`]; otherwise it is `ok`.
 
 use serde::Serialize;
 
@@ -20,6 +21,9 @@ pub enum RunStatus {
     Oscillating,
     /// A set point sat at a clamp for more than the study's share of the time.
     Saturated,
+    /// Neither of the above, but the RMSE exceeds the study's share of the reference's RMS
+    /// ([`crate::classify`]): the loop does not follow the reference.
+    PoorTracking,
 }
 
 impl RunStatus {
@@ -30,6 +34,7 @@ impl RunStatus {
             RunStatus::Diverged => "diverged",
             RunStatus::Oscillating => "oscillating",
             RunStatus::Saturated => "saturated",
+            RunStatus::PoorTracking => "poor_tracking",
         }
     }
 
@@ -38,12 +43,32 @@ impl RunStatus {
         Self::ALL.into_iter().find(|s| s.as_str() == text)
     }
 
+    /// The status's letter on a heatmap (none for ok).
+    pub fn letter(self) -> &'static str {
+        match self {
+            RunStatus::Ok => "",
+            RunStatus::Diverged => "D",
+            RunStatus::Oscillating => "O",
+            RunStatus::Saturated => "S",
+            RunStatus::PoorTracking => "T",
+        }
+    }
+
     /// Every status, in order of precedence (ok last).
-    pub const ALL: [RunStatus; 4] = [
+    pub const ALL: [RunStatus; 5] = [
         RunStatus::Diverged,
         RunStatus::Oscillating,
         RunStatus::Saturated,
+        RunStatus::PoorTracking,
         RunStatus::Ok,
+    ];
+
+    /// The statuses that are not ok, in order of precedence.
+    pub const FAILURES: [RunStatus; 4] = [
+        RunStatus::Diverged,
+        RunStatus::Oscillating,
+        RunStatus::Saturated,
+        RunStatus::PoorTracking,
     ];
 }
 
@@ -62,6 +87,8 @@ pub struct Metrics {
     pub peak_p2_mbar: f64,
     /// Time during which a set point was at a clamp, s.
     pub clamp_time_s: f64,
+    /// √(mean x_d²) over the same samples, mm.
+    pub reference_rms_mm: f64,
     /// Samples that entered the statistics.
     pub samples: usize,
 }
@@ -72,6 +99,7 @@ pub struct MetricsAccumulator {
     n: usize,
     sum_abs: f64,
     sum_sq: f64,
+    sum_ref_sq: f64,
     max_abs: f64,
     peak_p1: f64,
     peak_p2: f64,
@@ -83,6 +111,21 @@ impl MetricsAccumulator {
     /// sample spacing `dt` (for the clamp time).
     #[inline]
     pub fn push(&mut self, e_mm: f64, p1_mbar: f64, p2_mbar: f64, clamped: bool, dt: f64) {
+        self.push_with_reference(e_mm, 0.0, p1_mbar, p2_mbar, clamped, dt);
+    }
+
+    /// [`Self::push`] with the reference `xd_mm` at the sample.
+    #[inline]
+    pub fn push_with_reference(
+        &mut self,
+        e_mm: f64,
+        xd_mm: f64,
+        p1_mbar: f64,
+        p2_mbar: f64,
+        clamped: bool,
+        dt: f64,
+    ) {
+        self.sum_ref_sq += xd_mm * xd_mm;
         if self.n == 0 {
             self.peak_p1 = f64::NEG_INFINITY;
             self.peak_p2 = f64::NEG_INFINITY;
@@ -109,6 +152,7 @@ impl MetricsAccumulator {
             peak_p1_mbar: nan_if_empty(self.peak_p1),
             peak_p2_mbar: nan_if_empty(self.peak_p2),
             clamp_time_s: self.clamp_time,
+            reference_rms_mm: nan_if_empty((self.sum_ref_sq / n).sqrt()),
             samples: self.n,
         }
     }
