@@ -408,6 +408,79 @@ mod tests {
         assert!(!d.finish().persistent);
     }
 
+    fn run_forced(f: impl Fn(f64) -> (f64, f64), forcing: &[f64], dt: f64) -> Oscillation {
+        let mut d = OscillationDetector::new(ClassifySettings::default(), 4.0, 22.0, dt)
+            .with_forcing(forcing, dt);
+        let n = (22.0 / dt).round() as usize;
+        for k in 0..=n {
+            let t = k as f64 * dt;
+            let (e, u) = f(t);
+            d.push(t, e, u);
+        }
+        d.finish()
+    }
+
+    #[test]
+    fn a_forced_response_at_the_reference_harmonics_is_not_an_oscillation() {
+        // Tracking lag of a 0.5 Hz reference: 0.1 mm at 0.5 Hz plus 0.03 mm at 1.5 Hz, command
+        // 300 mbar at 0.5 Hz and 40 mbar at 1 Hz. Without the forcing known, it "oscillates".
+        let forced = |t: f64| {
+            let w = 2.0 * PI * 0.5 * (t - 4.0);
+            (
+                0.1 * (w + 0.3).sin() + 0.03 * (3.0 * w).cos(),
+                300.0 * w.cos() + 40.0 * (2.0 * w + 1.0).sin(),
+            )
+        };
+        let blind = run_forced(forced, &[], 0.01);
+        assert!(blind.persistent, "{blind:?}");
+        let o = run_forced(forced, &[0.5], 0.01);
+        assert!(!o.persistent, "{o:?}");
+        assert!(o.error_rms_mm < 1e-3, "{o:?}");
+        assert!(o.command_rms_mbar < 1.0, "{o:?}");
+        // The same with a 16 Hz limit cycle of 0.03 mm on top: found, at its frequency and size.
+        let o = run_forced(
+            |t| {
+                let (e, u) = forced(t);
+                (e + 0.03 * (2.0 * PI * 16.0 * t).sin(), u)
+            },
+            &[0.5],
+            0.01,
+        );
+        assert!(o.persistent, "{o:?}");
+        assert!((o.frequency_hz - 16.0).abs() < 0.5, "{o:?}");
+        assert!((o.error_rms_mm - 0.03 / 2f64.sqrt()).abs() < 0.002, "{o:?}");
+    }
+
+    #[test]
+    fn a_forcing_frequency_that_does_not_fill_the_window_still_works() {
+        // 0.3 Hz: 1.2 periods in the window (the harmonics are not orthogonal over it), and a
+        // sine disturbance at 2 Hz beside it; a 7 Hz cycle of 0.02 mm is still found.
+        let forced = |t: f64| {
+            let w = 2.0 * PI * 0.3 * t;
+            (
+                0.2 * w.sin() + 0.05 * (2.0 * PI * 2.0 * t).cos() + 0.02 * (2.0 * w).sin(),
+                0.0,
+            )
+        };
+        let o = run_forced(forced, &[0.3, 2.0], 0.001);
+        assert!(!o.persistent, "{o:?}");
+        let o = run_forced(
+            |t| (forced(t).0 + 0.02 * (2.0 * PI * 7.0 * t).sin(), 0.0),
+            &[0.3, 2.0],
+            0.001,
+        );
+        assert!(o.persistent, "{o:?}");
+        assert!((o.frequency_hz - 7.0).abs() < 0.3, "{o:?}");
+    }
+
+    #[test]
+    fn poor_tracking_is_rmse_over_a_share_of_the_reference() {
+        let s = ClassifySettings::default();
+        assert!(s.tracks_poorly(0.31, 1.0));
+        assert!(!s.tracks_poorly(0.29, 1.0));
+        assert!(!s.tracks_poorly(5.0, 0.0), "nothing to track");
+    }
+
     #[test]
     fn thresholds_are_checked() {
         let bad = ClassifySettings {
