@@ -26,6 +26,7 @@ pub mod sweep;
 pub mod tables;
 pub mod trace;
 pub mod uncertainty;
+pub mod warnings;
 
 use thiserror::Error;
 

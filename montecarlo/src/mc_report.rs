@@ -40,12 +40,16 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
                 "n_diverged": s.n_failed[0],
                 "n_oscillating": s.n_failed[1],
                 "n_saturated": s.n_failed[2],
+                "n_poor_tracking": s.n_failed[3],
+                "n_not_diverged": s.n_not_diverged,
+                "note": s.note(),
                 "fraction_ok": s.fraction_ok,
                 "fraction_ok_ci95": [s.fraction_ok_ci95.0, s.fraction_ok_ci95.1],
                 "bound_rho_mm": theory::bound(spec, &r.study.model, &r.study.theory).map(|b| b.rho_m * 1e3),
             });
             for (k, m) in METRICS.iter().enumerate() {
                 o[*m] = serde_json::to_value(s.metrics[k]).expect("serializes");
+                o[format!("ok_{m}")] = serde_json::to_value(s.metrics_ok[k]).expect("serializes");
             }
             o
         })
@@ -55,10 +59,8 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
         .iter()
         .map(|q| {
             json!({
-                "a": label(r, q.a), "b": label(r, q.b), "n_pairs": q.n_pairs,
-                "mean_rmse_diff_mm": q.mean_rmse_diff_mm,
-                "ci95_mm": [q.ci95_mm.0, q.ci95_mm.1],
-                "fraction_a_wins": q.fraction_a_wins, "fraction_b_wins": q.fraction_b_wins,
+                "a": label(r, q.a), "b": label(r, q.b),
+                "not_diverged": q.not_diverged, "ok": q.ok,
             })
         })
         .collect();
@@ -66,7 +68,7 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
         "study": p.study, "study_sha256": p.study_sha256, "seed": p.seed, "samples": p.samples,
         "shard": p.shard, "samples_done": p.samples_done, "complete": p.complete,
         "seconds": r.seconds, "merged_shards": r.merged_shards, "out": out,
-        "controllers": controllers, "paired": paired,
+        "controllers": controllers, "paired": paired, "warnings": p.warnings,
     })
 }
 
@@ -94,7 +96,7 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
         }
     );
     s.push_str(&format!(
-        "{:<14}{:>8} {:>17}  {:>10} {:>10} {:>10} {:>10}  {:>10}  {:>10}\n",
+        "{:<14}{:>8} {:>17}  {:>10} {:>10} {:>10} {:>10}  {:>10} {:>10}  {:>10}  {:>10}\n",
         "controller",
         "ok %",
         "95% CI",
@@ -102,14 +104,16 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
         "p50",
         "p95",
         "p99",
+        "ok p50",
+        "ok p95",
         "max|e| p95",
         "peak P p95"
     ));
     for sm in &r.summaries {
-        let (rm, me) = (&sm.metrics[0], &sm.metrics[2]);
+        let (rm, me, ok) = (&sm.metrics[0], &sm.metrics[2], &sm.metrics_ok[0]);
         let peak = sm.metrics[3].p95.max(sm.metrics[4].p95);
         s.push_str(&format!(
-            "{:<14}{:>8.2} {:>17}  {:>10.5} {:>10.5} {:>10.5} {:>10.5}  {:>10.4}  {:>10.1}\n",
+            "{:<14}{:>8.2} {:>17}  {:>10.5} {:>10.5} {:>10.5} {:>10.5}  {:>10.5} {:>10.5}  {:>10.4}  {:>10.1}\n",
             label(r, sm.index),
             100.0 * sm.fraction_ok,
             format!(
@@ -121,47 +125,53 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
             rm.p50,
             rm.p95,
             rm.p99,
+            ok.p50,
+            ok.p95,
             me.p95,
             peak
         ));
     }
     s.push_str(
-        "  (RMSE and max|e| in mm from t_on over ok runs; max|e| is often the drift at t_on, \
-         before the controller acts; peak P p95: the larger of the two pouches' p95 peak \
-         pressures, mbar gauge)\n",
+        "  (RMSE and max|e| in mm from t_on over the runs that did not diverge; ok p50/p95: over \
+         the ok runs only; max|e| is often the drift at t_on, before the controller acts; peak P \
+         p95: the larger of the two pouches' p95 peak pressures, mbar gauge)\n",
     );
     for sm in r.summaries.iter().filter(|sm| sm.n_ok < sm.n) {
+        let [d, o, sat, t] = sm.n_failed;
         s.push_str(&format!(
-            "  not ok, {}: {} diverged, {} oscillating, {} saturated\n",
+            "  not ok, {}: {d} diverged, {o} oscillating, {sat} saturated, {t} poor tracking{}\n",
             label(r, sm.index),
-            sm.n_failed[0],
-            sm.n_failed[1],
-            sm.n_failed[2]
+            sm.note().map(|n| format!(" ({n})")).unwrap_or_default()
         ));
     }
     s.push('\n');
     for q in &r.pairs {
-        if q.n_pairs == 0 {
+        for (c, what) in [(&q.not_diverged, "neither diverged"), (&q.ok, "both ok")] {
+            if c.n_pairs == 0 {
+                s.push_str(&format!(
+                    "{} − {}: no sample where {what}\n",
+                    label(r, q.a),
+                    label(r, q.b)
+                ));
+                continue;
+            }
             s.push_str(&format!(
-                "{} − {}: no sample where both are ok\n",
+                "{} − {}: mean ΔRMSE {:+.5} mm [{:+.5}, {:+.5}] over {} samples where {what}; {} better in {:.1} %, {} in {:.1} %\n",
                 label(r, q.a),
-                label(r, q.b)
+                label(r, q.b),
+                c.mean_rmse_diff_mm,
+                c.ci95_mm.0,
+                c.ci95_mm.1,
+                c.n_pairs,
+                label(r, q.a),
+                100.0 * c.fraction_a_wins,
+                label(r, q.b),
+                100.0 * c.fraction_b_wins
             ));
-            continue;
         }
-        s.push_str(&format!(
-            "{} − {}: mean ΔRMSE {:+.5} mm [{:+.5}, {:+.5}] over {} pairs; {} better in {:.1} %, {} in {:.1} %\n",
-            label(r, q.a),
-            label(r, q.b),
-            q.mean_rmse_diff_mm,
-            q.ci95_mm.0,
-            q.ci95_mm.1,
-            q.n_pairs,
-            label(r, q.a),
-            100.0 * q.fraction_a_wins,
-            label(r, q.b),
-            100.0 * q.fraction_b_wins
-        ));
+    }
+    for w in &p.warnings {
+        s.push_str(&format!("\nwarning: {w}\n"));
     }
     s.push_str(&format!("\noutputs in {out}: runs.parquet, summary.parquet, paired.parquet, manifest.json, rmse_*.png/.svg\n"));
     s

@@ -145,23 +145,21 @@ pub fn rmse_histograms(
     for (c, spec) in study.controllers.iter().enumerate() {
         let kind = spec.kind().id();
         let runs = stats.summaries[c].n;
-        let ok = &stats.ok_rmse[c];
+        let rmse = &stats.rmse[c];
+        let n_ok = stats.summaries[c].n_ok;
         let gains: Vec<String> = spec
             .gains()
             .iter()
             .map(|(k, v)| format!("{k} = {v}"))
             .collect();
         let title = format!(
-            "{kind} ({}): RMSE over {} samples, {} ok",
+            "{kind} ({}): RMSE of {} of {} samples (not diverged), {n_ok} ok",
             gains.join(", "),
+            rmse.len(),
             runs,
-            ok.len()
         );
-        let bins = histogram(ok, 40);
-        let [diverged, oscillating, saturated] = stats.summaries[c].n_failed;
-        let empty_note = format!(
-            "no ok runs: {diverged} diverged, {oscillating} oscillating, {saturated} saturated"
-        );
+        let bins = histogram(rmse, 40);
+        let empty_note = format!("every one of the {runs} runs diverged");
         for ext in ["png", "svg"] {
             let target = PathBuf::from(rmse_plot_name(study, c, ext));
             let tmp = set.path(&rmse_plot_name(study, c, ext));

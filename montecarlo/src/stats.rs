@@ -1,11 +1,15 @@
 //! Aggregate statistics of a Monte-Carlo study: per controller and per pair of controllers.
 //!
 //! - fraction ok with its exact (Clopper–Pearson) 95 % interval;
-//! - over the `ok` runs: mean, sample standard deviation (n − 1), quantiles p50, p90, p95, p99
-//!   by linear interpolation between order statistics (`h = (n − 1) p`, Hyndman–Fan type 7,
-//!   the default of NumPy and R), and the maximum;
-//! - per pair (a, b), over the samples where both are ok: the mean RMSE difference a − b with a
-//!   95 % Student-t interval, and the fractions of samples where each is strictly better.
+//! - over the runs that did **not diverge** (every status but `diverged`: an oscillating or
+//!   poorly tracking run still has an error to measure), and beside them over the `ok` runs
+//!   only: mean, sample standard deviation (n − 1), quantiles p50, p90, p95, p99 by linear
+//!   interpolation between order statistics (`h = (n − 1) p`, Hyndman–Fan type 7, the default
+//!   of NumPy and R), and the maximum. NaN only where no run qualifies (and the sd of a single
+//!   run); [`ControllerSummary::note`] says which;
+//! - per pair (a, b), over the samples where neither diverged, and beside it over those where
+//!   both are ok: the mean RMSE difference a − b with a 95 % Student-t interval, and the
+//!   fractions of samples where each is strictly better.
 
 use pouch_sim::RunStatus;
 
@@ -71,16 +75,16 @@ pub struct OutOfOrder {
     pub controller: usize,
 }
 
-/// What a study's figures say: per controller, per pair, and the `ok` RMSEs (sorted) that the
-/// histograms draw.
+/// What a study's figures say: per controller, per pair, and the RMSEs of the runs that did
+/// not diverge (sorted) that the histograms draw.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Statistics {
     /// Per controller.
     pub summaries: Vec<ControllerSummary>,
     /// Per pair of controllers.
     pub pairs: Vec<PairedSummary>,
-    /// Per controller, the RMSE of its `ok` runs, ascending, mm.
-    pub ok_rmse: Vec<Vec<f64>>,
+    /// Per controller, the RMSE of its runs that did not diverge, ascending, mm.
+    pub rmse: Vec<Vec<f64>>,
 }
 
 impl Figures {
@@ -131,64 +135,61 @@ impl Figures {
         self.status.iter().map(Vec::len).min().unwrap_or(0)
     }
 
-    /// The summaries and paired comparisons; sorts the columns in place on the way.
-    pub fn statistics(mut self) -> Statistics {
+    /// The summaries and paired comparisons.
+    pub fn statistics(self) -> Statistics {
         let pairs = paired(&self);
         let summaries: Vec<ControllerSummary> =
             (0..self.controllers()).map(|c| self.summarize(c)).collect();
-        let ok_rmse = self
-            .metrics
-            .into_iter()
-            .zip(&summaries)
-            .map(|([mut rmse, ..], s)| {
-                rmse.truncate(s.n_ok as usize);
-                rmse
+        let rmse = (0..self.controllers())
+            .map(|c| {
+                let mut v = self.values(c, 0, |st| st != RunStatus::Diverged);
+                v.sort_by(f64::total_cmp);
+                v
             })
             .collect();
         Statistics {
             summaries,
             pairs,
-            ok_rmse,
+            rmse,
         }
     }
 
-    /// Controller `c`'s summary; leaves each metric column with its `ok` values first, sorted.
-    fn summarize(&mut self, c: usize) -> ControllerSummary {
+    /// Controller `c`'s values of metric `k` over the runs whose status `keep` accepts.
+    fn values(&self, c: usize, k: usize, keep: impl Fn(RunStatus) -> bool) -> Vec<f64> {
+        self.status[c]
+            .iter()
+            .zip(&self.metrics[c][k])
+            .filter(|(st, _)| keep(**st))
+            .map(|(_, v)| *v)
+            .collect()
+    }
+
+    /// Controller `c`'s summary.
+    fn summarize(&self, c: usize) -> ControllerSummary {
         let status = &self.status[c];
         let n = status.len() as u64;
         let count = |st: RunStatus| status.iter().filter(|&&r| r == st).count() as u64;
         let n_ok = count(RunStatus::Ok);
-        let n_failed = [
-            count(RunStatus::Diverged),
-            count(RunStatus::Oscillating),
-            count(RunStatus::Saturated),
-        ];
-        let metrics = self.metrics[c]
-            .iter_mut()
-            .map(|column| {
-                // Move the ok runs' values to the front (stable), then sort them there.
-                let mut kept = 0;
-                for (i, st) in status.iter().enumerate() {
-                    if *st == RunStatus::Ok {
-                        column.swap(kept, i);
-                        kept += 1;
-                    }
-                }
-                metric_stats(&mut column[..kept])
-            })
-            .collect();
+        let n_failed = RunStatus::FAILURES.map(count);
+        let over = |keep: &dyn Fn(RunStatus) -> bool| -> Vec<MetricStats> {
+            (0..METRICS.len())
+                .map(|k| metric_stats(&mut self.values(c, k, keep)))
+                .collect()
+        };
         ControllerSummary {
             index: c,
             n,
             n_ok,
             n_failed,
+            n_not_diverged: n - n_failed[0],
             fraction_ok: if n == 0 {
                 f64::NAN
             } else {
                 n_ok as f64 / n as f64
             },
             fraction_ok_ci95: clopper_pearson(n_ok, n, 0.05),
-            metrics,
+            metrics: over(&|st| st != RunStatus::Diverged),
+            metrics_ok: over(&|st| st == RunStatus::Ok),
         }
     }
 }
@@ -221,14 +222,45 @@ pub struct ControllerSummary {
     pub n: u64,
     /// Runs with status ok.
     pub n_ok: u64,
-    /// Runs per failing status: diverged, oscillating, saturated.
-    pub n_failed: [u64; 3],
+    /// Runs per failing status: diverged, oscillating, saturated, poor tracking
+    /// ([`RunStatus::FAILURES`]).
+    pub n_failed: [u64; 4],
+    /// Runs that did not diverge (the main statistics' sample).
+    pub n_not_diverged: u64,
     /// n_ok / n.
     pub fraction_ok: f64,
     /// Clopper–Pearson 95 % interval of the fraction ok.
     pub fraction_ok_ci95: (f64, f64),
-    /// Per metric, in [`METRICS`] order (NaN where no run is ok).
+    /// Per metric, in [`METRICS`] order, over the runs that did not diverge (NaN where every
+    /// run diverged).
     pub metrics: Vec<MetricStats>,
+    /// The same over the ok runs only (NaN where no run is ok).
+    pub metrics_ok: Vec<MetricStats>,
+}
+
+impl ControllerSummary {
+    /// Why some statistics are NaN, in words (none when every figure is a number).
+    pub fn note(&self) -> Option<String> {
+        let none_ok = "no run is ok: the ok-only statistics are NaN";
+        let single = |n: u64, what: &str| {
+            (n == 1).then(|| format!("a single {what} run: its sd is NaN"))
+        };
+        let notes: Vec<String> = if self.n == 0 {
+            vec!["no run: every statistic is NaN".into()]
+        } else if self.n_not_diverged == 0 {
+            vec!["every run diverged: no statistic of the error (NaN)".into()]
+        } else {
+            [
+                (self.n_ok == 0).then(|| none_ok.to_string()),
+                single(self.n_not_diverged, "non-diverged"),
+                single(self.n_ok, "ok"),
+            ]
+            .into_iter()
+            .flatten()
+            .collect()
+        };
+        (!notes.is_empty()).then(|| notes.join("; "))
+    }
 }
 
 /// Paired comparison of two controllers on the same samples.
@@ -238,7 +270,16 @@ pub struct PairedSummary {
     pub a: usize,
     /// Second controller.
     pub b: usize,
-    /// Samples where both are ok.
+    /// Over the samples where neither diverged.
+    pub not_diverged: Comparison,
+    /// Over the samples where both are ok.
+    pub ok: Comparison,
+}
+
+/// RMSE(a) − RMSE(b) over a set of paired samples.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Comparison {
+    /// Paired samples.
     pub n_pairs: u64,
     /// Mean of RMSE(a) − RMSE(b), mm.
     pub mean_rmse_diff_mm: f64,
@@ -291,42 +332,45 @@ fn paired(figures: &Figures) -> Vec<PairedSummary> {
     let mut out = Vec::new();
     for a in 0..controllers {
         for b in a + 1..controllers {
-            let mut diffs = Vec::new();
-            let (mut a_wins, mut b_wins) = (0u64, 0u64);
             let runs = |c: usize| figures.status[c].iter().zip(&figures.metrics[c][0]);
-            for ((sa, ra), (sb, rb)) in runs(a).zip(runs(b)) {
-                if *sa == RunStatus::Ok && *sb == RunStatus::Ok {
-                    let d = ra - rb;
-                    diffs.push(d);
-                    if d < 0.0 {
-                        a_wins += 1;
-                    } else if d > 0.0 {
-                        b_wins += 1;
-                    }
-                }
-            }
-            let n = diffs.len() as f64;
-            let mean = diffs.iter().sum::<f64>() / n;
-            let ci = if diffs.len() > 1 {
-                let sd =
-                    (diffs.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / (n - 1.0)).sqrt();
-                let half = t_quantile(0.975, n - 1.0) * sd / n.sqrt();
-                (mean - half, mean + half)
-            } else {
-                (f64::NAN, f64::NAN)
+            let compare = |both: fn(RunStatus) -> bool| {
+                let diffs: Vec<f64> = runs(a)
+                    .zip(runs(b))
+                    .filter(|((sa, _), (sb, _))| both(**sa) && both(**sb))
+                    .map(|((_, ra), (_, rb))| ra - rb)
+                    .collect();
+                comparison(&diffs)
             };
             out.push(PairedSummary {
                 a,
                 b,
-                n_pairs: diffs.len() as u64,
-                mean_rmse_diff_mm: mean,
-                ci95_mm: ci,
-                fraction_a_wins: a_wins as f64 / n,
-                fraction_b_wins: b_wins as f64 / n,
+                not_diverged: compare(|s| s != RunStatus::Diverged),
+                ok: compare(|s| s == RunStatus::Ok),
             });
         }
     }
     out
+}
+
+/// Mean, 95 % t interval and win fractions of paired differences.
+fn comparison(diffs: &[f64]) -> Comparison {
+    let n = diffs.len() as f64;
+    let mean = diffs.iter().sum::<f64>() / n;
+    let ci = if diffs.len() > 1 {
+        let sd = (diffs.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / (n - 1.0)).sqrt();
+        let half = t_quantile(0.975, n - 1.0) * sd / n.sqrt();
+        (mean - half, mean + half)
+    } else {
+        (f64::NAN, f64::NAN)
+    };
+    let wins = |f: fn(&f64) -> bool| diffs.iter().filter(|d| f(d)).count() as f64 / n;
+    Comparison {
+        n_pairs: diffs.len() as u64,
+        mean_rmse_diff_mm: mean,
+        ci95_mm: ci,
+        fraction_a_wins: wins(|d| *d < 0.0),
+        fraction_b_wins: wins(|d| *d > 0.0),
+    }
 }
 
 #[cfg(test)]

@@ -63,6 +63,9 @@ pub struct Provenance {
     pub controllers: Vec<String>,
     /// Drawn parameters, in column order.
     pub parameters: Vec<String>,
+    /// What the study cannot mean as written ([`crate::warnings`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// Options of `run`.
@@ -269,6 +272,7 @@ pub fn run_study(
             .map(|c| c.kind().id().to_string())
             .collect(),
         parameters: unc.columns(),
+        warnings: crate::warnings::study_warnings(&study, &unc, opts.samples),
     };
     // The runs file is written as it goes: its metadata assumes the range completes and is
     // rewritten below if it does not.

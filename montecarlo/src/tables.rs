@@ -3,8 +3,11 @@
 //! - `runs.parquet`: one row per (sample, controller): `sample`, `controller`,
 //!   `controller_position` (1-based, file order), the gains, every drawn parameter, `status`,
 //!   the MODEL.md §7 metrics, `t_end_s` and `stroke_contacts`;
-//! - `summary.parquet`: one row per controller ([`crate::stats`]) with the §8 bound;
-//! - `paired.parquet`: one row per pair of controllers.
+//! - `summary.parquet`: one row per controller ([`crate::stats`]): status counts, fraction
+//!   ok, `<metric>_<stat>` over the runs that did not diverge and `ok_<metric>_<stat>` over
+//!   the ok runs, `note` (why a figure is NaN), the §8 bound;
+//! - `paired.parquet`: one row per pair of controllers, over the samples where neither
+//!   diverged and (`ok_…`) where both are ok.
 //!
 //! Each file carries the run's provenance as JSON under the key-value metadata key
 //! [`PROVENANCE_KEY`].
@@ -22,7 +25,9 @@ use pouch_sim::study::Study;
 use pouch_sim::theory;
 
 use crate::runner::SampleResult;
-use crate::stats::{ControllerSummary, Figures, METRICS, PairedSummary, RunFigures};
+use crate::stats::{
+    Comparison, ControllerSummary, Figures, METRICS, MetricStats, PairedSummary, RunFigures,
+};
 
 /// Key of the provenance JSON in the Parquet metadata.
 pub const PROVENANCE_KEY: &str = "pouch.provenance";
@@ -213,6 +218,14 @@ pub fn summary_frame(
             summaries.iter().map(|s| s.n_failed[2]).collect::<Vec<_>>(),
         ),
         Column::new(
+            "n_poor_tracking".into(),
+            summaries.iter().map(|s| s.n_failed[3]).collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "n_not_diverged".into(),
+            summaries.iter().map(|s| s.n_not_diverged).collect::<Vec<_>>(),
+        ),
+        Column::new(
             "fraction_ok".into(),
             summaries.iter().map(|s| s.fraction_ok).collect::<Vec<_>>(),
         ),
@@ -231,24 +244,37 @@ pub fn summary_frame(
                 .collect::<Vec<_>>(),
         ),
     ];
-    for (k, metric) in METRICS.iter().enumerate() {
-        let stat = |f: fn(&crate::stats::MetricStats) -> f64| {
-            summaries
-                .iter()
-                .map(|s| f(&s.metrics[k]))
-                .collect::<Vec<_>>()
-        };
-        cols.push(Column::new(
-            format!("{metric}_mean").into(),
-            stat(|m| m.mean),
-        ));
-        cols.push(Column::new(format!("{metric}_sd").into(), stat(|m| m.sd)));
-        cols.push(Column::new(format!("{metric}_p50").into(), stat(|m| m.p50)));
-        cols.push(Column::new(format!("{metric}_p90").into(), stat(|m| m.p90)));
-        cols.push(Column::new(format!("{metric}_p95").into(), stat(|m| m.p95)));
-        cols.push(Column::new(format!("{metric}_p99").into(), stat(|m| m.p99)));
-        cols.push(Column::new(format!("{metric}_max").into(), stat(|m| m.max)));
+    type Stat = fn(&MetricStats) -> f64;
+    let stats: [(&str, Stat); 7] = [
+        ("mean", |m| m.mean),
+        ("sd", |m| m.sd),
+        ("p50", |m| m.p50),
+        ("p90", |m| m.p90),
+        ("p95", |m| m.p95),
+        ("p99", |m| m.p99),
+        ("max", |m| m.max),
+    ];
+    for (prefix, ok_only) in [("", false), ("ok_", true)] {
+        for (k, metric) in METRICS.iter().enumerate() {
+            for (name, f) in stats {
+                let values: Vec<f64> = summaries
+                    .iter()
+                    .map(|s| f(&if ok_only { &s.metrics_ok } else { &s.metrics }[k]))
+                    .collect();
+                cols.push(Column::new(
+                    format!("{prefix}{metric}_{name}").into(),
+                    values,
+                ));
+            }
+        }
     }
+    cols.push(Column::new(
+        "note".into(),
+        summaries
+            .iter()
+            .map(|s| s.note())
+            .collect::<Vec<Option<String>>>(),
+    ));
     let bounds: Vec<_> = summaries
         .iter()
         .map(|s| theory::bound(&study.controllers[s.index], &study.model, &study.theory))
@@ -277,10 +303,12 @@ pub fn summary_frame(
     DataFrame::new_infer_height(cols)
 }
 
-/// The paired-comparison table.
+/// The paired-comparison table: `n_pairs`, `mean_rmse_diff_mm`, `ci95_low_mm`,
+/// `ci95_high_mm`, `fraction_a_wins`, `fraction_b_wins` over the samples where neither
+/// diverged, the same with `ok_` over those where both are ok.
 pub fn paired_frame(study: &Study, pairs: &[PairedSummary]) -> Result<DataFrame, PolarsError> {
     let id = |i: usize| study.controllers[i].kind().id();
-    DataFrame::new_infer_height(vec![
+    let mut cols = vec![
         Column::new(
             "controller_a".into(),
             pairs.iter().map(|p| id(p.a)).collect::<Vec<_>>(),
@@ -297,34 +325,29 @@ pub fn paired_frame(study: &Study, pairs: &[PairedSummary]) -> Result<DataFrame,
             "position_b".into(),
             pairs.iter().map(|p| p.b as u32 + 1).collect::<Vec<_>>(),
         ),
-        Column::new(
-            "n_pairs".into(),
-            pairs.iter().map(|p| p.n_pairs).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "mean_rmse_diff_mm".into(),
-            pairs
-                .iter()
-                .map(|p| p.mean_rmse_diff_mm)
-                .collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "ci95_low_mm".into(),
-            pairs.iter().map(|p| p.ci95_mm.0).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "ci95_high_mm".into(),
-            pairs.iter().map(|p| p.ci95_mm.1).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "fraction_a_wins".into(),
-            pairs.iter().map(|p| p.fraction_a_wins).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "fraction_b_wins".into(),
-            pairs.iter().map(|p| p.fraction_b_wins).collect::<Vec<_>>(),
-        ),
-    ])
+    ];
+    type Figure = fn(&Comparison) -> f64;
+    let figures: [(&str, Figure); 5] = [
+        ("mean_rmse_diff_mm", |c| c.mean_rmse_diff_mm),
+        ("ci95_low_mm", |c| c.ci95_mm.0),
+        ("ci95_high_mm", |c| c.ci95_mm.1),
+        ("fraction_a_wins", |c| c.fraction_a_wins),
+        ("fraction_b_wins", |c| c.fraction_b_wins),
+    ];
+    for (prefix, ok_only) in [("", false), ("ok_", true)] {
+        let of = |p: &PairedSummary| if ok_only { p.ok.clone() } else { p.not_diverged.clone() };
+        cols.push(Column::new(
+            format!("{prefix}n_pairs").into(),
+            pairs.iter().map(|p| of(p).n_pairs).collect::<Vec<_>>(),
+        ));
+        for (name, f) in figures {
+            cols.push(Column::new(
+                format!("{prefix}{name}").into(),
+                pairs.iter().map(|p| f(&of(p))).collect::<Vec<_>>(),
+            ));
+        }
+    }
+    DataFrame::new_infer_height(cols)
 }
 
 fn metadata(provenance: &str) -> Option<KeyValueMetadata> {

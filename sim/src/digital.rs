@@ -65,6 +65,9 @@ impl Default for DigitalSettings {
     }
 }
 
+/// Sampling periods from this one up are refused as implausible for the rig, s.
+pub const MAX_TS: f64 = 1.0;
+
 /// The knobs of [`DigitalSettings`] by their names in files.
 pub const KNOBS: [&str; 12] = [
     "ts",
@@ -127,9 +130,20 @@ impl DigitalSettings {
         }
     }
 
-    /// Checks the knobs that must fit inside a run of `duration` s (`ts`, `latency`); returns
-    /// the key and the problem.
+    /// Checks the knobs that must fit inside a run of `duration` s (`ts`, `latency`), and that
+    /// `ts` is a plausible sampling period (below [`MAX_TS`] and a tenth of the run: a longer
+    /// one leaves the loop almost open, and is most likely milliseconds written as seconds);
+    /// returns the key and the problem.
     pub fn fits_in(&self, duration: f64) -> Result<(), (&'static str, String)> {
+        if self.ts >= MAX_TS || self.ts > 0.1 * duration {
+            return Err((
+                "ts",
+                format!(
+                    "= {} s is not a plausible sampling period for this rig (it must be below {MAX_TS} s and a tenth of the {duration} s run); ts is in seconds: the rig's 10 ms is ts = 0.01",
+                    self.ts
+                ),
+            ));
+        }
         for (key, value) in [("ts", self.ts), ("latency", self.latency)] {
             if value > duration {
                 return Err((

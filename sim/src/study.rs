@@ -170,7 +170,7 @@ struct StudyFile {
     #[serde(default)]
     run: RunSection,
     #[serde(default)]
-    digital: DigitalSettings,
+    digital: Option<DigitalSettings>,
     #[serde(default)]
     solver: SolverSection,
     #[serde(default)]
@@ -198,6 +198,8 @@ pub struct Study {
     pub run: RunSection,
     /// `[digital]`.
     pub digital: DigitalSettings,
+    /// Whether the file has a `[digital]` table (see [`Study::warnings`]).
+    pub digital_given: bool,
     /// `[solver]`.
     pub solver: SolverSection,
     /// `[theory]`.
@@ -252,7 +254,9 @@ impl Study {
             .resolve()
             .map_err(|e| invalid("model", e.to_string()))?;
         validate_run(&file.run).map_err(|m| invalid("run", m))?;
-        file.digital
+        let digital_given = file.digital.is_some();
+        let digital = file.digital.unwrap_or_default();
+        digital
             .validate()
             .map_err(|(k, m)| invalid("digital", format!("`{k}` {m}")))?;
         if !(file.solver.step.is_finite() && file.solver.step > 0.0) {
@@ -293,7 +297,8 @@ impl Study {
         let study = Study {
             path: path.to_string(),
             run: file.run,
-            digital: file.digital,
+            digital,
+            digital_given,
             solver: file.solver,
             theory: file.theory,
             classify: file.classify,
@@ -351,6 +356,19 @@ impl Study {
             ));
         }
         Ok(study)
+    }
+
+    /// What the study says that it will not do, in words for a warning line: a `[digital]`
+    /// table in a continuous-time study (its knobs are ignored).
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        if self.digital_given && self.run.time == TimeKind::Continuous {
+            w.push(format!(
+                "{}: [digital] is ignored: the study runs in continuous time ([run] time = \"continuous\", the default); set time = \"digital\" to run the sampled loop",
+                self.path
+            ));
+        }
+        w
     }
 
     /// Run length, s.
