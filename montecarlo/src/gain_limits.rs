@@ -1,7 +1,10 @@
-//! Gain limits from a map: per controller, gain and setting of every other swept knob, the
-//! largest grid value of the gain whose cell is ok in at least [`OK_SHARE`] of its samples
-//! (simulated), and the largest whose linearised loop has a spectral radius below 1
-//! (predicted).
+//! Gain limits from a map, as ranges: per controller, gain and setting of every other swept
+//! knob, the grid values of the gain whose cell is ok in at least [`OK_SHARE`] of its samples
+//! (simulated) and those whose linearised loop has a spectral radius below 1 (predicted),
+//! each summed up as [`OkRanges`]: the lowest and highest ok value, the maximal runs of
+//! consecutive ok grid values, and whether a failing value lies inside (between the lowest and
+//! the highest ok value), below or above them. "Ok up to the grid's top" is said only when no
+//! value fails.
 
 use crate::gain_map::CellSummary;
 use crate::sweep::Sweep;
@@ -9,7 +12,95 @@ use crate::sweep::Sweep;
 /// Share of ok samples that makes a cell ok.
 pub const OK_SHARE: f64 = 0.95;
 
-/// The limit of one gain at one setting of the other knobs.
+/// Where a gain is ok on its grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OkRanges {
+    /// Lowest ok grid value (none: no value is ok).
+    pub low: Option<f64>,
+    /// Highest ok grid value.
+    pub high: Option<f64>,
+    /// Maximal runs of consecutive ok grid values, ascending, as (first, last).
+    pub ranges: Vec<(f64, f64)>,
+    /// Some grid value between `low` and `high` fails.
+    pub fails_inside: bool,
+    /// Some grid value below `low` fails (with no ok value: some value fails).
+    pub fails_below: bool,
+    /// Some grid value above `high` fails: the upper limit lies inside the grid.
+    pub fails_above: bool,
+}
+
+impl OkRanges {
+    /// The ranges of `points` (grid value, ok), in any order.
+    pub fn of(points: &[(f64, bool)]) -> Self {
+        let mut p = points.to_vec();
+        p.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut ranges: Vec<(f64, f64)> = Vec::new();
+        let mut open = false;
+        for &(v, ok) in &p {
+            match (ok, open) {
+                (true, true) => ranges.last_mut().expect("open").1 = v,
+                (true, false) => ranges.push((v, v)),
+                _ => {}
+            }
+            open = ok;
+        }
+        let low = ranges.first().map(|r| r.0);
+        let high = ranges.last().map(|r| r.1);
+        let failing = |f: &dyn Fn(f64) -> bool| p.iter().any(|&(v, ok)| !ok && f(v));
+        Self {
+            low,
+            high,
+            fails_inside: ranges.len() > 1,
+            fails_below: failing(&|v| low.is_none_or(|l| v < l)),
+            fails_above: high.is_some_and(|h| failing(&|v| v > h)),
+            ranges,
+        }
+    }
+
+    /// The ranges as text: `[90, 180]; [360]` (a single value once), or `none`.
+    pub fn ranges_text(&self) -> String {
+        if self.ranges.is_empty() {
+            return "none".into();
+        }
+        self.ranges
+            .iter()
+            .map(|&(a, b)| {
+                if a == b {
+                    format!("[{a}]")
+                } else {
+                    format!("[{a}, {b}]")
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("; ")
+    }
+
+    /// What a user should read, in words.
+    pub fn describe(&self) -> String {
+        let (Some(low), Some(high)) = (self.low, self.high) else {
+            return "no grid value is ok".into();
+        };
+        let mut s = if self.fails_inside {
+            format!(
+                "ok only on {} — values between {low} and {high} FAIL",
+                self.ranges_text()
+            )
+        } else if low == high {
+            format!("ok only at {low}")
+        } else {
+            format!("ok from {low} to {high}")
+        };
+        s.push_str(match (self.fails_below, self.fails_above) {
+            (true, true) => "; fails below and above",
+            (true, false) => "; fails below, no failure up to the grid's top",
+            (false, true) => "; fails above (limit inside the grid)",
+            (false, false) => "; no failure on the grid",
+        });
+        s
+    }
+}
+
+/// The ok ranges of one gain at one setting of the other knobs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GainLimit {
     /// Controller index (study order).
@@ -18,23 +109,19 @@ pub struct GainLimit {
     pub gain: String,
     /// The other knobs of the controller and their values.
     pub others: Vec<(String, f64)>,
-    /// Largest grid value whose cell is ok (none: no cell is).
-    pub limit: Option<f64>,
-    /// Largest grid value predicted stable (none: none is, or no prediction).
-    pub predicted_limit: Option<f64>,
+    /// Where the cells are ok (simulated).
+    pub simulated: OkRanges,
+    /// Where the loop is predicted stable (ρ < 1; nothing without a prediction).
+    pub predicted: OkRanges,
+    /// Smallest grid value tried.
+    pub grid_min: f64,
     /// Largest grid value tried.
     pub grid_max: f64,
-    /// Whether some grid value above the simulated limit fails (the limit lies inside the grid).
-    pub bounded: bool,
 }
 
 /// The largest `value` whose flag is true.
 pub fn largest_true(points: &[(f64, bool)]) -> Option<f64> {
-    points
-        .iter()
-        .filter(|p| p.1)
-        .map(|p| p.0)
-        .fold(None, |best, v| Some(best.map_or(v, |b: f64| b.max(v))))
+    OkRanges::of(points).high
 }
 
 /// Every gain limit of a map.
@@ -68,11 +155,6 @@ pub fn gain_limits(sweep: &Sweep, cells: &[CellSummary]) -> Vec<GainLimit> {
                     .iter()
                     .map(|s| (s.cell.values[g], s.prediction.is_some_and(|p| p.stable())))
                     .collect();
-                let limit = largest_true(&sim);
-                let grid_max = axis.values.iter().copied().fold(f64::MIN, f64::max);
-                let bounded = sim
-                    .iter()
-                    .any(|(v, ok)| !ok && limit.is_none_or(|l| *v > l));
                 let others = axes
                     .iter()
                     .enumerate()
@@ -84,10 +166,10 @@ pub fn gain_limits(sweep: &Sweep, cells: &[CellSummary]) -> Vec<GainLimit> {
                     controller: c,
                     gain: axis.name.clone(),
                     others,
-                    limit,
-                    predicted_limit: largest_true(&predicted),
-                    grid_max,
-                    bounded,
+                    simulated: OkRanges::of(&sim),
+                    predicted: OkRanges::of(&predicted),
+                    grid_min: axis.values.iter().copied().fold(f64::MAX, f64::min),
+                    grid_max: axis.values.iter().copied().fold(f64::MIN, f64::max),
                 });
             }
         }
@@ -223,6 +305,36 @@ mod tests {
                 "{name} limit {lim}, exact {exact}"
             );
         }
+    }
+
+    #[test]
+    fn ranges_say_where_a_gain_fails_below_its_highest_ok_value() {
+        // The case: k1 = 90 and 360 ok, 180 fails.
+        let r = OkRanges::of(&[(360.0, true), (90.0, true), (180.0, false)]);
+        assert_eq!((r.low, r.high), (Some(90.0), Some(360.0)));
+        assert_eq!(r.ranges, vec![(90.0, 90.0), (360.0, 360.0)]);
+        assert!(r.fails_inside && !r.fails_below && !r.fails_above);
+        assert_eq!(r.ranges_text(), "[90]; [360]");
+        assert!(r.describe().contains("FAIL"), "{}", r.describe());
+        assert!(!r.describe().contains("grid's top"), "{}", r.describe());
+        // α = 2.5–10 fail, 20–40 ok, 80 fails.
+        let r = OkRanges::of(&[
+            (2.5, false),
+            (5.0, false),
+            (10.0, false),
+            (20.0, true),
+            (40.0, true),
+            (80.0, false),
+        ]);
+        assert_eq!(r.ranges, vec![(20.0, 40.0)]);
+        assert!(!r.fails_inside && r.fails_below && r.fails_above);
+        assert_eq!(r.describe(), "ok from 20 to 40; fails below and above");
+        // Nothing fails; nothing is ok.
+        let r = OkRanges::of(&[(1.0, true), (2.0, true)]);
+        assert_eq!(r.describe(), "ok from 1 to 2; no failure on the grid");
+        let r = OkRanges::of(&[(1.0, false)]);
+        assert!(r.low.is_none() && r.fails_below && !r.fails_above);
+        assert_eq!(r.describe(), "no grid value is ok");
     }
 
     #[test]

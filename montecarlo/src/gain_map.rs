@@ -1,13 +1,15 @@
 //! `pouch-mc` on a study with `[sweep]`: the gain-limit map.
 //!
 //! Every cell of every controller's grid ([`crate::sweep`]) runs the same N samples of
-//! `[uncertainty]`. Per cell: the status counts (ok, diverged, oscillating, saturated —
-//! [`pouch_sim::classify`]), the fraction ok with its 95 % Clopper–Pearson interval, p50 and
-//! p95 of the RMSE over the runs that did not diverge, the median dominant frequency of the
-//! oscillating runs, the §8 bound and conditions of the cell's gains with the model, and the
-//! spectral-radius prediction of the nominal cell ([`pouch_sim::sampled_stability`]). A cell
-//! is ok when at least 95 % of its samples are; prediction and simulation agree when
-//! "predicted stable" equals "cell ok", and the map says so in `agreement` and `note`.
+//! `[uncertainty]`. Per cell: the status counts (ok, diverged, oscillating, saturated, poor
+//! tracking — [`pouch_sim::classify`]), the fraction ok with its 95 % Clopper–Pearson interval,
+//! p50 and p95 of the RMSE over the runs that did not diverge, the median dominant frequency of
+//! the oscillating runs, the median RMS of the high-passed error over the final window (the
+//! size of what is left of a limit cycle), the §8 bound and conditions of the cell's gains with
+//! the model, and the spectral-radius prediction of the nominal cell
+//! ([`pouch_sim::sampled_stability`]). A cell is ok when at least 95 % of its samples are;
+//! prediction and simulation agree when "predicted stable" equals "cell ok", and where they
+//! do not the note says in words which to trust and why ([`CellSummary::note`]).
 //!
 //! Output folder: `gain_map.parquet`, `gain_limits.parquet`, `manifest.json`, and a heatmap per
 //! controller (`map_<controller>*.png/.svg`). Written under temporary names and moved into
@@ -22,6 +24,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use pouch_sim::RunStatus;
+use pouch_sim::classify::ClassifySettings;
 use pouch_sim::closed_loop::simulate_batch;
 use pouch_sim::lanes::LANES;
 use pouch_sim::sampled_stability::{StabilityPrediction, predict};
@@ -29,7 +32,7 @@ use pouch_sim::study::Study;
 use pouch_sim::theory::{Bound, bound};
 
 use crate::McError;
-use crate::gain_limits::{GainLimit, OK_SHARE, gain_limits};
+use crate::gain_limits::{GainLimit, OK_SHARE, OkRanges, gain_limits};
 use crate::runner::progress_bar;
 use crate::special::clopper_pearson;
 use crate::stats::quantile;
@@ -46,6 +49,7 @@ struct RunRecord {
     status: RunStatus,
     rmse_mm: f64,
     oscillation_hz: f64,
+    oscillation_error_mm: f64,
 }
 
 /// The figures of one cell.
@@ -63,6 +67,8 @@ pub struct CellSummary {
     pub n_oscillating: u64,
     /// Saturated runs.
     pub n_saturated: u64,
+    /// Runs that track poorly.
+    pub n_poor_tracking: u64,
     /// 95 % Clopper–Pearson interval of the fraction ok.
     pub fraction_ok_ci: (f64, f64),
     /// Median RMSE of the runs that did not diverge, mm.
@@ -71,6 +77,9 @@ pub struct CellSummary {
     pub rmse_p95_mm: f64,
     /// Median dominant frequency of the oscillating runs, Hz.
     pub oscillation_hz: f64,
+    /// Median RMS of the high-passed error over the final window of the runs that did not
+    /// diverge, mm (what is left of a limit cycle; compare with `[classify] error_rms_mm`).
+    pub oscillation_error_p50_mm: f64,
     /// The §8 bound with the cell's gains (none for PID).
     pub bound: Option<Bound>,
     /// The spectral-radius prediction (none in continuous time).
@@ -90,35 +99,81 @@ impl CellSummary {
         self.prediction.map(|p| p.stable() == self.cell_ok)
     }
 
-    /// What the map says about the cell, in words.
-    pub fn note(&self) -> String {
+    /// The count of each failing status ([`RunStatus::FAILURES`] order).
+    pub fn failures(&self) -> [(RunStatus, u64); 4] {
+        [
+            (RunStatus::Diverged, self.n_diverged),
+            (RunStatus::Oscillating, self.n_oscillating),
+            (RunStatus::Saturated, self.n_saturated),
+            (RunStatus::PoorTracking, self.n_poor_tracking),
+        ]
+    }
+
+    /// The most frequent failing status (the first in precedence on a tie), if any run failed.
+    pub fn dominant_failure(&self) -> Option<RunStatus> {
+        self.failures()
+            .into_iter()
+            .filter(|f| f.1 > 0)
+            .fold(None, |best: Option<(RunStatus, u64)>, f| match best {
+                Some(b) if b.1 >= f.1 => Some(b),
+                _ => Some(f),
+            })
+            .map(|f| f.0)
+    }
+
+    /// What the map says about the cell, in words: the simulated verdict, and where the
+    /// prediction disagrees with it, which to trust and why. `classify` holds the thresholds.
+    pub fn note(&self, classify: &ClassifySettings) -> String {
         let sim = format!(
-            "{:.0} % of samples ok ({} diverged, {} oscillating, {} saturated of {})",
+            "{:.0} % of {} samples ok ({} diverged, {} oscillating, {} saturated, {} poor tracking)",
             100.0 * self.fraction_ok(),
+            self.n,
             self.n_diverged,
             self.n_oscillating,
             self.n_saturated,
-            self.n
+            self.n_poor_tracking,
         );
-        match (self.prediction, self.agreement()) {
-            (Some(p), Some(true)) => format!(
-                "agree: predicted {} (ρ = {:.3}), {sim}",
-                if p.stable() { "stable" } else { "unstable" },
-                p.rho_max
-            ),
-            (Some(p), Some(false)) if p.stable() => format!(
-                "DISAGREE: predicted stable (ρ = {:.3}) but {sim}; a nonlinear effect the small-signal loop does not see (quantization, clamps, sensor noise) or the samples' spread",
-                p.rho_max
-            ),
-            (Some(p), _) => format!(
-                "DISAGREE: predicted unstable (ρ = {:.3}, {:.1} Hz) but {sim}; the clamps, the quantizers or the flow law's saturation bound the growth",
-                p.rho_max, p.frequency_hz
-            ),
-            (None, _) => format!(
-                "no prediction (continuous time, or a delay beyond {} sampling periods); {sim}",
+        let Some(p) = self.prediction else {
+            return format!(
+                "{sim}; no prediction (continuous time, or a delay beyond {} sampling periods)",
                 pouch_sim::sampled_stability::MAX_PREDICTION_DELAY_PERIODS
-            ),
+            );
+        };
+        let rho = format!("ρ = {:.3}", p.rho_max);
+        if p.stable() == self.cell_ok {
+            return format!(
+                "agree: predicted {} ({rho}); {sim}",
+                if p.stable() { "stable" } else { "unstable" }
+            );
         }
+        if !p.stable() {
+            // Unstable in small signals, tracking in the simulation.
+            return format!(
+                "DISAGREE, trust the simulation: the linearised loop is unstable ({rho}, {:.1} Hz), but the growth saturates in a small limit cycle — {:.4} mm RMS of high-passed error (median), below the {} mm threshold (one encoder step) — bounded by the flow law's square root, the quantizers and the clamps; {sim}. The loop tracks; the prediction only warns of that residual cycle",
+                p.frequency_hz, self.oscillation_error_p50_mm, classify.error_rms_mm
+            );
+        }
+        let why = match self.dominant_failure() {
+            Some(RunStatus::Oscillating) => format!(
+                "the simulated loop sustains a limit cycle ({:.1} Hz, {:.4} mm RMS): encoder and DAC steps, sensor noise or the clamps keep it going, and the prediction, with exact sensors and no clamps, cannot see them",
+                self.oscillation_hz, self.oscillation_error_p50_mm
+            ),
+            Some(RunStatus::PoorTracking) => format!(
+                "the loop is stable but does not follow the reference (RMSE above {} of the reference's RMS): stability is not tracking",
+                classify.tracking_share
+            ),
+            Some(RunStatus::Saturated) => "the set points sit at the clamps, which the small-signal prediction leaves out".into(),
+            Some(RunStatus::Diverged) => "runs hit a stroke end or blow up: a large-signal failure the small-signal prediction does not cover".into(),
+            _ => "the samples' spread: some of the uncertain plants fail".into(),
+        };
+        let spread = if self.fraction_ok_ci.1 >= OK_SHARE {
+            " (the interval of the fraction ok reaches 95 %: more samples may decide the cell)"
+        } else {
+            ""
+        };
+        format!(
+            "DISAGREE, trust the simulation: predicted stable ({rho}), but {why}; {sim}{spread}"
+        )
     }
 }
 
@@ -160,6 +215,9 @@ pub struct MapProvenance {
     pub cells_done: usize,
     /// Whether every cell finished.
     pub complete: bool,
+    /// What the study cannot mean as written ([`crate::warnings`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// Cells per parallel batch (each of N samples).
@@ -241,6 +299,7 @@ pub fn run_map(
                                         status: o.status,
                                         rmse_mm: o.metrics.rmse_mm,
                                         oscillation_hz: o.oscillation.frequency_hz,
+                                        oscillation_error_mm: o.oscillation.error_rms_mm,
                                     })
                                     .collect(),
                             )
@@ -285,6 +344,7 @@ pub fn run_map(
         cells: cells.len(),
         cells_done: summaries.len(),
         complete: summaries.len() == cells.len(),
+        warnings: crate::warnings::study_warnings(&study, &unc, n),
     };
     let result = MapResult {
         study,
@@ -358,6 +418,12 @@ fn summarize_cell(
         .map(|r| r.rmse_mm)
         .collect();
     rmse.sort_by(f64::total_cmp);
+    let mut residual: Vec<f64> = runs
+        .iter()
+        .filter(|r| r.status != RunStatus::Diverged && r.oscillation_error_mm.is_finite())
+        .map(|r| r.oscillation_error_mm)
+        .collect();
+    residual.sort_by(f64::total_cmp);
     let mut hz: Vec<f64> = runs
         .iter()
         .filter(|r| r.status == RunStatus::Oscillating && r.oscillation_hz.is_finite())
@@ -378,10 +444,12 @@ fn summarize_cell(
         n_diverged: count(RunStatus::Diverged),
         n_oscillating: count(RunStatus::Oscillating),
         n_saturated: count(RunStatus::Saturated),
+        n_poor_tracking: count(RunStatus::PoorTracking),
         fraction_ok_ci: clopper_pearson(n_ok, n, 0.05),
         rmse_p50_mm: q(&rmse, 0.5),
         rmse_p95_mm: q(&rmse, 0.95),
         oscillation_hz: q(&hz, 0.5),
+        oscillation_error_p50_mm: q(&residual, 0.5),
         bound,
         prediction,
         cell_ok: n > 0 && n_ok as f64 >= OK_SHARE * n as f64,
@@ -449,9 +517,11 @@ pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
         u("n_diverged", &|s| s.n_diverged),
         u("n_oscillating", &|s| s.n_oscillating),
         u("n_saturated", &|s| s.n_saturated),
+        u("n_poor_tracking", &|s| s.n_poor_tracking),
         fo("rmse_p50_mm", &|s| finite(s.rmse_p50_mm)),
         fo("rmse_p95_mm", &|s| finite(s.rmse_p95_mm)),
         fo("oscillation_hz", &|s| finite(s.oscillation_hz)),
+        fo("oscillation_error_p50_mm", &|s| finite(s.oscillation_error_p50_mm)),
         fo("bound_rho_mm", &|s| s.bound.map(|b| b.rho_m * 1e3)),
         fo("alpha_min", &|s| s.bound.map(|b| b.alpha_min)),
         b("k2_exceeds_k1", &|s| s.bound.map(|b| b.k2_exceeds_k1)),
@@ -467,8 +537,18 @@ pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
         b("agreement", &|s| s.agreement()),
     ]);
     cols.push(Column::new(
+        "dominant_failure".into(),
+        cells
+            .iter()
+            .map(|s| s.dominant_failure().map(RunStatus::as_str))
+            .collect::<Vec<Option<&str>>>(),
+    ));
+    cols.push(Column::new(
         "note".into(),
-        cells.iter().map(|s| s.note()).collect::<Vec<String>>(),
+        cells
+            .iter()
+            .map(|s| s.note(&study.classify))
+            .collect::<Vec<String>>(),
     ));
     DataFrame::new_infer_height(cols)
 }
@@ -502,22 +582,46 @@ pub fn limits_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
                 .collect::<Vec<_>>(),
         ));
     }
+    for (prefix, of) in [
+        ("", (|g| &g.simulated) as fn(&GainLimit) -> &OkRanges),
+        ("predicted_", |g| &g.predicted),
+    ] {
+        let col = |name: &str, f: &dyn Fn(&OkRanges) -> Option<f64>| {
+            Column::new(
+                format!("{prefix}{name}").into(),
+                l.iter().map(|g| f(of(g))).collect::<Vec<_>>(),
+            )
+        };
+        let flag = |name: &str, f: &dyn Fn(&OkRanges) -> bool| {
+            Column::new(
+                format!("{prefix}{name}").into(),
+                l.iter().map(|g| f(of(g))).collect::<Vec<_>>(),
+            )
+        };
+        cols.extend([
+            col("ok_low", &|r| r.low),
+            col("ok_high", &|r| r.high),
+            Column::new(
+                format!("{prefix}ok_ranges").into(),
+                l.iter().map(|g| of(g).ranges_text()).collect::<Vec<_>>(),
+            ),
+            flag("fails_inside", &|r| r.fails_inside),
+            flag("fails_below", &|r| r.fails_below),
+            flag("fails_above", &|r| r.fails_above),
+        ]);
+    }
     cols.extend([
         Column::new(
-            "limit".into(),
-            l.iter().map(|g| g.limit).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "predicted_limit".into(),
-            l.iter().map(|g| g.predicted_limit).collect::<Vec<_>>(),
+            "grid_min".into(),
+            l.iter().map(|g| g.grid_min).collect::<Vec<_>>(),
         ),
         Column::new(
             "grid_max".into(),
             l.iter().map(|g| g.grid_max).collect::<Vec<_>>(),
         ),
         Column::new(
-            "limit_inside_grid".into(),
-            l.iter().map(|g| g.bounded).collect::<Vec<_>>(),
+            "verdict".into(),
+            l.iter().map(|g| g.simulated.describe()).collect::<Vec<_>>(),
         ),
     ]);
     DataFrame::new_infer_height(cols)
@@ -584,7 +688,10 @@ pub fn to_table(r: &MapResult, out: &str) -> String {
             }
         ));
     }
-    s.push_str("\ngain limits (largest grid value ok in ≥ 95 % of samples; predicted: ρ < 1)\n");
+    s.push_str(&format!(
+        "\ngain limits (grid values ok in ≥ {:.0} % of samples; predicted: ρ < 1)\n",
+        100.0 * OK_SHARE
+    ));
     for g in &r.limits {
         let others = g
             .others
@@ -592,19 +699,13 @@ pub fn to_table(r: &MapResult, out: &str) -> String {
             .map(|(n, v)| format!("{n}={v}"))
             .collect::<Vec<_>>()
             .join(" ");
-        let show = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or("none".into());
         s.push_str(&format!(
-            "{:<11} {:<6} at {:<28} limit {:<8} predicted {:<8}{}\n",
+            "{:<11} {:<6} at {:<24} {}; predicted stable on {}\n",
             r.study.controllers[g.controller].kind().id(),
             g.gain,
             others,
-            show(g.limit),
-            show(g.predicted_limit),
-            if g.bounded {
-                ""
-            } else {
-                " (no failure up to the grid's top)"
-            }
+            g.simulated.describe(),
+            g.predicted.ranges_text(),
         ));
     }
     s
@@ -631,13 +732,15 @@ pub fn to_json(r: &MapResult, out: &str) -> String {
                 "n_diverged": c.n_diverged,
                 "n_oscillating": c.n_oscillating,
                 "n_saturated": c.n_saturated,
+                "n_poor_tracking": c.n_poor_tracking,
+                "dominant_failure": c.dominant_failure().map(RunStatus::as_str),
                 "rmse_p50_mm": finite(c.rmse_p50_mm),
                 "rmse_p95_mm": finite(c.rmse_p95_mm),
                 "oscillation_hz": finite(c.oscillation_hz),
                 "spectral_radius": c.prediction.map(|p| p.rho_max),
                 "predicted_stable": c.prediction.map(|p| p.stable()),
                 "agreement": c.agreement(),
-                "note": c.note(),
+                "note": c.note(&r.study.classify),
             })
         })
         .collect();
@@ -654,9 +757,14 @@ pub fn to_json(r: &MapResult, out: &str) -> String {
                 "controller": r.study.controllers[g.controller].kind().id(),
                 "gain": g.gain,
                 "at": others,
-                "limit": g.limit,
-                "predicted_limit": g.predicted_limit,
-                "limit_inside_grid": g.bounded,
+                "ok_low": g.simulated.low,
+                "ok_high": g.simulated.high,
+                "ok_ranges": g.simulated.ranges,
+                "fails_inside": g.simulated.fails_inside,
+                "fails_below": g.simulated.fails_below,
+                "fails_above": g.simulated.fails_above,
+                "predicted_ok_ranges": g.predicted.ranges,
+                "verdict": g.simulated.describe(),
             })
         })
         .collect();

@@ -377,17 +377,22 @@ fn comparison(diffs: &[f64]) -> Comparison {
 mod tests {
     use super::*;
 
-    fn fig(sample: u64, controller: usize, ok: bool, rmse: f64) -> RunFigures {
+    fn run(sample: u64, controller: usize, status: RunStatus, rmse: f64) -> RunFigures {
         RunFigures {
             sample,
             controller,
-            status: if ok {
-                RunStatus::Ok
-            } else {
-                RunStatus::Diverged
-            },
+            status,
             metrics: [rmse, rmse / 2.0, rmse * 3.0, 200.0, 150.0],
         }
+    }
+
+    fn fig(sample: u64, controller: usize, ok: bool, rmse: f64) -> RunFigures {
+        let status = if ok {
+            RunStatus::Ok
+        } else {
+            RunStatus::Diverged
+        };
+        run(sample, controller, status, rmse)
     }
 
     #[test]
@@ -401,36 +406,63 @@ mod tests {
 
     #[test]
     fn summary_matches_a_hand_computation() {
+        use RunStatus::{Diverged, Ok, Oscillating};
         let runs = vec![
-            fig(0, 0, true, 1.0),
-            fig(0, 1, true, 2.0),
-            fig(1, 0, true, 3.0),
-            fig(1, 1, false, 9.0),
-            fig(2, 0, true, 5.0),
-            fig(2, 1, true, 4.0),
+            run(0, 0, Ok, 1.0),
+            run(0, 1, Ok, 2.0),
+            run(0, 2, Diverged, 7.0),
+            run(1, 0, Ok, 3.0),
+            run(1, 1, Diverged, 9.0),
+            run(1, 2, Diverged, 7.0),
+            run(2, 0, Ok, 5.0),
+            run(2, 1, Oscillating, 4.0),
+            run(2, 2, Diverged, 7.0),
         ];
-        let mut figures = Figures::with_capacity(2, 0);
+        let mut figures = Figures::with_capacity(3, 0);
         for r in runs {
             figures.push(r).unwrap();
         }
         let stats = figures.statistics();
         let s = &stats.summaries;
-        assert_eq!((s[0].n, s[0].n_ok), (3, 3));
-        assert_eq!((s[1].n, s[1].n_ok), (3, 2));
+        assert_eq!((s[0].n, s[0].n_ok, s[0].n_not_diverged), (3, 3, 3));
+        assert_eq!((s[1].n, s[1].n_ok, s[1].n_not_diverged), (3, 1, 2));
+        assert_eq!(s[1].n_failed, [1, 1, 0, 0]);
         let r = s[0].metrics[0];
         assert_eq!(r.mean, 3.0);
         assert_eq!(r.sd, 2.0);
         assert_eq!(r.p50, 3.0);
         assert!((r.p90 - 4.6).abs() < 1e-12);
         assert_eq!(r.max, 5.0);
-        assert_eq!(s[1].metrics[0].mean, 3.0, "the diverged run is left out");
-        let p = &stats.pairs;
-        assert_eq!(stats.ok_rmse, vec![vec![1.0, 3.0, 5.0], vec![2.0, 4.0]]);
-        assert_eq!(p[0].n_pairs, 2);
-        assert_eq!(p[0].mean_rmse_diff_mm, 0.0); // (1 − 2 + 5 − 4)/2
-        assert_eq!((p[0].fraction_a_wins, p[0].fraction_b_wins), (0.5, 0.5));
+        assert_eq!(s[0].metrics_ok[0], r, "every run ok: the same figures");
+        assert_eq!(s[0].note(), None);
+        // The oscillating run counts in the main figures, not in the ok-only ones.
+        assert_eq!(s[1].metrics[0].mean, 3.0, "(2 + 4)/2, the diverged run left out");
+        assert_eq!(s[1].metrics[0].max, 4.0);
+        assert_eq!(s[1].metrics_ok[0].mean, 2.0);
+        assert!(s[1].metrics_ok[0].sd.is_nan());
+        assert_eq!(
+            s[1].note().as_deref(),
+            Some("a single ok run: its sd is NaN")
+        );
+        assert!(s[2].metrics[0].mean.is_nan());
+        assert!(s[2].note().unwrap().starts_with("every run diverged"));
+        assert_eq!(stats.rmse, vec![vec![1.0, 3.0, 5.0], vec![2.0, 4.0], vec![]]);
+        // Pair (0, 1): samples 0 and 2 where neither diverged (−1, +1); sample 0 both ok.
+        let p = &stats.pairs[0];
+        assert_eq!(p.not_diverged.n_pairs, 2);
+        assert_eq!(p.not_diverged.mean_rmse_diff_mm, 0.0);
+        assert_eq!(
+            (p.not_diverged.fraction_a_wins, p.not_diverged.fraction_b_wins),
+            (0.5, 0.5)
+        );
         // sd of {−1, 1} = √2, t(0.975, 1) = 12.706: half width 12.706.
-        assert!((p[0].ci95_mm.1 - 12.706_204_736).abs() < 1e-6);
+        assert!((p.not_diverged.ci95_mm.1 - 12.706_204_736).abs() < 1e-6);
+        assert_eq!(p.ok.n_pairs, 1);
+        assert_eq!(p.ok.mean_rmse_diff_mm, -1.0);
+        assert_eq!((p.ok.fraction_a_wins, p.ok.fraction_b_wins), (1.0, 0.0));
+        assert!(p.ok.ci95_mm.0.is_nan());
+        // Pair (0, 2): controller 2 always diverged.
+        assert_eq!(stats.pairs[1].not_diverged.n_pairs, 0);
     }
 
     #[test]
