@@ -282,13 +282,7 @@ pub fn run_map(
                                 return None;
                             }
                             let batch: Vec<_> = (i0..(i0 + LANES).min(n as usize))
-                                .map(|i| {
-                                    let mut s = scenarios[c].clone();
-                                    s.plant = draws[i].plant;
-                                    s.disturbance = draws[i].disturbance.clone();
-                                    s.seed = draws[i].seed;
-                                    s
-                                })
+                                .map(|i| crate::runner::on_draw(scenarios[c].clone(), &draws[i]))
                                 .collect();
                             let outcomes = simulate_batch(&batch);
                             progress.inc(batch.len() as u64);
@@ -521,7 +515,9 @@ pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
         fo("rmse_p50_mm", &|s| finite(s.rmse_p50_mm)),
         fo("rmse_p95_mm", &|s| finite(s.rmse_p95_mm)),
         fo("oscillation_hz", &|s| finite(s.oscillation_hz)),
-        fo("oscillation_error_p50_mm", &|s| finite(s.oscillation_error_p50_mm)),
+        fo("oscillation_error_p50_mm", &|s| {
+            finite(s.oscillation_error_p50_mm)
+        }),
         fo("bound_rho_mm", &|s| s.bound.map(|b| b.rho_m * 1e3)),
         fo("alpha_min", &|s| s.bound.map(|b| b.alpha_min)),
         b("k2_exceeds_k1", &|s| s.bound.map(|b| b.k2_exceeds_k1)),

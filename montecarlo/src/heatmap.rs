@@ -1,11 +1,14 @@
 //! Heatmaps of a gain map (PNG and SVG), one per controller and setting of its third and
-//! further axes: the first gain across, the sampling period (or the second axis) up; each cell
-//! coloured by its p95 RMSE (log scale over the ok cells, viridis, saturating above),
-//! labelled with its share of ok samples and the
-//! dominant failure (D diverged, O oscillating, S saturated), framed in red where the
-//! linearised loop is predicted unstable (ρ ≥ 1), marked `!` where prediction and simulation
-//! disagree. On an `alpha` axis the article's condition `α > α_min` (MODEL.md §8) is drawn as a
-//! dashed line, interpolated between grid values on a log scale.
+//! further axes: the first gain across, the sampling period (or the second axis) up. Only the
+//! **ok** cells (≥ 95 % of samples ok) are coloured, by their p95 RMSE (log scale, viridis);
+//! the others are a neutral grey with the letter of their dominant failure (D diverged,
+//! O oscillating, S saturated, T poor tracking). Every cell shows its share of ok samples and
+//! the 95 % interval of that share, with `?` where the interval straddles the 95 % line (the
+//! verdict could go either way with more samples); the title gives the samples per cell and
+//! says when no cell is ok. A red frame marks a cell predicted unstable (ρ ≥ 1), `!` a
+//! disagreement of prediction and simulation. On an `alpha` axis the article's condition
+//! `α > α_min` (MODEL.md §8) is drawn as a dashed line, interpolated between grid values on a
+//! log scale. A controller that the sweep gives no axis has a single cell and no heatmap.
 
 use std::path::Path;
 
@@ -14,6 +17,7 @@ use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 
 use crate::McError;
+use crate::gain_limits::OK_SHARE;
 use crate::gain_map::{CellSummary, MapResult};
 
 /// One figure: which axes go across and up, and the cells at one setting of the others.
@@ -51,6 +55,10 @@ fn fmt(v: f64) -> String {
 fn figures(r: &MapResult) -> Vec<Figure<'_>> {
     let mut out = Vec::new();
     for (c, axes) in r.sweep.axes.iter().enumerate() {
+        if axes.is_empty() {
+            // Nothing swept for this controller: one cell, nothing to map.
+            continue;
+        }
         let kind = r.study.controllers[c].kind().id();
         let x = axes.iter().position(|a| a.gain).unwrap_or(0);
         let y = axes
@@ -78,7 +86,7 @@ fn figures(r: &MapResult) -> Vec<Figure<'_>> {
                 .zip(&key)
                 .map(|(&i, v)| format!("{}={}", axes[i].name, fmt(*v)))
                 .collect();
-            let cells = mine
+            let cells: Vec<(usize, usize, &CellSummary)> = mine
                 .iter()
                 .filter(|s| rest.iter().zip(&key).all(|(&i, v)| s.cell.values[i] == *v))
                 .map(|s| {
@@ -101,13 +109,20 @@ fn figures(r: &MapResult) -> Vec<Figure<'_>> {
             } else {
                 format!("_{}", label.join("_"))
             };
+            let n = cells_n(&cells);
+            let none_ok = !cells.iter().any(|c| c.2.cell_ok);
             out.push(Figure {
                 title: format!(
-                    "{kind}: p95 RMSE, % of samples ok{}",
+                    "{kind}{}: {}, n = {n} per cell",
                     if label.is_empty() {
                         String::new()
                     } else {
                         format!(" ({})", label.join(", "))
+                    },
+                    if none_ok {
+                        "NO OK CELL (≥ 95 % of samples ok)"
+                    } else {
+                        "p95 RMSE of ok cells, % of samples ok"
                     }
                 ),
                 file: format!("map_{}_{kind}{suffix}", c + 1),
@@ -120,6 +135,17 @@ fn figures(r: &MapResult) -> Vec<Figure<'_>> {
         }
     }
     out
+}
+
+/// The samples per cell (a range when cells differ, as after an interrupt).
+fn cells_n(cells: &[(usize, usize, &CellSummary)]) -> String {
+    let lo = cells.iter().map(|c| c.2.n).min().unwrap_or(0);
+    let hi = cells.iter().map(|c| c.2.n).max().unwrap_or(0);
+    if lo == hi {
+        lo.to_string()
+    } else {
+        format!("{lo}–{hi}")
+    }
 }
 
 /// Position of `v` on an index axis of sorted grid `values` (cell centres at i + 0.5),
@@ -142,15 +168,17 @@ fn position(values: &[f64], v: f64) -> Option<f64> {
 }
 
 fn failure_mark(s: &CellSummary) -> &'static str {
-    let worst = [
-        (s.n_diverged, "D"),
-        (s.n_oscillating, "O"),
-        (s.n_saturated, "S"),
-    ]
-    .into_iter()
-    .max_by_key(|p| p.0)
-    .expect("three");
-    if worst.0 == 0 { "" } else { worst.1 }
+    s.dominant_failure().map_or("", |f| f.letter())
+}
+
+/// Whether the 95 % interval of the cell's fraction ok straddles the ok line.
+fn straddles(s: &CellSummary) -> bool {
+    s.fraction_ok_ci.0 < OK_SHARE && s.fraction_ok_ci.1 >= OK_SHARE
+}
+
+/// The colour of a cell: by p95 RMSE if it is ok, else the neutral fill.
+fn cell_value(s: &CellSummary) -> f64 {
+    if s.cell_ok { s.rmse_p95_mm } else { f64::NAN }
 }
 
 /// `v` to three significant digits, without an exponent (0.0525, 1.11, 12.3).
@@ -163,30 +191,16 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
     let (nx, ny) = (f.x_values.len() as f64, f.y_values.len() as f64);
-    // The colour scale spans the ok cells (the failed ones, far worse, would flatten it) and
-    // saturates above; with no ok cell it spans them all.
-    let log_rmse = |ok_only: bool| -> Vec<f64> {
-        f.cells
-            .iter()
-            .filter(|c| c.2.cell_ok || !ok_only)
-            .map(|c| c.2.rmse_p95_mm)
-            .filter(|v| v.is_finite() && *v > 0.0)
-            .map(f64::log10)
-            .collect()
-    };
-    let logs = match log_rmse(true) {
-        ok if !ok.is_empty() => ok,
-        _ => log_rmse(false),
-    };
+    // The colour scale spans the ok cells; the others are not coloured at all.
+    let logs: Vec<f64> = f
+        .cells
+        .iter()
+        .map(|c| cell_value(c.2))
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .map(f64::log10)
+        .collect();
     let lo = logs.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let beyond = |outside: &dyn Fn(f64) -> bool| {
-        f.cells.iter().any(|c| {
-            let v = c.2.rmse_p95_mm;
-            v.is_finite() && v > 0.0 && outside(v.log10())
-        })
-    };
-    let (saturates_high, saturates_low) = (beyond(&|l| l > hi), beyond(&|l| l < lo));
     let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0 as i32 - 150);
     let mut chart = ChartBuilder::on(&plot)
         .caption(&f.title, ("sans-serif", 20))
@@ -211,7 +225,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
         .map_err(e)?;
     let colour = |v: f64| {
         if !(v.is_finite() && v > 0.0) {
-            return RGBColor(190, 190, 190);
+            return RGBColor(215, 215, 215);
         }
         let t = if hi > lo {
             ((v.log10() - lo) / (hi - lo)).clamp(0.0, 1.0)
@@ -225,7 +239,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
         chart
             .draw_series(std::iter::once(Rectangle::new(
                 [(x, y), (x + 1.0, y + 1.0)],
-                colour(s.rmse_p95_mm).filled(),
+                colour(cell_value(s)).filled(),
             )))
             .map_err(e)?;
         if s.prediction.is_some_and(|p| !p.stable()) {
@@ -263,7 +277,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     // Cell labels last, over the α_min line.
     for (i, j, s) in &f.cells {
         let (x, y) = (*i as f64, *j as f64);
-        let t = if v_brightness(colour(s.rmse_p95_mm)) < 0.5 {
+        let t = if v_brightness(colour(cell_value(s))) < 0.5 {
             WHITE
         } else {
             BLACK
@@ -278,14 +292,25 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
                 ""
             }
         );
-        let style = TextStyle::from(("sans-serif", 14).into_font())
-            .color(&t)
-            .pos(plotters::style::text_anchor::Pos::new(
-                plotters::style::text_anchor::HPos::Center,
-                plotters::style::text_anchor::VPos::Center,
-            ));
+        let interval = format!(
+            "[{:.0}–{:.0}]{}",
+            100.0 * s.fraction_ok_ci.0,
+            100.0 * s.fraction_ok_ci.1,
+            if straddles(s) { "?" } else { "" }
+        );
+        let centred = |size: u32| {
+            TextStyle::from(("sans-serif", size).into_font())
+                .color(&t)
+                .pos(plotters::style::text_anchor::Pos::new(
+                    plotters::style::text_anchor::HPos::Center,
+                    plotters::style::text_anchor::VPos::Center,
+                ))
+        };
         chart
-            .draw_series(std::iter::once(Text::new(label, (x + 0.5, y + 0.5), style)))
+            .draw_series([
+                Text::new(label, (x + 0.5, y + 0.62), centred(14)),
+                Text::new(interval, (x + 0.5, y + 0.32), centred(11)),
+            ])
             .map_err(e)?;
     }
     // Grid labels under and beside the cells.
@@ -316,7 +341,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     // Legend: the colour scale and the marks.
     let lg = legend.margin(40, 40, 10, 10);
     let (_, h) = lg.dim_in_pixel();
-    let bar_h = (h as i32 - 220).max(60);
+    let bar_h = (h as i32 - 280).max(60);
     for k in 0..bar_h {
         let t = 1.0 - k as f64 / bar_h as f64;
         lg.draw(&Rectangle::new(
@@ -327,7 +352,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     }
     let small = ("sans-serif", 12).into_font();
     if hi.is_finite() {
-        // Five ticks, evenly spaced in log RMSE; an end "≥" or "≤" where failed cells saturate.
+        // Five ticks, evenly spaced in log RMSE.
         let ticks = if hi > lo { 4 } else { 0 };
         for k in 0..=ticks {
             let share = if ticks == 0 {
@@ -337,13 +362,8 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
             };
             let value = 10f64.powf(hi - share * (hi - lo));
             let y = (share * (bar_h - 12) as f64) as i32;
-            let prefix = match k {
-                0 if saturates_high => "≥ ",
-                _ if k == ticks && saturates_low => "≤ ",
-                _ => "",
-            };
             lg.draw(&Text::new(
-                format!("{prefix}{} mm", three_digits(value)),
+                format!("{} mm", three_digits(value)),
                 (26, y),
                 small.clone(),
             ))
@@ -351,14 +371,17 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
         }
     }
     let notes = [
-        "p95 RMSE (log; ok cells)",
+        "colour: p95 RMSE (log),",
+        "  ok cells only",
+        "grey: not ok (< 95 %);",
+        "  letter = main failure",
         "% = samples ok",
-        "D diverged",
-        "O oscillating",
-        "S saturated",
+        "[a–b] its 95 % interval,",
+        "  ? straddles 95 %",
+        "D diverged, O oscillating",
+        "S saturated, T poor tracking",
         "! disagrees with ρ",
         "red: predicted unstable",
-        "grey: all diverged",
         "dashes: α = α_min (§8)",
     ];
     for (k, n) in notes.iter().enumerate() {

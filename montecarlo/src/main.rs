@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Args, Parser, Subcommand};
 
-use pouch_montecarlo::report::TraceReport;
+use pouch_montecarlo::report::{SampleReport, TraceReport};
 use pouch_montecarlo::study_run::{RunOptions, StudyResult, run_study};
 use pouch_montecarlo::{McError, gain_map, mc_report, merge, output, trace};
 use pouch_sim::study::Study;
@@ -74,13 +74,22 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
-    /// Run a study's nominal scenario for one controller and write its time series.
+    /// Run a study's nominal scenario (or one Monte-Carlo sample) for one controller and write its time series.
     Trace {
         /// The study file (TOML).
         study: PathBuf,
         /// Which controller: a kind (nested, simplified, pid) or a 1-based position in the file.
         #[arg(long)]
         controller: String,
+        /// Replay sample I (0-based) of a Monte-Carlo run instead of the nominal scenario.
+        #[arg(long, value_name = "I")]
+        sample: Option<u64>,
+        /// With --sample: the run's master seed (default: the study's [run] seed).
+        #[arg(long, requires = "sample")]
+        seed: Option<u64>,
+        /// With --sample: the run's sample count (needed for a Latin hypercube).
+        #[arg(long, requires = "sample", value_name = "N")]
+        samples: Option<u64>,
         /// Where to write the CSV time series.
         #[arg(long)]
         out: PathBuf,
@@ -120,7 +129,15 @@ fn main() -> ExitCode {
     }
 }
 
+/// Prints each warning on stderr.
+fn warn(warnings: &[String]) {
+    for w in warnings {
+        eprintln!("pouch-mc: warning: {w}");
+    }
+}
+
 fn print_result(r: &StudyResult, out: &str, json: bool) {
+    warn(&r.provenance.warnings);
     if json {
         println!("{}", mc_report::to_json(r, out));
     } else {
@@ -145,6 +162,9 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
         Some(Command::Trace {
             study,
             controller,
+            sample,
+            seed,
+            samples: run_samples,
             out,
             json,
             force,
@@ -152,8 +172,23 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             let study_file = Study::from_path(&study)?;
             trace::check_whole_study(&study_file)?;
             let index = study_file.find_controller(&controller)?;
+            let replay = sample
+                .map(|sample| {
+                    let r = trace::Replay {
+                        sample,
+                        seed,
+                        samples: run_samples,
+                    };
+                    trace::sample_scenario(&study_file, index, &r).map(|d| (r, d))
+                })
+                .transpose()?;
             output::check_writable(&out, force)?;
-            let scenario = study_file.scenario(index);
+            let scenario = match &replay {
+                Some((_, (s, _))) => s.clone(),
+                None => study_file.scenario(index),
+            };
+            let warnings = study_file.warnings();
+            warn(&warnings);
             let (outcome, samples) = trace::run(&scenario);
             trace::write_csv(&out, &samples, scenario.plant.p_atm, force)?;
             let report = TraceReport::new(
@@ -164,6 +199,17 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
                 &out.display().to_string(),
                 samples.len(),
             );
+            let report = TraceReport {
+                warnings,
+                sample: replay.map(|(r, (_, draw))| SampleReport {
+                    index: r.sample,
+                    seed: r.seed.unwrap_or(study_file.run.seed),
+                    noise_seed: draw.seed,
+                    disturbance_seed: draw.seed,
+                    drawn: trace::drawn_values(&study_file, &draw),
+                }),
+                ..report
+            };
             if json {
                 println!(
                     "{}",
@@ -222,6 +268,7 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
     };
     if Study::from_path(&study)?.sweep.is_some() {
         let r = gain_map::run_map(&study, &opts, &interrupt)?;
+        warn(&r.provenance.warnings);
         let out = out.display().to_string();
         if args.json {
             println!("{}", gain_map::to_json(&r, &out));

@@ -170,9 +170,6 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
             ));
         }
     }
-    for w in &p.warnings {
-        s.push_str(&format!("\nwarning: {w}\n"));
-    }
     s.push_str(&format!("\noutputs in {out}: runs.parquet, summary.parquet, paired.parquet, manifest.json, rmse_*.png/.svg\n"));
     s
 }

@@ -18,6 +18,21 @@ pub struct BoundReport {
     pub conditions_met: bool,
 }
 
+/// The Monte-Carlo sample a trace replays.
+#[derive(Debug, Clone, Serialize)]
+pub struct SampleReport {
+    /// Sample index.
+    pub index: u64,
+    /// Master seed of the run.
+    pub seed: u64,
+    /// Seed of the sensor noise (as in `runs.parquet`).
+    pub noise_seed: u64,
+    /// Seed of a random disturbance (as in `runs.parquet`).
+    pub disturbance_seed: u64,
+    /// The drawn parameters by name.
+    pub drawn: serde_json::Map<String, serde_json::Value>,
+}
+
 /// Everything `trace` reports about a run.
 #[derive(Debug, Clone, Serialize)]
 pub struct TraceReport {
@@ -63,6 +78,10 @@ pub struct TraceReport {
     pub trace: String,
     /// Its data rows.
     pub rows: usize,
+    /// The Monte-Carlo sample replayed (null for the nominal run).
+    pub sample: Option<SampleReport>,
+    /// What the study cannot mean as written.
+    pub warnings: Vec<String>,
 }
 
 impl TraceReport {
@@ -116,6 +135,8 @@ impl TraceReport {
             bound,
             trace: trace.to_string(),
             rows,
+            sample: None,
+            warnings: Vec::new(),
         }
     }
 
@@ -146,6 +167,29 @@ impl TraceReport {
         row("study", self.study.clone());
         row("controller", format!("{} ({gains})", self.controller));
         row("time", self.time.clone());
+        if let Some(s) = &self.sample {
+            let drawn = s
+                .drawn
+                .iter()
+                .map(|(k, v)| format!("{k} = {v}"))
+                .collect::<Vec<_>>()
+                .join(", ");
+            row(
+                "sample",
+                format!(
+                    "{} of the run with seed {} (noise seed {}, disturbance seed {}){}",
+                    s.index,
+                    s.seed,
+                    s.noise_seed,
+                    s.disturbance_seed,
+                    if drawn.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; {drawn}")
+                    }
+                ),
+            );
+        }
         row("status", self.status.clone());
         row("max |e|", format!("{:.4} mm", self.max_error_mm));
         row("MAE", format!("{:.6} mm", self.mae_mm));

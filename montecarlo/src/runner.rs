@@ -33,8 +33,12 @@ pub struct SampleResult {
 
 /// The scenario of controller `c` on `draw` (common random numbers: same plant, disturbance
 /// and noise seed for every controller).
-fn scenario(study: &Study, c: usize, draw: &Draw) -> Scenario {
-    let mut s = study.scenario(c);
+pub fn scenario(study: &Study, c: usize, draw: &Draw) -> Scenario {
+    on_draw(study.scenario(c), draw)
+}
+
+/// `s` on the sampled plant, disturbance and noise seed of `draw`.
+pub fn on_draw(mut s: Scenario, draw: &Draw) -> Scenario {
     s.plant = draw.plant;
     s.disturbance = draw.disturbance.clone();
     s.seed = draw.seed;

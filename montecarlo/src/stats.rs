@@ -242,9 +242,8 @@ impl ControllerSummary {
     /// Why some statistics are NaN, in words (none when every figure is a number).
     pub fn note(&self) -> Option<String> {
         let none_ok = "no run is ok: the ok-only statistics are NaN";
-        let single = |n: u64, what: &str| {
-            (n == 1).then(|| format!("a single {what} run: its sd is NaN"))
-        };
+        let single =
+            |n: u64, what: &str| (n == 1).then(|| format!("a single {what} run: its sd is NaN"));
         let notes: Vec<String> = if self.n == 0 {
             vec!["no run: every statistic is NaN".into()]
         } else if self.n_not_diverged == 0 {
@@ -436,7 +435,10 @@ mod tests {
         assert_eq!(s[0].metrics_ok[0], r, "every run ok: the same figures");
         assert_eq!(s[0].note(), None);
         // The oscillating run counts in the main figures, not in the ok-only ones.
-        assert_eq!(s[1].metrics[0].mean, 3.0, "(2 + 4)/2, the diverged run left out");
+        assert_eq!(
+            s[1].metrics[0].mean, 3.0,
+            "(2 + 4)/2, the diverged run left out"
+        );
         assert_eq!(s[1].metrics[0].max, 4.0);
         assert_eq!(s[1].metrics_ok[0].mean, 2.0);
         assert!(s[1].metrics_ok[0].sd.is_nan());
@@ -446,13 +448,19 @@ mod tests {
         );
         assert!(s[2].metrics[0].mean.is_nan());
         assert!(s[2].note().unwrap().starts_with("every run diverged"));
-        assert_eq!(stats.rmse, vec![vec![1.0, 3.0, 5.0], vec![2.0, 4.0], vec![]]);
+        assert_eq!(
+            stats.rmse,
+            vec![vec![1.0, 3.0, 5.0], vec![2.0, 4.0], vec![]]
+        );
         // Pair (0, 1): samples 0 and 2 where neither diverged (−1, +1); sample 0 both ok.
         let p = &stats.pairs[0];
         assert_eq!(p.not_diverged.n_pairs, 2);
         assert_eq!(p.not_diverged.mean_rmse_diff_mm, 0.0);
         assert_eq!(
-            (p.not_diverged.fraction_a_wins, p.not_diverged.fraction_b_wins),
+            (
+                p.not_diverged.fraction_a_wins,
+                p.not_diverged.fraction_b_wins
+            ),
             (0.5, 0.5)
         );
         // sd of {−1, 1} = √2, t(0.975, 1) = 12.706: half width 12.706.

@@ -1,8 +1,11 @@
 //! The Parquet outputs of a study, written with polars.
 //!
 //! - `runs.parquet`: one row per (sample, controller): `sample`, `controller`,
-//!   `controller_position` (1-based, file order), the gains, every drawn parameter, `status`,
-//!   the MODEL.md §7 metrics, `t_end_s` and `stroke_contacts`;
+//!   `controller_position` (1-based, file order), the gains, every drawn parameter,
+//!   `noise_seed` and `disturbance_seed` (the seeds of the sample's sensor noise and random
+//!   disturbance: both [`crate::uncertainty::sample_seed`]`(master seed, sample)`, so that
+//!   `pouch-mc trace --sample` replays the run), `status`, the MODEL.md §7 metrics, `t_end_s`
+//!   and `stroke_contacts`;
 //! - `summary.parquet`: one row per controller ([`crate::stats`]): status counts, fraction
 //!   ok, `<metric>_<stat>` over the runs that did not diverge and `ok_<metric>_<stat>` over
 //!   the ok runs, `note` (why a figure is NaN), the §8 bound;
@@ -59,6 +62,7 @@ pub fn runs_frame(
     let mut status = Vec::with_capacity(rows);
     let mut metric: Vec<Vec<f64>> = (0..11).map(|_| Vec::with_capacity(rows)).collect();
     let mut contacts = Vec::with_capacity(rows);
+    let mut seeds = Vec::with_capacity(rows);
     let mut params: Vec<Vec<f64>> = param_columns
         .iter()
         .map(|_| Vec::with_capacity(rows))
@@ -94,6 +98,7 @@ pub fn runs_frame(
                 metric[k].push(v);
             }
             contacts.push(o.stroke_contacts);
+            seeds.push(s.draw.seed);
             for (k, v) in s.draw.values.iter().enumerate() {
                 params[k].push(*v);
             }
@@ -114,6 +119,8 @@ pub fn runs_frame(
     for (p, v) in param_columns.iter().zip(params) {
         cols.push(Column::new(p.as_str().into(), v));
     }
+    cols.push(Column::new("noise_seed".into(), seeds.clone()));
+    cols.push(Column::new("disturbance_seed".into(), seeds));
     cols.push(Column::new("status".into(), status));
     let names = METRICS.iter().copied().chain([
         "clamp_time_s",
@@ -223,7 +230,10 @@ pub fn summary_frame(
         ),
         Column::new(
             "n_not_diverged".into(),
-            summaries.iter().map(|s| s.n_not_diverged).collect::<Vec<_>>(),
+            summaries
+                .iter()
+                .map(|s| s.n_not_diverged)
+                .collect::<Vec<_>>(),
         ),
         Column::new(
             "fraction_ok".into(),
@@ -335,7 +345,13 @@ pub fn paired_frame(study: &Study, pairs: &[PairedSummary]) -> Result<DataFrame,
         ("fraction_b_wins", |c| c.fraction_b_wins),
     ];
     for (prefix, ok_only) in [("", false), ("ok_", true)] {
-        let of = |p: &PairedSummary| if ok_only { p.ok.clone() } else { p.not_diverged.clone() };
+        let of = |p: &PairedSummary| {
+            if ok_only {
+                p.ok.clone()
+            } else {
+                p.not_diverged.clone()
+            }
+        };
         cols.push(Column::new(
             format!("{prefix}n_pairs").into(),
             pairs.iter().map(|p| of(p).n_pairs).collect::<Vec<_>>(),

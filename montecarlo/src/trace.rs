@@ -1,4 +1,6 @@
-//! `pouch-mc trace`: one nominal run, its time series as CSV.
+//! `pouch-mc trace`: one run, its time series as CSV — the nominal scenario, or with
+//! `--sample I` exactly sample `I` of a Monte-Carlo run ([`sample_scenario`]: the same draw,
+//! sensor-noise and disturbance seeds, so its figures equal the `runs.parquet` row bit for bit).
 //!
 //! Columns `t_s,x_mm,xd_mm,p1_mbar,p2_mbar,p1_cmd_mbar,p2_cmd_mbar,fd_hat_n`: gauge pressures,
 //! one row per control update (digital) or every 1 ms (continuous); `fd_hat_n` is empty where
@@ -12,7 +14,7 @@ use pouch_sim::units::{m_to_mm, pa_to_mbar_gauge};
 use crate::McError;
 use crate::output::write_atomically;
 use crate::sweep::Sweep;
-use crate::uncertainty::Uncertainty;
+use crate::uncertainty::{Draw, Plan, Sampler, Uncertainty};
 
 /// The CSV header.
 pub const HEADER: &str = "t_s,x_mm,xd_mm,p1_mbar,p2_mbar,p1_cmd_mbar,p2_cmd_mbar,fd_hat_n";
@@ -23,6 +25,65 @@ pub fn check_whole_study(study: &pouch_sim::study::Study) -> Result<(), McError>
     Uncertainty::from_study(study).map_err(McError::Uncertainty)?;
     Sweep::from_study(study)?;
     Ok(())
+}
+
+/// Which sample of a Monte-Carlo run to replay.
+#[derive(Debug, Clone, Copy)]
+pub struct Replay {
+    /// Sample index (0-based, as in `runs.parquet`).
+    pub sample: u64,
+    /// Master seed of the run (default: the study's `[run] seed`).
+    pub seed: Option<u64>,
+    /// Samples of the run (`--samples`): needed for a Latin hypercube, whose sample `I`
+    /// depends on the count.
+    pub samples: Option<u64>,
+}
+
+/// The scenario of controller `index` on sample `replay.sample` of a Monte-Carlo run of
+/// `study`, and its draw.
+pub fn sample_scenario(
+    study: &pouch_sim::study::Study,
+    index: usize,
+    replay: &Replay,
+) -> Result<(Scenario, Draw), McError> {
+    let unc = Uncertainty::from_study(study).map_err(McError::Uncertainty)?;
+    let i = replay.sample;
+    let total = match (unc.plan, replay.samples) {
+        (_, Some(n)) if i >= n => {
+            return Err(McError::Usage(format!(
+                "--sample {i} is not one of the run's {n} samples (0 to {})",
+                n.saturating_sub(1)
+            )));
+        }
+        (_, Some(n)) => n,
+        (Plan::LatinHypercube, None) if unc.dimensions() > 0 => {
+            return Err(McError::Usage(format!(
+                "{}: [uncertainty] draws a Latin hypercube, whose sample {i} depends on the sample count: give --samples N as in the run",
+                study.path
+            )));
+        }
+        (_, None) => i.saturating_add(1),
+    };
+    let seed = replay.seed.unwrap_or(study.run.seed);
+    let draw = Sampler::new(study, &unc, seed, total)
+        .draw(i)
+        .map_err(|e| McError::Usage(format!("{}: {e}", study.path)))?;
+    Ok((crate::runner::scenario(study, index, &draw), draw))
+}
+
+/// The drawn values of `draw` by their column names.
+pub fn drawn_values(
+    study: &pouch_sim::study::Study,
+    draw: &Draw,
+) -> serde_json::Map<String, serde_json::Value> {
+    let columns = Uncertainty::from_study(study)
+        .map(|u| u.columns())
+        .unwrap_or_default();
+    columns
+        .into_iter()
+        .zip(&draw.values)
+        .map(|(k, v)| (k, serde_json::json!(v)))
+        .collect()
 }
 
 /// Runs `scenario` and keeps its samples.

@@ -412,7 +412,8 @@ pub struct Draw {
     pub plant: Plant,
     /// The disturbance.
     pub disturbance: Disturbance,
-    /// Seed of sensor noise (and of a random disturbance).
+    /// Seed of sensor noise and of a random disturbance's knots: [`sample_seed`]`(master, index)`
+    /// (recorded as `noise_seed` and `disturbance_seed` in `runs.parquet`).
     pub seed: u64,
 }
 

@@ -37,8 +37,11 @@ mod tests {
     use super::*;
 
     fn warnings(text: &str, samples: u64) -> Vec<String> {
-        let study = Study::from_str(&format!("{text}\n[[controller]]\nkind = \"pid\"\n"), "s.toml")
-            .unwrap();
+        let study = Study::from_str(
+            &format!("{text}\n[[controller]]\nkind = \"pid\"\n"),
+            "s.toml",
+        )
+        .unwrap();
         let unc = Uncertainty::from_study(&study).unwrap();
         study_warnings(&study, &unc, samples)
     }

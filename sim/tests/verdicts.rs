@@ -26,11 +26,7 @@ fn rig_with_sine(frequency: f64) -> Study {
 }
 
 fn status_of(s: &Study, kind: ControllerKind) -> (RunStatus, f64, f64, f64) {
-    let i = s
-        .controllers
-        .iter()
-        .position(|c| c.kind() == kind)
-        .unwrap();
+    let i = s.controllers.iter().position(|c| c.kind() == kind).unwrap();
     let o = simulate(&s.scenario(i), |_| {});
     (
         o.status,
