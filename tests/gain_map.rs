@@ -143,7 +143,31 @@ fn the_map_has_its_columns_and_its_verdicts_hold_with_four_times_the_samples() {
         "nested at 100 Hz oscillates in every sample"
     );
     let limits = read(&large.join("gain_limits.parquet"));
-    assert!(limits.column("limit").is_ok() && limits.column("predicted_limit").is_ok());
+    for col in [
+        "ok_low",
+        "ok_high",
+        "ok_ranges",
+        "fails_inside",
+        "fails_below",
+        "fails_above",
+        "predicted_ok_high",
+        "verdict",
+    ] {
+        assert!(
+            limits.column(col).is_ok(),
+            "gain_limits.parquet lacks {col}"
+        );
+    }
+    // pid's kd at ts = 0.01: 0.005 ok, 0.02 oscillates — ok only at 0.005, fails above.
+    let gain = limits.column("gain").unwrap().str().unwrap().clone();
+    let ts = column_f64(&limits, "ts");
+    let row = (0..limits.height())
+        .find(|&i| gain.get(i) == Some("kd") && ts[i] == Some(0.01))
+        .unwrap();
+    assert_eq!(column_f64(&limits, "ok_high")[row], Some(0.005));
+    let flag = |c: &str| limits.column(c).unwrap().bool().unwrap().get(row);
+    assert_eq!(flag("fails_above"), Some(true));
+    assert_eq!(flag("fails_inside"), Some(false));
     for f in ["map_1_nested.png", "map_2_simplified.svg", "map_3_pid.png"] {
         assert!(large.join(f).exists(), "{f} missing");
     }
@@ -184,4 +208,45 @@ fn bad_sweeps_are_user_errors_and_write_nothing() {
         assert!(err.contains("[sweep]") && err.contains("bad"), "{err}");
         assert!(!out.join("gain_map.parquet").exists());
     }
+}
+
+#[test]
+fn a_controller_the_sweep_gives_no_axis_runs_once_and_gets_no_heatmap() {
+    // Regression (issue 15): these sweeps panicked in heatmap.rs.
+    let dir = tempdir("noaxis");
+    let base = "[run]\nduration = 6.0\nt_on = 1.0\ntrajectory_start = 1.0\ntime = \"digital\"\n[[controller]]\nkind = \"simplified\"\n[[controller]]\nkind = \"pid\"\n";
+    for (i, sweep) in [
+        "[sweep.1]\nalpha = [5.0, 10.0]\n",
+        "[sweep]\nalpha = [5.0, 10.0]\n",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let study = dir.join(format!("s{i}.toml"));
+        std::fs::write(&study, format!("{base}{sweep}")).unwrap();
+        let out = dir.join(format!("out{i}"));
+        let text = ok(&run(&[
+            "--samples",
+            "1",
+            study.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]));
+        let map = read(&out.join("gain_map.parquet"));
+        assert_eq!(
+            map.height(),
+            3,
+            "two simplified cells and pid's one: {text}"
+        );
+        assert!(out.join("map_1_simplified.png").exists());
+        let pid_maps = std::fs::read_dir(&out)
+            .unwrap()
+            .filter(|e| {
+                let name = e.as_ref().unwrap().file_name();
+                name.to_string_lossy().starts_with("map_2_")
+            })
+            .count();
+        assert_eq!(pid_maps, 0);
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -209,40 +209,64 @@ fn summary_matches_a_hand_computation_and_json_reports_it() {
     let rmse = runs.column("rmse_mm").unwrap().f64().unwrap().clone();
     let mut checked = 0;
     for (row, name) in ["nested", "simplified", "pid"].iter().enumerate() {
-        let mut x: Vec<f64> = (0..runs.height())
-            .filter(|&i| ctrl.get(i) == Some(name) && status.get(i) == Some("ok"))
-            .map(|i| rmse.get(i).unwrap())
-            .collect();
-        x.sort_by(f64::total_cmp);
-        let n_ok = summary.column("n_ok").unwrap().u64().unwrap().get(row);
-        assert_eq!(n_ok, Some(x.len() as u64), "{name} n_ok");
-        if x.len() < 3 {
-            // (25) at 100 Hz chatters at the clamps: no ok run to take statistics of.
-            continue;
+        // Main figures over every run that did not diverge, `ok_` ones over the ok runs.
+        for (prefix, keep) in [
+            (
+                "",
+                (|s: Option<&str>| s != Some("diverged")) as fn(Option<&str>) -> bool,
+            ),
+            ("ok_", |s| s == Some("ok")),
+        ] {
+            let mut x: Vec<f64> = (0..runs.height())
+                .filter(|&i| ctrl.get(i) == Some(name) && keep(status.get(i)))
+                .map(|i| rmse.get(i).unwrap())
+                .collect();
+            x.sort_by(f64::total_cmp);
+            let count = if prefix.is_empty() {
+                "n_not_diverged"
+            } else {
+                "n_ok"
+            };
+            let n_runs = summary.column(count).unwrap().u64().unwrap().get(row);
+            assert_eq!(n_runs, Some(x.len() as u64), "{name} {count}");
+            let get = |c: &str| {
+                let c = format!("{prefix}{c}");
+                summary.column(&c).unwrap().f64().unwrap().get(row).unwrap()
+            };
+            if x.is_empty() {
+                assert!(
+                    get("rmse_mm_mean").is_nan(),
+                    "{name}: NaN only without runs"
+                );
+                continue;
+            }
+            if x.len() < 3 {
+                continue;
+            }
+            checked += 1;
+            let n = x.len() as f64;
+            let mean = x.iter().sum::<f64>() / n;
+            let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            let h = (n - 1.0) * 0.9;
+            let p90 = x[h.floor() as usize]
+                + (h - h.floor()) * (x[h.ceil() as usize] - x[h.floor() as usize]);
+            assert!(
+                (get("rmse_mm_mean") - mean).abs() <= 1e-12 * mean,
+                "{name} {prefix}mean"
+            );
+            assert!((get("rmse_mm_sd") - sd).abs() <= 1e-12 * sd, "{name} sd");
+            assert!(
+                (get("rmse_mm_p90") - p90).abs() <= 1e-12 * p90,
+                "{name} p90"
+            );
+            assert_eq!(get("rmse_mm_max"), *x.last().unwrap());
+            let js = &v["controllers"][row];
+            assert_eq!(js["controller"], *name);
+            let key = format!("{prefix}rmse_mm");
+            assert!((js[&key]["mean"].as_f64().unwrap() - mean).abs() <= 1e-12 * mean);
         }
-        checked += 1;
-        let n = x.len() as f64;
-        let mean = x.iter().sum::<f64>() / n;
-        let sd = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-        let h = (n - 1.0) * 0.9;
-        let p90 = x[h.floor() as usize]
-            + (h - h.floor()) * (x[h.ceil() as usize] - x[h.floor() as usize]);
-        let get = |c: &str| summary.column(c).unwrap().f64().unwrap().get(row).unwrap();
-        assert!(
-            (get("rmse_mm_mean") - mean).abs() <= 1e-12 * mean,
-            "{name} mean"
-        );
-        assert!((get("rmse_mm_sd") - sd).abs() <= 1e-12 * sd, "{name} sd");
-        assert!(
-            (get("rmse_mm_p90") - p90).abs() <= 1e-12 * p90,
-            "{name} p90"
-        );
-        assert_eq!(get("rmse_mm_max"), *x.last().unwrap());
-        let js = &v["controllers"][row];
-        assert_eq!(js["controller"], *name);
-        assert!((js["rmse_mm"]["mean"].as_f64().unwrap() - mean).abs() <= 1e-12 * mean);
     }
-    assert!(checked >= 2, "too few controllers with ok runs");
+    assert!(checked >= 4, "too few controllers with runs to check");
     assert_eq!(v["paired"].as_array().unwrap().len(), 3);
     for f in [
         "rmse_nested.png",
@@ -264,13 +288,22 @@ fn without_uncertainty_every_sample_equals_the_trace() {
         .replace("duration = 22.0", "duration = 8.0");
     let study = write_study(&dir, &text);
     let out = dir.join("out");
-    ok(&run(&[
+    let o = run(&[
         "--samples",
         "4",
         study.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
-    ]));
+    ]);
+    ok(&o);
+    // Nothing is random: said on stderr and in the manifest.
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("warning") && err.contains("4 samples are copies"),
+        "{err}"
+    );
+    let manifest = std::fs::read_to_string(out.join("manifest.json")).unwrap();
+    assert!(manifest.contains("copies of one run"), "{manifest}");
     let runs = read(&out.join("runs.parquet"));
     let ctrl = runs.column("controller").unwrap().str().unwrap().clone();
     let rmse = runs.column("rmse_mm").unwrap().f64().unwrap().clone();
@@ -299,6 +332,97 @@ fn without_uncertainty_every_sample_equals_the_trace() {
             );
         }
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn trace_replays_a_sample_of_a_run_bit_for_bit() {
+    // Latin hypercube, sensor noise and a random disturbance: every sample differs.
+    let dir = tempdir("replay");
+    let study = write_study(&dir, STUDY);
+    let s = study.to_str().unwrap();
+    let out = dir.join("out");
+    ok(&run(&[
+        "--samples",
+        "6",
+        s,
+        "--seed",
+        "11",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let runs = read(&out.join("runs.parquet"));
+    let col_u64 = |n: &str| runs.column(n).unwrap().u64().unwrap().clone();
+    let (sample, noise, dist) = (
+        col_u64("sample"),
+        col_u64("noise_seed"),
+        col_u64("disturbance_seed"),
+    );
+    let ctrl = runs.column("controller").unwrap().str().unwrap().clone();
+    let rmse = runs.column("rmse_mm").unwrap().f64().unwrap().clone();
+    let mae = runs.column("mae_mm").unwrap().f64().unwrap().clone();
+    let seeds: std::collections::BTreeSet<u64> = noise.iter().flatten().collect();
+    assert_eq!(seeds.len(), 6, "one noise seed per sample");
+    for (name, i) in [("nested", 4u64), ("simplified", 0), ("pid", 5)] {
+        let row = (0..runs.height())
+            .find(|&r| sample.get(r) == Some(i) && ctrl.get(r) == Some(name))
+            .unwrap();
+        let csv = dir.join(format!("{name}{i}.csv"));
+        let t = ok(&run(&[
+            "trace",
+            s,
+            "--controller",
+            name,
+            "--sample",
+            &i.to_string(),
+            "--samples",
+            "6",
+            "--seed",
+            "11",
+            "--out",
+            csv.to_str().unwrap(),
+            "--json",
+        ]));
+        let t: serde_json::Value = serde_json::from_str(&t).unwrap();
+        assert_eq!(t["rmse_mm"].as_f64(), rmse.get(row), "{name} sample {i}");
+        assert_eq!(t["mae_mm"].as_f64(), mae.get(row), "{name} sample {i}");
+        assert_eq!(t["sample"]["noise_seed"].as_u64(), noise.get(row));
+        assert_eq!(t["sample"]["disturbance_seed"].as_u64(), dist.get(row));
+    }
+    // Another sample is another run; a Latin hypercube needs the run's sample count.
+    let t = ok(&run(&[
+        "trace",
+        s,
+        "--controller",
+        "pid",
+        "--sample",
+        "1",
+        "--samples",
+        "6",
+        "--seed",
+        "11",
+        "--out",
+        dir.join("other.csv").to_str().unwrap(),
+        "--json",
+    ]));
+    let t: serde_json::Value = serde_json::from_str(&t).unwrap();
+    let row5 = (0..runs.height())
+        .find(|&r| sample.get(r) == Some(5) && ctrl.get(r) == Some("pid"))
+        .unwrap();
+    assert_ne!(t["rmse_mm"].as_f64(), rmse.get(row5));
+    let o = run(&[
+        "trace",
+        s,
+        "--controller",
+        "pid",
+        "--sample",
+        "1",
+        "--out",
+        dir.join("no.csv").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--samples N"));
+    assert!(!dir.join("no.csv").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

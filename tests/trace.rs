@@ -125,6 +125,15 @@ fn bad_studies_exit_2_name_the_key_and_write_nothing() {
             "ts",
         ),
         ("[[controller]]\nkind = \"lqr\"\n", "lqr"),
+        // Milliseconds written as seconds: 10 s sampling of a 22 s run is refused.
+        (
+            "[run]\ntime = \"digital\"\n[digital]\nts = 10\n[[controller]]\nkind = \"pid\"\n",
+            "not a plausible sampling period",
+        ),
+        (
+            "[run]\ntime = \"digital\"\nduration = 5.0\nt_on = 1.0\n[digital]\nts = 0.6\n[[controller]]\nkind = \"pid\"\n",
+            "ts",
+        ),
         // Parts the trace does not run are checked too: a Monte-Carlo run would refuse them.
         (
             "[[controller]]\nkind = \"pid\"\n[uncertainty.plant]\ndamping = { dist = \"uniform\", rel = 2.0 }\n",
@@ -178,6 +187,43 @@ fn bad_studies_exit_2_name_the_key_and_write_nothing() {
             })
             .count(),
         0
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_digital_table_in_a_continuous_study_is_warned_about() {
+    let dir = tempdir("ignored");
+    let study = dir.join("s.toml");
+    std::fs::write(
+        &study,
+        "[run]\nduration = 6.0\n[digital]\nts = 0.01\n[[controller]]\nkind = \"pid\"\n",
+    )
+    .unwrap();
+    let out = dir.join("t.csv");
+    let o = run(&[
+        "trace",
+        study.to_str().unwrap(),
+        "--controller",
+        "pid",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("warning: "), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("[digital] is ignored"),
+        "{}",
+        stderr(&o)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["time"], "continuous");
+    assert!(
+        v["warnings"][0]
+            .as_str()
+            .unwrap()
+            .contains("continuous time")
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }

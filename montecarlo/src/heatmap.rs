@@ -433,6 +433,105 @@ pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gain_map::MapProvenance;
+    use crate::special::clopper_pearson;
+    use crate::sweep::Sweep;
+    use pouch_sim::study::Study;
+
+    /// A map of `text`'s sweep whose cells have `n_ok` of `n` samples ok, in cell order.
+    fn map(text: &str, n: u64, n_ok: &[u64]) -> MapResult {
+        let study = Study::from_str(text, "m.toml").unwrap();
+        let sweep = Sweep::from_study(&study).unwrap().unwrap();
+        let cells = sweep
+            .cells()
+            .into_iter()
+            .zip(n_ok)
+            .map(|(cell, &k)| CellSummary {
+                cell,
+                n,
+                n_ok: k,
+                n_diverged: 0,
+                n_oscillating: n - k,
+                n_saturated: 0,
+                n_poor_tracking: 0,
+                fraction_ok_ci: clopper_pearson(k, n, 0.05),
+                rmse_p50_mm: 0.05,
+                rmse_p95_mm: 0.1,
+                oscillation_hz: 16.0,
+                oscillation_error_p50_mm: 0.02,
+                bound: None,
+                prediction: None,
+                cell_ok: k as f64 >= OK_SHARE * n as f64,
+            })
+            .collect();
+        MapResult {
+            study,
+            sweep,
+            cells,
+            limits: Vec::new(),
+            provenance: MapProvenance {
+                tool: "pouch-mc".into(),
+                version: "0".into(),
+                study: "m.toml".into(),
+                study_sha256: String::new(),
+                seed: 1,
+                samples: n,
+                cells: 0,
+                cells_done: 0,
+                complete: true,
+                warnings: Vec::new(),
+            },
+            seconds: 0.0,
+        }
+    }
+
+    const TWO: &str = "[run]\ntime = \"digital\"\n[[controller]]\nkind = \"simplified\"\n[[controller]]\nkind = \"pid\"\n";
+
+    #[test]
+    fn only_ok_cells_are_coloured_and_titles_say_n_and_no_ok_cell() {
+        // simplified: α 5 (10 of 10 ok), 10 (9 of 10); pid: kd 0.01, 0.02 (none ok).
+        let r = map(
+            &format!(
+                "{TWO}[sweep.simplified]\nalpha = [5.0, 10.0]\n[sweep.pid]\nkd = [0.01, 0.02]\n"
+            ),
+            10,
+            &[10, 9, 0, 3],
+        );
+        let f = figures(&r);
+        assert_eq!(f.len(), 2);
+        assert!(f[0].title.contains("n = 10 per cell"), "{}", f[0].title);
+        assert!(!f[0].title.contains("NO OK CELL"), "{}", f[0].title);
+        assert!(f[1].title.contains("NO OK CELL"), "{}", f[1].title);
+        let cells = &f[0].cells;
+        assert_eq!(cell_value(cells[0].2), 0.1, "ok: coloured by p95 RMSE");
+        assert!(cell_value(cells[1].2).is_nan(), "90 % ok: neutral fill");
+        assert_eq!(failure_mark(cells[1].2), "O");
+        // 10/10: interval [69, 100] straddles 95 %; 9/10 too: more samples would decide.
+        assert!(straddles(cells[0].2) && straddles(cells[1].2));
+        assert!(!straddles(f[1].cells[0].2), "0/10: [0, 31]");
+    }
+
+    #[test]
+    fn a_controller_without_an_axis_has_no_figure_and_drawing_does_not_panic() {
+        let r = map(
+            &format!("{TWO}[sweep.1]\nalpha = [5.0, 10.0]\n"),
+            4,
+            &[4, 0, 4],
+        );
+        assert_eq!(
+            r.sweep.cells().len(),
+            3,
+            "pid: one cell at the study's gains"
+        );
+        let f = figures(&r);
+        assert_eq!(f.len(), 1);
+        let dir = std::env::temp_dir().join(format!("pouch-heatmap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        draw_maps(&r, &dir).unwrap();
+        assert!(dir.join("map_1_simplified.png").exists());
+        assert!(!dir.join("map_2_pid.png").exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn scale_ticks_have_three_significant_digits() {
