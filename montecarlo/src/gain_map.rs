@@ -99,6 +99,29 @@ impl CellSummary {
         self.prediction.map(|p| p.stable() == self.cell_ok)
     }
 
+    /// A cell of `n` samples, `n_ok` of them ok and the rest oscillating at 16 Hz (0.02 mm),
+    /// RMSE p50/p95 0.05/0.1 mm, without bound or prediction.
+    #[cfg(test)]
+    pub(crate) fn for_test(cell: Cell, n: u64, n_ok: u64) -> Self {
+        Self {
+            cell,
+            n,
+            n_ok,
+            n_diverged: 0,
+            n_oscillating: n - n_ok,
+            n_saturated: 0,
+            n_poor_tracking: 0,
+            fraction_ok_ci: clopper_pearson(n_ok, n, 0.05),
+            rmse_p50_mm: 0.05,
+            rmse_p95_mm: 0.1,
+            oscillation_hz: 16.0,
+            oscillation_error_p50_mm: 0.02,
+            bound: None,
+            prediction: None,
+            cell_ok: n_ok as f64 >= OK_SHARE * n as f64,
+        }
+    }
+
     /// The count of each failing status ([`RunStatus::FAILURES`] order).
     pub fn failures(&self) -> [(RunStatus, u64); 4] {
         [
@@ -772,4 +795,60 @@ pub fn to_json(r: &MapResult, out: &str) -> String {
         "gain_limits": limits,
     })
     .to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn predicted(rho: f64) -> Option<StabilityPrediction> {
+        Some(StabilityPrediction {
+            rho_max: rho,
+            rho_median: rho,
+            frequency_hz: 16.7,
+            points: 18,
+        })
+    }
+
+    fn cell(n_ok: u64, rho: f64) -> CellSummary {
+        let c = Cell {
+            controller: 0,
+            values: vec![0.01],
+        };
+        CellSummary {
+            prediction: predicted(rho),
+            oscillation_error_p50_mm: 0.003,
+            ..CellSummary::for_test(c, 200, n_ok)
+        }
+    }
+
+    #[test]
+    fn notes_say_which_to_trust_and_why() {
+        let classify = ClassifySettings::default();
+        // Table 2 PID at 10 ms: unstable in small signals, every sample ok.
+        let note = cell(200, 1.2).note(&classify);
+        assert!(note.starts_with("DISAGREE, trust the simulation"), "{note}");
+        assert!(note.contains("saturates in a small limit cycle"), "{note}");
+        assert!(note.contains("0.0030 mm"), "{note}");
+        assert!(
+            note.contains("below the 0.01 mm threshold (one encoder step)"),
+            "{note}"
+        );
+        assert!(note.contains("100 % of 200 samples ok"), "{note}");
+        // Predicted stable, but oscillating: quantization the prediction cannot see.
+        let note = cell(0, 0.9).note(&classify);
+        assert!(note.contains("predicted stable (ρ = 0.900)"), "{note}");
+        assert!(note.contains("limit cycle (16.0 Hz"), "{note}");
+        assert!(note.contains("exact sensors"), "{note}");
+        // Agreement is said as such; 186 of 200 (93 %) reaches 95 % in its interval.
+        assert!(
+            cell(0, 1.5)
+                .note(&classify)
+                .starts_with("agree: predicted unstable")
+        );
+        let close = cell(186, 0.9);
+        assert!(!close.cell_ok);
+        assert!(close.note(&classify).contains("more samples may decide"));
+        assert_eq!(close.dominant_failure(), Some(RunStatus::Oscillating));
+    }
 }

@@ -434,7 +434,6 @@ pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
 mod tests {
     use super::*;
     use crate::gain_map::MapProvenance;
-    use crate::special::clopper_pearson;
     use crate::sweep::Sweep;
     use pouch_sim::study::Study;
 
@@ -446,23 +445,7 @@ mod tests {
             .cells()
             .into_iter()
             .zip(n_ok)
-            .map(|(cell, &k)| CellSummary {
-                cell,
-                n,
-                n_ok: k,
-                n_diverged: 0,
-                n_oscillating: n - k,
-                n_saturated: 0,
-                n_poor_tracking: 0,
-                fraction_ok_ci: clopper_pearson(k, n, 0.05),
-                rmse_p50_mm: 0.05,
-                rmse_p95_mm: 0.1,
-                oscillation_hz: 16.0,
-                oscillation_error_p50_mm: 0.02,
-                bound: None,
-                prediction: None,
-                cell_ok: k as f64 >= OK_SHARE * n as f64,
-            })
+            .map(|(cell, &k)| CellSummary::for_test(cell, n, k))
             .collect();
         MapResult {
             study,
