@@ -341,9 +341,15 @@ mod tests {
     use super::*;
     use std::f64::consts::PI;
 
+    /// The verdict on `f(t) = (e, u)` sampled every `dt` over 22 s, samples from 0.
     fn run(f: impl Fn(f64) -> (f64, f64), dt: f64) -> Oscillation {
-        let settings = ClassifySettings::default();
-        let mut d = OscillationDetector::new(settings, 0.0, 22.0, dt);
+        run_forced(f, &[], dt)
+    }
+
+    /// The same, told the forcing frequencies.
+    fn run_forced(f: impl Fn(f64) -> (f64, f64), forcing: &[f64], dt: f64) -> Oscillation {
+        let mut d = OscillationDetector::new(ClassifySettings::default(), 0.0, 22.0, dt)
+            .with_forcing(forcing, dt);
         let n = (22.0 / dt).round() as usize;
         for k in 0..=n {
             let t = k as f64 * dt;
@@ -406,18 +412,6 @@ mod tests {
             d.push(t, 0.1 * (2.0 * PI * 7.0 * t).sin(), 0.0);
         }
         assert!(!d.finish().persistent);
-    }
-
-    fn run_forced(f: impl Fn(f64) -> (f64, f64), forcing: &[f64], dt: f64) -> Oscillation {
-        let mut d = OscillationDetector::new(ClassifySettings::default(), 4.0, 22.0, dt)
-            .with_forcing(forcing, dt);
-        let n = (22.0 / dt).round() as usize;
-        for k in 0..=n {
-            let t = k as f64 * dt;
-            let (e, u) = f(t);
-            d.push(t, e, u);
-        }
-        d.finish()
     }
 
     #[test]

@@ -16,7 +16,7 @@
 //! | [`closed_loop`] | §4.4, §5, §6 | the driver that owns time, sampling and recording |
 //! | [`digital_loop`] | §5 | the sampled loop, one control period at a time |
 //! | [`metrics`] | §7 | error statistics and run status |
-//! | [`classify`] | §7+ | oscillating and saturated runs |
+//! | [`classify`] | §7+ | oscillating, saturated and poorly tracking runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
 //! | [`study`] | — | the TOML study file that describes one scenario |
 //!

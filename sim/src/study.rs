@@ -13,7 +13,7 @@
 //! [solver]
 //! step = 0.001               # s, longest integrator step
 //! [theory]                   # constants of the §8 bounds
-//! [classify]                 # thresholds of `oscillating` and `saturated` (crate::classify)
+//! [classify]                 # thresholds of `oscillating`, `saturated`, `poor_tracking` (crate::classify)
 //! [plant]                    # MODEL.md §1 names; omitted = defaults
 //! damping = 100.0
 //! [model]                    # what the controllers believe; omitted keys take [plant]'s
