@@ -201,9 +201,9 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
         .collect();
     let lo = logs.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0 as i32 - 150);
+    let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0 as i32 - 190);
     let mut chart = ChartBuilder::on(&plot)
-        .caption(&f.title, ("sans-serif", 20))
+        .caption(&f.title, ("sans-serif", 17))
         .margin(12)
         .x_label_area_size(56)
         .y_label_area_size(72)
@@ -341,7 +341,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     // Legend: the colour scale and the marks.
     let lg = legend.margin(40, 40, 10, 10);
     let (_, h) = lg.dim_in_pixel();
-    let bar_h = (h as i32 - 280).max(60);
+    let bar_h = (h as i32 - 250).max(60);
     for k in 0..bar_h {
         let t = 1.0 - k as f64 / bar_h as f64;
         lg.draw(&Rectangle::new(
@@ -378,7 +378,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
         "% = samples ok",
         "[a–b] its 95 % interval,",
         "  ? straddles 95 %",
-        "D diverged, O oscillating",
+        "D diverged, O oscillating,",
         "S saturated, T poor tracking",
         "! disagrees with ρ",
         "red: predicted unstable",
@@ -409,7 +409,7 @@ pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
     crate::plots::register_font();
     for f in figures(r) {
         let size = (
-            (150 + 120 + 90 * f.x_values.len() as u32).max(640),
+            (190 + 120 + 90 * f.x_values.len() as u32).max(840),
             (140 + 60 * f.y_values.len() as u32).max(420),
         );
         let png = out.join(format!("{}.png", f.file));

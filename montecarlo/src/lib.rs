@@ -5,7 +5,8 @@
 //!   ([`merge`]);
 //! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
 //!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
-//! - `pouch-mc trace`: one nominal run's time series, §7 metrics and §8 bound ([`trace`],
+//! - `pouch-mc trace`: one nominal run's (or one replayed sample's) time series, §7 metrics and
+//!   §8 bound ([`trace`],
 //!   [`report`]).
 #![warn(missing_docs)]
 
