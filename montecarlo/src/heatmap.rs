@@ -342,7 +342,8 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     let lg = legend.margin(40, 40, 10, 10);
     let (_, h) = lg.dim_in_pixel();
     let bar_h = (h as i32 - 250).max(60);
-    for k in 0..bar_h {
+    // No ok cell: nothing is coloured, so no colour bar.
+    for k in (0..bar_h).filter(|_| hi.is_finite()) {
         let t = 1.0 - k as f64 / bar_h as f64;
         lg.draw(&Rectangle::new(
             [(0, k), (22, k + 1)],
