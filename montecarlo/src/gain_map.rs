@@ -178,8 +178,18 @@ impl CellSummary {
         }
         let why = match self.dominant_failure() {
             Some(RunStatus::Oscillating) => format!(
-                "the simulated loop sustains a limit cycle ({:.1} Hz, {:.4} mm RMS): encoder and DAC steps, sensor noise or the clamps keep it going, and the prediction, with exact sensors and no clamps, cannot see them",
-                self.oscillation_hz, self.oscillation_error_p50_mm
+                "the simulated loop sustains a limit cycle ({:.1} Hz, {}): encoder and DAC steps, sensor noise or the clamps keep it going, and the prediction, with exact sensors and no clamps, cannot see them",
+                self.oscillation_hz,
+                if self.oscillation_error_p50_mm > classify.error_rms_mm {
+                    format!("{:.4} mm RMS of error", self.oscillation_error_p50_mm)
+                } else {
+                    format!(
+                        "in the set points: the error stays at {:.4} mm RMS, under the {} mm threshold, while the command chatters beyond {} mbar",
+                        self.oscillation_error_p50_mm,
+                        classify.error_rms_mm,
+                        classify.command_rms_mbar
+                    )
+                }
             ),
             Some(RunStatus::PoorTracking) => format!(
                 "the loop is stable but does not follow the reference (RMSE above {} of the reference's RMS): stability is not tracking",
@@ -836,10 +846,28 @@ mod tests {
         );
         assert!(note.contains("100 % of 200 samples ok"), "{note}");
         // Predicted stable, but oscillating: quantization the prediction cannot see.
-        let note = cell(0, 0.9).note(&classify);
+        let loud = CellSummary {
+            oscillation_error_p50_mm: 0.02,
+            ..cell(0, 0.9)
+        };
+        let note = loud.note(&classify);
         assert!(note.contains("predicted stable (ρ = 0.900)"), "{note}");
-        assert!(note.contains("limit cycle (16.0 Hz"), "{note}");
+        assert!(
+            note.contains("limit cycle (16.0 Hz, 0.0200 mm RMS of error)"),
+            "{note}"
+        );
         assert!(note.contains("exact sensors"), "{note}");
+        // A cycle in the set points only (velocity quanta at 1 ms): said so.
+        let quiet = CellSummary {
+            oscillation_error_p50_mm: 0.0026,
+            ..cell(0, 0.999)
+        };
+        let note = quiet.note(&classify);
+        assert!(note.contains("in the set points"), "{note}");
+        assert!(
+            note.contains("the command chatters beyond 20 mbar"),
+            "{note}"
+        );
         // Agreement is said as such; 186 of 200 (93 %) reaches 95 % in its interval.
         assert!(
             cell(0, 1.5)
