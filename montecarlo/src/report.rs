@@ -48,6 +48,8 @@ pub struct TraceReport {
     pub status: String,
     /// RMSE of e from t_on, mm.
     pub rmse_mm: f64,
+    /// RMS of the reference over the same samples, mm (the scale of `poor_tracking`).
+    pub reference_rms_mm: f64,
     /// MAE, mm.
     pub mae_mm: f64,
     /// max |e|, mm.
@@ -120,6 +122,7 @@ impl TraceReport {
             },
             status: outcome.status.as_str().into(),
             rmse_mm: m.rmse_mm,
+            reference_rms_mm: m.reference_rms_mm,
             mae_mm: m.mae_mm,
             max_error_mm: m.max_error_mm,
             peak_p1_mbar: m.peak_p1_mbar,
@@ -193,7 +196,15 @@ impl TraceReport {
         row("status", self.status.clone());
         row("max |e|", format!("{:.4} mm", self.max_error_mm));
         row("MAE", format!("{:.6} mm", self.mae_mm));
-        row("RMSE", format!("{:.6} mm", self.rmse_mm));
+        row(
+            "RMSE",
+            format!(
+                "{:.6} mm ({:.2} of the reference's RMS, {:.4} mm)",
+                self.rmse_mm,
+                self.rmse_mm / self.reference_rms_mm,
+                self.reference_rms_mm
+            ),
+        );
         row("peak P1", format!("{:.1} mbar", self.peak_p1_mbar));
         row("peak P2", format!("{:.1} mbar", self.peak_p2_mbar));
         row(
