@@ -26,22 +26,28 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-#[test]
-fn trace_writes_the_csv_and_reports_json() {
-    let dir = tempdir("json");
-    let out = dir.join("trace.csv");
-    let study = studies().join("paper_sim.toml");
+/// `trace STUDY --controller KIND --out OUT --json`, which must succeed, and its JSON.
+fn trace_json(study: &Path, controller: &str, out: &Path) -> (Output, serde_json::Value) {
     let o = run(&[
         "trace",
         study.to_str().unwrap(),
         "--controller",
-        "nested",
+        controller,
         "--out",
         out.to_str().unwrap(),
         "--json",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = serde_json::from_slice(&o.stdout).unwrap();
+    (o, v)
+}
+
+#[test]
+fn trace_writes_the_csv_and_reports_json() {
+    let dir = tempdir("json");
+    let out = dir.join("trace.csv");
+    let study = studies().join("paper_sim.toml");
+    let (_, v) = trace_json(&study, "nested", &out);
     assert_eq!(v["controller"], "nested");
     assert_eq!(v["status"], "ok");
     let rmse = v["rmse_mm"].as_f64().unwrap();
@@ -200,24 +206,13 @@ fn a_digital_table_in_a_continuous_study_is_warned_about() {
         "[run]\nduration = 6.0\n[digital]\nts = 0.01\n[[controller]]\nkind = \"pid\"\n",
     )
     .unwrap();
-    let out = dir.join("t.csv");
-    let o = run(&[
-        "trace",
-        study.to_str().unwrap(),
-        "--controller",
-        "pid",
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (o, v) = trace_json(&study, "pid", &dir.join("t.csv"));
     assert!(stderr(&o).contains("warning: "), "{}", stderr(&o));
     assert!(
         stderr(&o).contains("[digital] is ignored"),
         "{}",
         stderr(&o)
     );
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["time"], "continuous");
     assert!(
         v["warnings"][0]
