@@ -227,8 +227,8 @@ fn summary_matches_a_hand_computation_and_json_reports_it() {
             } else {
                 "n_ok"
             };
-            let n_runs = summary.column(count).unwrap().u64().unwrap().get(row);
-            assert_eq!(n_runs, Some(x.len() as u64), "{name} {count}");
+            let n_runs = summary.column(count).unwrap().i64().unwrap().get(row);
+            assert_eq!(n_runs, Some(x.len() as i64), "{name} {count}");
             let get = |c: &str| {
                 let c = format!("{prefix}{c}");
                 summary.column(&c).unwrap().f64().unwrap().get(row).unwrap()
@@ -352,7 +352,13 @@ fn trace_replays_a_sample_of_a_run_bit_for_bit() {
         out.to_str().unwrap(),
     ]));
     let runs = read(&out.join("runs.parquet"));
-    let col_u64 = |n: &str| runs.column(n).unwrap().u64().unwrap().clone();
+    // Integers are stored signed; a seed's 64 bits come back with `as u64`.
+    let col_u64 = |n: &str| {
+        let c = runs.column(n).unwrap().i64().unwrap().clone();
+        (0..runs.height())
+            .map(|i| c.get(i).map(|v| v as u64))
+            .collect::<Vec<_>>()
+    };
     let (sample, noise, dist) = (
         col_u64("sample"),
         col_u64("noise_seed"),
@@ -361,11 +367,11 @@ fn trace_replays_a_sample_of_a_run_bit_for_bit() {
     let ctrl = runs.column("controller").unwrap().str().unwrap().clone();
     let rmse = runs.column("rmse_mm").unwrap().f64().unwrap().clone();
     let mae = runs.column("mae_mm").unwrap().f64().unwrap().clone();
-    let seeds: std::collections::BTreeSet<u64> = noise.iter().flatten().collect();
+    let seeds: std::collections::BTreeSet<u64> = noise.iter().flatten().copied().collect();
     assert_eq!(seeds.len(), 6, "one noise seed per sample");
     for (name, i) in [("nested", 4u64), ("simplified", 0), ("pid", 5)] {
         let row = (0..runs.height())
-            .find(|&r| sample.get(r) == Some(i) && ctrl.get(r) == Some(name))
+            .find(|&r| sample[r] == Some(i) && ctrl.get(r) == Some(name))
             .unwrap();
         let csv = dir.join(format!("{name}{i}.csv"));
         let t = ok(&run(&[
@@ -386,8 +392,8 @@ fn trace_replays_a_sample_of_a_run_bit_for_bit() {
         let t: serde_json::Value = serde_json::from_str(&t).unwrap();
         assert_eq!(t["rmse_mm"].as_f64(), rmse.get(row), "{name} sample {i}");
         assert_eq!(t["mae_mm"].as_f64(), mae.get(row), "{name} sample {i}");
-        assert_eq!(t["sample"]["noise_seed"].as_u64(), noise.get(row));
-        assert_eq!(t["sample"]["disturbance_seed"].as_u64(), dist.get(row));
+        assert_eq!(t["sample"]["noise_seed"].as_u64(), noise[row]);
+        assert_eq!(t["sample"]["disturbance_seed"].as_u64(), dist[row]);
     }
     // Another sample is another run; a Latin hypercube needs the run's sample count.
     let t = ok(&run(&[
@@ -407,7 +413,7 @@ fn trace_replays_a_sample_of_a_run_bit_for_bit() {
     ]));
     let t: serde_json::Value = serde_json::from_str(&t).unwrap();
     let row5 = (0..runs.height())
-        .find(|&r| sample.get(r) == Some(5) && ctrl.get(r) == Some("pid"))
+        .find(|&r| sample[r] == Some(5) && ctrl.get(r) == Some("pid"))
         .unwrap();
     assert_ne!(t["rmse_mm"].as_f64(), rmse.get(row5));
     let o = run(&[

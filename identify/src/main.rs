@@ -131,7 +131,10 @@ fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("pouch-id: error: {e}");
+            eprintln!(
+                "pouch-id: error: {}",
+                pouch_sim::error::excerpt(&e.to_string())
+            );
             ExitCode::from(e.exit_code())
         }
     }
@@ -231,7 +234,9 @@ fn run(cli: Cli) -> Result<(), IdError> {
             };
             let problem = build_problem(&opts)?;
             let points = grid::run_grid(&problem, &values);
-            grid::write_grid(&out, &param, &points, problem.len(), force)?;
+            let recordings: Vec<String> =
+                problem.recordings.iter().map(|r| r.path.clone()).collect();
+            grid::write_grid(&out, &param, &points, problem.len(), &recordings, force)?;
             if json {
                 println!(
                     "{}",

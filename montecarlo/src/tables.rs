@@ -1,10 +1,12 @@
-//! The Parquet outputs of a study, written with polars.
+//! The Parquet outputs of a study, written with polars through [`pouch_parquet`] (signed
+//! integers, plain strings: every reader opens and sorts them).
 //!
 //! - `runs.parquet`: one row per (sample, controller): `sample`, `controller`,
 //!   `controller_position` (1-based, file order), the gains, every drawn parameter,
 //!   `noise_seed` and `disturbance_seed` (the seeds of the sample's sensor noise and random
-//!   disturbance: both [`crate::uncertainty::sample_seed`]`(master seed, sample)`, so that
-//!   `pouch-mc trace --sample` replays the run), `status`, the MODEL.md §7 metrics, `t_end_s`
+//!   disturbance: both [`crate::uncertainty::sample_seed`]`(master seed, sample)`, its 64 bits
+//!   stored as a signed integer — `as u64` recovers it — so that `pouch-mc trace --sample`
+//!   replays the run), `status`, the MODEL.md §7 metrics, `t_end_s`
 //!   and `stroke_contacts`;
 //! - `summary.parquet`: one row per controller ([`crate::stats`]): status counts, fraction
 //!   ok, `<metric>_<stat>` over the runs that did not diverge and `ok_<metric>_<stat>` over
@@ -18,10 +20,8 @@
 use std::fs::File;
 use std::path::Path;
 
-use polars::io::parquet::write::BatchedWriter;
 use polars::prelude::{
-    Column, DataFrame, KeyValueMetadata, ParquetReader, ParquetWriter, PolarsError, SerReader,
-    SortMultipleOptions,
+    Column, DataFrame, DataType, ParquetReader, PolarsError, SerReader, SortMultipleOptions,
 };
 
 use pouch_sim::study::Study;
@@ -33,7 +33,7 @@ use crate::stats::{
 };
 
 /// Key of the provenance JSON in the Parquet metadata.
-pub const PROVENANCE_KEY: &str = "pouch.provenance";
+pub const PROVENANCE_KEY: &str = pouch_parquet::PROVENANCE_KEY;
 
 /// Gain names of the study's controllers, in order of first appearance.
 pub fn gain_columns(study: &Study) -> Vec<&'static str> {
@@ -98,7 +98,8 @@ pub fn runs_frame(
                 metric[k].push(v);
             }
             contacts.push(o.stroke_contacts);
-            seeds.push(s.draw.seed);
+            // The seed's 64 bits as a signed integer (Parquet readers have no portable u64).
+            seeds.push(s.draw.seed as i64);
             for (k, v) in s.draw.values.iter().enumerate() {
                 params[k].push(*v);
             }
@@ -143,10 +144,13 @@ pub fn figures_of(runs: &DataFrame, controllers: usize) -> Result<Figures, Strin
     let frame = |e: PolarsError| e.to_string();
     let sample = runs
         .column("sample")
+        // Written signed (readers without unsigned types); the indices are never negative.
+        .and_then(|c| c.cast(&DataType::UInt64))
         .and_then(|c| c.u64().cloned())
         .map_err(frame)?;
     let pos = runs
         .column("controller_position")
+        .and_then(|c| c.cast(&DataType::UInt32))
         .and_then(|c| c.u32().cloned())
         .map_err(frame)?;
     let status = runs
@@ -366,25 +370,17 @@ pub fn paired_frame(study: &Study, pairs: &[PairedSummary]) -> Result<DataFrame,
     DataFrame::new_infer_height(cols)
 }
 
-fn metadata(provenance: &str) -> Option<KeyValueMetadata> {
-    Some(KeyValueMetadata::from_static(vec![(
-        PROVENANCE_KEY.to_string(),
-        provenance.to_string(),
-    )]))
-}
-
-/// Writes `df` to `path` in one go, with the provenance.
+/// Writes `df` to `path` in one go, with the provenance ([`pouch_parquet`]: signed integers,
+/// plain strings, the file system's own error).
 pub fn write_parquet(path: &Path, df: &mut DataFrame, provenance: &str) -> Result<(), PolarsError> {
     let file = File::create(path)?;
-    ParquetWriter::new(file)
-        .with_key_value_metadata(metadata(provenance))
-        .finish(df)?;
+    pouch_parquet::write(file, df, &[(PROVENANCE_KEY, provenance)])?;
     Ok(())
 }
 
 /// A streaming writer of `runs.parquet`.
 pub struct RunsWriter {
-    writer: Option<BatchedWriter<File>>,
+    writer: Option<pouch_parquet::BatchWriter<File>>,
     path: std::path::PathBuf,
     provenance: String,
 }
@@ -403,12 +399,9 @@ impl RunsWriter {
     pub fn write(&mut self, df: &DataFrame) -> Result<(), PolarsError> {
         if self.writer.is_none() {
             let file = File::create(&self.path)?;
-            let w = ParquetWriter::new(file)
-                .with_key_value_metadata(metadata(&self.provenance))
-                .batched(df.schema())?;
-            self.writer = Some(w);
+            self.writer = Some(pouch_parquet::BatchWriter::new(file, df)?);
         }
-        self.writer.as_mut().expect("created above").write_batch(df)
+        Ok(self.writer.as_mut().expect("created above").write(df)?)
     }
 
     /// Closes the file (writing `empty` first if nothing was written).
@@ -416,7 +409,8 @@ impl RunsWriter {
         if self.writer.is_none() {
             self.write(empty)?;
         }
-        self.writer.expect("created above").finish()?;
+        let writer = self.writer.expect("created above");
+        writer.finish(&[(PROVENANCE_KEY, &self.provenance)])?;
         Ok(())
     }
 }

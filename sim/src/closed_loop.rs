@@ -25,6 +25,12 @@ use crate::units::{PA_PER_MBAR, m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
 /// Sample spacing of continuous-time runs, s (MODEL.md §7).
 pub const CONTINUOUS_SAMPLE: f64 = 1e-3;
 
+/// The most samples one run may record (control updates in digital time, `duration /`
+/// [`CONTINUOUS_SAMPLE`] in continuous time): each is a row of a trace, and the classifier's
+/// final window holds up to that many. Two million rows are a 2000 s continuous run, or a 22 s
+/// run sampled every 11 µs (the rig's is 2200 rows at 10 ms); a trace of them is ~140 MB of CSV.
+pub const MAX_ROWS: f64 = 2e6;
+
 /// Continuous or digital time (MODEL.md §5).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TimeMode {
@@ -61,8 +67,12 @@ pub struct Scenario {
     pub p_rest_mbar: f64,
     /// Continuous or digital.
     pub time: TimeMode,
-    /// Longest integrator step, s.
+    /// Longest integrator step, s: the study's `[solver] step` (∞ when the study leaves the
+    /// step to the engine). The engine takes the shorter of it and
+    /// [`crate::step_rule::automatic_step`], unless `fixed_step`.
     pub step: f64,
+    /// Take `step` as it is, beyond the automatic step (for studies of the integrator itself).
+    pub fixed_step: bool,
     /// Seed of the sensor noise.
     pub seed: u64,
     /// Thresholds of the oscillating / saturated classification.
@@ -81,6 +91,19 @@ impl Scenario {
             f.push(frequency);
         }
         f
+    }
+
+    /// The integrator's longest step for intervals of `interval` seconds (the control period or
+    /// the continuous sampling): the shorter of the interval, `step` and, unless `fixed_step`,
+    /// the step the flow laws allow ([`crate::step_rule::automatic_step`]).
+    pub fn plant_step(&self, interval: f64) -> f64 {
+        let step = if self.fixed_step {
+            self.step
+        } else {
+            self.step
+                .min(crate::step_rule::automatic_step(&self.plant, &self.model))
+        };
+        step.min(interval)
     }
 }
 
@@ -313,9 +336,7 @@ impl Recorder {
 }
 
 pub(crate) fn failure_time(f: StepFailure) -> f64 {
-    match f {
-        StepFailure::NonFinite { t } | StepFailure::StrokeContact { t } => t,
-    }
+    f.time()
 }
 
 /// The continuous-time run of `s`, whatever time mode it names; `on_sample` also sees the
@@ -337,7 +358,7 @@ fn run_continuous(
     let dt = CONTINUOUS_SAMPLE;
     let n = (s.duration / dt).round() as usize;
     let on_index = ((s.t_on / dt) - 1e-9).ceil().max(0.0) as usize;
-    let mut stepper = Stepper::new(&s.plant, s.cycling, s.step.min(dt), 0.0);
+    let mut stepper = Stepper::new(&s.plant, s.cycling, s.plant_step(dt), 0.0);
     let mut rec = Recorder::new(s, dt, n as f64 * dt);
     let f_d = |t: f64| s.disturbance.at(t);
     let mut y = initial_state(s);

@@ -10,6 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::closed_loop::MAX_ROWS;
 use crate::observer::ObserverDiscretization;
 
 /// Knobs of the digital loop, in the units of study files (s, mm, mbar gauge).
@@ -132,8 +133,9 @@ impl DigitalSettings {
 
     /// Checks the knobs that must fit inside a run of `duration` s (`ts`, `latency`), and that
     /// `ts` is a plausible sampling period (below [`MAX_TS`] and a tenth of the run: a longer
-    /// one leaves the loop almost open, and is most likely milliseconds written as seconds);
-    /// returns the key and the problem.
+    /// one leaves the loop almost open, and is most likely milliseconds written as seconds),
+    /// and that the run's control updates are at most [`MAX_ROWS`]; returns the key and the
+    /// problem.
     pub fn fits_in(&self, duration: f64) -> Result<(), (&'static str, String)> {
         if self.ts >= MAX_TS || self.ts > 0.1 * duration {
             return Err((
@@ -151,6 +153,17 @@ impl DigitalSettings {
                     format!("= {value} s is longer than the run ({duration} s)"),
                 ));
             }
+        }
+        let updates = duration / self.ts;
+        if updates > MAX_ROWS {
+            return Err((
+                "ts",
+                format!(
+                    "= {} s is {updates:.3e} control updates over the run's {duration} s; at most \
+                     {MAX_ROWS:e} (a recorded row each; the rig's 22 s at 10 ms is 2200)",
+                    self.ts
+                ),
+            ));
         }
         Ok(())
     }

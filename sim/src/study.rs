@@ -11,7 +11,7 @@
 //! [digital]                  # MODEL.md §5 knobs (s, mm, mbar); omitted = the rig's defaults
 //! ts = 0.01
 //! [solver]
-//! step = 0.001               # s, longest integrator step
+//! step = 0.001               # s, an upper bound on the engine's step (omitted: the engine's)
 //! [theory]                   # constants of the §8 bounds
 //! [classify]                 # thresholds of `oscillating`, `saturated`, `poor_tracking` (crate::classify)
 //! [plant]                    # MODEL.md §1 names; omitted = defaults
@@ -29,7 +29,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::classify::ClassifySettings;
-use crate::closed_loop::{Scenario, TimeMode};
+use crate::closed_loop::{CONTINUOUS_SAMPLE, MAX_ROWS, Scenario, TimeMode};
 use crate::controller::ControllerSpec;
 use crate::digital::DigitalSettings;
 use crate::disturbance::Disturbance;
@@ -150,16 +150,19 @@ impl Default for RunSection {
 }
 
 /// `[solver]`: integrator settings.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SolverSection {
-    /// Longest integrator step, s.
-    pub step: f64,
+    /// Longest integrator step, s: an upper bound on the step the engine chooses
+    /// ([`crate::step_rule`]); `None` leaves the step to the engine.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub step: Option<f64>,
 }
 
-impl Default for SolverSection {
-    fn default() -> Self {
-        Self { step: 1e-3 }
+impl SolverSection {
+    /// The upper bound, s (∞ when none is given).
+    pub fn longest_step(&self) -> f64 {
+        self.step.unwrap_or(f64::INFINITY)
     }
 }
 
@@ -226,7 +229,7 @@ impl Study {
     /// Reads and validates a study file.
     pub fn from_path(path: &Path) -> Result<Self, StudyError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| StudyError::Read {
+        let text = crate::files::read_text(path).map_err(|source| StudyError::Read {
             path: name.clone(),
             source,
         })?;
@@ -259,13 +262,12 @@ impl Study {
         digital
             .validate()
             .map_err(|(k, m)| invalid("digital", format!("`{k}` {m}")))?;
-        if !(file.solver.step.is_finite() && file.solver.step > 0.0) {
+        if let Some(step) = file.solver.step
+            && !(step.is_finite() && step > 0.0)
+        {
             return Err(invalid(
                 "solver",
-                format!(
-                    "`step` must be a finite number > 0, got {}",
-                    file.solver.step
-                ),
+                format!("`step` must be a finite number > 0, got {step}"),
             ));
         }
         for (key, v) in [
@@ -342,20 +344,65 @@ impl Study {
         study
             .check_physical_range()
             .map_err(|m| invalid("run", m))?;
-        // A run that would not end in reasonable time is refused rather than left to hang.
-        let steps = study.duration() / study.solver.step.min(crate::closed_loop::CONTINUOUS_SAMPLE);
+        study.check_size()?;
+        Ok(study)
+    }
+
+    /// Refuses a run that would not end in reasonable time or memory rather than leave it to
+    /// hang: more than [`MAX_ROWS`] recorded samples, [`MAX_STEPS`] integrator steps or
+    /// [`MAX_KNOTS`] knots of a random disturbance.
+    fn check_size(&self) -> Result<(), StudyError> {
+        let invalid = |section: &str, message: String| StudyError::Invalid {
+            path: self.path.clone(),
+            section: section.to_string(),
+            message,
+        };
+        let study = self;
+        let sample = match study.run.time {
+            // Control updates are bounded by `DigitalSettings::fits_in`.
+            TimeKind::Digital => study.digital.ts,
+            TimeKind::Continuous => CONTINUOUS_SAMPLE,
+        };
+        let rows = study.duration() / CONTINUOUS_SAMPLE;
+        if study.run.time == TimeKind::Continuous && rows > MAX_ROWS {
+            return Err(invalid(
+                "run",
+                format!(
+                    "`duration` = {} s is {rows:.3e} recorded samples at one per ms; at most \
+                     {MAX_ROWS:e} (a {} s run)",
+                    study.duration(),
+                    MAX_ROWS * CONTINUOUS_SAMPLE
+                ),
+            ));
+        }
+        if study.run.disturbance == DisturbanceKind::Random {
+            let knots = study.duration() / study.run.disturbance_spacing;
+            if knots > MAX_KNOTS {
+                return Err(invalid(
+                    "run",
+                    format!(
+                        "`disturbance_spacing` = {} s is {knots:.3e} knots of the random \
+                         disturbance over the run's {} s; at most {MAX_KNOTS:e}",
+                        study.run.disturbance_spacing,
+                        study.duration()
+                    ),
+                ));
+            }
+        }
+        let longest = study.solver.longest_step();
+        let steps = study.duration() / longest.min(sample);
         if steps > MAX_STEPS {
             return Err(invalid(
                 "solver",
                 format!(
                     "`step` = {} s over the run's {} s is {steps:.3e} steps; at most {MAX_STEPS:e} \
                      (a 22 s run at 1 ms is 22 000)",
-                    study.solver.step,
+                    longest.min(sample),
                     study.duration()
                 ),
             ));
         }
-        Ok(study)
+        Ok(())
     }
 
     /// What the study says that it will not do, in words for a warning line: a `[digital]`
@@ -465,7 +512,8 @@ impl Study {
                 TimeKind::Continuous => TimeMode::Continuous,
                 TimeKind::Digital => TimeMode::Digital(self.digital),
             },
-            step: self.solver.step,
+            step: self.solver.longest_step(),
+            fixed_step: false,
             seed: r.seed,
             classify: self.classify,
         }
@@ -563,8 +611,12 @@ fn merge_model(plant: &PlantParams, model: Option<&toml::Table>) -> Result<Plant
         .map_err(|e| e.to_string().trim_end().to_string())
 }
 
-/// The most integrator steps one run may take (`duration / step`): about a minute of computing.
-pub const MAX_STEPS: f64 = 1e8;
+/// The most integrator steps one run may take (`duration / step`, the step no longer than the
+/// sampling period): about a second of computing alone (~100 ns a step), 450 times the rig's run.
+pub const MAX_STEPS: f64 = 1e7;
+
+/// The most knots of a random disturbance (`duration / disturbance_spacing`): 800 kB a run.
+pub const MAX_KNOTS: f64 = 1e5;
 
 fn validate_run(r: &RunSection) -> Result<(), String> {
     let positive = |key: &str, v: f64| {
@@ -649,7 +701,17 @@ mod tests {
                 "[run]\ntrajectory = \"hold\"\nhold_position = -5.6\n",
                 "hold_position",
             ),
-            ("[run]\nduration = 1e300\n", "step"),
+            ("[run]\nduration = 1e300\n", "duration"),
+            ("[run]\nduration = 1e5\n", "duration"),
+            (
+                "[run]\ntime = \"digital\"\n[digital]\nts = 1e-7\n",
+                "control updates",
+            ),
+            (
+                "[run]\ndisturbance = \"random\"\ndisturbance_spacing = 1e-9\n",
+                "disturbance_spacing",
+            ),
+            ("[solver]\nstep = 1e-7\n", "step"),
             ("[solver]\nstep = 1e-9\n", "step"),
             ("[[controller]]\nkind = \"pid\"\np_mid = 1e6\n", "p_mid"),
             (
