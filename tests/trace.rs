@@ -26,22 +26,28 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-#[test]
-fn trace_writes_the_csv_and_reports_json() {
-    let dir = tempdir("json");
-    let out = dir.join("trace.csv");
-    let study = studies().join("paper_sim.toml");
+/// `trace STUDY --controller KIND --out OUT --json`, which must succeed, and its JSON.
+fn trace_json(study: &Path, controller: &str, out: &Path) -> (Output, serde_json::Value) {
     let o = run(&[
         "trace",
         study.to_str().unwrap(),
         "--controller",
-        "nested",
+        controller,
         "--out",
         out.to_str().unwrap(),
         "--json",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v = serde_json::from_slice(&o.stdout).unwrap();
+    (o, v)
+}
+
+#[test]
+fn trace_writes_the_csv_and_reports_json() {
+    let dir = tempdir("json");
+    let out = dir.join("trace.csv");
+    let study = studies().join("paper_sim.toml");
+    let (_, v) = trace_json(&study, "nested", &out);
     assert_eq!(v["controller"], "nested");
     assert_eq!(v["status"], "ok");
     let rmse = v["rmse_mm"].as_f64().unwrap();
@@ -125,6 +131,15 @@ fn bad_studies_exit_2_name_the_key_and_write_nothing() {
             "ts",
         ),
         ("[[controller]]\nkind = \"lqr\"\n", "lqr"),
+        // Milliseconds written as seconds: 10 s sampling of a 22 s run is refused.
+        (
+            "[run]\ntime = \"digital\"\n[digital]\nts = 10\n[[controller]]\nkind = \"pid\"\n",
+            "not a plausible sampling period",
+        ),
+        (
+            "[run]\ntime = \"digital\"\nduration = 5.0\nt_on = 1.0\n[digital]\nts = 0.6\n[[controller]]\nkind = \"pid\"\n",
+            "ts",
+        ),
         // Parts the trace does not run are checked too: a Monte-Carlo run would refuse them.
         (
             "[[controller]]\nkind = \"pid\"\n[uncertainty.plant]\ndamping = { dist = \"uniform\", rel = 2.0 }\n",
@@ -178,6 +193,32 @@ fn bad_studies_exit_2_name_the_key_and_write_nothing() {
             })
             .count(),
         0
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_digital_table_in_a_continuous_study_is_warned_about() {
+    let dir = tempdir("ignored");
+    let study = dir.join("s.toml");
+    std::fs::write(
+        &study,
+        "[run]\nduration = 6.0\n[digital]\nts = 0.01\n[[controller]]\nkind = \"pid\"\n",
+    )
+    .unwrap();
+    let (o, v) = trace_json(&study, "pid", &dir.join("t.csv"));
+    assert!(stderr(&o).contains("warning: "), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("[digital] is ignored"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(v["time"], "continuous");
+    assert!(
+        v["warnings"][0]
+            .as_str()
+            .unwrap()
+            .contains("continuous time")
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -6,7 +6,8 @@
 //!   checkpointed for `--resume` ([`checkpoint`]);
 //! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
 //!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
-//! - `pouch-mc trace`: one nominal run's time series, §7 metrics and §8 bound ([`trace`],
+//! - `pouch-mc trace`: one nominal run's (or one replayed sample's) time series, §7 metrics and
+//!   §8 bound ([`trace`],
 //!   [`report`]).
 #![warn(missing_docs)]
 
@@ -29,6 +30,7 @@ pub mod sweep;
 pub mod tables;
 pub mod trace;
 pub mod uncertainty;
+pub mod warnings;
 
 use thiserror::Error;
 

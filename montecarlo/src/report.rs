@@ -18,6 +18,21 @@ pub struct BoundReport {
     pub conditions_met: bool,
 }
 
+/// The Monte-Carlo sample a trace replays.
+#[derive(Debug, Clone, Serialize)]
+pub struct SampleReport {
+    /// Sample index.
+    pub index: u64,
+    /// Master seed of the run.
+    pub seed: u64,
+    /// Seed of the sensor noise (as in `runs.parquet`).
+    pub noise_seed: u64,
+    /// Seed of a random disturbance (as in `runs.parquet`).
+    pub disturbance_seed: u64,
+    /// The drawn parameters by name.
+    pub drawn: serde_json::Map<String, serde_json::Value>,
+}
+
 /// Everything `trace` reports about a run.
 #[derive(Debug, Clone, Serialize)]
 pub struct TraceReport {
@@ -33,6 +48,8 @@ pub struct TraceReport {
     pub status: String,
     /// RMSE of e from t_on, mm.
     pub rmse_mm: f64,
+    /// RMS of the reference over the same samples, mm (the scale of `poor_tracking`).
+    pub reference_rms_mm: f64,
     /// MAE, mm.
     pub mae_mm: f64,
     /// max |e|, mm.
@@ -63,6 +80,10 @@ pub struct TraceReport {
     pub trace: String,
     /// Its data rows.
     pub rows: usize,
+    /// The Monte-Carlo sample replayed (null for the nominal run).
+    pub sample: Option<SampleReport>,
+    /// What the study cannot mean as written.
+    pub warnings: Vec<String>,
 }
 
 impl TraceReport {
@@ -101,6 +122,7 @@ impl TraceReport {
             },
             status: outcome.status.as_str().into(),
             rmse_mm: m.rmse_mm,
+            reference_rms_mm: m.reference_rms_mm,
             mae_mm: m.mae_mm,
             max_error_mm: m.max_error_mm,
             peak_p1_mbar: m.peak_p1_mbar,
@@ -116,6 +138,8 @@ impl TraceReport {
             bound,
             trace: trace.to_string(),
             rows,
+            sample: None,
+            warnings: Vec::new(),
         }
     }
 
@@ -146,10 +170,41 @@ impl TraceReport {
         row("study", self.study.clone());
         row("controller", format!("{} ({gains})", self.controller));
         row("time", self.time.clone());
+        if let Some(s) = &self.sample {
+            let drawn = s
+                .drawn
+                .iter()
+                .map(|(k, v)| format!("{k} = {v}"))
+                .collect::<Vec<_>>()
+                .join(", ");
+            row(
+                "sample",
+                format!(
+                    "{} of the run with seed {} (noise seed {}, disturbance seed {}){}",
+                    s.index,
+                    s.seed,
+                    s.noise_seed,
+                    s.disturbance_seed,
+                    if drawn.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; {drawn}")
+                    }
+                ),
+            );
+        }
         row("status", self.status.clone());
         row("max |e|", format!("{:.4} mm", self.max_error_mm));
         row("MAE", format!("{:.6} mm", self.mae_mm));
-        row("RMSE", format!("{:.6} mm", self.rmse_mm));
+        row(
+            "RMSE",
+            format!(
+                "{:.6} mm ({:.2} of the reference's RMS, {:.4} mm)",
+                self.rmse_mm,
+                self.rmse_mm / self.reference_rms_mm,
+                self.reference_rms_mm
+            ),
+        );
         row("peak P1", format!("{:.1} mbar", self.peak_p1_mbar));
         row("peak P2", format!("{:.1} mbar", self.peak_p2_mbar));
         row(

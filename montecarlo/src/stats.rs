@@ -1,11 +1,15 @@
 //! Aggregate statistics of a Monte-Carlo study: per controller and per pair of controllers.
 //!
 //! - fraction ok with its exact (Clopper–Pearson) 95 % interval;
-//! - over the `ok` runs: mean, sample standard deviation (n − 1), quantiles p50, p90, p95, p99
-//!   by linear interpolation between order statistics (`h = (n − 1) p`, Hyndman–Fan type 7,
-//!   the default of NumPy and R), and the maximum;
-//! - per pair (a, b), over the samples where both are ok: the mean RMSE difference a − b with a
-//!   95 % Student-t interval, and the fractions of samples where each is strictly better.
+//! - over the runs that did **not diverge** (every status but `diverged`: an oscillating or
+//!   poorly tracking run still has an error to measure), and beside them over the `ok` runs
+//!   only: mean, sample standard deviation (n − 1), quantiles p50, p90, p95, p99 by linear
+//!   interpolation between order statistics (`h = (n − 1) p`, Hyndman–Fan type 7, the default
+//!   of NumPy and R), and the maximum. NaN only where no run qualifies (and the sd of a single
+//!   run); [`ControllerSummary::note`] says which;
+//! - per pair (a, b), over the samples where neither diverged, and beside it over those where
+//!   both are ok: the mean RMSE difference a − b with a 95 % Student-t interval, and the
+//!   fractions of samples where each is strictly better.
 
 use pouch_sim::RunStatus;
 
@@ -71,16 +75,16 @@ pub struct OutOfOrder {
     pub controller: usize,
 }
 
-/// What a study's figures say: per controller, per pair, and the `ok` RMSEs (sorted) that the
-/// histograms draw.
+/// What a study's figures say: per controller, per pair, and the RMSEs of the runs that did
+/// not diverge (sorted) that the histograms draw.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Statistics {
     /// Per controller.
     pub summaries: Vec<ControllerSummary>,
     /// Per pair of controllers.
     pub pairs: Vec<PairedSummary>,
-    /// Per controller, the RMSE of its `ok` runs, ascending, mm.
-    pub ok_rmse: Vec<Vec<f64>>,
+    /// Per controller, the RMSE of its runs that did not diverge, ascending, mm.
+    pub rmse: Vec<Vec<f64>>,
 }
 
 impl Figures {
@@ -131,64 +135,61 @@ impl Figures {
         self.status.iter().map(Vec::len).min().unwrap_or(0)
     }
 
-    /// The summaries and paired comparisons; sorts the columns in place on the way.
-    pub fn statistics(mut self) -> Statistics {
+    /// The summaries and paired comparisons.
+    pub fn statistics(self) -> Statistics {
         let pairs = paired(&self);
         let summaries: Vec<ControllerSummary> =
             (0..self.controllers()).map(|c| self.summarize(c)).collect();
-        let ok_rmse = self
-            .metrics
-            .into_iter()
-            .zip(&summaries)
-            .map(|([mut rmse, ..], s)| {
-                rmse.truncate(s.n_ok as usize);
-                rmse
+        let rmse = (0..self.controllers())
+            .map(|c| {
+                let mut v = self.values(c, 0, |st| st != RunStatus::Diverged);
+                v.sort_by(f64::total_cmp);
+                v
             })
             .collect();
         Statistics {
             summaries,
             pairs,
-            ok_rmse,
+            rmse,
         }
     }
 
-    /// Controller `c`'s summary; leaves each metric column with its `ok` values first, sorted.
-    fn summarize(&mut self, c: usize) -> ControllerSummary {
+    /// Controller `c`'s values of metric `k` over the runs whose status `keep` accepts.
+    fn values(&self, c: usize, k: usize, keep: impl Fn(RunStatus) -> bool) -> Vec<f64> {
+        self.status[c]
+            .iter()
+            .zip(&self.metrics[c][k])
+            .filter(|(st, _)| keep(**st))
+            .map(|(_, v)| *v)
+            .collect()
+    }
+
+    /// Controller `c`'s summary.
+    fn summarize(&self, c: usize) -> ControllerSummary {
         let status = &self.status[c];
         let n = status.len() as u64;
         let count = |st: RunStatus| status.iter().filter(|&&r| r == st).count() as u64;
         let n_ok = count(RunStatus::Ok);
-        let n_failed = [
-            count(RunStatus::Diverged),
-            count(RunStatus::Oscillating),
-            count(RunStatus::Saturated),
-        ];
-        let metrics = self.metrics[c]
-            .iter_mut()
-            .map(|column| {
-                // Move the ok runs' values to the front (stable), then sort them there.
-                let mut kept = 0;
-                for (i, st) in status.iter().enumerate() {
-                    if *st == RunStatus::Ok {
-                        column.swap(kept, i);
-                        kept += 1;
-                    }
-                }
-                metric_stats(&mut column[..kept])
-            })
-            .collect();
+        let n_failed = RunStatus::FAILURES.map(count);
+        let over = |keep: &dyn Fn(RunStatus) -> bool| -> Vec<MetricStats> {
+            (0..METRICS.len())
+                .map(|k| metric_stats(&mut self.values(c, k, keep)))
+                .collect()
+        };
         ControllerSummary {
             index: c,
             n,
             n_ok,
             n_failed,
+            n_not_diverged: n - n_failed[0],
             fraction_ok: if n == 0 {
                 f64::NAN
             } else {
                 n_ok as f64 / n as f64
             },
             fraction_ok_ci95: clopper_pearson(n_ok, n, 0.05),
-            metrics,
+            metrics: over(&|st| st != RunStatus::Diverged),
+            metrics_ok: over(&|st| st == RunStatus::Ok),
         }
     }
 }
@@ -221,14 +222,44 @@ pub struct ControllerSummary {
     pub n: u64,
     /// Runs with status ok.
     pub n_ok: u64,
-    /// Runs per failing status: diverged, oscillating, saturated.
-    pub n_failed: [u64; 3],
+    /// Runs per failing status: diverged, oscillating, saturated, poor tracking
+    /// ([`RunStatus::FAILURES`]).
+    pub n_failed: [u64; 4],
+    /// Runs that did not diverge (the main statistics' sample).
+    pub n_not_diverged: u64,
     /// n_ok / n.
     pub fraction_ok: f64,
     /// Clopper–Pearson 95 % interval of the fraction ok.
     pub fraction_ok_ci95: (f64, f64),
-    /// Per metric, in [`METRICS`] order (NaN where no run is ok).
+    /// Per metric, in [`METRICS`] order, over the runs that did not diverge (NaN where every
+    /// run diverged).
     pub metrics: Vec<MetricStats>,
+    /// The same over the ok runs only (NaN where no run is ok).
+    pub metrics_ok: Vec<MetricStats>,
+}
+
+impl ControllerSummary {
+    /// Why some statistics are NaN, in words (none when every figure is a number).
+    pub fn note(&self) -> Option<String> {
+        let none_ok = "no run is ok: the ok-only statistics are NaN";
+        let single =
+            |n: u64, what: &str| (n == 1).then(|| format!("a single {what} run: its sd is NaN"));
+        let notes: Vec<String> = if self.n == 0 {
+            vec!["no run: every statistic is NaN".into()]
+        } else if self.n_not_diverged == 0 {
+            vec!["every run diverged: no statistic of the error (NaN)".into()]
+        } else {
+            [
+                (self.n_ok == 0).then(|| none_ok.to_string()),
+                single(self.n_not_diverged, "non-diverged"),
+                single(self.n_ok, "ok"),
+            ]
+            .into_iter()
+            .flatten()
+            .collect()
+        };
+        (!notes.is_empty()).then(|| notes.join("; "))
+    }
 }
 
 /// Paired comparison of two controllers on the same samples.
@@ -238,7 +269,16 @@ pub struct PairedSummary {
     pub a: usize,
     /// Second controller.
     pub b: usize,
-    /// Samples where both are ok.
+    /// Over the samples where neither diverged.
+    pub not_diverged: Comparison,
+    /// Over the samples where both are ok.
+    pub ok: Comparison,
+}
+
+/// RMSE(a) − RMSE(b) over a set of paired samples.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Comparison {
+    /// Paired samples.
     pub n_pairs: u64,
     /// Mean of RMSE(a) − RMSE(b), mm.
     pub mean_rmse_diff_mm: f64,
@@ -291,59 +331,67 @@ fn paired(figures: &Figures) -> Vec<PairedSummary> {
     let mut out = Vec::new();
     for a in 0..controllers {
         for b in a + 1..controllers {
-            let mut diffs = Vec::new();
-            let (mut a_wins, mut b_wins) = (0u64, 0u64);
             let runs = |c: usize| figures.status[c].iter().zip(&figures.metrics[c][0]);
-            for ((sa, ra), (sb, rb)) in runs(a).zip(runs(b)) {
-                if *sa == RunStatus::Ok && *sb == RunStatus::Ok {
-                    let d = ra - rb;
-                    diffs.push(d);
-                    if d < 0.0 {
-                        a_wins += 1;
-                    } else if d > 0.0 {
-                        b_wins += 1;
-                    }
-                }
-            }
-            let n = diffs.len() as f64;
-            let mean = diffs.iter().sum::<f64>() / n;
-            let ci = if diffs.len() > 1 {
-                let sd =
-                    (diffs.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / (n - 1.0)).sqrt();
-                let half = t_quantile(0.975, n - 1.0) * sd / n.sqrt();
-                (mean - half, mean + half)
-            } else {
-                (f64::NAN, f64::NAN)
+            let compare = |both: fn(RunStatus) -> bool| {
+                let diffs: Vec<f64> = runs(a)
+                    .zip(runs(b))
+                    .filter(|((sa, _), (sb, _))| both(**sa) && both(**sb))
+                    .map(|((_, ra), (_, rb))| ra - rb)
+                    .collect();
+                comparison(&diffs)
             };
             out.push(PairedSummary {
                 a,
                 b,
-                n_pairs: diffs.len() as u64,
-                mean_rmse_diff_mm: mean,
-                ci95_mm: ci,
-                fraction_a_wins: a_wins as f64 / n,
-                fraction_b_wins: b_wins as f64 / n,
+                not_diverged: compare(|s| s != RunStatus::Diverged),
+                ok: compare(|s| s == RunStatus::Ok),
             });
         }
     }
     out
 }
 
+/// Mean, 95 % t interval and win fractions of paired differences.
+fn comparison(diffs: &[f64]) -> Comparison {
+    let n = diffs.len() as f64;
+    let mean = diffs.iter().sum::<f64>() / n;
+    let ci = if diffs.len() > 1 {
+        let sd = (diffs.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / (n - 1.0)).sqrt();
+        let half = t_quantile(0.975, n - 1.0) * sd / n.sqrt();
+        (mean - half, mean + half)
+    } else {
+        (f64::NAN, f64::NAN)
+    };
+    let wins = |f: fn(&f64) -> bool| diffs.iter().filter(|d| f(d)).count() as f64 / n;
+    Comparison {
+        n_pairs: diffs.len() as u64,
+        mean_rmse_diff_mm: mean,
+        ci95_mm: ci,
+        fraction_a_wins: wins(|d| *d < 0.0),
+        fraction_b_wins: wins(|d| *d > 0.0),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn fig(sample: u64, controller: usize, ok: bool, rmse: f64) -> RunFigures {
+    fn run(sample: u64, controller: usize, status: RunStatus, rmse: f64) -> RunFigures {
         RunFigures {
             sample,
             controller,
-            status: if ok {
-                RunStatus::Ok
-            } else {
-                RunStatus::Diverged
-            },
+            status,
             metrics: [rmse, rmse / 2.0, rmse * 3.0, 200.0, 150.0],
         }
+    }
+
+    fn fig(sample: u64, controller: usize, ok: bool, rmse: f64) -> RunFigures {
+        let status = if ok {
+            RunStatus::Ok
+        } else {
+            RunStatus::Diverged
+        };
+        run(sample, controller, status, rmse)
     }
 
     #[test]
@@ -357,36 +405,72 @@ mod tests {
 
     #[test]
     fn summary_matches_a_hand_computation() {
+        use RunStatus::{Diverged, Ok, Oscillating};
         let runs = vec![
-            fig(0, 0, true, 1.0),
-            fig(0, 1, true, 2.0),
-            fig(1, 0, true, 3.0),
-            fig(1, 1, false, 9.0),
-            fig(2, 0, true, 5.0),
-            fig(2, 1, true, 4.0),
+            run(0, 0, Ok, 1.0),
+            run(0, 1, Ok, 2.0),
+            run(0, 2, Diverged, 7.0),
+            run(1, 0, Ok, 3.0),
+            run(1, 1, Diverged, 9.0),
+            run(1, 2, Diverged, 7.0),
+            run(2, 0, Ok, 5.0),
+            run(2, 1, Oscillating, 4.0),
+            run(2, 2, Diverged, 7.0),
         ];
-        let mut figures = Figures::with_capacity(2, 0);
+        let mut figures = Figures::with_capacity(3, 0);
         for r in runs {
             figures.push(r).unwrap();
         }
         let stats = figures.statistics();
         let s = &stats.summaries;
-        assert_eq!((s[0].n, s[0].n_ok), (3, 3));
-        assert_eq!((s[1].n, s[1].n_ok), (3, 2));
+        assert_eq!((s[0].n, s[0].n_ok, s[0].n_not_diverged), (3, 3, 3));
+        assert_eq!((s[1].n, s[1].n_ok, s[1].n_not_diverged), (3, 1, 2));
+        assert_eq!(s[1].n_failed, [1, 1, 0, 0]);
         let r = s[0].metrics[0];
         assert_eq!(r.mean, 3.0);
         assert_eq!(r.sd, 2.0);
         assert_eq!(r.p50, 3.0);
         assert!((r.p90 - 4.6).abs() < 1e-12);
         assert_eq!(r.max, 5.0);
-        assert_eq!(s[1].metrics[0].mean, 3.0, "the diverged run is left out");
-        let p = &stats.pairs;
-        assert_eq!(stats.ok_rmse, vec![vec![1.0, 3.0, 5.0], vec![2.0, 4.0]]);
-        assert_eq!(p[0].n_pairs, 2);
-        assert_eq!(p[0].mean_rmse_diff_mm, 0.0); // (1 − 2 + 5 − 4)/2
-        assert_eq!((p[0].fraction_a_wins, p[0].fraction_b_wins), (0.5, 0.5));
+        assert_eq!(s[0].metrics_ok[0], r, "every run ok: the same figures");
+        assert_eq!(s[0].note(), None);
+        // The oscillating run counts in the main figures, not in the ok-only ones.
+        assert_eq!(
+            s[1].metrics[0].mean, 3.0,
+            "(2 + 4)/2, the diverged run left out"
+        );
+        assert_eq!(s[1].metrics[0].max, 4.0);
+        assert_eq!(s[1].metrics_ok[0].mean, 2.0);
+        assert!(s[1].metrics_ok[0].sd.is_nan());
+        assert_eq!(
+            s[1].note().as_deref(),
+            Some("a single ok run: its sd is NaN")
+        );
+        assert!(s[2].metrics[0].mean.is_nan());
+        assert!(s[2].note().unwrap().starts_with("every run diverged"));
+        assert_eq!(
+            stats.rmse,
+            vec![vec![1.0, 3.0, 5.0], vec![2.0, 4.0], vec![]]
+        );
+        // Pair (0, 1): samples 0 and 2 where neither diverged (−1, +1); sample 0 both ok.
+        let p = &stats.pairs[0];
+        assert_eq!(p.not_diverged.n_pairs, 2);
+        assert_eq!(p.not_diverged.mean_rmse_diff_mm, 0.0);
+        assert_eq!(
+            (
+                p.not_diverged.fraction_a_wins,
+                p.not_diverged.fraction_b_wins
+            ),
+            (0.5, 0.5)
+        );
         // sd of {−1, 1} = √2, t(0.975, 1) = 12.706: half width 12.706.
-        assert!((p[0].ci95_mm.1 - 12.706_204_736).abs() < 1e-6);
+        assert!((p.not_diverged.ci95_mm.1 - 12.706_204_736).abs() < 1e-6);
+        assert_eq!(p.ok.n_pairs, 1);
+        assert_eq!(p.ok.mean_rmse_diff_mm, -1.0);
+        assert_eq!((p.ok.fraction_a_wins, p.ok.fraction_b_wins), (1.0, 0.0));
+        assert!(p.ok.ci95_mm.0.is_nan());
+        // Pair (0, 2): controller 2 always diverged.
+        assert_eq!(stats.pairs[1].not_diverged.n_pairs, 0);
     }
 
     #[test]

@@ -76,6 +76,9 @@ pub struct Provenance {
     pub controllers: Vec<String>,
     /// Drawn parameters, in column order.
     pub parameters: Vec<String>,
+    /// What the study cannot mean as written ([`crate::warnings`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// Options of `run`.
@@ -302,6 +305,7 @@ pub fn run_study(
             .map(|c| c.kind().id().to_string())
             .collect(),
         parameters: unc.columns(),
+        warnings: crate::warnings::study_warnings(&study, &unc, opts.samples),
     };
     // Opened without refusing earlier results: what to say about them depends on the
     // checkpoint beside them.
