@@ -33,6 +33,7 @@ pub mod digital_loop;
 pub mod disturbance;
 pub mod error;
 pub mod files;
+pub mod fit_file;
 pub mod flow;
 pub mod integrator;
 pub mod kernel;
