@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 use pouch_sim::params::PlantParams;
 
 use crate::data::{DataError, read_recording};
-use crate::fit::{FitResult, fit};
+use crate::fit::{FitResult, ParamResult, fit};
+use pouch_sim::fit_file::{FitCombination, FitFile, FitSection};
 use crate::problem::{FitProblem, FitSpec, default_bounds};
 
 /// Errors of `pouch-id`: user errors (exit 2) and failures (exit 1).
@@ -253,85 +254,62 @@ pub fn run_fit(opts: &FitOptions) -> Result<(FitProblem, FitResult), IdError> {
     Ok((problem, result))
 }
 
-/// `fit.toml`: estimates at top level, uncertainty in `[fit]` (covariance in natural units).
-pub fn fit_toml(problem: &FitProblem, r: &FitResult, sources: &[PathBuf]) -> String {
-    let mut s = format!(
-        "# pouch-id fit of {}\n# estimates (MODEL.md names, SI); [fit] holds their uncertainty\n",
-        sources
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-    for p in &r.parameters {
-        s.push_str(&format!("{} = {:e}\n", p.name, p.estimate));
-    }
-    let names: Vec<String> = r
-        .parameters
-        .iter()
-        .map(|p| format!("\"{}\"", p.name))
-        .collect();
-    let list = |v: Vec<String>| format!("[{}]", v.join(", "));
-    s.push_str(&format!("\n[fit]\nnames = {}\n", list(names)));
-    s.push_str(&format!(
-        "std_error = {}\n",
-        list(
-            r.parameters
-                .iter()
-                .map(|p| format!("{:e}", p.std_error))
-                .collect()
-        )
-    ));
-    s.push_str(&format!(
-        "ci95_low = {}\n",
-        list(
-            r.parameters
-                .iter()
-                .map(|p| format!("{:e}", p.ci95[0]))
-                .collect()
-        )
-    ));
-    s.push_str(&format!(
-        "ci95_high = {}\n",
-        list(
-            r.parameters
-                .iter()
-                .map(|p| format!("{:e}", p.ci95[1]))
-                .collect()
-        )
-    ));
-    s.push_str(&format!(
-        "identifiable = {}\n",
-        list(
-            r.parameters
-                .iter()
-                .map(|p| p.identifiable.to_string())
-                .collect()
-        )
-    ));
-    s.push_str(&format!(
-        "verdict = {}\n",
-        list(
-            r.parameters
-                .iter()
-                .map(|p| format!("\"{}\"", p.verdict.id()))
-                .collect()
-        )
-    ));
-    s.push_str(&format!("reduced_chi2 = {:e}\n", r.reduced_chi2));
-    s.push_str("covariance = [\n");
-    for (a, pa) in r.parameters.iter().enumerate() {
-        let row: Vec<String> = r
+/// The fit file of result `r` of recordings `sources` ([`FitFile`]: estimates at top level,
+/// uncertainty in `[fit]`, covariance in natural units), pointing at `posterior` samples if
+/// given (a path relative to the fit file).
+pub fn fit_file(r: &FitResult, sources: &[PathBuf], posterior: Option<String>) -> FitFile {
+    let each = |f: &dyn Fn(&ParamResult) -> f64| r.parameters.iter().map(f).collect::<Vec<_>>();
+    FitFile {
+        estimates: r
             .parameters
             .iter()
-            .enumerate()
-            .map(|(b, pb)| format!("{:e}", r.correlation[a][b] * pa.std_error * pb.std_error))
-            .collect();
-        s.push_str(&format!("  {},\n", list(row)));
+            .map(|p| (p.name.clone(), p.estimate))
+            .collect(),
+        fit: FitSection {
+            names: r.parameters.iter().map(|p| p.name.clone()).collect(),
+            std_error: each(&|p| p.std_error),
+            ci95_low: each(&|p| p.ci95[0]),
+            ci95_high: each(&|p| p.ci95[1]),
+            identifiable: r.parameters.iter().map(|p| p.identifiable).collect(),
+            verdict: r
+                .parameters
+                .iter()
+                .map(|p| p.verdict.id().to_string())
+                .collect(),
+            reduced_chi2: r.reduced_chi2,
+            variance_scale: r.variance_scale,
+            covariance: r
+                .parameters
+                .iter()
+                .enumerate()
+                .map(|(a, pa)| {
+                    r.parameters
+                        .iter()
+                        .enumerate()
+                        .map(|(b, pb)| r.correlation[a][b] * pa.std_error * pb.std_error)
+                        .collect()
+                })
+                .collect(),
+            log_covariance: r.log_covariance.clone(),
+            posterior,
+            sources: sources.iter().map(|p| p.display().to_string()).collect(),
+            combinations: r
+                .combinations
+                .iter()
+                .map(|c| FitCombination {
+                    of: c.of.clone(),
+                    exponent: c.exponent,
+                    value: c.value,
+                    relative_std_error: c.relative_std_error,
+                })
+                .collect(),
+        },
     }
-    s.push_str("]\n");
-    let _ = problem;
-    s
+}
+
+/// `fit.toml`'s text ([`fit_file`]).
+pub fn fit_toml(r: &FitResult, sources: &[PathBuf], posterior: Option<String>) -> String {
+    fit_file(r, sources, posterior).to_toml()
 }
 
 /// The table printed by `fit`.
@@ -371,6 +349,22 @@ pub fn fit_table(r: &FitResult) -> String {
         r.starts,
         r.starts_at_best
     ));
+    if let Some(w) = r.interval_widening.iter().copied().reduce(f64::max)
+        && w > 1.0 + 1e-9
+    {
+        s.push_str(&format!(
+            "quantized channels' correlated rounding errors widen the intervals by ×{}\n",
+            r.interval_widening
+                .iter()
+                .zip(&r.parameters)
+                .map(|(w, p)| format!("{w:.2} ({})", p.name))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    for w in &r.warnings {
+        s.push_str(&format!("warning: {w}\n"));
+    }
     for (ch, v) in &r.channel_rmse {
         s.push_str(&format!("RMSE {ch} = {v:.5}\n"));
     }

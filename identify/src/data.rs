@@ -2,7 +2,10 @@
 //!
 //! Columns (format of `../shared/data/README.md`): time `t_<unit>` (s, ms), set points
 //! `p1_cmd_<unit>`, `p2_cmd_<unit>` and optional pouch pressures `p1_<unit>`, `p2_<unit>`
-//! (mbar, bar, kpa, pa — gauge), position `x_<unit>` (mm, m, um). Each row's set points hold
+//! (mbar, bar, kpa, pa — gauge), position `x_<unit>` (mm, m, um); a unit may also be written in
+//! brackets or parentheses (`t [s]`, `x (mm)`, `p1 cmd [mbar]`, [`normalized_header`]). The
+//! delimiter is `,`, `;` or a tab ([`delimiter_of`]); with `;`, decimal commas are read as
+//! points. Blank lines and lines starting with `#` are skipped. Each row's set points hold
 //! until the next row; the first row gives the initial state (at rest). Everything is
 //! converted to SI (absolute pressure) here, once.
 
@@ -146,6 +149,43 @@ fn known_units(quantity: &str) -> &'static str {
     }
 }
 
+/// The delimiter of a recording, from its header line: `;` if it has one, else a tab if it has
+/// one, else `,`.
+pub fn delimiter_of(header: &str) -> char {
+    if header.contains(';') {
+        ';'
+    } else if header.contains('\t') {
+        '\t'
+    } else {
+        ','
+    }
+}
+
+/// A header as the columns are matched: lower case, a unit in brackets or parentheses at the
+/// end (`t [s]`, `x (mm)`, `p1 cmd [mbar]`) joined with `_`, spaces and dashes made `_`:
+/// `t_s`, `x_mm`, `p1_cmd_mbar`.
+pub fn normalized_header(h: &str) -> String {
+    let lower = h.trim().to_ascii_lowercase();
+    let (name, unit) = match lower
+        .strip_suffix(']')
+        .and_then(|s| s.rsplit_once('['))
+        .or_else(|| lower.strip_suffix(')').and_then(|s| s.rsplit_once('(')))
+    {
+        Some((name, unit)) => (name.trim().to_string(), Some(unit.trim().to_string())),
+        None => (lower.clone(), None),
+    };
+    let name: String = name
+        .chars()
+        .map(|c| if c == ' ' || c == '-' { '_' } else { c })
+        .collect();
+    let name = name.trim_matches('_').to_string();
+    match unit {
+        // µm as users write it.
+        Some(u) => format!("{name}_{}", u.replace('µ', "u").replace('μ', "u")),
+        None => name,
+    }
+}
+
 /// Reads and checks a recording; pressures become absolute with `p_atm`.
 ///
 /// Positions more than [`STROKE_SLACK`] strokes beyond `plant`'s stroke ends are refused.
@@ -156,31 +196,49 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
         path: name.clone(),
         message,
     };
-    // The file is read here, its blank lines dropped (the CSV reader would take each for a row
-    // of empty cells) and its rows' field counts checked against the header's, so that errors
+    // The file is read here, its blank and `#` comment lines dropped (the CSV reader would take
+    // a blank line for a row of empty cells), its delimiter detected from the header line
+    // ([`delimiter_of`]), each row re-joined with commas (decimal commas made points where the
+    // delimiter is `;`), and its rows' field counts checked against the header's, so that errors
     // name lines of the file rather than rows in the CSV reader's terms (recordings are plain
-    // numbers: no quoted commas). `data_lines[i]` is the file line of data row `i`.
+    // numbers: no quoted fields). `data_lines[i]` is the file line of data row `i`.
     let text = std::fs::read_to_string(path).map_err(|e| read_err(format!("cannot read: {e}")))?;
     let mut kept = String::with_capacity(text.len());
     let mut data_lines: Vec<usize> = Vec::new();
     let mut fields = None;
+    let mut delimiter = ',';
     for (i, l) in text
         .lines()
         .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
+        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
     {
-        let n = l.split(',').count();
+        if fields.is_none() {
+            delimiter = delimiter_of(l);
+        }
+        let cells: Vec<String> = l
+            .split(delimiter)
+            .map(|c| {
+                let c = c.trim();
+                if delimiter == ';' && fields.is_some() {
+                    c.replace(',', ".")
+                } else {
+                    c.to_string()
+                }
+            })
+            .collect();
+        let n = cells.len();
         match fields {
             None => fields = Some(n),
             Some(m) if n != m => {
                 return Err(read_err(format!(
-                    "line {} has {n} fields, the header has {m}",
-                    i + 1
+                    "line {} has {n} fields, the header has {m} (delimiter `{}`)",
+                    i + 1,
+                    if delimiter == '\t' { "tab".to_string() } else { delimiter.to_string() }
                 )));
             }
             Some(_) => data_lines.push(i + 1),
         }
-        kept.push_str(l);
+        kept.push_str(&cells.join(","));
         kept.push('\n');
     }
     let line_of = |i: usize| data_lines.get(i).copied().unwrap_or(i + 2);
@@ -199,7 +257,7 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
     let find = |prefix: &str, quantity: &str| -> Result<Option<(String, f64)>, DataError> {
         let mut found: Option<(String, f64)> = None;
         for h in &headers {
-            let lower = h.trim().to_ascii_lowercase();
+            let lower = normalized_header(h);
             if let Some(unit) = lower.strip_prefix(&format!("{prefix}_")) {
                 if (prefix == "p1" || prefix == "p2") && unit.starts_with("cmd_") {
                     continue;
@@ -364,14 +422,18 @@ pub fn noise_sd(y: &[f64]) -> f64 {
     d2.sort_by(f64::total_cmp);
     let median = if d2.is_empty() { 0.0 } else { d2[d2.len() / 2] };
     let robust = median / 0.674_489_75 / 6f64.sqrt();
-    let mut steps: Vec<f64> = y
+    robust.max(quantum(y) / 12f64.sqrt()).max(f64::MIN_POSITIVE)
+}
+
+/// A channel's quantization step: the smallest step between successive distinct values (0
+/// for a constant channel).
+pub fn quantum(y: &[f64]) -> f64 {
+    let q = y
         .windows(2)
         .map(|w| (w[1] - w[0]).abs())
         .filter(|d| *d > 0.0)
-        .collect();
-    steps.sort_by(f64::total_cmp);
-    let q = steps.first().copied().unwrap_or(0.0);
-    robust.max(q / 12f64.sqrt()).max(f64::MIN_POSITIVE)
+        .fold(f64::INFINITY, f64::min);
+    if q.is_finite() { q } else { 0.0 }
 }
 
 #[cfg(test)]
@@ -379,6 +441,62 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
+
+    /// The same recording written as users have them: semicolons with decimal commas, tabs,
+    /// comment lines, units in brackets or parentheses — read to the same numbers; what is
+    /// still wrong is named by file line and the column as written.
+    #[test]
+    fn recordings_as_users_have_them() {
+        let dir = std::env::temp_dir().join(format!("pouch-formats-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let plant = pouch_sim::PlantParams::default().resolve().unwrap();
+        let mut plain = String::from("t_s,p1_cmd_mbar,p2_cmd_mbar,x_mm,p1_mbar,p2_mbar\n");
+        for k in 0..20 {
+            let (c1, c2) = if k < 5 { (150.0, 150.0) } else { (30.0, 350.0) };
+            plain.push_str(&format!(
+                "{:.2},{c1:.1},{c2:.1},{:.2},{:.3},{:.3}\n",
+                k as f64 * 0.01,
+                0.01 * k as f64,
+                150.0 + k as f64 * 0.5,
+                149.5 + k as f64 * 0.25
+            ));
+        }
+        let read = |name: &str, text: &str| {
+            let f = dir.join(name);
+            std::fs::write(&f, text).unwrap();
+            read_recording(&f, &plant)
+        };
+        let reference = read("plain.csv", &plain).unwrap();
+        let rows: Vec<&str> = plain.lines().skip(1).collect();
+        let semicolon = format!(
+            "# rig A, 16 Dec\nt [s];P1 cmd [mbar];P2 cmd [mbar];x (mm);p1 [mbar];p2 [mbar]\n# set points step at 0.05 s\n{}\n",
+            rows.iter()
+                .map(|r| r.replace(',', ";").replace('.', ","))
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
+        let tab = format!(
+            "t_s\tp1_cmd_mbar\tp2_cmd_mbar\tx (mm)\tp1_mbar\tp2_mbar\n{}\n",
+            rows.iter()
+                .map(|r| r.replace(',', "\t"))
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
+        for (name, text) in [("semi.csv", &semicolon), ("tab.tsv", &tab)] {
+            let r = read(name, text).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!((&r.t, &r.x, &r.cmd, &r.p), (&reference.t, &reference.x, &reference.cmd, &reference.p), "{name}");
+        }
+        // A bad cell in the semicolon file: its file line (comments counted) and its header.
+        let bad = semicolon.replacen(";0,02;", ";zwei;", 1);
+        let e = read("bad.csv", &bad).unwrap_err().to_string();
+        assert!(e.contains("line 6, column `x (mm)`") && e.contains("`zwei`"), "{e}");
+        let short = semicolon.replacen(";0,02;", ";", 1);
+        let e = read("short.csv", &short).unwrap_err().to_string();
+        assert!(e.contains("line 6 has 5 fields, the header has 6"), "{e}");
+        assert_eq!(normalized_header(" P1-cmd (mbar) "), "p1_cmd_mbar");
+        assert_eq!(normalized_header("x [µm]"), "x_um");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn noise_estimate_recovers_white_noise_on_a_smooth_signal() {

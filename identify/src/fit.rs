@@ -2,14 +2,18 @@
 //!
 //! 1. **Global stage**: Latin-hypercube starts in the log box plus the given start; each runs
 //!    Levenberg–Marquardt ([`crate::lm`]) to convergence, in parallel (rayon); the best wins.
-//! 2. **Standard errors**: the residuals' scale is `s² = max(|r|²/(m − n), 1) · (1 + ρ₁)/(1 − ρ₁)`:
+//! 2. **Standard errors**: the likelihood's scale is `s² = max(|r|²/(m − n), 1) · (1 + ρ₁)/(1 − ρ₁)`:
 //!    the reduced χ², never below 1 (a fit better than the estimated noise does not shrink the
-//!    intervals), inflated for the lag-1 autocorrelation ρ₁ of the residuals (quantized, slowly
-//!    moving channels give correlated residuals: fewer independent data than rows). The
-//!    log-space covariance is `C = s² (JᵀJ)⁻¹`; a parameter's standard error is `p √C_ii`
-//!    (delta method); correlations are `C_ij/√(C_ii C_jj)`.
+//!    intervals), inflated for the lag-1 autocorrelation ρ₁ of the residuals. A quantized
+//!    channel's rounding errors are correlated wherever the truth rests (the same error for
+//!    every row of a resting encoder, and for every repetition of the same test), which ρ₁
+//!    barely sees: the estimate's covariance is the sandwich `χ² H⁻¹ B H⁻¹`, `H = JᵀJ`,
+//!    `B = Jᵀ Σ J` with Σ the rounding-error covariance of [`crate::quantization`], and each
+//!    parameter's scale is `s²_k = max(C_kk / H⁻¹_kk, s²)`. The log-space covariance `C` has
+//!    the sandwich's correlations and the diagonal `s²_k H⁻¹_kk`; a parameter's standard
+//!    error is `p √C_kk` (delta method); correlations are `C_ij/√(C_ii C_jj)`.
 //! 3. **Profile likelihood**: for each parameter, fix it at values stepped out from the optimum
-//!    and re-fit the others; the 95 % interval is where `Δχ² = (|r|² − |r*|²)/s²` stays below
+//!    and re-fit the others; the 95 % interval is where `Δχ² = (|r|² − |r*|²)/s²_k` stays below
 //!    3.84 (χ²₁ at 95 %), located by regula falsi (Illinois) to |Δχ² − 3.84| < 0.01. Beyond
 //!    the crossing the profile is followed on towards the bound (until `Δχ²` passes 400); if
 //!    it falls below 3.84 again (a second valley) that side is open too. A
@@ -22,12 +26,12 @@
 //!    parameter trades off with another: alone it is known to its interval, the combination
 //!    far better); `NOT identifiable` (the profile does not close).
 
-use argmin::core::{Executor, State};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::lm::LevenbergMarquardt;
+use crate::lm::{LocalFit, StopReason, minimize};
 use crate::problem::{FitProblem, SimFailure};
+use crate::quantization::error_sandwich;
 
 /// Beyond this magnitude of correlation two parameters are not told apart.
 pub const MAX_CORRELATION: f64 = 0.99;
@@ -124,6 +128,10 @@ impl ParamResult {
 pub struct Combination {
     /// `p_i · p_j^exponent`.
     pub expression: String,
+    /// The two parameters `p_i`, `p_j`.
+    pub of: [String; 2],
+    /// The exponent of `p_j`.
+    pub exponent: f64,
     /// Its value.
     pub value: f64,
     /// Relative standard error.
@@ -137,11 +145,24 @@ pub struct FitResult {
     pub parameters: Vec<ParamResult>,
     /// Correlation matrix (order of `parameters`).
     pub correlation: Vec<Vec<f64>>,
+    /// Covariance of the log estimates (none when the Jacobian is singular).
+    pub log_covariance: Option<Vec<Vec<f64>>>,
+    /// Per parameter: how much wider than the white-noise likelihood's its interval is made by
+    /// the quantized channels' correlated rounding errors (`√(s²_k / s²)`, ≥ 1).
+    pub interval_widening: Vec<f64>,
+    /// The log estimates.
+    #[serde(skip)]
+    pub log_estimate: Vec<f64>,
+    /// The cost `½|r|²` at the estimate.
+    pub cost: f64,
+    /// What the user should know: starts that did not converge, and the like.
+    pub warnings: Vec<String>,
     /// Reduced χ² `|r|²/(m − n)`.
     pub reduced_chi2: f64,
     /// Lag-1 autocorrelation of the residuals.
     pub residual_autocorrelation: f64,
-    /// The variance scale the intervals use (see the module docs).
+    /// The variance scale s² of the likelihood `exp(−|r|²/2s²)` (see the module docs); each
+    /// parameter's interval uses `s²` times the square of its `interval_widening`.
     pub variance_scale: f64,
     /// Residual count.
     pub residuals: usize,
@@ -167,7 +188,7 @@ pub fn local_fit(
     fixed: Vec<usize>,
     tol: f64,
 ) -> Result<(Vec<f64>, f64), SimFailure> {
-    local_fit_capped(problem, theta0, fixed, tol, 100)
+    local_fit_capped(problem, theta0, fixed, tol, 100).map(|f| (f.theta, f.cost))
 }
 
 /// Iterations a global-stage start may take: starts that reach the optimum take 7–25 (measured
@@ -175,30 +196,17 @@ pub fn local_fit(
 /// fails step after step (a stroke end, a bound) and would not win.
 pub const START_MAX_ITERS: u64 = 50;
 
-/// [`local_fit`] with at most `max_iters` iterations.
+/// [`local_fit`] with at most `max_iters` iterations, with why it stopped.
 fn local_fit_capped(
     problem: &FitProblem,
     theta0: Vec<f64>,
     fixed: Vec<usize>,
     tol: f64,
     max_iters: u64,
-) -> Result<(Vec<f64>, f64), SimFailure> {
+) -> Result<LocalFit, SimFailure> {
     let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
     let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
-    let mut solver = LevenbergMarquardt::new(lower, upper, fixed);
-    solver.tol = tol;
-    let res = Executor::new(problem.clone(), solver)
-        .configure(|s| s.param(theta0).max_iters(max_iters))
-        .ctrlc(false)
-        .run()
-        .map_err(|e| SimFailure(e.to_string()))?;
-    let state = res.state();
-    let theta = state
-        .get_best_param()
-        .cloned()
-        .or_else(|| state.get_param().cloned())
-        .expect("has a parameter");
-    Ok((theta, state.get_best_cost()))
+    minimize(problem.clone(), theta0, lower, upper, fixed, tol, max_iters)
 }
 
 /// Latin-hypercube points in the log box (deterministic from `seed`).
@@ -242,36 +250,69 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             .collect::<Vec<f64>>(),
     ];
     points.extend(lhs_starts(problem, starts, seed));
-    let results: Vec<Result<(Vec<f64>, f64), SimFailure>> = points
+    let results: Vec<Result<LocalFit, SimFailure>> = points
         .into_par_iter()
         .map(|p| local_fit_capped(problem, p, Vec::new(), FIT_TOL, START_MAX_ITERS))
         .collect();
-    let ok: Vec<(Vec<f64>, f64)> = results
+    let ok: Vec<&LocalFit> = results.iter().filter_map(|r| r.as_ref().ok()).collect();
+    let best = ok
         .iter()
-        .filter_map(|r| r.as_ref().ok().cloned())
-        .collect();
-    let (theta, cost) = ok
-        .iter()
-        .cloned()
-        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .copied()
+        .min_by(|a, b| a.cost.total_cmp(&b.cost))
         .ok_or_else(|| {
             results
                 .iter()
                 .find_map(|r| r.as_ref().err().cloned())
                 .expect("some result")
         })?;
+    let (theta, cost) = (best.theta.clone(), best.cost);
     let starts_at_best = ok
         .iter()
-        .filter(|(_, c)| (c - cost).abs() <= 1e-6 * cost.max(1e-300) + 1e-9)
+        .filter(|f| (f.cost - cost).abs() <= 1e-6 * cost.max(1e-300) + 1e-9)
         .count();
+    let mut warnings = start_warnings(&ok, best.stop);
+    if ok.len() < results.len() {
+        warnings.push(format!(
+            "{} of {} starts could not be simulated",
+            results.len() - ok.len(),
+            results.len()
+        ));
+    }
     let m = problem.len();
     let dof = (m.saturating_sub(n)).max(1) as f64;
     let r = problem.residuals(&theta)?;
     let rho1 = lag1_autocorrelation(&r).clamp(0.0, 0.98);
-    let s2 = (2.0 * cost / dof).max(1.0) * (1.0 + rho1) / (1.0 - rho1);
+    let chi2_scale = (2.0 * cost / dof).max(1.0);
+    let s2 = chi2_scale * (1.0 + rho1) / (1.0 - rho1);
     let j = problem.jacobian(&theta)?;
     let jtj = j.transpose() * &j;
-    let cov = jtj.clone().try_inverse().map(|c| c * s2);
+    let h_inv = jtj.clone().try_inverse();
+    // The quantized channels' rounding errors, correlated where the truth rests
+    // (crate::quantization): each parameter's variance from the sandwich H⁻¹BH⁻¹, never below
+    // the white-noise likelihood's s² H⁻¹.
+    let sims = problem.simulate(&problem.params(&theta)?)?;
+    let sandwich = h_inv.as_ref().map(|hi| {
+        let b = error_sandwich(&j, &problem.channels(&sims));
+        hi * b * hi * chi2_scale
+    });
+    let scales: Vec<f64> = (0..n)
+        .map(|k| match (&h_inv, &sandwich) {
+            (Some(hi), Some(sw)) if hi[(k, k)] > 0.0 && sw[(k, k)].is_finite() => {
+                (sw[(k, k)] / hi[(k, k)]).max(s2)
+            }
+            _ => s2,
+        })
+        .collect();
+    // The covariance: the sandwich's correlations with the diagonal s²_k H⁻¹_kk.
+    let cov = match (&h_inv, &sandwich) {
+        (Some(hi), Some(sw)) => Some(nalgebra::DMatrix::from_fn(n, n, |a, b| {
+            let ra = (scales[a] * hi[(a, a)] / sw[(a, a)]).sqrt();
+            let rb = (scales[b] * hi[(b, b)] / sw[(b, b)]).sqrt();
+            sw[(a, b)] * ra * rb
+        }))
+        .filter(|c| c.iter().all(|v| v.is_finite())),
+        _ => None,
+    };
     let mut corr = vec![vec![f64::NAN; n]; n];
     let mut se_log = vec![f64::INFINITY; n];
     if let Some(c) = &cov {
@@ -292,7 +333,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
                     _ => f64::from(u8::from(j == k)),
                 })
                 .collect();
-            profile_interval(problem, &theta, cost, s2, k, se_log[k], &slope)
+            profile_interval(problem, &theta, cost, scales[k], k, se_log[k], &slope)
         })
         .collect();
     let mut parameters = Vec::with_capacity(n);
@@ -356,6 +397,15 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     Ok(FitResult {
         parameters,
         correlation: corr,
+        log_covariance: cov.map(|c| {
+            (0..n)
+                .map(|a| (0..n).map(|b| c[(a, b)]).collect())
+                .collect()
+        }),
+        interval_widening: scales.iter().map(|v| (v / s2).sqrt()).collect(),
+        log_estimate: theta.clone(),
+        cost,
+        warnings,
         reduced_chi2: 2.0 * cost / dof,
         residual_autocorrelation: rho1,
         variance_scale: s2,
@@ -365,6 +415,36 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
         channel_rmse: problem.channel_rmse(&best)?,
         combinations,
     })
+}
+
+/// What the starts' stops say: a warning when the best did not converge, and a count of the
+/// others that did not.
+fn start_warnings(starts: &[&LocalFit], best: StopReason) -> Vec<String> {
+    let mut out = Vec::new();
+    if best != StopReason::Converged {
+        out.push(format!(
+            "the best start did not converge ({}): the estimate may not be a minimum; try more \
+             --starts or another start (--params)",
+            best.words()
+        ));
+    }
+    let stalled: Vec<&str> = starts
+        .iter()
+        .filter(|f| f.stop != StopReason::Converged)
+        .map(|f| f.stop.words())
+        .collect();
+    if !stalled.is_empty() {
+        let mut kinds: Vec<&str> = stalled.clone();
+        kinds.sort_unstable();
+        kinds.dedup();
+        out.push(format!(
+            "{} of {} starts did not converge ({})",
+            stalled.len(),
+            starts.len(),
+            kinds.join("; ")
+        ));
+    }
+    out
 }
 
 /// A profile interval, whether each side closed, and the points evaluated `(θ_k, Δχ²)`.
@@ -408,6 +488,8 @@ fn combination(
             "{} · {}^{:.4}",
             problem.spec.names[i], problem.spec.names[j], a
         ),
+        of: [problem.spec.names[i].clone(), problem.spec.names[j].clone()],
+        exponent: a,
         value: log_value.exp(),
         relative_std_error: sd,
     }

@@ -10,12 +10,17 @@
 
 pub mod cli;
 pub mod data;
+pub mod diagnostics;
+pub mod ensemble;
 pub mod fit;
 pub mod grid;
 pub mod lm;
+pub mod posterior;
 pub mod problem;
+pub mod quantization;
 pub mod report;
 pub mod synth;
+pub mod validate;
 
 use pouch_sim::params::PlantParams;
 

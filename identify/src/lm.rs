@@ -12,17 +12,134 @@
 //! `−gᵀδ − ½ δᵀJᵀJδ` with `g = Jᵀr`, is below `tol · (1 + cost)` (nothing left to gain: the
 //! usual LM test, which also ends a run of rejected steps after convergence) and, when λ > 1
 //! (a short, damped step predicts little wherever it starts), the undamped Gauss–Newton step's
-//! predicted decrease is below it too; when the step is below 1e-10, or when λ grows past 1e12. Only the free parameters' Jacobian columns are
+//! predicted decrease is below it too. It also stops, and says why ([`StopReason`]), when the
+//! step is below 1e-10 or λ grows past 1e12 without that test being met (a stall, not a
+//! minimum), or at the iteration limit. Only the free parameters' Jacobian columns are
 //! computed, by forward differences, and at the trial point itself, in the trial's batch of
 //! simulations ([`FitProblem::residuals_with_jacobian`]): an accepted trial comes with its
 //! Jacobian, and with three free parameters trial and Jacobian are one four-lane batch.
 
 use argmin::core::{
-    Error, IterState, KV, Problem, Solver, State, TerminationReason, TerminationStatus,
+    Error, Executor, IterState, KV, Problem, Solver, State, TerminationReason, TerminationStatus,
 };
 use nalgebra::{DMatrix, DVector};
 
-use crate::problem::FitProblem;
+use crate::problem::{FitProblem, SimFailure};
+
+/// Residuals and their forward-difference Jacobian: what the solver needs of a problem
+/// ([`FitProblem`], or a known-answer problem in the tests).
+pub trait LeastSquares {
+    /// The residuals at `theta` and, when it can be evaluated, the Jacobian's `columns` there.
+    fn residuals_with_jacobian(
+        &self,
+        theta: &[f64],
+        columns: &[usize],
+    ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure>;
+    /// The Jacobian's `columns` at `theta`, where the residuals are `r0`.
+    fn jacobian_forward(
+        &self,
+        theta: &[f64],
+        r0: &[f64],
+        columns: &[usize],
+    ) -> Result<DMatrix<f64>, SimFailure>;
+}
+
+impl LeastSquares for FitProblem {
+    fn residuals_with_jacobian(
+        &self,
+        theta: &[f64],
+        columns: &[usize],
+    ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure> {
+        FitProblem::residuals_with_jacobian(self, theta, columns)
+    }
+    fn jacobian_forward(
+        &self,
+        theta: &[f64],
+        r0: &[f64],
+        columns: &[usize],
+    ) -> Result<DMatrix<f64>, SimFailure> {
+        FitProblem::jacobian_forward(self, theta, r0, columns)
+    }
+}
+
+/// Why a run of the solver stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The linear model predicts nothing left to gain (the convergence test), or nothing can
+    /// move.
+    Converged,
+    /// λ grew past 1e12: every step was rejected, the model and the cost disagree.
+    LambdaLimit,
+    /// The step fell below 1e-10 in log space without the convergence test being met.
+    StepLimit,
+    /// The iteration limit was reached first.
+    IterationLimit,
+}
+
+impl StopReason {
+    /// In words.
+    pub fn words(self) -> &'static str {
+        match self {
+            StopReason::Converged => "converged",
+            StopReason::LambdaLimit => "stopped: λ limit (every step rejected)",
+            StopReason::StepLimit => "stopped: step limit (steps below 1e-10)",
+            StopReason::IterationLimit => "stopped: iteration limit",
+        }
+    }
+}
+
+/// The outcome of one run of the solver.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalFit {
+    /// The best point (log values).
+    pub theta: Vec<f64>,
+    /// Its cost `½|r|²`.
+    pub cost: f64,
+    /// Why the run stopped.
+    pub stop: StopReason,
+    /// Iterations taken.
+    pub iterations: u64,
+}
+
+/// Runs the solver on `problem` from `theta0` in the box `[lower, upper]` (log values) with
+/// `fixed` held, to tolerance `tol`, for at most `max_iters` iterations.
+#[allow(clippy::too_many_arguments)]
+pub fn minimize<P: LeastSquares>(
+    problem: P,
+    theta0: Vec<f64>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    fixed: Vec<usize>,
+    tol: f64,
+    max_iters: u64,
+) -> Result<LocalFit, SimFailure> {
+    let mut solver = LevenbergMarquardt::new(lower, upper, fixed);
+    solver.tol = tol;
+    let res = Executor::new(problem, solver)
+        .configure(|s| s.param(theta0).max_iters(max_iters))
+        .ctrlc(false)
+        .run()
+        .map_err(|e| SimFailure(e.to_string()))?;
+    let state = res.state();
+    let theta = state
+        .get_best_param()
+        .cloned()
+        .or_else(|| state.get_param().cloned())
+        .expect("has a parameter");
+    Ok(LocalFit {
+        theta,
+        cost: state.get_best_cost(),
+        stop: res.solver().stop_reason(),
+        iterations: state.get_iter(),
+    })
+}
+
+/// λ beyond which the solver gives up.
+pub const LAMBDA_LIMIT: f64 = 1e12;
+
+/// Step (log space) below which the solver gives up.
+pub const STEP_LIMIT: f64 = 1e-10;
 
 /// Longest step in log space (a factor e² on any parameter): far from the optimum the linear
 /// model's steps are much longer than it can be trusted for.
@@ -49,6 +166,22 @@ pub struct LevenbergMarquardt {
     growth: f64,
     /// Tolerance on the predicted decrease, relative to `1 + cost`.
     pub tol: f64,
+}
+
+impl LevenbergMarquardt {
+    /// Why the solver stopped, after a run ([`StopReason::IterationLimit`] if none of its own
+    /// tests ended it).
+    pub fn stop_reason(&self) -> StopReason {
+        if self.converged {
+            StopReason::Converged
+        } else if self.lambda > LAMBDA_LIMIT {
+            StopReason::LambdaLimit
+        } else if self.last_step < STEP_LIMIT {
+            StopReason::StepLimit
+        } else {
+            StopReason::IterationLimit
+        }
+    }
 }
 
 impl LevenbergMarquardt {
@@ -86,18 +219,18 @@ fn cost_of(r: &[f64]) -> f64 {
     0.5 * r.iter().map(|v| v * v).sum::<f64>()
 }
 
-fn err(e: crate::problem::SimFailure) -> Error {
+fn err(e: SimFailure) -> Error {
     Error::msg(e.0)
 }
 
-impl Solver<FitProblem, LmState> for LevenbergMarquardt {
+impl<P: LeastSquares> Solver<P, LmState> for LevenbergMarquardt {
     fn name(&self) -> &str {
         "Levenberg–Marquardt (box, log space)"
     }
 
     fn init(
         &mut self,
-        problem: &mut Problem<FitProblem>,
+        problem: &mut Problem<P>,
         state: LmState,
     ) -> Result<(LmState, Option<KV>), Error> {
         let mut theta = state
@@ -117,7 +250,7 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
 
     fn next_iter(
         &mut self,
-        problem: &mut Problem<FitProblem>,
+        problem: &mut Problem<P>,
         state: LmState,
     ) -> Result<(LmState, Option<KV>), Error> {
         let theta = state.get_param().cloned().expect("set in init");
@@ -229,10 +362,144 @@ impl Solver<FitProblem, LmState> for LevenbergMarquardt {
     }
 
     fn terminate(&mut self, _state: &LmState) -> TerminationStatus {
-        if self.converged || self.lambda > 1e12 || self.last_step < 1e-10 {
-            TerminationStatus::Terminated(TerminationReason::SolverConverged)
-        } else {
-            TerminationStatus::NotTerminated
+        match self.stop_reason() {
+            StopReason::Converged => {
+                TerminationStatus::Terminated(TerminationReason::SolverConverged)
+            }
+            StopReason::IterationLimit => TerminationStatus::NotTerminated,
+            other => TerminationStatus::Terminated(TerminationReason::SolverExit(
+                other.words().to_string(),
+            )),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Residuals `f(θ)` with a forward-difference Jacobian, for known-answer problems.
+    struct Closure<F>(F);
+
+    impl<F: Fn(&[f64]) -> Vec<f64>> LeastSquares for Closure<F> {
+        fn residuals_with_jacobian(
+            &self,
+            theta: &[f64],
+            columns: &[usize],
+        ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure> {
+            let r = (self.0)(theta);
+            let j = self.jacobian_forward(theta, &r, columns)?;
+            Ok((r, Some(j)))
+        }
+        fn jacobian_forward(
+            &self,
+            theta: &[f64],
+            r0: &[f64],
+            columns: &[usize],
+        ) -> Result<DMatrix<f64>, SimFailure> {
+            let mut j = DMatrix::zeros(r0.len(), theta.len());
+            for &k in columns {
+                let mut t = theta.to_vec();
+                let h = 1e-7;
+                t[k] += h;
+                let r = (self.0)(&t);
+                for i in 0..r0.len() {
+                    j[(i, k)] = (r[i] - r0[i]) / h;
+                }
+            }
+            Ok(j)
+        }
+    }
+
+    /// `y = A e^{−k t}` sampled exactly with a known perturbation: the optimum of the log
+    /// model `ln y = ln A − k t` is ordinary least squares, which the log-parametrised
+    /// nonlinear fit of `y` itself must reproduce where the perturbation is zero, and the
+    /// residual-free optimum where it is exact.
+    #[test]
+    fn exponential_decay_reaches_the_analytic_optimum() {
+        let t: Vec<f64> = (0..40).map(|i| i as f64 * 0.1).collect();
+        let (a, k) = (3.0_f64, 0.7_f64);
+        // Exact data: the optimum is (A, k) itself with zero cost.
+        let exact: Vec<f64> = t.iter().map(|&ti| a * (-k * ti).exp()).collect();
+        let p = Closure(|th: &[f64]| {
+            let (aa, kk) = (th[0].exp(), th[1].exp());
+            t.iter()
+                .zip(&exact)
+                .map(|(&ti, y)| aa * (-kk * ti).exp() - y)
+                .collect()
+        });
+        let fit = minimize(p, vec![0.0, 0.0], vec![-5.0; 2], vec![5.0; 2], vec![], 1e-14, 200).unwrap();
+        assert_eq!(fit.stop, StopReason::Converged);
+        assert!((fit.theta[0].exp() - a).abs() < 1e-6 && (fit.theta[1].exp() - k).abs() < 1e-6, "{fit:?}");
+        // Noisy data, residuals in log y: the model is linear in (ln A, k) and the optimum is
+        // the closed-form least-squares line; fit k in log space too.
+        let noisy: Vec<f64> = exact
+            .iter()
+            .enumerate()
+            .map(|(i, y)| y * (0.05 * ((i * 7919 % 13) as f64 - 6.0) / 6.0).exp())
+            .collect();
+        let ly: Vec<f64> = noisy.iter().map(|y| y.ln()).collect();
+        let n = t.len() as f64;
+        let (mt, my) = (t.iter().sum::<f64>() / n, ly.iter().sum::<f64>() / n);
+        let sxy: f64 = t.iter().zip(&ly).map(|(a, b)| (a - mt) * (b - my)).sum();
+        let sxx: f64 = t.iter().map(|a| (a - mt) * (a - mt)).sum();
+        let slope = sxy / sxx;
+        let (ln_a, k_hat) = (my - slope * mt, -slope);
+        let p = Closure(|th: &[f64]| {
+            let kk = th[1].exp();
+            t.iter().zip(&ly).map(|(&ti, y)| th[0] - kk * ti - y).collect()
+        });
+        let fit = minimize(p, vec![0.0, 0.0], vec![-5.0; 2], vec![5.0; 2], vec![], 1e-14, 200).unwrap();
+        assert_eq!(fit.stop, StopReason::Converged);
+        assert!((fit.theta[0] - ln_a).abs() < 1e-6, "{} vs {ln_a}", fit.theta[0]);
+        assert!((fit.theta[1].exp() - k_hat).abs() < 1e-6 * k_hat, "{} vs {k_hat}", fit.theta[1].exp());
+    }
+
+    /// Rosenbrock's valley `r = (1 − x, 10 (y − x²))`, a narrow curved ridge with the optimum
+    /// at (1, 1): LM follows it from (−1.2, 1) and says it converged; capped at 3 iterations
+    /// it says it hit the limit instead of calling that a result.
+    #[test]
+    fn rosenbrock_ridge_converges_and_a_capped_run_says_so() {
+        let rosen = || Closure(|th: &[f64]| vec![1.0 - th[0], 10.0 * (th[1] - th[0] * th[0])]);
+        let fit = minimize(rosen(), vec![-1.2, 1.0], vec![-5.0; 2], vec![5.0; 2], vec![], 1e-16, 500).unwrap();
+        assert_eq!(fit.stop, StopReason::Converged, "{fit:?}");
+        assert!((fit.theta[0] - 1.0).abs() < 1e-5 && (fit.theta[1] - 1.0).abs() < 1e-5, "{fit:?}");
+        let capped = minimize(rosen(), vec![-1.2, 1.0], vec![-5.0; 2], vec![5.0; 2], vec![], 1e-16, 3).unwrap();
+        assert_eq!(capped.stop, StopReason::IterationLimit);
+        assert!(capped.cost > 1e-6);
+    }
+
+    /// A cost the linear model cannot predict (a residual with a kink the Jacobian misreads):
+    /// every trial is rejected, λ runs away, and that is reported as the λ limit, not as
+    /// convergence.
+    #[test]
+    fn a_runaway_lambda_is_not_called_converged() {
+        // The residual is |x| + 1 seen through a Jacobian that claims the opposite slope.
+        struct Lying;
+        impl LeastSquares for Lying {
+            fn residuals_with_jacobian(
+                &self,
+                theta: &[f64],
+                columns: &[usize],
+            ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure> {
+                let r = vec![theta[0].abs() + 1.0];
+                let j = self.jacobian_forward(theta, &r, columns)?;
+                Ok((r, Some(j)))
+            }
+            fn jacobian_forward(
+                &self,
+                theta: &[f64],
+                _r0: &[f64],
+                _columns: &[usize],
+            ) -> Result<DMatrix<f64>, SimFailure> {
+                Ok(DMatrix::from_element(1, 1, -theta[0].signum() - 0.5))
+            }
+        }
+        let fit = minimize(Lying, vec![1.0], vec![-5.0], vec![5.0], vec![], 1e-12, 1000).unwrap();
+        assert!(
+            matches!(fit.stop, StopReason::LambdaLimit | StopReason::StepLimit),
+            "{fit:?}"
+        );
+        assert_ne!(fit.stop, StopReason::Converged);
     }
 }

@@ -15,7 +15,8 @@ use pouch_sim::open_loop::simulate_open_loop_batch;
 use pouch_sim::params::{Plant, PlantParams};
 use pouch_sim::stepper::Stepper;
 
-use crate::data::{Recording, noise_sd};
+use crate::data::{Recording, noise_sd, quantum};
+use crate::quantization::Channel;
 
 /// Integrator step for fits, s. Against 0.1 ms steps on the shared step test, 1 ms steps are
 /// off by at most 2.6e-5 mm and 0.02 mbar (measured). 2 ms steps (2.3e-4 mm) are 30 % faster
@@ -279,6 +280,34 @@ impl FitProblem {
                             .map(|(s, m)| (s[2 + ch] - m) / wp[ch]),
                     );
                 }
+            }
+        }
+        out
+    }
+
+    /// The channels of the residual vector with their error model ([`crate::quantization`]):
+    /// each channel's step `q` from its data, its white-noise sd `√(w² − q²/12)` (none where
+    /// the weight is the quantization floor), and as its true values the simulations `sims`
+    /// at the estimate.
+    pub fn channels(&self, sims: &[Vec<[f64; 4]>]) -> Vec<Channel> {
+        let mut out = Vec::new();
+        let mut offset = 0;
+        for ((r, w), sim) in self.recordings.iter().zip(&self.weights).zip(sims) {
+            let mut push = |y: &[f64], weight: f64, state: usize| {
+                let q = quantum(y);
+                out.push(Channel {
+                    offset,
+                    weight,
+                    quantum: q,
+                    white_sd: (weight * weight - q * q / 12.0).max(0.0).sqrt(),
+                    truth: sim.iter().map(|s| s[state]).collect(),
+                });
+                offset += y.len();
+            };
+            push(&r.x, w.x, 0);
+            if let (Some(wp), Some(p)) = (w.p, &r.p) {
+                push(&p[0], wp[0], 2);
+                push(&p[1], wp[1], 3);
             }
         }
         out

@@ -48,11 +48,7 @@ fn stem(path: &str) -> String {
 /// The files a report of `result` writes, in `dir`.
 pub fn report_files(problem: &FitProblem, result: &FitResult, dir: &Path) -> Vec<PathBuf> {
     let mut v = vec![dir.join("residuals.parquet")];
-    for (k, r) in problem.recordings.iter().enumerate() {
-        for ext in ["png", "svg"] {
-            v.push(dir.join(format!("overlay_{}_{}.{ext}", k + 1, stem(&r.path))));
-        }
-    }
+    v.extend(overlay_files(problem, dir));
     for p in &result.parameters {
         for ext in ["png", "svg"] {
             v.push(dir.join(format!("profile_{}.{ext}", p.name)));
@@ -76,6 +72,24 @@ pub fn check_report(
         return Err(IdError::Exists(f.display().to_string()));
     }
     Ok(())
+}
+
+/// Writes `df` to `target` whole or not at all (a hidden partial file renamed into place).
+pub fn write_parquet(target: &Path, df: &mut DataFrame) -> Result<(), IdError> {
+    let tmp = target.with_file_name(format!(
+        ".{}.partial",
+        target
+            .file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default()
+    ));
+    {
+        let file = std::fs::File::create(&tmp).map_err(|e| IdError::write_io(target, &e))?;
+        ParquetWriter::new(file)
+            .finish(df)
+            .map_err(|e| write_err(target)(e.to_string()))?;
+    }
+    rename(&tmp, target)
 }
 
 fn rename(tmp: &Path, target: &Path) -> Result<(), IdError> {
@@ -108,25 +122,8 @@ pub fn write_report(
     let target = dir.join("residuals.parquet");
     let mut df =
         residual_frame(problem, &sims, &gauge).map_err(|e| write_err(&target)(e.to_string()))?;
-    let tmp = dir.join(".residuals.parquet.partial");
-    {
-        let file = std::fs::File::create(&tmp).map_err(|e| IdError::write_io(&target, &e))?;
-        ParquetWriter::new(file)
-            .finish(&mut df)
-            .map_err(|e| write_err(&target)(e.to_string()))?;
-    }
-    rename(&tmp, &target)?;
-    // Overlays.
-    for (k, (r, sim)) in problem.recordings.iter().zip(&sims).enumerate() {
-        let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
-        save(
-            dir,
-            &name,
-            (900, 640),
-            |root| overlay(root, r, sim, &gauge),
-            |root| overlay(root, r, sim, &gauge),
-        )?;
-    }
+    write_parquet(&target, &mut df)?;
+    write_overlays(problem, &sims, p_atm, dir)?;
     // Profiles.
     for p in &result.parameters {
         let name = format!("profile_{}", p.name);
@@ -136,6 +133,42 @@ pub fn write_report(
             (760, 480),
             |root| profile(root, p),
             |root| profile(root, p),
+        )?;
+    }
+    Ok(())
+}
+
+/// The overlay files of `problem`'s recordings in `dir` (PNG and SVG of each).
+pub fn overlay_files(problem: &FitProblem, dir: &Path) -> Vec<PathBuf> {
+    problem
+        .recordings
+        .iter()
+        .enumerate()
+        .flat_map(|(k, r)| {
+            let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
+            ["png", "svg"].map(|e| dir.join(format!("{name}.{e}")))
+        })
+        .collect()
+}
+
+/// Draws measured against simulated (`sims`, one per recording) for each recording of
+/// `problem` into `dir` (which exists), pressures as gauge against `p_atm`.
+pub fn write_overlays(
+    problem: &FitProblem,
+    sims: &[Vec<[f64; 4]>],
+    p_atm: f64,
+    dir: &Path,
+) -> Result<(), IdError> {
+    register_font();
+    let gauge = |p: f64| (p - p_atm) / PA_PER_MBAR;
+    for (k, (r, sim)) in problem.recordings.iter().zip(sims).enumerate() {
+        let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
+        save(
+            dir,
+            &name,
+            (900, 640),
+            |root| overlay(root, r, sim, &gauge),
+            |root| overlay(root, r, sim, &gauge),
         )?;
     }
     Ok(())

@@ -63,6 +63,10 @@ pub struct Provenance {
     pub controllers: Vec<String>,
     /// Drawn parameters, in column order.
     pub parameters: Vec<String>,
+    /// The fit `[uncertainty] from_fit` drew from, with its SHA-256 (and its posterior
+    /// samples').
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from_fit: Option<crate::uncertainty::FitProvenance>,
 }
 
 /// Options of `run`.
@@ -269,6 +273,7 @@ pub fn run_study(
             .map(|c| c.kind().id().to_string())
             .collect(),
         parameters: unc.columns(),
+        from_fit: unc.fit.as_ref().map(|f| f.provenance.clone()),
     };
     // The runs file is written as it goes: its metadata assumes the range completes and is
     // rewritten below if it does not.

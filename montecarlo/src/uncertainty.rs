@@ -14,18 +14,22 @@
 //! Latin hypercube also on the sample count N, whose strata it permutes (per dimension, from
 //! the seed alone), so shards of one study draw the same samples as the whole.
 //!
-//! `from_fit` reads a fit file: parameter values at top level (MODEL.md names) and a table
-//! `[fit]` with `names = [...]` and `covariance = [[...], ...]`; draws are `μ + L z` with
-//! `L Lᵀ` the covariance, redrawn while a value is not positive.
+//! `from_fit` reads a fit file ([`pouch_sim::fit_file`]): when it points at posterior samples
+//! (`pouch-id fit --posterior N`), each sample of the study picks one of them with its own
+//! uniform — sample `i` still depends only on `(seed, i)` — and its Δχ² goes into
+//! `runs.parquet` ([`DELTA_CHI2_COLUMN`]); otherwise draws are `exp(ln μ + L z)` with `L Lᵀ` the
+//! log covariance (the fit's normal in log space, where its ridges `ν · C²` are straight
+//! lines, and every draw positive).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use pouch_sim::disturbance::Disturbance;
+use pouch_sim::fit_file::FitFile;
 use pouch_sim::params::{Plant, PlantParams};
 use pouch_sim::study::{RunSection, Study, disturbance_of};
 
@@ -63,16 +67,48 @@ struct UncertaintyFile {
     disturbance: BTreeMap<String, DistSpec>,
 }
 
-/// A multivariate normal from an identified fit.
+/// What `from_fit` draws from: an identified fit's posterior samples, or else its normal in
+/// log space.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitDraw {
     /// Parameter names.
     pub names: Vec<String>,
     /// Estimates.
     pub mean: Vec<f64>,
-    /// Lower Cholesky factor of the covariance (row-major, n × n).
+    /// Their logs.
+    pub log_mean: Vec<f64>,
+    /// Lower Cholesky factor of the log covariance (row-major, n × n).
     pub chol: Vec<f64>,
+    /// Posterior samples, when the fit points at them.
+    pub samples: Option<PosteriorSamples>,
+    /// Where the fit and its samples came from.
+    pub provenance: FitProvenance,
 }
+
+/// Posterior samples of a fit: one row per draw.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PosteriorSamples {
+    /// `rows[d]`: draw `d`'s values in the fit's name order.
+    pub rows: Vec<Vec<f64>>,
+    /// Each draw's Δχ² from the estimate.
+    pub delta_chi2: Vec<f64>,
+}
+
+/// The fit file (and its samples) a study drew from, for the manifest.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FitProvenance {
+    /// The fit file as the study names it, resolved against the study's folder.
+    pub path: String,
+    /// SHA-256 of the fit file.
+    pub sha256: String,
+    /// The posterior samples' file, when used.
+    pub posterior: Option<String>,
+    /// Its SHA-256.
+    pub posterior_sha256: Option<String>,
+}
+
+/// The column of a run's Δχ² when `from_fit` resamples a posterior.
+pub const DELTA_CHI2_COLUMN: &str = "fit_delta_chi2";
 
 /// The validated `[uncertainty]` of a study.
 #[derive(Debug, Clone, PartialEq)]
@@ -268,23 +304,63 @@ impl Uncertainty {
         })
     }
 
-    /// Names of the drawn quantities, in column order.
+    /// Names of the drawn quantities, in column order (a resampled posterior adds each draw's
+    /// Δχ², [`DELTA_CHI2_COLUMN`], after the fit's parameters).
     pub fn columns(&self) -> Vec<String> {
         let mut c: Vec<String> = self.plant.iter().map(|(n, _)| n.clone()).collect();
         if let Some(f) = &self.fit {
             c.extend(f.names.iter().cloned());
+            if f.samples.is_some() {
+                c.push(DELTA_CHI2_COLUMN.into());
+            }
         }
         c.extend(self.disturbance.iter().map(|(n, _)| n.clone()));
         c
     }
 
-    /// Number of uniform dimensions per sample.
+    /// Number of uniform dimensions per sample (a posterior's resampling takes one).
     pub fn dimensions(&self) -> usize {
-        self.plant.len() + self.fit.as_ref().map_or(0, |f| f.names.len()) + self.disturbance.len()
+        self.plant.len() + self.fit.as_ref().map_or(0, FitDraw::dimensions) + self.disturbance.len()
     }
 }
 
-/// Reads a fit file for `from_fit`.
+impl FitDraw {
+    /// Uniforms a draw takes: one to pick a posterior sample, else one per parameter.
+    pub fn dimensions(&self) -> usize {
+        if self.samples.is_some() {
+            1
+        } else {
+            self.names.len()
+        }
+    }
+
+    /// The draw for uniforms `u` ([`FitDraw::dimensions`] of them): a posterior sample picked
+    /// by `u[0]`, with its Δχ² last, or `exp(ln μ + L z)` with `z` the normal quantiles of `u`.
+    pub fn values(&self, u: &[f64]) -> Vec<f64> {
+        match &self.samples {
+            Some(s) => {
+                let d = ((u[0] * s.rows.len() as f64) as usize).min(s.rows.len() - 1);
+                let mut v = s.rows[d].clone();
+                v.push(s.delta_chi2[d]);
+                v
+            }
+            None => {
+                let n = self.names.len();
+                let z: Vec<f64> = u.iter().map(|&p| normal_quantile(p)).collect();
+                (0..n)
+                    .map(|r| {
+                        (self.log_mean[r]
+                            + (0..=r).map(|c| self.chol[r * n + c] * z[c]).sum::<f64>())
+                        .exp()
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+/// Reads a fit file for `from_fit` ([`pouch_sim::fit_file::FitFile`]) and the posterior
+/// samples it points at.
 pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
     let name = path.display().to_string();
     let err = |message: String| UncertaintyError {
@@ -292,68 +368,92 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
         section: ".from_fit".into(),
         message,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
-    let table: toml::Table = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
-    let fit = table
-        .get("fit")
-        .and_then(|v| v.as_table())
-        .ok_or_else(|| err("no [fit] table with `names` and `covariance`".into()))?;
-    let names: Vec<String> = fit
-        .get("names")
-        .and_then(|v| v.as_array())
-        .ok_or_else(|| err("[fit] has no `names` array".into()))?
-        .iter()
-        .map(|v| {
-            v.as_str()
-                .map(str::to_string)
-                .ok_or_else(|| err("`names` must be strings".into()))
-        })
-        .collect::<Result<_, _>>()?;
+    let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let text = String::from_utf8(bytes.clone()).map_err(|e| err(format!("not text: {e}")))?;
+    let file = FitFile::from_toml(&text).map_err(|e| err(e.0))?;
+    let names = file.fit.names.clone();
     let n = names.len();
-    let mut mean = Vec::with_capacity(n);
-    for nm in &names {
-        if nm == "pouches" || !PlantParams::NAMES.contains(&nm.as_str()) {
-            return Err(err(format!("`{nm}` is not a samplable MODEL.md parameter")));
-        }
-        let v = table
-            .get(nm)
-            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-            .ok_or_else(|| err(format!("no estimate for `{nm}` at top level")))?;
-        mean.push(v);
-    }
-    let rows = fit
-        .get("covariance")
-        .and_then(|v| v.as_array())
-        .ok_or_else(|| err("[fit] has no `covariance` matrix".into()))?;
-    let mut cov = vec![0.0; n * n];
-    if rows.len() != n {
+    let mean = file.mean();
+    if let Some((nm, v)) = names.iter().zip(&mean).find(|(_, v)| !(v.is_finite() && **v > 0.0)) {
         return Err(err(format!(
-            "covariance has {} rows for {n} names",
-            rows.len()
+            "the estimate of `{nm}` is {v}: from_fit draws positive parameters"
         )));
     }
-    for (i, row) in rows.iter().enumerate() {
-        let row = row
-            .as_array()
-            .filter(|r| r.len() == n)
-            .ok_or_else(|| err(format!("covariance row {} must have {n} numbers", i + 1)))?;
-        for (j, v) in row.iter().enumerate() {
-            // TOML writes a whole number without a point: 0 is as much a number as 0.0.
-            cov[i * n + j] = v
-                .as_float()
-                .or_else(|| v.as_integer().map(|k| k as f64))
-                .ok_or_else(|| {
-                    err(format!(
-                        "covariance row {}, column {}: `{v}` is not a number",
-                        i + 1,
-                        j + 1
-                    ))
-                })?;
+    let log_cov: Vec<f64> = file.log_covariance().into_iter().flatten().collect();
+    let chol = cholesky(&log_cov, n).ok_or_else(|| {
+        err("covariance is not symmetric positive definite (a singular fit: its Jacobian leaves \
+             some combination free); re-fit fewer parameters"
+            .into())
+    })?;
+    let mut provenance = FitProvenance {
+        path: name.clone(),
+        sha256: crate::study_run::sha256_hex(&bytes),
+        posterior: None,
+        posterior_sha256: None,
+    };
+    let samples = match &file.fit.posterior {
+        None => None,
+        Some(p) => {
+            let ppath = path.parent().unwrap_or(Path::new(".")).join(p);
+            let (samples, sha) = read_posterior(&ppath, &names).map_err(|m| UncertaintyError {
+                path: ppath.display().to_string(),
+                section: ".from_fit".into(),
+                message: m,
+            })?;
+            provenance.posterior = Some(ppath.display().to_string());
+            provenance.posterior_sha256 = Some(sha);
+            Some(samples)
         }
+    };
+    Ok(FitDraw {
+        names,
+        log_mean: mean.iter().map(|v| v.ln()).collect(),
+        mean,
+        chol,
+        samples,
+        provenance,
+    })
+}
+
+/// Posterior samples (Parquet: a column per name and `delta_chi2`) and the file's SHA-256.
+fn read_posterior(path: &Path, names: &[String]) -> Result<(PosteriorSamples, String), String> {
+    use polars::prelude::{ParquetReader, SerReader};
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read the posterior samples: {e}"))?;
+    let df = ParquetReader::new(std::io::Cursor::new(&bytes))
+        .finish()
+        .map_err(|e| format!("posterior samples: {e}"))?;
+    let column = |c: &str| -> Result<Vec<f64>, String> {
+        let s = df
+            .column(c)
+            .map_err(|_| format!("posterior samples have no column `{c}`"))?;
+        let ca = s.f64().map_err(|e| format!("column `{c}`: {e}"))?;
+        (0..ca.len())
+            .map(|i| (i, ca.get(i)))
+            .map(|(i, v)| match v {
+                Some(v) if v.is_finite() => Ok(v),
+                _ => Err(format!("column `{c}`, row {}: not a finite number", i + 1)),
+            })
+            .collect()
+    };
+    let cols: Vec<Vec<f64>> = names.iter().map(|n| column(n)).collect::<Result<_, _>>()?;
+    let delta_chi2 = column("delta_chi2")?;
+    if delta_chi2.is_empty() {
+        return Err("posterior samples: no rows".into());
     }
-    let chol = cholesky(&cov, n)
-        .ok_or_else(|| err("covariance is not symmetric positive definite".into()))?;
-    Ok(FitDraw { names, mean, chol })
+    if let Some((nm, _)) = names
+        .iter()
+        .zip(&cols)
+        .find(|(_, c)| c.iter().any(|v| *v <= 0.0))
+    {
+        return Err(format!("column `{nm}`: a sample is not positive"));
+    }
+    let rows = (0..delta_chi2.len())
+        .map(|d| cols.iter().map(|c| c[d]).collect())
+        .collect();
+    Ok((
+        PosteriorSamples { rows, delta_chi2 },
+        crate::study_run::sha256_hex(&bytes),
+    ))
 }
 
 /// Lower Cholesky factor of a symmetric positive-definite n × n matrix (row-major).
@@ -486,26 +586,9 @@ impl<'a> Sampler<'a> {
             values.push(v);
         }
         if let Some(fit) = &self.unc.fit {
-            let n = fit.names.len();
-            let mut z: Vec<f64> = u[k..k + n].iter().map(|&p| normal_quantile(p)).collect();
-            k += n;
-            let mut attempt = 0;
-            let x = loop {
-                let x: Vec<f64> = (0..n)
-                    .map(|r| fit.mean[r] + (0..=r).map(|c| fit.chol[r * n + c] * z[c]).sum::<f64>())
-                    .collect();
-                if x.iter().all(|v| *v > 0.0) {
-                    break x;
-                }
-                attempt += 1;
-                if attempt > 1000 {
-                    return Err(DrawError {
-                        index: i,
-                        message: "the fit's normal keeps drawing non-positive values".into(),
-                    });
-                }
-                z = (0..n).map(|_| normal_quantile(open01(&mut rng))).collect();
-            };
+            let dims = fit.dimensions();
+            let x = fit.values(&u[k..k + dims]);
+            k += dims;
             for (name, v) in fit.names.iter().zip(&x) {
                 params.set(name, *v).map_err(|e| DrawError {
                     index: i,

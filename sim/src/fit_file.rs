@@ -16,6 +16,11 @@
 //! covariance = [[…], […]]        # natural units: C_ij = p_i p_j C^log_ij
 //! log_covariance = [[…], […]]    # of ln p (what from_fit draws from without samples)
 //! posterior = "fit.posterior.parquet"   # optional: posterior samples, relative to this file
+//! [[fit.combinations]]           # what the data determine of a non-separable pair
+//! of = ["nu", "conductance2"]
+//! exponent = 1.9997
+//! value = 8.04e-21
+//! relative_std_error = 6e-4
 //! ```
 //! A value that is not finite (a singular Jacobian leaves a standard error infinite, a constant
 //! channel a NaN) is written as TOML's `nan` / `inf`, which TOML 1.0 defines, and reads back
@@ -76,6 +81,23 @@ pub struct FitSection {
     /// The recordings fitted.
     #[serde(default)]
     pub sources: Vec<String>,
+    /// Combinations `p_i · p_j^a` the data determine where a pair is not separable.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub combinations: Vec<FitCombination>,
+}
+
+/// A determined combination `of[0] · of[1]^exponent`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitCombination {
+    /// The two parameters.
+    pub of: [String; 2],
+    /// The exponent of the second.
+    pub exponent: f64,
+    /// The combination's value.
+    pub value: f64,
+    /// Its relative standard error (one sd of its log).
+    pub relative_std_error: f64,
 }
 
 fn nan() -> f64 {
@@ -196,6 +218,12 @@ mod tests {
                 log_covariance: None,
                 posterior: Some("fit.posterior.parquet".into()),
                 sources: vec!["a.csv".into()],
+                combinations: vec![FitCombination {
+                    of: ["nu".into(), "damping".into()],
+                    exponent: 2.0,
+                    value: 8e-21,
+                    relative_std_error: 6e-4,
+                }],
             },
         }
     }

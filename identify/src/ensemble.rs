@@ -1,0 +1,230 @@
+//! Affine-invariant ensemble MCMC (Goodman & Weare 2010, the "stretch move" of emcee).
+//!
+//! `W` walkers `x_1 … x_W` in `ℝᵈ` move in two halves: each walker `x_k` of one half picks a
+//! walker `x_j` of the other and a stretch `z` with density `g(z) ∝ 1/√z` on `[1/a, a]`
+//! (`z = ((a − 1)u + 1)²/a`, `u` uniform), proposes `y = x_j + z (x_k − x_j)` and accepts it
+//! with probability `min(1, z^{d−1} p(y)/p(x_k))`. The move is invariant under every affine map
+//! of the space, so a narrow straight ridge (the log-space `ν · C₂² = const` of the pouch
+//! fit) is sampled as well as a round ball, and the half's proposals are independent of each
+//! other: they are evaluated as one batch ([`LogDensity::log_density_many`], four lanes and
+//! rayon for the pouch model). Every random number comes from a generator seeded by
+//! `(seed, step, walker)`, so a run is reproducible for any thread count.
+//!
+//! [`crate::diagnostics`] measures the chains (acceptance, R̂, effective sample size).
+
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand::{Rng, RngExt};
+
+/// The stretch scale `a` (Goodman & Weare's and emcee's default).
+pub const STRETCH: f64 = 2.0;
+
+/// A log density known up to a constant.
+pub trait LogDensity: Sync {
+    /// `ln p(x)` at each point (`−∞` outside the support), in order.
+    fn log_density_many(&self, points: &[Vec<f64>]) -> Vec<f64>;
+}
+
+impl<F: Fn(&[f64]) -> f64 + Sync> LogDensity for F {
+    fn log_density_many(&self, points: &[Vec<f64>]) -> Vec<f64> {
+        points.iter().map(|p| self(p)).collect()
+    }
+}
+
+/// The chains of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chains {
+    /// `points[s][w]`: walker `w` after step `s`.
+    pub points: Vec<Vec<Vec<f64>>>,
+    /// `ln p` of each.
+    pub log_density: Vec<Vec<f64>>,
+    /// Proposals accepted, per walker.
+    pub accepted: Vec<u64>,
+    /// Proposals made, per walker.
+    pub proposed: Vec<u64>,
+}
+
+impl Chains {
+    /// Fraction of proposals accepted over all walkers.
+    pub fn acceptance(&self) -> f64 {
+        self.accepted.iter().sum::<u64>() as f64 / self.proposed.iter().sum::<u64>().max(1) as f64
+    }
+
+    /// Walker `w`'s values of coordinate `d` from step `from` on.
+    pub fn trace(&self, w: usize, d: usize, from: usize) -> Vec<f64> {
+        self.points[from..].iter().map(|s| s[w][d]).collect()
+    }
+}
+
+/// A uniform in (0, 1) from the generator of `(seed, step, walker)`.
+fn generator(seed: u64, step: usize, walker: usize) -> StdRng {
+    let mix = |z: u64| {
+        let z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        let z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    StdRng::seed_from_u64(mix(seed ^ mix((step as u64) << 20 ^ walker as u64)))
+}
+
+/// Runs `steps` stretch-move steps of the ensemble started at `start` (one point per walker, an
+/// even number ≥ 4 of walkers, each with finite density), calling `progress(step)` after
+/// each step.
+pub fn sample(
+    density: &impl LogDensity,
+    start: Vec<Vec<f64>>,
+    steps: usize,
+    seed: u64,
+    mut progress: impl FnMut(usize),
+) -> Chains {
+    let walkers = start.len();
+    assert!(
+        walkers >= 4 && walkers.is_multiple_of(2),
+        "an even number ≥ 4 of walkers"
+    );
+    let d = start[0].len();
+    let mut x = start;
+    let mut lp = density.log_density_many(&x);
+    let mut chains = Chains {
+        points: Vec::with_capacity(steps),
+        log_density: Vec::with_capacity(steps),
+        accepted: vec![0; walkers],
+        proposed: vec![0; walkers],
+    };
+    let half = walkers / 2;
+    for step in 0..steps {
+        for (moving, other) in [(0..half, half..walkers), (half..walkers, 0..half)] {
+            // Proposals of the moving half from the other half's current positions.
+            let mut draws = Vec::with_capacity(half);
+            let proposals: Vec<Vec<f64>> = moving
+                .clone()
+                .map(|k| {
+                    let mut rng = generator(seed, step, k);
+                    let u: f64 = rng.random();
+                    let z = ((STRETCH - 1.0) * u + 1.0).powi(2) / STRETCH;
+                    let j = other.start + (rng.next_u64() % other.len() as u64) as usize;
+                    let accept_u: f64 = rng.random();
+                    draws.push((z, accept_u));
+                    x[j].iter()
+                        .zip(&x[k])
+                        .map(|(xj, xk)| xj + z * (xk - xj))
+                        .collect()
+                })
+                .collect();
+            let lp_new = density.log_density_many(&proposals);
+            for ((k, y), (lpy, (z, accept_u))) in
+                moving.clone().zip(proposals).zip(lp_new.into_iter().zip(draws))
+            {
+                chains.proposed[k] += 1;
+                let log_ratio = (d as f64 - 1.0) * z.ln() + lpy - lp[k];
+                if lpy.is_finite() && accept_u.ln() < log_ratio {
+                    x[k] = y;
+                    lp[k] = lpy;
+                    chains.accepted[k] += 1;
+                }
+            }
+        }
+        chains.points.push(x.clone());
+        chains.log_density.push(lp.clone());
+        progress(step + 1);
+    }
+    chains
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diagnostics::Diagnostics;
+
+    /// Starting points spread around `centre` (a small ball: the ensemble must find the
+    /// density's own shape).
+    fn ball(centre: &[f64], walkers: usize, seed: u64) -> Vec<Vec<f64>> {
+        (0..walkers)
+            .map(|w| {
+                let mut rng = generator(seed, usize::MAX, w);
+                centre
+                    .iter()
+                    .map(|c| c + 0.1 * (rng.random::<f64>() - 0.5))
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn moments(chains: &Chains, burn: usize) -> (Vec<f64>, Vec<Vec<f64>>) {
+        let pts: Vec<&Vec<f64>> = chains.points[burn..].iter().flatten().collect();
+        let d = pts[0].len();
+        let n = pts.len() as f64;
+        let mean: Vec<f64> = (0..d).map(|k| pts.iter().map(|p| p[k]).sum::<f64>() / n).collect();
+        let cov = (0..d)
+            .map(|a| {
+                (0..d)
+                    .map(|b| {
+                        pts.iter()
+                            .map(|p| (p[a] - mean[a]) * (p[b] - mean[b]))
+                            .sum::<f64>()
+                            / n
+                    })
+                    .collect()
+            })
+            .collect();
+        (mean, cov)
+    }
+
+    /// A correlated Gaussian (correlation 0.999, sds 1 and 100: a narrow straight ridge, as in
+    /// log space for the pouch fit): the ensemble's mean and covariance match the known ones
+    /// within their Monte-Carlo error, and the diagnostics say it converged.
+    #[test]
+    fn a_narrow_gaussian_ridge_has_its_known_moments() {
+        let (s1, s2, rho) = (1.0_f64, 100.0_f64, 0.999_f64);
+        let density = |x: &[f64]| {
+            let (a, b) = (x[0] / s1, x[1] / s2);
+            -(a * a - 2.0 * rho * a * b + b * b) / (2.0 * (1.0 - rho * rho))
+        };
+        let chains = sample(&density, ball(&[0.0, 0.0], 16, 1), 6000, 7, |_| {});
+        let diag = Diagnostics::of(&chains, 1000);
+        let (mean, cov) = moments(&chains, 1000);
+        // Monte-Carlo error of a mean: sd / √ESS.
+        for (k, s) in [s1, s2].into_iter().enumerate() {
+            let se = s / diag.ess[k].sqrt();
+            assert!(mean[k].abs() < 4.0 * se, "mean {k}: {} (se {se})", mean[k]);
+            let rel = cov[k][k].sqrt() / s - 1.0;
+            assert!(rel.abs() < 0.1, "sd {k}: {} vs {s}", cov[k][k].sqrt());
+        }
+        let r = cov[0][1] / (cov[0][0] * cov[1][1]).sqrt();
+        assert!((r - rho).abs() < 0.002, "correlation {r}");
+        assert!((0.2..0.9).contains(&diag.acceptance), "{diag:?}");
+        assert!(diag.r_hat.iter().all(|r| *r < 1.05), "{diag:?}");
+        assert!(diag.ess.iter().all(|e| *e > 500.0), "{diag:?}");
+    }
+
+    /// A curved ridge, the "twisted Gaussian" `x ~ N(0, 1)`, `y | x ~ N(b x², σ²)`: known
+    /// moments `E[y] = b`, `Var y = 2b² + σ²`, `Cov(x, y) = 0`, `E[x²] = 1`.
+    #[test]
+    fn a_curved_ridge_has_its_known_moments() {
+        let (b, sigma) = (1.0_f64, 0.1_f64);
+        let density = |x: &[f64]| {
+            let r = (x[1] - b * x[0] * x[0]) / sigma;
+            -0.5 * x[0] * x[0] - 0.5 * r * r
+        };
+        let chains = sample(&density, ball(&[0.0, 0.0], 32, 2), 8000, 3, |_| {});
+        let diag = Diagnostics::of(&chains, 2000);
+        let (mean, cov) = moments(&chains, 2000);
+        let var_y = 2.0 * b * b + sigma * sigma;
+        let se_y = (var_y / diag.ess[1]).sqrt();
+        assert!((mean[1] - b).abs() < 4.0 * se_y, "E[y] {} ± {se_y}", mean[1]);
+        assert!((cov[0][0] - 1.0).abs() < 0.15, "Var x {}", cov[0][0]);
+        assert!((cov[1][1] / var_y - 1.0).abs() < 0.25, "Var y {}", cov[1][1]);
+        assert!(diag.r_hat.iter().all(|r| *r < 1.1), "{diag:?}");
+    }
+
+    /// The same seed gives the same chains; the density's batching does not matter.
+    #[test]
+    fn runs_are_reproducible() {
+        let density = |x: &[f64]| -0.5 * x.iter().map(|v| v * v).sum::<f64>();
+        let a = sample(&density, ball(&[0.0; 3], 8, 1), 50, 11, |_| {});
+        let b = sample(&density, ball(&[0.0; 3], 8, 1), 50, 11, |_| {});
+        assert_eq!(a, b);
+        let c = sample(&density, ball(&[0.0; 3], 8, 1), 50, 12, |_| {});
+        assert_ne!(a, c);
+    }
+}
