@@ -108,21 +108,23 @@ pub fn autocorrelation_time(chains: &[Vec<f64>]) -> f64 {
     if n < 4 {
         return f64::NAN;
     }
-    // Mean autocovariance over walkers, each about its own mean, lags up to n/2.
-    let max_lag = n / 2;
-    let mut acov = vec![0.0; max_lag];
-    for c in chains {
-        let m = mean(c);
-        for (t, a) in acov.iter_mut().enumerate() {
-            *a += (0..n - t).map(|i| (c[i] - m) * (c[i + t] - m)).sum::<f64>() / n as f64;
-        }
-    }
-    if acov[0] <= 0.0 {
+    // Mean autocovariance over walkers, each about its own mean, computed lag by lag only as
+    // far as the window reaches (O(n · window), not O(n²)).
+    let means: Vec<f64> = chains.iter().map(|c| mean(c)).collect();
+    let acov = |t: usize| -> f64 {
+        chains
+            .iter()
+            .zip(&means)
+            .map(|(c, m)| (0..n - t).map(|i| (c[i] - m) * (c[i + t] - m)).sum::<f64>() / n as f64)
+            .sum::<f64>()
+    };
+    let c0 = acov(0);
+    if c0 <= 0.0 {
         return 1.0;
     }
     let mut tau = 1.0;
-    for t in 1..max_lag {
-        tau += 2.0 * acov[t] / acov[0];
+    for t in 1..n / 2 {
+        tau += 2.0 * acov(t) / c0;
         if t as f64 >= WINDOW_C * tau {
             break;
         }

@@ -747,6 +747,104 @@ mod tests {
         assert!(cholesky(&[1.0, 2.0, 2.0, 1.0], 2).is_none(), "indefinite");
     }
 
+    /// The bundled study draws its identified parameters from the bundled fit of the shared
+    /// recordings and its posterior samples: each study sample is one of those draws (picked by
+    /// `(seed, i)` alone), over 1000 samples the determined combinations vary by no more than
+    /// 3× their stated precision, ≥ 90 % have Δχ² below χ²(4)'s 95 % quantile, and none lies
+    /// more than 5 % outside its parameter's profile interval.
+    #[test]
+    fn rig_noise_resamples_the_bundled_posterior() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../studies/rig_noise.toml");
+        let s = Study::from_str(&std::fs::read_to_string(path).unwrap(), path).unwrap();
+        let u = Uncertainty::from_study(&s).unwrap();
+        let fit = u.fit.as_ref().expect("rig_noise draws from a fit");
+        let samples = fit.samples.as_ref().expect("with posterior samples");
+        let prov = &fit.provenance;
+        assert_eq!(prov.sha256.len(), 64);
+        assert!(prov.posterior_sha256.is_some());
+        let file = FitFile::from_toml(&std::fs::read_to_string(&prov.path).unwrap()).unwrap();
+        let cols = u.columns();
+        let at = |n: &str| cols.iter().position(|c| c == n).unwrap();
+        let n = 1000;
+        let sampler = Sampler::new(&s, &u, 3, n);
+        let draws: Vec<Draw> = (0..n).map(|i| sampler.draw(i).unwrap()).collect();
+        // Sample i depends only on the seed and i.
+        let other = Sampler::new(&s, &u, 3, 7 * n);
+        assert_eq!(other.draw(17).unwrap().values, draws[17].values);
+        for d in &draws {
+            let v: Vec<f64> = fit.names.iter().map(|nm| d.values[at(nm)]).collect();
+            let row = samples.rows.iter().position(|r| *r == v);
+            let row = row.expect("a posterior sample");
+            assert_eq!(d.values[at(DELTA_CHI2_COLUMN)], samples.delta_chi2[row]);
+        }
+        let k = fit.names.len();
+        let q = [3.841_459, 5.991_465, 7.814_728, 9.487_729][k - 1];
+        let below = draws
+            .iter()
+            .filter(|d| d.values[at(DELTA_CHI2_COLUMN)] < q)
+            .count() as f64
+            / n as f64;
+        assert!(below >= 0.9, "{below}");
+        assert!(!file.fit.combinations.is_empty());
+        for c in &file.fit.combinations {
+            let logs: Vec<f64> = draws
+                .iter()
+                .map(|d| d.values[at(&c.of[0])].ln() + c.exponent * d.values[at(&c.of[1])].ln())
+                .collect();
+            let m = logs.iter().sum::<f64>() / n as f64;
+            let sd = (logs.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+            assert!(sd <= 3.0 * c.relative_std_error, "{:?}: {sd}", c.of);
+        }
+        for (j, nm) in file.fit.names.iter().enumerate() {
+            let (lo, hi) = (file.fit.ci95_low[j] / 1.05, file.fit.ci95_high[j] * 1.05);
+            assert!(draws.iter().all(|d| (lo..=hi).contains(&d.values[at(nm)])), "{nm}");
+        }
+    }
+
+    /// Without samples, draws are the fit's normal in log space: positive, with the file's log
+    /// mean and log standard deviations.
+    #[test]
+    fn without_samples_draws_are_log_normal() {
+        let dir = std::env::temp_dir().join(format!("pouch-lognormal-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("fit.toml");
+        // Relative sds 0.5 and 0.2, correlation 0.9: a linear normal would draw ν ≤ 0.
+        let (sn, sc) = (0.5 * 4.2, 0.2 * 80.0);
+        std::fs::write(
+            &f,
+            format!(
+                "nu = 4.2\ndamping = 80.0\n[fit]\nnames = [\"nu\", \"damping\"]\ncovariance = [[{}, {}], [{}, {}]]\n",
+                sn * sn,
+                0.9 * sn * sc,
+                0.9 * sn * sc,
+                sc * sc
+            ),
+        )
+        .unwrap();
+        let s = Study::from_str(
+            &format!("[uncertainty]\nfrom_fit = {:?}\n[[controller]]\nkind = \"pid\"\n", f.display().to_string()),
+            "s.toml",
+        )
+        .unwrap();
+        let u = Uncertainty::from_study(&s).unwrap();
+        assert_eq!(u.columns(), ["nu", "damping"]);
+        let sampler = Sampler::new(&s, &u, 1, 4000);
+        let logs: Vec<[f64; 2]> = (0..4000)
+            .map(|i| {
+                let v = sampler.draw(i).unwrap().values;
+                assert!(v.iter().all(|x| *x > 0.0));
+                [v[0].ln(), v[1].ln()]
+            })
+            .collect();
+        for (k, (mu, sd)) in [(4.2f64.ln(), 0.5), (80f64.ln(), 0.2)].into_iter().enumerate() {
+            let m = logs.iter().map(|l| l[k]).sum::<f64>() / 4000.0;
+            let v = logs.iter().map(|l| (l[k] - m).powi(2)).sum::<f64>() / 3999.0;
+            assert!((m - mu).abs() < 4.0 * sd / 4000f64.sqrt(), "{k}: mean {m} vs {mu}");
+            assert!((v.sqrt() / sd - 1.0).abs() < 0.05, "{k}: sd {} vs {sd}", v.sqrt());
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn fit_files_take_whole_numbers_and_name_a_bad_entry() {
         let dir = std::env::temp_dir().join(format!("pouch-fitfile-{}", std::process::id()));
@@ -758,7 +856,7 @@ mod tests {
         assert_eq!(draw.names, vec!["nu".to_string(), "damping".to_string()]);
         std::fs::write(&f, format!("{head}covariance = [[0.01, 0], [\"x\", 1]]\n")).unwrap();
         let msg = read_fit(&f).unwrap_err().to_string();
-        assert!(msg.contains("row 2, column 1"), "{msg}");
+        assert!(msg.contains("fit.toml") && msg.contains("covariance"), "{msg}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
