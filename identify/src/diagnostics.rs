@@ -20,8 +20,10 @@ pub const WINDOW_C: f64 = 5.0;
 /// What the chains say about their own convergence.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Diagnostics {
-    /// Fraction of proposals accepted.
+    /// Fraction of stretch proposals accepted.
     pub acceptance: f64,
+    /// Fraction of global (independence) proposals accepted (NaN, JSON null, without them).
+    pub global_acceptance: f64,
     /// Split R̂ per coordinate.
     pub r_hat: Vec<f64>,
     /// Integrated autocorrelation time per coordinate, in steps.
@@ -57,6 +59,7 @@ impl Diagnostics {
         }
         Self {
             acceptance: chains.acceptance(),
+            global_acceptance: chains.global_acceptance(),
             r_hat,
             tau,
             ess,

@@ -10,6 +10,17 @@
 //! rayon for the pouch model). Every random number comes from a generator seeded by
 //! `(seed, step, walker)`, so a run is reproducible for any thread count.
 //!
+//! **Global moves.** Along a long ridge the stretch move still needs tens of steps per
+//! autocorrelation time (measured on the pouch fit: τ ≈ 21 steps). Where a normal
+//! approximation of the target is known (the fit's estimate and covariance), every other step
+//! is instead an independence Metropolis–Hastings move of each walker: a proposal `y` from a
+//! multivariate t (`dof` degrees of freedom, heavier-tailed than the target) centred on the
+//! estimate with the covariance's scale, accepted with probability
+//! `min(1, p(y) q(x) / (p(x) q(y)))`. Each kind of step leaves the ensemble's target invariant,
+//! so their alternation does too; where the approximation is good the walkers decorrelate in
+//! a step or two, where it is poor the global moves are rejected and the stretch moves remain
+//! (the acceptance of each kind is reported).
+//!
 //! [`crate::diagnostics`] measures the chains (acceptance, R̂, effective sample size).
 
 use rand::SeedableRng;
@@ -31,6 +42,50 @@ impl<F: Fn(&[f64]) -> f64 + Sync> LogDensity for F {
     }
 }
 
+/// An independence proposal: a multivariate t around `centre` with scale matrix `L Lᵀ`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlobalProposal {
+    /// Its centre.
+    pub centre: Vec<f64>,
+    /// Lower Cholesky factor of its scale matrix (row-major, d × d).
+    pub chol: Vec<f64>,
+    /// Degrees of freedom of the t.
+    pub dof: f64,
+}
+
+impl GlobalProposal {
+    fn dim(&self) -> usize {
+        self.centre.len()
+    }
+
+    /// A draw from `rng`.
+    fn draw(&self, rng: &mut StdRng) -> Vec<f64> {
+        let d = self.dim();
+        let z: Vec<f64> = (0..d)
+            .map(|_| rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng))
+            .collect();
+        let chi2: f64 =
+            rand_distr::Distribution::sample(&rand_distr::ChiSquared::new(self.dof).expect("dof > 0"), rng);
+        let w = (self.dof / chi2).sqrt();
+        (0..d)
+            .map(|r| self.centre[r] + w * (0..=r).map(|c| self.chol[r * d + c] * z[c]).sum::<f64>())
+            .collect()
+    }
+
+    /// `ln q(x)` up to a constant.
+    pub fn log_density(&self, x: &[f64]) -> f64 {
+        let d = self.dim();
+        // u = L⁻¹ (x − centre), forward substitution.
+        let mut u = vec![0.0; d];
+        for r in 0..d {
+            let s: f64 = (0..r).map(|c| self.chol[r * d + c] * u[c]).sum();
+            u[r] = (x[r] - self.centre[r] - s) / self.chol[r * d + r];
+        }
+        let q: f64 = u.iter().map(|v| v * v).sum();
+        -0.5 * (self.dof + d as f64) * (1.0 + q / self.dof).ln()
+    }
+}
+
 /// The chains of a run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Chains {
@@ -42,10 +97,17 @@ pub struct Chains {
     pub accepted: Vec<u64>,
     /// Proposals made, per walker.
     pub proposed: Vec<u64>,
+    /// Global (independence) proposals accepted and made, over all walkers.
+    pub global: [u64; 2],
 }
 
 impl Chains {
-    /// Fraction of proposals accepted over all walkers.
+    /// Fraction of global proposals accepted (NaN without them).
+    pub fn global_acceptance(&self) -> f64 {
+        self.global[0] as f64 / self.global[1] as f64
+    }
+
+    /// Fraction of stretch proposals accepted over all walkers.
     pub fn acceptance(&self) -> f64 {
         self.accepted.iter().sum::<u64>() as f64 / self.proposed.iter().sum::<u64>().max(1) as f64
     }
@@ -67,14 +129,16 @@ fn generator(seed: u64, step: usize, walker: usize) -> StdRng {
     StdRng::seed_from_u64(mix(seed ^ mix((step as u64) << 20 ^ walker as u64)))
 }
 
-/// Runs `steps` stretch-move steps of the ensemble started at `start` (one point per walker, an
-/// even number ≥ 4 of walkers, each with finite density), calling `progress(step)` after
+/// Runs `steps` steps of the ensemble started at `start` (one point per walker, an even
+/// number ≥ 4 of walkers, each with finite density): stretch moves, alternating with
+/// independence moves from `global` when given (module docs); calls `progress(step)` after
 /// each step.
 pub fn sample(
     density: &impl LogDensity,
     start: Vec<Vec<f64>>,
     steps: usize,
     seed: u64,
+    global: Option<&GlobalProposal>,
     mut progress: impl FnMut(usize),
 ) -> Chains {
     let walkers = start.len();
@@ -90,9 +154,38 @@ pub fn sample(
         log_density: Vec::with_capacity(steps),
         accepted: vec![0; walkers],
         proposed: vec![0; walkers],
+        global: [0, 0],
     };
     let half = walkers / 2;
     for step in 0..steps {
+        if let Some(g) = global
+            && step % 2 == 1
+        {
+            let mut draws = Vec::with_capacity(walkers);
+            let proposals: Vec<Vec<f64>> = (0..walkers)
+                .map(|k| {
+                    let mut rng = generator(seed, step, k);
+                    let y = g.draw(&mut rng);
+                    draws.push(rng.random::<f64>());
+                    y
+                })
+                .collect();
+            let lp_new = density.log_density_many(&proposals);
+            for (k, ((y, lpy), accept_u)) in proposals.into_iter().zip(lp_new).zip(draws).enumerate()
+            {
+                chains.global[1] += 1;
+                let log_ratio = lpy - lp[k] + g.log_density(&x[k]) - g.log_density(&y);
+                if lpy.is_finite() && accept_u.ln() < log_ratio {
+                    x[k] = y;
+                    lp[k] = lpy;
+                    chains.global[0] += 1;
+                }
+            }
+            chains.points.push(x.clone());
+            chains.log_density.push(lp.clone());
+            progress(step + 1);
+            continue;
+        }
         for (moving, other) in [(0..half, half..walkers), (half..walkers, 0..half)] {
             // Proposals of the moving half from the other half's current positions.
             let mut draws = Vec::with_capacity(half);
@@ -180,7 +273,7 @@ mod tests {
             let (a, b) = (x[0] / s1, x[1] / s2);
             -(a * a - 2.0 * rho * a * b + b * b) / (2.0 * (1.0 - rho * rho))
         };
-        let chains = sample(&density, ball(&[0.0, 0.0], 16, 1), 6000, 7, |_| {});
+        let chains = sample(&density, ball(&[0.0, 0.0], 16, 1), 6000, 7, None, |_| {});
         let diag = Diagnostics::of(&chains, 1000);
         let (mean, cov) = moments(&chains, 1000);
         // Monte-Carlo error of a mean: sd / √ESS.
@@ -209,7 +302,7 @@ mod tests {
             let r = (x[1] - b * x[0] * x[0]) / sigma;
             -0.5 * x[0] * x[0] - 0.5 * r * r
         };
-        let chains = sample(&density, ball(&[0.0, 0.0], 32, 2), 5000, 3, |_| {});
+        let chains = sample(&density, ball(&[0.0, 0.0], 32, 2), 5000, 3, None, |_| {});
         let diag = Diagnostics::of(&chains, 1000);
         let (mean, cov) = moments(&chains, 1000);
         let var_y = 2.0 * b * b + sigma * sigma;
@@ -220,14 +313,43 @@ mod tests {
         assert!(diag.r_hat.iter().all(|r| *r < 1.1), "{diag:?}");
     }
 
+    /// A narrow ridge with a global proposal from a rough normal approximation (centre off by
+    /// half a sd, scale 1.5×, correlation 0.99 against the target's 0.999): the same known
+    /// moments, and the walkers decorrelate in a few steps instead of tens.
+    #[test]
+    fn global_moves_keep_the_target_and_decorrelate() {
+        let (s1, s2, rho) = (1.0_f64, 100.0_f64, 0.999_f64);
+        let density = |x: &[f64]| {
+            let (a, b) = (x[0] / s1, x[1] / s2);
+            -(a * a - 2.0 * rho * a * b + b * b) / (2.0 * (1.0 - rho * rho))
+        };
+        let (g1, g2, gr) = (1.5 * s1, 1.5 * s2, 0.99);
+        let global = GlobalProposal {
+            centre: vec![0.5, 50.0],
+            chol: vec![g1, 0.0, gr * g2, g2 * (1.0 - gr * gr).sqrt()],
+            dof: 4.0,
+        };
+        let chains = sample(&density, ball(&[0.0, 0.0], 16, 1), 2000, 7, Some(&global), |_| {});
+        let diag = Diagnostics::of(&chains, 200);
+        let (mean, cov) = moments(&chains, 200);
+        for (k, s) in [s1, s2].into_iter().enumerate() {
+            assert!(mean[k].abs() < 4.0 * s / diag.ess[k].sqrt(), "mean {k}: {}", mean[k]);
+            assert!((cov[k][k].sqrt() / s - 1.0).abs() < 0.1, "sd {k}");
+        }
+        let r = cov[0][1] / (cov[0][0] * cov[1][1]).sqrt();
+        assert!((r - rho).abs() < 0.002, "correlation {r}");
+        assert!(diag.tau.iter().all(|t| *t < 8.0), "{diag:?}");
+        assert!(chains.global_acceptance() > 0.05, "{}", chains.global_acceptance());
+    }
+
     /// The same seed gives the same chains; the density's batching does not matter.
     #[test]
     fn runs_are_reproducible() {
         let density = |x: &[f64]| -0.5 * x.iter().map(|v| v * v).sum::<f64>();
-        let a = sample(&density, ball(&[0.0; 3], 8, 1), 50, 11, |_| {});
-        let b = sample(&density, ball(&[0.0; 3], 8, 1), 50, 11, |_| {});
+        let a = sample(&density, ball(&[0.0; 3], 8, 1), 50, 11, None, |_| {});
+        let b = sample(&density, ball(&[0.0; 3], 8, 1), 50, 11, None, |_| {});
         assert_eq!(a, b);
-        let c = sample(&density, ball(&[0.0; 3], 8, 1), 50, 12, |_| {});
+        let c = sample(&density, ball(&[0.0; 3], 8, 1), 50, 12, None, |_| {});
         assert_ne!(a, c);
     }
 }

@@ -24,7 +24,7 @@ use serde::Serialize;
 
 use crate::cli::IdError;
 use crate::diagnostics::Diagnostics;
-use crate::ensemble::{self, LogDensity};
+use crate::ensemble::{self, GlobalProposal, LogDensity};
 use crate::fit::FitResult;
 use crate::problem::FitProblem;
 
@@ -34,6 +34,13 @@ pub const BURN_IN_SHARE: f64 = 0.25;
 /// Walkers by default: four times the dimension of the pouch fit, a multiple of the four
 /// lanes (the half that moves is simulated four at a time).
 pub const DEFAULT_WALKERS: usize = 16;
+
+/// Scale of the global proposal against the fit's covariance (a little wider: the t must
+/// cover the target's tails for the independence moves to be efficient).
+pub const GLOBAL_SCALE: f64 = 1.2;
+
+/// Degrees of freedom of the global proposal's t.
+pub const GLOBAL_DOF: f64 = 4.0;
 
 /// The most draws `--posterior` takes (each is a simulation of every recording).
 pub const MAX_DRAWS: usize = 1_000_000;
@@ -205,7 +212,15 @@ pub fn sample_posterior(
     let kept = samples.div_ceil(walkers).max(2);
     let burn = ((kept as f64) * BURN_IN_SHARE / (1.0 - BURN_IN_SHARE)).ceil() as usize;
     let total = burn + kept;
-    let chains = ensemble::sample(&density, start, total, seed, |s| progress(s, total));
+    // The global moves' t proposal: the normal approximation, 1.2× its scale, 4 dof.
+    let global = GlobalProposal {
+        centre: theta0.clone(),
+        chol: (0..n * n).map(|i| GLOBAL_SCALE * l[(i / n, i % n)]).collect(),
+        dof: GLOBAL_DOF,
+    };
+    let chains = ensemble::sample(&density, start, total, seed, Some(&global), |s| {
+        progress(s, total)
+    });
     let diagnostics = Diagnostics::of(&chains, burn);
     let lp_best = -2.0 * fit.cost / (2.0 * fit.variance_scale);
     let mut post = Posterior {
@@ -265,8 +280,8 @@ impl Posterior {
     pub fn table(&self) -> String {
         let d = &self.diagnostics;
         let mut s = format!(
-            "posterior: {} draws ({} walkers × {} steps after {} of burn-in) in {:.1} s, acceptance {:.2}\n",
-            self.samples, d.walkers, d.kept_steps, d.burn_in, self.seconds, d.acceptance
+            "posterior: {} draws ({} walkers × {} steps after {} of burn-in) in {:.1} s, acceptance {:.2} (stretch) / {:.2} (global)\n",
+            self.samples, d.walkers, d.kept_steps, d.burn_in, self.seconds, d.acceptance, d.global_acceptance
         );
         s.push_str(&format!(
             "{:<14}{:>10}{:>10}{:>12}\n",
