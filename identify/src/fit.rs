@@ -293,7 +293,9 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     let sims = problem.simulate(&problem.params(&theta)?)?;
     let sandwich = h_inv.as_ref().map(|hi| {
         let b = error_sandwich(&j, &problem.channels(&sims));
-        hi * b * hi * chi2_scale
+        let c = hi * b * hi * chi2_scale;
+        // Symmetric to rounding (the product is not quite).
+        (&c + c.transpose()) * 0.5
     });
     let scales: Vec<f64> = (0..n)
         .map(|k| match (&h_inv, &sandwich) {

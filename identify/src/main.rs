@@ -63,9 +63,10 @@ enum Command {
         /// Write the estimates and their uncertainty here (TOML).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Also draw about N posterior samples (affine-invariant ensemble MCMC in log space),
-        /// written beside --out as <stem>.posterior.parquet, which the fit file points at.
-        #[arg(long, value_name = "N")]
+        /// Also draw about N posterior samples (affine-invariant ensemble MCMC in log space;
+        /// N = 4000 when omitted), written beside --out as <stem>.posterior.parquet, which the
+        /// fit file points at.
+        #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "4000")]
         posterior: Option<usize>,
         /// Walkers of the posterior's ensemble (even, at least 4).
         #[arg(long, default_value_t = pouch_identify::posterior::DEFAULT_WALKERS)]
