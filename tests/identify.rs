@@ -445,3 +445,91 @@ fn bad_recordings_exit_2_naming_file_row_and_column() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `validate`: the truth of the shared recordings fits them (χ²/n near 1 on every channel,
+/// exit 0); a fit file with a damping three times too high is called out as fitting badly,
+/// also exit 0, naming the channels; the overlays are drawn.
+#[test]
+fn validate_tells_a_fitting_model_from_a_bad_one() {
+    let dir = tempdir("validate");
+    let good = dir.join("truth.toml");
+    let bad = dir.join("bad.toml");
+    let head = "[fit]\nnames = [\"nu\", \"damping\", \"conductance1\", \"conductance2\"]\ncovariance = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n";
+    for (f, c) in [(&good, 80.0), (&bad, 240.0)] {
+        std::fs::write(
+            f,
+            format!("nu = 4.2\ndamping = {c}\nconductance1 = 6.418214e-11\nconductance2 = 4.361117e-11\n{head}"),
+        )
+        .unwrap();
+    }
+    let data = [shared("step_up.csv"), shared("step_down.csv")];
+    let o = run(&["validate", good.to_str().unwrap(), &data[0], &data[1], "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["fits"], true, "{v}");
+    for c in v["channels"].as_array().unwrap() {
+        let chi = c["chi2_per_n"].as_f64().unwrap();
+        assert!((0.3..2.0).contains(&chi), "{c}");
+    }
+    let report = dir.join("report");
+    let o = run(&[
+        "validate",
+        bad.to_str().unwrap(),
+        &data[0],
+        &data[1],
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("FITS BADLY") && table.contains("x_mm"), "{table}");
+    assert!(report.join("overlay_1_step_up.png").exists());
+    // A missing fit file is a user error.
+    let o = run(&["validate", dir.join("none.toml").to_str().unwrap(), &data[0]]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+/// `simulate` with a sequence of steps at 200 Hz: the rows and set points follow; a step the
+/// pressure sensor cannot hold is warned of; a fit of a recording that cannot determine
+/// damping (no step: the position never moves) writes a fit file whose non-finite values read
+/// back.
+#[test]
+fn simulate_sequences_warn_of_clipping_and_singular_fits_round_trip() {
+    let dir = tempdir("simulate");
+    let f = dir.join("seq.csv");
+    let o = run(&[
+        "simulate",
+        "--step",
+        "0.5:30,350",
+        "--step",
+        "1.5:350,2000",
+        "--duration",
+        "2.5",
+        "--rate",
+        "200",
+        "--out",
+        f.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("p2_mbar leaves the sensor's range"), "{e}");
+    let text = std::fs::read_to_string(&f).unwrap();
+    assert_eq!(text.lines().count(), 1 + 501);
+    assert!(text.contains("\n1.0000,30.0,350.0,") && text.contains("\n2.0000,350.0,2000.0,"));
+    let o = run(&["simulate", "--step", "2:30,350", "--step", "1:1,1", "--out", dir.join("x.csv").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("increase"));
+    // No step: the position stays at 0; damping is not determined.
+    let flat = dir.join("flat.csv");
+    assert!(run(&["simulate", "--step", "150,150", "--out", flat.to_str().unwrap()]).status.success());
+    let fit = dir.join("flat_fit.toml");
+    let o = run(&["fit", flat.to_str().unwrap(), "--fit", "damping", "--position-only", "--starts", "1", "--out", fit.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&fit).unwrap();
+    let back = pouch_sim::fit_file::FitFile::from_toml(&text).unwrap();
+    assert_eq!(back.fit.names, ["damping"]);
+    assert!(
+        back.fit.std_error.iter().chain(back.fit.covariance.iter().flatten()).any(|v| !v.is_finite()),
+        "{text}"
+    );
+}

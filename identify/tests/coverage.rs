@@ -4,7 +4,8 @@
 //! mbar steps), recorded again and again: fresh pressure noise each time, the same 0.01 mm encoder — whose rounding errors are
 //! then the same in every repetition. ν is fixed; damping and both conductances are fitted
 //! from a start 30 % off, and each repetition's profile intervals are checked against the
-//! truth. The CI test runs 40 repetitions; the full one (`--ignored`) 200.
+//! truth. The CI test runs 40 repetitions; the full ones (`--ignored`) 200, and 100 of
+//! position-only fits (where the encoder is the only channel).
 
 use std::path::PathBuf;
 
@@ -52,7 +53,7 @@ fn profile_interval(points: &[(f64, f64)], level: f64) -> [f64; 2] {
 /// the white-noise likelihood's interval (no quantization model: the profile's Δχ² times the
 /// widening², read off the same profile), the mean widening of the intervals by the
 /// quantization model, and the mean error in standard errors.
-fn coverage(reps: u64) -> Vec<(f64, f64, f64, f64)> {
+fn coverage(reps: u64, use_pressure: bool) -> Vec<(f64, f64, f64, f64)> {
     let truth = truth();
     let plant = truth.resolve().unwrap();
     let dir = std::env::temp_dir().join(format!("pouch-coverage-{}-{reps}", std::process::id()));
@@ -97,7 +98,7 @@ fn coverage(reps: u64) -> Vec<(f64, f64, f64, f64)> {
             lower: lower.clone(),
             upper: upper.clone(),
         };
-        let problem = FitProblem::new(recs, spec, true);
+        let problem = FitProblem::new(recs, spec, use_pressure);
         let r = fit(&problem, 0, rep).unwrap();
         for (k, p) in r.parameters.iter().enumerate() {
             let t = truth.value(&p.name).unwrap();
@@ -126,8 +127,9 @@ fn coverage(reps: u64) -> Vec<(f64, f64, f64, f64)> {
         .collect()
 }
 
-fn check(reps: u64) {
-    let c = coverage(reps);
+fn check(reps: u64, use_pressure: bool) {
+    let c = coverage(reps, use_pressure);
+    eprintln!("{}:", if use_pressure { "position and pressures" } else { "position only" });
     for (name, (cover, white, widen, z)) in FITTED.iter().zip(&c) {
         eprintln!(
             "{name}: coverage {:.1} % over {reps} repetitions ({:.1} % without the quantization \
@@ -144,11 +146,17 @@ fn check(reps: u64) {
 
 #[test]
 fn intervals_cover_under_a_quantized_encoder() {
-    check(40);
+    check(40, true);
 }
 
 #[test]
 #[ignore = "200 fits, several minutes: cargo test -p pouch-identify --test coverage -- --ignored"]
 fn intervals_cover_under_a_quantized_encoder_200_repetitions() {
-    check(200);
+    check(200, true);
+}
+
+#[test]
+#[ignore = "100 position-only fits, minutes: cargo test -p pouch-identify --test coverage -- --ignored"]
+fn position_only_intervals_cover_under_a_quantized_encoder() {
+    check(100, false);
 }

@@ -1,10 +1,10 @@
 //! Posterior samples of the shared recordings' four-parameter fit: the draws are what the data
 //! accept.
 //!
-//! 1000 draws of the posterior (ν, damping, both conductances): each determined combination
+//! 4000 draws (the default) of the posterior (ν, damping, both conductances): each determined combination
 //! varies across them by no more than 3× its stated precision, ≥ 90 % of them have Δχ² below
-//! the χ²(4) 95 % quantile, none lies outside the union of the profile intervals by more than
-//! 5 %, the chains' diagnostics say they converged, and the stored Δχ² of draws re-simulated
+//! the χ²(4) 95 % quantile, no more than 8 % lie outside a parameter's 95 % profile interval
+//! (5 % for a normal posterior), the chains' diagnostics say they converged, and the stored Δχ² of draws re-simulated
 //! independently is the Δχ² of their residuals.
 
 use std::path::PathBuf;
@@ -20,7 +20,7 @@ fn shared(file: &str) -> PathBuf {
 fn posterior_draws_are_what_the_shared_recordings_accept() {
     let opts = FitOptions::new(vec![shared("step_up.csv"), shared("step_down.csv")]);
     let (problem, fit) = run_fit(&opts).unwrap();
-    let post = sample_posterior(&problem, &fit, 1000, 16, 1, |_, _| {}).unwrap();
+    let post = sample_posterior(&problem, &fit, 4000, 16, 1, |_, _| {}).unwrap();
     eprintln!("{}", post.table());
     let d = &post.diagnostics;
     assert!(post.samples >= 1000);
@@ -53,11 +53,17 @@ fn posterior_draws_are_what_the_shared_recordings_accept() {
         );
         assert!(sd <= 3.0 * c.relative_std_error, "{}: {sd}", c.expression);
     }
-    // Within the profile intervals (5 % slack).
+    // Outside each 95 % profile interval: 5 % of the draws for a normal posterior; no more
+    // than a few percent beyond that.
     for (k, p) in fit.parameters.iter().enumerate() {
-        let (lo, hi) = (p.ci95[0] / 1.05, p.ci95[1] * 1.05);
-        let out = post.draws.iter().filter(|d| !(lo..=hi).contains(&d[k])).count();
-        assert_eq!(out, 0, "{}: {out} draws outside {:?}", p.name, p.ci95);
+        let out = post
+            .draws
+            .iter()
+            .filter(|d| !(p.ci95[0]..=p.ci95[1]).contains(&d[k]))
+            .count() as f64
+            / post.samples as f64;
+        eprintln!("{}: {:.1} % of draws outside {:?}", p.name, 100.0 * out, p.ci95);
+        assert!(out <= 0.08, "{}: {out} outside {:?}", p.name, p.ci95);
     }
     // The stored Δχ² of a few draws against their residuals, simulated again.
     for idx in [0, post.samples / 3, post.samples - 1] {

@@ -750,8 +750,8 @@ mod tests {
     /// The bundled study draws its identified parameters from the bundled fit of the shared
     /// recordings and its posterior samples: each study sample is one of those draws (picked by
     /// `(seed, i)` alone), over 1000 samples the determined combinations vary by no more than
-    /// 3× their stated precision, ≥ 90 % have Δχ² below χ²(4)'s 95 % quantile, and none lies
-    /// more than 5 % outside its parameter's profile interval.
+    /// 3× their stated precision, ≥ 90 % have Δχ² below χ²(4)'s 95 % quantile, and no more
+    /// than 8 % lie outside a parameter's 95 % profile interval (5 % for a normal posterior).
     #[test]
     fn rig_noise_resamples_the_bundled_posterior() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../studies/rig_noise.toml");
@@ -795,9 +795,17 @@ mod tests {
             let sd = (logs.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
             assert!(sd <= 3.0 * c.relative_std_error, "{:?}: {sd}", c.of);
         }
+        // Outside each 95 % profile interval: 5 % of the draws if the posterior were the
+        // profile's normal; refused beyond a few percent more.
         for (j, nm) in file.fit.names.iter().enumerate() {
-            let (lo, hi) = (file.fit.ci95_low[j] / 1.05, file.fit.ci95_high[j] * 1.05);
-            assert!(draws.iter().all(|d| (lo..=hi).contains(&d.values[at(nm)])), "{nm}");
+            let (lo, hi) = (file.fit.ci95_low[j], file.fit.ci95_high[j]);
+            let out = draws
+                .iter()
+                .filter(|d| !(lo..=hi).contains(&d.values[at(nm)]))
+                .count() as f64
+                / n as f64;
+            eprintln!("{nm}: {:.1} % of draws outside [{lo:.4e}, {hi:.4e}]", 100.0 * out);
+            assert!(out <= 0.08, "{nm}: {out}");
         }
     }
 
