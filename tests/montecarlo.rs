@@ -437,15 +437,33 @@ fn from_fit_runs_record_the_draws_and_the_fit() {
         out.to_str().unwrap(),
     ]));
     let runs = read(&out.join("runs.parquet"));
-    for c in ["nu", "damping", "conductance1", "conductance2", "fit_delta_chi2", "mass"] {
+    for c in [
+        "nu",
+        "damping",
+        "conductance1",
+        "conductance2",
+        "fit_delta_chi2",
+        "mass",
+    ] {
         let col = runs.column(c).unwrap().f64().unwrap().clone();
         assert_eq!(col.null_count(), 0, "{c}");
-        assert!((0..col.len()).all(|i| col.get(i).unwrap().is_finite()), "{c}");
+        assert!(
+            (0..col.len()).all(|i| col.get(i).unwrap().is_finite()),
+            "{c}"
+        );
     }
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
     let fit = &manifest["from_fit"];
-    assert!(fit["path"].as_str().unwrap().ends_with("shared_rig.toml"), "{manifest}");
+    assert!(
+        fit["path"].as_str().unwrap().ends_with("shared_rig.toml"),
+        "{manifest}"
+    );
     assert_eq!(fit["sha256"].as_str().unwrap().len(), 64);
-    assert!(fit["posterior"].as_str().unwrap().ends_with("shared_rig.posterior.parquet"));
+    assert!(
+        fit["posterior"]
+            .as_str()
+            .unwrap()
+            .ends_with("shared_rig.posterior.parquet")
+    );
 }

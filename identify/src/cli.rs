@@ -7,8 +7,8 @@ use pouch_sim::params::PlantParams;
 
 use crate::data::{DataError, read_recording};
 use crate::fit::{FitResult, ParamResult, fit};
-use pouch_sim::fit_file::{FitCombination, FitFile, FitSection};
 use crate::problem::{FitProblem, FitSpec, default_bounds};
+use pouch_sim::fit_file::{FitCombination, FitFile, FitSection};
 
 /// Errors of `pouch-id`: user errors (exit 2) and failures (exit 1).
 #[derive(Debug, thiserror::Error)]

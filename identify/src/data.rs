@@ -233,7 +233,11 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
                 return Err(read_err(format!(
                     "line {} has {n} fields, the header has {m} (delimiter `{}`)",
                     i + 1,
-                    if delimiter == '\t' { "tab".to_string() } else { delimiter.to_string() }
+                    if delimiter == '\t' {
+                        "tab".to_string()
+                    } else {
+                        delimiter.to_string()
+                    }
                 )));
             }
             Some(_) => data_lines.push(i + 1),
@@ -484,12 +488,19 @@ mod tests {
         );
         for (name, text) in [("semi.csv", &semicolon), ("tab.tsv", &tab)] {
             let r = read(name, text).unwrap_or_else(|e| panic!("{name}: {e}"));
-            assert_eq!((&r.t, &r.x, &r.cmd, &r.p), (&reference.t, &reference.x, &reference.cmd, &reference.p), "{name}");
+            assert_eq!(
+                (&r.t, &r.x, &r.cmd, &r.p),
+                (&reference.t, &reference.x, &reference.cmd, &reference.p),
+                "{name}"
+            );
         }
         // A bad cell in the semicolon file: its file line (comments counted) and its header.
         let bad = semicolon.replacen(";0,02;", ";zwei;", 1);
         let e = read("bad.csv", &bad).unwrap_err().to_string();
-        assert!(e.contains("line 6, column `x (mm)`") && e.contains("`zwei`"), "{e}");
+        assert!(
+            e.contains("line 6, column `x (mm)`") && e.contains("`zwei`"),
+            "{e}"
+        );
         let short = semicolon.replacen(";0,02;", ";", 1);
         let e = read("short.csv", &short).unwrap_err().to_string();
         assert!(e.contains("line 6 has 5 fields, the header has 6"), "{e}");

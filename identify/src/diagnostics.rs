@@ -42,7 +42,11 @@ impl Diagnostics {
     /// The diagnostics of `chains` after `burn_in` steps.
     pub fn of(chains: &Chains, burn_in: usize) -> Self {
         let walkers = chains.points.first().map_or(0, Vec::len);
-        let d = chains.points.first().and_then(|s| s.first()).map_or(0, Vec::len);
+        let d = chains
+            .points
+            .first()
+            .and_then(|s| s.first())
+            .map_or(0, Vec::len);
         let traces = |k: usize| -> Vec<Vec<f64>> {
             (0..walkers).map(|w| chains.trace(w, k, burn_in)).collect()
         };
@@ -159,7 +163,10 @@ mod tests {
             let chains: Vec<Vec<f64>> = (0..8).map(|s| ar1(phi, 20_000, s, 0.0)).collect();
             let tau = autocorrelation_time(&chains);
             let exact = (1.0 + phi) / (1.0 - phi);
-            assert!((tau / exact - 1.0).abs() < 0.1, "φ {phi}: τ {tau} vs {exact}");
+            assert!(
+                (tau / exact - 1.0).abs() < 0.1,
+                "φ {phi}: τ {tau} vs {exact}"
+            );
         }
     }
 

@@ -64,8 +64,10 @@ impl GlobalProposal {
         let z: Vec<f64> = (0..d)
             .map(|_| rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng))
             .collect();
-        let chi2: f64 =
-            rand_distr::Distribution::sample(&rand_distr::ChiSquared::new(self.dof).expect("dof > 0"), rng);
+        let chi2: f64 = rand_distr::Distribution::sample(
+            &rand_distr::ChiSquared::new(self.dof).expect("dof > 0"),
+            rng,
+        );
         let w = (self.dof / chi2).sqrt();
         (0..d)
             .map(|r| self.centre[r] + w * (0..=r).map(|c| self.chol[r * d + c] * z[c]).sum::<f64>())
@@ -171,7 +173,8 @@ pub fn sample(
                 })
                 .collect();
             let lp_new = density.log_density_many(&proposals);
-            for (k, ((y, lpy), accept_u)) in proposals.into_iter().zip(lp_new).zip(draws).enumerate()
+            for (k, ((y, lpy), accept_u)) in
+                proposals.into_iter().zip(lp_new).zip(draws).enumerate()
             {
                 chains.global[1] += 1;
                 let log_ratio = lpy - lp[k] + g.log_density(&x[k]) - g.log_density(&y);
@@ -205,8 +208,10 @@ pub fn sample(
                 })
                 .collect();
             let lp_new = density.log_density_many(&proposals);
-            for ((k, y), (lpy, (z, accept_u))) in
-                moving.clone().zip(proposals).zip(lp_new.into_iter().zip(draws))
+            for ((k, y), (lpy, (z, accept_u))) in moving
+                .clone()
+                .zip(proposals)
+                .zip(lp_new.into_iter().zip(draws))
             {
                 chains.proposed[k] += 1;
                 let log_ratio = (d as f64 - 1.0) * z.ln() + lpy - lp[k];
@@ -247,7 +252,9 @@ mod tests {
         let pts: Vec<&Vec<f64>> = chains.points[burn..].iter().flatten().collect();
         let d = pts[0].len();
         let n = pts.len() as f64;
-        let mean: Vec<f64> = (0..d).map(|k| pts.iter().map(|p| p[k]).sum::<f64>() / n).collect();
+        let mean: Vec<f64> = (0..d)
+            .map(|k| pts.iter().map(|p| p[k]).sum::<f64>() / n)
+            .collect();
         let cov = (0..d)
             .map(|a| {
                 (0..d)
@@ -307,9 +314,17 @@ mod tests {
         let (mean, cov) = moments(&chains, 1000);
         let var_y = 2.0 * b * b + sigma * sigma;
         let se_y = (var_y / diag.ess[1]).sqrt();
-        assert!((mean[1] - b).abs() < 4.0 * se_y, "E[y] {} ± {se_y}", mean[1]);
+        assert!(
+            (mean[1] - b).abs() < 4.0 * se_y,
+            "E[y] {} ± {se_y}",
+            mean[1]
+        );
         assert!((cov[0][0] - 1.0).abs() < 0.15, "Var x {}", cov[0][0]);
-        assert!((cov[1][1] / var_y - 1.0).abs() < 0.25, "Var y {}", cov[1][1]);
+        assert!(
+            (cov[1][1] / var_y - 1.0).abs() < 0.25,
+            "Var y {}",
+            cov[1][1]
+        );
         assert!(diag.r_hat.iter().all(|r| *r < 1.1), "{diag:?}");
     }
 
@@ -329,17 +344,32 @@ mod tests {
             chol: vec![g1, 0.0, gr * g2, g2 * (1.0 - gr * gr).sqrt()],
             dof: 4.0,
         };
-        let chains = sample(&density, ball(&[0.0, 0.0], 16, 1), 2000, 7, Some(&global), |_| {});
+        let chains = sample(
+            &density,
+            ball(&[0.0, 0.0], 16, 1),
+            2000,
+            7,
+            Some(&global),
+            |_| {},
+        );
         let diag = Diagnostics::of(&chains, 200);
         let (mean, cov) = moments(&chains, 200);
         for (k, s) in [s1, s2].into_iter().enumerate() {
-            assert!(mean[k].abs() < 4.0 * s / diag.ess[k].sqrt(), "mean {k}: {}", mean[k]);
+            assert!(
+                mean[k].abs() < 4.0 * s / diag.ess[k].sqrt(),
+                "mean {k}: {}",
+                mean[k]
+            );
             assert!((cov[k][k].sqrt() / s - 1.0).abs() < 0.1, "sd {k}");
         }
         let r = cov[0][1] / (cov[0][0] * cov[1][1]).sqrt();
         assert!((r - rho).abs() < 0.002, "correlation {r}");
         assert!(diag.tau.iter().all(|t| *t < 8.0), "{diag:?}");
-        assert!(chains.global_acceptance() > 0.05, "{}", chains.global_acceptance());
+        assert!(
+            chains.global_acceptance() > 0.05,
+            "{}",
+            chains.global_acceptance()
+        );
     }
 
     /// The same seed gives the same chains; the density's batching does not matter.

@@ -428,9 +428,21 @@ mod tests {
                 .map(|(&ti, y)| aa * (-kk * ti).exp() - y)
                 .collect()
         });
-        let fit = minimize(p, vec![0.0, 0.0], vec![-5.0; 2], vec![5.0; 2], vec![], 1e-14, 200).unwrap();
+        let fit = minimize(
+            p,
+            vec![0.0, 0.0],
+            vec![-5.0; 2],
+            vec![5.0; 2],
+            vec![],
+            1e-14,
+            200,
+        )
+        .unwrap();
         assert_eq!(fit.stop, StopReason::Converged);
-        assert!((fit.theta[0].exp() - a).abs() < 1e-6 && (fit.theta[1].exp() - k).abs() < 1e-6, "{fit:?}");
+        assert!(
+            (fit.theta[0].exp() - a).abs() < 1e-6 && (fit.theta[1].exp() - k).abs() < 1e-6,
+            "{fit:?}"
+        );
         // Noisy data, residuals in log y: the model is linear in (ln A, k) and the optimum is
         // the closed-form least-squares line; fit k in log space too.
         let noisy: Vec<f64> = exact
@@ -447,12 +459,32 @@ mod tests {
         let (ln_a, k_hat) = (my - slope * mt, -slope);
         let p = Closure(|th: &[f64]| {
             let kk = th[1].exp();
-            t.iter().zip(&ly).map(|(&ti, y)| th[0] - kk * ti - y).collect()
+            t.iter()
+                .zip(&ly)
+                .map(|(&ti, y)| th[0] - kk * ti - y)
+                .collect()
         });
-        let fit = minimize(p, vec![0.0, 0.0], vec![-5.0; 2], vec![5.0; 2], vec![], 1e-14, 200).unwrap();
+        let fit = minimize(
+            p,
+            vec![0.0, 0.0],
+            vec![-5.0; 2],
+            vec![5.0; 2],
+            vec![],
+            1e-14,
+            200,
+        )
+        .unwrap();
         assert_eq!(fit.stop, StopReason::Converged);
-        assert!((fit.theta[0] - ln_a).abs() < 1e-6, "{} vs {ln_a}", fit.theta[0]);
-        assert!((fit.theta[1].exp() - k_hat).abs() < 1e-6 * k_hat, "{} vs {k_hat}", fit.theta[1].exp());
+        assert!(
+            (fit.theta[0] - ln_a).abs() < 1e-6,
+            "{} vs {ln_a}",
+            fit.theta[0]
+        );
+        assert!(
+            (fit.theta[1].exp() - k_hat).abs() < 1e-6 * k_hat,
+            "{} vs {k_hat}",
+            fit.theta[1].exp()
+        );
     }
 
     /// Rosenbrock's valley `r = (1 − x, 10 (y − x²))`, a narrow curved ridge with the optimum
@@ -461,10 +493,31 @@ mod tests {
     #[test]
     fn rosenbrock_ridge_converges_and_a_capped_run_says_so() {
         let rosen = || Closure(|th: &[f64]| vec![1.0 - th[0], 10.0 * (th[1] - th[0] * th[0])]);
-        let fit = minimize(rosen(), vec![-1.2, 1.0], vec![-5.0; 2], vec![5.0; 2], vec![], 1e-16, 500).unwrap();
+        let fit = minimize(
+            rosen(),
+            vec![-1.2, 1.0],
+            vec![-5.0; 2],
+            vec![5.0; 2],
+            vec![],
+            1e-16,
+            500,
+        )
+        .unwrap();
         assert_eq!(fit.stop, StopReason::Converged, "{fit:?}");
-        assert!((fit.theta[0] - 1.0).abs() < 1e-5 && (fit.theta[1] - 1.0).abs() < 1e-5, "{fit:?}");
-        let capped = minimize(rosen(), vec![-1.2, 1.0], vec![-5.0; 2], vec![5.0; 2], vec![], 1e-16, 3).unwrap();
+        assert!(
+            (fit.theta[0] - 1.0).abs() < 1e-5 && (fit.theta[1] - 1.0).abs() < 1e-5,
+            "{fit:?}"
+        );
+        let capped = minimize(
+            rosen(),
+            vec![-1.2, 1.0],
+            vec![-5.0; 2],
+            vec![5.0; 2],
+            vec![],
+            1e-16,
+            3,
+        )
+        .unwrap();
         assert_eq!(capped.stop, StopReason::IterationLimit);
         assert!(capped.cost > 1e-6);
     }

@@ -272,11 +272,12 @@ fn run(cli: Cli) -> Result<(), IdError> {
             let post = match (posterior, &posterior_path) {
                 (Some(n), Some(p)) => {
                     let bar = progress_bar(std::io::stderr().is_terminal() && !json);
-                    let post = sample_posterior(&problem, &result, n, walkers, seed, |done, total| {
-                        bar.set_length(total as u64);
-                        bar.set_position(done as u64);
-                    })
-                    .map_err(IdError::Fit)?;
+                    let post =
+                        sample_posterior(&problem, &result, n, walkers, seed, |done, total| {
+                            bar.set_length(total as u64);
+                            bar.set_position(done as u64);
+                        })
+                        .map_err(IdError::Fit)?;
                     bar.finish_and_clear();
                     let mut df = post
                         .frame()
@@ -287,9 +288,9 @@ fn run(cli: Cli) -> Result<(), IdError> {
                 _ => None,
             };
             if let Some(o) = &out {
-                let relative = posterior_path.as_ref().and_then(|p| {
-                    p.file_name().map(|n| n.to_string_lossy().into_owned())
-                });
+                let relative = posterior_path
+                    .as_ref()
+                    .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()));
                 write_file(o, &fit_toml(&result, &data, relative), force)?;
             }
             if json {
@@ -459,7 +460,12 @@ fn parse_steps(steps: &[String]) -> Result<Vec<(f64, [f64; 2])>, IdError> {
             ))
         };
         let (t, p) = match s.split_once(':') {
-            Some((t, p)) => (t.trim().parse::<f64>().map_err(|_| bad("time is not a number"))?, p),
+            Some((t, p)) => (
+                t.trim()
+                    .parse::<f64>()
+                    .map_err(|_| bad("time is not a number"))?,
+                p,
+            ),
             None => (0.5, s.as_str()),
         };
         let p: Vec<f64> = p
@@ -472,7 +478,9 @@ fn parse_steps(steps: &[String]) -> Result<Vec<(f64, [f64; 2])>, IdError> {
         }
         // A set point below vacuum or beyond the regulators' range is a typo.
         if p.iter().any(|v| !(-1000.0..=9000.0).contains(v)) {
-            return Err(bad("set points must be within -1000..9000 mbar gauge (vacuum to the regulators' range)"));
+            return Err(bad(
+                "set points must be within -1000..9000 mbar gauge (vacuum to the regulators' range)",
+            ));
         }
         if let Some((last, _)) = out.last()
             && t <= *last

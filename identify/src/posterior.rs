@@ -215,7 +215,9 @@ pub fn sample_posterior(
     // The global moves' t proposal: the normal approximation, 1.2× its scale, 4 dof.
     let global = GlobalProposal {
         centre: theta0.clone(),
-        chol: (0..n * n).map(|i| GLOBAL_SCALE * l[(i / n, i % n)]).collect(),
+        chol: (0..n * n)
+            .map(|i| GLOBAL_SCALE * l[(i / n, i % n)])
+            .collect(),
         dof: GLOBAL_DOF,
     };
     let chains = ensemble::sample(&density, start, total, seed, Some(&global), |s| {
@@ -262,7 +264,10 @@ impl Posterior {
     pub fn frame(&self) -> polars::prelude::PolarsResult<polars::prelude::DataFrame> {
         use polars::prelude::{Column, DataFrame};
         let mut cols = vec![
-            Column::new("draw".into(), (0..self.samples as u32).collect::<Vec<u32>>()),
+            Column::new(
+                "draw".into(),
+                (0..self.samples as u32).collect::<Vec<u32>>(),
+            ),
             Column::new("walker".into(), self.walker.clone()),
             Column::new("step".into(), self.step.clone()),
         ];
@@ -281,7 +286,13 @@ impl Posterior {
         let d = &self.diagnostics;
         let mut s = format!(
             "posterior: {} draws ({} walkers × {} steps after {} of burn-in) in {:.1} s, acceptance {:.2} (stretch) / {:.2} (global)\n",
-            self.samples, d.walkers, d.kept_steps, d.burn_in, self.seconds, d.acceptance, d.global_acceptance
+            self.samples,
+            d.walkers,
+            d.kept_steps,
+            d.burn_in,
+            self.seconds,
+            d.acceptance,
+            d.global_acceptance
         );
         s.push_str(&format!(
             "{:<14}{:>10}{:>10}{:>12}\n",

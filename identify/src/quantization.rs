@@ -128,7 +128,10 @@ mod tests {
         for d in [0.0, 0.1, 0.25, 0.5, 0.8] {
             let exact = q * q / 12.0 - q * q * d * (1.0 - d) / 2.0;
             let series = rounding_covariance(d * q, q, 0.0);
-            assert!((series - exact).abs() < 0.005 * q * q / 12.0, "{d}: {series} vs {exact}");
+            assert!(
+                (series - exact).abs() < 0.005 * q * q / 12.0,
+                "{d}: {series} vs {exact}"
+            );
         }
         // With noise σ = 0.2 q: average over phase and noise.
         let (sigma, d) = (0.2 * q, 0.3 * q);
@@ -168,7 +171,11 @@ mod tests {
         };
         let b = error_sandwich(&j, &[resting]);
         // Σ all ones (in weighted units): Jᵀ Σ J = m².
-        assert!((b[(0, 0)] - (m * m) as f64).abs() < 0.01 * (m * m) as f64, "{}", b[(0, 0)]);
+        assert!(
+            (b[(0, 0)] - (m * m) as f64).abs() < 0.01 * (m * m) as f64,
+            "{}",
+            b[(0, 0)]
+        );
         let white = error_sandwich(&j, &[]);
         assert!((white[(0, 0)] - m as f64).abs() < 1e-12);
         // A channel dithered by noise much larger than q is white again.

@@ -69,7 +69,9 @@ pub fn held_out_problem(
     data: &[PathBuf],
     position_only: bool,
 ) -> Result<FitProblem, IdError> {
-    let plant = params.resolve().map_err(|e| IdError::Usage(e.to_string()))?;
+    let plant = params
+        .resolve()
+        .map_err(|e| IdError::Usage(e.to_string()))?;
     let recordings = data
         .iter()
         .map(|p| read_recording(p, &plant))
@@ -116,9 +118,7 @@ pub fn validate(
         .filter(|c| !(c.chi2_per_n <= GOOD_CHI2))
         .collect();
     let verdict = if bad.is_empty() {
-        format!(
-            "fits: every channel's residuals are within twice its noise (χ²/n ≤ {GOOD_CHI2})"
-        )
+        format!("fits: every channel's residuals are within twice its noise (χ²/n ≤ {GOOD_CHI2})")
     } else {
         format!(
             "FITS BADLY: {} — the residuals are beyond twice the noise; the fitted model does \
@@ -146,8 +146,14 @@ pub fn validate(
 pub fn validation_table(v: &Validation) -> String {
     let mut s = format!("{:<50}{:>12}{:>10}\n", "channel", "RMSE", "χ²/n");
     for c in &v.channels {
-        s.push_str(&format!("{:<50}{:>12.5}{:>10.2}\n", c.channel, c.rmse, c.chi2_per_n));
+        s.push_str(&format!(
+            "{:<50}{:>12.5}{:>10.2}\n",
+            c.channel, c.rmse, c.chi2_per_n
+        ));
     }
-    s.push_str(&format!("all channels: χ²/n = {:.2}\n{}\n", v.chi2_per_n, v.verdict));
+    s.push_str(&format!(
+        "all channels: χ²/n = {:.2}\n{}\n",
+        v.chi2_per_n, v.verdict
+    ));
     s
 }

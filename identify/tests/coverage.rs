@@ -60,9 +60,7 @@ fn coverage(reps: u64, use_pressure: bool) -> Vec<(f64, f64, f64, f64)> {
     std::fs::create_dir_all(&dir).unwrap();
     let mut start = truth.clone();
     for name in FITTED {
-        start
-            .set(name, 1.3 * truth.value(name).unwrap())
-            .unwrap();
+        start.set(name, 1.3 * truth.value(name).unwrap()).unwrap();
     }
     let (lower, upper): (Vec<f64>, Vec<f64>) = FITTED
         .iter()
@@ -129,7 +127,14 @@ fn coverage(reps: u64, use_pressure: bool) -> Vec<(f64, f64, f64, f64)> {
 
 fn check(reps: u64, use_pressure: bool) {
     let c = coverage(reps, use_pressure);
-    eprintln!("{}:", if use_pressure { "position and pressures" } else { "position only" });
+    eprintln!(
+        "{}:",
+        if use_pressure {
+            "position and pressures"
+        } else {
+            "position only"
+        }
+    );
     for (name, (cover, white, widen, z)) in FITTED.iter().zip(&c) {
         eprintln!(
             "{name}: coverage {:.1} % over {reps} repetitions ({:.1} % without the quantization \

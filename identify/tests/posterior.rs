@@ -13,7 +13,9 @@ use pouch_identify::cli::{FitOptions, run_fit};
 use pouch_identify::posterior::{chi2_95, sample_posterior};
 
 fn shared(file: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../datasets/reference").join(file)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../datasets/reference")
+        .join(file)
 }
 
 #[test]
@@ -28,22 +30,34 @@ fn posterior_draws_are_what_the_shared_recordings_accept() {
     assert!(d.r_hat.iter().all(|r| *r < 1.1), "{d:?}");
     // Δχ² below χ²(k) at 95 %.
     let k = fit.parameters.len();
-    assert!(post.share_below_chi2_95 >= 0.9, "{}", post.share_below_chi2_95);
+    assert!(
+        post.share_below_chi2_95 >= 0.9,
+        "{}",
+        post.share_below_chi2_95
+    );
     let below = post.delta_chi2.iter().filter(|v| **v < chi2_95(k)).count();
     assert_eq!(below as f64 / post.samples as f64, post.share_below_chi2_95);
     // Determined combinations: spread across draws against the stated precision.
     assert!(!fit.combinations.is_empty());
     for c in &fit.combinations {
-        let i = fit.parameters.iter().position(|p| p.name == c.of[0]).unwrap();
-        let j = fit.parameters.iter().position(|p| p.name == c.of[1]).unwrap();
+        let i = fit
+            .parameters
+            .iter()
+            .position(|p| p.name == c.of[0])
+            .unwrap();
+        let j = fit
+            .parameters
+            .iter()
+            .position(|p| p.name == c.of[1])
+            .unwrap();
         let logs: Vec<f64> = post
             .draws
             .iter()
             .map(|d| d[i].ln() + c.exponent * d[j].ln())
             .collect();
         let m = logs.iter().sum::<f64>() / logs.len() as f64;
-        let sd = (logs.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (logs.len() - 1) as f64)
-            .sqrt();
+        let sd =
+            (logs.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / (logs.len() - 1) as f64).sqrt();
         eprintln!(
             "{}: spread {:.3} % across draws, stated ± {:.3} % (ratio {:.2})",
             c.expression,
@@ -62,7 +76,12 @@ fn posterior_draws_are_what_the_shared_recordings_accept() {
             .filter(|d| !(p.ci95[0]..=p.ci95[1]).contains(&d[k]))
             .count() as f64
             / post.samples as f64;
-        eprintln!("{}: {:.1} % of draws outside {:?}", p.name, 100.0 * out, p.ci95);
+        eprintln!(
+            "{}: {:.1} % of draws outside {:?}",
+            p.name,
+            100.0 * out,
+            p.ci95
+        );
         assert!(out <= 0.08, "{}: {out} outside {:?}", p.name, p.ci95);
     }
     // The stored Δχ² of a few draws against their residuals, simulated again.

@@ -374,16 +374,22 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
     let names = file.fit.names.clone();
     let n = names.len();
     let mean = file.mean();
-    if let Some((nm, v)) = names.iter().zip(&mean).find(|(_, v)| !(v.is_finite() && **v > 0.0)) {
+    if let Some((nm, v)) = names
+        .iter()
+        .zip(&mean)
+        .find(|(_, v)| !(v.is_finite() && **v > 0.0))
+    {
         return Err(err(format!(
             "the estimate of `{nm}` is {v}: from_fit draws positive parameters"
         )));
     }
     let log_cov: Vec<f64> = file.log_covariance().into_iter().flatten().collect();
     let chol = cholesky(&log_cov, n).ok_or_else(|| {
-        err("covariance is not symmetric positive definite (a singular fit: its Jacobian leaves \
+        err(
+            "covariance is not symmetric positive definite (a singular fit: its Jacobian leaves \
              some combination free); re-fit fewer parameters"
-            .into())
+                .into(),
+        )
     })?;
     let mut provenance = FitProvenance {
         path: name.clone(),
@@ -418,7 +424,8 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
 /// Posterior samples (Parquet: a column per name and `delta_chi2`) and the file's SHA-256.
 fn read_posterior(path: &Path, names: &[String]) -> Result<(PosteriorSamples, String), String> {
     use polars::prelude::{ParquetReader, SerReader};
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read the posterior samples: {e}"))?;
+    let bytes =
+        std::fs::read(path).map_err(|e| format!("cannot read the posterior samples: {e}"))?;
     let df = ParquetReader::new(std::io::Cursor::new(&bytes))
         .finish()
         .map_err(|e| format!("posterior samples: {e}"))?;
@@ -784,6 +791,10 @@ mod tests {
             .filter(|d| d.values[at(DELTA_CHI2_COLUMN)] < q)
             .count() as f64
             / n as f64;
+        eprintln!(
+            "{:.1} % of {n} draws have Δχ² below χ²({k}) 95 %",
+            100.0 * below
+        );
         assert!(below >= 0.9, "{below}");
         assert!(!file.fit.combinations.is_empty());
         for c in &file.fit.combinations {
@@ -793,6 +804,14 @@ mod tests {
                 .collect();
             let m = logs.iter().sum::<f64>() / n as f64;
             let sd = (logs.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+            eprintln!(
+                "{} · {}^{:.4}: spread {:.3} % over {n} draws, stated ± {:.3} %",
+                c.of[0],
+                c.of[1],
+                c.exponent,
+                100.0 * sd,
+                100.0 * c.relative_std_error
+            );
             assert!(sd <= 3.0 * c.relative_std_error, "{:?}: {sd}", c.of);
         }
         // Outside each 95 % profile interval: 5 % of the draws if the posterior were the
@@ -804,7 +823,10 @@ mod tests {
                 .filter(|d| !(lo..=hi).contains(&d.values[at(nm)]))
                 .count() as f64
                 / n as f64;
-            eprintln!("{nm}: {:.1} % of draws outside [{lo:.4e}, {hi:.4e}]", 100.0 * out);
+            eprintln!(
+                "{nm}: {:.1} % of draws outside [{lo:.4e}, {hi:.4e}]",
+                100.0 * out
+            );
             assert!(out <= 0.08, "{nm}: {out}");
         }
     }
@@ -830,7 +852,10 @@ mod tests {
         )
         .unwrap();
         let s = Study::from_str(
-            &format!("[uncertainty]\nfrom_fit = {:?}\n[[controller]]\nkind = \"pid\"\n", f.display().to_string()),
+            &format!(
+                "[uncertainty]\nfrom_fit = {:?}\n[[controller]]\nkind = \"pid\"\n",
+                f.display().to_string()
+            ),
             "s.toml",
         )
         .unwrap();
@@ -844,11 +869,21 @@ mod tests {
                 [v[0].ln(), v[1].ln()]
             })
             .collect();
-        for (k, (mu, sd)) in [(4.2f64.ln(), 0.5), (80f64.ln(), 0.2)].into_iter().enumerate() {
+        for (k, (mu, sd)) in [(4.2f64.ln(), 0.5), (80f64.ln(), 0.2)]
+            .into_iter()
+            .enumerate()
+        {
             let m = logs.iter().map(|l| l[k]).sum::<f64>() / 4000.0;
             let v = logs.iter().map(|l| (l[k] - m).powi(2)).sum::<f64>() / 3999.0;
-            assert!((m - mu).abs() < 4.0 * sd / 4000f64.sqrt(), "{k}: mean {m} vs {mu}");
-            assert!((v.sqrt() / sd - 1.0).abs() < 0.05, "{k}: sd {} vs {sd}", v.sqrt());
+            assert!(
+                (m - mu).abs() < 4.0 * sd / 4000f64.sqrt(),
+                "{k}: mean {m} vs {mu}"
+            );
+            assert!(
+                (v.sqrt() / sd - 1.0).abs() < 0.05,
+                "{k}: sd {} vs {sd}",
+                v.sqrt()
+            );
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -864,7 +899,10 @@ mod tests {
         assert_eq!(draw.names, vec!["nu".to_string(), "damping".to_string()]);
         std::fs::write(&f, format!("{head}covariance = [[0.01, 0], [\"x\", 1]]\n")).unwrap();
         let msg = read_fit(&f).unwrap_err().to_string();
-        assert!(msg.contains("fit.toml") && msg.contains("covariance"), "{msg}");
+        assert!(
+            msg.contains("fit.toml") && msg.contains("covariance"),
+            "{msg}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -131,9 +131,7 @@ impl FitFile {
                 )));
             }
             if !f.estimates.contains_key(nm) {
-                return Err(FitFileError(format!(
-                    "no estimate for `{nm}` at top level"
-                )));
+                return Err(FitFileError(format!("no estimate for `{nm}` at top level")));
             }
         }
         for (key, len) in [
@@ -260,12 +258,27 @@ mod tests {
     #[test]
     fn bad_files_are_named() {
         for (text, what) in [
-            ("nu = 4.0\n[fit]\nnames = [\"nu\", \"damping\"]\ncovariance = [[1, 0], [0, 1]]\n", "no estimate for `damping`"),
-            ("viscosity = 4.0\n[fit]\nnames = [\"viscosity\"]\ncovariance = [[1]]\n", "`viscosity`"),
-            ("nu = 4.0\n[fit]\nnames = [\"nu\"]\ncovariance = [[1, 0]]\n", "row 1"),
-            ("nu = 4.0\n[fit]\nnames = [\"nu\"]\ncovariance = [[1]]\nstd_error = [1, 2]\n", "std_error"),
+            (
+                "nu = 4.0\n[fit]\nnames = [\"nu\", \"damping\"]\ncovariance = [[1, 0], [0, 1]]\n",
+                "no estimate for `damping`",
+            ),
+            (
+                "viscosity = 4.0\n[fit]\nnames = [\"viscosity\"]\ncovariance = [[1]]\n",
+                "`viscosity`",
+            ),
+            (
+                "nu = 4.0\n[fit]\nnames = [\"nu\"]\ncovariance = [[1, 0]]\n",
+                "row 1",
+            ),
+            (
+                "nu = 4.0\n[fit]\nnames = [\"nu\"]\ncovariance = [[1]]\nstd_error = [1, 2]\n",
+                "std_error",
+            ),
             ("nu = 4.0\n[fit]\nnames = [\"nu\"]\n", "covariance"),
-            ("nu = 4.0\n[fit]\nnames = [\"nu\"]\ncovariance = [[\"x\"]]\n", "covariance"),
+            (
+                "nu = 4.0\n[fit]\nnames = [\"nu\"]\ncovariance = [[\"x\"]]\n",
+                "covariance",
+            ),
         ] {
             let e = FitFile::from_toml(text).unwrap_err().to_string();
             assert!(e.contains(what), "{what}: {e}");
