@@ -181,7 +181,7 @@ pub fn normalized_header(h: &str) -> String {
     let name = name.trim_matches('_').to_string();
     match unit {
         // µm as users write it.
-        Some(u) => format!("{name}_{}", u.replace('µ', "u").replace('μ', "u")),
+        Some(u) => format!("{name}_{}", u.replace(['µ', 'μ'], "u")),
         None => name,
     }
 }

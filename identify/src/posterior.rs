@@ -309,7 +309,9 @@ impl Posterior {
             100.0 * self.share_below_chi2_95,
             self.names.len()
         ));
-        if d.r_hat.iter().any(|r| !(*r < 1.05)) || d.ess.iter().any(|e| !(*e >= 100.0)) {
+        // NaN (too few steps to tell) counts as not converged.
+        let converged = d.r_hat.iter().all(|r| *r < 1.05) && d.ess.iter().all(|e| *e >= 100.0);
+        if !converged {
             s.push_str("warning: the chains have not converged (R̂ ≥ 1.05 or ESS < 100): draw more (--posterior)\n");
         }
         s

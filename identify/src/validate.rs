@@ -85,11 +85,11 @@ pub fn held_out_problem(
     Ok(FitProblem::new(recordings, spec, !position_only))
 }
 
+/// Simulated `(x, ẋ, P1, P2)` of each recording at its rows.
+pub type Simulations = Vec<Vec<[f64; 4]>>;
+
 /// Checks `problem`'s base parameters against its recordings; returns the simulations too.
-pub fn validate(
-    problem: &FitProblem,
-    fit: &Path,
-) -> Result<(Validation, Vec<Vec<[f64; 4]>>), IdError> {
+pub fn validate(problem: &FitProblem, fit: &Path) -> Result<(Validation, Simulations), IdError> {
     let sims = problem
         .simulate(&problem.spec.base)
         .map_err(|e| IdError::Fit(e.to_string()))?;
@@ -115,7 +115,8 @@ pub fn validate(
     let chi2_per_n = r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64;
     let bad: Vec<&ChannelCheck> = channels
         .iter()
-        .filter(|c| !(c.chi2_per_n <= GOOD_CHI2))
+        // A NaN χ²/n (no rows) does not fit either.
+        .filter(|c| c.chi2_per_n.is_nan() || c.chi2_per_n > GOOD_CHI2)
         .collect();
     let verdict = if bad.is_empty() {
         format!("fits: every channel's residuals are within twice its noise (χ²/n ≤ {GOOD_CHI2})")
