@@ -29,12 +29,19 @@ use crate::problem::{FitProblem, SimFailure};
 /// Residuals and their forward-difference Jacobian: what the solver needs of a problem
 /// ([`FitProblem`], or a known-answer problem in the tests).
 pub trait LeastSquares {
-    /// The residuals at `theta` and, when it can be evaluated, the Jacobian's `columns` there.
+    /// The residuals at `theta`.
+    fn residuals(&self, theta: &[f64]) -> Result<Vec<f64>, SimFailure>;
+    /// The residuals at `theta` and, when it can be evaluated, the Jacobian's `columns` there
+    /// (by default one after the other; [`FitProblem`] simulates them in one batch).
     fn residuals_with_jacobian(
         &self,
         theta: &[f64],
         columns: &[usize],
-    ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure>;
+    ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure> {
+        let r = self.residuals(theta)?;
+        let j = self.jacobian_forward(theta, &r, columns).ok();
+        Ok((r, j))
+    }
     /// The Jacobian's `columns` at `theta`, where the residuals are `r0`.
     fn jacobian_forward(
         &self,
@@ -45,6 +52,9 @@ pub trait LeastSquares {
 }
 
 impl LeastSquares for FitProblem {
+    fn residuals(&self, theta: &[f64]) -> Result<Vec<f64>, SimFailure> {
+        FitProblem::residuals(self, theta)
+    }
     fn residuals_with_jacobian(
         &self,
         theta: &[f64],
@@ -378,18 +388,18 @@ impl<P: LeastSquares> Solver<P, LmState> for LevenbergMarquardt {
 mod tests {
     use super::*;
 
+    /// [`minimize`] in the box `[−5, 5]` of every coordinate, nothing fixed.
+    fn solve(p: impl LeastSquares, start: Vec<f64>, tol: f64, iters: u64) -> LocalFit {
+        let n = start.len();
+        minimize(p, start, vec![-5.0; n], vec![5.0; n], vec![], tol, iters).unwrap()
+    }
+
     /// Residuals `f(θ)` with a forward-difference Jacobian, for known-answer problems.
     struct Closure<F>(F);
 
     impl<F: Fn(&[f64]) -> Vec<f64>> LeastSquares for Closure<F> {
-        fn residuals_with_jacobian(
-            &self,
-            theta: &[f64],
-            columns: &[usize],
-        ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure> {
-            let r = (self.0)(theta);
-            let j = self.jacobian_forward(theta, &r, columns)?;
-            Ok((r, Some(j)))
+        fn residuals(&self, theta: &[f64]) -> Result<Vec<f64>, SimFailure> {
+            Ok((self.0)(theta))
         }
         fn jacobian_forward(
             &self,
@@ -428,16 +438,7 @@ mod tests {
                 .map(|(&ti, y)| aa * (-kk * ti).exp() - y)
                 .collect()
         });
-        let fit = minimize(
-            p,
-            vec![0.0, 0.0],
-            vec![-5.0; 2],
-            vec![5.0; 2],
-            vec![],
-            1e-14,
-            200,
-        )
-        .unwrap();
+        let fit = solve(p, vec![0.0, 0.0], 1e-14, 200);
         assert_eq!(fit.stop, StopReason::Converged);
         assert!(
             (fit.theta[0].exp() - a).abs() < 1e-6 && (fit.theta[1].exp() - k).abs() < 1e-6,
@@ -464,16 +465,7 @@ mod tests {
                 .map(|(&ti, y)| th[0] - kk * ti - y)
                 .collect()
         });
-        let fit = minimize(
-            p,
-            vec![0.0, 0.0],
-            vec![-5.0; 2],
-            vec![5.0; 2],
-            vec![],
-            1e-14,
-            200,
-        )
-        .unwrap();
+        let fit = solve(p, vec![0.0, 0.0], 1e-14, 200);
         assert_eq!(fit.stop, StopReason::Converged);
         assert!(
             (fit.theta[0] - ln_a).abs() < 1e-6,
@@ -493,31 +485,13 @@ mod tests {
     #[test]
     fn rosenbrock_ridge_converges_and_a_capped_run_says_so() {
         let rosen = || Closure(|th: &[f64]| vec![1.0 - th[0], 10.0 * (th[1] - th[0] * th[0])]);
-        let fit = minimize(
-            rosen(),
-            vec![-1.2, 1.0],
-            vec![-5.0; 2],
-            vec![5.0; 2],
-            vec![],
-            1e-16,
-            500,
-        )
-        .unwrap();
+        let fit = solve(rosen(), vec![-1.2, 1.0], 1e-16, 500);
         assert_eq!(fit.stop, StopReason::Converged, "{fit:?}");
         assert!(
             (fit.theta[0] - 1.0).abs() < 1e-5 && (fit.theta[1] - 1.0).abs() < 1e-5,
             "{fit:?}"
         );
-        let capped = minimize(
-            rosen(),
-            vec![-1.2, 1.0],
-            vec![-5.0; 2],
-            vec![5.0; 2],
-            vec![],
-            1e-16,
-            3,
-        )
-        .unwrap();
+        let capped = solve(rosen(), vec![-1.2, 1.0], 1e-16, 3);
         assert_eq!(capped.stop, StopReason::IterationLimit);
         assert!(capped.cost > 1e-6);
     }
@@ -530,14 +504,8 @@ mod tests {
         // The residual is |x| + 1 seen through a Jacobian that claims the opposite slope.
         struct Lying;
         impl LeastSquares for Lying {
-            fn residuals_with_jacobian(
-                &self,
-                theta: &[f64],
-                columns: &[usize],
-            ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure> {
-                let r = vec![theta[0].abs() + 1.0];
-                let j = self.jacobian_forward(theta, &r, columns)?;
-                Ok((r, Some(j)))
+            fn residuals(&self, theta: &[f64]) -> Result<Vec<f64>, SimFailure> {
+                Ok(vec![theta[0].abs() + 1.0])
             }
             fn jacobian_forward(
                 &self,
@@ -548,7 +516,7 @@ mod tests {
                 Ok(DMatrix::from_element(1, 1, -theta[0].signum() - 0.5))
             }
         }
-        let fit = minimize(Lying, vec![1.0], vec![-5.0], vec![5.0], vec![], 1e-12, 1000).unwrap();
+        let fit = solve(Lying, vec![1.0], 1e-12, 1000);
         assert!(
             matches!(fit.stop, StopReason::LambdaLimit | StopReason::StepLimit),
             "{fit:?}"
