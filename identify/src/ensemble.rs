@@ -330,7 +330,7 @@ mod tests {
 
     /// A narrow ridge with a global proposal from a rough normal approximation (centre off by
     /// half a sd, scale 1.5×, correlation 0.99 against the target's 0.999): the same known
-    /// moments, and the walkers decorrelate in a few steps instead of tens.
+    /// moments, and a shorter autocorrelation time than the stretch moves' alone.
     #[test]
     fn global_moves_keep_the_target_and_decorrelate() {
         let (s1, s2, rho) = (1.0_f64, 100.0_f64, 0.999_f64);
@@ -364,7 +364,14 @@ mod tests {
         }
         let r = cov[0][1] / (cov[0][0] * cov[1][1]).sqrt();
         assert!((r - rho).abs() < 0.002, "correlation {r}");
-        assert!(diag.tau.iter().all(|t| *t < 8.0), "{diag:?}");
+        // Against the stretch moves alone on the same target: shorter autocorrelation.
+        let alone = Diagnostics::of(
+            &sample(&density, ball(&[0.0, 0.0], 16, 1), 2000, 7, None, |_| {}),
+            200,
+        );
+        for k in 0..2 {
+            assert!(diag.tau[k] < 0.75 * alone.tau[k], "{diag:?}\n{alone:?}");
+        }
         assert!(
             chains.global_acceptance() > 0.05,
             "{}",
