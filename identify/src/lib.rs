@@ -4,8 +4,11 @@
 //! open-loop step recordings: [`data`] reads them, [`problem`] states the weighted
 //! least-squares problem, [`lm`] is a Levenberg–Marquardt argmin solver, [`fit`] runs the
 //! multi-start search and the uncertainty analysis (standard errors, correlations, profile
-//! likelihood, identifiability), [`report`] draws and tabulates a fit, [`grid`] is the
-//! article's one-parameter grid search, [`synth`] makes synthetic recordings.
+//! likelihood, identifiability), [`quantization`] the error model of quantized sensors its
+//! intervals use, [`posterior`] samples the fit's posterior with the ensemble MCMC of
+//! [`ensemble`] and the checks of [`diagnostics`], [`validate`] checks a fit against held-out
+//! recordings, [`report`] draws and tabulates a fit, [`grid`] is the article's one-parameter
+//! grid search, [`synth`] makes synthetic recordings.
 #![warn(missing_docs)]
 
 pub mod cli;
