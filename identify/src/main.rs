@@ -64,7 +64,7 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Also draw about N posterior samples (affine-invariant ensemble MCMC in log space;
-        /// N = 4000 when omitted), written beside --out as <stem>.posterior.parquet, which the
+        /// N = 4000 when omitted), written beside --out as STEM.posterior.parquet, which the
         /// fit file points at.
         #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "4000")]
         posterior: Option<usize>,
