@@ -48,11 +48,7 @@ fn stem(path: &str) -> String {
 /// The files a report of `result` writes, in `dir`.
 pub fn report_files(problem: &FitProblem, result: &FitResult, dir: &Path) -> Vec<PathBuf> {
     let mut v = vec![dir.join("residuals.parquet")];
-    for (k, r) in problem.recordings.iter().enumerate() {
-        for ext in ["png", "svg"] {
-            v.push(dir.join(format!("overlay_{}_{}.{ext}", k + 1, stem(&r.path))));
-        }
-    }
+    v.extend(overlay_files(problem, dir));
     for p in &result.parameters {
         for ext in ["png", "svg"] {
             v.push(dir.join(format!("profile_{}.{ext}", p.name)));
@@ -95,6 +91,34 @@ pub(crate) fn write_parquet(
     })
 }
 
+/// Writes `df` to `target` alone, whole or not at all (staged beside it, then renamed; an
+/// existing file is replaced only with `replace`), with `provenance` in its metadata.
+pub fn write_parquet_file(
+    target: &Path,
+    df: &DataFrame,
+    provenance: &str,
+    replace: bool,
+) -> Result<(), IdError> {
+    let mut encode_error = None;
+    let written = pouch_sim::staging::write_file(target, replace, |w| {
+        pouch_parquet::write(w, df, &[(pouch_parquet::PROVENANCE_KEY, provenance)]).map_err(|e| {
+            match e {
+                pouch_parquet::WriteError::Io(io) => io,
+                other => {
+                    let m = other.to_string();
+                    encode_error = Some(m.clone());
+                    std::io::Error::other(m)
+                }
+            }
+        })
+    });
+    match (written, encode_error) {
+        (Ok(()), _) => Ok(()),
+        (Err(_), Some(m)) => Err(IdError::write_other(target, m)),
+        (Err(e), None) => Err(e.into()),
+    }
+}
+
 /// Writes the report of `result` into `dir`.
 pub fn write_report(
     problem: &FitProblem,
@@ -135,17 +159,7 @@ pub fn write_report(
         crate::provenance::provenance("fit", &paths, serde_json::json!({ "estimates": fitted }));
     write_parquet(&tmp, &target, &df, &provenance)?;
     set.sync("residuals.parquet")?;
-    // Overlays.
-    for (k, (r, sim)) in problem.recordings.iter().zip(&sims).enumerate() {
-        let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
-        save(
-            &mut set,
-            &name,
-            (900, 640),
-            |root| overlay(root, r, sim, &gauge),
-            |root| overlay(root, r, sim, &gauge),
-        )?;
-    }
+    write_overlays(problem, &sims, p_atm, &mut set)?;
     // Profiles.
     for p in &result.parameters {
         let name = format!("profile_{}", p.name);
@@ -158,6 +172,42 @@ pub fn write_report(
         )?;
     }
     folder.commit(set)
+}
+
+/// The overlay files of `problem`'s recordings in `dir` (PNG and SVG of each).
+pub fn overlay_files(problem: &FitProblem, dir: &Path) -> Vec<PathBuf> {
+    problem
+        .recordings
+        .iter()
+        .enumerate()
+        .flat_map(|(k, r)| {
+            let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
+            ["png", "svg"].map(|e| dir.join(format!("{name}.{e}")))
+        })
+        .collect()
+}
+
+/// Draws measured against simulated (`sims`, one per recording) for each recording of
+/// `problem` into the staging `set`, pressures as gauge against `p_atm`.
+pub fn write_overlays(
+    problem: &FitProblem,
+    sims: &[Vec<[f64; 4]>],
+    p_atm: f64,
+    set: &mut pouch_sim::staging::Staging,
+) -> Result<(), IdError> {
+    register_font();
+    let gauge = |p: f64| (p - p_atm) / PA_PER_MBAR;
+    for (k, (r, sim)) in problem.recordings.iter().zip(sims).enumerate() {
+        let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
+        save(
+            set,
+            &name,
+            (900, 640),
+            |root| overlay(root, r, sim, &gauge),
+            |root| overlay(root, r, sim, &gauge),
+        )?;
+    }
+    Ok(())
 }
 
 /// Draws one figure as PNG and SVG into the staging `set`.

@@ -79,6 +79,10 @@ pub struct Provenance {
     /// What the study cannot mean as written ([`crate::warnings`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
+    /// The fit `[uncertainty] from_fit` drew from, with its SHA-256 (and its posterior
+    /// samples').
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub from_fit: Option<crate::uncertainty::FitProvenance>,
 }
 
 /// Options of `run`.
@@ -306,6 +310,7 @@ pub fn run_study(
             .collect(),
         parameters: unc.columns(),
         warnings: crate::warnings::study_warnings(&study, &unc, opts.samples),
+        from_fit: unc.fit.as_ref().map(|f| f.provenance.clone()),
     };
     // Opened without refusing earlier results: what to say about them depends on the
     // checkpoint beside them.

@@ -14,18 +14,22 @@
 //! Latin hypercube also on the sample count N, whose strata it permutes (per dimension, from
 //! the seed alone), so shards of one study draw the same samples as the whole.
 //!
-//! `from_fit` reads a fit file: parameter values at top level (MODEL.md names) and a table
-//! `[fit]` with `names = [...]` and `covariance = [[...], ...]`; draws are `μ + L z` with
-//! `L Lᵀ` the covariance, redrawn while a value is not positive.
+//! `from_fit` reads a fit file ([`pouch_sim::fit_file`]): when it points at posterior samples
+//! (`pouch-id fit --posterior N`), each sample of the study picks one of them with its own
+//! uniform — sample `i` still depends only on `(seed, i)` — and its Δχ² goes into
+//! `runs.parquet` ([`DELTA_CHI2_COLUMN`]); otherwise draws are `exp(ln μ + L z)` with `L Lᵀ` the
+//! log covariance (the fit's normal in log space, where its ridges `ν · C²` are straight
+//! lines, and every draw positive).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use pouch_sim::disturbance::Disturbance;
+use pouch_sim::fit_file::FitFile;
 use pouch_sim::params::{Plant, PlantParams};
 use pouch_sim::study::{RunSection, Study, disturbance_of};
 
@@ -63,16 +67,48 @@ struct UncertaintyFile {
     disturbance: BTreeMap<String, DistSpec>,
 }
 
-/// A multivariate normal from an identified fit.
+/// What `from_fit` draws from: an identified fit's posterior samples, or else its normal in
+/// log space.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitDraw {
     /// Parameter names.
     pub names: Vec<String>,
     /// Estimates.
     pub mean: Vec<f64>,
-    /// Lower Cholesky factor of the covariance (row-major, n × n).
+    /// Their logs.
+    pub log_mean: Vec<f64>,
+    /// Lower Cholesky factor of the log covariance (row-major, n × n).
     pub chol: Vec<f64>,
+    /// Posterior samples, when the fit points at them.
+    pub samples: Option<PosteriorSamples>,
+    /// Where the fit and its samples came from.
+    pub provenance: FitProvenance,
 }
+
+/// Posterior samples of a fit: one row per draw.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PosteriorSamples {
+    /// `rows[d]`: draw `d`'s values in the fit's name order.
+    pub rows: Vec<Vec<f64>>,
+    /// Each draw's Δχ² from the estimate.
+    pub delta_chi2: Vec<f64>,
+}
+
+/// The fit file (and its samples) a study drew from, for the manifest.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FitProvenance {
+    /// The fit file as the study names it, resolved against the study's folder.
+    pub path: String,
+    /// SHA-256 of the fit file.
+    pub sha256: String,
+    /// The posterior samples' file, when used.
+    pub posterior: Option<String>,
+    /// Its SHA-256.
+    pub posterior_sha256: Option<String>,
+}
+
+/// The column of a run's Δχ² when `from_fit` resamples a posterior.
+pub const DELTA_CHI2_COLUMN: &str = "fit_delta_chi2";
 
 /// The validated `[uncertainty]` of a study.
 #[derive(Debug, Clone, PartialEq)]
@@ -271,23 +307,63 @@ impl Uncertainty {
         })
     }
 
-    /// Names of the drawn quantities, in column order.
+    /// Names of the drawn quantities, in column order (a resampled posterior adds each draw's
+    /// Δχ², [`DELTA_CHI2_COLUMN`], after the fit's parameters).
     pub fn columns(&self) -> Vec<String> {
         let mut c: Vec<String> = self.plant.iter().map(|(n, _)| n.clone()).collect();
         if let Some(f) = &self.fit {
             c.extend(f.names.iter().cloned());
+            if f.samples.is_some() {
+                c.push(DELTA_CHI2_COLUMN.into());
+            }
         }
         c.extend(self.disturbance.iter().map(|(n, _)| n.clone()));
         c
     }
 
-    /// Number of uniform dimensions per sample.
+    /// Number of uniform dimensions per sample (a posterior's resampling takes one).
     pub fn dimensions(&self) -> usize {
-        self.plant.len() + self.fit.as_ref().map_or(0, |f| f.names.len()) + self.disturbance.len()
+        self.plant.len() + self.fit.as_ref().map_or(0, FitDraw::dimensions) + self.disturbance.len()
     }
 }
 
-/// Reads a fit file for `from_fit`.
+impl FitDraw {
+    /// Uniforms a draw takes: one to pick a posterior sample, else one per parameter.
+    pub fn dimensions(&self) -> usize {
+        if self.samples.is_some() {
+            1
+        } else {
+            self.names.len()
+        }
+    }
+
+    /// The draw for uniforms `u` ([`FitDraw::dimensions`] of them): a posterior sample picked
+    /// by `u[0]`, with its Δχ² last, or `exp(ln μ + L z)` with `z` the normal quantiles of `u`.
+    pub fn values(&self, u: &[f64]) -> Vec<f64> {
+        match &self.samples {
+            Some(s) => {
+                let d = ((u[0] * s.rows.len() as f64) as usize).min(s.rows.len() - 1);
+                let mut v = s.rows[d].clone();
+                v.push(s.delta_chi2[d]);
+                v
+            }
+            None => {
+                let n = self.names.len();
+                let z: Vec<f64> = u.iter().map(|&p| normal_quantile(p)).collect();
+                (0..n)
+                    .map(|r| {
+                        (self.log_mean[r]
+                            + (0..=r).map(|c| self.chol[r * n + c] * z[c]).sum::<f64>())
+                        .exp()
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+/// Reads a fit file for `from_fit` ([`pouch_sim::fit_file::FitFile`]) and the posterior
+/// samples it points at.
 pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
     let name = path.display().to_string();
     let err = |message: String| UncertaintyError {
@@ -296,67 +372,97 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
         message,
     };
     let text = pouch_sim::files::read_text(path).map_err(|e| err(format!("cannot read: {e}")))?;
-    let table: toml::Table = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
-    let fit = table
-        .get("fit")
-        .and_then(|v| v.as_table())
-        .ok_or_else(|| err("no [fit] table with `names` and `covariance`".into()))?;
-    let names: Vec<String> = fit
-        .get("names")
-        .and_then(|v| v.as_array())
-        .ok_or_else(|| err("[fit] has no `names` array".into()))?
-        .iter()
-        .map(|v| {
-            v.as_str()
-                .map(str::to_string)
-                .ok_or_else(|| err("`names` must be strings".into()))
-        })
-        .collect::<Result<_, _>>()?;
+    let file = FitFile::from_toml(&text).map_err(|e| err(e.0))?;
+    let names = file.fit.names.clone();
     let n = names.len();
-    let mut mean = Vec::with_capacity(n);
-    for nm in &names {
-        if nm == "pouches" || !PlantParams::NAMES.contains(&nm.as_str()) {
-            return Err(err(format!("`{nm}` is not a samplable MODEL.md parameter")));
-        }
-        let v = table
-            .get(nm)
-            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-            .ok_or_else(|| err(format!("no estimate for `{nm}` at top level")))?;
-        mean.push(v);
-    }
-    let rows = fit
-        .get("covariance")
-        .and_then(|v| v.as_array())
-        .ok_or_else(|| err("[fit] has no `covariance` matrix".into()))?;
-    let mut cov = vec![0.0; n * n];
-    if rows.len() != n {
+    let mean = file.mean();
+    if let Some((nm, v)) = names
+        .iter()
+        .zip(&mean)
+        .find(|(_, v)| !(v.is_finite() && **v > 0.0))
+    {
         return Err(err(format!(
-            "covariance has {} rows for {n} names",
-            rows.len()
+            "the estimate of `{nm}` is {v}: from_fit draws positive parameters"
         )));
     }
-    for (i, row) in rows.iter().enumerate() {
-        let row = row
-            .as_array()
-            .filter(|r| r.len() == n)
-            .ok_or_else(|| err(format!("covariance row {} must have {n} numbers", i + 1)))?;
-        for (j, v) in row.iter().enumerate() {
-            // TOML writes a whole number without a point: 0 is as much a number as 0.0.
-            cov[i * n + j] = v
-                .as_float()
-                .or_else(|| v.as_integer().map(|k| k as f64))
-                .ok_or_else(|| {
-                    err(format!(
-                        "covariance row {}, column {}: `{v}` is not a number",
-                        i + 1,
-                        j + 1
-                    ))
-                })?;
+    let log_cov: Vec<f64> = file.log_covariance().into_iter().flatten().collect();
+    let chol = cholesky(&log_cov, n).ok_or_else(|| {
+        err(
+            "covariance is not symmetric positive definite (a singular fit: its Jacobian leaves \
+             some combination free); re-fit fewer parameters"
+                .into(),
+        )
+    })?;
+    let mut provenance = FitProvenance {
+        path: name.clone(),
+        sha256: crate::study_run::sha256_hex(text.as_bytes()),
+        posterior: None,
+        posterior_sha256: None,
+    };
+    let samples = match &file.fit.posterior {
+        None => None,
+        Some(p) => {
+            let ppath = path.parent().unwrap_or(Path::new(".")).join(p);
+            let (samples, sha) = read_posterior(&ppath, &names).map_err(|m| UncertaintyError {
+                path: ppath.display().to_string(),
+                section: ".from_fit".into(),
+                message: m,
+            })?;
+            provenance.posterior = Some(ppath.display().to_string());
+            provenance.posterior_sha256 = Some(sha);
+            Some(samples)
         }
+    };
+    Ok(FitDraw {
+        names,
+        log_mean: mean.iter().map(|v| v.ln()).collect(),
+        mean,
+        chol,
+        samples,
+        provenance,
+    })
+}
+
+/// Posterior samples (Parquet: a column per name and `delta_chi2`) and the file's SHA-256.
+fn read_posterior(path: &Path, names: &[String]) -> Result<(PosteriorSamples, String), String> {
+    use polars::prelude::{ParquetReader, SerReader};
+    let bytes =
+        std::fs::read(path).map_err(|e| format!("cannot read the posterior samples: {e}"))?;
+    let df = ParquetReader::new(std::io::Cursor::new(&bytes))
+        .finish()
+        .map_err(|e| format!("posterior samples: {e}"))?;
+    let column = |c: &str| -> Result<Vec<f64>, String> {
+        let s = df
+            .column(c)
+            .map_err(|_| format!("posterior samples have no column `{c}`"))?;
+        let ca = s.f64().map_err(|e| format!("column `{c}`: {e}"))?;
+        (0..ca.len())
+            .map(|i| (i, ca.get(i)))
+            .map(|(i, v)| match v {
+                Some(v) if v.is_finite() => Ok(v),
+                _ => Err(format!("column `{c}`, row {}: not a finite number", i + 1)),
+            })
+            .collect()
+    };
+    let cols: Vec<Vec<f64>> = names.iter().map(|n| column(n)).collect::<Result<_, _>>()?;
+    let delta_chi2 = column("delta_chi2")?;
+    if delta_chi2.is_empty() {
+        return Err("posterior samples: no rows".into());
     }
-    let chol = cholesky(&cov, n)
-        .ok_or_else(|| err("covariance is not symmetric positive definite".into()))?;
-    Ok(FitDraw { names, mean, chol })
+    if let Some((nm, _)) = names
+        .iter()
+        .zip(&cols)
+        .find(|(_, c)| c.iter().any(|v| *v <= 0.0))
+    {
+        return Err(format!("column `{nm}`: a sample is not positive"));
+    }
+    let rows = (0..delta_chi2.len())
+        .map(|d| cols.iter().map(|c| c[d]).collect())
+        .collect();
+    Ok((
+        PosteriorSamples { rows, delta_chi2 },
+        crate::study_run::sha256_hex(&bytes),
+    ))
 }
 
 /// Lower Cholesky factor of a symmetric positive-definite n × n matrix (row-major).
@@ -490,26 +596,9 @@ impl<'a> Sampler<'a> {
             values.push(v);
         }
         if let Some(fit) = &self.unc.fit {
-            let n = fit.names.len();
-            let mut z: Vec<f64> = u[k..k + n].iter().map(|&p| normal_quantile(p)).collect();
-            k += n;
-            let mut attempt = 0;
-            let x = loop {
-                let x: Vec<f64> = (0..n)
-                    .map(|r| fit.mean[r] + (0..=r).map(|c| fit.chol[r * n + c] * z[c]).sum::<f64>())
-                    .collect();
-                if x.iter().all(|v| *v > 0.0) {
-                    break x;
-                }
-                attempt += 1;
-                if attempt > 1000 {
-                    return Err(DrawError {
-                        index: i,
-                        message: "the fit's normal keeps drawing non-positive values".into(),
-                    });
-                }
-                z = (0..n).map(|_| normal_quantile(open01(&mut rng))).collect();
-            };
+            let dims = fit.dimensions();
+            let x = fit.values(&u[k..k + dims]);
+            k += dims;
             for (name, v) in fit.names.iter().zip(&x) {
                 params.set(name, *v).map_err(|e| DrawError {
                     index: i,
@@ -668,6 +757,140 @@ mod tests {
         assert!(cholesky(&[1.0, 2.0, 2.0, 1.0], 2).is_none(), "indefinite");
     }
 
+    /// The bundled study draws its identified parameters from the bundled fit of the shared
+    /// recordings and its posterior samples: each study sample is one of those draws (picked by
+    /// `(seed, i)` alone), over 1000 samples the determined combinations vary by no more than
+    /// 3× their stated precision, ≥ 90 % have Δχ² below χ²(4)'s 95 % quantile, and no more
+    /// than 8 % lie outside a parameter's 95 % profile interval (5 % for a normal posterior).
+    #[test]
+    fn rig_noise_resamples_the_bundled_posterior() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../studies/rig_noise.toml");
+        let s = Study::from_str(&std::fs::read_to_string(path).unwrap(), path).unwrap();
+        let u = Uncertainty::from_study(&s).unwrap();
+        let fit = u.fit.as_ref().expect("rig_noise draws from a fit");
+        let samples = fit.samples.as_ref().expect("with posterior samples");
+        let prov = &fit.provenance;
+        assert_eq!(prov.sha256.len(), 64);
+        assert!(prov.posterior_sha256.is_some());
+        let file = FitFile::from_toml(&std::fs::read_to_string(&prov.path).unwrap()).unwrap();
+        let cols = u.columns();
+        let at = |n: &str| cols.iter().position(|c| c == n).unwrap();
+        let n = 1000;
+        let sampler = Sampler::new(&s, &u, 3, n);
+        let draws: Vec<Draw> = (0..n).map(|i| sampler.draw(i).unwrap()).collect();
+        // Sample i depends only on the seed and i.
+        let other = Sampler::new(&s, &u, 3, 7 * n);
+        assert_eq!(other.draw(17).unwrap().values, draws[17].values);
+        for d in &draws {
+            let v: Vec<f64> = fit.names.iter().map(|nm| d.values[at(nm)]).collect();
+            let row = samples.rows.iter().position(|r| *r == v);
+            let row = row.expect("a posterior sample");
+            assert_eq!(d.values[at(DELTA_CHI2_COLUMN)], samples.delta_chi2[row]);
+        }
+        let k = fit.names.len();
+        let q = [3.841_459, 5.991_465, 7.814_728, 9.487_729][k - 1];
+        let below = draws
+            .iter()
+            .filter(|d| d.values[at(DELTA_CHI2_COLUMN)] < q)
+            .count() as f64
+            / n as f64;
+        eprintln!(
+            "{:.1} % of {n} draws have Δχ² below χ²({k}) 95 %",
+            100.0 * below
+        );
+        assert!(below >= 0.9, "{below}");
+        assert!(!file.fit.combinations.is_empty());
+        for c in &file.fit.combinations {
+            let logs: Vec<f64> = draws
+                .iter()
+                .map(|d| d.values[at(&c.of[0])].ln() + c.exponent * d.values[at(&c.of[1])].ln())
+                .collect();
+            let m = logs.iter().sum::<f64>() / n as f64;
+            let sd = (logs.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+            eprintln!(
+                "{} · {}^{:.4}: spread {:.3} % over {n} draws, stated ± {:.3} %",
+                c.of[0],
+                c.of[1],
+                c.exponent,
+                100.0 * sd,
+                100.0 * c.relative_std_error
+            );
+            assert!(sd <= 3.0 * c.relative_std_error, "{:?}: {sd}", c.of);
+        }
+        // Outside each 95 % profile interval: 5 % of the draws if the posterior were the
+        // profile's normal; refused beyond a few percent more.
+        for (j, nm) in file.fit.names.iter().enumerate() {
+            let (lo, hi) = (file.fit.ci95_low[j], file.fit.ci95_high[j]);
+            let out = draws
+                .iter()
+                .filter(|d| !(lo..=hi).contains(&d.values[at(nm)]))
+                .count() as f64
+                / n as f64;
+            eprintln!(
+                "{nm}: {:.1} % of draws outside [{lo:.4e}, {hi:.4e}]",
+                100.0 * out
+            );
+            assert!(out <= 0.08, "{nm}: {out}");
+        }
+    }
+
+    /// Without samples, draws are the fit's normal in log space: positive, with the file's log
+    /// mean and log standard deviations.
+    #[test]
+    fn without_samples_draws_are_log_normal() {
+        let dir = std::env::temp_dir().join(format!("pouch-lognormal-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("fit.toml");
+        // Relative sds 0.5 and 0.2, correlation 0.9: a linear normal would draw ν ≤ 0.
+        let (sn, sc) = (0.5 * 4.2, 0.2 * 80.0);
+        std::fs::write(
+            &f,
+            format!(
+                "nu = 4.2\ndamping = 80.0\n[fit]\nnames = [\"nu\", \"damping\"]\ncovariance = [[{}, {}], [{}, {}]]\n",
+                sn * sn,
+                0.9 * sn * sc,
+                0.9 * sn * sc,
+                sc * sc
+            ),
+        )
+        .unwrap();
+        let s = Study::from_str(
+            &format!(
+                "[uncertainty]\nfrom_fit = {:?}\n[[controller]]\nkind = \"pid\"\n",
+                f.display().to_string()
+            ),
+            "s.toml",
+        )
+        .unwrap();
+        let u = Uncertainty::from_study(&s).unwrap();
+        assert_eq!(u.columns(), ["nu", "damping"]);
+        let sampler = Sampler::new(&s, &u, 1, 4000);
+        let logs: Vec<[f64; 2]> = (0..4000)
+            .map(|i| {
+                let v = sampler.draw(i).unwrap().values;
+                assert!(v.iter().all(|x| *x > 0.0));
+                [v[0].ln(), v[1].ln()]
+            })
+            .collect();
+        for (k, (mu, sd)) in [(4.2f64.ln(), 0.5), (80f64.ln(), 0.2)]
+            .into_iter()
+            .enumerate()
+        {
+            let m = logs.iter().map(|l| l[k]).sum::<f64>() / 4000.0;
+            let v = logs.iter().map(|l| (l[k] - m).powi(2)).sum::<f64>() / 3999.0;
+            assert!(
+                (m - mu).abs() < 4.0 * sd / 4000f64.sqrt(),
+                "{k}: mean {m} vs {mu}"
+            );
+            assert!(
+                (v.sqrt() / sd - 1.0).abs() < 0.05,
+                "{k}: sd {} vs {sd}",
+                v.sqrt()
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     #[test]
     fn fit_files_take_whole_numbers_and_name_a_bad_entry() {
         let dir = std::env::temp_dir().join(format!("pouch-fitfile-{}", std::process::id()));
@@ -679,7 +902,10 @@ mod tests {
         assert_eq!(draw.names, vec!["nu".to_string(), "damping".to_string()]);
         std::fs::write(&f, format!("{head}covariance = [[0.01, 0], [\"x\", 1]]\n")).unwrap();
         let msg = read_fit(&f).unwrap_err().to_string();
-        assert!(msg.contains("row 2, column 1"), "{msg}");
+        assert!(
+            msg.contains("fit.toml") && msg.contains("covariance"),
+            "{msg}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
