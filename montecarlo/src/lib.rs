@@ -6,7 +6,8 @@
 //! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
 //!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
 //! - `pouch-mc trace`: one nominal run's time series, §7 metrics and §8 bound ([`trace`],
-//!   [`report`]).
+//!   [`report`]);
+//! - `pouch-mc tune`: robust gains for the study's rig, validated on fresh samples ([`tune`]).
 #![warn(missing_docs)]
 
 pub mod distribution;
@@ -25,6 +26,7 @@ pub mod study_run;
 pub mod sweep;
 pub mod tables;
 pub mod trace;
+pub mod tune;
 pub mod uncertainty;
 
 use thiserror::Error;

@@ -74,6 +74,8 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Search the gains of the study's [tune] table for the best robust objective, validated on fresh samples.
+    Tune(TuneArgs),
     /// Run a study's nominal scenario for one controller and write its time series.
     Trace {
         /// The study file (TOML).
@@ -91,6 +93,36 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+}
+
+#[derive(Args, Clone)]
+struct TuneArgs {
+    /// The study file (TOML), with a [tune] table.
+    study: PathBuf,
+    /// Tune only this controller: a kind (nested, simplified, pid) or a 1-based position.
+    #[arg(long)]
+    controller: Option<String>,
+    /// Samples every candidate runs on (validation: 4× as many fresh ones, or [tune] validation_factor×).
+    #[arg(long, default_value_t = 100)]
+    samples: u64,
+    /// Candidates simulated per controller (default: [tune] budget).
+    #[arg(long)]
+    budget: Option<usize>,
+    /// Output folder (default: results/<study name>_tune).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Master seed (default: the study's [run] seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Replace an earlier tuning in the output folder.
+    #[arg(long)]
+    force: bool,
 }
 
 fn parse_shard(s: &str) -> Result<(u64, u64), String> {
@@ -142,6 +174,7 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             print_result(&r, &out.display().to_string(), json);
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Tune(args)) => tune(args),
         Some(Command::Trace {
             study,
             controller,
@@ -236,6 +269,51 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
     }
     let r = run_study(&study, &opts, &interrupt)?;
     print_result(&r, &out.display().to_string(), args.json);
+    Ok(if r.provenance.complete {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(130)
+    })
+}
+
+fn tune(args: TuneArgs) -> Result<ExitCode, McError> {
+    let out = args.out.unwrap_or_else(|| {
+        let stem = args
+            .study
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or("study".into());
+        PathBuf::from("results").join(format!("{stem}_tune"))
+    });
+    let interrupt = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupt.clone();
+        let _ = ctrlc::set_handler(move || {
+            if flag.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!(
+                "\npouch-mc: stopping the search; validating the best so far (Ctrl-C again to abort)"
+            );
+        });
+    }
+    let opts = pouch_montecarlo::tune::TuneOptions {
+        samples: args.samples,
+        budget: args.budget,
+        controller: args.controller,
+        out: out.clone(),
+        seed: args.seed,
+        threads: args.threads,
+        force: args.force,
+        progress: std::io::stderr().is_terminal(),
+    };
+    let r = pouch_montecarlo::tune::run_tune(&args.study, &opts, &interrupt)?;
+    let out = out.display().to_string();
+    if args.json {
+        println!("{}", pouch_montecarlo::tune::report::to_json(&r, &out));
+    } else {
+        print!("{}", pouch_montecarlo::tune::report::to_table(&r, &out));
+    }
     Ok(if r.provenance.complete {
         ExitCode::SUCCESS
     } else {

@@ -34,11 +34,29 @@ pub struct SampleResult {
 /// The scenario of controller `c` on `draw` (common random numbers: same plant, disturbance
 /// and noise seed for every controller).
 fn scenario(study: &Study, c: usize, draw: &Draw) -> Scenario {
-    let mut s = study.scenario(c);
+    on_draw(&study.scenario(c), draw)
+}
+
+/// `template` (a controller with its gains) on the sampled plant, disturbance and noise seed
+/// of `draw`.
+pub fn on_draw(template: &Scenario, draw: &Draw) -> Scenario {
+    let mut s = template.clone();
     s.plant = draw.plant;
     s.disturbance = draw.disturbance.clone();
     s.seed = draw.seed;
     s
+}
+
+/// `template` on every draw, in parallel on the current rayon pool, [`LANES`] draws to a
+/// batch ([`simulate_batch`]); outcomes in draw order, so the same for any thread count.
+pub fn run_on_draws(template: &Scenario, draws: &[Draw]) -> Vec<RunOutcome> {
+    draws
+        .par_chunks(LANES)
+        .flat_map_iter(|chunk| {
+            let batch: Vec<Scenario> = chunk.iter().map(|d| on_draw(template, d)).collect();
+            simulate_batch(&batch)
+        })
+        .collect()
 }
 
 /// Runs up to [`LANES`] samples for every controller, each controller's runs four at a time

@@ -187,6 +187,8 @@ struct StudyFile {
     uncertainty: Option<toml::Table>,
     #[serde(default)]
     sweep: Option<toml::Table>,
+    #[serde(default)]
+    tune: Option<toml::Table>,
 }
 
 /// A validated study: everything needed to build each controller's [`Scenario`].
@@ -218,6 +220,8 @@ pub struct Study {
     pub uncertainty: Option<toml::Table>,
     /// `[sweep]` as written; read by the gain-map engine.
     pub sweep: Option<toml::Table>,
+    /// `[tune]` as written; read by `pouch-mc tune`.
+    pub tune: Option<toml::Table>,
 }
 
 impl Study {
@@ -304,6 +308,7 @@ impl Study {
             controllers: file.controller,
             uncertainty: file.uncertainty,
             sweep: file.sweep,
+            tune: file.tune,
         };
         if study.duration() < study.run.t_on {
             return Err(invalid(
