@@ -334,6 +334,10 @@ impl TuneSettings {
             }
             ct.ranges.push(range);
         }
+        // In the law's order of gains (the table's order is alphabetical).
+        let order = |name: &str| law.gains().iter().position(|(n, _)| *n == name);
+        ct.ranges.sort_by_key(|r| order(&r.name));
+        ct.fixed.sort_by_key(|f| order(&f.0));
         if ct.ranges.is_empty() {
             return Err(invalid(
                 study,
