@@ -154,13 +154,29 @@ fn bad_tune_tables_exit_2_naming_file_table_and_key_and_write_nothing() {
     let study = dir.join("bad.toml");
     let s = study.to_str().unwrap();
     for (tune, table, key) in [
-        ("[tune.simplified]\nkp = [0.1, 1.0]\n", "[tune.simplified]", "`kp`"),
-        ("[tune.simplified]\nk1 = [2000, 20]\n", "[tune.simplified]", "`k1`"),
-        ("[tune.simplified]\nalpha = [0, 400]\n", "[tune.simplified]", "`alpha`"),
+        (
+            "[tune.simplified]\nkp = [0.1, 1.0]\n",
+            "[tune.simplified]",
+            "`kp`",
+        ),
+        (
+            "[tune.simplified]\nk1 = [2000, 20]\n",
+            "[tune.simplified]",
+            "`k1`",
+        ),
+        (
+            "[tune.simplified]\nalpha = [0, 400]\n",
+            "[tune.simplified]",
+            "`alpha`",
+        ),
         ("[tune.pid]\nki = [-0.1, 0.5]\n", "[tune.pid]", "`ki`"),
         ("[tune.pid]\nkd = 0.02\n", "[tune.pid]", "no gains to tune"),
         ("[tune]\nbudget = 5\n", "[tune]", "no controller gains"),
-        ("[tune]\nmin_fraction_ok = 1.5\n[tune.pid]\nkd = [0.001, 0.05]\n", "[tune]", "`min_fraction_ok`"),
+        (
+            "[tune]\nmin_fraction_ok = 1.5\n[tune.pid]\nkd = [0.001, 0.05]\n",
+            "[tune]",
+            "`min_fraction_ok`",
+        ),
         ("[tune.lqr]\nk = [1, 2]\n", "[tune.lqr]", "lqr"),
     ] {
         std::fs::write(&study, format!("{BASE}{tune}")).unwrap();

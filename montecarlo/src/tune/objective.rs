@@ -208,7 +208,11 @@ mod tests {
         // bound 0.025^(1/100) = 0.9638 ≥ 0.95.
         let rmse: Vec<f64> = (1..=100).rev().map(|i| i as f64 * 1e-3).collect();
         let f = CandidateFigures::from_parts(100, 100, counts(100, 0), rmse.clone(), &s);
-        assert!((f.objective_mm - 0.09505).abs() < 1e-12, "{}", f.objective_mm);
+        assert!(
+            (f.objective_mm - 0.09505).abs() < 1e-12,
+            "{}",
+            f.objective_mm
+        );
         assert!((f.fraction_ok_ci.0 - 0.025f64.powf(0.01)).abs() < 1e-9);
         assert!(f.feasible);
         assert_eq!(f.cost, f.objective_mm);

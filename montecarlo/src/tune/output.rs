@@ -103,12 +103,7 @@ fn rows(r: &TuneResult) -> Vec<Row<'_>> {
             });
         }
         for (phase, spec, figures, prediction) in [
-            (
-                "winner",
-                c.winner,
-                &c.winner_validated,
-                c.winner_prediction,
-            ),
+            ("winner", c.winner, &c.winner_validated, c.winner_prediction),
             (
                 "baseline",
                 c.baseline,
@@ -179,7 +174,13 @@ pub fn tune_frame(r: &TuneResult) -> Result<DataFrame, PolarsError> {
         cols.push(Column::new(
             g.into(),
             rows.iter()
-                .map(|w| w.spec.gains().iter().find(|(n, _)| *n == g).map(|(_, v)| *v))
+                .map(|w| {
+                    w.spec
+                        .gains()
+                        .iter()
+                        .find(|(n, _)| *n == g)
+                        .map(|(_, v)| *v)
+                })
                 .collect::<Vec<_>>(),
         ));
     }
@@ -194,7 +195,9 @@ pub fn tune_frame(r: &TuneResult) -> Result<DataFrame, PolarsError> {
         f("cost", &|w| Some(w.figures.cost)),
         b("feasible", &|w| Some(w.figures.feasible)),
         b("best", &|w| Some(w.best)),
-        f("fraction_ok", &|w| (w.figures.n > 0).then(|| w.figures.fraction_ok())),
+        f("fraction_ok", &|w| {
+            (w.figures.n > 0).then(|| w.figures.fraction_ok())
+        }),
         f("fraction_ok_low", &|w| finite(w.figures.fraction_ok_ci.0)),
         f("fraction_ok_high", &|w| finite(w.figures.fraction_ok_ci.1)),
         Column::new(
@@ -205,7 +208,9 @@ pub fn tune_frame(r: &TuneResult) -> Result<DataFrame, PolarsError> {
     for s in RunStatus::ALL {
         cols.push(Column::new(
             format!("n_{}", s.as_str()).into(),
-            rows.iter().map(|w| w.figures.count(s)).collect::<Vec<u64>>(),
+            rows.iter()
+                .map(|w| w.figures.count(s))
+                .collect::<Vec<u64>>(),
         ));
     }
     cols.extend([

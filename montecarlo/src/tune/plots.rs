@@ -130,7 +130,12 @@ fn validation_plot<DB: DrawingBackend>(
 ) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
     area.fill(&WHITE).map_err(e)?;
-    let finite = |v: &[f64]| v.iter().copied().filter(|x| x.is_finite()).collect::<Vec<_>>();
+    let finite = |v: &[f64]| {
+        v.iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .collect::<Vec<_>>()
+    };
     let w = finite(&c.winner_validated.rmse_sorted_mm);
     let b = finite(&c.baseline_validated.rmse_sorted_mm);
     let all: Vec<f64> = w.iter().chain(&b).copied().collect();
@@ -187,14 +192,15 @@ fn validation_plot<DB: DrawingBackend>(
     ] {
         chart
             .draw_series(
-                edges
-                    .iter()
-                    .zip(counts.iter())
-                    .map(|(&(a, z, _), &n)| Rectangle::new([(a, 0), (z, n)], colour.mix(0.5).filled())),
+                edges.iter().zip(counts.iter()).map(|(&(a, z, _), &n)| {
+                    Rectangle::new([(a, 0), (z, n)], colour.mix(0.5).filled())
+                }),
             )
             .map_err(e)?
             .label(text)
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], colour.mix(0.5).filled()));
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 14, y + 5)], colour.mix(0.5).filled())
+            });
     }
     chart
         .configure_series_labels()
@@ -227,11 +233,9 @@ pub fn draw(r: &TuneResult, set: &mut Staging) -> Result<(), McError> {
                         r,
                         c,
                     ),
-                    (_, "search") => search_plot(
-                        &SVGBackend::new(&tmp, (900, 540)).into_drawing_area(),
-                        r,
-                        c,
-                    ),
+                    (_, "search") => {
+                        search_plot(&SVGBackend::new(&tmp, (900, 540)).into_drawing_area(), r, c)
+                    }
                     _ => validation_plot(
                         &SVGBackend::new(&tmp, (900, 540)).into_drawing_area(),
                         r,

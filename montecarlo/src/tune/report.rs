@@ -87,7 +87,11 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
         p.samples,
         p.validation_samples,
         r.seconds,
-        if p.complete { "" } else { " (INTERRUPTED: best so far)" },
+        if p.complete {
+            ""
+        } else {
+            " (INTERRUPTED: best so far)"
+        },
         p.objective,
         100.0 * p.confidence,
         p.min_fraction_ok,
@@ -108,7 +112,12 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
         s.push_str("              gains                                  objective mm  p50 mm    ok %  [CI]            ρ\n");
         for (name, spec, f, rho) in [
             ("tuned", &c.winner, &c.winner_validated, c.winner_prediction),
-            ("baseline", &c.baseline, &c.baseline_validated, c.baseline_prediction),
+            (
+                "baseline",
+                &c.baseline,
+                &c.baseline_validated,
+                c.baseline_prediction,
+            ),
         ] {
             s.push_str(&format!(
                 "  {:<10}  {:<38} {:>11}  {:>8}  {:>5.1}  [{:>5.1}, {:>5.1}]  {}\n",
@@ -119,7 +128,8 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
                 100.0 * f.fraction_ok(),
                 100.0 * f.fraction_ok_ci.0,
                 100.0 * f.fraction_ok_ci.1,
-                rho.map(|p| format!("{:.3}", p.rho_max)).unwrap_or("-".into())
+                rho.map(|p| format!("{:.3}", p.rho_max))
+                    .unwrap_or("-".into())
             ));
         }
         let q = &c.paired;

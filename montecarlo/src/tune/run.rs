@@ -93,10 +93,18 @@ impl Verdict {
     /// The verdict in words.
     pub fn describe(&self) -> &'static str {
         match self {
-            Verdict::Improves => "tuned gains meet the constraint and are no worse than the baseline",
-            Verdict::NoBetter => "tuned gains meet the constraint but are worse than the baseline on fresh samples: keep the baseline",
-            Verdict::KeepBaseline => "tuned gains miss the constraint on fresh samples: keep the baseline",
-            Verdict::NoneRobust => "neither the tuned nor the baseline gains meet the constraint: no robust gains in these ranges",
+            Verdict::Improves => {
+                "tuned gains meet the constraint and are no worse than the baseline"
+            }
+            Verdict::NoBetter => {
+                "tuned gains meet the constraint but are worse than the baseline on fresh samples: keep the baseline"
+            }
+            Verdict::KeepBaseline => {
+                "tuned gains miss the constraint on fresh samples: keep the baseline"
+            }
+            Verdict::NoneRobust => {
+                "neither the tuned nor the baseline gains meet the constraint: no robust gains in these ranges"
+            }
         }
     }
 
@@ -387,10 +395,7 @@ pub fn run_tune(
             winner,
             baseline,
             winner_prediction: predict(&with_controller(&study, c, winner), PREDICTION_SPACING),
-            baseline_prediction: predict(
-                &with_controller(&study, c, baseline),
-                PREDICTION_SPACING,
-            ),
+            baseline_prediction: predict(&with_controller(&study, c, baseline), PREDICTION_SPACING),
             paired: paired(&w_out, &b_out),
             winner_validated,
             baseline_validated,

@@ -390,7 +390,11 @@ mod tests {
         let r = search(2, Some(vec![0.5, 0.5]), few, &never, &problem(None));
         assert_eq!(r.evaluations.len(), 5);
         assert_eq!(r.stop, StopReason::Budget);
-        let cheapest = r.evaluations.iter().map(|e| e.cost).fold(f64::MAX, f64::min);
+        let cheapest = r
+            .evaluations
+            .iter()
+            .map(|e| e.cost)
+            .fold(f64::MAX, f64::min);
         assert_eq!(r.evaluations[r.best].cost, cheapest);
         // Interrupted after the third point: three kept, the best among them.
         let flag = AtomicBool::new(false);

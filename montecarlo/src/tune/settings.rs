@@ -81,7 +81,11 @@ impl GainRange {
         } else {
             (value - self.low) / (self.high - self.low)
         };
-        if u.is_finite() { u.clamp(0.0, 1.0) } else { 0.0 }
+        if u.is_finite() {
+            u.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
     }
 }
 
@@ -212,7 +216,10 @@ impl TuneSettings {
                     .as_integer()
                     .filter(|v| (lo..=hi).contains(v))
                     .ok_or_else(|| {
-                        top(key, format!("must be a whole number in [{lo}, {hi}], got {value}"))
+                        top(
+                            key,
+                            format!("must be a whole number in [{lo}, {hi}], got {value}"),
+                        )
                     })
             };
             match key.as_str() {
@@ -329,8 +336,7 @@ impl TuneSettings {
             }
             let range = parse_range(key, value).map_err(|m| bad(key, m))?;
             for v in [range.low, range.high] {
-                check_gain(study, law, key, v)
-                    .map_err(|m| bad(key, format!("(bound {v}) {m}")))?;
+                check_gain(study, law, key, v).map_err(|m| bad(key, format!("(bound {v}) {m}")))?;
             }
             ct.ranges.push(range);
         }
@@ -370,11 +376,17 @@ fn parse_range(key: &str, value: &toml::Value) -> Result<GainRange, String> {
                 ("low" | "high", _) => {}
                 ("scale", Some("log")) => log = true,
                 ("scale", Some("linear")) => log = false,
-                ("scale", _) => return Err(format!("`scale` must be \"log\" or \"linear\", got {v}")),
+                ("scale", _) => {
+                    return Err(format!("`scale` must be \"log\" or \"linear\", got {v}"));
+                }
                 _ => return Err(format!("has an unknown key `{k}` (low, high, scale)")),
             }
         }
-        (t.get("low").and_then(number), t.get("high").and_then(number), log)
+        (
+            t.get("low").and_then(number),
+            t.get("high").and_then(number),
+            log,
+        )
     } else {
         return Err(shape);
     };
@@ -458,23 +470,69 @@ mod tests {
     #[test]
     fn bad_tables_name_file_table_and_key() {
         for (extra, table, key) in [
-            ("[tune.simplified]\nkp = [1, 2]\n", "[tune.simplified]", "kp"),
-            ("[tune.simplified]\nk1 = [2000, 20]\n", "[tune.simplified]", "reversed"),
-            ("[tune.simplified]\nk1 = [0, 20]\n", "[tune.simplified]", "k1"),
-            ("[tune.simplified]\nk1 = [-5, 20]\n", "[tune.simplified]", "log scale"),
-            ("[tune.simplified]\nbeta = 300\n", "[tune.simplified]", "no gains to tune"),
+            (
+                "[tune.simplified]\nkp = [1, 2]\n",
+                "[tune.simplified]",
+                "kp",
+            ),
+            (
+                "[tune.simplified]\nk1 = [2000, 20]\n",
+                "[tune.simplified]",
+                "reversed",
+            ),
+            (
+                "[tune.simplified]\nk1 = [0, 20]\n",
+                "[tune.simplified]",
+                "k1",
+            ),
+            (
+                "[tune.simplified]\nk1 = [-5, 20]\n",
+                "[tune.simplified]",
+                "log scale",
+            ),
+            (
+                "[tune.simplified]\nbeta = 300\n",
+                "[tune.simplified]",
+                "no gains to tune",
+            ),
             ("[tune]\nbudget = 10\n", "[tune]", "no controller gains"),
-            ("[tune]\nbudjet = 10\n[tune.pid]\nkp = [0.1, 1]\n", "[tune]", "budjet"),
-            ("[tune]\nbudget = 0\n[tune.pid]\nkp = [0.1, 1]\n", "[tune]", "budget"),
-            ("[tune]\nobjective = \"p100\"\n[tune.pid]\nkp = [0.1, 1]\n", "[tune]", "objective"),
-            ("[tune]\nvalidation_factor = 2\n[tune.pid]\nkp = [0.1, 1]\n", "[tune]", "validation_factor"),
+            (
+                "[tune]\nbudjet = 10\n[tune.pid]\nkp = [0.1, 1]\n",
+                "[tune]",
+                "budjet",
+            ),
+            (
+                "[tune]\nbudget = 0\n[tune.pid]\nkp = [0.1, 1]\n",
+                "[tune]",
+                "budget",
+            ),
+            (
+                "[tune]\nobjective = \"p100\"\n[tune.pid]\nkp = [0.1, 1]\n",
+                "[tune]",
+                "objective",
+            ),
+            (
+                "[tune]\nvalidation_factor = 2\n[tune.pid]\nkp = [0.1, 1]\n",
+                "[tune]",
+                "validation_factor",
+            ),
             ("[tune.nested]\nk1 = [1, 2]\n", "[tune.nested]", "nested"),
-            ("[tune.pid]\np_mid = { low = 10, high = 200, scale = \"linear\" }\n", "[tune.pid]", "p_mid"),
+            (
+                "[tune.pid]\np_mid = { low = 10, high = 200, scale = \"linear\" }\n",
+                "[tune.pid]",
+                "p_mid",
+            ),
             ("[tune.pid]\nkd = [0.001]\n", "[tune.pid]", "kd"),
-            ("[tune.pid]\nkd = { low = 0.001, high = 1, scal = \"log\" }\n", "[tune.pid]", "scal"),
+            (
+                "[tune.pid]\nkd = { low = 0.001, high = 1, scal = \"log\" }\n",
+                "[tune.pid]",
+                "scal",
+            ),
             ("", "[tune]", "no [tune]"),
         ] {
-            let err = TuneSettings::from_study(&study(extra)).unwrap_err().to_string();
+            let err = TuneSettings::from_study(&study(extra))
+                .unwrap_err()
+                .to_string();
             assert!(err.starts_with(&format!("s.toml: {table}")), "{err}");
             assert!(err.contains(key), "{key} not in {err}");
         }
