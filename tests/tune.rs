@@ -208,3 +208,51 @@ fn bad_tune_tables_exit_2_naming_file_table_and_key_and_write_nothing() {
     assert_eq!(std::fs::read(out.join("best.toml")).unwrap(), before);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `nested` at 100 Hz, whose linearised loop is unstable over most of its gains (ρ 1.65–2.0
+/// on the map's grid): with `prune_rho`, the candidates above it are not simulated, and the
+/// table and the parquet say which.
+#[test]
+fn candidates_above_prune_rho_are_not_simulated_and_are_reported() {
+    let dir = tempdir("prune");
+    let text = std::fs::read_to_string(bundled("tune_rig.toml"))
+        .unwrap()
+        .replace("starts = 6", "starts = 6\nprune_rho = 1.2");
+    let study = dir.join("prune.toml");
+    std::fs::write(&study, text).unwrap();
+    let out = dir.join("out");
+    let table = ok(&run(&[
+        "tune",
+        study.to_str().unwrap(),
+        "--controller",
+        "nested",
+        "--samples",
+        "72",
+        "--budget",
+        "8",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(
+        table.contains("pruned (predicted ρ > 1.2, not simulated)"),
+        "{table}"
+    );
+    let df = read(&out.join("tune.parquet"));
+    let stage = df.column("stage").unwrap().str().unwrap();
+    let pruned = df.column("pruned").unwrap().bool().unwrap();
+    let rho = df.column("spectral_radius").unwrap().f64().unwrap();
+    let n = df.column("n").unwrap().u64().unwrap();
+    let mut count = 0;
+    for i in (0..df.height()).filter(|&i| stage.get(i) == Some("search")) {
+        let p = pruned.get(i).unwrap();
+        assert_eq!(p, rho.get(i).unwrap() > 1.2, "row {i}");
+        assert_eq!(
+            n.get(i).unwrap() == 0,
+            p,
+            "row {i}: a pruned candidate is not run"
+        );
+        count += p as usize;
+    }
+    assert!(count > 0, "nothing pruned");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
