@@ -1,8 +1,8 @@
 //! The plots of a tuning, per controller (PNG and SVG, the bundled font of [`crate::plots`]):
 //!
-//! - `search_<kind>`: the objective of every candidate over the evaluations (log scale),
-//!   feasible ones as dots, infeasible or pruned ones as crosses on the top edge, and the best
-//!   feasible so far as a line;
+//! - `search_<kind>`: the objective of every candidate over the evaluations, feasible ones as
+//!   dots, infeasible or pruned ones as crosses along the top edge, and the best feasible so
+//!   far as a line;
 //! - `validation_<kind>`: the RMSE distributions of the winner and the baseline on the fresh
 //!   samples (histograms on common bins; diverged runs are counted in the legend).
 
@@ -45,12 +45,14 @@ fn search_plot<DB: DrawingBackend>(
         })
         .collect();
     let ys: Vec<f64> = objective.iter().filter_map(|p| p.1).collect();
+    // A linear axis over the feasible objectives, with a band on top for the others.
     let (lo, hi) = if ys.is_empty() {
-        (1e-3, 1.0)
+        (0.0, 1.0)
     } else {
         let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = ys.iter().copied().fold(0.0, f64::max);
-        (lo / 1.3, (hi * 1.3).max(lo * 2.0))
+        let span = (hi - lo).max(0.05 * hi).max(1e-9);
+        ((lo - 0.1 * span).max(0.0), hi + 0.35 * span)
     };
     let kind = r.study.controllers[c.tune.controller].kind();
     let title = format!(
@@ -64,7 +66,7 @@ fn search_plot<DB: DrawingBackend>(
         .margin(16)
         .x_label_area_size(48)
         .y_label_area_size(72)
-        .build_cartesian_2d(0.5..(c.candidates.len() as f64 + 0.5), (lo..hi).log_scale())
+        .build_cartesian_2d(0.5..(c.candidates.len() as f64 + 0.5), lo..hi)
         .map_err(e)?;
     chart
         .configure_mesh()
@@ -75,6 +77,7 @@ fn search_plot<DB: DrawingBackend>(
         ))
         .axis_desc_style(("sans-serif", 16))
         .label_style(("sans-serif", 13))
+        .x_label_formatter(&|v| format!("{v:.0}"))
         .y_label_formatter(&|v| format!("{v:.4}"))
         .draw()
         .map_err(e)?;
@@ -92,7 +95,7 @@ fn search_plot<DB: DrawingBackend>(
             objective
                 .iter()
                 .filter(|p| p.1.is_none())
-                .map(|(x, _)| Cross::new((*x, hi / 1.05), 4, RED.stroke_width(2))),
+                .map(|(x, _)| Cross::new((*x, hi - 0.04 * (hi - lo)), 4, RED.stroke_width(2))),
         )
         .map_err(e)?
         .label("misses the constraint (or pruned), drawn at the top")
@@ -117,7 +120,7 @@ fn search_plot<DB: DrawingBackend>(
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperRight)
+        .position(SeriesLabelPosition::LowerLeft)
         .draw()
         .map_err(e)?;
     area.present().map_err(e)
