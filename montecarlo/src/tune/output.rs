@@ -23,6 +23,7 @@ use pouch_sim::controller::ControllerSpec;
 
 use crate::McError;
 use crate::output::Staging;
+use crate::stats::PairedSummary;
 use crate::study_run::polars_err;
 use crate::tune::objective::CandidateFigures;
 use crate::tune::run::{ControllerResult, TuneResult};
@@ -262,6 +263,21 @@ pub fn figures_text(r: &TuneResult, f: &CandidateFigures) -> String {
     )
 }
 
+/// The paired comparison in words: `over N samples where both are ok: RMSE tuned − baseline =
+/// … mm [lo, hi] (95 % t), tuned lower on …`; none with fewer than two pairs.
+pub fn paired_text(q: &PairedSummary) -> Option<String> {
+    (q.n_pairs > 1).then(|| {
+        format!(
+            "over {} samples where both are ok: RMSE tuned − baseline = {} mm [{}, {}] (95 % t), tuned lower on {:.0} % of them",
+            q.n_pairs,
+            show(q.mean_rmse_diff_mm),
+            show(q.ci95_mm.0),
+            show(q.ci95_mm.1),
+            100.0 * q.fraction_a_wins
+        )
+    })
+}
+
 /// `best.toml`.
 pub fn best_toml(r: &TuneResult) -> String {
     let p = &r.provenance;
@@ -304,17 +320,8 @@ pub fn best_toml(r: &TuneResult) -> String {
             gains_text(&c.baseline),
             figures_text(r, &c.baseline_validated)
         );
-        let q = &c.paired;
-        if q.n_pairs > 1 {
-            let _ = writeln!(
-                s,
-                "#   paired over {} samples where both are ok: RMSE tuned − baseline = {} mm [{}, {}] (95 % t), tuned lower on {:.0} % of them",
-                q.n_pairs,
-                show(q.mean_rmse_diff_mm),
-                show(q.ci95_mm.0),
-                show(q.ci95_mm.1),
-                100.0 * q.fraction_a_wins
-            );
+        if let Some(text) = paired_text(&c.paired) {
+            let _ = writeln!(s, "#   paired {text}");
         }
         let spec = if c.verdict.recommends_winner() {
             c.winner

@@ -6,7 +6,7 @@
 //! - `validation_<kind>`: the RMSE distributions of the winner and the baseline on the fresh
 //!   samples (histograms on common bins; diverged runs are counted in the legend).
 
-use plotters::coord::Shift;
+use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 
 use pouch_sim::RunStatus;
@@ -26,6 +26,21 @@ fn err(file: &str) -> impl Fn(String) -> McError + '_ {
         path: file.to_string(),
         source: std::io::Error::other(e),
     }
+}
+
+/// Draws the series' legend at `position`.
+fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(position)
+        .draw()
+        .map_err(|e| e.to_string())
 }
 
 fn search_plot<DB: DrawingBackend>(
@@ -115,14 +130,7 @@ fn search_plot<DB: DrawingBackend>(
         .map_err(e)?
         .label("best feasible so far")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::LowerLeft)
-        .draw()
-        .map_err(e)?;
+    legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
     area.present().map_err(e)
 }
 
@@ -181,7 +189,7 @@ fn validation_plot<DB: DrawingBackend>(
         .x_label_formatter(&|v| format!("{v:.4}"))
         .draw()
         .map_err(e)?;
-    let legend = |name: &str, f: &crate::tune::objective::CandidateFigures| {
+    let label_of = |name: &str, f: &crate::tune::objective::CandidateFigures| {
         format!(
             "{name}: {} {} mm, {} diverged",
             r.settings.objective.name(),
@@ -190,8 +198,8 @@ fn validation_plot<DB: DrawingBackend>(
         )
     };
     for (counts, colour, text) in [
-        (&bn, ORANGE, legend("baseline", &c.baseline_validated)),
-        (&wn, BLUE, legend("tuned", &c.winner_validated)),
+        (&bn, ORANGE, label_of("baseline", &c.baseline_validated)),
+        (&wn, BLUE, label_of("tuned", &c.winner_validated)),
     ] {
         chart
             .draw_series(
@@ -205,14 +213,7 @@ fn validation_plot<DB: DrawingBackend>(
                 Rectangle::new([(x, y - 5), (x + 14, y + 5)], colour.mix(0.5).filled())
             });
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(e)?;
+    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     area.present().map_err(e)
 }
 

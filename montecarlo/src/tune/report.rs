@@ -5,7 +5,7 @@ use serde_json::{Value, json};
 use pouch_sim::RunStatus;
 
 use crate::tune::objective::CandidateFigures;
-use crate::tune::output::{gains_text, show};
+use crate::tune::output::{gains_text, paired_text, show};
 use crate::tune::run::TuneResult;
 
 fn finite(v: f64) -> Option<f64> {
@@ -132,16 +132,8 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
                     .unwrap_or("-".into())
             ));
         }
-        let q = &c.paired;
-        if q.n_pairs > 1 {
-            s.push_str(&format!(
-                "  paired ({} samples both ok): tuned − baseline RMSE {} mm [{}, {}], tuned lower on {:.0} %\n",
-                q.n_pairs,
-                show(q.mean_rmse_diff_mm),
-                show(q.ci95_mm.0),
-                show(q.ci95_mm.1),
-                100.0 * q.fraction_a_wins
-            ));
+        if let Some(text) = paired_text(&c.paired) {
+            s.push_str(&format!("  paired {text}\n"));
         }
     }
     s
