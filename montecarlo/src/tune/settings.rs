@@ -406,7 +406,6 @@ fn parse_range(key: &str, value: &toml::Value) -> Result<GainRange, String> {
             "bounds must be > 0 on a log scale, got [{low}, {high}] (use {{ low = {low}, high = {high}, scale = \"linear\" }})"
         ));
     }
-    let _ = key;
     Ok(GainRange {
         name: key.to_string(),
         low,
