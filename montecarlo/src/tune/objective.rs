@@ -9,11 +9,13 @@
 //!
 //! The cost orders candidates lexicographically, which is all Nelder–Mead needs (it only
 //! compares costs): a feasible candidate costs its objective `J` (mm, < [`INFEASIBLE`]); an
-//! infeasible one `INFEASIBLE · (1 + shortfall)` with `shortfall = min_fraction_ok − lower
-//! bound ∈ (0, 1]`, so that any feasible candidate beats any infeasible one and, among the
-//! infeasible, the one closer to the constraint wins; a candidate pruned by its spectral
-//! radius `ρ` costs `INFEASIBLE · (2 + ρ)`, worse than any simulated one. The figures, not
-//! the cost, are what the outputs report.
+//! infeasible one `INFEASIBLE · (1 + shortfall) + min(J, TIE_CAP)` with `shortfall =
+//! min_fraction_ok − lower bound ∈ (0, 1]`, so that any feasible candidate beats any
+//! infeasible one, among the infeasible the one closer to the constraint wins, and between
+//! equally short ones (all samples failing, say) the lower objective does — without it the
+//! infeasible region is a plateau on which the simplex stops at once. A candidate pruned by
+//! its spectral radius `ρ` costs `INFEASIBLE · (2 + ρ)`, worse than any simulated one. The
+//! figures, not the cost, are what the outputs report.
 
 use pouch_sim::RunStatus;
 use pouch_sim::closed_loop::RunOutcome;
@@ -23,7 +25,11 @@ use crate::stats::quantile;
 use crate::tune::settings::{Objective, TuneSettings};
 
 /// The cost offset of infeasible candidates (far above any RMSE in mm).
-pub const INFEASIBLE: f64 = 1e6;
+pub const INFEASIBLE: f64 = 1e9;
+
+/// The most an infeasible candidate's objective adds to its cost, mm: below the step of one
+/// more ok sample in `INFEASIBLE · shortfall` for up to about a million samples.
+pub const TIE_CAP: f64 = 100.0;
 
 /// What one candidate's runs on the samples give.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,7 +105,12 @@ impl CandidateFigures {
         let cost = if feasible && objective_mm.is_finite() {
             objective_mm
         } else {
-            INFEASIBLE * (1.0 + shortfall.clamp(f64::EPSILON, 1.0))
+            let tie = if objective_mm.is_nan() {
+                TIE_CAP
+            } else {
+                objective_mm.min(TIE_CAP)
+            };
+            INFEASIBLE * (1.0 + shortfall.clamp(f64::EPSILON, 1.0)) + tie
         };
         Self {
             n,
@@ -228,6 +239,16 @@ mod tests {
         assert_eq!(h.rmse_p95_mm, f64::INFINITY);
         assert!((h.rmse_p50_mm - 0.0505).abs() < 1e-12);
         assert!(h.cost > g.cost, "further from the constraint costs more");
+        // Equally short of it (every sample failing), the lower objective costs less.
+        let all_bad = |scale: f64| {
+            let r: Vec<f64> = (1..=100).map(|i| scale * i as f64).collect();
+            CandidateFigures::from_parts(100, 0, counts(0, 0), r, &s).cost
+        };
+        assert!(all_bad(1e-3) < all_bad(2e-3));
+        assert!(
+            all_bad(1e3) > h.cost,
+            "capped, never below a nearer candidate"
+        );
         assert!(CandidateFigures::pruned(1.2).cost > h.cost);
     }
 
