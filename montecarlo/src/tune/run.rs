@@ -288,12 +288,12 @@ pub fn run_tune(
         .checked_mul(settings.validation_factor)
         .filter(|n| *n <= crate::study_run::MAX_SAMPLES)
         .ok_or_else(|| McError::Usage("--samples × validation_factor is too large".into()))?;
-    crate::tune::output::prepare(&opts.out, opts.force)?;
     let started = Instant::now();
     let seed = opts.seed.unwrap_or(study.run.seed);
     let vseed = validation_seed(seed);
     let search_draws = draws(&name, &study, &unc, seed, opts.samples)?;
     let fresh = draws(&name, &study, &unc, vseed, validation_n)?;
+    crate::tune::output::prepare(&opts.out, opts.force)?;
     let pool = thread_pool(opts.threads)?;
     let per_controller = settings.budget as u64 * opts.samples + 2 * validation_n;
     let progress = progress_bar(
