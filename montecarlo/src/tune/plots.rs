@@ -130,7 +130,7 @@ fn search_plot<DB: DrawingBackend>(
         .map_err(e)?
         .label("best feasible so far")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK.stroke_width(2)));
-    legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
+    legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
     area.present().map_err(e)
 }
 
