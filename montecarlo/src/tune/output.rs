@@ -323,6 +323,14 @@ pub fn best_toml(r: &TuneResult) -> String {
         if let Some(text) = paired_text(&c.paired) {
             let _ = writeln!(s, "#   paired {text}");
         }
+        let edges = c.at_bounds();
+        if !edges.is_empty() {
+            let _ = writeln!(
+                s,
+                "#   note: {} — the optimum may lie beyond; widen the range",
+                edges.join(", ")
+            );
+        }
         let spec = if c.verdict.recommends_winner() {
             c.winner
         } else {

@@ -64,6 +64,7 @@ pub fn to_json(r: &TuneResult, out: &str) -> Value {
                     "ci95_mm": [finite(c.paired.ci95_mm.0), finite(c.paired.ci95_mm.1)],
                     "fraction_tuned_lower": finite(c.paired.fraction_a_wins),
                 },
+                "at_bounds": c.at_bounds(),
                 "verdict": c.verdict,
                 "verdict_text": c.verdict.describe(),
             })
@@ -134,6 +135,13 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
         }
         if let Some(text) = paired_text(&c.paired) {
             s.push_str(&format!("  paired {text}\n"));
+        }
+        let edges = c.at_bounds();
+        if !edges.is_empty() {
+            s.push_str(&format!(
+                "  note: {} — the optimum may lie beyond; widen the range\n",
+                edges.join(", ")
+            ));
         }
     }
     s

@@ -148,6 +148,27 @@ impl ControllerResult {
     pub fn pruned(&self) -> usize {
         self.candidates.iter().filter(|c| c.pruned).count()
     }
+
+    /// The searched gains the winner holds at an end of their range (within 0.1 % of the
+    /// range, in its scale): the optimum may lie beyond, and the range wants widening.
+    pub fn at_bounds(&self) -> Vec<String> {
+        let gains = self.winner.gains();
+        self.tune
+            .ranges
+            .iter()
+            .filter_map(|r| {
+                let v = gains.iter().find(|(n, _)| *n == r.name)?.1;
+                let u = r.position(v);
+                (u < 1e-3 || u > 1.0 - 1e-3).then(|| {
+                    format!(
+                        "{} = {v} at its {} bound",
+                        r.name,
+                        if u < 0.5 { "lower" } else { "upper" }
+                    )
+                })
+            })
+            .collect()
+    }
 }
 
 /// Where a tuning's numbers came from.
