@@ -159,7 +159,7 @@ impl ControllerResult {
             .filter_map(|r| {
                 let v = gains.iter().find(|(n, _)| *n == r.name)?.1;
                 let u = r.position(v);
-                (u < 1e-3 || u > 1.0 - 1e-3).then(|| {
+                (!(1e-3..=1.0 - 1e-3).contains(&u)).then(|| {
                     format!(
                         "{} = {v} at its {} bound",
                         r.name,
