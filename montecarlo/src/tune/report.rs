@@ -110,7 +110,14 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
             c.stop.as_str(),
             c.verdict.describe()
         ));
-        s.push_str("              gains                                  objective mm  p50 mm    ok %  [CI]            ρ\n");
+        let width = gains_text(&c.winner)
+            .chars()
+            .count()
+            .max(gains_text(&c.baseline).chars().count());
+        s.push_str(&format!(
+            "  {:<10}  {:<width$} {:>11}  {:>8}  {:>5}  {:<14}  ρ\n",
+            "", "gains", "objective mm", "p50 mm", "ok %", "[95 % CI]"
+        ));
         for (name, spec, f, rho) in [
             ("tuned", &c.winner, &c.winner_validated, c.winner_prediction),
             (
@@ -121,7 +128,7 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
             ),
         ] {
             s.push_str(&format!(
-                "  {:<10}  {:<38} {:>11}  {:>8}  {:>5.1}  [{:>5.1}, {:>5.1}]  {}\n",
+                "  {:<10}  {:<width$} {:>11}  {:>8}  {:>5.1}  [{:>5.1}, {:>5.1}]  {}\n",
                 name,
                 gains_text(spec),
                 show(f.objective_mm),
