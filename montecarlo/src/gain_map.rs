@@ -326,7 +326,7 @@ pub fn run_map(
                             let batch = (i0..(i0 + LANES).min(n as usize))
                                 .map(|i| {
                                     let d = sampler.draw(i as u64)?;
-                                    Ok(crate::runner::on_draw(scenarios[c].clone(), &d))
+                                    Ok(crate::runner::on_draw(&scenarios[c], &d))
                                 })
                                 .collect::<Result<Vec<_>, DrawError>>();
                             let batch = match batch {

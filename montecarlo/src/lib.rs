@@ -8,7 +8,8 @@
 //!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
 //! - `pouch-mc trace`: one nominal run's (or one replayed sample's) time series, §7 metrics and
 //!   §8 bound ([`trace`],
-//!   [`report`]).
+//!   [`report`]);
+//! - `pouch-mc tune`: robust gains for the study's rig, validated on fresh samples ([`tune`]).
 #![warn(missing_docs)]
 
 pub mod checkpoint;
@@ -29,6 +30,7 @@ pub mod study_run;
 pub mod sweep;
 pub mod tables;
 pub mod trace;
+pub mod tune;
 pub mod uncertainty;
 pub mod warnings;
 

@@ -190,6 +190,8 @@ struct StudyFile {
     uncertainty: Option<toml::Table>,
     #[serde(default)]
     sweep: Option<toml::Table>,
+    #[serde(default)]
+    tune: Option<toml::Table>,
 }
 
 /// A validated study: everything needed to build each controller's [`Scenario`].
@@ -223,6 +225,8 @@ pub struct Study {
     pub uncertainty: Option<toml::Table>,
     /// `[sweep]` as written; read by the gain-map engine.
     pub sweep: Option<toml::Table>,
+    /// `[tune]` as written; read by `pouch-mc tune`.
+    pub tune: Option<toml::Table>,
 }
 
 impl Study {
@@ -311,6 +315,7 @@ impl Study {
             controllers: file.controller,
             uncertainty: file.uncertainty,
             sweep: file.sweep,
+            tune: file.tune,
         };
         if study.duration() < study.run.t_on {
             return Err(invalid(
