@@ -19,6 +19,7 @@ pub mod output;
 pub mod plots;
 pub mod report;
 pub mod runner;
+pub mod sensitivity;
 pub mod special;
 pub mod stats;
 pub mod study_run;

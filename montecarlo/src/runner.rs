@@ -82,6 +82,20 @@ pub fn run_range<E>(
     pool: &rayon::ThreadPool,
     progress: &ProgressBar,
     interrupt: &AtomicBool,
+    sink: impl FnMut(Vec<SampleResult>) -> Result<(), E>,
+) -> Result<bool, RunError<E>> {
+    let draw = |i| sampler.draw(i);
+    run_draws(study, &draw, range, pool, progress, interrupt, sink)
+}
+
+/// [`run_range`] with the draw of index `i` given by `draw` (a sensitivity design's runs).
+pub fn run_draws<E>(
+    study: &Study,
+    draw: &(dyn Fn(u64) -> Result<Draw, DrawError> + Sync),
+    range: Range<u64>,
+    pool: &rayon::ThreadPool,
+    progress: &ProgressBar,
+    interrupt: &AtomicBool,
     mut sink: impl FnMut(Vec<SampleResult>) -> Result<(), E>,
 ) -> Result<bool, RunError<E>> {
     let mut start = range.start;
@@ -98,7 +112,7 @@ pub fn run_range<E>(
                         return None;
                     }
                     let draws = (i0..(i0 + LANES as u64).min(end))
-                        .map(|i| sampler.draw(i))
+                        .map(draw)
                         .collect::<Result<Vec<_>, _>>();
                     let r = draws.map(|d| run_samples(study, d));
                     if let Ok(done) = &r {

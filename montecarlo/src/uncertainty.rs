@@ -473,6 +473,24 @@ impl<'a> Sampler<'a> {
                 *ud = (f64::from(self.strata[d][i as usize]) + *ud) / self.total as f64;
             }
         }
+        self.draw_at(i, &u, seed, seed, &mut rng)
+    }
+
+    /// Sample `i` from given uniforms `u` in (0, 1) ([`Uncertainty::dimensions`] of them, in
+    /// [`Uncertainty::columns`] order), with the sensor-noise seed `noise_seed` and the seed of
+    /// a random disturbance `disturbance_seed`; `rng` redraws a fit's non-positive values.
+    /// [`Sampler::draw`] is this with its own uniforms and one seed for both; the sensitivity
+    /// designs give their own.
+    pub fn draw_at(
+        &self,
+        i: u64,
+        u: &[f64],
+        noise_seed: u64,
+        disturbance_seed: u64,
+        rng: &mut StdRng,
+    ) -> Result<Draw, DrawError> {
+        let dims = self.unc.dimensions();
+        debug_assert_eq!(u.len(), dims);
         let mut params = self.study.plant_params.clone();
         let mut values = Vec::with_capacity(dims);
         let mut k = 0;
@@ -504,7 +522,7 @@ impl<'a> Sampler<'a> {
                         message: "the fit's normal keeps drawing non-positive values".into(),
                     });
                 }
-                z = (0..n).map(|_| normal_quantile(open01(&mut rng))).collect();
+                z = (0..n).map(|_| normal_quantile(open01(rng))).collect();
             };
             for (name, v) in fit.names.iter().zip(&x) {
                 params.set(name, *v).map_err(|e| DrawError {
@@ -530,13 +548,13 @@ impl<'a> Sampler<'a> {
             index: i,
             message: e.to_string(),
         })?;
-        let disturbance = disturbance_of(&run, self.study.duration(), seed);
+        let disturbance = disturbance_of(&run, self.study.duration(), disturbance_seed);
         Ok(Draw {
             index: i,
             values,
             plant,
             disturbance,
-            seed,
+            seed: noise_seed,
         })
     }
 }

@@ -187,6 +187,8 @@ struct StudyFile {
     uncertainty: Option<toml::Table>,
     #[serde(default)]
     sweep: Option<toml::Table>,
+    #[serde(default)]
+    sensitivity: Option<toml::Table>,
 }
 
 /// A validated study: everything needed to build each controller's [`Scenario`].
@@ -218,6 +220,8 @@ pub struct Study {
     pub uncertainty: Option<toml::Table>,
     /// `[sweep]` as written; read by the gain-map engine.
     pub sweep: Option<toml::Table>,
+    /// `[sensitivity]` as written; read by `pouch-mc sensitivity`.
+    pub sensitivity: Option<toml::Table>,
 }
 
 impl Study {
@@ -304,6 +308,7 @@ impl Study {
             controllers: file.controller,
             uncertainty: file.uncertainty,
             sweep: file.sweep,
+            sensitivity: file.sensitivity,
         };
         if study.duration() < study.run.t_on {
             return Err(invalid(
