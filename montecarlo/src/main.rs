@@ -10,7 +10,7 @@ use clap::{Args, Parser, Subcommand};
 
 use pouch_montecarlo::report::TraceReport;
 use pouch_montecarlo::study_run::{RunOptions, StudyResult, run_study};
-use pouch_montecarlo::{McError, gain_map, mc_report, merge, output, trace};
+use pouch_montecarlo::{McError, gain_map, mc_report, merge, output, sensitivity, trace};
 use pouch_sim::study::Study;
 
 #[derive(Parser)]
@@ -74,6 +74,9 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Sobol' sensitivity indices of each controller's RMSE, MAE, peak pressure and ok-indicator
+    /// over the study's uncertain inputs (N·(k + 2) runs).
+    Sensitivity(SensitivityArgs),
     /// Run a study's nominal scenario for one controller and write its time series.
     Trace {
         /// The study file (TOML).
@@ -91,6 +94,36 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+}
+
+#[derive(Args, Clone)]
+struct SensitivityArgs {
+    /// The study file (TOML).
+    study: PathBuf,
+    /// Base points N (runs: N·(k + 2) for k inputs); default: [sensitivity] samples.
+    #[arg(long)]
+    samples: Option<u64>,
+    /// Bootstrap resamples of the 95 % intervals (default: [sensitivity] bootstrap, else 1000).
+    #[arg(long)]
+    bootstrap: Option<usize>,
+    /// Output folder (default: results/<study name>_sensitivity).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Master seed (default: the study's [run] seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run only shard K of N of the base points (K from 0); `pouch-mc merge` the shards.
+    #[arg(long, value_parser = parse_shard)]
+    shard: Option<(u64, u64)>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Replace earlier results in the output folder.
+    #[arg(long)]
+    force: bool,
 }
 
 fn parse_shard(s: &str) -> Result<(u64, u64), String> {
@@ -138,10 +171,16 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             json,
             force,
         }) => {
+            if dirs.first().is_some_and(|d| sensitivity::run::is_sensitivity_folder(d)) {
+                let r = sensitivity::run::merge_sensitivity(&dirs, &out, force, None)?;
+                print_sensitivity(&r, &out.display().to_string(), json);
+                return Ok(ExitCode::SUCCESS);
+            }
             let r = merge::merge(&dirs, &out, force)?;
             print_result(&r, &out.display().to_string(), json);
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Sensitivity(args)) => sensitivity(args),
         Some(Command::Trace {
             study,
             controller,
@@ -177,6 +216,58 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
     }
 }
 
+fn print_sensitivity(r: &sensitivity::run::SensitivityResult, out: &str, json: bool) {
+    if json {
+        println!("{}", sensitivity::report::to_json(r, out));
+    } else {
+        print!("{}", sensitivity::report::to_table(r, out));
+    }
+}
+
+/// The Ctrl-C flag: the first press stops after the runs in progress, the second aborts.
+fn interrupt_flag() -> Arc<AtomicBool> {
+    let interrupt = Arc::new(AtomicBool::new(false));
+    let flag = interrupt.clone();
+    let _ = ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)");
+    });
+    interrupt
+}
+
+fn sensitivity(args: SensitivityArgs) -> Result<ExitCode, McError> {
+    let out = args.out.unwrap_or_else(|| {
+        let stem = args
+            .study
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or("study".into());
+        PathBuf::from("results").join(format!("{stem}_sensitivity"))
+    });
+    let interrupt = interrupt_flag();
+    let opts = sensitivity::run::SensitivityOptions {
+        run: RunOptions {
+            samples: args.samples.unwrap_or(0),
+            out: out.clone(),
+            seed: args.seed,
+            threads: args.threads,
+            shard: args.shard,
+            force: args.force,
+            progress: std::io::stderr().is_terminal(),
+        },
+        bootstrap: args.bootstrap,
+    };
+    let r = sensitivity::run::run_sensitivity(&args.study, &opts, &interrupt)?;
+    print_sensitivity(&r, &out.display().to_string(), args.json);
+    Ok(if r.provenance.run.complete {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(130)
+    })
+}
+
 fn run(args: RunArgs) -> Result<ExitCode, McError> {
     let study = match args.studies.as_slice() {
         [] => {
@@ -201,16 +292,7 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
             .unwrap_or("study".into());
         PathBuf::from("results").join(stem)
     });
-    let interrupt = Arc::new(AtomicBool::new(false));
-    {
-        let flag = interrupt.clone();
-        let _ = ctrlc::set_handler(move || {
-            if flag.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
-            }
-            eprintln!("\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)");
-        });
-    }
+    let interrupt = interrupt_flag();
     let opts = RunOptions {
         samples: args.samples,
         out: out.clone(),

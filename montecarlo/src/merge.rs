@@ -65,9 +65,13 @@ fn check_runs_match(
     }
 }
 
-/// Merges shard folders `dirs` into `out`.
-pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, McError> {
-    let started = std::time::Instant::now();
+/// Reads the shards in `dirs` — their manifests and their runs file `runs_file` — and checks
+/// that they are the shards of one split of one study, each complete, each once; returns the
+/// first manifest and every run, sorted by sample and controller.
+pub(crate) fn read_shards(
+    dirs: &[PathBuf],
+    runs_file: &str,
+) -> Result<(Provenance, polars::prelude::DataFrame), McError> {
     if dirs.is_empty() {
         return Err(McError::Usage(
             "merge needs at least one shard folder".into(),
@@ -116,19 +120,13 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
         )));
     }
     let controllers = first.controllers.len() as u64;
-    let mut shards = Vec::with_capacity(dirs.len());
+    let mut merged: Option<polars::prelude::DataFrame> = None;
     for (m, d) in manifests.iter().zip(dirs) {
-        let path = d.join("runs.parquet");
+        let path = d.join(runs_file);
         let df = tables::read_parquet(&path)
             .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
         check_runs_match(&df, m, controllers)
             .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
-        shards.push(df);
-    }
-    prepare_output(out, force)?;
-    let mut merged: Option<polars::prelude::DataFrame> = None;
-    for (d, df) in dirs.iter().zip(shards) {
-        let path = d.join("runs.parquet");
         merged = Some(match merged {
             None => df,
             Some(m) => m
@@ -138,6 +136,14 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, M
     }
     let runs = tables::sort_runs(&merged.expect("at least one"))
         .map_err(|e| McError::Merge(e.to_string()))?;
+    Ok((first.clone(), runs))
+}
+
+/// Merges shard folders `dirs` into `out`.
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<StudyResult, McError> {
+    let started = std::time::Instant::now();
+    let (first, runs) = read_shards(dirs, "runs.parquet")?;
+    prepare_output(out, force)?;
     let study = Study::from_str(&first.study_text, &first.study)?;
     let figures = tables::figures_of(&runs, study.controllers.len()).map_err(McError::Merge)?;
     let provenance = Provenance {

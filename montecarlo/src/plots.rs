@@ -23,7 +23,8 @@ pub fn register_font() {
     });
 }
 
-fn draw_err(path: &Path) -> impl Fn(String) -> McError + '_ {
+/// A drawing error as a failed write of `path`.
+pub(crate) fn draw_err(path: &Path) -> impl Fn(String) -> McError + '_ {
     move |e| McError::Write {
         path: path.display().to_string(),
         source: std::io::Error::other(e),
@@ -108,6 +109,12 @@ fn draw<DB: DrawingBackend>(
 /// The file name of controller `c`'s RMSE plot with extension `ext`: `rmse_<kind>.<ext>`, with
 /// the position (1-based) added when the study has that kind more than once.
 pub fn rmse_plot_name(study: &Study, c: usize, ext: &str) -> String {
+    controller_file_name(study, c, "rmse", ext)
+}
+
+/// `<prefix>_<kind>.<ext>` for controller `c`, with the position (1-based) added when the study
+/// has that kind more than once.
+pub fn controller_file_name(study: &Study, c: usize, prefix: &str, ext: &str) -> String {
     let spec = &study.controllers[c];
     let kind = spec.kind().id();
     let repeated = study
@@ -117,9 +124,9 @@ pub fn rmse_plot_name(study: &Study, c: usize, ext: &str) -> String {
         .count()
         > 1;
     if repeated {
-        format!("rmse_{kind}_{}.{ext}", c + 1)
+        format!("{prefix}_{kind}_{}.{ext}", c + 1)
     } else {
-        format!("rmse_{kind}.{ext}")
+        format!("{prefix}_{kind}.{ext}")
     }
 }
 
