@@ -6,7 +6,10 @@
 //! interactions included), so `0 ≤ S_i ≤ S_Ti ≤ 1` and `Σ S_i ≤ 1`. From the design's runs
 //! ([`super::design`]), with `V` the variance of the 2N values `f(A) ∪ f(B)` (as SALib):
 //!
-//! - `S_i  = (1/N) Σ_j f(B)_j (f(AB^(i))_j − f(A)_j) / V` (Saltelli et al. 2010, Table 2 (b));
+//! - `S_i  = (1/N) Σ_j (f(B)_j − f̄) (f(AB^(i))_j − f(A)_j) / V` (Saltelli et al. 2010, Table 2
+//!   (b)), with `f̄` the mean of `f(A) ∪ f(B)`: the same in expectation (`E[f(AB^(i)) − f(A)] =
+//!   0`), but without the mean's square in its variance (SALib standardises the output for the
+//!   same reason; uncentred, an output of mean 300 and spread 1 gave |S_i| up to 19);
 //! - `S_Ti = (1/2N) Σ_j (f(A)_j − f(AB^(i))_j)² / V` (Jansen 1999; Saltelli et al. 2010,
 //!   Table 2 (f)).
 //!
@@ -74,7 +77,7 @@ fn estimate(s: &Split, idx: &[usize]) -> Vec<(f64, f64)> {
             let (mut first, mut total) = (0.0, 0.0);
             for &j in idx {
                 let d = ab[j] - s.a[j];
-                first += s.b[j] * d;
+                first += (s.b[j] - mean) * d;
                 total += d * d;
             }
             (first / n / var, total / (2.0 * n) / var)
