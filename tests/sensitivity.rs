@@ -1,0 +1,221 @@
+//! End-to-end tests of `pouch-mc sensitivity`: the real binary, fresh folders.
+
+mod cli;
+
+use std::path::{Path, PathBuf};
+
+use cli::{ok, read, run, tempdir};
+use serde_json::Value;
+
+/// The rig at 100 Hz with a 0.01 mm encoder and 14-bit pressure codes: damping ±30 %, four other
+/// plant parameters ±1 %. (κ1 and κ2 are left out: ±1 % of either moves `simplified`'s RMSE
+/// more than ±30 % of the damping does — measured ST ≈ 0.5 each against 0.3 — so they would
+/// make another study.)
+fn study(duration: f64) -> String {
+    format!(
+        r#"
+[run]
+duration = {duration}
+t_on = 2.0
+trajectory = "cubic"
+time = "digital"
+disturbance = "none"
+[digital]
+ts = 0.01
+position_step = 0.01
+pressure_bits = 14
+pressure_range = 1034.0
+[uncertainty.plant]
+damping = {{ dist = "uniform", rel = 0.3 }}
+nu = {{ dist = "uniform", rel = 0.01 }}
+mass = {{ dist = "uniform", rel = 0.01 }}
+conductance1 = {{ dist = "uniform", rel = 0.01 }}
+conductance2 = {{ dist = "uniform", rel = 0.01 }}
+[[controller]]
+kind = "simplified"
+[[controller]]
+kind = "pid"
+"#
+    )
+}
+
+fn write_study(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("study.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn num(v: &Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"))
+}
+
+#[test]
+fn damping_drives_simplified_rmse_and_the_indices_add_up() {
+    let dir = tempdir("sens-damping");
+    let s = write_study(&dir, &study(8.0));
+    let out = dir.join("out");
+    let text = ok(&run(&[
+        "sensitivity",
+        s.to_str().unwrap(),
+        "--samples",
+        "128",
+        "--bootstrap",
+        "500",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]));
+    let json: Value = serde_json::from_str(&text).unwrap();
+    let rows = json["indices"].as_array().unwrap();
+    // 2 controllers × 4 outputs × 5 inputs.
+    assert_eq!(rows.len(), 40);
+    assert_eq!(json["provenance"]["samples"], 128 * 7);
+    let find = |c: &str, o: &str, i: &str| {
+        rows.iter()
+            .find(|r| r["controller"] == c && r["output"] == o && r["input"] == i)
+            .unwrap()
+    };
+    let damping = find("simplified", "rmse_mm", "damping");
+    assert!(num(damping, "st") > 0.8, "{damping}");
+    assert!(num(damping, "s1_low") > 0.5, "{damping}");
+    for r in rows.iter().filter(|r| r["note"].is_null()) {
+        // S1 ≤ ST within their intervals, and each interval holds its estimate.
+        assert!(num(r, "s1_low") <= num(r, "st_high"), "{r}");
+        for k in ["s1", "st"] {
+            let (lo, v, hi) = (num(r, &format!("{k}_low")), num(r, k), num(r, &format!("{k}_high")));
+            assert!(lo <= v && v <= hi, "{r}");
+        }
+    }
+    for c in ["simplified", "pid"] {
+        for o in ["rmse_mm", "mae_mm", "peak_mbar"] {
+            let group: Vec<&Value> = rows
+                .iter()
+                .filter(|r| r["controller"] == c && r["output"] == o)
+                .collect();
+            if group[0]["note"].is_null() {
+                let low: f64 = group.iter().map(|r| num(r, "s1_low")).sum();
+                assert!(low <= 1.0, "Σ S1 > 1 beyond its intervals for {c} {o}: {low}");
+            }
+        }
+    }
+    // The files: the table with its columns, the runs, a chart per controller, the manifest.
+    let table = read(&out.join("sensitivity.parquet"));
+    let names: Vec<String> = table
+        .get_column_names()
+        .iter()
+        .map(|c| c.to_string())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "controller",
+            "controller_position",
+            "output",
+            "input",
+            "s1",
+            "s1_low",
+            "s1_high",
+            "st",
+            "st_low",
+            "st_high",
+            "n",
+            "note"
+        ]
+    );
+    assert_eq!(table.height(), 40);
+    assert_eq!(read(&out.join("sensitivity_runs.parquet")).height(), 128 * 7 * 2);
+    for f in ["sensitivity_simplified.png", "sensitivity_pid.svg", "manifest.json"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    // The table on stdout says the same.
+    let table = ok(&run(&[
+        "sensitivity",
+        s.to_str().unwrap(),
+        "--samples",
+        "128",
+        "--bootstrap",
+        "500",
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]));
+    let line = table
+        .lines()
+        .skip_while(|l| !l.starts_with("simplified (1), rmse_mm"))
+        .find(|l| l.trim_start().starts_with("damping"))
+        .unwrap();
+    assert!(line.contains(&format!("{:.3}", num(damping, "st"))), "{line}");
+}
+
+#[test]
+fn indices_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
+    let dir = tempdir("sens-repro");
+    let s = write_study(&dir, &study(4.0));
+    let s = s.to_str().unwrap();
+    let out = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    let analysis = |extra: &[&str]| {
+        let mut args = vec!["sensitivity", s, "--samples", "16", "--bootstrap", "100"];
+        args.extend_from_slice(extra);
+        ok(&run(&args))
+    };
+    analysis(&["--out", &out("one"), "--threads", "1"]);
+    analysis(&["--out", &out("two"), "--threads", "2"]);
+    analysis(&["--out", &out("s0"), "--shard", "0/2"]);
+    let shard = analysis(&["--out", &out("s1"), "--shard", "1/2", "--threads", "1"]);
+    assert!(shard.contains("merge the shards"), "{shard}");
+    assert!(!Path::new(&out("s1")).join("sensitivity.parquet").exists());
+    ok(&run(&["merge", &out("s0"), &out("s1"), "--out", &out("merged")]));
+    let one = read(&dir.join("one/sensitivity.parquet"));
+    assert!(one.height() > 0);
+    for other in ["two", "merged"] {
+        assert!(one.equals_missing(&read(&dir.join(other).join("sensitivity.parquet"))), "{other}");
+        assert!(
+            read(&dir.join("one/sensitivity_runs.parquet"))
+                .equals_missing(&read(&dir.join(other).join("sensitivity_runs.parquet"))),
+            "{other}"
+        );
+    }
+    // A merge with a shard missing is refused.
+    let o = run(&["merge", &out("s0"), "--out", &out("half")]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn bad_input_exits_2_and_overwrites_nothing() {
+    let dir = tempdir("sens-bad");
+    let s = write_study(&dir, &study(4.0));
+    let s = s.to_str().unwrap();
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    for (args, what) in [
+        (vec!["--samples", "1"], "between 2 and 65536"),
+        (vec!["--samples", "100000"], "between 2 and 65536"),
+        (vec![], "--samples N or [sensitivity] samples"),
+        (vec!["--samples", "8", "--bootstrap", "0"], "--bootstrap"),
+    ] {
+        let mut all = vec!["sensitivity", s, "--out", o];
+        all.extend(args);
+        let r = run(&all);
+        let msg = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{what}: {msg}");
+        assert!(msg.contains(what), "{what}: {msg}");
+    }
+    let grouped = write_study(
+        &dir,
+        &format!("{}\n[sensitivity.groups]\nflow = [\"conductance3\"]\n", study(4.0)),
+    );
+    let r = run(&["sensitivity", grouped.to_str().unwrap(), "--samples", "8", "--out", o]);
+    let msg = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{msg}");
+    assert!(msg.contains("[sensitivity.groups.flow] `conductance3` is not an input"), "{msg}");
+    assert!(!out.join("sensitivity.parquet").exists(), "nothing written");
+    // An earlier analysis is not replaced without --force.
+    let s = write_study(&dir, &study(4.0));
+    let s = s.to_str().unwrap();
+    ok(&run(&["sensitivity", s, "--samples", "4", "--bootstrap", "10", "--out", o]));
+    let before = std::fs::read(out.join("sensitivity.parquet")).unwrap();
+    let r = run(&["sensitivity", s, "--samples", "8", "--out", o]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--force"));
+    assert_eq!(std::fs::read(out.join("sensitivity.parquet")).unwrap(), before);
+}
