@@ -82,7 +82,11 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
         // S1 ≤ ST within their intervals, and each interval holds its estimate.
         assert!(num(r, "s1_low") <= num(r, "st_high"), "{r}");
         for k in ["s1", "st"] {
-            let (lo, v, hi) = (num(r, &format!("{k}_low")), num(r, k), num(r, &format!("{k}_high")));
+            let (lo, v, hi) = (
+                num(r, &format!("{k}_low")),
+                num(r, k),
+                num(r, &format!("{k}_high")),
+            );
             assert!(lo <= v && v <= hi, "{r}");
         }
     }
@@ -94,7 +98,10 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
                 .collect();
             if group[0]["note"].is_null() {
                 let low: f64 = group.iter().map(|r| num(r, "s1_low")).sum();
-                assert!(low <= 1.0, "Σ S1 > 1 beyond its intervals for {c} {o}: {low}");
+                assert!(
+                    low <= 1.0,
+                    "Σ S1 > 1 beyond its intervals for {c} {o}: {low}"
+                );
             }
         }
     }
@@ -123,8 +130,15 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
         ]
     );
     assert_eq!(table.height(), 40);
-    assert_eq!(read(&out.join("sensitivity_runs.parquet")).height(), 128 * 7 * 2);
-    for f in ["sensitivity_simplified.png", "sensitivity_pid.svg", "manifest.json"] {
+    assert_eq!(
+        read(&out.join("sensitivity_runs.parquet")).height(),
+        128 * 7 * 2
+    );
+    for f in [
+        "sensitivity_simplified.png",
+        "sensitivity_pid.svg",
+        "manifest.json",
+    ] {
         assert!(out.join(f).is_file(), "{f}");
     }
     // The table on stdout says the same.
@@ -144,7 +158,10 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
         .skip_while(|l| !l.starts_with("simplified (1), rmse_mm"))
         .find(|l| l.trim_start().starts_with("damping"))
         .unwrap();
-    assert!(line.contains(&format!("{:.3}", num(damping, "st"))), "{line}");
+    assert!(
+        line.contains(&format!("{:.3}", num(damping, "st"))),
+        "{line}"
+    );
 }
 
 #[test]
@@ -164,11 +181,20 @@ fn indices_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
     let shard = analysis(&["--out", &out("s1"), "--shard", "1/2", "--threads", "1"]);
     assert!(shard.contains("merge the shards"), "{shard}");
     assert!(!Path::new(&out("s1")).join("sensitivity.parquet").exists());
-    ok(&run(&["merge", &out("s0"), &out("s1"), "--out", &out("merged")]));
+    ok(&run(&[
+        "merge",
+        &out("s0"),
+        &out("s1"),
+        "--out",
+        &out("merged"),
+    ]));
     let one = read(&dir.join("one/sensitivity.parquet"));
     assert!(one.height() > 0);
     for other in ["two", "merged"] {
-        assert!(one.equals_missing(&read(&dir.join(other).join("sensitivity.parquet"))), "{other}");
+        assert!(
+            one.equals_missing(&read(&dir.join(other).join("sensitivity.parquet"))),
+            "{other}"
+        );
         assert!(
             read(&dir.join("one/sensitivity_runs.parquet"))
                 .equals_missing(&read(&dir.join(other).join("sensitivity_runs.parquet"))),
@@ -202,20 +228,45 @@ fn bad_input_exits_2_and_overwrites_nothing() {
     }
     let grouped = write_study(
         &dir,
-        &format!("{}\n[sensitivity.groups]\nflow = [\"conductance3\"]\n", study(4.0)),
+        &format!(
+            "{}\n[sensitivity.groups]\nflow = [\"conductance3\"]\n",
+            study(4.0)
+        ),
     );
-    let r = run(&["sensitivity", grouped.to_str().unwrap(), "--samples", "8", "--out", o]);
+    let r = run(&[
+        "sensitivity",
+        grouped.to_str().unwrap(),
+        "--samples",
+        "8",
+        "--out",
+        o,
+    ]);
     let msg = String::from_utf8_lossy(&r.stderr);
     assert_eq!(r.status.code(), Some(2), "{msg}");
-    assert!(msg.contains("[sensitivity.groups.flow] `conductance3` is not an input"), "{msg}");
+    assert!(
+        msg.contains("[sensitivity.groups.flow] `conductance3` is not an input"),
+        "{msg}"
+    );
     assert!(!out.join("sensitivity.parquet").exists(), "nothing written");
     // An earlier analysis is not replaced without --force.
     let s = write_study(&dir, &study(4.0));
     let s = s.to_str().unwrap();
-    ok(&run(&["sensitivity", s, "--samples", "4", "--bootstrap", "10", "--out", o]));
+    ok(&run(&[
+        "sensitivity",
+        s,
+        "--samples",
+        "4",
+        "--bootstrap",
+        "10",
+        "--out",
+        o,
+    ]));
     let before = std::fs::read(out.join("sensitivity.parquet")).unwrap();
     let r = run(&["sensitivity", s, "--samples", "8", "--out", o]);
     assert_eq!(r.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&r.stderr).contains("--force"));
-    assert_eq!(std::fs::read(out.join("sensitivity.parquet")).unwrap(), before);
+    assert_eq!(
+        std::fs::read(out.join("sensitivity.parquet")).unwrap(),
+        before
+    );
 }

@@ -171,7 +171,10 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             json,
             force,
         }) => {
-            if dirs.first().is_some_and(|d| sensitivity::run::is_sensitivity_folder(d)) {
+            if dirs
+                .first()
+                .is_some_and(|d| sensitivity::run::is_sensitivity_folder(d))
+            {
                 let r = sensitivity::run::merge_sensitivity(&dirs, &out, force, None)?;
                 print_sensitivity(&r, &out.display().to_string(), json);
                 return Ok(ExitCode::SUCCESS);

@@ -58,7 +58,7 @@ fn panel<DB: DrawingBackend>(
         .margin(10)
         .x_label_area_size(8)
         .y_label_area_size(44)
-        .build_cartesian_2d(-0.5..k - 0.5, -0.3..1.05)
+        .build_cartesian_2d(-0.5..k - 0.5, -0.15..1.05)
         .map_err(e)?;
     chart
         .configure_mesh()
@@ -67,7 +67,13 @@ fn panel<DB: DrawingBackend>(
         .y_labels(12)
         .y_desc("index")
         .label_style(("sans-serif", 12))
-        .y_label_formatter(&|v| if *v < -0.01 { String::new() } else { format!("{v:.1}") })
+        .y_label_formatter(&|v| {
+            if *v < -0.01 {
+                String::new()
+            } else {
+                format!("{v:.1}")
+            }
+        })
         .draw()
         .map_err(e)?;
     let label = ("sans-serif", 12)
@@ -80,13 +86,17 @@ fn panel<DB: DrawingBackend>(
             .color(&RGBColor(150, 30, 30))
             .pos(Pos::new(HPos::Center, VPos::Center));
         chart
-            .draw_series([Text::new(format!("no indices: {why}"), ((k - 1.0) / 2.0, 0.5), note)])
+            .draw_series([Text::new(
+                format!("no indices: {why}"),
+                ((k - 1.0) / 2.0, 0.5),
+                note,
+            )])
             .map_err(e)?;
     }
     for (x, r) in rows.iter().enumerate() {
         let x = x as f64;
         chart
-            .draw_series([Text::new(r.input.clone(), (x, -0.05), label.clone())])
+            .draw_series([Text::new(r.input.clone(), (x, -0.03), label.clone())])
             .map_err(e)?;
         let Ok(ix) = r.indices else { continue };
         for (est, colour, left) in [(ix.s1, S1_COLOUR, x - 0.38), (ix.st, ST_COLOUR, x + 0.02)] {
@@ -118,12 +128,14 @@ fn draw<DB: DrawingBackend>(
 ) -> Result<(), String> {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
-    let root = root
-        .titled(title, ("sans-serif", 20))
-        .map_err(e)?;
+    let root = root.titled(title, ("sans-serif", 20)).map_err(e)?;
     let (body, legend) = root.split_vertically(root.dim_in_pixel().1 - 28);
     for (area, output) in body.split_evenly((2, 2)).iter().zip(OUTPUTS) {
-        let mine: Vec<&IndexRow> = rows.iter().copied().filter(|r| r.output == output).collect();
+        let mine: Vec<&IndexRow> = rows
+            .iter()
+            .copied()
+            .filter(|r| r.output == output)
+            .collect();
         panel(area, output, &mine)?;
     }
     let style = ("sans-serif", 14).into_font();
@@ -166,9 +178,17 @@ pub fn draw_charts(
             let tmp = set.path(&name);
             let size = (1200, 860);
             let result = if ext == "png" {
-                draw(&BitMapBackend::new(&tmp, size).into_drawing_area(), &title, &mine)
+                draw(
+                    &BitMapBackend::new(&tmp, size).into_drawing_area(),
+                    &title,
+                    &mine,
+                )
             } else {
-                draw(&SVGBackend::new(&tmp, size).into_drawing_area(), &title, &mine)
+                draw(
+                    &SVGBackend::new(&tmp, size).into_drawing_area(),
+                    &title,
+                    &mine,
+                )
             };
             result.map_err(draw_err(Path::new(&name)))?;
         }

@@ -47,16 +47,18 @@ impl Design {
     /// The design of `points` base points over `factors` (which must partition `0..dims`),
     /// scrambled by `seed`; refuses what the sequence cannot give.
     pub fn new(points: u64, factors: Vec<Factor>, dims: usize, seed: u64) -> Result<Self, String> {
-        if points < 2 || points > MAX_POINTS {
+        if !(2..=MAX_POINTS).contains(&points) {
             return Err(format!(
                 "the base sample count N must be between 2 and {MAX_POINTS} (the scrambled \
                  Sobol' sequence's length), got {points}"
             ));
         }
         if factors.is_empty() {
-            return Err("there is no input to vary: add [uncertainty] parameters, sensor \
+            return Err(
+                "there is no input to vary: add [uncertainty] parameters, sensor \
                         noise or a random disturbance"
-                .into());
+                    .into(),
+            );
         }
         if 2 * dims > MAX_DIMENSIONS {
             return Err(format!(
@@ -67,7 +69,11 @@ impl Design {
         }
         let mut covered: Vec<usize> = factors.iter().flat_map(|f| f.dims.clone()).collect();
         covered.sort_unstable();
-        debug_assert_eq!(covered, (0..dims).collect::<Vec<_>>(), "factors partition D");
+        debug_assert_eq!(
+            covered,
+            (0..dims).collect::<Vec<_>>(),
+            "factors partition D"
+        );
         Ok(Self {
             points,
             factors,

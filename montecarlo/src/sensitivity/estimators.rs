@@ -52,14 +52,14 @@ pub struct FactorIndices {
 }
 
 /// Why an output has no indices.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum Undefined {
     /// Some runs gave no finite value (a NaN or an infinity).
     #[error("{0} runs gave no finite value")]
     NonFinite(usize),
     /// The output takes one value on every run: there is no variance to apportion.
-    #[error("the output is the same on every run (no variance to apportion)")]
-    Constant,
+    #[error("the output is {0} on every run (no variance to apportion)")]
+    Constant(f64),
 }
 
 /// The point estimates of every factor over base points `idx` (a bootstrap resample, or all).
@@ -71,8 +71,7 @@ fn estimate(s: &Split, idx: &[usize]) -> Vec<(f64, f64)> {
         .map(|&j| (s.a[j] - mean).powi(2) + (s.b[j] - mean).powi(2))
         .sum::<f64>()
         / (2.0 * n);
-    s.ab
-        .iter()
+    s.ab.iter()
         .map(|ab| {
             let (mut first, mut total) = (0.0, 0.0);
             for &j in idx {
@@ -100,7 +99,7 @@ pub fn sobol_indices(
     }
     let first = s.a.first().copied().unwrap_or(0.0);
     if s.a.iter().chain(&s.b).all(|v| *v == first) {
-        return Err(Undefined::Constant);
+        return Err(Undefined::Constant(first));
     }
     let whole: Vec<usize> = (0..n).collect();
     let point = estimate(s, &whole);
@@ -173,7 +172,11 @@ mod tests {
     fn ishigami_indices_are_inside_their_intervals_at_n_4096() {
         let (s1, st) = ishigami_answer();
         // The closed form is the literature's (0.314, 0.442, 0) and (0.558, 0.442, 0.244).
-        for (x, lit) in s1.iter().chain(&st).zip([0.314, 0.442, 0.0, 0.558, 0.442, 0.244]) {
+        for (x, lit) in s1
+            .iter()
+            .chain(&st)
+            .zip([0.314, 0.442, 0.0, 0.558, 0.442, 0.244])
+        {
             assert!((x - lit).abs() < 6e-4, "{x} against {lit}");
         }
         let d = Design::new(4096, one_factor_each(3), 3, 20260416).unwrap();
@@ -181,8 +184,20 @@ mod tests {
         for i in 0..3 {
             let e = idx[i];
             eprintln!("x{}: S1 {:?}  ST {:?}", i + 1, e.s1, e.st);
-            assert!(e.s1.covers(s1[i]), "S1 of x{}: {:?} vs {}", i + 1, e.s1, s1[i]);
-            assert!(e.st.covers(st[i]), "ST of x{}: {:?} vs {}", i + 1, e.st, st[i]);
+            assert!(
+                e.s1.covers(s1[i]),
+                "S1 of x{}: {:?} vs {}",
+                i + 1,
+                e.s1,
+                s1[i]
+            );
+            assert!(
+                e.st.covers(st[i]),
+                "ST of x{}: {:?} vs {}",
+                i + 1,
+                e.st,
+                st[i]
+            );
             // Not vacuous: the intervals are narrow enough to tell the factors apart.
             assert!(e.s1.high - e.s1.low < 0.1, "{:?}", e.s1);
             assert!(e.st.high - e.st.low < 0.1, "{:?}", e.st);
@@ -201,7 +216,11 @@ mod tests {
         for (i, w) in c.iter().enumerate() {
             let want = w * w / total;
             let e = idx[i];
-            assert!(e.s1.covers(want) && e.st.covers(want), "x{}: {e:?} vs {want}", i + 1);
+            assert!(
+                e.s1.covers(want) && e.st.covers(want),
+                "x{}: {e:?} vs {want}",
+                i + 1
+            );
             assert!((e.s1.value - want).abs() < 0.02, "{e:?}");
             // Without interactions the total index is estimated to well within its interval.
             assert!((e.st.value - want).abs() < 0.01, "{e:?}");
@@ -225,7 +244,10 @@ mod tests {
     fn outputs_without_variance_or_finite_values_have_no_indices() {
         let d = Design::new(16, one_factor_each(2), 2, 1).unwrap();
         let constant = d.split(&d.evaluate(|_| 1.0));
-        assert_eq!(sobol_indices(&constant, 10, 1), Err(Undefined::Constant));
+        assert_eq!(
+            sobol_indices(&constant, 10, 1),
+            Err(Undefined::Constant(1.0))
+        );
         let nan = d.split(&d.evaluate(|u| if u[0] < 0.5 { f64::NAN } else { u[1] }));
         assert!(matches!(sobol_indices(&nan, 10, 1), Err(Undefined::NonFinite(n)) if n > 0));
     }

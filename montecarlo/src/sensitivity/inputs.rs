@@ -205,14 +205,19 @@ fn group(
         for m in members {
             if !known.contains(&m.as_str()) {
                 let hint = if unc.fit.as_ref().is_some_and(|f| f.names.contains(m)) {
-                    format!(" (`{m}` is drawn jointly with the fit's other parameters: the input `{FROM_FIT}`)")
+                    format!(
+                        " (`{m}` is drawn jointly with the fit's other parameters: the input `{FROM_FIT}`)"
+                    )
                 } else {
                     String::new()
                 };
                 return Err(usage(
                     study,
                     &key,
-                    &format!("`{m}` is not an input{hint}; the inputs are: {}", known.join(", ")),
+                    &format!(
+                        "`{m}` is not an input{hint}; the inputs are: {}",
+                        known.join(", ")
+                    ),
                 ));
             }
             if let Some(other) = owner.insert(m.as_str(), g.as_str()) {
@@ -266,28 +271,62 @@ mod tests {
         let i = inputs("").unwrap();
         let names: Vec<&str> = i.factors.iter().map(|f| f.name.as_str()).collect();
         // [uncertainty.plant] is a table: its keys come in name order.
-        assert_eq!(names, ["conductance1", "conductance2", "damping", "noise", "disturbance"]);
-        assert_eq!((i.dims, i.noise_dim, i.disturbance_dim), (5, Some(3), Some(4)));
+        assert_eq!(
+            names,
+            [
+                "conductance1",
+                "conductance2",
+                "damping",
+                "noise",
+                "disturbance"
+            ]
+        );
+        assert_eq!(
+            (i.dims, i.noise_dim, i.disturbance_dim),
+            (5, Some(3), Some(4))
+        );
         let g = inputs("[sensitivity]\nnoise = false\n[sensitivity.groups]\nflow = [\"conductance1\", \"conductance2\"]")
             .unwrap();
-        let names: Vec<(&str, &[usize])> =
-            g.factors.iter().map(|f| (f.name.as_str(), f.dims.as_slice())).collect();
-        assert_eq!(names, [("flow", &[0, 1][..]), ("damping", &[2]), ("disturbance", &[3])]);
+        let names: Vec<(&str, &[usize])> = g
+            .factors
+            .iter()
+            .map(|f| (f.name.as_str(), f.dims.as_slice()))
+            .collect();
+        assert_eq!(
+            names,
+            [
+                ("flow", &[0, 1][..]),
+                ("damping", &[2]),
+                ("disturbance", &[3])
+            ]
+        );
         assert_eq!((g.dims, g.noise_dim), (4, None));
     }
 
     #[test]
     fn bad_groups_and_settings_are_named() {
         for (extra, what) in [
-            ("[sensitivity.groups]\nflow = [\"conductance3\"]", "`conductance3` is not an input"),
-            ("[sensitivity.groups]\na = [\"damping\"]\nb = [\"damping\"]", "in group `a` already"),
-            ("[sensitivity.groups]\ndamping = [\"noise\"]", "already an input's name"),
+            (
+                "[sensitivity.groups]\nflow = [\"conductance3\"]",
+                "`conductance3` is not an input",
+            ),
+            (
+                "[sensitivity.groups]\na = [\"damping\"]\nb = [\"damping\"]",
+                "in group `a` already",
+            ),
+            (
+                "[sensitivity.groups]\ndamping = [\"noise\"]",
+                "already an input's name",
+            ),
             ("[sensitivity.groups]\nnone = []", "is empty"),
             ("[sensitivity]\nbootstrap = 0", "[sensitivity.bootstrap]"),
             ("[sensitivity]\nsample = 3", "unknown field `sample`"),
         ] {
             let e = inputs(extra).unwrap_err().to_string();
-            assert!(e.starts_with("s.toml: [sensitivity") && e.contains(what), "{what}: {e}");
+            assert!(
+                e.starts_with("s.toml: [sensitivity") && e.contains(what),
+                "{what}: {e}"
+            );
         }
         let continuous = Study::from_str(
             "[sensitivity]\nnoise = true\n[[controller]]\nkind = \"pid\"\n",
@@ -295,7 +334,11 @@ mod tests {
         )
         .unwrap();
         let unc = Uncertainty::from_study(&continuous).unwrap();
-        let e = Inputs::new(&continuous, &unc, &Settings::from_study(&continuous).unwrap());
+        let e = Inputs::new(
+            &continuous,
+            &unc,
+            &Settings::from_study(&continuous).unwrap(),
+        );
         assert!(e.unwrap_err().to_string().contains("no sensor noise"));
     }
 }

@@ -13,18 +13,25 @@ use super::run::{IndexRow, SensitivityResult};
 /// The indices as a DataFrame.
 pub fn indices_frame(rows: &[IndexRow], n: u64) -> Result<DataFrame, PolarsError> {
     let num = |f: &dyn Fn(&super::estimators::FactorIndices) -> f64| -> Vec<Option<f64>> {
-        rows.iter().map(|r| r.indices.as_ref().ok().map(f)).collect()
+        rows.iter()
+            .map(|r| r.indices.as_ref().ok().map(f))
+            .collect()
     };
     let cols = vec![
         Column::new(
             "controller".into(),
-            rows.iter().map(|r| r.controller.as_str()).collect::<Vec<_>>(),
+            rows.iter()
+                .map(|r| r.controller.as_str())
+                .collect::<Vec<_>>(),
         ),
         Column::new(
             "controller_position".into(),
             rows.iter().map(|r| r.position as u32).collect::<Vec<_>>(),
         ),
-        Column::new("output".into(), rows.iter().map(|r| r.output).collect::<Vec<_>>()),
+        Column::new(
+            "output".into(),
+            rows.iter().map(|r| r.output).collect::<Vec<_>>(),
+        ),
         Column::new(
             "input".into(),
             rows.iter().map(|r| r.input.as_str()).collect::<Vec<_>>(),
@@ -104,7 +111,12 @@ pub fn to_table(r: &SensitivityResult, out: &str) -> String {
             let f = |e: super::estimators::Estimate| {
                 format!("{:6.3} [{:6.3}, {:6.3}]", e.value, e.low, e.high)
             };
-            s.push_str(&format!("  {:width$}  {:>24}  {:>24}\n", row.input, f(ix.s1), f(ix.st)));
+            s.push_str(&format!(
+                "  {:width$}  {:>24}  {:>24}\n",
+                row.input,
+                f(ix.s1),
+                f(ix.st)
+            ));
         }
     }
     s

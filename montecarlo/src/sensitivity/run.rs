@@ -363,7 +363,9 @@ fn runs_frame(
 ) -> Result<DataFrame, polars::prelude::PolarsError> {
     let mut df = tables::runs_frame(&p.study, columns, chunk)?;
     let nc = p.study.controllers.len();
-    let runs = chunk.iter().flat_map(|s| std::iter::repeat_n(s.draw.index, nc));
+    let runs = chunk
+        .iter()
+        .flat_map(|s| std::iter::repeat_n(s.draw.index, nc));
     let point: Vec<u64> = runs.clone().map(|r| p.design.locate(r).0).collect();
     let matrix: Vec<String> = runs.map(|r| p.design.matrix_name(r)).collect();
     df.insert_column(1, Column::new("point".into(), point))?;
@@ -389,8 +391,7 @@ impl Values {
 
     fn set(&mut self, r: u64, c: usize, status: RunStatus, rmse: f64, mae: f64, peak: f64) {
         let ok = if status == RunStatus::Ok { 1.0 } else { 0.0 };
-        self.values[(r - self.start) as usize * self.controllers + c] =
-            Some([rmse, mae, peak, ok]);
+        self.values[(r - self.start) as usize * self.controllers + c] = Some([rmse, mae, peak, ok]);
     }
 
     /// Base points from the start whose every run finished.
@@ -561,7 +562,12 @@ pub fn merge_sensitivity(
     let pos = col("controller_position")?.u32().map_err(bad)?.clone();
     let status = col("status")?.str().map_err(bad)?.clone();
     let f = |n: &str| -> Result<_, McError> { Ok(col(n)?.f64().map_err(bad)?.clone()) };
-    let (rmse, mae, p1, p2) = (f("rmse_mm")?, f("mae_mm")?, f("peak_p1_mbar")?, f("peak_p2_mbar")?);
+    let (rmse, mae, p1, p2) = (
+        f("rmse_mm")?,
+        f("mae_mm")?,
+        f("peak_p1_mbar")?,
+        f("peak_p2_mbar")?,
+    );
     for i in 0..runs.height() {
         let st = status
             .get(i)
@@ -573,7 +579,9 @@ pub fn merge_sensitivity(
             .map(|p| p as usize)
             .filter(|p| (1..=nc).contains(p))
             .ok_or_else(|| {
-                McError::Merge(format!("{RUNS_FILE}: row {i}: no controller position 1..={nc}"))
+                McError::Merge(format!(
+                    "{RUNS_FILE}: row {i}: no controller position 1..={nc}"
+                ))
             })?;
         values.set(
             sample.get(i).unwrap_or(0),
