@@ -5,6 +5,7 @@ mod cli;
 use std::path::{Path, PathBuf};
 
 use cli::{ok, read, run, tempdir};
+use polars::prelude::DataFrame;
 use serde_json::Value;
 
 /// The rig at 100 Hz with a 0.01 mm encoder and 14-bit pressure codes: damping ±30 %, four other
@@ -45,8 +46,32 @@ fn write_study(dir: &Path, text: &str) -> PathBuf {
     p
 }
 
-fn num(v: &Value, key: &str) -> f64 {
-    v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"))
+/// One row of `sensitivity.parquet`.
+struct Row {
+    controller: String,
+    output: String,
+    input: String,
+    /// s1, s1_low, s1_high, st, st_low, st_high; none without indices.
+    v: Option<[f64; 6]>,
+}
+
+fn rows(table: &DataFrame) -> Vec<Row> {
+    let text = |c: &str| table.column(c).unwrap().str().unwrap().clone();
+    let (controller, output, input) = (text("controller"), text("output"), text("input"));
+    let cols: Vec<_> = ["s1", "s1_low", "s1_high", "st", "st_low", "st_high"]
+        .iter()
+        .map(|c| table.column(c).unwrap().f64().unwrap().clone())
+        .collect();
+    (0..table.height())
+        .map(|i| Row {
+            controller: controller.get(i).unwrap().into(),
+            output: output.get(i).unwrap().into(),
+            input: input.get(i).unwrap().into(),
+            v: cols[0]
+                .get(i)
+                .map(|_| std::array::from_fn(|k| cols[k].get(i).unwrap())),
+        })
+        .collect()
 }
 
 #[test]
@@ -54,7 +79,7 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
     let dir = tempdir("sens-damping");
     let s = write_study(&dir, &study(8.0));
     let out = dir.join("out");
-    let text = ok(&run(&[
+    let table = ok(&run(&[
         "sensitivity",
         s.to_str().unwrap(),
         "--samples",
@@ -63,51 +88,9 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
         "500",
         "--out",
         out.to_str().unwrap(),
-        "--json",
     ]));
-    let json: Value = serde_json::from_str(&text).unwrap();
-    let rows = json["indices"].as_array().unwrap();
-    // 2 controllers × 4 outputs × 5 inputs.
-    assert_eq!(rows.len(), 40);
-    assert_eq!(json["provenance"]["samples"], 128 * 7);
-    let find = |c: &str, o: &str, i: &str| {
-        rows.iter()
-            .find(|r| r["controller"] == c && r["output"] == o && r["input"] == i)
-            .unwrap()
-    };
-    let damping = find("simplified", "rmse_mm", "damping");
-    assert!(num(damping, "st") > 0.8, "{damping}");
-    assert!(num(damping, "s1_low") > 0.5, "{damping}");
-    for r in rows.iter().filter(|r| r["note"].is_null()) {
-        // S1 ≤ ST within their intervals, and each interval holds its estimate.
-        assert!(num(r, "s1_low") <= num(r, "st_high"), "{r}");
-        for k in ["s1", "st"] {
-            let (lo, v, hi) = (
-                num(r, &format!("{k}_low")),
-                num(r, k),
-                num(r, &format!("{k}_high")),
-            );
-            assert!(lo <= v && v <= hi, "{r}");
-        }
-    }
-    for c in ["simplified", "pid"] {
-        for o in ["rmse_mm", "mae_mm", "peak_mbar"] {
-            let group: Vec<&Value> = rows
-                .iter()
-                .filter(|r| r["controller"] == c && r["output"] == o)
-                .collect();
-            if group[0]["note"].is_null() {
-                let low: f64 = group.iter().map(|r| num(r, "s1_low")).sum();
-                assert!(
-                    low <= 1.0,
-                    "Σ S1 > 1 beyond its intervals for {c} {o}: {low}"
-                );
-            }
-        }
-    }
-    // The files: the table with its columns, the runs, a chart per controller, the manifest.
-    let table = read(&out.join("sensitivity.parquet"));
-    let names: Vec<String> = table
+    let frame = read(&out.join("sensitivity.parquet"));
+    let names: Vec<String> = frame
         .get_column_names()
         .iter()
         .map(|c| c.to_string())
@@ -129,7 +112,46 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
             "note"
         ]
     );
-    assert_eq!(table.height(), 40);
+    let rows = rows(&frame);
+    // 2 controllers × 4 outputs × 5 inputs.
+    assert_eq!(rows.len(), 40);
+    let damping = rows
+        .iter()
+        .find(|r| r.controller == "simplified" && r.output == "rmse_mm" && r.input == "damping")
+        .and_then(|r| r.v)
+        .unwrap();
+    assert!(damping[3] > 0.8, "ST of damping: {damping:?}");
+    assert!(damping[1] > 0.5, "S1 of damping: {damping:?}");
+    for r in &rows {
+        let Some(v) = r.v else { continue };
+        // S1 ≤ ST within their intervals, and each interval holds its estimate.
+        assert!(
+            v[1] <= v[5],
+            "{} {} {}: {v:?}",
+            r.controller,
+            r.output,
+            r.input
+        );
+        assert!(
+            v[1] <= v[0] && v[0] <= v[2] && v[4] <= v[3] && v[3] <= v[5],
+            "{v:?}"
+        );
+    }
+    for c in ["simplified", "pid"] {
+        for o in ["rmse_mm", "mae_mm", "peak_mbar"] {
+            let low: Option<f64> = rows
+                .iter()
+                .filter(|r| r.controller == c && r.output == o)
+                .map(|r| r.v.map(|v| v[1]))
+                .sum();
+            if let Some(low) = low {
+                assert!(
+                    low <= 1.0,
+                    "Σ S1 > 1 beyond its intervals for {c} {o}: {low}"
+                );
+            }
+        }
+    }
     assert_eq!(
         read(&out.join("sensitivity_runs.parquet")).height(),
         128 * 7 * 2
@@ -142,26 +164,12 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
         assert!(out.join(f).is_file(), "{f}");
     }
     // The table on stdout says the same.
-    let table = ok(&run(&[
-        "sensitivity",
-        s.to_str().unwrap(),
-        "--samples",
-        "128",
-        "--bootstrap",
-        "500",
-        "--out",
-        out.to_str().unwrap(),
-        "--force",
-    ]));
     let line = table
         .lines()
         .skip_while(|l| !l.starts_with("simplified (1), rmse_mm"))
         .find(|l| l.trim_start().starts_with("damping"))
         .unwrap();
-    assert!(
-        line.contains(&format!("{:.3}", num(damping, "st"))),
-        "{line}"
-    );
+    assert!(line.contains(&format!("{:.3}", damping[3])), "{line}");
 }
 
 #[test]
@@ -175,7 +183,14 @@ fn indices_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
         args.extend_from_slice(extra);
         ok(&run(&args))
     };
-    analysis(&["--out", &out("one"), "--threads", "1"]);
+    let json: Value = serde_json::from_str(&analysis(&[
+        "--out",
+        &out("one"),
+        "--threads",
+        "1",
+        "--json",
+    ]))
+    .unwrap();
     analysis(&["--out", &out("two"), "--threads", "2"]);
     analysis(&["--out", &out("s0"), "--shard", "0/2"]);
     let shard = analysis(&["--out", &out("s1"), "--shard", "1/2", "--threads", "1"]);
@@ -189,7 +204,15 @@ fn indices_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
         &out("merged"),
     ]));
     let one = read(&dir.join("one/sensitivity.parquet"));
-    assert!(one.height() > 0);
+    // --json holds the table's rows.
+    let indices = json["indices"].as_array().unwrap();
+    assert_eq!(indices.len(), one.height());
+    let st = one.column("st").unwrap().f64().unwrap().clone();
+    for (i, r) in indices.iter().enumerate() {
+        assert_eq!(r["st"].as_f64(), st.get(i), "{r}");
+    }
+    assert!(json["provenance"]["study_text"].is_null());
+    assert_eq!(json["provenance"]["base_samples"], 16);
     for other in ["two", "merged"] {
         assert!(
             one.equals_missing(&read(&dir.join(other).join("sensitivity.parquet"))),

@@ -66,12 +66,15 @@ fn headline(r: &SensitivityResult, out: &str) -> String {
     };
     format!(
         "pouch-mc sensitivity: {} -> {out}\n{what}N = {} base points x {} = {} runs of {} \
-         controllers ({} done{}), {} inputs, seed {}, {:.1} s\n",
+         ({} done{}), {} inputs, seed {}, {:.1} s\n",
         p.run.study,
         p.base_samples,
         p.factors.len() + 2,
         p.run.samples,
-        p.run.controllers.len(),
+        match p.run.controllers.len() {
+            1 => "1 controller".to_string(),
+            n => format!("{n} controllers"),
+        },
         p.run.samples_done,
         if p.run.complete {
             ""

@@ -448,27 +448,11 @@ fn indices(p: &Prepared, values: &Values, points: u64, pool: &rayon::ThreadPool)
 
 /// Refuses a folder with an earlier analysis's files unless `force`; creates it.
 fn prepare_folder(out: &Path, force: bool) -> Result<(), McError> {
-    if !force
-        && let Some(f) = FILES
-            .iter()
-            .map(|f| out.join(f))
-            .chain(super::chart::earlier_charts(out))
-            .find(|p| p.exists())
-    {
-        return Err(McError::OutputExists {
-            path: f.display().to_string(),
-        });
-    }
-    if out.exists() && !out.is_dir() {
-        return Err(McError::Usage(format!(
-            "--out {}: exists and is not a folder",
-            out.display()
-        )));
-    }
-    std::fs::create_dir_all(out).map_err(|source| McError::Write {
-        path: out.display().to_string(),
-        source,
-    })
+    let earlier = FILES
+        .iter()
+        .map(|f| out.join(f))
+        .chain(super::chart::earlier_charts(out));
+    crate::output::prepare_folder(out, force, earlier)
 }
 
 /// Stages the indices table, the charts and, last, the manifest into `set` (which holds the
