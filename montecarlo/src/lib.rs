@@ -5,6 +5,8 @@
 //!   ([`merge`]);
 //! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
 //!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
+//! - `pouch-mc sensitivity STUDY`: Sobol' indices of each controller's errors and failures over
+//!   the study's uncertain inputs ([`sensitivity`]);
 //! - `pouch-mc trace`: one nominal run's time series, §7 metrics and §8 bound ([`trace`],
 //!   [`report`]).
 #![warn(missing_docs)]
