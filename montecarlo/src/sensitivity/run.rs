@@ -36,7 +36,7 @@ use crate::study_run::{
     Provenance, RunOptions, polars_err, read_study, sha256_hex, shard_range, thread_pool,
 };
 use crate::tables::{self, RunsWriter};
-use crate::uncertainty::{Sampler, Uncertainty, sample_seed, splitmix64};
+use crate::uncertainty::{Draw, DrawError, Sampler, Uncertainty, sample_seed, splitmix64};
 
 /// The outputs whose indices are computed, by name.
 pub const OUTPUTS: [&str; 4] = ["rmse_mm", "mae_mm", "peak_mbar", "ok"];
@@ -213,6 +213,18 @@ impl Prepared {
             .collect()
     }
 
+    /// Run `r` of the design: the uncertainty's draws from its uniforms, the noise and
+    /// disturbance seeds from theirs (one fixed seed for an input that is not varied).
+    fn draw(&self, sampler: &Sampler, r: u64) -> Result<Draw, DrawError> {
+        let u = self.design.uniforms(r);
+        let fixed = sample_seed(self.seed, u64::MAX);
+        let seed = |dim: Option<usize>, salt| dim.map_or(fixed, |d| seed_of(self.seed, u[d], salt));
+        let noise = seed(self.inputs.noise_dim, NOISE_SALT);
+        let disturbance = seed(self.inputs.disturbance_dim, DISTURBANCE_SALT);
+        let mut rng = StdRng::seed_from_u64(sample_seed(self.seed, r));
+        sampler.draw_at(r, &u[..self.unc.dimensions()], noise, disturbance, &mut rng)
+    }
+
     fn method(&self) -> String {
         format!(
             "Saltelli design on an Owen-scrambled Sobol' sequence (sobol_burley 0.5); S1 by \
@@ -277,22 +289,7 @@ pub fn run_sensitivity(
         method: p.method(),
     };
     let sampler = Sampler::new(study, &p.unc, p.seed, 0);
-    let du = p.unc.dimensions();
-    // An input that is not varied keeps one realisation for every run.
-    let fixed = sample_seed(p.seed, u64::MAX);
-    let draw = |r: u64| {
-        let u = p.design.uniforms(r);
-        let noise = p
-            .inputs
-            .noise_dim
-            .map_or(fixed, |d| seed_of(p.seed, u[d], NOISE_SALT));
-        let disturbance = p
-            .inputs
-            .disturbance_dim
-            .map_or(fixed, |d| seed_of(p.seed, u[d], DISTURBANCE_SALT));
-        let mut rng = StdRng::seed_from_u64(sample_seed(p.seed, r));
-        sampler.draw_at(r, &u[..du], noise, disturbance, &mut rng)
-    };
+    let draw = |r: u64| p.draw(&sampler, r);
     let pool = thread_pool(opts.run.threads)?;
     let mut set = Staging::new(&opts.run.out);
     let runs_tmp = set.path(RUNS_FILE);
@@ -595,4 +592,42 @@ pub fn merge_sensitivity(
     let pool = thread_pool(threads)?;
     let rows = indices(&p, &values, p.design.points, &pool);
     finish(&p, out, provenance, rows, set, started, dirs.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensitivity::design::Matrix;
+
+    #[test]
+    fn an_ab_run_takes_only_its_inputs_realisation_from_b() {
+        let study = Study::from_str(
+            "[run]\ntime = \"digital\"\ndisturbance = \"random\"\n[digital]\npressure_noise = 0.5\n\
+             [uncertainty.plant]\ndamping = { dist = \"uniform\", rel = 0.3 }\n\
+             [[controller]]\nkind = \"pid\"\n",
+            "s.toml",
+        )
+        .unwrap();
+        let p = prepare_text(study, String::new(), 8, Some(3), Some(10)).unwrap();
+        let names: Vec<&str> = p.design.factors.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["damping", "noise", "disturbance"]);
+        let sampler = Sampler::new(&p.study, &p.unc, p.seed, 0);
+        let draw = |r| p.draw(&sampler, r).unwrap();
+        for j in 0..8 {
+            let r = j * p.design.runs_per_point();
+            let (a, b) = (draw(r), draw(r + 1));
+            assert_ne!(a.plant.damping, b.plant.damping);
+            assert_ne!(a.seed, b.seed);
+            assert_ne!(a.disturbance, b.disturbance);
+            for (v, from_b) in [(2, "damping"), (3, "noise"), (4, "disturbance")] {
+                assert_eq!(p.design.locate(r + v).1, Matrix::Ab(v as usize - 2));
+                let ab = draw(r + v);
+                let pick =
+                    |x: &Draw, y: &Draw, name| if name == from_b { y.clone() } else { x.clone() };
+                assert_eq!(ab.plant.damping, pick(&a, &b, "damping").plant.damping);
+                assert_eq!(ab.seed, pick(&a, &b, "noise").seed);
+                assert_eq!(ab.disturbance, pick(&a, &b, "disturbance").disturbance);
+            }
+        }
+    }
 }
