@@ -293,3 +293,60 @@ fn bad_input_exits_2_and_overwrites_nothing() {
         before
     );
 }
+
+#[test]
+fn the_disturbance_realisation_is_an_input_and_pid_ignores_pressure_noise() {
+    // A random ±0.2 N disturbance, 0.5 mbar pressure-sensor noise, damping ±1 %: the
+    // disturbance's realisation makes the error. PID reads only the position, so the pressure
+    // sensors' noise cannot move its error at all: f(AB^noise) = f(A) run by run.
+    let dir = tempdir("sens-disturbance");
+    let text = r#"
+[run]
+duration = 6.0
+t_on = 2.0
+trajectory = "cubic"
+time = "digital"
+disturbance = "random"
+disturbance_amplitude = 0.2
+disturbance_rate = 0.2
+disturbance_spacing = 0.5
+[digital]
+position_step = 0.01
+pressure_bits = 14
+pressure_range = 1034.0
+pressure_noise = 0.5
+[uncertainty.plant]
+damping = { dist = "uniform", rel = 0.01 }
+[[controller]]
+kind = "simplified"
+[[controller]]
+kind = "pid"
+"#;
+    let s = write_study(&dir, text);
+    let out = dir.join("out");
+    ok(&run(&[
+        "sensitivity",
+        s.to_str().unwrap(),
+        "--samples",
+        "64",
+        "--bootstrap",
+        "200",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let rows = rows(&read(&out.join("sensitivity.parquet")));
+    let get = |c: &str, i: &str| {
+        rows.iter()
+            .find(|r| r.controller == c && r.output == "rmse_mm" && r.input == i)
+            .and_then(|r| r.v)
+            .unwrap()
+    };
+    for c in ["simplified", "pid"] {
+        let (dist, damping) = (get(c, "disturbance"), get(c, "damping"));
+        assert!(
+            dist[3] > 0.8 && dist[4] > 10.0 * damping[5],
+            "{c}: {dist:?} {damping:?}"
+        );
+    }
+    assert_eq!(get("pid", "noise")[3], 0.0);
+}
