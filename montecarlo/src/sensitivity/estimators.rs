@@ -206,6 +206,37 @@ mod tests {
     }
 
     #[test]
+    fn the_intervals_cover_the_ishigami_answer_at_least_as_often_as_claimed() {
+        // 30 independent scrambles at N = 256: each of the six intervals should hold its exact
+        // index in ≥ 95 % of them (resampling treats the points as independent; a scrambled
+        // Sobol' sequence is better than that, so the intervals can only be wider than needed).
+        let (s1, st) = ishigami_answer();
+        let (mut covered, mut trials, mut width) = (0, 0, 0.0);
+        for seed in 0..30 {
+            let d = Design::new(256, one_factor_each(3), 3, 1000 + seed).unwrap();
+            let idx = sobol_indices(&d.split(&d.evaluate(ishigami)), 200, seed).unwrap();
+            for i in 0..3 {
+                for (e, exact) in [(idx[i].s1, s1[i]), (idx[i].st, st[i])] {
+                    covered += usize::from(e.covers(exact));
+                    trials += 1;
+                    width += e.high - e.low;
+                }
+            }
+        }
+        let share = covered as f64 / trials as f64;
+        eprintln!(
+            "coverage {share:.3} over {trials}, mean width {:.3}",
+            width / trials as f64
+        );
+        // 95 % of 180 is 171; a binomial's 1st percentile at p = 0.95 is about 164.
+        assert!(covered >= 164, "{covered} of {trials}");
+        assert!(
+            width / (trials as f64) < 0.3,
+            "intervals too wide to say anything"
+        );
+    }
+
+    #[test]
     fn a_linear_model_has_its_squared_weights_as_indices() {
         // Y = Σ c_i U_i with independent uniforms: V = Σ c_i²/12, S_i = S_Ti = c_i² / Σ c².
         let c = [1.0, 2.0, 3.0, 0.0];
