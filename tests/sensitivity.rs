@@ -53,6 +53,8 @@ struct Row {
     input: String,
     /// s1, s1_low, s1_high, st, st_low, st_high; none without indices.
     v: Option<[f64; 6]>,
+    /// The screening measure μ*.
+    mu_star: Option<f64>,
 }
 
 fn rows(table: &DataFrame) -> Vec<Row> {
@@ -62,6 +64,7 @@ fn rows(table: &DataFrame) -> Vec<Row> {
         .iter()
         .map(|c| table.column(c).unwrap().f64().unwrap().clone())
         .collect();
+    let mu_star = table.column("mu_star").unwrap().f64().unwrap().clone();
     (0..table.height())
         .map(|i| Row {
             controller: controller.get(i).unwrap().into(),
@@ -70,6 +73,7 @@ fn rows(table: &DataFrame) -> Vec<Row> {
             v: cols[0]
                 .get(i)
                 .map(|_| std::array::from_fn(|k| cols[k].get(i).unwrap())),
+            mu_star: mu_star.get(i),
         })
         .collect()
 }
@@ -108,6 +112,8 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
             "st",
             "st_low",
             "st_high",
+            "mu_star",
+            "sigma",
             "n",
             "note"
         ]
@@ -122,6 +128,15 @@ fn damping_drives_simplified_rmse_and_the_indices_add_up() {
         .unwrap();
     assert!(damping[3] > 0.8, "ST of damping: {damping:?}");
     assert!(damping[1] > 0.5, "S1 of damping: {damping:?}");
+    // The screening measure ranks damping first too.
+    let simplified_rmse = || {
+        rows.iter()
+            .filter(|r| r.controller == "simplified" && r.output == "rmse_mm")
+    };
+    let top = simplified_rmse()
+        .max_by(|a, b| a.mu_star.unwrap().total_cmp(&b.mu_star.unwrap()))
+        .unwrap();
+    assert_eq!(top.input, "damping");
     for r in &rows {
         let Some(v) = r.v else { continue };
         // S1 ≤ ST within their intervals, and each interval holds its estimate.

@@ -15,4 +15,5 @@ pub mod estimators;
 pub mod inputs;
 pub mod report;
 pub mod run;
+pub mod screening;
 pub mod sequence;

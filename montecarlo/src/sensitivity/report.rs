@@ -2,13 +2,22 @@
 //!
 //! `sensitivity.parquet` has one row per (controller, output, factor): `controller`,
 //! `controller_position`, `output`, `input`, `s1`, `s1_low`, `s1_high`, `st`, `st_low`,
-//! `st_high`, `n` (base points) and `note` (why an output has no indices; its numbers are then
+//! `st_high`, the screening measures `mu_star` and `sigma` ([`super::screening`]; output
+//! units), `n` (base points) and `note` (why an output has no indices; its numbers are then
 //! null).
 
 use polars::prelude::{Column, DataFrame, PolarsError};
 use serde_json::{Value, json};
 
 use super::run::{IndexRow, SensitivityResult};
+use super::screening::Screening;
+
+/// A screening measure per row, null where it is not finite.
+fn finite(rows: &[IndexRow], f: impl Fn(&Screening) -> f64) -> Vec<Option<f64>> {
+    rows.iter()
+        .map(|r| Some(f(&r.screening)).filter(|v| v.is_finite()))
+        .collect()
+}
 
 /// The indices as a DataFrame.
 pub fn indices_frame(rows: &[IndexRow], n: u64) -> Result<DataFrame, PolarsError> {
@@ -42,6 +51,8 @@ pub fn indices_frame(rows: &[IndexRow], n: u64) -> Result<DataFrame, PolarsError
         Column::new("st".into(), num(&|i| i.st.value)),
         Column::new("st_low".into(), num(&|i| i.st.low)),
         Column::new("st_high".into(), num(&|i| i.st.high)),
+        Column::new("mu_star".into(), finite(rows, |s| s.mu_star)),
+        Column::new("sigma".into(), finite(rows, |s| s.sigma)),
         Column::new("n".into(), vec![n; rows.len()]),
         Column::new(
             "note".into(),
@@ -103,8 +114,8 @@ pub fn to_table(r: &SensitivityResult, out: &str) -> String {
         if last != Some(key) {
             last = Some(key);
             s.push_str(&format!(
-                "\n{} ({}), {}\n  {:width$}  {:>24}  {:>24}\n",
-                row.controller, row.position, row.output, "input", "S1 [95 %]", "ST [95 %]"
+                "\n{} ({}), {}\n  {:width$}  {:>24}  {:>24}  {:>10}\n",
+                row.controller, row.position, row.output, "input", "S1 [95 %]", "ST [95 %]", "mu*"
             ));
             if let Err(why) = row.indices {
                 s.push_str(&format!("  no indices: {why}\n"));
@@ -115,10 +126,11 @@ pub fn to_table(r: &SensitivityResult, out: &str) -> String {
                 format!("{:6.3} [{:6.3}, {:6.3}]", e.value, e.low, e.high)
             };
             s.push_str(&format!(
-                "  {:width$}  {:>24}  {:>24}\n",
+                "  {:width$}  {:>24}  {:>24}  {:>10.4}\n",
                 row.input,
                 f(ix.s1),
-                f(ix.st)
+                f(ix.st),
+                row.screening.mu_star
             ));
         }
     }
@@ -151,6 +163,8 @@ pub fn to_json(r: &SensitivityResult, out: &str) -> Value {
                 "st": ix.map(|i| i.st.value),
                 "st_low": ix.map(|i| i.st.low),
                 "st_high": ix.map(|i| i.st.high),
+                "mu_star": Some(row.screening.mu_star).filter(|v| v.is_finite()),
+                "sigma": Some(row.screening.sigma).filter(|v| v.is_finite()),
                 "note": note,
             })
         })

@@ -29,6 +29,7 @@ use pouch_sim::study::Study;
 use super::design::Design;
 use super::estimators::{FactorIndices, Undefined, sobol_indices};
 use super::inputs::{DISTURBANCE, Inputs, NOISE, Settings};
+use super::screening::{Screening, screening};
 use crate::McError;
 use crate::output::Staging;
 use crate::runner::{RunError, SampleResult, progress_bar, run_draws};
@@ -92,6 +93,8 @@ pub struct IndexRow {
     pub input: String,
     /// The indices, or why there are none.
     pub indices: Result<FactorIndices, Undefined>,
+    /// μ* and σ of the radial design's changes ([`super::screening`]).
+    pub screening: Screening,
 }
 
 /// What `pouch-mc sensitivity` (or the merge of its shards) produced.
@@ -424,12 +427,13 @@ fn indices(p: &Prepared, values: &Values, points: u64, pool: &rayon::ThreadPool)
             .par_iter()
             .map(|&(c, o)| {
                 let split = p.design.split(&values.output(c, o, runs));
-                sobol_indices(&split, p.bootstrap, bootstrap_seed(p.seed, c, o))
+                let indices = sobol_indices(&split, p.bootstrap, bootstrap_seed(p.seed, c, o));
+                (indices, screening(&split))
             })
             .collect()
     });
     let mut rows = Vec::new();
-    for ((c, o), est) in cells.into_iter().zip(estimates) {
+    for ((c, o), (est, screen)) in cells.into_iter().zip(estimates) {
         for (i, f) in p.design.factors.iter().enumerate() {
             rows.push(IndexRow {
                 controller: p.study.controllers[c].kind().id().to_string(),
@@ -437,6 +441,7 @@ fn indices(p: &Prepared, values: &Values, points: u64, pool: &rayon::ThreadPool)
                 output: OUTPUTS[o],
                 input: f.name.clone(),
                 indices: est.as_ref().map(|e| e[i]).map_err(|u| *u),
+                screening: screen[i],
             });
         }
     }
