@@ -10,6 +10,8 @@
 //!   §8 bound ([`trace`],
 //!   [`report`]);
 //! - `pouch-mc tune`: robust gains for the study's rig, validated on fresh samples ([`tune`]).
+//! - `pouch-mc sensitivity STUDY`: Sobol' indices of each controller's errors and failures over
+//!   the study's uncertain inputs ([`sensitivity`]);
 #![warn(missing_docs)]
 
 pub mod checkpoint;
@@ -24,6 +26,7 @@ pub mod output;
 pub mod plots;
 pub mod report;
 pub mod runner;
+pub mod sensitivity;
 pub mod special;
 pub mod stats;
 pub mod study_run;

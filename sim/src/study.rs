@@ -192,6 +192,7 @@ struct StudyFile {
     sweep: Option<toml::Table>,
     #[serde(default)]
     tune: Option<toml::Table>,
+    sensitivity: Option<toml::Table>,
 }
 
 /// A validated study: everything needed to build each controller's [`Scenario`].
@@ -227,6 +228,8 @@ pub struct Study {
     pub sweep: Option<toml::Table>,
     /// `[tune]` as written; read by `pouch-mc tune`.
     pub tune: Option<toml::Table>,
+    /// `[sensitivity]` as written; read by `pouch-mc sensitivity`.
+    pub sensitivity: Option<toml::Table>,
 }
 
 impl Study {
@@ -316,6 +319,7 @@ impl Study {
             uncertainty: file.uncertainty,
             sweep: file.sweep,
             tune: file.tune,
+            sensitivity: file.sensitivity,
         };
         if study.duration() < study.run.t_on {
             return Err(invalid(
