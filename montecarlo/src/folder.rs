@@ -66,6 +66,10 @@ pub fn is_result_name(name: &str) -> bool {
         || crate::gain_map::MAP_OUTPUTS.contains(&name)
         || crate::plots::is_rmse_plot(name)
         || crate::heatmap::is_heatmap(name)
+        || crate::sensitivity::run::FILES.contains(&name)
+        || crate::sensitivity::chart::is_chart(name)
+        || crate::tune::output::TUNE_OUTPUTS.contains(&name)
+        || crate::tune::output::is_tune_plot(name)
 }
 
 /// A locked output folder.

@@ -515,7 +515,9 @@ mod tests {
         assert_eq!(f.len(), 1);
         let dir = std::env::temp_dir().join(format!("pouch-heatmap-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        draw_maps(&r, &dir).unwrap();
+        let mut set = crate::output::Staging::new(&dir);
+        draw_maps(&r, &dir, &mut set).unwrap();
+        set.0.commit().unwrap();
         assert!(dir.join("map_1_simplified.png").exists());
         assert!(!dir.join("map_2_pid.png").exists());
         std::fs::remove_dir_all(&dir).unwrap();

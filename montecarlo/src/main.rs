@@ -356,6 +356,9 @@ fn sensitivity(args: SensitivityArgs) -> Result<ExitCode, McError> {
             shard: args.shard,
             force: args.force,
             progress: std::io::stderr().is_terminal(),
+            resume: false,
+            checkpoint_every: pouch_montecarlo::runner::CHUNK,
+            note,
         },
         bootstrap: args.bootstrap,
     };

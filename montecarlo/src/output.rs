@@ -34,30 +34,6 @@ pub fn check_writable(path: &Path, force: bool) -> Result<(), McError> {
     Ok(())
 }
 
-/// Refuses a result folder that holds any of `earlier` (the files a run would replace) unless
-/// `force`, and a path that is a file; creates the folder.
-pub fn prepare_folder(
-    out: &Path,
-    force: bool,
-    earlier: impl IntoIterator<Item = PathBuf>,
-) -> Result<(), McError> {
-    if !force && let Some(f) = earlier.into_iter().find(|p| p.exists()) {
-        return Err(McError::OutputExists {
-            path: f.display().to_string(),
-        });
-    }
-    if out.exists() && !out.is_dir() {
-        return Err(McError::Usage(format!(
-            "--out {}: exists and is not a folder",
-            out.display()
-        )));
-    }
-    fs::create_dir_all(out).map_err(|source| McError::Write {
-        path: out.display().to_string(),
-        source,
-    })
-}
-
 /// Writes `path` atomically with `fill`; nothing is left behind on failure, and a file that
 /// appears meanwhile is not replaced without `force`.
 pub fn write_atomically(

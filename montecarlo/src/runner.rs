@@ -134,14 +134,16 @@ pub fn run_range<E>(
     sink: impl FnMut(Vec<SampleResult>) -> Result<(), E>,
 ) -> Result<bool, RunError<E>> {
     let draw = |i| sampler.draw(i);
-    run_draws(study, &draw, range, pool, progress, interrupt, sink)
+    run_draws(study, &draw, range, chunk, pool, progress, interrupt, sink)
 }
 
 /// [`run_range`] with the draw of index `i` given by `draw` (a sensitivity design's runs).
+#[allow(clippy::too_many_arguments)]
 pub fn run_draws<E>(
     study: &Study,
     draw: &(dyn Fn(u64) -> Result<Draw, DrawError> + Sync),
     range: Range<u64>,
+    chunk: u64,
     pool: &rayon::ThreadPool,
     progress: &ProgressBar,
     interrupt: &AtomicBool,

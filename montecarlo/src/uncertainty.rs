@@ -583,12 +583,12 @@ impl<'a> Sampler<'a> {
                 *ud = (f64::from(self.strata[d][i as usize]) + *ud) / self.total as f64;
             }
         }
-        self.draw_at(i, &u, seed, seed, &mut rng)
+        self.draw_at(i, &u, seed, seed)
     }
 
     /// Sample `i` from given uniforms `u` in (0, 1) ([`Uncertainty::dimensions`] of them, in
     /// [`Uncertainty::columns`] order), with the sensor-noise seed `noise_seed` and the seed of
-    /// a random disturbance `disturbance_seed`; `rng` redraws a fit's non-positive values.
+    /// a random disturbance `disturbance_seed`.
     /// [`Sampler::draw`] is this with its own uniforms and one seed for both; the sensitivity
     /// designs give their own.
     pub fn draw_at(
@@ -597,7 +597,6 @@ impl<'a> Sampler<'a> {
         u: &[f64],
         noise_seed: u64,
         disturbance_seed: u64,
-        rng: &mut StdRng,
     ) -> Result<Draw, DrawError> {
         let dims = self.unc.dimensions();
         debug_assert_eq!(u.len(), dims);

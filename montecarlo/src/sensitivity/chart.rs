@@ -175,7 +175,7 @@ pub fn draw_charts(
         );
         for ext in ["png", "svg"] {
             let name = controller_file_name(study, c, "sensitivity", ext);
-            let tmp = set.path(&name);
+            let tmp = set.path(&name)?;
             let size = (1200, 860);
             let result = if ext == "png" {
                 draw(
@@ -191,6 +191,7 @@ pub fn draw_charts(
                 )
             };
             result.map_err(draw_err(Path::new(&name)))?;
+            set.sync(&name)?;
         }
     }
     Ok(())

@@ -18,8 +18,6 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use polars::prelude::{Column, DataFrame};
-use rand::SeedableRng;
-use rand::rngs::StdRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -31,6 +29,7 @@ use super::estimators::{FactorIndices, Undefined, sobol_indices};
 use super::inputs::{DISTURBANCE, Inputs, NOISE, Settings};
 use super::screening::{Screening, screening};
 use crate::McError;
+use crate::folder::ResultFolder;
 use crate::output::Staging;
 use crate::runner::{RunError, SampleResult, progress_bar, run_draws};
 use crate::study_run::{
@@ -224,8 +223,7 @@ impl Prepared {
         let seed = |dim: Option<usize>, salt| dim.map_or(fixed, |d| seed_of(self.seed, u[d], salt));
         let noise = seed(self.inputs.noise_dim, NOISE_SALT);
         let disturbance = seed(self.inputs.disturbance_dim, DISTURBANCE_SALT);
-        let mut rng = StdRng::seed_from_u64(sample_seed(self.seed, r));
-        sampler.draw_at(r, &u[..self.unc.dimensions()], noise, disturbance, &mut rng)
+        sampler.draw_at(r, &u[..self.unc.dimensions()], noise, disturbance)
     }
 
     fn method(&self) -> String {
@@ -262,7 +260,8 @@ pub fn run_sensitivity(
         )));
     }
     let runs = points.start * per..points.end * per;
-    prepare_folder(&opts.run.out, opts.run.force)?;
+    let mut folder = ResultFolder::open(&opts.run.out, opts.run.force)?;
+    folder.notes.iter().for_each(|n| (opts.run.note)(n));
     let study = &p.study;
     let mut provenance = SensitivityProvenance {
         run: Provenance {
@@ -284,6 +283,8 @@ pub fn run_sensitivity(
                 .map(|c| c.kind().id().to_string())
                 .collect(),
             parameters: p.unc.columns(),
+            warnings: Vec::new(),
+            from_fit: p.unc.fit.as_ref().map(|f| f.provenance.clone()),
         },
         analysis: "sensitivity".into(),
         base_samples: p.design.points,
@@ -294,8 +295,8 @@ pub fn run_sensitivity(
     let sampler = Sampler::new(study, &p.unc, p.seed, 0);
     let draw = |r: u64| p.draw(&sampler, r);
     let pool = thread_pool(opts.run.threads)?;
-    let mut set = Staging::new(&opts.run.out);
-    let runs_tmp = set.path(RUNS_FILE);
+    let mut set = folder.staging();
+    let runs_tmp = set.path(RUNS_FILE)?;
     let mut writer = RunsWriter::new(&runs_tmp, &prov_json(&provenance));
     let nc = study.controllers.len();
     let mut values = Values::new(nc, runs.clone());
@@ -305,6 +306,7 @@ pub fn run_sensitivity(
         study,
         &draw,
         runs.clone(),
+        crate::runner::CHUNK,
         &pool,
         &progress,
         interrupt,
@@ -342,7 +344,8 @@ pub fn run_sensitivity(
     } else {
         indices(&p, &values, done_points, &pool)
     };
-    finish(&p, &opts.run.out, provenance, rows, set, started, 0)
+    set.sync(RUNS_FILE)?;
+    finish(&p, &mut folder, provenance, rows, set, started, 0)
 }
 
 /// The higher of the two motors' peak gauge pressures, mbar.
@@ -448,20 +451,11 @@ fn indices(p: &Prepared, values: &Values, points: u64, pool: &rayon::ThreadPool)
     rows
 }
 
-/// Refuses a folder with an earlier analysis's files unless `force`; creates it.
-fn prepare_folder(out: &Path, force: bool) -> Result<(), McError> {
-    let earlier = FILES
-        .iter()
-        .map(|f| out.join(f))
-        .chain(super::chart::earlier_charts(out));
-    crate::output::prepare_folder(out, force, earlier)
-}
-
 /// Stages the indices table, the charts and, last, the manifest into `set` (which holds the
 /// runs file) and moves them into place together.
 fn finish(
     p: &Prepared,
-    out: &Path,
+    folder: &mut ResultFolder,
     provenance: SensitivityProvenance,
     rows: Vec<IndexRow>,
     mut set: Staging,
@@ -471,28 +465,15 @@ fn finish(
     let prov = prov_json(&provenance);
     if provenance.run.shard.is_none() {
         let target = Path::new(FILES[0]);
-        let tmp = set.path(FILES[0]);
+        let tmp = set.path(FILES[0])?;
         let mut df = super::report::indices_frame(&rows, provenance.base_samples)
             .map_err(polars_err(target))?;
         tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(target))?;
+        set.sync(FILES[0])?;
         super::chart::draw_charts(&p.study, &rows, &provenance, &mut set)?;
     }
-    set.write("manifest.json", |w| {
-        writeln!(
-            w,
-            "{}",
-            serde_json::to_string_pretty(&provenance).expect("serializes")
-        )
-    })?;
-    set.commit()?;
-    // Charts of an earlier analysis in this folder (replaced with --force) would read as ours.
-    let ours = super::chart::chart_names(&p.study);
-    for stale in super::chart::earlier_charts(out) {
-        let name = stale.file_name().map(|n| n.to_string_lossy().into_owned());
-        if name.is_some_and(|n| !ours.contains(&n) || provenance.run.shard.is_some()) {
-            let _ = std::fs::remove_file(&stale);
-        }
-    }
+    // The manifest, last: the commit point. Earlier results the set does not replace go.
+    folder.commit(set, &provenance)?;
     Ok(SensitivityResult {
         provenance,
         rows,
@@ -539,7 +520,7 @@ pub fn merge_sensitivity(
             manifest.display()
         )));
     }
-    prepare_folder(out, force)?;
+    let mut folder = ResultFolder::open(out, force)?;
     let nc = p.study.controllers.len();
     let mut values = Values::new(nc, 0..p.design.runs());
     let bad = |e: polars::prelude::PolarsError| McError::Merge(format!("{RUNS_FILE}: {e}"));
@@ -589,14 +570,15 @@ pub fn merge_sensitivity(
         },
         ..sp
     };
-    let mut set = Staging::new(out);
-    let tmp = set.path(RUNS_FILE);
+    let mut set = folder.staging();
+    let tmp = set.path(RUNS_FILE)?;
     let mut runs = runs;
     tables::write_parquet(&tmp, &mut runs, &prov_json(&provenance))
         .map_err(polars_err(Path::new(RUNS_FILE)))?;
+    set.sync(RUNS_FILE)?;
     let pool = thread_pool(threads)?;
     let rows = indices(&p, &values, p.design.points, &pool);
-    finish(&p, out, provenance, rows, set, started, dirs.len())
+    finish(&p, &mut folder, provenance, rows, set, started, dirs.len())
 }
 
 #[cfg(test)]

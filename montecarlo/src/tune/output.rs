@@ -14,7 +14,6 @@
 //! with an earlier tuning is refused without `force`.
 
 use std::fmt::Write as _;
-use std::path::Path;
 
 use polars::prelude::{Column, DataFrame, PolarsError};
 
@@ -22,7 +21,7 @@ use pouch_sim::RunStatus;
 use pouch_sim::controller::ControllerSpec;
 
 use crate::McError;
-use crate::output::Staging;
+use crate::folder::ResultFolder;
 use crate::stats::PairedSummary;
 use crate::study_run::polars_err;
 use crate::tune::objective::CandidateFigures;
@@ -35,33 +34,6 @@ pub const TUNE_OUTPUTS: [&str; 3] = ["tune.parquet", "best.toml", "manifest.json
 pub fn is_tune_plot(name: &str) -> bool {
     (name.starts_with("search_") || name.starts_with("validation_"))
         && (name.ends_with(".png") || name.ends_with(".svg"))
-}
-
-/// Refuses a folder with an earlier tuning unless `force`; creates it.
-pub fn prepare(out: &Path, force: bool) -> Result<(), McError> {
-    if out.exists() && !out.is_dir() {
-        return Err(McError::Usage(format!(
-            "--out {}: exists and is not a folder",
-            out.display()
-        )));
-    }
-    if !force && let Ok(entries) = std::fs::read_dir(out) {
-        let mut names: Vec<String> = entries
-            .flatten()
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .filter(|n| TUNE_OUTPUTS.contains(&n.as_str()) || is_tune_plot(n))
-            .collect();
-        names.sort();
-        if let Some(first) = names.first() {
-            return Err(McError::OutputExists {
-                path: out.join(first).display().to_string(),
-            });
-        }
-    }
-    std::fs::create_dir_all(out).map_err(|source| McError::Write {
-        path: out.display().to_string(),
-        source,
-    })
 }
 
 /// The label of a tuned controller in file names: its kind, with its position when the study
@@ -263,12 +235,13 @@ pub fn figures_text(r: &TuneResult, f: &CandidateFigures) -> String {
     )
 }
 
-/// The paired comparison in words: `over N samples where both are ok: RMSE tuned − baseline =
-/// … mm [lo, hi] (95 % t), tuned lower on …`; none with fewer than two pairs.
-pub fn paired_text(q: &PairedSummary) -> Option<String> {
+/// The paired comparison in words: `over N samples where neither diverged: RMSE tuned −
+/// baseline = … mm [lo, hi] (95 % t), tuned lower on …`; none with fewer than two pairs.
+pub fn paired_text(p: &PairedSummary) -> Option<String> {
+    let q = &p.not_diverged;
     (q.n_pairs > 1).then(|| {
         format!(
-            "over {} samples where both are ok: RMSE tuned − baseline = {} mm [{}, {}] (95 % t), tuned lower on {:.0} % of them",
+            "over {} samples where neither diverged: RMSE tuned − baseline = {} mm [{}, {}] (95 % t), tuned lower on {:.0} % of them",
             q.n_pairs,
             show(q.mean_rmse_diff_mm),
             show(q.ci95_mm.0),
@@ -353,24 +326,20 @@ pub fn best_toml(r: &TuneResult) -> String {
 }
 
 /// Writes the folder: the table, `best.toml`, the plots and, last, the manifest.
-pub fn write(r: &TuneResult, out: &Path) -> Result<(), McError> {
+pub fn write(r: &TuneResult, folder: &mut ResultFolder) -> Result<(), McError> {
     let prov = serde_json::to_string(&r.provenance).expect("serializes");
-    let mut set = Staging::new(out);
+    let out = folder.path().to_path_buf();
+    let mut set = folder.staging();
     let target = out.join("tune.parquet");
-    let tmp = set.path("tune.parquet");
+    let tmp = set.path("tune.parquet")?;
     let mut df = tune_frame(r).map_err(polars_err(&target))?;
     crate::tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
+    set.sync("tune.parquet")?;
     let best = best_toml(r);
     set.write("best.toml", |w| w.write_all(best.as_bytes()))?;
     crate::tune::plots::draw(r, &mut set)?;
-    set.write("manifest.json", |w| {
-        writeln!(
-            w,
-            "{}",
-            serde_json::to_string_pretty(&r.provenance).expect("serializes")
-        )
-    })?;
-    set.commit()?;
+    // The manifest, last: the commit point.
+    folder.commit(set, &r.provenance)?;
     // Plots of an earlier tuning in this folder (replaced with --force) would read as this one's.
     let ours: Vec<String> = r
         .controllers
@@ -383,7 +352,7 @@ pub fn write(r: &TuneResult, out: &Path) -> Result<(), McError> {
                 .collect::<Vec<_>>()
         })
         .collect();
-    if let Ok(entries) = std::fs::read_dir(out) {
+    if let Ok(entries) = std::fs::read_dir(&out) {
         for e in entries.flatten() {
             let n = e.file_name().to_string_lossy().into_owned();
             if is_tune_plot(&n) && !ours.contains(&n) {

@@ -225,7 +225,7 @@ pub fn draw(r: &TuneResult, set: &mut Staging) -> Result<(), McError> {
         for ext in ["png", "svg"] {
             for kind in ["search", "validation"] {
                 let file = format!("{kind}_{l}.{ext}");
-                let tmp = set.path(&file);
+                let tmp = set.path(&file)?;
                 let result = match (ext, kind) {
                     ("png", "search") => search_plot(
                         &BitMapBackend::new(&tmp, (900, 540)).into_drawing_area(),
@@ -247,6 +247,7 @@ pub fn draw(r: &TuneResult, set: &mut Staging) -> Result<(), McError> {
                     ),
                 };
                 result.map_err(err(&file))?;
+                set.sync(&file)?;
             }
         }
     }

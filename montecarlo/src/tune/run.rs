@@ -293,6 +293,9 @@ pub fn run_tune(
         shard: None,
         force: opts.force,
         progress: false,
+        resume: false,
+        checkpoint_every: crate::runner::CHUNK,
+        note: |_| {},
     }
     .check_counts()?;
     let least = least_samples(&settings);
@@ -314,7 +317,8 @@ pub fn run_tune(
     let vseed = validation_seed(seed);
     let search_draws = draws(&name, &study, &unc, seed, opts.samples)?;
     let fresh = draws(&name, &study, &unc, vseed, validation_n)?;
-    crate::tune::output::prepare(&opts.out, opts.force)?;
+    let mut folder = crate::folder::ResultFolder::open(&opts.out, opts.force)?;
+    folder.notes.iter().for_each(|n| eprintln!("pouch-mc: {n}"));
     let pool = thread_pool(opts.threads)?;
     let per_controller = settings.budget as u64 * opts.samples + 2 * validation_n;
     let progress = progress_bar(
@@ -450,13 +454,14 @@ pub fn run_tune(
         provenance,
         seconds: 0.0,
     };
-    crate::tune::output::write(&result, &opts.out)?;
+    crate::tune::output::write(&result, &mut folder)?;
     result.seconds = started.elapsed().as_secs_f64();
     Ok(result)
 }
 
 /// The paired comparison of the winner (a) and the baseline (b) on the same samples
-/// ([`crate::stats`]' paired summary over the samples where both are ok).
+/// ([`crate::stats`]' paired summary: over the samples where neither diverged, and where both
+/// are ok).
 fn paired(winner: &[RunOutcome], baseline: &[RunOutcome]) -> PairedSummary {
     let mut figures = Figures::with_capacity(2, winner.len());
     for (i, (w, b)) in winner.iter().zip(baseline).enumerate() {
