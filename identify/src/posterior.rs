@@ -311,8 +311,11 @@ impl Posterior {
         ));
         // NaN (too few steps to tell) counts as not converged.
         let converged = d.r_hat.iter().all(|r| *r < 1.05) && d.ess.iter().all(|e| *e >= 100.0);
-        if !converged {
-            s.push_str("warning: the chains have not converged (R̂ ≥ 1.05 or ESS < 100): draw more (--posterior)\n");
+        // An autocorrelation time is only estimated reliably from chains ≥ 50 τ long (emcee's
+        // rule); shorter, τ and the ESS are optimistic.
+        let long_enough = d.tau.iter().all(|t| d.kept_steps as f64 >= 50.0 * t);
+        if !converged || !long_enough {
+            s.push_str("warning: the chains have not converged (R̂ ≥ 1.05, ESS < 100, or fewer steps than 50 τ): draw more (--posterior)\n");
         }
         s
     }
