@@ -295,14 +295,16 @@ fn run(cli: Cli) -> Result<(), IdError> {
             }
             if json {
                 let mut v = serde_json::to_value(&result).expect("serializes");
-                if let Some(p) = &post {
+                if let (Some(p), Some(path)) = (&post, &posterior_path) {
                     v["posterior"] = serde_json::to_value(p).expect("serializes");
+                    v["posterior"]["file"] = path.display().to_string().into();
                 }
                 println!("{v}");
             } else {
                 print!("{}", fit_table(&result));
-                if let Some(p) = &post {
+                if let (Some(p), Some(path)) = (&post, &posterior_path) {
                     print!("{}", p.table());
+                    println!("→ {}", path.display());
                 }
             }
             Ok(())
