@@ -17,9 +17,10 @@
 //! large `|λh|` stays accurate. On every other component, and with `λ = 0`, the formulas are
 //! classical RK4.
 //!
-//! Fourth order holds where the right-hand side is smooth. It is not where a pouch reaches or
-//! crosses its regulator pressure (the flow law's `√(P_up − P)`, (17)); that, not stability,
-//! is what keeps the default step at 1 ms (README, Numerical notes).
+//! Fourth order holds where the right-hand side is smooth. With the article's pure (17)
+//! (`laminar_ratio = 1`) it is not where a pouch reaches or crosses its regulator pressure (the
+//! flow law's `√(P_up − P)`); that, not stability, holds the step at 1 ms. The default laminar
+//! branch (MODEL.md §2.1) is smooth there and allows 2.5 ms ([`crate::step_rule`]).
 
 use crate::lanes::{F4, LANES, Real};
 
