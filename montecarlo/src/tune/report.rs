@@ -115,7 +115,7 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
             .count()
             .max(gains_text(&c.baseline).chars().count());
         s.push_str(&format!(
-            "  {:<10}  {:<width$} {:>11}  {:>8}  {:>5}  {:<14}  ρ\n",
+            "  {:<10}  {:<width$} {:>12}  {:>8}  {:>5}  {:<14}  ρ\n",
             "", "gains", "objective mm", "p50 mm", "ok %", "[95 % CI]"
         ));
         for (name, spec, f, rho) in [
@@ -128,7 +128,7 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
             ),
         ] {
             s.push_str(&format!(
-                "  {:<10}  {:<width$} {:>11}  {:>8}  {:>5.1}  [{:>5.1}, {:>5.1}]  {}\n",
+                "  {:<10}  {:<width$} {:>12}  {:>8}  {:>5.1}  [{:>5.1}, {:>5.1}]  {}\n",
                 name,
                 gains_text(spec),
                 show(f.objective_mm),
