@@ -8,8 +8,8 @@
 //! - `profile_<parameter>.png/.svg`: the profile `Δχ²` against the parameter, the
 //!   95 % threshold 3.84 and the interval it gives.
 //!
-//! Every file is written under a temporary name and renamed into place; existing files are
-//! refused without `force`.
+//! Every file is written under a temporary name and the set is renamed into place together,
+//! in a locked folder ([`crate::folder`]); existing files are refused without `force`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -48,11 +48,7 @@ fn stem(path: &str) -> String {
 /// The files a report of `result` writes, in `dir`.
 pub fn report_files(problem: &FitProblem, result: &FitResult, dir: &Path) -> Vec<PathBuf> {
     let mut v = vec![dir.join("residuals.parquet")];
-    for (k, r) in problem.recordings.iter().enumerate() {
-        for ext in ["png", "svg"] {
-            v.push(dir.join(format!("overlay_{}_{}.{ext}", k + 1, stem(&r.path))));
-        }
-    }
+    v.extend(overlay_files(problem, dir));
     for p in &result.parameters {
         for ext in ["png", "svg"] {
             v.push(dir.join(format!("profile_{}.{ext}", p.name)));
@@ -95,8 +91,32 @@ pub(crate) fn write_parquet(
     })
 }
 
-fn rename(tmp: &Path, target: &Path) -> Result<(), IdError> {
-    std::fs::rename(tmp, target).map_err(|e| IdError::write_io(target, &e))
+/// Writes `df` to `target` alone, whole or not at all (staged beside it, then renamed; an
+/// existing file is replaced only with `replace`), with `provenance` in its metadata.
+pub fn write_parquet_file(
+    target: &Path,
+    df: &DataFrame,
+    provenance: &str,
+    replace: bool,
+) -> Result<(), IdError> {
+    let mut encode_error = None;
+    let written = pouch_sim::staging::write_file(target, replace, |w| {
+        pouch_parquet::write(w, df, &[(pouch_parquet::PROVENANCE_KEY, provenance)]).map_err(|e| {
+            match e {
+                pouch_parquet::WriteError::Io(io) => io,
+                other => {
+                    let m = other.to_string();
+                    encode_error = Some(m.clone());
+                    std::io::Error::other(m)
+                }
+            }
+        })
+    });
+    match (written, encode_error) {
+        (Ok(()), _) => Ok(()),
+        (Err(_), Some(m)) => Err(IdError::write_other(target, m)),
+        (Err(e), None) => Err(e.into()),
+    }
 }
 
 /// Writes the report of `result` into `dir`.
@@ -107,7 +127,10 @@ pub fn write_report(
     force: bool,
 ) -> Result<(), IdError> {
     check_report(problem, result, dir, force)?;
-    std::fs::create_dir_all(dir).map_err(|e| IdError::write_io(dir, &e))?;
+    let folder = crate::folder::OutFolder::open(dir)?;
+    // Checked again under the lock: another run may have written here meanwhile.
+    check_report(problem, result, dir, force)?;
+    let mut set = folder.staging();
     register_font();
     let theta: Vec<f64> = result.parameters.iter().map(|p| p.estimate.ln()).collect();
     let params = problem
@@ -125,7 +148,7 @@ pub fn write_report(
     let target = dir.join("residuals.parquet");
     let df =
         residual_frame(problem, &sims, &gauge).map_err(|e| write_err(&target)(e.to_string()))?;
-    let tmp = dir.join(".residuals.parquet.partial");
+    let tmp = set.path("residuals.parquet")?;
     let paths: Vec<String> = problem.recordings.iter().map(|r| r.path.clone()).collect();
     let fitted: serde_json::Map<String, serde_json::Value> = result
         .parameters
@@ -135,54 +158,82 @@ pub fn write_report(
     let provenance =
         crate::provenance::provenance("fit", &paths, serde_json::json!({ "estimates": fitted }));
     write_parquet(&tmp, &target, &df, &provenance)?;
-    rename(&tmp, &target)?;
-    // Overlays.
-    for (k, (r, sim)) in problem.recordings.iter().zip(&sims).enumerate() {
-        let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
-        save(
-            dir,
-            &name,
-            (900, 640),
-            |root| overlay(root, r, sim, &gauge),
-            |root| overlay(root, r, sim, &gauge),
-        )?;
-    }
+    set.sync("residuals.parquet")?;
+    write_overlays(problem, &sims, p_atm, &mut set)?;
     // Profiles.
     for p in &result.parameters {
         let name = format!("profile_{}", p.name);
         save(
-            dir,
+            &mut set,
             &name,
             (760, 480),
             |root| profile(root, p),
             |root| profile(root, p),
         )?;
     }
+    folder.commit(set)
+}
+
+/// The overlay files of `problem`'s recordings in `dir` (PNG and SVG of each).
+pub fn overlay_files(problem: &FitProblem, dir: &Path) -> Vec<PathBuf> {
+    problem
+        .recordings
+        .iter()
+        .enumerate()
+        .flat_map(|(k, r)| {
+            let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
+            ["png", "svg"].map(|e| dir.join(format!("{name}.{e}")))
+        })
+        .collect()
+}
+
+/// Draws measured against simulated (`sims`, one per recording) for each recording of
+/// `problem` into the staging `set`, pressures as gauge against `p_atm`.
+pub fn write_overlays(
+    problem: &FitProblem,
+    sims: &[Vec<[f64; 4]>],
+    p_atm: f64,
+    set: &mut pouch_sim::staging::Staging,
+) -> Result<(), IdError> {
+    register_font();
+    let gauge = |p: f64| (p - p_atm) / PA_PER_MBAR;
+    for (k, (r, sim)) in problem.recordings.iter().zip(sims).enumerate() {
+        let name = format!("overlay_{}_{}", k + 1, stem(&r.path));
+        save(
+            set,
+            &name,
+            (900, 640),
+            |root| overlay(root, r, sim, &gauge),
+            |root| overlay(root, r, sim, &gauge),
+        )?;
+    }
     Ok(())
 }
 
-/// Draws one figure as PNG and SVG under temporary names, then renames both into place.
+/// Draws one figure as PNG and SVG into the staging `set`.
 fn save(
-    dir: &Path,
+    set: &mut pouch_sim::staging::Staging,
     name: &str,
     size: (u32, u32),
     png: impl Fn(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>,
     svg: impl Fn(&DrawingArea<SVGBackend, Shift>) -> Result<(), String>,
 ) -> Result<(), IdError> {
-    let target = dir.join(format!("{name}.png"));
-    let tmp = dir.join(format!(".{name}.partial.png"));
+    let file = format!("{name}.png");
+    let target = set.folder().join(&file);
+    let tmp = set.path(&file)?;
     {
         let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         png(&root).map_err(write_err(&target))?;
     }
-    rename(&tmp, &target)?;
-    let target = dir.join(format!("{name}.svg"));
-    let tmp = dir.join(format!(".{name}.partial.svg"));
+    set.sync(&file)?;
+    let file = format!("{name}.svg");
+    let target = set.folder().join(&file);
+    let tmp = set.path(&file)?;
     {
         let root = SVGBackend::new(&tmp, size).into_drawing_area();
         svg(&root).map_err(write_err(&target))?;
     }
-    rename(&tmp, &target)
+    Ok(set.sync(&file)?)
 }
 
 fn residual_frame(

@@ -405,8 +405,12 @@ pub fn is_heatmap(name: &str) -> bool {
     name.starts_with("map_") && (name.ends_with(".png") || name.ends_with(".svg"))
 }
 
-/// Draws every heatmap of `r` into `out` as PNG and SVG.
-pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
+/// Draws every heatmap of `r` as PNG and SVG into `set`, a staging in folder `out`.
+pub fn draw_maps(
+    r: &MapResult,
+    out: &Path,
+    set: &mut crate::output::Staging,
+) -> Result<(), McError> {
     crate::plots::register_font();
     for f in figures(r) {
         let size = (
@@ -414,19 +418,19 @@ pub fn draw_maps(r: &MapResult, out: &Path) -> Result<(), McError> {
             (140 + 60 * f.y_values.len() as u32).max(420),
         );
         let png = out.join(format!("{}.png", f.file));
-        let tmp = out.join(format!(".{}.png.partial.png", f.file));
+        let tmp = set.path(&format!("{}.png", f.file))?;
         {
             let root = BitMapBackend::new(&tmp, size).into_drawing_area();
             draw(&root, &f).map_err(draw_err(&png))?;
         }
-        crate::output::rename_into_place(&tmp, &png)?;
+        set.sync(&format!("{}.png", f.file))?;
         let svg = out.join(format!("{}.svg", f.file));
-        let tmp = out.join(format!(".{}.svg.partial.svg", f.file));
+        let tmp = set.path(&format!("{}.svg", f.file))?;
         {
             let root = SVGBackend::new(&tmp, size).into_drawing_area();
             draw(&root, &f).map_err(draw_err(&svg))?;
         }
-        crate::output::rename_into_place(&tmp, &svg)?;
+        set.sync(&format!("{}.svg", f.file))?;
     }
     Ok(())
 }
@@ -511,7 +515,9 @@ mod tests {
         assert_eq!(f.len(), 1);
         let dir = std::env::temp_dir().join(format!("pouch-heatmap-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        draw_maps(&r, &dir).unwrap();
+        let mut set = crate::output::Staging::new(&dir);
+        draw_maps(&r, &dir, &mut set).unwrap();
+        set.0.commit().unwrap();
         assert!(dir.join("map_1_simplified.png").exists());
         assert!(!dir.join("map_2_pid.png").exists());
         std::fs::remove_dir_all(&dir).unwrap();

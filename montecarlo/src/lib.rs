@@ -2,15 +2,21 @@
 //!
 //! - `pouch-mc [run] --samples N STUDY`: every controller on N sampled plants ([`uncertainty`],
 //!   [`runner`], [`stats`], [`tables`], [`plots`], [`study_run`]); `merge` joins shards
-//!   ([`merge`]);
+//!   ([`merge`]); output folders are locked, committed by their manifest ([`folder`]) and
+//!   checkpointed for `--resume` ([`checkpoint`]);
 //! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
 //!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
 //! - `pouch-mc trace`: one nominal run's (or one replayed sample's) time series, §7 metrics and
 //!   §8 bound ([`trace`],
-//!   [`report`]).
+//!   [`report`]);
+//! - `pouch-mc tune`: robust gains for the study's rig, validated on fresh samples ([`tune`]).
+//! - `pouch-mc sensitivity STUDY`: Sobol' indices of each controller's errors and failures over
+//!   the study's uncertain inputs ([`sensitivity`]);
 #![warn(missing_docs)]
 
+pub mod checkpoint;
 pub mod distribution;
+pub mod folder;
 pub mod gain_limits;
 pub mod gain_map;
 pub mod heatmap;
@@ -20,12 +26,14 @@ pub mod output;
 pub mod plots;
 pub mod report;
 pub mod runner;
+pub mod sensitivity;
 pub mod special;
 pub mod stats;
 pub mod study_run;
 pub mod sweep;
 pub mod tables;
 pub mod trace;
+pub mod tune;
 pub mod uncertainty;
 pub mod warnings;
 

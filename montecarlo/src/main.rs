@@ -10,7 +10,7 @@ use clap::{Args, Parser, Subcommand};
 
 use pouch_montecarlo::report::{SampleReport, TraceReport};
 use pouch_montecarlo::study_run::{RunOptions, StudyResult, run_study};
-use pouch_montecarlo::{McError, gain_map, mc_report, merge, output, trace};
+use pouch_montecarlo::{McError, gain_map, mc_report, merge, output, sensitivity, trace};
 use pouch_sim::study::Study;
 
 #[derive(Parser)]
@@ -53,6 +53,16 @@ struct RunArgs {
     /// Replace earlier results in the output folder.
     #[arg(long)]
     force: bool,
+    /// Continue the interrupted run in the output folder (same study, seed, samples, shard);
+    /// in a folder without one, start it.
+    #[arg(long, conflicts_with = "force")]
+    resume: bool,
+    /// Samples per checkpoint chunk: what a kill can lose at most (see --resume).
+    #[arg(long, default_value_t = pouch_montecarlo::runner::CHUNK, value_name = "N")]
+    checkpoint_every: u64,
+    /// No table and no progress bar: errors only (for batch jobs).
+    #[arg(long, conflicts_with = "json")]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -74,6 +84,11 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Search the gains of the study's [tune] table for the best robust objective, validated on fresh samples.
+    Tune(TuneArgs),
+    /// Sobol' sensitivity indices of each controller's RMSE, MAE, peak pressure and ok-indicator
+    /// over the study's uncertain inputs (N·(k + 2) runs).
+    Sensitivity(SensitivityArgs),
     /// Run a study's nominal scenario (or one Monte-Carlo sample) for one controller and write its time series.
     Trace {
         /// The study file (TOML).
@@ -100,6 +115,66 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+}
+
+#[derive(Args, Clone)]
+struct TuneArgs {
+    /// The study file (TOML), with a [tune] table.
+    study: PathBuf,
+    /// Tune only this controller: a kind (nested, simplified, pid) or a 1-based position.
+    #[arg(long)]
+    controller: Option<String>,
+    /// Samples every candidate runs on (validation: 4× as many fresh ones, or [tune] validation_factor×).
+    #[arg(long, default_value_t = 100)]
+    samples: u64,
+    /// Candidates simulated per controller (default: [tune] budget).
+    #[arg(long)]
+    budget: Option<usize>,
+    /// Output folder (default: results/<study name>_tune).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Master seed (default: the study's [run] seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Replace an earlier tuning in the output folder.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Args, Clone)]
+struct SensitivityArgs {
+    /// The study file (TOML).
+    study: PathBuf,
+    /// Base points N (runs: N·(k + 2) for k inputs); default: [sensitivity] samples.
+    #[arg(long)]
+    samples: Option<u64>,
+    /// Bootstrap resamples of the 95 % intervals (default: [sensitivity] bootstrap, else 1000).
+    #[arg(long)]
+    bootstrap: Option<usize>,
+    /// Output folder (default: results/<study name>_sensitivity).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Master seed (default: the study's [run] seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run only shard K of N of the base points (K from 0); `pouch-mc merge` the shards.
+    #[arg(long, value_parser = parse_shard)]
+    shard: Option<(u64, u64)>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Replace earlier results in the output folder.
+    #[arg(long)]
+    force: bool,
 }
 
 fn parse_shard(s: &str) -> Result<(u64, u64), String> {
@@ -132,6 +207,11 @@ fn main() -> ExitCode {
     }
 }
 
+/// A note to the user on stderr (what was found in an output folder).
+fn note(text: &str) {
+    eprintln!("pouch-mc: {text}");
+}
+
 /// Prints each warning on stderr.
 fn warn(warnings: &[String]) {
     for w in warnings {
@@ -158,10 +238,20 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             json,
             force,
         }) => {
-            let r = merge::merge(&dirs, &out, force)?;
+            if dirs
+                .first()
+                .is_some_and(|d| sensitivity::run::is_sensitivity_folder(d))
+            {
+                let r = sensitivity::run::merge_sensitivity(&dirs, &out, force, None)?;
+                print_sensitivity(&r, &out.display().to_string(), json);
+                return Ok(ExitCode::SUCCESS);
+            }
+            let r = merge::merge(&dirs, &out, force, note)?;
             print_result(&r, &out.display().to_string(), json);
             Ok(ExitCode::SUCCESS)
         }
+        Some(Command::Tune(args)) => tune(args),
+        Some(Command::Sensitivity(args)) => sensitivity(args),
         Some(Command::Trace {
             study,
             controller,
@@ -226,6 +316,61 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
     }
 }
 
+fn print_sensitivity(r: &sensitivity::run::SensitivityResult, out: &str, json: bool) {
+    if json {
+        println!("{}", sensitivity::report::to_json(r, out));
+    } else {
+        print!("{}", sensitivity::report::to_table(r, out));
+    }
+}
+
+/// The Ctrl-C flag: the first press stops after the runs in progress, the second aborts.
+fn interrupt_flag() -> Arc<AtomicBool> {
+    let interrupt = Arc::new(AtomicBool::new(false));
+    let flag = interrupt.clone();
+    let _ = ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)");
+    });
+    interrupt
+}
+
+fn sensitivity(args: SensitivityArgs) -> Result<ExitCode, McError> {
+    let out = args.out.unwrap_or_else(|| {
+        let stem = args
+            .study
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or("study".into());
+        PathBuf::from("results").join(format!("{stem}_sensitivity"))
+    });
+    let interrupt = interrupt_flag();
+    let opts = sensitivity::run::SensitivityOptions {
+        run: RunOptions {
+            samples: args.samples.unwrap_or(0),
+            out: out.clone(),
+            seed: args.seed,
+            threads: args.threads,
+            shard: args.shard,
+            force: args.force,
+            progress: std::io::stderr().is_terminal(),
+            resume: false,
+            checkpoint_every: pouch_montecarlo::runner::CHUNK,
+            note,
+        },
+        bootstrap: args.bootstrap,
+    };
+    let r = sensitivity::run::run_sensitivity(&args.study, &opts, &interrupt)?;
+    print_sensitivity(&r, &out.display().to_string(), args.json);
+    Ok(if r.provenance.run.complete {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(130)
+    })
+}
+
 fn run(args: RunArgs) -> Result<ExitCode, McError> {
     let study = match args.studies.as_slice() {
         [] => {
@@ -250,16 +395,10 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
             .unwrap_or("study".into());
         PathBuf::from("results").join(stem)
     });
-    let interrupt = Arc::new(AtomicBool::new(false));
-    {
-        let flag = interrupt.clone();
-        let _ = ctrlc::set_handler(move || {
-            if flag.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
-            }
-            eprintln!("\npouch-mc: stopping after the samples in progress (Ctrl-C again to abort)");
-        });
-    }
+    // SIGINT, SIGTERM and SIGHUP (what Slurm and Kubernetes send) alike (ctrlc's
+    // `termination`): the finished samples are checkpointed and committed, flagged
+    // incomplete, and `--resume` continues.
+    let interrupt = interrupt_flag();
     let opts = RunOptions {
         samples: args.samples,
         out: out.clone(),
@@ -267,15 +406,20 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         threads: args.threads,
         shard: args.shard,
         force: args.force,
-        progress: std::io::stderr().is_terminal(),
+        progress: !args.quiet && std::io::stderr().is_terminal(),
+        resume: args.resume,
+        checkpoint_every: args.checkpoint_every,
+        note: if args.quiet { |_| {} } else { note },
     };
     if Study::from_path(&study)?.sweep.is_some() {
         let r = gain_map::run_map(&study, &opts, &interrupt)?;
-        warn(&r.provenance.warnings);
+        if !args.quiet {
+            warn(&r.provenance.warnings);
+        }
         let out = out.display().to_string();
         if args.json {
             println!("{}", gain_map::to_json(&r, &out));
-        } else {
+        } else if !args.quiet {
             print!("{}", gain_map::to_table(&r, &out));
         }
         return Ok(if r.provenance.complete {
@@ -285,7 +429,54 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         });
     }
     let r = run_study(&study, &opts, &interrupt)?;
-    print_result(&r, &out.display().to_string(), args.json);
+    if !args.quiet {
+        print_result(&r, &out.display().to_string(), args.json);
+    }
+    Ok(if r.provenance.complete {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(130)
+    })
+}
+
+fn tune(args: TuneArgs) -> Result<ExitCode, McError> {
+    let out = args.out.unwrap_or_else(|| {
+        let stem = args
+            .study
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or("study".into());
+        PathBuf::from("results").join(format!("{stem}_tune"))
+    });
+    let interrupt = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupt.clone();
+        let _ = ctrlc::set_handler(move || {
+            if flag.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!(
+                "\npouch-mc: stopping the search; validating the best so far (Ctrl-C again to abort)"
+            );
+        });
+    }
+    let opts = pouch_montecarlo::tune::TuneOptions {
+        samples: args.samples,
+        budget: args.budget,
+        controller: args.controller,
+        out: out.clone(),
+        seed: args.seed,
+        threads: args.threads,
+        force: args.force,
+        progress: std::io::stderr().is_terminal(),
+    };
+    let r = pouch_montecarlo::tune::run_tune(&args.study, &opts, &interrupt)?;
+    let out = out.display().to_string();
+    if args.json {
+        println!("{}", pouch_montecarlo::tune::report::to_json(&r, &out));
+    } else {
+        print!("{}", pouch_montecarlo::tune::report::to_table(&r, &out));
+    }
     Ok(if r.provenance.complete {
         ExitCode::SUCCESS
     } else {

@@ -23,7 +23,8 @@ pub fn register_font() {
     });
 }
 
-fn draw_err(path: &Path) -> impl Fn(String) -> McError + '_ {
+/// A drawing error as a failed write of `path`.
+pub(crate) fn draw_err(path: &Path) -> impl Fn(String) -> McError + '_ {
     move |e| McError::Write {
         path: path.display().to_string(),
         source: std::io::Error::other(e),
@@ -108,6 +109,12 @@ fn draw<DB: DrawingBackend>(
 /// The file name of controller `c`'s RMSE plot with extension `ext`: `rmse_<kind>.<ext>`, with
 /// the position (1-based) added when the study has that kind more than once.
 pub fn rmse_plot_name(study: &Study, c: usize, ext: &str) -> String {
+    controller_file_name(study, c, "rmse", ext)
+}
+
+/// `<prefix>_<kind>.<ext>` for controller `c`, with the position (1-based) added when the study
+/// has that kind more than once.
+pub fn controller_file_name(study: &Study, c: usize, prefix: &str, ext: &str) -> String {
     let spec = &study.controllers[c];
     let kind = spec.kind().id();
     let repeated = study
@@ -117,9 +124,9 @@ pub fn rmse_plot_name(study: &Study, c: usize, ext: &str) -> String {
         .count()
         > 1;
     if repeated {
-        format!("rmse_{kind}_{}.{ext}", c + 1)
+        format!("{prefix}_{kind}_{}.{ext}", c + 1)
     } else {
-        format!("rmse_{kind}.{ext}")
+        format!("{prefix}_{kind}.{ext}")
     }
 }
 
@@ -161,7 +168,7 @@ pub fn rmse_histograms(
         let bins = histogram(rmse, 40);
         let empty_note = format!("every one of the {runs} runs diverged");
         for ext in ["png", "svg"] {
-            let tmp = set.path(&rmse_plot_name(study, c, ext));
+            let tmp = set.path(&rmse_plot_name(study, c, ext))?;
             // Errors name the file in its folder, as it will be called there.
             let target = tmp.with_file_name(rmse_plot_name(study, c, ext));
             let result = if ext == "png" {
@@ -180,6 +187,7 @@ pub fn rmse_histograms(
                 )
             };
             result.map_err(draw_err(&target))?;
+            set.sync(&rmse_plot_name(study, c, ext))?;
         }
     }
     Ok(())

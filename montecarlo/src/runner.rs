@@ -5,7 +5,8 @@
 //! bit-for-bit the runs alone) and collects them in index order, so results are bit-identical for any number of threads. Each
 //! finished chunk goes to a sink (the Parquet writer) and is dropped: no time series and no
 //! more than one chunk of rows are held. An interrupt flag stops new samples; the finished ones
-//! of the current chunk are still handed over.
+//! of the current chunk up to the first that did not run are still handed over. The progress
+//! bar's rate is printed to three significant figures ([`three_significant`]).
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -19,8 +20,12 @@ use pouch_sim::study::Study;
 
 use crate::uncertainty::{Draw, DrawError, Sampler};
 
-/// Samples per chunk.
+/// Samples per chunk by default (`--checkpoint-every`); also the row-group size of
+/// `runs.parquet`.
 pub const CHUNK: u64 = 2048;
+
+/// The most samples a chunk may have (`--checkpoint-every`): a chunk's rows are held in memory.
+pub const MAX_CHUNK: u64 = 65_536;
 
 /// One sample's draw and its runs, one per controller in study order.
 #[derive(Debug, Clone)]
@@ -34,15 +39,29 @@ pub struct SampleResult {
 /// The scenario of controller `c` on `draw` (common random numbers: same plant, disturbance
 /// and noise seed for every controller).
 pub fn scenario(study: &Study, c: usize, draw: &Draw) -> Scenario {
-    on_draw(study.scenario(c), draw)
+    on_draw(&study.scenario(c), draw)
 }
 
-/// `s` on the sampled plant, disturbance and noise seed of `draw`.
-pub fn on_draw(mut s: Scenario, draw: &Draw) -> Scenario {
+/// `template` (a controller with its gains) on the sampled plant, disturbance and noise seed
+/// of `draw`.
+pub fn on_draw(template: &Scenario, draw: &Draw) -> Scenario {
+    let mut s = template.clone();
     s.plant = draw.plant;
     s.disturbance = draw.disturbance.clone();
     s.seed = draw.seed;
     s
+}
+
+/// `template` on every draw, in parallel on the current rayon pool, [`LANES`] draws to a
+/// batch ([`simulate_batch`]); outcomes in draw order, so the same for any thread count.
+pub fn run_on_draws(template: &Scenario, draws: &[Draw]) -> Vec<RunOutcome> {
+    draws
+        .par_chunks(LANES)
+        .flat_map_iter(|chunk| {
+            let batch: Vec<Scenario> = chunk.iter().map(|d| on_draw(template, d)).collect();
+            simulate_batch(&batch)
+        })
+        .collect()
 }
 
 /// Runs up to [`LANES`] samples for every controller, each controller's runs four at a time
@@ -70,19 +89,61 @@ pub fn progress_bar(len: u64, show: bool) -> ProgressBar {
     let pb = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
     pb.set_style(
         ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} samples ({per_sec}, ETA {eta})",
+            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} samples ({rate} samples/s, ETA {eta})",
         )
-        .expect("valid template"),
+        .expect("valid template")
+        .with_key(
+            "rate",
+            |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = w.write_str(&three_significant(state.per_sec()));
+            },
+        ),
     );
     pb
 }
 
-/// Runs samples `range`, handing each finished chunk to `sink`; returns whether it was
-/// interrupted.
+/// `x` to three significant figures, in plain decimal notation (`1234.5` → `1230`,
+/// `12.345` → `12.3`, `0.012345` → `0.0123`).
+pub fn three_significant(x: f64) -> String {
+    if !x.is_finite() {
+        return "–".into();
+    }
+    if x == 0.0 {
+        return "0".into();
+    }
+    let digits = |v: f64| v.abs().log10().floor() as i32;
+    let scale = |v: f64| 10f64.powi(digits(v) - 2);
+    let mut rounded = (x / scale(x)).round() * scale(x);
+    // Rounding up to the next power of ten (999.7 → 1000) takes the coarser step.
+    rounded = (rounded / scale(rounded)).round() * scale(rounded);
+    let decimals = (2 - digits(rounded)).max(0) as usize;
+    format!("{rounded:.decimals$}")
+}
+
+/// Runs samples `range` in chunks of `chunk` samples, handing each finished chunk to `sink`;
+/// returns whether it was interrupted.
+#[allow(clippy::too_many_arguments)]
 pub fn run_range<E>(
     study: &Study,
     sampler: &Sampler,
     range: Range<u64>,
+    chunk: u64,
+    pool: &rayon::ThreadPool,
+    progress: &ProgressBar,
+    interrupt: &AtomicBool,
+    sink: impl FnMut(Vec<SampleResult>) -> Result<(), E>,
+) -> Result<bool, RunError<E>> {
+    let draw = |i| sampler.draw(i);
+    run_draws(study, &draw, range, chunk, pool, progress, interrupt, sink)
+}
+
+/// [`run_range`] with the draw of index `i` given by `draw` (a sensitivity design's runs).
+#[allow(clippy::too_many_arguments)]
+pub fn run_draws<E>(
+    study: &Study,
+    draw: &(dyn Fn(u64) -> Result<Draw, DrawError> + Sync),
+    range: Range<u64>,
+    chunk: u64,
     pool: &rayon::ThreadPool,
     progress: &ProgressBar,
     interrupt: &AtomicBool,
@@ -90,7 +151,7 @@ pub fn run_range<E>(
 ) -> Result<bool, RunError<E>> {
     let mut start = range.start;
     while start < range.end {
-        let end = (start + CHUNK).min(range.end);
+        let end = (start + chunk.max(1)).min(range.end);
         // Batches of LANES consecutive samples; collected in index order.
         let results: Vec<Option<Result<Vec<SampleResult>, DrawError>>> = pool.install(|| {
             (start..end)
@@ -102,7 +163,7 @@ pub fn run_range<E>(
                         return None;
                     }
                     let draws = (i0..(i0 + LANES as u64).min(end))
-                        .map(|i| sampler.draw(i))
+                        .map(draw)
                         .collect::<Result<Vec<_>, _>>();
                     let r = draws.map(|d| run_samples(study, d));
                     if let Ok(done) = &r {
@@ -112,8 +173,10 @@ pub fn run_range<E>(
                 })
                 .collect()
         });
+        // Only the finished batches before the first unstarted one: what is kept (and
+        // checkpointed) is always a contiguous range of samples.
         let mut done = Vec::with_capacity((end - start) as usize);
-        for r in results.into_iter().flatten() {
+        for r in results.into_iter().map_while(|r| r) {
             done.extend(r.map_err(RunError::Draw)?);
         }
         sink(done).map_err(RunError::Sink)?;
@@ -132,4 +195,26 @@ pub enum RunError<E> {
     Draw(DrawError),
     /// The sink failed.
     Sink(E),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::three_significant;
+
+    #[test]
+    fn rates_have_three_significant_figures() {
+        for (x, want) in [
+            (1234.5, "1230"),
+            (123.45, "123"),
+            (12.345, "12.3"),
+            (1.0, "1.00"),
+            (0.012345, "0.0123"),
+            (999.7, "1000"),
+            (99.96, "100"),
+            (48_213.0, "48200"),
+            (0.0, "0"),
+        ] {
+            assert_eq!(three_significant(x), want, "{x}");
+        }
+    }
 }

@@ -20,6 +20,7 @@
 //! | [`classify`] | §7+ | oscillating, saturated and poorly tracking runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
 //! | [`study`] | — | the TOML study file that describes one scenario |
+//! | [`files`], [`staging`], [`folder_lock`] | — | what the binaries write: unusable paths, result sets written whole, one writer per folder |
 //!
 //! Everything inside is SI (m, s, kg, N, Pa absolute); [`units`] converts mm and mbar gauge at
 //! the edges.
@@ -34,7 +35,9 @@ pub mod digital_loop;
 pub mod disturbance;
 pub mod error;
 pub mod files;
+pub mod fit_file;
 pub mod flow;
+pub mod folder_lock;
 pub mod integrator;
 pub mod kernel;
 pub(crate) mod lane_stepper;
@@ -47,6 +50,7 @@ pub mod params;
 pub mod plant;
 pub mod reference;
 pub mod sampled_stability;
+pub mod staging;
 pub mod step_rule;
 pub mod stepper;
 pub mod study;
