@@ -30,7 +30,7 @@ use pouch_sim::theory::{Bound, bound};
 
 use crate::McError;
 use crate::gain_limits::{GainLimit, OK_SHARE, gain_limits};
-use crate::runner::progress_bar;
+use crate::runner::{on_draw, progress_bar};
 use crate::special::clopper_pearson;
 use crate::stats::quantile;
 use crate::study_run::{RunOptions, polars_err, read_study, sha256_hex, thread_pool};
@@ -232,11 +232,7 @@ pub fn run_map(
                                 let batch = (i0..(i0 + LANES).min(n as usize))
                                     .map(|i| {
                                         let d = sampler.draw(i as u64)?;
-                                        let mut s = scenarios[c].clone();
-                                        s.plant = d.plant;
-                                        s.disturbance = d.disturbance;
-                                        s.seed = d.seed;
-                                        Ok(s)
+                                        Ok(on_draw(scenarios[c].clone(), d))
                                     })
                                     .collect::<Result<Vec<_>, DrawError>>();
                                 let batch = match batch {

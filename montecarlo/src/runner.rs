@@ -34,9 +34,13 @@ pub struct SampleResult {
 /// The scenario of controller `c` on `draw` (common random numbers: same plant, disturbance
 /// and noise seed for every controller).
 fn scenario(study: &Study, c: usize, draw: &Draw) -> Scenario {
-    let mut s = study.scenario(c);
+    on_draw(study.scenario(c), draw.clone())
+}
+
+/// `s` on the sampled plant, disturbance and noise seed of `draw`.
+pub(crate) fn on_draw(mut s: Scenario, draw: Draw) -> Scenario {
     s.plant = draw.plant;
-    s.disturbance = draw.disturbance.clone();
+    s.disturbance = draw.disturbance;
     s.seed = draw.seed;
     s
 }
