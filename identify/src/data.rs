@@ -395,6 +395,9 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
         }
     };
     let (c1, c2) = (values(&c1_col)?, values(&c2_col)?);
+    below_vacuum(&c1_col, &c1)?;
+    below_vacuum(&c2_col, &c2)?;
+    // Then the regulators' range (below vacuum is named as such first).
     for (col, v) in [(&c1_col, &c1), (&c2_col, &c2)] {
         let (lo, hi) = SET_POINT_RANGE_MBAR;
         if let Some(i) = v.iter().position(|&g| !(lo..=hi).contains(&(g / 100.0))) {
