@@ -253,6 +253,10 @@ pub struct MapProvenance {
     pub warnings: Vec<String>,
 }
 
+/// One cell's runs in sample order: `None` where an interrupt stopped them, an error where a
+/// draw failed.
+type CellRuns = Vec<Option<Result<RunRecord, DrawError>>>;
+
 /// Cells per parallel batch (each of N samples).
 fn batch_cells(samples: u64) -> usize {
     ((4096 / samples.max(1)) as usize).max(1)
@@ -307,10 +311,8 @@ pub fn run_map(
             break;
         }
         let last = (first + batch).min(cells.len());
-        let (records, predictions): (
-            Vec<Vec<Option<Result<RunRecord, DrawError>>>>,
-            Vec<Option<StabilityPrediction>>,
-        ) = pool.install(|| {
+        let (records, predictions): (Vec<CellRuns>, Vec<Option<StabilityPrediction>>) =
+            pool.install(|| {
             let records = (first..last)
                 .into_par_iter()
                 .map(|c| {
