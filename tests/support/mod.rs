@@ -81,6 +81,16 @@ pub fn bundled_with(name: &str, replace: &[(&str, &str)]) -> String {
         assert!(text.contains(from), "{name} has no `{from}`");
         text = text.replacen(from, to, 1);
     }
+    // The copy lives elsewhere: a fit file named relative to the study is named absolutely.
+    if let Some(start) = text.find("from_fit = \"") {
+        let start = start + "from_fit = \"".len();
+        let end = start + text[start..].find('"').expect("a closed string");
+        let path = &text[start..end];
+        if !Path::new(path).is_absolute() {
+            let absolute = repo(&format!("studies/{path}")).display().to_string();
+            text.replace_range(start..end, &absolute);
+        }
+    }
     text
 }
 
