@@ -241,7 +241,7 @@ fn candidates_above_prune_rho_are_not_simulated_and_are_reported() {
     let stage = df.column("stage").unwrap().str().unwrap();
     let pruned = df.column("pruned").unwrap().bool().unwrap();
     let rho = df.column("spectral_radius").unwrap().f64().unwrap();
-    let n = df.column("n").unwrap().u64().unwrap();
+    let n = df.column("n").unwrap().i64().unwrap();
     let mut count = 0;
     for i in (0..df.height()).filter(|&i| stage.get(i) == Some("search")) {
         let p = pruned.get(i).unwrap();

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use polars::prelude::{Column, DataFrame};
+use polars::prelude::{Column, DataFrame, DataType};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -525,8 +525,13 @@ pub fn merge_sensitivity(
     let mut values = Values::new(nc, 0..p.design.runs());
     let bad = |e: polars::prelude::PolarsError| McError::Merge(format!("{RUNS_FILE}: {e}"));
     let col = |n: &str| runs.column(n).map_err(bad);
-    let sample = col("sample")?.u64().map_err(bad)?.clone();
-    let pos = col("controller_position")?.u32().map_err(bad)?.clone();
+    // Integers are written signed (pouch-parquet); read back at their own width.
+    let as_type = |n: &str, t: DataType| col(n)?.cast(&t).map_err(bad);
+    let sample = as_type("sample", DataType::UInt64)?.u64().map_err(bad)?.clone();
+    let pos = as_type("controller_position", DataType::UInt32)?
+        .u32()
+        .map_err(bad)?
+        .clone();
     let status = col("status")?.str().map_err(bad)?.clone();
     let f = |n: &str| -> Result<_, McError> { Ok(col(n)?.f64().map_err(bad)?.clone()) };
     let (rmse, mae, p1, p2) = (
