@@ -234,8 +234,10 @@ fn killed_early_mid_and_during_the_final_writes_a_resumed_run_equals_the_whole()
     assert!(chunks_listed(&early) < CHUNKS, "killed before it finished");
     s.nothing_readable_as_complete(&early, "early");
     // A plain re-run is told to resume or start over, and changes nothing (but the dead
-    // run's lock, which it took over).
-    let before = files(&early.join(".checkpoint"));
+    // run's lock, which it took over, and a chunk the kill caught half staged, which it
+    // cleans away).
+    let mut before = files(&early.join(".checkpoint"));
+    before.retain(|name, _| !name.starts_with(".staged-"));
     let r = run(&s.args(e, &[]));
     assert_eq!(r.status.code(), Some(2), "{}", stderr(&r));
     assert!(stderr(&r).contains("--resume"), "{}", stderr(&r));
