@@ -311,59 +311,62 @@ pub fn run_map(
             break;
         }
         let last = (first + batch).min(cells.len());
-        let (records, predictions): (Vec<CellRuns>, Vec<Option<StabilityPrediction>>) =
-            pool.install(|| {
-            let records = (first..last)
-                .into_par_iter()
-                .map(|c| {
-                    // Samples four at a time (lanes), each batch bit-for-bit its runs alone.
-                    let batches: Vec<Option<Result<Vec<RunRecord>, DrawError>>> = (0..n as usize)
-                        .step_by(LANES)
-                        .collect::<Vec<_>>()
-                        .into_par_iter()
-                        .map(|i0| {
-                            if interrupt.load(Ordering::Relaxed) {
-                                return None;
-                            }
-                            let batch = (i0..(i0 + LANES).min(n as usize))
-                                .map(|i| {
-                                    let d = sampler.draw(i as u64)?;
-                                    Ok(crate::runner::on_draw(&scenarios[c], &d))
-                                })
-                                .collect::<Result<Vec<_>, DrawError>>();
-                            let batch = match batch {
-                                Ok(b) => b,
-                                Err(e) => return Some(Err(e)),
-                            };
-                            let outcomes = simulate_batch(&batch);
-                            progress.inc(batch.len() as u64);
-                            Some(Ok(outcomes
-                                .iter()
-                                .map(|o| RunRecord {
-                                    status: o.status,
-                                    rmse_mm: o.metrics.rmse_mm,
-                                    oscillation_hz: o.oscillation.frequency_hz,
-                                    oscillation_error_mm: o.oscillation.error_rms_mm,
-                                })
-                                .collect::<Vec<_>>()))
-                        })
-                        .collect();
-                    batches
-                        .into_iter()
-                        .flat_map(|b| match b {
-                            Some(Ok(records)) => records.into_iter().map(|r| Some(Ok(r))).collect(),
-                            Some(Err(e)) => vec![Some(Err(e))],
-                            None => vec![None],
-                        })
-                        .collect::<Vec<_>>()
-                })
-                .collect();
-            let predictions = (first..last)
-                .into_par_iter()
-                .map(|c| predict(&scenarios[c], sweep.prediction_spacing))
-                .collect();
-            (records, predictions)
-        });
+        let (records, predictions): (Vec<CellRuns>, Vec<Option<StabilityPrediction>>) = pool
+            .install(|| {
+                let records = (first..last)
+                    .into_par_iter()
+                    .map(|c| {
+                        // Samples four at a time (lanes), each batch bit-for-bit its runs alone.
+                        let batches: Vec<Option<Result<Vec<RunRecord>, DrawError>>> = (0..n
+                            as usize)
+                            .step_by(LANES)
+                            .collect::<Vec<_>>()
+                            .into_par_iter()
+                            .map(|i0| {
+                                if interrupt.load(Ordering::Relaxed) {
+                                    return None;
+                                }
+                                let batch = (i0..(i0 + LANES).min(n as usize))
+                                    .map(|i| {
+                                        let d = sampler.draw(i as u64)?;
+                                        Ok(crate::runner::on_draw(&scenarios[c], &d))
+                                    })
+                                    .collect::<Result<Vec<_>, DrawError>>();
+                                let batch = match batch {
+                                    Ok(b) => b,
+                                    Err(e) => return Some(Err(e)),
+                                };
+                                let outcomes = simulate_batch(&batch);
+                                progress.inc(batch.len() as u64);
+                                Some(Ok(outcomes
+                                    .iter()
+                                    .map(|o| RunRecord {
+                                        status: o.status,
+                                        rmse_mm: o.metrics.rmse_mm,
+                                        oscillation_hz: o.oscillation.frequency_hz,
+                                        oscillation_error_mm: o.oscillation.error_rms_mm,
+                                    })
+                                    .collect::<Vec<_>>()))
+                            })
+                            .collect();
+                        batches
+                            .into_iter()
+                            .flat_map(|b| match b {
+                                Some(Ok(records)) => {
+                                    records.into_iter().map(|r| Some(Ok(r))).collect()
+                                }
+                                Some(Err(e)) => vec![Some(Err(e))],
+                                None => vec![None],
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                    .collect();
+                let predictions = (first..last)
+                    .into_par_iter()
+                    .map(|c| predict(&scenarios[c], sweep.prediction_spacing))
+                    .collect();
+                (records, predictions)
+            });
         for ((c, runs), prediction) in (first..last).zip(records).zip(predictions) {
             let Some(runs) = runs.into_iter().collect::<Option<Vec<_>>>() else {
                 break;

@@ -527,7 +527,10 @@ pub fn merge_sensitivity(
     let col = |n: &str| runs.column(n).map_err(bad);
     // Integers are written signed (pouch-parquet); read back at their own width.
     let as_type = |n: &str, t: DataType| col(n)?.cast(&t).map_err(bad);
-    let sample = as_type("sample", DataType::UInt64)?.u64().map_err(bad)?.clone();
+    let sample = as_type("sample", DataType::UInt64)?
+        .u64()
+        .map_err(bad)?
+        .clone();
     let pos = as_type("controller_position", DataType::UInt32)?
         .u32()
         .map_err(bad)?
