@@ -1,38 +1,9 @@
 //! End-to-end tests of `pouch-mc` on a study with `[sweep]`: the gain-limit map.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli;
 
-use polars::prelude::{DataFrame, ParquetReader, SerReader};
-
-fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pouch-map-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pouch-mc"))
-        .args(args)
-        .output()
-        .expect("pouch-mc runs")
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "pouch-mc failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn read(path: &Path) -> DataFrame {
-    ParquetReader::new(std::fs::File::open(path).unwrap())
-        .finish()
-        .unwrap()
-}
+use cli::{ok, read, run, tempdir};
+use polars::prelude::DataFrame;
 
 /// The rig of paper_rig.toml with ±10 % on c and M, over cells chosen on both sides of the
 /// limits (measured with 200 samples per cell in studies/gain_limits.toml).

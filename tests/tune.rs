@@ -1,38 +1,10 @@
 //! End-to-end tests of `pouch-mc tune`: robust gains on the rig, validated on fresh samples.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli;
 
-use polars::prelude::{DataFrame, ParquetReader, SerReader};
+use std::path::Path;
 
-fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pouch-tune-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pouch-mc"))
-        .args(args)
-        .output()
-        .expect("pouch-mc runs")
-}
-
-fn ok(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "pouch-mc failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn read(path: &Path) -> DataFrame {
-    ParquetReader::new(std::fs::File::open(path).unwrap())
-        .finish()
-        .unwrap()
-}
+use cli::{ok, read, run, tempdir};
 
 fn bundled(name: &str) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -1,5 +1,4 @@
 //! Helpers of the end-to-end tests that run `pouch-mc`: fresh folders, the binary, its output.
-//! (The older test files carry their own copies of these.)
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
