@@ -16,6 +16,7 @@
 
 pub mod checkpoint;
 pub mod distribution;
+pub mod fit_draw;
 pub mod folder;
 pub mod gain_limits;
 pub mod gain_map;

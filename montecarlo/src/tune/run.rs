@@ -137,7 +137,8 @@ pub struct ControllerResult {
     pub winner_prediction: Option<StabilityPrediction>,
     /// The baseline's prediction.
     pub baseline_prediction: Option<StabilityPrediction>,
-    /// RMSE(winner) − RMSE(baseline) on the fresh samples where both are ok.
+    /// RMSE(winner) − RMSE(baseline) on the fresh samples: where neither diverged, and where
+    /// both are ok.
     pub paired: PairedSummary,
     /// What the fresh samples say.
     pub verdict: Verdict,
