@@ -7,7 +7,8 @@ use pouch_sim::study::Study;
 
 use crate::McError;
 use crate::folder::ResultFolder;
-use crate::study_run::{Provenance, StudyResult, finish, polars_err};
+use crate::runs_stream::{RunsFiles, WriteRowsError};
+use crate::study_run::{Provenance, StudyResult, finish, polars_err, write_runs};
 use crate::tables;
 
 /// A shard's committed manifest: a folder without one (a run still writing, or killed while
@@ -26,7 +27,8 @@ fn read_manifest(dir: &Path) -> Result<Provenance, McError> {
 /// once per controller (a runs file copied from another shard or cut short is refused).
 fn check_runs_match(
     runs: &polars::prelude::DataFrame,
-    m: &Provenance,
+    first: u64,
+    end: u64,
     controllers: u64,
 ) -> Result<(), String> {
     let column = |name: &str| {
@@ -48,11 +50,11 @@ fn check_runs_match(
     let distinct_pairs = pairs.len() as u64;
     pairs.dedup_by_key(|p| p.0);
     let unique = pairs.len() as u64;
-    let wanted = m.end_sample - m.first_sample;
+    let wanted = end - first;
     let matches = rows == wanted * controllers
         && distinct_pairs == rows
         && unique == wanted
-        && (wanted == 0 || (min == Some(m.first_sample) && max == Some(m.end_sample - 1)));
+        && (wanted == 0 || (min == Some(first) && max == Some(end - 1)));
     if matches {
         Ok(())
     } else {
@@ -64,31 +66,32 @@ fn check_runs_match(
                 (Some(a), Some(b)) => format!("{a}..={b}"),
                 _ => "none".into(),
             },
-            m.first_sample,
-            m.end_sample
+            first,
+            end
         ))
     }
 }
 
-/// Reads the shards in `dirs` — their manifests and their runs file `runs_file` — and checks
-/// that they are the shards of one split of one study, each complete, each once; returns the
-/// first manifest and every run, sorted by sample and controller.
-pub(crate) fn read_shards(
-    dirs: &[PathBuf],
-    runs_file: &str,
-) -> Result<(Provenance, polars::prelude::DataFrame), McError> {
-    if dirs.is_empty() {
+/// A shard of a merge: its folder and sample range.
+struct Shard {
+    dir: PathBuf,
+    first: u64,
+    end: u64,
+}
+
+/// Reads the manifests of the shards in `dirs` and checks that they are the shards of one split
+/// of one study, each complete, each once; returns the first manifest and the shards in shard
+/// order (so in sample order). Only the first manifest is kept whole.
+fn check_shards(dirs: &[PathBuf]) -> Result<(Provenance, Vec<Shard>), McError> {
+    let Some(dir0) = dirs.first() else {
         return Err(McError::Usage(
             "merge needs at least one shard folder".into(),
         ));
-    }
-    let manifests: Vec<Provenance> = dirs
-        .iter()
-        .map(|d| read_manifest(d))
-        .collect::<Result<_, _>>()?;
-    let first = &manifests[0];
-    let mut seen = Vec::new();
-    for (m, d) in manifests.iter().zip(dirs) {
+    };
+    let first = read_manifest(dir0)?;
+    let mut shards: Vec<(u64, Shard)> = Vec::with_capacity(dirs.len());
+    for d in dirs {
+        let m = read_manifest(d)?;
         let here = d.display();
         let same = m.study_sha256 == first.study_sha256
             && m.seed == first.seed
@@ -98,7 +101,7 @@ pub(crate) fn read_shards(
         if !same {
             return Err(McError::Merge(format!(
                 "{here}: not a shard of the same study, seed and sample count as {}",
-                dirs[0].display()
+                dir0.display()
             )));
         }
         if !m.complete {
@@ -109,7 +112,14 @@ pub(crate) fn read_shards(
             )));
         }
         match m.shard {
-            Some([k, n]) if Some(n) == first.shard.map(|s| s[1]) => seen.push(k),
+            Some([k, n]) if Some(n) == first.shard.map(|s| s[1]) => shards.push((
+                k,
+                Shard {
+                    dir: d.clone(),
+                    first: m.first_sample,
+                    end: m.end_sample,
+                },
+            )),
             _ => {
                 return Err(McError::Merge(format!(
                     "{here}: not a shard of the same split"
@@ -118,19 +128,32 @@ pub(crate) fn read_shards(
         }
     }
     let n = first.shard.expect("checked")[1];
-    seen.sort();
+    shards.sort_by_key(|s| s.0);
+    let seen: Vec<u64> = shards.iter().map(|s| s.0).collect();
     if seen != (0..n).collect::<Vec<_>>() {
         return Err(McError::Merge(format!(
             "shards {seen:?} given; need each of 0..{n} exactly once"
         )));
     }
+    Ok((first, shards.into_iter().map(|s| s.1).collect()))
+}
+
+/// Reads the shards in `dirs` — their manifests and their runs file `runs_file` — and checks
+/// that they are the shards of one split of one study, each complete, each once; returns the
+/// first manifest and every run, sorted by sample and controller (in memory: a sensitivity
+/// analysis's estimators need every run at once).
+pub(crate) fn read_shards(
+    dirs: &[PathBuf],
+    runs_file: &str,
+) -> Result<(Provenance, polars::prelude::DataFrame), McError> {
+    let (first, shards) = check_shards(dirs)?;
     let controllers = first.controllers.len() as u64;
     let mut merged: Option<polars::prelude::DataFrame> = None;
-    for (m, d) in manifests.iter().zip(dirs) {
-        let path = d.join(runs_file);
+    for shard in &shards {
+        let path = shard.dir.join(runs_file);
         let df = tables::read_parquet(&path)
             .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
-        check_runs_match(&df, m, controllers)
+        check_runs_match(&df, shard.first, shard.end, controllers)
             .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
         merged = Some(match merged {
             None => df,
@@ -141,11 +164,58 @@ pub(crate) fn read_shards(
     }
     let runs = tables::sort_runs(&merged.expect("at least one"))
         .map_err(|e| McError::Merge(e.to_string()))?;
-    Ok((first.clone(), runs))
+    Ok((first, runs))
+}
+
+/// Checks, a slice at a time, that a shard's runs file holds exactly the runs its manifest
+/// describes, in the order `pouch-mc run` writes them: samples `first..end`, each with
+/// controller positions 1 to `controllers` in turn (a runs file copied from another shard,
+/// cut short or reordered is refused).
+fn check_runs_in_order(
+    path: &Path,
+    first: u64,
+    end: u64,
+    controllers: u64,
+) -> Result<(), McError> {
+    let wanted = (end - first) * controllers;
+    let mut row = 0u64;
+    let columns = ["sample".to_string(), "controller_position".to_string()];
+    let files = RunsFiles::new(vec![path.to_path_buf()], controllers as usize);
+    files
+        .for_each_slice(Some(&columns), &mut |_, df| {
+            let rows = tables::figure_rows_keys(&df)?;
+            for (s, p) in rows {
+                let (want_s, want_p) = (first + row / controllers, row % controllers + 1);
+                if row >= wanted || (s, p) != (want_s, want_p) {
+                    return Err(format!(
+                        "row {row} is sample {s}, controller position {p}, where its manifest \
+                         (samples {first}..{end} for {controllers} controllers, in order) \
+                         puts {}",
+                        if row >= wanted {
+                            "no more rows".to_string()
+                        } else {
+                            format!("sample {want_s}, position {want_p}")
+                        }
+                    ));
+                }
+                row += 1;
+            }
+            Ok(())
+        })
+        .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
+    if row != wanted {
+        return Err(McError::Merge(format!(
+            "{}: holds {row} runs, but its manifest says samples {first}..{end} for \
+             {controllers} controllers ({wanted} runs)",
+            path.display()
+        )));
+    }
+    Ok(())
 }
 
 /// Merges shard folders `dirs` into `out`; `note` hears what was found in `out` (a stale
-/// lock, leftovers).
+/// lock, leftovers). The shards' runs are read a slice at a time: memory does not grow with
+/// the sample count (nor with the number of shards, beyond a path and range each).
 pub fn merge(
     dirs: &[PathBuf],
     out: &Path,
@@ -153,11 +223,24 @@ pub fn merge(
     note: fn(&str),
 ) -> Result<StudyResult, McError> {
     let started = std::time::Instant::now();
-    let (first, runs) = read_shards(dirs, "runs.parquet")?;
+    let (first, shards) = check_shards(dirs)?;
+    let nc = first.controllers.len();
+    for shard in &shards {
+        check_runs_in_order(
+            &shard.dir.join("runs.parquet"),
+            shard.first,
+            shard.end,
+            nc as u64,
+        )?;
+    }
     let mut folder = ResultFolder::open(out, force)?;
     folder.notes.iter().for_each(|n| note(n));
     let study = Study::from_str(&first.study_text, &first.study)?;
-    let figures = tables::figures_of(&runs, study.controllers.len()).map_err(McError::Merge)?;
+    let runs = RunsFiles::new(
+        shards.iter().map(|s| s.dir.join("runs.parquet")).collect(),
+        nc,
+    );
+    let (stats, _) = crate::streaming_stats::statistics(&runs, nc).map_err(McError::Merge)?;
     let provenance = Provenance {
         shard: None,
         first_sample: 0,
@@ -166,14 +249,15 @@ pub fn merge(
         complete: true,
         ..first.clone()
     };
-    let prov = serde_json::to_string(&provenance).expect("serializes");
     let target = out.join("runs.parquet");
     let mut set = folder.staging();
     let tmp = set.path("runs.parquet")?;
-    let mut runs = runs;
-    tables::write_parquet(&tmp, &mut runs, &prov).map_err(polars_err(&target))?;
+    write_runs(&runs, &tmp, &provenance, &study, &first.parameters).map_err(|e| match e {
+        WriteRowsError::Read(e) => McError::Merge(e),
+        WriteRowsError::Write(e) => polars_err(&target)(e),
+    })?;
     set.sync("runs.parquet")?;
-    let mut result = finish(study, &mut folder, provenance, figures, set, started)?;
+    let mut result = finish(study, &mut folder, provenance, stats, set, started)?;
     result.merged_shards = dirs.len();
     Ok(result)
 }

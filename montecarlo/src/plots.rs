@@ -31,29 +31,66 @@ pub(crate) fn draw_err(path: &Path) -> impl Fn(String) -> McError + '_ {
     }
 }
 
-/// Histogram bins of `values`: (left, right, count).
+/// Histogram bins of `values`: (left, right, count); [`RMSE_BINS`](crate::stats::RMSE_BINS)
+/// equal bins from the least to the greatest value (NaN left out of the range).
 pub fn histogram(values: &[f64], bins: usize) -> Vec<(f64, f64, u32)> {
-    if values.is_empty() {
-        return Vec::new();
-    }
     let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let (lo, hi) = if hi > lo {
-        (lo, hi)
-    } else {
-        (lo * 0.95 - 1e-12, hi * 1.05 + 1e-12)
-    };
-    let w = (hi - lo) / bins as f64;
-    let mut counts = vec![0u32; bins];
-    for v in values {
-        let k = (((v - lo) / w) as usize).min(bins - 1);
-        counts[k] += 1;
+    let mut h = Histogram::new(lo, hi, bins);
+    values.iter().for_each(|&v| h.add(v));
+    h.bins()
+}
+
+/// A histogram filled one value at a time, over a range known beforehand (the least and
+/// greatest value: a streaming pass finds them first).
+#[derive(Debug, Clone)]
+pub struct Histogram {
+    lo: f64,
+    width: f64,
+    counts: Vec<u32>,
+}
+
+impl Histogram {
+    /// `bins` equal bins from `lo` to `hi` (widened a little when they are equal; none when
+    /// `lo` > `hi`, the range of no value).
+    pub fn new(lo: f64, hi: f64, bins: usize) -> Self {
+        if lo > hi {
+            return Histogram {
+                lo,
+                width: 0.0,
+                counts: Vec::new(),
+            };
+        }
+        let (lo, hi) = if hi > lo {
+            (lo, hi)
+        } else {
+            (lo * 0.95 - 1e-12, hi * 1.05 + 1e-12)
+        };
+        Histogram {
+            lo,
+            width: (hi - lo) / bins as f64,
+            counts: vec![0; bins],
+        }
     }
-    counts
-        .iter()
-        .enumerate()
-        .map(|(k, c)| (lo + k as f64 * w, lo + (k + 1) as f64 * w, *c))
-        .collect()
+
+    /// Counts `v`.
+    pub fn add(&mut self, v: f64) {
+        let bins = self.counts.len();
+        if bins > 0 {
+            let k = (((v - self.lo) / self.width) as usize).min(bins - 1);
+            self.counts[k] += 1;
+        }
+    }
+
+    /// The bins: (left, right, count).
+    pub fn bins(&self) -> Vec<(f64, f64, u32)> {
+        let (lo, w) = (self.lo, self.width);
+        self.counts
+            .iter()
+            .enumerate()
+            .map(|(k, c)| (lo + k as f64 * w, lo + (k + 1) as f64 * w, *c))
+            .collect()
+    }
 }
 
 fn draw<DB: DrawingBackend>(
@@ -152,7 +189,8 @@ pub fn rmse_histograms(
     for (c, spec) in study.controllers.iter().enumerate() {
         let kind = spec.kind().id();
         let runs = stats.summaries[c].n;
-        let rmse = &stats.rmse[c];
+        let bins = &stats.rmse_histograms[c];
+        let not_diverged = stats.summaries[c].n_not_diverged;
         let n_ok = stats.summaries[c].n_ok;
         let gains: Vec<String> = spec
             .gains()
@@ -162,10 +200,9 @@ pub fn rmse_histograms(
         let title = format!(
             "{kind} ({}): RMSE of {} of {} samples (not diverged), {n_ok} ok",
             gains.join(", "),
-            rmse.len(),
+            not_diverged,
             runs,
         );
-        let bins = histogram(rmse, 40);
         let empty_note = format!("every one of the {runs} runs diverged");
         for ext in ["png", "svg"] {
             let tmp = set.path(&rmse_plot_name(study, c, ext))?;
@@ -175,14 +212,14 @@ pub fn rmse_histograms(
                 draw(
                     &BitMapBackend::new(&tmp, (900, 540)).into_drawing_area(),
                     &title,
-                    &bins,
+                    bins,
                     &empty_note,
                 )
             } else {
                 draw(
                     &SVGBackend::new(&tmp, (900, 540)).into_drawing_area(),
                     &title,
-                    &bins,
+                    bins,
                     &empty_note,
                 )
             };

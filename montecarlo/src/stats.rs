@@ -10,8 +10,14 @@
 //! - per pair (a, b), over the samples where neither diverged, and beside it over those where
 //!   both are ok: the mean RMSE difference a − b with a 95 % Student-t interval, and the
 //!   fractions of samples where each is strictly better.
+//!
+//! Means and sds sum with an exactly rounded sum (`xsum`), so that they do not depend on the
+//! order of the values. [`Figures`] holds every run's figures in memory (the reference, and
+//! what `tune` compares a few hundred runs with); a study's run, resume and merge compute the
+//! same figures in memory bounded by a chunk with [`crate::streaming_stats`].
 
 use pouch_sim::RunStatus;
+use xsum::{Xsum, XsumSmall};
 
 use crate::special::{clopper_pearson, t_quantile};
 
@@ -23,6 +29,12 @@ pub const METRICS: [&str; 5] = [
     "peak_p1_mbar",
     "peak_p2_mbar",
 ];
+
+/// The quantiles of a summary, in its column order (p50, p90, p95, p99).
+pub const QUANTILES: [f64; 4] = [0.5, 0.9, 0.95, 0.99];
+
+/// Bins of the RMSE histograms that the plots draw.
+pub const RMSE_BINS: usize = 40;
 
 /// What the statistics need of one (sample, controller) run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -55,9 +67,9 @@ impl RunFigures {
     }
 }
 
-/// The figures of every run of a study, column by column: a status byte and five metrics a run
-/// (41 bytes). The runs themselves stream to `runs.parquet`; this is all that stays in memory,
-/// as little as exact quantiles allow, and [`Figures::statistics`] sorts the columns in place.
+/// The figures of every run, in memory, column by column: a status byte and five metrics a run
+/// (41 bytes); [`Figures::statistics`] sorts the columns. The in-memory reference of
+/// [`crate::streaming_stats::statistics`], which gives the same figures without holding them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Figures {
     last_sample: Option<u64>,
@@ -75,16 +87,17 @@ pub struct OutOfOrder {
     pub controller: usize,
 }
 
-/// What a study's figures say: per controller, per pair, and the RMSEs of the runs that did
-/// not diverge (sorted) that the histograms draw.
+/// What a study's figures say: per controller, per pair, and the histogram of the RMSEs of the
+/// runs that did not diverge that the plots draw.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Statistics {
     /// Per controller.
     pub summaries: Vec<ControllerSummary>,
     /// Per pair of controllers.
     pub pairs: Vec<PairedSummary>,
-    /// Per controller, the RMSE of its runs that did not diverge, ascending, mm.
-    pub rmse: Vec<Vec<f64>>,
+    /// Per controller, the histogram ([`RMSE_BINS`] bins: left, right, count) of the RMSE of
+    /// its runs that did not diverge, mm ([`crate::plots::histogram`]).
+    pub rmse_histograms: Vec<Vec<(f64, f64, u32)>>,
 }
 
 impl Figures {
@@ -140,17 +153,16 @@ impl Figures {
         let pairs = paired(&self);
         let summaries: Vec<ControllerSummary> =
             (0..self.controllers()).map(|c| self.summarize(c)).collect();
-        let rmse = (0..self.controllers())
+        let rmse_histograms = (0..self.controllers())
             .map(|c| {
-                let mut v = self.values(c, 0, |st| st != RunStatus::Diverged);
-                v.sort_by(f64::total_cmp);
-                v
+                let v = self.values(c, 0, |st| st != RunStatus::Diverged);
+                crate::plots::histogram(&v, RMSE_BINS)
             })
             .collect();
         Statistics {
             summaries,
             pairs,
-            rmse,
+            rmse_histograms,
         }
     }
 
@@ -176,21 +188,14 @@ impl Figures {
                 .map(|k| metric_stats(&mut self.values(c, k, keep)))
                 .collect()
         };
-        ControllerSummary {
-            index: c,
+        ControllerSummary::from_counts(
+            c,
             n,
             n_ok,
             n_failed,
-            n_not_diverged: n - n_failed[0],
-            fraction_ok: if n == 0 {
-                f64::NAN
-            } else {
-                n_ok as f64 / n as f64
-            },
-            fraction_ok_ci95: clopper_pearson(n_ok, n, 0.05),
-            metrics: over(&|st| st != RunStatus::Diverged),
-            metrics_ok: over(&|st| st == RunStatus::Ok),
-        }
+            over(&|st| st != RunStatus::Diverged),
+            over(&|st| st == RunStatus::Ok),
+        )
     }
 }
 
@@ -239,6 +244,33 @@ pub struct ControllerSummary {
 }
 
 impl ControllerSummary {
+    /// The summary of controller `index` from its counts and its metrics' figures (over the
+    /// runs that did not diverge, and over the ok runs).
+    pub fn from_counts(
+        index: usize,
+        n: u64,
+        n_ok: u64,
+        n_failed: [u64; 4],
+        metrics: Vec<MetricStats>,
+        metrics_ok: Vec<MetricStats>,
+    ) -> Self {
+        ControllerSummary {
+            index,
+            n,
+            n_ok,
+            n_failed,
+            n_not_diverged: n - n_failed[0],
+            fraction_ok: if n == 0 {
+                f64::NAN
+            } else {
+                n_ok as f64 / n as f64
+            },
+            fraction_ok_ci95: clopper_pearson(n_ok, n, 0.05),
+            metrics,
+            metrics_ok,
+        }
+    }
+
     /// Why some statistics are NaN, in words (none when every figure is a number).
     pub fn note(&self) -> Option<String> {
         let none_ok = "no run is ok: the ok-only statistics are NaN";
@@ -292,35 +324,51 @@ pub struct Comparison {
 
 /// Type-7 quantile of sorted data.
 pub fn quantile(sorted: &[f64], p: f64) -> f64 {
-    match sorted.len() {
+    quantile_of(sorted.len(), p, |i| sorted[i])
+}
+
+/// Type-7 quantile `p` of `n` values whose order statistic of rank `i` (0-based) is `at(i)`:
+/// `x₍lo₎ + (h − lo)(x₍lo+1₎ − x₍lo₎)` with `h = (n − 1) p`, `lo = ⌊h⌋`.
+pub fn quantile_of(n: usize, p: f64, at: impl Fn(usize) -> f64) -> f64 {
+    match n {
         0 => f64::NAN,
-        1 => sorted[0],
+        1 => at(0),
         n => {
             let h = (n - 1) as f64 * p;
             let lo = h.floor() as usize;
             let hi = (lo + 1).min(n - 1);
-            sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+            let (a, b) = (at(lo), at(hi));
+            a + (h - lo as f64) * (b - a)
         }
     }
 }
 
-/// Mean, sd, quantiles and max of `values` (any order).
+/// The exactly rounded sum of `values`.
+pub fn exact_sum(values: impl IntoIterator<Item = f64>) -> f64 {
+    let mut acc = XsumSmall::new();
+    values.into_iter().for_each(|v| acc.add(v));
+    acc.sum()
+}
+
+/// Mean, sd, quantiles and max of `values` (any order; sorted in place): the mean Σv / n and
+/// the sd √(Σ(v − mean)² / (n − 1)) with exactly rounded sums.
 pub fn metric_stats(values: &mut [f64]) -> MetricStats {
     values.sort_by(f64::total_cmp);
     let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
+    let mean = exact_sum(values.iter().copied()) / n;
     let var = if values.len() > 1 {
-        values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1.0)
+        exact_sum(values.iter().map(|v| (v - mean) * (v - mean))) / (n - 1.0)
     } else {
         f64::NAN
     };
+    let q = |p| quantile(values, p);
     MetricStats {
         mean,
         sd: var.sqrt(),
-        p50: quantile(values, 0.5),
-        p90: quantile(values, 0.9),
-        p95: quantile(values, 0.95),
-        p99: quantile(values, 0.99),
+        p50: q(QUANTILES[0]),
+        p90: q(QUANTILES[1]),
+        p95: q(QUANTILES[2]),
+        p99: q(QUANTILES[3]),
         max: values.last().copied().unwrap_or(f64::NAN),
     }
 }
@@ -351,24 +399,39 @@ fn paired(figures: &Figures) -> Vec<PairedSummary> {
     out
 }
 
-/// Mean, 95 % t interval and win fractions of paired differences.
+/// Mean, 95 % t interval and win fractions of paired differences (summed in their order).
 fn comparison(diffs: &[f64]) -> Comparison {
-    let n = diffs.len() as f64;
-    let mean = diffs.iter().sum::<f64>() / n;
-    let ci = if diffs.len() > 1 {
-        let sd = (diffs.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>() / (n - 1.0)).sqrt();
-        let half = t_quantile(0.975, n - 1.0) * sd / n.sqrt();
-        (mean - half, mean + half)
-    } else {
-        (f64::NAN, f64::NAN)
-    };
-    let wins = |f: fn(&f64) -> bool| diffs.iter().filter(|d| f(d)).count() as f64 / n;
-    Comparison {
-        n_pairs: diffs.len() as u64,
-        mean_rmse_diff_mm: mean,
-        ci95_mm: ci,
-        fraction_a_wins: wins(|d| *d < 0.0),
-        fraction_b_wins: wins(|d| *d > 0.0),
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    let squares = diffs.iter().map(|d| (d - mean) * (d - mean)).sum::<f64>();
+    let wins = |f: fn(&f64) -> bool| diffs.iter().filter(|d| f(d)).count() as u64;
+    Comparison::from_sums(
+        diffs.len() as u64,
+        mean,
+        squares,
+        wins(|d| *d < 0.0),
+        wins(|d| *d > 0.0),
+    )
+}
+
+impl Comparison {
+    /// From `n` differences' mean, their sum of squares about it, and the counts of each's
+    /// wins: the t interval `mean ± t(0.975, n − 1) sd / √n`, `sd = √(squares / (n − 1))`.
+    pub fn from_sums(n: u64, mean: f64, squares: f64, a_wins: u64, b_wins: u64) -> Self {
+        let nf = n as f64;
+        let ci = if n > 1 {
+            let sd = (squares / (nf - 1.0)).sqrt();
+            let half = t_quantile(0.975, nf - 1.0) * sd / nf.sqrt();
+            (mean - half, mean + half)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        Comparison {
+            n_pairs: n,
+            mean_rmse_diff_mm: mean,
+            ci95_mm: ci,
+            fraction_a_wins: a_wins as f64 / nf,
+            fraction_b_wins: b_wins as f64 / nf,
+        }
     }
 }
 
@@ -448,10 +511,10 @@ mod tests {
         );
         assert!(s[2].metrics[0].mean.is_nan());
         assert!(s[2].note().unwrap().starts_with("every run diverged"));
-        assert_eq!(
-            stats.rmse,
-            vec![vec![1.0, 3.0, 5.0], vec![2.0, 4.0], vec![]]
-        );
+        let counted = |c: usize| -> u32 { stats.rmse_histograms[c].iter().map(|b| b.2).sum() };
+        assert_eq!((counted(0), counted(1), counted(2)), (3, 2, 0));
+        assert_eq!(stats.rmse_histograms[0][0].0, 1.0);
+        assert_eq!(stats.rmse_histograms[0][RMSE_BINS - 1].1, 5.0);
         // Pair (0, 1): samples 0 and 2 where neither diverged (−1, +1); sample 0 both ok.
         let p = &stats.pairs[0];
         assert_eq!(p.not_diverged.n_pairs, 2);

@@ -16,11 +16,12 @@ use serde::{Deserialize, Serialize};
 use pouch_sim::study::Study;
 
 use crate::McError;
-use crate::checkpoint::{Checkpoint, RunIdentity, read_chunk};
+use crate::checkpoint::{Checkpoint, RunIdentity};
 use crate::folder::{ResultFolder, read_manifest};
 use crate::runner::{RunError, progress_bar, run_range};
-use crate::stats::{ControllerSummary, Figures, PairedSummary, RunFigures, Statistics};
-use crate::tables::{self, RunsWriter};
+use crate::runs_stream::{RunsFiles, WriteRowsError, write_row_groups};
+use crate::stats::{ControllerSummary, PairedSummary, Statistics};
+use crate::tables;
 use crate::uncertainty::{Sampler, Uncertainty};
 
 /// The most samples one study may have: the Latin hypercube's strata are counted in `u32`, and
@@ -396,12 +397,6 @@ fn run_checkpointed(
     let nc = study.controllers.len();
     let columns = unc.columns();
     let chunk_prov = serde_json::to_string(&provenance).expect("serializes");
-    // The figures of the samples checkpointed before, then of each new chunk.
-    let mut figures = Figures::with_capacity(nc, (range.end - range.start) as usize);
-    for chunk in checkpoint.chunk_files() {
-        tables::push_figures(&read_chunk(&chunk)?, &mut figures)
-            .map_err(|e| McError::Usage(format!("{}: {e}", chunk.display())))?;
-    }
     let resumed_at = checkpoint.done_until();
     let progress = progress_bar(range.end - range.start, opts.progress);
     progress.set_position(resumed_at - range.start);
@@ -421,13 +416,6 @@ fn run_checkpointed(
             checkpoint
                 .append(first, first + chunk.len() as u64, &mut df, &chunk_prov)
                 .map_err(Sink::Folder)?;
-            for s in &chunk {
-                for (c, o) in s.outcomes.iter().enumerate() {
-                    figures
-                        .push(RunFigures::new(s.draw.index, c, o.status, &o.metrics))
-                        .expect("runs arrive sample by sample, controllers in order");
-                }
-            }
             Ok(())
         },
     )
@@ -437,13 +425,24 @@ fn run_checkpointed(
         RunError::Sink(Sink::Folder(e)) => e,
     })?;
     progress.finish_and_clear();
-    provenance.samples_done = figures.complete_samples() as u64;
+    provenance.samples_done = checkpoint.done_until() - range.start;
     provenance.complete = !interrupted && provenance.samples_done == range.end - range.start;
+    // Everything from here on reads the checkpoint's chunks back, a slice at a time.
+    let chunks = RunsFiles::new(checkpoint.chunk_files(), nc);
+    let unreadable = |e: String| {
+        McError::Usage(format!(
+            "a checkpoint chunk that cannot be read ({e}); --force starts the run over"
+        ))
+    };
+    let (stats, _) = crate::streaming_stats::statistics(&chunks, nc).map_err(unreadable)?;
     let mut set = folder.staging();
     let runs_tmp = set.path("runs.parquet")?;
-    assemble_runs(checkpoint, &runs_tmp, &provenance, &study, &columns)?;
+    write_runs(&chunks, &runs_tmp, &provenance, &study, &columns).map_err(|e| match e {
+        WriteRowsError::Read(e) => unreadable(e),
+        WriteRowsError::Write(e) => polars_err(&opts.out.join("runs.parquet"))(e),
+    })?;
     set.sync("runs.parquet")?;
-    finish(study, folder, provenance, figures, set, started)
+    finish(study, folder, provenance, stats, set, started)
 }
 
 /// Why a chunk could not be kept.
@@ -519,69 +518,42 @@ fn reread(
     provenance: Provenance,
     started: Instant,
 ) -> Result<StudyResult, McError> {
-    let path = folder.path().join("runs.parquet");
-    let runs = tables::read_parquet(&path)
-        .map_err(|e| McError::Merge(format!("{}: {e}", path.display())))?;
-    let figures = tables::figures_of(&runs, study.controllers.len()).map_err(McError::Merge)?;
-    Ok(StudyResult::new(
-        study,
-        provenance,
-        figures.statistics(),
-        started,
-    ))
+    let runs = RunsFiles::new(
+        vec![folder.path().join("runs.parquet")],
+        study.controllers.len(),
+    );
+    let (stats, _) = crate::streaming_stats::statistics(&runs, study.controllers.len())
+        .map_err(McError::Merge)?;
+    Ok(StudyResult::new(study, provenance, stats, started))
 }
 
-/// Writes `runs.parquet` to `path` from the checkpoint's chunks, in row groups of
-/// [`crate::runner::CHUNK`] samples from the range's start whatever the chunks were (a resumed
-/// run's file is the uninterrupted run's, byte for byte). At most two chunks are held.
-fn assemble_runs(
-    checkpoint: &Checkpoint,
+/// Writes `runs.parquet` to `path` from `source` (checkpoint chunks, or shards), in row groups
+/// of [`crate::runner::CHUNK`] samples from the first row whatever the chunks were (a resumed
+/// run's file is the uninterrupted run's, byte for byte).
+pub(crate) fn write_runs(
+    source: &RunsFiles,
     path: &Path,
     provenance: &Provenance,
     study: &Study,
     columns: &[String],
-) -> Result<(), McError> {
-    let err = polars_err(path);
-    let mut writer = RunsWriter::new(
-        path,
-        &serde_json::to_string(provenance).expect("serializes"),
-    );
+) -> Result<(), WriteRowsError> {
     let rows = crate::runner::CHUNK as usize * study.controllers.len();
-    let mut pending: Option<polars::prelude::DataFrame> = None;
-    for chunk in checkpoint.chunk_files() {
-        let df = read_chunk(&chunk)?;
-        let mut all = match pending.take() {
-            None => df,
-            Some(p) => p.vstack(&df).map_err(&err)?,
-        };
-        while all.height() >= rows {
-            let mut batch = all.slice(0, rows);
-            batch.rechunk_mut();
-            writer.write(&batch).map_err(&err)?;
-            all = all.slice(rows as i64, all.height() - rows);
-        }
-        pending = Some(all);
-    }
-    if let Some(mut last) = pending.filter(|p| p.height() > 0) {
-        last.rechunk_mut();
-        writer.write(&last).map_err(&err)?;
-    }
-    let empty = tables::runs_frame(study, columns, &[]).map_err(&err)?;
-    writer.finish(&empty).map_err(&err)
+    let empty = tables::runs_frame(study, columns, &[]).map_err(WriteRowsError::Write)?;
+    let prov = serde_json::to_string(provenance).expect("serializes");
+    write_row_groups(source, path, &prov, rows, &empty)
 }
 
-/// Computes the statistics of `figures`, stages the small tables, the plots and the manifest
-/// into `set` (which holds the finished runs file) and commits them all to `folder` together
-/// (or, on a failure, none of them: [`ResultFolder::commit`]).
+/// Stages the small tables of `stats`, the plots and the manifest into `set` (which holds the
+/// finished runs file) and commits them all to `folder` together (or, on a failure, none of
+/// them: [`ResultFolder::commit`]).
 pub fn finish(
     study: Study,
     folder: &mut ResultFolder,
     provenance: Provenance,
-    figures: Figures,
+    stats: Statistics,
     mut set: crate::output::Staging,
     started: Instant,
 ) -> Result<StudyResult, McError> {
-    let stats = figures.statistics();
     write_tables(&study, &mut set, &provenance, &stats)?;
     folder.commit(set, &provenance)?;
     Ok(StudyResult::new(study, provenance, stats, started))

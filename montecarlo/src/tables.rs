@@ -28,9 +28,8 @@ use pouch_sim::study::Study;
 use pouch_sim::theory;
 
 use crate::runner::SampleResult;
-use crate::stats::{
-    Comparison, ControllerSummary, Figures, METRICS, MetricStats, PairedSummary, RunFigures,
-};
+use crate::stats::{Comparison, ControllerSummary, METRICS, MetricStats, PairedSummary};
+use crate::streaming_stats::FigureRows;
 
 /// Key of the provenance JSON in the Parquet metadata.
 pub const PROVENANCE_KEY: &str = pouch_parquet::PROVENANCE_KEY;
@@ -138,17 +137,19 @@ pub fn runs_frame(
     DataFrame::new_infer_height(cols)
 }
 
-/// The statistics' view of a runs frame sorted by (sample, controller); an error names the
-/// first run out of that order.
-pub fn figures_of(runs: &DataFrame, controllers: usize) -> Result<Figures, String> {
-    let mut out = Figures::with_capacity(controllers, runs.height() / controllers.max(1));
-    push_figures(runs, &mut out)?;
-    Ok(out)
+/// The columns [`figure_rows`] reads.
+pub fn figure_columns() -> Vec<String> {
+    ["sample", "controller_position", "status"]
+        .iter()
+        .chain(METRICS.iter())
+        .map(|c| c.to_string())
+        .collect()
 }
 
-/// Adds the runs of a frame sorted by (sample, controller) to `out` (which holds the samples
-/// before them).
-pub fn push_figures(runs: &DataFrame, out: &mut Figures) -> Result<(), String> {
+/// The `sample` and `controller_position` columns of a runs frame.
+fn sample_and_position(
+    runs: &DataFrame,
+) -> Result<(polars::prelude::UInt64Chunked, polars::prelude::UInt32Chunked), String> {
     let frame = |e: PolarsError| e.to_string();
     let sample = runs
         .column("sample")
@@ -161,6 +162,24 @@ pub fn push_figures(runs: &DataFrame, out: &mut Figures) -> Result<(), String> {
         .and_then(|c| c.cast(&DataType::UInt32))
         .and_then(|c| c.u32().cloned())
         .map_err(frame)?;
+    Ok((sample, pos))
+}
+
+/// The (sample, controller position) of each run of a frame, in its row order (a missing or
+/// negative value as `u64::MAX`).
+pub fn figure_rows_keys(runs: &DataFrame) -> Result<Vec<(u64, u64)>, String> {
+    let (sample, pos) = sample_and_position(runs)?;
+    Ok(sample
+        .iter()
+        .zip(pos.iter())
+        .map(|(s, p)| (s.unwrap_or(u64::MAX), p.map_or(u64::MAX, u64::from)))
+        .collect())
+}
+
+/// The statistics' view of the runs of a frame ([`figure_columns`]), in its row order.
+pub fn figure_rows(runs: &DataFrame) -> Result<FigureRows, String> {
+    let frame = |e: PolarsError| e.to_string();
+    let (sample, pos) = sample_and_position(runs)?;
     let status = runs
         .column("status")
         .and_then(|c| c.str().cloned())
@@ -170,29 +189,23 @@ pub fn push_figures(runs: &DataFrame, out: &mut Figures) -> Result<(), String> {
         .map(|m| runs.column(m).and_then(|c| c.f64().cloned()))
         .collect::<Result<_, _>>()
         .map_err(frame)?;
+    let mut out = FigureRows::default();
     for i in 0..runs.height() {
-        let mut m = [0.0; 5];
-        for (k, col) in metrics.iter().enumerate() {
-            m[k] = col.get(i).unwrap_or(f64::NAN);
+        let position = pos.get(i).unwrap_or(0);
+        if position == 0 {
+            return Err(format!("row {i}: no controller_position (1-based)"));
         }
-        out.push(RunFigures {
-            sample: sample.get(i).unwrap_or(0),
-            controller: pos.get(i).unwrap_or(1) as usize - 1,
-            status: status
+        out.push(
+            sample.get(i).unwrap_or(0),
+            position as usize - 1,
+            status
                 .get(i)
                 .and_then(pouch_sim::RunStatus::parse)
                 .unwrap_or(pouch_sim::RunStatus::Diverged),
-            metrics: m,
-        })
-        .map_err(|e| {
-            format!(
-                "run of sample {} and controller position {} is out of (sample, controller) order or its sample lacks a controller",
-                e.sample,
-                e.controller + 1
-            )
-        })?;
+            std::array::from_fn(|k| metrics[k].get(i).unwrap_or(f64::NAN)),
+        );
     }
-    Ok(())
+    Ok(out)
 }
 
 /// The summary table.

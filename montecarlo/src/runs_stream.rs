@@ -1,0 +1,143 @@
+//! Runs files read and written a slice at a time, so that memory is bounded by a slice and
+//! not by the sample count.
+//!
+//! [`RunsFiles`] reads one or more Parquet files of runs (a checkpoint's chunks, a finished
+//! `runs.parquet`, the shards of a merge) in order, [`SLICE_SAMPLES`] samples of rows at a
+//! time (each file's footer is read once), and is the [`FigureSource`] of the streaming
+//! statistics. [`write_row_groups`] copies such files into one `runs.parquet` in row groups of
+//! [`crate::runner::CHUNK`] samples counted from the first row, whatever the slices or chunks
+//! were: a resumed run's file, or merged shards', is byte for byte the uninterrupted run's.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use polars::prelude::{DataFrame, ParquetReader, PolarsError, SerReader};
+
+use crate::streaming_stats::{FigureRows, FigureSource};
+use crate::tables::{self, RunsWriter};
+
+/// Samples per slice read.
+pub const SLICE_SAMPLES: usize = crate::runner::CHUNK as usize;
+
+/// Parquet files of runs, read in order, a slice of rows at a time.
+#[derive(Debug, Clone)]
+pub struct RunsFiles {
+    files: Vec<PathBuf>,
+    rows: usize,
+}
+
+impl RunsFiles {
+    /// `files`, in order, of runs of `controllers` controllers.
+    pub fn new(files: Vec<PathBuf>, controllers: usize) -> Self {
+        RunsFiles {
+            files,
+            rows: SLICE_SAMPLES * controllers.max(1),
+        }
+    }
+
+    /// The files.
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+
+    /// Calls `visit(file, slice)` with consecutive slices of each file in turn, only `columns`
+    /// of them (every column without).
+    pub fn for_each_slice(
+        &self,
+        columns: Option<&[String]>,
+        visit: &mut dyn FnMut(&Path, DataFrame) -> Result<(), String>,
+    ) -> Result<(), String> {
+        for path in &self.files {
+            let at = |e: PolarsError| format!("{}: {e}", path.display());
+            let open = || File::open(path).map_err(|e| format!("{}: {e}", path.display()));
+            let mut reader = ParquetReader::new(open()?);
+            let metadata = reader.get_metadata().map_err(at)?.clone();
+            let rows = metadata.num_rows;
+            let mut start = 0;
+            while start < rows {
+                let mut reader = ParquetReader::new(open()?);
+                reader.set_metadata(metadata.clone());
+                let slice = reader
+                    .with_columns(columns.map(<[String]>::to_vec))
+                    .with_slice(Some((start, self.rows)))
+                    .finish()
+                    .map_err(at)?;
+                if slice.height() == 0 {
+                    break;
+                }
+                start += slice.height();
+                visit(path, slice)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl FigureSource for RunsFiles {
+    fn for_each(
+        &self,
+        visit: &mut dyn FnMut(&FigureRows) -> Result<(), String>,
+    ) -> Result<(), String> {
+        let columns = tables::figure_columns();
+        self.for_each_slice(Some(&columns), &mut |path, df| {
+            let rows =
+                tables::figure_rows(&df).map_err(|e| format!("{}: {e}", path.display()))?;
+            visit(&rows).map_err(|e| format!("{}: {e}", path.display()))
+        })
+    }
+}
+
+/// Writes the runs of `source` to `path` in row groups of `rows_per_group` rows (the last one
+/// shorter), with `provenance`; `empty` is written when there is no row. At most two slices
+/// are held.
+pub fn write_row_groups(
+    source: &RunsFiles,
+    path: &Path,
+    provenance: &str,
+    rows_per_group: usize,
+    empty: &DataFrame,
+) -> Result<(), WriteRowsError> {
+    let mut writer = RunsWriter::new(path, provenance);
+    let mut pending: Option<DataFrame> = None;
+    let mut failure: Option<PolarsError> = None;
+    source
+        .for_each_slice(None, &mut |_, df| {
+            let step = || -> Result<(), PolarsError> {
+                let mut all = match pending.take() {
+                    None => df,
+                    Some(p) => p.vstack(&df)?,
+                };
+                while all.height() >= rows_per_group {
+                    let mut batch = all.slice(0, rows_per_group);
+                    batch.rechunk_mut();
+                    writer.write(&batch)?;
+                    all = all.slice(rows_per_group as i64, all.height() - rows_per_group);
+                }
+                pending = Some(all);
+                Ok(())
+            };
+            step().map_err(|e| {
+                let text = e.to_string();
+                failure = Some(e);
+                text
+            })
+        })
+        .map_err(|read| match failure.take() {
+            Some(e) => WriteRowsError::Write(e),
+            None => WriteRowsError::Read(read),
+        })?;
+    if let Some(mut last) = pending.filter(|p| p.height() > 0) {
+        last.rechunk_mut();
+        writer.write(&last).map_err(WriteRowsError::Write)?;
+    }
+    writer.finish(empty).map_err(WriteRowsError::Write)
+}
+
+/// Why [`write_row_groups`] failed.
+#[derive(Debug)]
+pub enum WriteRowsError {
+    /// A source file could not be read (its path is in the message).
+    Read(String),
+    /// The target could not be written.
+    Write(PolarsError),
+}
