@@ -278,16 +278,45 @@ pub fn read_manifest<P: for<'de> Deserialize<'de>>(out: &Path) -> Result<Option<
     Ok(Some(c.provenance))
 }
 
+/// The manifest's entry of a staged file: its size and SHA-256, hashed 64 kB at a time (a
+/// runs file of millions of samples is never held whole).
 fn entry(name: &str, tmp: &Path) -> Result<FileEntry, McError> {
-    let bytes = std::fs::read(tmp).map_err(|source| McError::Write {
+    let (bytes, sha256) = sha256_of_file(tmp).map_err(|source| McError::Write {
         path: name.to_string(),
         source,
     })?;
     Ok(FileEntry {
         name: name.to_string(),
-        bytes: bytes.len() as u64,
-        sha256: crate::study_run::sha256_hex(&bytes),
+        bytes,
+        sha256,
     })
+}
+
+/// The size and SHA-256 (hex) of the file at `path`, read in blocks.
+pub fn sha256_of_file(path: &Path) -> std::io::Result<(u64, String)> {
+    use sha2::Digest as _;
+    use std::io::Read as _;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = sha2::Sha256::new();
+    let mut block = vec![0u8; 1 << 16];
+    let mut bytes = 0u64;
+    loop {
+        match file.read(&mut block) {
+            Ok(0) => break,
+            Ok(n) => {
+                hasher.update(&block[..n]);
+                bytes += n as u64;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    let hex = hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    Ok((bytes, hex))
 }
 
 fn names_in(out: &Path) -> Result<Vec<String>, McError> {
@@ -384,6 +413,24 @@ impl From<LockError> for McError {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_file_hashed_in_blocks_has_the_hash_of_its_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f");
+        // Over two blocks, not a multiple of one.
+        let content: Vec<u8> = (0..150_001u32).map(|i| (i * 7 % 251) as u8).collect();
+        std::fs::write(&path, &content).unwrap();
+        let (bytes, hex) = sha256_of_file(&path).unwrap();
+        assert_eq!(bytes, 150_001);
+        assert_eq!(hex, crate::study_run::sha256_hex(&content));
+        std::fs::write(&path, b"abc").unwrap();
+        assert_eq!(
+            sha256_of_file(&path).unwrap().1,
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad",
+            "FIPS 180-2's example"
+        );
+    }
     use std::fs;
 
     fn names(dir: &Path) -> Vec<String> {

@@ -171,12 +171,7 @@ pub(crate) fn read_shards(
 /// describes, in the order `pouch-mc run` writes them: samples `first..end`, each with
 /// controller positions 1 to `controllers` in turn (a runs file copied from another shard,
 /// cut short or reordered is refused).
-fn check_runs_in_order(
-    path: &Path,
-    first: u64,
-    end: u64,
-    controllers: u64,
-) -> Result<(), McError> {
+fn check_runs_in_order(path: &Path, first: u64, end: u64, controllers: u64) -> Result<(), McError> {
     let wanted = (end - first) * controllers;
     let mut row = 0u64;
     let columns = ["sample".to_string(), "controller_position".to_string()];

@@ -80,8 +80,7 @@ impl FigureSource for RunsFiles {
     ) -> Result<(), String> {
         let columns = tables::figure_columns();
         self.for_each_slice(Some(&columns), &mut |path, df| {
-            let rows =
-                tables::figure_rows(&df).map_err(|e| format!("{}: {e}", path.display()))?;
+            let rows = tables::figure_rows(&df).map_err(|e| format!("{}: {e}", path.display()))?;
             visit(&rows).map_err(|e| format!("{}: {e}", path.display()))
         })
     }

@@ -665,7 +665,12 @@ mod tests {
 
     /// `samples` samples of `nc` controllers: statuses drawn from `weights` (ok, then the
     /// failures), values from a few tied ones, the special values (NaN, ±0, ±∞) and a spread.
-    fn random_runs(rng: &mut StdRng, samples: u64, nc: usize, weights: [u64; 5]) -> Vec<RunFigures> {
+    fn random_runs(
+        rng: &mut StdRng,
+        samples: u64,
+        nc: usize,
+        weights: [u64; 5],
+    ) -> Vec<RunFigures> {
         let total: u64 = weights.iter().sum();
         let mut runs = Vec::new();
         for s in 0..samples {

@@ -28,10 +28,12 @@ use crate::uncertainty::{Sampler, Uncertainty};
 /// at about a millisecond a run this is years of computing.
 pub const MAX_SAMPLES: u64 = 1_000_000_000;
 
-/// The most samples one process runs (a shard's range, or a map's samples per cell): what it
-/// holds grows by a few hundred bytes a sample (its figures for the summaries' quantiles), so
-/// 1e7 is a few GB at most and, at about a millisecond a run, hours of computing; more go in
-/// shards.
+/// The most samples one process runs (a shard's range, or a map's samples per cell). A run's
+/// statistics no longer hold its samples ([`crate::streaming_stats`]), but the Parquet writer
+/// of its `runs.parquet` keeps every row group's page metadata until it writes the footer —
+/// about 45 bytes a sample of three controllers, so some 450 MB at 1e7 samples — and a map's
+/// cell holds its runs; at about a millisecond a run 1e7 is also hours of computing. More go
+/// in shards.
 pub const MAX_SAMPLES_PER_RUN: u64 = 10_000_000;
 
 /// The most worker threads: more than any machine's cores gains nothing (results do not depend

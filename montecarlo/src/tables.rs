@@ -149,7 +149,13 @@ pub fn figure_columns() -> Vec<String> {
 /// The `sample` and `controller_position` columns of a runs frame.
 fn sample_and_position(
     runs: &DataFrame,
-) -> Result<(polars::prelude::UInt64Chunked, polars::prelude::UInt32Chunked), String> {
+) -> Result<
+    (
+        polars::prelude::UInt64Chunked,
+        polars::prelude::UInt32Chunked,
+    ),
+    String,
+> {
     let frame = |e: PolarsError| e.to_string();
     let sample = runs
         .column("sample")
