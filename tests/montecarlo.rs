@@ -115,6 +115,13 @@ fn results_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
             a.equals_missing(&b),
             "{f}: merged shards differ from one run"
         );
+        // Streamed in row groups counted from the first sample, as a run writes them: the
+        // very bytes of the whole run.
+        assert!(
+            std::fs::read(dir.join("one").join(f)).unwrap()
+                == std::fs::read(dir.join("merged").join(f)).unwrap(),
+            "{f}: merged shards are not the whole run's bytes"
+        );
     }
     // An incomplete set of shards is refused.
     let o = run(&[

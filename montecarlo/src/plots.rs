@@ -246,4 +246,64 @@ mod tests {
             2
         );
     }
+
+    /// A tmpfs, unmounted (and its folder removed) on drop.
+    struct Tmpfs(std::path::PathBuf);
+
+    impl Drop for Tmpfs {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg(&self.0).status();
+        }
+    }
+
+    #[test]
+    fn a_plot_that_cannot_be_written_names_its_full_path() {
+        use std::io::Write as _;
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("results");
+        std::fs::create_dir(&out).unwrap();
+        // A full file system: a small tmpfs filled to its last block (mounting needs root).
+        let mounted = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=256k", "tmpfs"])
+            .arg(&out)
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if !mounted {
+            eprintln!("skipped: cannot mount a tmpfs (needs root) to fill a disk");
+            return;
+        }
+        let _unmount = Tmpfs(out.clone());
+        let mut filler = std::fs::File::create(out.join("filler")).unwrap();
+        while filler.write_all(&[1u8; 4096]).is_ok() {}
+        let study = Study::from_str(
+            include_str!("../../studies/paper_rig.toml"),
+            "paper_rig.toml",
+        )
+        .unwrap();
+        let mut figures = crate::stats::Figures::with_capacity(3, 2);
+        for sample in 0..2 {
+            for c in 0..3 {
+                figures
+                    .push(crate::stats::RunFigures {
+                        sample,
+                        controller: c,
+                        status: pouch_sim::RunStatus::Ok,
+                        metrics: [0.01 * (sample + 1) as f64, 0.01, 0.02, 200.0, 150.0],
+                    })
+                    .unwrap();
+            }
+        }
+        let mut set = crate::output::Staging::new(&out);
+        let err = rmse_histograms(&study, &figures.statistics(), &mut set).unwrap_err();
+        let msg = err.to_string();
+        let png = out.join("rmse_nested.png");
+        assert!(msg.contains(&png.display().to_string()), "{msg}");
+        drop(set);
+        let left: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(left, ["filler"], "the staged plot files are gone");
+    }
 }
