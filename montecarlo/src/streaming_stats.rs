@@ -22,8 +22,8 @@
 //!   the first pass and its counts in the second.
 //!
 //! What is held: per controller, subset and metric two superaccumulators (≈ 0.5 kB each) and a
-//! few histograms or collected buckets — at most [`Statistics`]-independent
-//! [`StreamingState::bound`] values, whatever the number of runs.
+//! few histograms or collected buckets — at most [`StreamingState::bound`] values, a number set
+//! by the controller count alone, whatever the number of runs.
 
 use std::collections::HashMap;
 
@@ -412,6 +412,18 @@ fn column_index(c: usize, subset: usize, k: usize) -> usize {
     (c * SUBSETS.len() + subset) * METRICS.len() + k
 }
 
+/// Calls `f(column, value)` for each value of a run (of controller `c`, status `st`, metrics
+/// `m`) in each subset that keeps it.
+fn each_value(c: usize, st: RunStatus, m: [f64; 5], mut f: impl FnMut(usize, f64)) {
+    for (s, keep) in SUBSETS.iter().enumerate() {
+        if keep(st) {
+            for (k, &v) in m.iter().enumerate() {
+                f(column_index(c, s, k), v);
+            }
+        }
+    }
+}
+
 /// The statistics of the runs of `source` (of `controllers` controllers), exactly those of
 /// [`crate::stats::Figures::statistics`] on the same runs, with the state of the passes.
 pub fn statistics(
@@ -447,19 +459,13 @@ pub fn statistics(
                 .position(|&f| f == st)
                 .map_or(0, |i| i + 1);
             counts[c][slot] += 1;
-            for (s, keep) in SUBSETS.iter().enumerate() {
-                if !keep(st) {
-                    continue;
-                }
-                for (k, &v) in m.iter().enumerate() {
-                    let i = column_index(c, s, k);
-                    let col = &mut columns[i];
-                    col.n += 1;
-                    col.sum.add(v);
-                    col.max = col.max.max(Some(key(v)));
-                    sel.observe(i, key(v));
-                }
-            }
+            each_value(c, st, m, |i, v| {
+                let col = &mut columns[i];
+                col.n += 1;
+                col.sum.add(v);
+                col.max = col.max.max(Some(key(v)));
+                sel.observe(i, key(v));
+            });
             if SUBSETS[0](st) {
                 range[c] = (range[c].0.min(m[0]), range[c].1.max(m[0]));
             }
@@ -515,19 +521,13 @@ pub fn statistics(
         source,
         nc,
         |c, st, m| {
-            for (s, keep) in SUBSETS.iter().enumerate() {
-                if !keep(st) {
-                    continue;
+            each_value(c, st, m, |i, v| {
+                let col = &mut columns[i];
+                col.squares.add((v - col.mean) * (v - col.mean));
+                if more {
+                    sel.observe(i, key(v));
                 }
-                for (k, &v) in m.iter().enumerate() {
-                    let i = column_index(c, s, k);
-                    let col = &mut columns[i];
-                    col.squares.add((v - col.mean) * (v - col.mean));
-                    if more {
-                        sel.observe(i, key(v));
-                    }
-                }
-            }
+            });
             if SUBSETS[0](st) {
                 histograms[c].add(m[0]);
             }
@@ -559,15 +559,7 @@ pub fn statistics(
         walk(
             source,
             nc,
-            |c, st, m| {
-                for (s, keep) in SUBSETS.iter().enumerate() {
-                    if keep(st) {
-                        for (k, &v) in m.iter().enumerate() {
-                            sel.observe(column_index(c, s, k), key(v));
-                        }
-                    }
-                }
-            },
+            |c, st, m| each_value(c, st, m, |i, v| sel.observe(i, key(v))),
             |_, _| {},
         )?;
         state.passes += 1;
