@@ -188,6 +188,39 @@ impl Checkpoint {
             .map_or(self.state.first_sample, |c| c.end)
     }
 
+    /// Checks, from each listed chunk's Parquet footer alone, that it holds its samples' runs
+    /// (one per controller of `controllers`): a resume finds a damaged chunk before it runs the
+    /// rest, not when it reads the chunks back at the end.
+    pub fn verify(&self, controllers: usize) -> Result<(), McError> {
+        for c in &self.state.chunks {
+            let path = self.dir.join(&c.file);
+            let rows = std::fs::File::open(&path)
+                .map_err(polars::prelude::PolarsError::from)
+                .and_then(|f| {
+                    use polars::prelude::SerReader as _;
+                    polars::prelude::ParquetReader::new(f).num_rows()
+                })
+                .map_err(|e| {
+                    McError::Usage(format!(
+                        "{}: a checkpoint chunk that cannot be read ({e}); --force starts the \
+                         run over",
+                        path.display()
+                    ))
+                })?;
+            let wanted = (c.end - c.first) as usize * controllers;
+            if rows != wanted {
+                return Err(McError::Usage(format!(
+                    "{}: holds {rows} runs where samples {}..{} of {controllers} controllers \
+                     are {wanted}; --force starts the run over",
+                    path.display(),
+                    c.first,
+                    c.end
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// The chunk files, in sample order.
     pub fn chunk_files(&self) -> Vec<PathBuf> {
         self.state
@@ -291,6 +324,12 @@ mod tests {
         assert_eq!(cp.identity(), &identity());
         assert_eq!(read_chunk(&cp.chunk_files()[0]).unwrap(), df);
         assert!(!out.join(CHECKPOINT_DIR).join("runs-x.parquet").exists());
+        cp.verify(1).unwrap();
+        let err = cp.verify(2).unwrap_err().to_string();
+        assert!(err.contains("holds 2 runs where samples 0..2"), "{err}");
+        std::fs::write(&cp.chunk_files()[0], "damaged").unwrap();
+        let err = cp.verify(1).unwrap_err().to_string();
+        assert!(err.contains("cannot be read"), "{err}");
         Checkpoint::discard(out).unwrap();
         assert!(!Checkpoint::exists(out));
     }

@@ -349,6 +349,7 @@ pub fn run_study(
         }
         Checkpoint::start(&opts.out, identity, range.start)?
     };
+    checkpoint.verify(study.controllers.len())?;
     let resumed = checkpoint.done_until() > range.start;
     let result = run_checkpointed(
         study,
