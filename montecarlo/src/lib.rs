@@ -25,6 +25,7 @@ pub mod mc_report;
 pub mod merge;
 pub mod output;
 pub mod plots;
+pub mod radix_select;
 pub mod report;
 pub mod runner;
 pub mod runs_stream;

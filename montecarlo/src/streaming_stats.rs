@@ -11,13 +11,8 @@
 //!   are exactly rounded (Neal's superaccumulator, the `xsum` crate), so they do not depend on
 //!   the order the values come in; [`crate::stats::metric_stats`] sums the same way.
 //! - **Quantiles** (type 7, `h = (n − 1) p`) need the order statistics `x₍⌊h⌋₎` and
-//!   `x₍⌊h⌋+1₎`; each is found exactly by radix selection over the order-preserving image of
-//!   the f64 in a u64 ([`key`]: the order of [`f64::total_cmp`], so NaN and −0 sort as the
-//!   in-memory sort does). A pass counts the next [`DIGIT_BITS`] bits of the values that share
-//!   the bits found so far, in a histogram of 2^11 bins per wanted rank (ranks of one column
-//!   share a histogram while their prefixes agree); once at most [`COLLECT`] values remain in
-//!   a rank's bucket the next pass collects them and the rank is picked after a sort. Six
-//!   passes at most (64 / 11), usually three or four. The maximum is the largest key.
+//!   `x₍⌊h⌋+1₎`; each is found exactly by radix selection ([`crate::radix_select`]), a few
+//!   passes with fixed-size histograms for all columns at once. The maximum is the largest key.
 //! - The **histogram** of each controller's non-diverged RMSEs (the plots) takes its range in
 //!   the first pass and its counts in the second.
 //!
@@ -31,15 +26,11 @@ use pouch_sim::RunStatus;
 use xsum::{Xsum, XsumSmall};
 
 use crate::plots::Histogram;
+use crate::radix_select::{COLLECT, DIGIT_BITS, Selection, key, unkey};
 use crate::stats::{
     Comparison, ControllerSummary, METRICS, MetricStats, PairedSummary, QUANTILES, RMSE_BINS,
     Statistics, quantile_of,
 };
-
-/// Bits of the key resolved per pass.
-pub const DIGIT_BITS: u32 = 11;
-/// A rank's bucket of at most this many values is collected and sorted instead of split again.
-pub const COLLECT: u64 = 1024;
 
 /// The two subsets the statistics are taken over: the runs that did not diverge, the ok runs.
 const SUBSETS: [fn(RunStatus) -> bool; 2] = [|s| s != RunStatus::Diverged, |s| s == RunStatus::Ok];
@@ -95,22 +86,6 @@ impl FigureSource for Vec<FigureRows> {
         visit: &mut dyn FnMut(&FigureRows) -> Result<(), String>,
     ) -> Result<(), String> {
         self.iter().try_for_each(visit)
-    }
-}
-
-/// The order-preserving image of `x` in a u64: `key(a) < key(b)` exactly when
-/// `a.total_cmp(&b)` is `Less`.
-pub fn key(x: f64) -> u64 {
-    let b = x.to_bits();
-    if b >> 63 == 1 { !b } else { b | (1 << 63) }
-}
-
-/// The f64 of a [`key`].
-pub fn unkey(k: u64) -> f64 {
-    if k >> 63 == 1 {
-        f64::from_bits(k & !(1 << 63))
-    } else {
-        f64::from_bits(!k)
     }
 }
 
@@ -201,193 +176,6 @@ struct PairSums {
     b_wins: u64,
 }
 
-/// A wanted order statistic: the value of rank `rank` (0-based) among the `column`'s values.
-#[derive(Debug, Clone)]
-struct Rank {
-    column: usize,
-    /// The rank within the values whose keys start with `prefix` (`bits` bits).
-    rank: u64,
-    prefix: u64,
-    bits: u32,
-    collect: bool,
-    value: Option<u64>,
-}
-
-/// What a pass gathers for the ranks that share a column and prefix.
-enum Gather {
-    Histogram(Vec<u64>),
-    Collect(Vec<u64>),
-}
-
-struct Group {
-    prefix: u64,
-    bits: u32,
-    gather: Gather,
-}
-
-impl Group {
-    fn matches(&self, k: u64) -> bool {
-        self.bits == 0 || k >> (64 - self.bits) == self.prefix
-    }
-
-    fn digit_bits(&self) -> u32 {
-        DIGIT_BITS.min(64 - self.bits)
-    }
-
-    fn observe(&mut self, k: u64) {
-        if !self.matches(k) {
-            return;
-        }
-        let d = self.digit_bits();
-        match &mut self.gather {
-            Gather::Histogram(h) => h[((k << self.bits) >> (64 - d)) as usize] += 1,
-            Gather::Collect(v) => v.push(k),
-        }
-    }
-
-    fn held(&self) -> usize {
-        match &self.gather {
-            Gather::Histogram(h) => h.len(),
-            Gather::Collect(v) => v.len(),
-        }
-    }
-}
-
-/// Radix selection of many ranks of many columns at once.
-struct Selection {
-    ranks: Vec<Rank>,
-    groups: Vec<Group>,
-    /// Per column, its groups.
-    of_column: Vec<Vec<usize>>,
-    /// Per rank, its group.
-    group_of: Vec<usize>,
-}
-
-impl Selection {
-    /// The first pass: a histogram of the leading digit of every column (the ranks are known
-    /// only after it, from the counts).
-    fn first_pass(columns: usize) -> Self {
-        let groups = (0..columns)
-            .map(|_| Group {
-                prefix: 0,
-                bits: 0,
-                gather: Gather::Histogram(vec![0; 1 << DIGIT_BITS]),
-            })
-            .collect();
-        Selection {
-            ranks: Vec::new(),
-            groups,
-            of_column: (0..columns).map(|c| vec![c]).collect(),
-            group_of: Vec::new(),
-        }
-    }
-
-    fn observe(&mut self, column: usize, k: u64) {
-        for &g in &self.of_column[column] {
-            self.groups[g].observe(k);
-        }
-    }
-
-    fn held(&self) -> usize {
-        self.groups.iter().map(Group::held).sum()
-    }
-
-    /// After the first pass: the ranks wanted, as (column, rank).
-    fn want(&mut self, ranks: Vec<(usize, u64)>) {
-        self.group_of = ranks.iter().map(|r| r.0).collect();
-        self.ranks = ranks
-            .into_iter()
-            .map(|(column, rank)| Rank {
-                column,
-                rank,
-                prefix: 0,
-                bits: 0,
-                collect: false,
-                value: None,
-            })
-            .collect();
-    }
-
-    /// Narrows every open rank by what the pass gathered, then sets up the next pass; returns
-    /// whether a next pass is needed.
-    fn narrow(&mut self) -> Result<bool, String> {
-        let changed = || "the runs changed between two passes over them".to_string();
-        for g in &mut self.groups {
-            if let Gather::Collect(v) = &mut g.gather {
-                v.sort_unstable();
-            }
-        }
-        for (r, &g) in self.ranks.iter_mut().zip(&self.group_of) {
-            if r.value.is_some() {
-                continue;
-            }
-            let group = &self.groups[g];
-            match &group.gather {
-                Gather::Collect(v) => {
-                    r.value = Some(*v.get(r.rank as usize).ok_or_else(changed)?);
-                }
-                Gather::Histogram(h) => {
-                    let d = group.digit_bits();
-                    let mut before = 0u64;
-                    let (bin, count) = h
-                        .iter()
-                        .enumerate()
-                        .find_map(|(j, &c)| {
-                            if r.rank < before + c {
-                                Some((j as u64, c))
-                            } else {
-                                before += c;
-                                None
-                            }
-                        })
-                        .ok_or_else(changed)?;
-                    r.rank -= before;
-                    r.prefix = if group.bits == 0 {
-                        bin
-                    } else {
-                        (group.prefix << d) | bin
-                    };
-                    r.bits = group.bits + d;
-                    if r.bits == 64 {
-                        r.value = Some(r.prefix);
-                    } else {
-                        r.collect = count <= COLLECT;
-                    }
-                }
-            }
-        }
-        // The next pass: one group per (column, prefix, way of gathering) still open.
-        let mut index: HashMap<(usize, u32, u64, bool), usize> = HashMap::new();
-        self.groups.clear();
-        self.of_column.iter_mut().for_each(Vec::clear);
-        for (r, g) in self.ranks.iter().zip(self.group_of.iter_mut()) {
-            if r.value.is_some() {
-                continue;
-            }
-            let id = (r.column, r.bits, r.prefix, r.collect);
-            *g = *index.entry(id).or_insert_with(|| {
-                let gather = if r.collect {
-                    Gather::Collect(Vec::new())
-                } else {
-                    Gather::Histogram(vec![0; 1 << DIGIT_BITS.min(64 - r.bits)])
-                };
-                self.groups.push(Group {
-                    prefix: r.prefix,
-                    bits: r.bits,
-                    gather,
-                });
-                self.of_column[r.column].push(self.groups.len() - 1);
-                self.groups.len() - 1
-            });
-        }
-        Ok(!self.groups.is_empty())
-    }
-
-    fn value(&self, i: usize) -> f64 {
-        self.ranks[i].value.map_or(f64::NAN, unkey)
-    }
-}
-
 /// What the passes held at most, and how many there were (for tests of the bound).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StreamingState {
@@ -430,151 +218,216 @@ pub fn statistics(
     source: &dyn FigureSource,
     controllers: usize,
 ) -> Result<(Statistics, StreamingState), String> {
-    let nc = controllers;
-    let ncols = nc * SUBSETS.len() * METRICS.len();
-    let pairs: Vec<(usize, usize)> = (0..nc)
-        .flat_map(|a| (a + 1..nc).map(move |b| (a, b)))
-        .collect();
-    let mut counts = vec![[0u64; 1 + RunStatus::FAILURES.len()]; nc];
-    let mut columns: Vec<Column> = (0..ncols).map(|_| Column::new()).collect();
-    let mut range = vec![(f64::INFINITY, f64::NEG_INFINITY); nc];
-    let zero = PairSums {
-        n: 0,
-        sum: -0.0,
-        squares: -0.0,
-        a_wins: 0,
-        b_wins: 0,
-    };
-    let mut pair_sums = vec![[zero; 2]; pairs.len()];
-    let mut sel = Selection::first_pass(ncols);
-    let mut state = StreamingState::default();
+    let mut acc = Accumulators::new(controllers);
+    acc.first_pass(source)?;
+    acc.second_pass(source)?;
+    acc.remaining_passes(source)?;
+    let state = acc.state;
+    Ok((acc.into_statistics(), state))
+}
 
-    // Pass 1: counts, sums, maxima, the histograms' ranges, paired sums, leading digits.
-    walk(
-        source,
-        nc,
-        |c, st, m| {
-            let slot = RunStatus::FAILURES
-                .iter()
-                .position(|&f| f == st)
-                .map_or(0, |i| i + 1);
-            counts[c][slot] += 1;
-            each_value(c, st, m, |i, v| {
-                let col = &mut columns[i];
-                col.n += 1;
-                col.sum.add(v);
-                col.max = col.max.max(Some(key(v)));
-                sel.observe(i, key(v));
-            });
-            if SUBSETS[0](st) {
-                range[c] = (range[c].0.min(m[0]), range[c].1.max(m[0]));
-            }
-        },
-        |status, rmse| {
-            for (p, &(a, b)) in pairs.iter().enumerate() {
-                for (s, keep) in SUBSETS.iter().enumerate() {
-                    if keep(status[a]) && keep(status[b]) {
-                        let d = rmse[a] - rmse[b];
-                        let ps = &mut pair_sums[p][s];
-                        ps.n += 1;
-                        ps.sum += d;
-                        ps.a_wins += u64::from(d < 0.0);
-                        ps.b_wins += u64::from(d > 0.0);
-                    }
-                }
-            }
-        },
-    )?;
-    state.passes = 1;
-    state.peak_held = sel.held();
-    for col in &mut columns {
-        col.mean = col.sum.sum() / col.n as f64;
-    }
-    let pair_mean = |ps: &PairSums| ps.sum / ps.n as f64;
-    // The ranks each column's quantiles need.
-    let mut wanted = Vec::new();
-    let mut rank_of: HashMap<(usize, u64), usize> = HashMap::new();
-    for (i, col) in columns.iter().enumerate() {
-        if col.n < 2 {
-            continue; // n = 0: NaN; n = 1: the value itself, the maximum.
-        }
-        for p in QUANTILES {
-            let h = (col.n - 1) as f64 * p;
-            let lo = h.floor() as u64;
-            for r in [lo, (lo + 1).min(col.n - 1)] {
-                rank_of.entry((i, r)).or_insert_with(|| {
-                    wanted.push((i, r));
-                    wanted.len() - 1
-                });
-            }
-        }
-    }
-    sel.want(wanted);
-    let mut more = sel.narrow()?;
-    let mut histograms: Vec<Histogram> = range
-        .iter()
-        .map(|&(lo, hi)| Histogram::new(lo, hi, RMSE_BINS))
-        .collect();
+/// Everything the passes accumulate: per controller its status counts and RMSE histogram, per
+/// column its sums and maximum, per pair and subset its paired sums, and the selection.
+struct Accumulators {
+    nc: usize,
+    pairs: Vec<(usize, usize)>,
+    counts: Vec<[u64; 1 + RunStatus::FAILURES.len()]>,
+    columns: Vec<Column>,
+    range: Vec<(f64, f64)>,
+    histograms: Vec<Histogram>,
+    pair_sums: Vec<[PairSums; 2]>,
+    sel: Selection,
+    /// Per (column, rank), the index of the rank in the selection.
+    rank_of: HashMap<(usize, u64), usize>,
+    /// Whether the selection needs another pass.
+    more: bool,
+    state: StreamingState,
+}
 
-    // Pass 2: squares about the means, the histograms' counts, and the next digits.
-    walk(
-        source,
-        nc,
-        |c, st, m| {
-            each_value(c, st, m, |i, v| {
-                let col = &mut columns[i];
-                col.squares.add((v - col.mean) * (v - col.mean));
-                if more {
-                    sel.observe(i, key(v));
-                }
-            });
-            if SUBSETS[0](st) {
-                histograms[c].add(m[0]);
-            }
-        },
-        |status, rmse| {
-            for (p, &(a, b)) in pairs.iter().enumerate() {
-                for (s, keep) in SUBSETS.iter().enumerate() {
-                    if keep(status[a]) && keep(status[b]) {
-                        let ps = &mut pair_sums[p][s];
-                        let dev = rmse[a] - rmse[b] - pair_mean(ps);
-                        ps.squares += dev * dev;
-                    }
-                }
-            }
-        },
-    )?;
-    state.passes = 2;
-    state.peak_held = state.peak_held.max(sel.held());
-    for col in &mut columns {
-        if col.n > 1 {
-            col.var = col.squares.sum() / (col.n as f64 - 1.0);
+impl Accumulators {
+    fn new(nc: usize) -> Self {
+        let ncols = nc * SUBSETS.len() * METRICS.len();
+        let pairs: Vec<(usize, usize)> = (0..nc)
+            .flat_map(|a| (a + 1..nc).map(move |b| (a, b)))
+            .collect();
+        let zero = PairSums {
+            n: 0,
+            sum: -0.0,
+            squares: -0.0,
+            a_wins: 0,
+            b_wins: 0,
+        };
+        Accumulators {
+            nc,
+            pair_sums: vec![[zero; 2]; pairs.len()],
+            pairs,
+            counts: vec![[0u64; 1 + RunStatus::FAILURES.len()]; nc],
+            columns: (0..ncols).map(|_| Column::new()).collect(),
+            range: vec![(f64::INFINITY, f64::NEG_INFINITY); nc],
+            histograms: Vec::new(),
+            sel: Selection::first_pass(ncols),
+            rank_of: HashMap::new(),
+            more: false,
+            state: StreamingState::default(),
         }
     }
-    if more {
-        more = sel.narrow()?;
-    }
-    // Passes 3…: the remaining digits.
-    while more {
+
+    /// Pass 1: counts, sums, maxima, the histograms' ranges, paired sums, leading digits; then
+    /// the means and the ranks the quantiles need.
+    fn first_pass(&mut self, source: &dyn FigureSource) -> Result<(), String> {
+        let (pairs, pair_sums) = (&self.pairs, &mut self.pair_sums);
+        let (counts, columns, sel, range) = (
+            &mut self.counts,
+            &mut self.columns,
+            &mut self.sel,
+            &mut self.range,
+        );
         walk(
             source,
-            nc,
-            |c, st, m| each_value(c, st, m, |i, v| sel.observe(i, key(v))),
-            |_, _| {},
+            self.nc,
+            |c, st, m| {
+                let slot = RunStatus::FAILURES
+                    .iter()
+                    .position(|&f| f == st)
+                    .map_or(0, |i| i + 1);
+                counts[c][slot] += 1;
+                each_value(c, st, m, |i, v| {
+                    let col = &mut columns[i];
+                    col.n += 1;
+                    col.sum.add(v);
+                    col.max = col.max.max(Some(key(v)));
+                    sel.observe(i, key(v));
+                });
+                if SUBSETS[0](st) {
+                    range[c] = (range[c].0.min(m[0]), range[c].1.max(m[0]));
+                }
+            },
+            |status, rmse| {
+                for (p, &(a, b)) in pairs.iter().enumerate() {
+                    for (s, keep) in SUBSETS.iter().enumerate() {
+                        if keep(status[a]) && keep(status[b]) {
+                            let d = rmse[a] - rmse[b];
+                            let ps = &mut pair_sums[p][s];
+                            ps.n += 1;
+                            ps.sum += d;
+                            ps.a_wins += u64::from(d < 0.0);
+                            ps.b_wins += u64::from(d > 0.0);
+                        }
+                    }
+                }
+            },
         )?;
-        state.passes += 1;
-        state.peak_held = state.peak_held.max(sel.held());
-        more = sel.narrow()?;
+        self.state.passes = 1;
+        self.state.peak_held = self.sel.held();
+        for col in &mut self.columns {
+            col.mean = col.sum.sum() / col.n as f64;
+        }
+        self.want_ranks();
+        self.more = self.sel.narrow()?;
+        self.histograms = self
+            .range
+            .iter()
+            .map(|&(lo, hi)| Histogram::new(lo, hi, RMSE_BINS))
+            .collect();
+        Ok(())
     }
 
-    let stats_of = |i: usize| {
-        let col = &columns[i];
+    /// The ranks each column's quantiles need, handed to the selection.
+    fn want_ranks(&mut self) {
+        let mut wanted = Vec::new();
+        for (i, col) in self.columns.iter().enumerate() {
+            if col.n < 2 {
+                continue; // n = 0: NaN; n = 1: the value itself, the maximum.
+            }
+            for p in QUANTILES {
+                let h = (col.n - 1) as f64 * p;
+                let lo = h.floor() as u64;
+                for r in [lo, (lo + 1).min(col.n - 1)] {
+                    self.rank_of.entry((i, r)).or_insert_with(|| {
+                        wanted.push((i, r));
+                        wanted.len() - 1
+                    });
+                }
+            }
+        }
+        self.sel.want(wanted);
+    }
+
+    /// Pass 2: squares about the means, the histograms' counts, and the next digits.
+    fn second_pass(&mut self, source: &dyn FigureSource) -> Result<(), String> {
+        let (pairs, pair_sums) = (&self.pairs, &mut self.pair_sums);
+        let (columns, sel, histograms, more) = (
+            &mut self.columns,
+            &mut self.sel,
+            &mut self.histograms,
+            self.more,
+        );
+        walk(
+            source,
+            self.nc,
+            |c, st, m| {
+                each_value(c, st, m, |i, v| {
+                    let col = &mut columns[i];
+                    col.squares.add((v - col.mean) * (v - col.mean));
+                    if more {
+                        sel.observe(i, key(v));
+                    }
+                });
+                if SUBSETS[0](st) {
+                    histograms[c].add(m[0]);
+                }
+            },
+            |status, rmse| {
+                for (p, &(a, b)) in pairs.iter().enumerate() {
+                    for (s, keep) in SUBSETS.iter().enumerate() {
+                        if keep(status[a]) && keep(status[b]) {
+                            let ps = &mut pair_sums[p][s];
+                            let dev = rmse[a] - rmse[b] - pair_mean(ps);
+                            ps.squares += dev * dev;
+                        }
+                    }
+                }
+            },
+        )?;
+        self.state.passes = 2;
+        self.state.peak_held = self.state.peak_held.max(self.sel.held());
+        for col in &mut self.columns {
+            if col.n > 1 {
+                col.var = col.squares.sum() / (col.n as f64 - 1.0);
+            }
+        }
+        if self.more {
+            self.more = self.sel.narrow()?;
+        }
+        Ok(())
+    }
+
+    /// Passes 3…: the remaining digits.
+    fn remaining_passes(&mut self, source: &dyn FigureSource) -> Result<(), String> {
+        while self.more {
+            let sel = &mut self.sel;
+            walk(
+                source,
+                self.nc,
+                |c, st, m| each_value(c, st, m, |i, v| sel.observe(i, key(v))),
+                |_, _| {},
+            )?;
+            self.state.passes += 1;
+            self.state.peak_held = self.state.peak_held.max(self.sel.held());
+            self.more = self.sel.narrow()?;
+        }
+        Ok(())
+    }
+
+    /// The figures of column `i`.
+    fn metric_stats(&self, i: usize) -> MetricStats {
+        let col = &self.columns[i];
         let max = col.max.map_or(f64::NAN, unkey);
         let at = |r: usize| {
             if col.n == 1 {
                 max
             } else {
-                sel.value(rank_of[&(i, r as u64)])
+                self.sel.value(self.rank_of[&(i, r as u64)])
             }
         };
         let q = |p: f64| quantile_of(col.n as usize, p, at);
@@ -587,43 +440,49 @@ pub fn statistics(
             p99: q(QUANTILES[3]),
             max,
         }
-    };
-    let summaries = (0..nc)
-        .map(|c| {
-            let n: u64 = counts[c].iter().sum();
-            let n_failed: [u64; 4] = std::array::from_fn(|i| counts[c][i + 1]);
-            let over = |s: usize| -> Vec<MetricStats> {
-                (0..METRICS.len())
-                    .map(|k| stats_of(column_index(c, s, k)))
-                    .collect()
-            };
-            ControllerSummary::from_counts(c, n, counts[c][0], n_failed, over(0), over(1))
-        })
-        .collect();
-    let pairs = pairs
-        .iter()
-        .zip(&pair_sums)
-        .map(|(&(a, b), sums)| {
-            let cmp = |ps: &PairSums| {
-                Comparison::from_sums(ps.n, pair_mean(ps), ps.squares, ps.a_wins, ps.b_wins)
-            };
-            PairedSummary {
-                a,
-                b,
-                not_diverged: cmp(&sums[0]),
-                ok: cmp(&sums[1]),
-            }
-        })
-        .collect();
-    let rmse_histograms = histograms.iter().map(Histogram::bins).collect();
-    Ok((
+    }
+
+    fn into_statistics(self) -> Statistics {
+        let summaries = (0..self.nc)
+            .map(|c| {
+                let counts = &self.counts[c];
+                let n: u64 = counts.iter().sum();
+                let n_failed: [u64; 4] = std::array::from_fn(|i| counts[i + 1]);
+                let over = |s: usize| -> Vec<MetricStats> {
+                    (0..METRICS.len())
+                        .map(|k| self.metric_stats(column_index(c, s, k)))
+                        .collect()
+                };
+                ControllerSummary::from_counts(c, n, counts[0], n_failed, over(0), over(1))
+            })
+            .collect();
+        let pairs = self
+            .pairs
+            .iter()
+            .zip(&self.pair_sums)
+            .map(|(&(a, b), sums)| {
+                let cmp = |ps: &PairSums| {
+                    Comparison::from_sums(ps.n, pair_mean(ps), ps.squares, ps.a_wins, ps.b_wins)
+                };
+                PairedSummary {
+                    a,
+                    b,
+                    not_diverged: cmp(&sums[0]),
+                    ok: cmp(&sums[1]),
+                }
+            })
+            .collect();
         Statistics {
             summaries,
             pairs,
-            rmse_histograms,
-        },
-        state,
-    ))
+            rmse_histograms: self.histograms.iter().map(Histogram::bins).collect(),
+        }
+    }
+}
+
+/// The mean of a pair's differences.
+fn pair_mean(ps: &PairSums) -> f64 {
+    ps.sum / ps.n as f64
 }
 
 #[cfg(test)]
