@@ -1,11 +1,13 @@
 //! # pouch-montecarlo — the library behind `pouch-mc`
 //!
 //! - `pouch-mc [run] --samples N STUDY`: every controller on N sampled plants ([`uncertainty`],
-//!   [`runner`], [`stats`], [`tables`], [`plots`], [`study_run`]); `merge` joins shards
+//!   [`runner`], [`stats`], [`tables`], [`plots`], [`study_run`], the study file read once:
+//!   [`study_source`]); `merge` joins shards
 //!   ([`merge`]); output folders are locked, committed by their manifest ([`folder`]) and
 //!   checkpointed for `--resume` ([`checkpoint`]);
 //! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
-//!   ([`sweep`], [`gain_map`], [`gain_limits`], [`heatmap`]);
+//!   ([`sweep`], [`gain_map`] with its cells [`gain_map_cell`] and outputs [`gain_map_output`],
+//!   [`gain_limits`], [`heatmap`]);
 //! - `pouch-mc trace`: one nominal run's (or one replayed sample's) time series, §7 metrics and
 //!   §8 bound ([`trace`],
 //!   [`report`]);
@@ -20,6 +22,9 @@ pub mod fit_draw;
 pub mod folder;
 pub mod gain_limits;
 pub mod gain_map;
+pub mod gain_map_cell;
+pub mod gain_map_output;
+mod gain_map_runs;
 pub mod heatmap;
 pub mod mc_report;
 pub mod merge;
@@ -31,6 +36,7 @@ pub mod sensitivity;
 pub mod special;
 pub mod stats;
 pub mod study_run;
+pub mod study_source;
 pub mod sweep;
 pub mod tables;
 pub mod trace;

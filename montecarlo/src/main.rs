@@ -10,6 +10,7 @@ use clap::{Args, Parser, Subcommand};
 
 use pouch_montecarlo::report::{SampleReport, TraceReport};
 use pouch_montecarlo::study_run::{RunOptions, StudyResult, run_study};
+use pouch_montecarlo::study_source::StudySource;
 use pouch_montecarlo::{McError, gain_map, mc_report, merge, output, sensitivity, trace};
 use pouch_sim::study::Study;
 
@@ -411,8 +412,9 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
         checkpoint_every: args.checkpoint_every,
         note: if args.quiet { |_| {} } else { note },
     };
-    if Study::from_path(&study)?.sweep.is_some() {
-        let r = gain_map::run_map(&study, &opts, &interrupt)?;
+    let source = StudySource::read(&study)?;
+    if source.study.sweep.is_some() {
+        let r = gain_map::run_map(source, &opts, &interrupt)?;
         if !args.quiet {
             warn(&r.provenance.warnings);
         }
@@ -428,7 +430,7 @@ fn run(args: RunArgs) -> Result<ExitCode, McError> {
             ExitCode::from(130)
         });
     }
-    let r = run_study(&study, &opts, &interrupt)?;
+    let r = run_study(source, &opts, &interrupt)?;
     if !args.quiet {
         print_result(&r, &out.display().to_string(), args.json);
     }

@@ -20,6 +20,7 @@ use crate::checkpoint::{Checkpoint, RunIdentity, read_chunk};
 use crate::folder::{ResultFolder, read_manifest};
 use crate::runner::{RunError, progress_bar, run_range};
 use crate::stats::{ControllerSummary, Figures, PairedSummary, RunFigures, Statistics};
+use crate::study_source::StudySource;
 use crate::tables::{self, RunsWriter};
 use crate::uncertainty::{Sampler, Uncertainty};
 
@@ -244,13 +245,7 @@ fn io_kind_within(e: &(dyn std::error::Error + 'static)) -> std::io::ErrorKind {
 
 /// Reads the study at `path`; returns it with its text (for the provenance hash).
 pub(crate) fn read_study(path: &Path) -> Result<(Study, String), McError> {
-    let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| pouch_sim::StudyError::Read {
-        path: name.clone(),
-        source,
-    })?;
-    let study = Study::from_str(&text, &name)?;
-    Ok((study, text))
+    StudySource::read(path).map(|s| (s.study, s.text))
 }
 
 /// A rayon pool of `threads` workers (default: every core).
@@ -263,14 +258,13 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, M
         .map_err(|e| McError::Usage(format!("cannot start threads: {e}")))
 }
 
-/// Runs the study at `path`.
+/// Runs the study `source` (read once, by the caller).
 pub fn run_study(
-    path: &Path,
+    source: StudySource,
     opts: &RunOptions,
     interrupt: &AtomicBool,
 ) -> Result<StudyResult, McError> {
-    let name = path.display().to_string();
-    let (study, text) = read_study(path)?;
+    let StudySource { name, text, study } = source;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
     opts.check_counts()?;
     if let Some((k, n)) = opts.shard
