@@ -16,6 +16,28 @@ use crate::study_run::polars_err;
 
 /// `gain_map.parquet`: one row per (controller, cell).
 pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
+    let mut cols = cell_columns(r);
+    cols.extend(figure_columns(&r.cells));
+    let (study, cells) = (&r.study, &r.cells);
+    cols.push(Column::new(
+        "dominant_failure".into(),
+        cells
+            .iter()
+            .map(|s| s.dominant_failure().map(RunStatus::as_str))
+            .collect::<Vec<Option<&str>>>(),
+    ));
+    cols.push(Column::new(
+        "note".into(),
+        cells
+            .iter()
+            .map(|s| s.note(&study.classify))
+            .collect::<Vec<String>>(),
+    ));
+    DataFrame::new_infer_height(cols)
+}
+
+/// The columns that name each cell: its controller, position and swept knobs.
+fn cell_columns(r: &MapResult) -> Vec<Column> {
     let study = &r.study;
     let cells = &r.cells;
     let mut cols = vec![
@@ -43,6 +65,12 @@ pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
                 .collect::<Vec<_>>(),
         ));
     }
+    cols
+}
+
+/// The columns of each cell's figures: counts, fraction ok, RMSE, oscillation, §8 bound and
+/// prediction.
+fn figure_columns(cells: &[CellSummary]) -> Vec<Column> {
     let f = |name: &str, g: &dyn Fn(&CellSummary) -> f64| {
         Column::new(name.into(), cells.iter().map(g).collect::<Vec<f64>>())
     };
@@ -61,7 +89,7 @@ pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
             cells.iter().map(g).collect::<Vec<Option<bool>>>(),
         )
     };
-    cols.extend([
+    vec![
         f("fraction_ok", &|s| s.fraction_ok()),
         f("fraction_ok_low", &|s| s.fraction_ok_ci.0),
         f("fraction_ok_high", &|s| s.fraction_ok_ci.1),
@@ -91,22 +119,7 @@ pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
         }),
         b("predicted_stable", &|s| s.prediction.map(|p| p.stable())),
         b("agreement", &|s| s.agreement()),
-    ]);
-    cols.push(Column::new(
-        "dominant_failure".into(),
-        cells
-            .iter()
-            .map(|s| s.dominant_failure().map(RunStatus::as_str))
-            .collect::<Vec<Option<&str>>>(),
-    ));
-    cols.push(Column::new(
-        "note".into(),
-        cells
-            .iter()
-            .map(|s| s.note(&study.classify))
-            .collect::<Vec<String>>(),
-    ));
-    DataFrame::new_infer_height(cols)
+    ]
 }
 
 /// `gain_limits.parquet`: per controller, gain and setting of the other knobs.

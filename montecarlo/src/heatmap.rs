@@ -13,12 +13,15 @@
 use std::path::Path;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
+use plotters::style::text_anchor;
 
 use crate::McError;
 use crate::gain_limits::OK_SHARE;
 use crate::gain_map::{CellSummary, MapResult};
+use crate::sweep::Axis;
 
 /// One figure: which axes go across and up, and the cells at one setting of the others.
 struct Figure<'a> {
@@ -52,6 +55,39 @@ fn fmt(v: f64) -> String {
     }
 }
 
+/// Which axes of a controller's figures go across (the first gain, else the first axis) and
+/// up (`ts`, else another axis, if any), and the rest (one figure per setting of them).
+fn layout(axes: &[Axis]) -> (usize, Option<usize>, Vec<usize>) {
+    let x = axes.iter().position(|a| a.gain).unwrap_or(0);
+    let y = axes
+        .iter()
+        .position(|a| a.name == "ts")
+        .filter(|&i| i != x)
+        .or_else(|| (0..axes.len()).find(|&i| i != x));
+    let rest: Vec<usize> = (0..axes.len())
+        .filter(|&i| i != x && Some(i) != y)
+        .collect();
+    (x, y, rest)
+}
+
+/// A figure's title: the controller, the setting of the other axes, what is coloured (or that
+/// nothing is), and the samples per cell.
+fn title(kind: &str, label: &[String], none_ok: bool, n: &str) -> String {
+    format!(
+        "{kind}{}: {}, n = {n} per cell",
+        if label.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", label.join(", "))
+        },
+        if none_ok {
+            "NO OK CELL (≥ 95 % of samples ok)"
+        } else {
+            "p95 RMSE of ok cells, % of samples ok"
+        }
+    )
+}
+
 fn figures(r: &MapResult) -> Vec<Figure<'_>> {
     let mut out = Vec::new();
     for (c, axes) in r.sweep.axes.iter().enumerate() {
@@ -60,15 +96,7 @@ fn figures(r: &MapResult) -> Vec<Figure<'_>> {
             continue;
         }
         let kind = r.study.controllers[c].kind().id();
-        let x = axes.iter().position(|a| a.gain).unwrap_or(0);
-        let y = axes
-            .iter()
-            .position(|a| a.name == "ts")
-            .filter(|&i| i != x)
-            .or_else(|| (0..axes.len()).find(|&i| i != x));
-        let rest: Vec<usize> = (0..axes.len())
-            .filter(|&i| i != x && Some(i) != y)
-            .collect();
+        let (x, y, rest) = layout(axes);
         let mine: Vec<&CellSummary> = r.cells.iter().filter(|s| s.cell.controller == c).collect();
         // Settings of the remaining axes, in first-seen order.
         let mut settings: Vec<Vec<f64>> = Vec::new();
@@ -109,22 +137,9 @@ fn figures(r: &MapResult) -> Vec<Figure<'_>> {
             } else {
                 format!("_{}", label.join("_"))
             };
-            let n = cells_n(&cells);
             let none_ok = !cells.iter().any(|c| c.2.cell_ok);
             out.push(Figure {
-                title: format!(
-                    "{kind}{}: {}, n = {n} per cell",
-                    if label.is_empty() {
-                        String::new()
-                    } else {
-                        format!(" ({})", label.join(", "))
-                    },
-                    if none_ok {
-                        "NO OK CELL (≥ 95 % of samples ok)"
-                    } else {
-                        "p95 RMSE of ok cells, % of samples ok"
-                    }
-                ),
+                title: title(kind, &label, none_ok, &cells_n(&cells)),
                 file: format!("map_{}_{kind}{suffix}", c + 1),
                 x_name: axes[x].name.clone(),
                 x_values: xs.clone(),
@@ -187,20 +202,55 @@ fn three_digits(v: f64) -> String {
     format!("{v:.decimals$}")
 }
 
+/// The text of a drawing error.
+fn area_err<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> String {
+    e.to_string()
+}
+
+/// The chart of a figure: one unit square per cell.
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The colour scale, spanning the log10 p95 RMSE of the ok cells (none: both infinite).
+#[derive(Clone, Copy)]
+struct Scale {
+    lo: f64,
+    hi: f64,
+}
+
+impl Scale {
+    /// The scale of the ok cells of `f`; the others are not coloured at all.
+    fn of(f: &Figure) -> Self {
+        let logs: Vec<f64> = f
+            .cells
+            .iter()
+            .map(|c| cell_value(c.2))
+            .filter(|v| v.is_finite() && *v > 0.0)
+            .map(f64::log10)
+            .collect();
+        Self {
+            lo: logs.iter().copied().fold(f64::INFINITY, f64::min),
+            hi: logs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        }
+    }
+
+    /// The colour of `v` (a cell's [`cell_value`]): viridis on the log scale, grey for NaN.
+    fn colour(self, v: f64) -> RGBColor {
+        if !(v.is_finite() && v > 0.0) {
+            return RGBColor(215, 215, 215);
+        }
+        let t = if self.hi > self.lo {
+            ((v.log10() - self.lo) / (self.hi - self.lo)).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
+        ViridisRGB::get_color(t)
+    }
+}
+
 fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result<(), String> {
-    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-    root.fill(&WHITE).map_err(e)?;
+    root.fill(&WHITE).map_err(area_err)?;
     let (nx, ny) = (f.x_values.len() as f64, f.y_values.len() as f64);
-    // The colour scale spans the ok cells; the others are not coloured at all.
-    let logs: Vec<f64> = f
-        .cells
-        .iter()
-        .map(|c| cell_value(c.2))
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .map(f64::log10)
-        .collect();
-    let lo = logs.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = logs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let scale = Scale::of(f);
     let (plot, legend) = root.split_horizontally(root.dim_in_pixel().0 as i32 - 190);
     let mut chart = ChartBuilder::on(&plot)
         .caption(&f.title, ("sans-serif", 17))
@@ -208,7 +258,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
         .x_label_area_size(56)
         .y_label_area_size(72)
         .build_cartesian_2d(0f64..nx, 0f64..ny)
-        .map_err(e)?;
+        .map_err(area_err)?;
     chart
         .configure_mesh()
         .disable_mesh()
@@ -222,62 +272,88 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
         })
         .axis_desc_style(("sans-serif", 16))
         .draw()
-        .map_err(e)?;
-    let colour = |v: f64| {
-        if !(v.is_finite() && v > 0.0) {
-            return RGBColor(215, 215, 215);
-        }
-        let t = if hi > lo {
-            ((v.log10() - lo) / (hi - lo)).clamp(0.0, 1.0)
-        } else {
-            0.5
-        };
-        ViridisRGB::get_color(t)
-    };
+        .map_err(area_err)?;
+    draw_cells(&mut chart, f, scale)?;
+    draw_alpha_min(&mut chart, f)?;
+    // Cell labels last, over the α_min line.
+    draw_cell_labels(&mut chart, f, scale)?;
+    draw_grid_labels(&plot, &chart, f)?;
+    draw_legend(&legend, scale)?;
+    root.present().map_err(area_err)
+}
+
+/// Each cell's fill, and a red frame where it is predicted unstable.
+fn draw_cells<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    f: &Figure,
+    scale: Scale,
+) -> Result<(), String> {
     for (i, j, s) in &f.cells {
         let (x, y) = (*i as f64, *j as f64);
         chart
             .draw_series(std::iter::once(Rectangle::new(
                 [(x, y), (x + 1.0, y + 1.0)],
-                colour(cell_value(s)).filled(),
+                scale.colour(cell_value(s)).filled(),
             )))
-            .map_err(e)?;
+            .map_err(area_err)?;
         if s.prediction.is_some_and(|p| !p.stable()) {
             chart
                 .draw_series(std::iter::once(Rectangle::new(
                     [(x + 0.04, y + 0.04), (x + 0.96, y + 0.96)],
                     RED.stroke_width(3),
                 )))
-                .map_err(e)?;
+                .map_err(area_err)?;
         }
     }
-    // The §8 condition α > α_min, where α runs across.
-    if f.x_name == "alpha" {
-        for j in 0..f.y_values.len() {
-            let Some(a_min) = f
-                .cells
-                .iter()
-                .find(|c| c.1 == j)
-                .and_then(|c| c.2.bound.map(|b| b.alpha_min))
-            else {
-                continue;
-            };
-            if let Some(px) = position(&f.x_values, a_min) {
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        [(px, j as f64), (px, j as f64 + 1.0)],
-                        6,
-                        4,
-                        BLACK.stroke_width(3),
-                    ))
-                    .map_err(e)?;
-            }
+    Ok(())
+}
+
+/// The §8 condition α > α_min, where α runs across: a dashed line per row.
+fn draw_alpha_min<DB: DrawingBackend>(chart: &mut Chart<'_, DB>, f: &Figure) -> Result<(), String> {
+    if f.x_name != "alpha" {
+        return Ok(());
+    }
+    for j in 0..f.y_values.len() {
+        let Some(a_min) = f
+            .cells
+            .iter()
+            .find(|c| c.1 == j)
+            .and_then(|c| c.2.bound.map(|b| b.alpha_min))
+        else {
+            continue;
+        };
+        if let Some(px) = position(&f.x_values, a_min) {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(px, j as f64), (px, j as f64 + 1.0)],
+                    6,
+                    4,
+                    BLACK.stroke_width(3),
+                ))
+                .map_err(area_err)?;
         }
     }
-    // Cell labels last, over the α_min line.
+    Ok(())
+}
+
+/// A text style of `size` points, centred on its position.
+fn centred(size: u32) -> TextStyle<'static> {
+    TextStyle::from(("sans-serif", size).into_font()).pos(text_anchor::Pos::new(
+        text_anchor::HPos::Center,
+        text_anchor::VPos::Center,
+    ))
+}
+
+/// Each cell's % ok (with its failure letter and `!`) over its interval (with `?`), in white
+/// on dark fills.
+fn draw_cell_labels<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    f: &Figure,
+    scale: Scale,
+) -> Result<(), String> {
     for (i, j, s) in &f.cells {
         let (x, y) = (*i as f64, *j as f64);
-        let t = if v_brightness(colour(cell_value(s))) < 0.5 {
+        let t = if v_brightness(scale.colour(cell_value(s))) < 0.5 {
             WHITE
         } else {
             BLACK
@@ -298,47 +374,67 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
             100.0 * s.fraction_ok_ci.1,
             if straddles(s) { "?" } else { "" }
         );
-        let centred = |size: u32| {
-            TextStyle::from(("sans-serif", size).into_font())
-                .color(&t)
-                .pos(plotters::style::text_anchor::Pos::new(
-                    plotters::style::text_anchor::HPos::Center,
-                    plotters::style::text_anchor::VPos::Center,
-                ))
-        };
         chart
             .draw_series([
-                Text::new(label, (x + 0.5, y + 0.62), centred(14)),
-                Text::new(interval, (x + 0.5, y + 0.32), centred(11)),
+                Text::new(label, (x + 0.5, y + 0.62), centred(14).color(&t)),
+                Text::new(interval, (x + 0.5, y + 0.32), centred(11).color(&t)),
             ])
-            .map_err(e)?;
+            .map_err(area_err)?;
     }
-    // Grid labels under and beside the cells.
-    let label_style = TextStyle::from(("sans-serif", 13).into_font()).pos(
-        plotters::style::text_anchor::Pos::new(
-            plotters::style::text_anchor::HPos::Center,
-            plotters::style::text_anchor::VPos::Top,
-        ),
-    );
+    Ok(())
+}
+
+/// The grid values under and beside the cells.
+fn draw_grid_labels<DB: DrawingBackend>(
+    plot: &DrawingArea<DB, Shift>,
+    chart: &Chart<'_, DB>,
+    f: &Figure,
+) -> Result<(), String> {
+    let label_style = TextStyle::from(("sans-serif", 13).into_font()).pos(text_anchor::Pos::new(
+        text_anchor::HPos::Center,
+        text_anchor::VPos::Top,
+    ));
     for (i, v) in f.x_values.iter().enumerate() {
         let (px, py) = chart.backend_coord(&(i as f64 + 0.5, 0.0));
         plot.draw(&Text::new(fmt(*v), (px, py + 6), label_style.clone()))
-            .map_err(e)?;
+            .map_err(area_err)?;
     }
-    let ylabel = TextStyle::from(("sans-serif", 13).into_font()).pos(
-        plotters::style::text_anchor::Pos::new(
-            plotters::style::text_anchor::HPos::Right,
-            plotters::style::text_anchor::VPos::Center,
-        ),
-    );
+    let ylabel = TextStyle::from(("sans-serif", 13).into_font()).pos(text_anchor::Pos::new(
+        text_anchor::HPos::Right,
+        text_anchor::VPos::Center,
+    ));
     if !f.y_name.is_empty() {
         for (j, v) in f.y_values.iter().enumerate() {
             let (px, py) = chart.backend_coord(&(0.0, j as f64 + 0.5));
             plot.draw(&Text::new(fmt(*v), (px - 6, py), ylabel.clone()))
-                .map_err(e)?;
+                .map_err(area_err)?;
         }
     }
-    // Legend: the colour scale and the marks.
+    Ok(())
+}
+
+/// What the legend says under its colour bar.
+const LEGEND_NOTES: [&str; 12] = [
+    "colour: p95 RMSE (log),",
+    "  ok cells only",
+    "grey: not ok (< 95 %);",
+    "  letter = main failure",
+    "% = samples ok",
+    "[a–b] its 95 % interval,",
+    "  ? straddles 95 %",
+    "D diverged, O oscillating,",
+    "S saturated, T poor tracking",
+    "! disagrees with ρ",
+    "red: predicted unstable",
+    "dashes: α = α_min (§8)",
+];
+
+/// The legend: the colour scale with five ticks (none without an ok cell), and the marks.
+fn draw_legend<DB: DrawingBackend>(
+    legend: &DrawingArea<DB, Shift>,
+    scale: Scale,
+) -> Result<(), String> {
+    let Scale { lo, hi } = scale;
     let lg = legend.margin(40, 40, 10, 10);
     let (_, h) = lg.dim_in_pixel();
     let bar_h = (h as i32 - 250).max(60);
@@ -349,7 +445,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
             [(0, k), (22, k + 1)],
             ViridisRGB::get_color(t).filled(),
         ))
-        .map_err(e)?;
+        .map_err(area_err)?;
     }
     let small = ("sans-serif", 12).into_font();
     if hi.is_finite() {
@@ -368,32 +464,18 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
                 (26, y),
                 small.clone(),
             ))
-            .map_err(e)?;
+            .map_err(area_err)?;
         }
     }
-    let notes = [
-        "colour: p95 RMSE (log),",
-        "  ok cells only",
-        "grey: not ok (< 95 %);",
-        "  letter = main failure",
-        "% = samples ok",
-        "[a–b] its 95 % interval,",
-        "  ? straddles 95 %",
-        "D diverged, O oscillating,",
-        "S saturated, T poor tracking",
-        "! disagrees with ρ",
-        "red: predicted unstable",
-        "dashes: α = α_min (§8)",
-    ];
-    for (k, n) in notes.iter().enumerate() {
+    for (k, n) in LEGEND_NOTES.iter().enumerate() {
         lg.draw(&Text::new(
             *n,
             (0, bar_h + 14 + 18 * k as i32),
             small.clone(),
         ))
-        .map_err(e)?;
+        .map_err(area_err)?;
     }
-    root.present().map_err(e)
+    Ok(())
 }
 
 fn v_brightness(c: RGBColor) -> f64 {
