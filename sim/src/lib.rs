@@ -20,6 +20,7 @@
 //! | [`classify`] | §7+ | oscillating, saturated and poorly tracking runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
 //! | [`study`] | — | the TOML study file that describes one scenario |
+//! | [`study_sections`] | §5, §6 | its `[run]` and `[solver]` sections as written, with defaults |
 //! | [`files`], [`staging`], [`folder_lock`] | — | what the binaries write: unusable paths, result sets written whole, one writer per folder |
 //!
 //! Everything inside is SI (m, s, kg, N, Pa absolute); [`units`] converts mm and mbar gauge at
@@ -54,6 +55,7 @@ pub mod staging;
 pub mod step_rule;
 pub mod stepper;
 pub mod study;
+pub mod study_sections;
 pub mod tagged_table;
 pub mod theory;
 pub mod units;

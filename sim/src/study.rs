@@ -26,7 +26,7 @@
 
 use std::path::Path;
 
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
 use crate::classify::ClassifySettings;
 use crate::closed_loop::{CONTINUOUS_SAMPLE, MAX_ROWS, Scenario, TimeMode};
@@ -39,132 +39,9 @@ use crate::reference::Trajectory;
 use crate::theory::TheoryConstants;
 use crate::units::{m_to_mm, mm_to_m, pa_to_mbar_gauge};
 
-/// The reference kinds of MODEL.md §6.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TrajectoryKind {
-    /// Smoothed steps (Table 3).
-    Cubic,
-    /// 0.05 Hz sine.
-    Sine,
-    /// A constant position.
-    Hold,
-}
-
-/// Continuous or digital time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TimeKind {
-    /// Controller inside the right-hand side.
-    Continuous,
-    /// Sampled loop of `[digital]`.
-    Digital,
-}
-
-/// Disturbance kinds of MODEL.md §6.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DisturbanceKind {
-    /// None.
-    None,
-    /// `−0.2 ln(0.1 (1 + t))` N.
-    PaperLog,
-    /// `disturbance_amplitude`.
-    Constant,
-    /// `disturbance_amplitude` from `disturbance_time` on.
-    Step,
-    /// `disturbance_amplitude · sin(2π disturbance_frequency t)`.
-    Sine,
-    /// Bounded-rate random signal.
-    Random,
-}
-
-/// `[run]`: the scenario.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RunSection {
-    /// Run length, s; default 22 (cubic, hold) or 24 (sine).
-    pub duration: Option<f64>,
-    /// Controller enable time, s.
-    pub t_on: f64,
-    /// Reference kind.
-    pub trajectory: TrajectoryKind,
-    /// Reference amplitude (cubic step height, sine amplitude), mm.
-    pub amplitude: f64,
-    /// Sine frequency, Hz.
-    pub frequency: f64,
-    /// Time at which the reference starts moving, s.
-    pub trajectory_start: f64,
-    /// Position held by `hold`, mm.
-    pub hold_position: f64,
-    /// Continuous or digital time.
-    pub time: TimeKind,
-    /// Disturbance kind.
-    pub disturbance: DisturbanceKind,
-    /// Amplitude of constant, step, sine and random disturbances, N.
-    pub disturbance_amplitude: f64,
-    /// Time of the step, s.
-    pub disturbance_time: f64,
-    /// Frequency of the sine disturbance, Hz.
-    pub disturbance_frequency: f64,
-    /// Rate bound of the random disturbance, N/s.
-    pub disturbance_rate: f64,
-    /// Knot spacing of the random disturbance, s.
-    pub disturbance_spacing: f64,
-    /// Parameter-cycling amplitude (MODEL.md §6), 0 ≤ a < 1.
-    pub cycling: f64,
-    /// Lower set-point limit, mbar gauge.
-    pub p_min: f64,
-    /// Upper set-point limit, mbar gauge.
-    pub p_max: f64,
-    /// Calibration pressure before `t_on`, mbar gauge.
-    pub p_rest: f64,
-    /// Seed of sensor noise and random disturbances.
-    pub seed: u64,
-}
-
-impl Default for RunSection {
-    fn default() -> Self {
-        Self {
-            duration: None,
-            t_on: 4.0,
-            trajectory: TrajectoryKind::Cubic,
-            amplitude: 1.0,
-            frequency: 0.05,
-            trajectory_start: 4.0,
-            hold_position: 0.0,
-            time: TimeKind::Continuous,
-            disturbance: DisturbanceKind::PaperLog,
-            disturbance_amplitude: 0.1,
-            disturbance_time: 10.0,
-            disturbance_frequency: 0.5,
-            disturbance_rate: 0.2,
-            disturbance_spacing: 0.5,
-            cycling: 0.0,
-            p_min: 30.0,
-            p_max: 400.0,
-            p_rest: 150.0,
-            seed: 1,
-        }
-    }
-}
-
-/// `[solver]`: integrator settings.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SolverSection {
-    /// Longest integrator step, s: an upper bound on the step the engine chooses
-    /// ([`crate::step_rule`]); `None` leaves the step to the engine.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub step: Option<f64>,
-}
-
-impl SolverSection {
-    /// The upper bound, s (∞ when none is given).
-    pub fn longest_step(&self) -> f64 {
-        self.step.unwrap_or(f64::INFINITY)
-    }
-}
+pub use crate::study_sections::{
+    DisturbanceKind, RunSection, SolverSection, TimeKind, TrajectoryKind,
+};
 
 /// The file as written.
 #[derive(Debug, Clone, Deserialize)]
@@ -193,6 +70,63 @@ struct StudyFile {
     #[serde(default)]
     tune: Option<toml::Table>,
     sensitivity: Option<toml::Table>,
+}
+
+/// A section of the study at `path` that cannot be used, and why.
+fn invalid(path: &str, section: &str, message: String) -> StudyError {
+    StudyError::Invalid {
+        path: path.to_string(),
+        section: section.to_string(),
+        message,
+    }
+}
+
+impl StudyFile {
+    /// Checks each section on its own, in this order: `[run]`, `[digital]`, `[solver]`,
+    /// `[theory]`, `[classify]`, `[[controller]]` (at least one, each valid).
+    fn validate(&self, path: &str) -> Result<(), StudyError> {
+        let invalid = |section: &str, message: String| invalid(path, section, message);
+        self.run.validate().map_err(|m| invalid("run", m))?;
+        self.digital
+            .unwrap_or_default()
+            .validate()
+            .map_err(|(k, m)| invalid("digital", format!("`{k}` {m}")))?;
+        if let Some(step) = self.solver.step
+            && !(step.is_finite() && step > 0.0)
+        {
+            return Err(invalid(
+                "solver",
+                format!("`step` must be a finite number > 0, got {step}"),
+            ));
+        }
+        for (key, v) in [
+            ("epsilon", self.theory.epsilon),
+            ("k_i", self.theory.k_i),
+            ("k_j", self.theory.k_j),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid(
+                    "theory",
+                    format!("`{key}` must be a finite number > 0, got {v}"),
+                ));
+            }
+        }
+        self.classify
+            .validate()
+            .map_err(|(k, m)| invalid("classify", format!("`{k}` {m}")))?;
+        if self.controller.is_empty() {
+            return Err(invalid(
+                "controller",
+                "the study has no [[controller]]; add one with kind = \"nested\", \"simplified\" or \"pid\"".into(),
+            ));
+        }
+        for (i, c) in self.controller.iter().enumerate() {
+            c.validate().map_err(|(key, m)| {
+                invalid(&format!("controller.{}", i + 1), format!("`{key}` {m}"))
+            })?;
+        }
+        Ok(())
+    }
 }
 
 /// A validated study: everything needed to build each controller's [`Scenario`].
@@ -249,11 +183,7 @@ impl Study {
             path: path.to_string(),
             message: e.to_string().trim_end().to_string(),
         })?;
-        let invalid = |section: &str, message: String| StudyError::Invalid {
-            path: path.to_string(),
-            section: section.to_string(),
-            message,
-        };
+        let invalid = |section: &str, message: String| invalid(path, section, message);
         let model_params =
             merge_model(&file.plant, file.model.as_ref()).map_err(|m| invalid("model", m))?;
         let plant = file
@@ -263,51 +193,12 @@ impl Study {
         let model = model_params
             .resolve()
             .map_err(|e| invalid("model", e.to_string()))?;
-        validate_run(&file.run).map_err(|m| invalid("run", m))?;
-        let digital_given = file.digital.is_some();
-        let digital = file.digital.unwrap_or_default();
-        digital
-            .validate()
-            .map_err(|(k, m)| invalid("digital", format!("`{k}` {m}")))?;
-        if let Some(step) = file.solver.step
-            && !(step.is_finite() && step > 0.0)
-        {
-            return Err(invalid(
-                "solver",
-                format!("`step` must be a finite number > 0, got {step}"),
-            ));
-        }
-        for (key, v) in [
-            ("epsilon", file.theory.epsilon),
-            ("k_i", file.theory.k_i),
-            ("k_j", file.theory.k_j),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(
-                    "theory",
-                    format!("`{key}` must be a finite number > 0, got {v}"),
-                ));
-            }
-        }
-        file.classify
-            .validate()
-            .map_err(|(k, m)| invalid("classify", format!("`{k}` {m}")))?;
-        if file.controller.is_empty() {
-            return Err(invalid(
-                "controller",
-                "the study has no [[controller]]; add one with kind = \"nested\", \"simplified\" or \"pid\"".into(),
-            ));
-        }
-        for (i, c) in file.controller.iter().enumerate() {
-            c.validate().map_err(|(key, m)| {
-                invalid(&format!("controller.{}", i + 1), format!("`{key}` {m}"))
-            })?;
-        }
+        file.validate(path)?;
         let study = Study {
             path: path.to_string(),
             run: file.run,
-            digital,
-            digital_given,
+            digital: file.digital.unwrap_or_default(),
+            digital_given: file.digital.is_some(),
             solver: file.solver,
             theory: file.theory,
             classify: file.classify,
@@ -321,51 +212,52 @@ impl Study {
             tune: file.tune,
             sensitivity: file.sensitivity,
         };
-        if study.duration() < study.run.t_on {
+        study.check_whole()?;
+        Ok(study)
+    }
+
+    /// The checks of the sections together: `t_on` within the run, the digital loop within
+    /// the run, each PID's `p_mid` within the set-point limits, pressures above vacuum and the
+    /// reference within the stroke, and the run's size.
+    fn check_whole(&self) -> Result<(), StudyError> {
+        let invalid = |section: &str, message: String| invalid(&self.path, section, message);
+        if self.duration() < self.run.t_on {
             return Err(invalid(
                 "run",
                 format!(
                     "`t_on` = {} is after the end of the run ({} s)",
-                    study.run.t_on,
-                    study.duration()
+                    self.run.t_on,
+                    self.duration()
                 ),
             ));
         }
-        if let TimeKind::Digital = study.run.time {
-            study
-                .digital
-                .fits_in(study.duration())
+        if let TimeKind::Digital = self.run.time {
+            self.digital
+                .fits_in(self.duration())
                 .map_err(|(k, m)| invalid("digital", format!("`{k}` {m}")))?;
         }
-        for (i, c) in study.controllers.iter().enumerate() {
+        for (i, c) in self.controllers.iter().enumerate() {
             if let ControllerSpec::Pid(g) = c
-                && !(study.run.p_min..=study.run.p_max).contains(&g.p_mid)
+                && !(self.run.p_min..=self.run.p_max).contains(&g.p_mid)
             {
                 return Err(invalid(
                     &format!("controller.{}", i + 1),
                     format!(
                         "`p_mid` = {} mbar is outside the set-point limits [{}, {}] mbar",
-                        g.p_mid, study.run.p_min, study.run.p_max
+                        g.p_mid, self.run.p_min, self.run.p_max
                     ),
                 ));
             }
         }
-        study
-            .check_physical_range()
-            .map_err(|m| invalid("run", m))?;
-        study.check_size()?;
-        Ok(study)
+        self.check_physical_range().map_err(|m| invalid("run", m))?;
+        self.check_size()
     }
 
     /// Refuses a run that would not end in reasonable time or memory rather than leave it to
     /// hang: more than [`MAX_ROWS`] recorded samples, [`MAX_STEPS`] integrator steps or
     /// [`MAX_KNOTS`] knots of a random disturbance.
     fn check_size(&self) -> Result<(), StudyError> {
-        let invalid = |section: &str, message: String| StudyError::Invalid {
-            path: self.path.clone(),
-            section: section.to_string(),
-            message,
-        };
+        let invalid = |section: &str, message: String| invalid(&self.path, section, message);
         let study = self;
         let sample = match study.run.time {
             // Control updates are bounded by `DigitalSettings::fits_in`.
@@ -626,50 +518,6 @@ pub const MAX_STEPS: f64 = 1e7;
 
 /// The most knots of a random disturbance (`duration / disturbance_spacing`): 800 kB a run.
 pub const MAX_KNOTS: f64 = 1e5;
-
-fn validate_run(r: &RunSection) -> Result<(), String> {
-    let positive = |key: &str, v: f64| {
-        if v.is_finite() && v > 0.0 {
-            Ok(())
-        } else {
-            Err(format!("`{key}` must be a finite number > 0, got {v}"))
-        }
-    };
-    let nonneg = |key: &str, v: f64| {
-        if v.is_finite() && v >= 0.0 {
-            Ok(())
-        } else {
-            Err(format!("`{key}` must be a finite number >= 0, got {v}"))
-        }
-    };
-    if let Some(d) = r.duration {
-        positive("duration", d)?;
-    }
-    nonneg("t_on", r.t_on)?;
-    nonneg("amplitude", r.amplitude)?;
-    positive("frequency", r.frequency)?;
-    nonneg("trajectory_start", r.trajectory_start)?;
-    nonneg("disturbance_time", r.disturbance_time)?;
-    nonneg("disturbance_frequency", r.disturbance_frequency)?;
-    nonneg("disturbance_rate", r.disturbance_rate)?;
-    positive("disturbance_spacing", r.disturbance_spacing)?;
-    if !r.disturbance_amplitude.is_finite() {
-        return Err("`disturbance_amplitude` must be finite".into());
-    }
-    if !(0.0..1.0).contains(&r.cycling) {
-        return Err(format!("`cycling` must be in [0, 1), got {}", r.cycling));
-    }
-    if !(r.p_min.is_finite() && r.p_max.is_finite() && r.p_min < r.p_max) {
-        return Err(format!(
-            "`p_min` ({}) must be below `p_max` ({})",
-            r.p_min, r.p_max
-        ));
-    }
-    if !r.p_rest.is_finite() {
-        return Err("`p_rest` must be finite".into());
-    }
-    Ok(())
-}
 
 #[cfg(test)]
 mod tests {
