@@ -8,10 +8,15 @@
 //! intervals use, [`posterior`] samples the fit's posterior with the ensemble MCMC of
 //! [`ensemble`] and the checks of [`diagnostics`], [`validate`] checks a fit against held-out
 //! recordings, [`report`] draws and tabulates a fit, [`grid`] is the article's one-parameter
-//! grid search, [`synth`] makes synthetic recordings.
+//! grid search, [`synth`] makes synthetic recordings; [`cmd_fit`], [`cmd_grid`],
+//! [`cmd_validate`] and [`cmd_simulate`] are the steps of each `pouch-id` subcommand.
 #![warn(missing_docs)]
 
 pub mod cli;
+pub mod cmd_fit;
+pub mod cmd_grid;
+pub mod cmd_simulate;
+pub mod cmd_validate;
 pub mod data;
 pub mod diagnostics;
 pub mod ensemble;
