@@ -11,8 +11,10 @@
 
 use std::path::Path;
 
-use polars::prelude::{CsvReadOptions, DataType, SerReader};
 use pouch_sim::Plant;
+
+use crate::recording_csv::CsvTable;
+pub use crate::recording_csv::{delimiter_of, normalized_header};
 
 /// One recording in SI.
 #[derive(Debug, Clone, PartialEq)]
@@ -182,299 +184,32 @@ fn as_written(v: f64) -> f64 {
     format!("{v:.11e}").parse().unwrap_or(v)
 }
 
-fn scale_of(quantity: &str, unit: &str) -> Option<f64> {
-    match (quantity, unit) {
-        ("t", "s") => Some(1.0),
-        ("t", "ms") => Some(1e-3),
-        ("x", "m") => Some(1.0),
-        ("x", "mm") => Some(1e-3),
-        ("x", "um") => Some(1e-6),
-        ("p", "pa") => Some(1.0),
-        ("p", "kpa") => Some(1e3),
-        ("p", "mbar") => Some(100.0),
-        ("p", "bar") => Some(1e5),
-        _ => None,
-    }
-}
-
-fn known_units(quantity: &str) -> &'static str {
-    match quantity {
-        "t" => "s, ms",
-        "x" => "m, mm, um",
-        _ => "pa, kpa, mbar, bar (gauge)",
-    }
-}
-
-/// The delimiter of a recording, from its header line: `;` if it has one, else a tab if it has
-/// one, else `,`.
-pub fn delimiter_of(header: &str) -> char {
-    if header.contains(';') {
-        ';'
-    } else if header.contains('\t') {
-        '\t'
-    } else {
-        ','
-    }
-}
-
-/// A header as the columns are matched: lower case, a unit in brackets or parentheses at the
-/// end (`t [s]`, `x (mm)`, `p1 cmd [mbar]`) joined with `_`, spaces and dashes made `_`:
-/// `t_s`, `x_mm`, `p1_cmd_mbar`.
-pub fn normalized_header(h: &str) -> String {
-    let lower = h.trim().to_ascii_lowercase();
-    let (name, unit) = match lower
-        .strip_suffix(']')
-        .and_then(|s| s.rsplit_once('['))
-        .or_else(|| lower.strip_suffix(')').and_then(|s| s.rsplit_once('(')))
-    {
-        Some((name, unit)) => (name.trim().to_string(), Some(unit.trim().to_string())),
-        None => (lower.clone(), None),
-    };
-    let name: String = name
-        .chars()
-        .map(|c| if c == ' ' || c == '-' { '_' } else { c })
-        .collect();
-    let name = name.trim_matches('_').to_string();
-    match unit {
-        // µm as users write it.
-        Some(u) => format!("{name}_{}", u.replace(['µ', 'μ'], "u")),
-        None => name,
-    }
-}
-
 /// Reads and checks a recording; pressures become absolute with `p_atm`.
 ///
 /// Positions more than [`STROKE_SLACK`] strokes beyond `plant`'s stroke ends are refused.
 pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError> {
     let p_atm = plant.p_atm;
     let name = path.display().to_string();
-    let read_err = |message: String| DataError::Read {
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::Read {
         path: name.clone(),
-        message,
-    };
-    // The file is read here, its blank and `#` comment lines dropped (the CSV reader would take
-    // a blank line for a row of empty cells), its delimiter detected from the header line
-    // ([`delimiter_of`]), each row re-joined with commas (decimal commas made points where the
-    // delimiter is `;`), and its rows' field counts checked against the header's, so that errors
-    // name lines of the file rather than rows in the CSV reader's terms (recordings are plain
-    // numbers: no quoted fields). `data_lines[i]` is the file line of data row `i`.
-    let text = std::fs::read_to_string(path).map_err(|e| read_err(format!("cannot read: {e}")))?;
-    let mut kept = String::with_capacity(text.len());
-    let mut data_lines: Vec<usize> = Vec::new();
-    let mut fields = None;
-    let mut delimiter = ',';
-    for (i, l) in text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
-    {
-        if fields.is_none() {
-            delimiter = delimiter_of(l);
-        }
-        let cells: Vec<String> = l
-            .split(delimiter)
-            .map(|c| {
-                let c = c.trim();
-                if delimiter == ';' && fields.is_some() {
-                    c.replace(',', ".")
-                } else {
-                    c.to_string()
-                }
-            })
-            .collect();
-        let n = cells.len();
-        match fields {
-            None => {
-                // A header naming one column twice: named as in the file (the CSV reader would
-                // rename the second to `<name>_duplicated_0`, a name the file does not have).
-                let names: Vec<&str> = l.split(',').map(str::trim).collect();
-                if let Some((k, dup)) = names
-                    .iter()
-                    .enumerate()
-                    .find(|(k, h)| names[..*k].contains(h))
-                {
-                    return Err(read_err(format!(
-                        "line {}: column `{dup}` appears twice in the header (fields {} and {})",
-                        i + 1,
-                        names.iter().position(|h| h == dup).unwrap_or(0) + 1,
-                        k + 1
-                    )));
-                }
-                fields = Some(n)
-            }
-            Some(m) if n != m => {
-                return Err(read_err(format!(
-                    "line {} has {n} fields, the header has {m} (delimiter `{}`)",
-                    i + 1,
-                    if delimiter == '\t' {
-                        "tab".to_string()
-                    } else {
-                        delimiter.to_string()
-                    }
-                )));
-            }
-            Some(_) => data_lines.push(i + 1),
-        }
-        kept.push_str(&cells.join(","));
-        kept.push('\n');
-    }
-    let line_of = |i: usize| data_lines.get(i).copied().unwrap_or(i + 2);
-    let df = CsvReadOptions::default()
-        .with_has_header(true)
-        .with_infer_schema_length(Some(0))
-        .into_reader_with_file_handle(std::io::Cursor::new(kept.into_bytes()))
-        .finish()
-        .map_err(|e| read_err(e.to_string()))?;
-    let headers: Vec<String> = df
-        .get_column_names()
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    // Find a column for a quantity by its prefix (e.g. "p1_cmd"), with a unit suffix.
-    let find = |prefix: &str, quantity: &str| -> Result<Option<(String, f64)>, DataError> {
-        let mut found: Option<(String, f64)> = None;
-        for h in &headers {
-            let lower = normalized_header(h);
-            if let Some(unit) = lower.strip_prefix(&format!("{prefix}_")) {
-                if (prefix == "p1" || prefix == "p2") && unit.starts_with("cmd_") {
-                    continue;
-                }
-                let Some(scale) = scale_of(quantity, unit) else {
-                    return Err(DataError::UnknownUnit {
-                        path: name.clone(),
-                        column: h.clone(),
-                        unit: unit.to_string(),
-                        known: known_units(quantity).to_string(),
-                    });
-                };
-                if let Some((first, _)) = &found {
-                    return Err(DataError::AmbiguousColumn {
-                        path: name.clone(),
-                        what: prefix.to_string(),
-                        first: first.clone(),
-                        second: h.clone(),
-                    });
-                }
-                found = Some((h.clone(), scale));
-            }
-        }
-        Ok(found)
-    };
-    let need = |prefix: &str, quantity: &str, example: &str| -> Result<(String, f64), DataError> {
-        find(prefix, quantity)?.ok_or_else(|| DataError::MissingColumn {
-            path: name.clone(),
-            what: prefix.to_string(),
-            example: example.to_string(),
-        })
-    };
-    let t_col = need("t", "t", "t_s")?;
-    let x_col = need("x", "x", "x_mm")?;
-    let c1_col = need("p1_cmd", "p", "p1_cmd_mbar")?;
-    let c2_col = need("p2_cmd", "p", "p2_cmd_mbar")?;
-    let m1 = find("p1", "p")?;
-    let m2 = find("p2", "p")?;
-    let values = |(col, scale): &(String, f64)| -> Result<Vec<f64>, DataError> {
-        let s = df.column(col).map_err(|e| read_err(e.to_string()))?;
-        let s = s
-            .cast(&DataType::String)
-            .map_err(|e| read_err(e.to_string()))?;
-        let ca = s.str().map_err(|e| read_err(e.to_string()))?;
-        (0..ca.len())
-            .map(|i| (i, ca.get(i)))
-            .map(|(i, v)| {
-                let bad = |problem: &str| DataError::BadCell {
-                    path: name.clone(),
-                    line: line_of(i),
-                    column: col.clone(),
-                    problem: problem.to_string(),
-                };
-                let v = v
-                    .map(str::trim)
-                    .filter(|v| !v.is_empty())
-                    .ok_or_else(|| bad("empty cell"))?;
-                let x: f64 = v
-                    .parse()
-                    .map_err(|_| bad(&format!("`{v}` is not a number")))?;
-                if x.is_finite() {
-                    Ok(x * scale)
-                } else {
-                    Err(bad(&format!("`{v}` is not finite")))
-                }
-            })
-            .collect()
-    };
-    let t = values(&t_col)?;
-    if t.len() < MIN_ROWS {
-        return Err(DataError::TooFewRows {
-            path: name.clone(),
-            rows: t.len(),
-            min: MIN_ROWS,
-        });
-    }
-    for i in 1..t.len() {
-        if t[i] <= t[i - 1] {
-            return Err(DataError::TimeNotIncreasing {
-                path: name.clone(),
-                line: line_of(i),
-                column: t_col.0.clone(),
-                t: as_written(t[i] / t_col.1),
-                previous: as_written(t[i - 1] / t_col.1),
-            });
-        }
-    }
-    check_timing(&t, &name, &t_col, &line_of)?;
-    let x = values(&x_col)?;
-    // A position beyond the stroke cannot be fitted; far beyond, the unit is likely wrong.
-    let (lo, hi) = (plant.x_min(), plant.x_max());
-    let slack = STROKE_SLACK * plant.stroke;
-    if let Some(i) = x.iter().position(|&v| v < lo - slack || v > hi + slack) {
-        return Err(DataError::BadCell {
-            path: name.clone(),
-            line: line_of(i),
-            column: x_col.0.clone(),
-            problem: format!(
-                "position {} mm lies beyond the stroke ({:.3}..{:.3} mm from the calibration \
-                 point): is the column's unit right, or the plant's `stroke` and `x0`?",
-                x[i] * 1e3,
-                lo * 1e3,
-                hi * 1e3
-            ),
-        });
-    }
-    let below_vacuum = |col: &(String, f64), v: &[f64]| -> Result<(), DataError> {
-        match v.iter().position(|&g| p_atm + g < 0.0) {
-            Some(i) => Err(DataError::BadCell {
-                path: name.clone(),
-                line: line_of(i),
-                column: col.0.clone(),
-                problem: format!(
-                    "{} mbar gauge is below vacuum ({} mbar): is the column's unit right?",
-                    v[i] / 100.0,
-                    -p_atm / 100.0
-                ),
-            }),
-            None => Ok(()),
-        }
-    };
-    let (c1, c2) = (values(&c1_col)?, values(&c2_col)?);
-    below_vacuum(&c1_col, &c1)?;
-    below_vacuum(&c2_col, &c2)?;
+        message: format!("cannot read: {e}"),
+    })?;
+    let table = CsvTable::parse(&text, &name)?;
+    let t_col = table.need("t", "t", "t_s")?;
+    let x_col = table.need("x", "x", "x_mm")?;
+    let c1_col = table.need("p1_cmd", "p", "p1_cmd_mbar")?;
+    let c2_col = table.need("p2_cmd", "p", "p2_cmd_mbar")?;
+    let m1 = table.find("p1", "p")?;
+    let m2 = table.find("p2", "p")?;
+    let t = table.values(&t_col)?;
+    check_times(&t, &table, &t_col)?;
+    let x = table.values(&x_col)?;
+    check_positions(&x, plant, &table, &x_col)?;
+    let (c1, c2) = (table.values(&c1_col)?, table.values(&c2_col)?);
+    below_vacuum(p_atm, &table, &c1_col, &c1)?;
+    below_vacuum(p_atm, &table, &c2_col, &c2)?;
     // Then the regulators' range (below vacuum is named as such first).
-    for (col, v) in [(&c1_col, &c1), (&c2_col, &c2)] {
-        let (lo, hi) = SET_POINT_RANGE_MBAR;
-        if let Some(i) = v.iter().position(|&g| !(lo..=hi).contains(&(g / 100.0))) {
-            return Err(DataError::BadCell {
-                path: name.clone(),
-                line: line_of(i),
-                column: col.0.clone(),
-                problem: format!(
-                    "set point {} mbar gauge is outside the regulators' range ({lo}..{hi} mbar, \
-                     MODEL.md §5): is the column's unit right?",
-                    as_written(v[i] / 100.0)
-                ),
-            });
-        }
-    }
+    check_set_point_range(&table, [(&c1_col, &c1), (&c2_col, &c2)])?;
     let cmd = c1
         .iter()
         .zip(&c2)
@@ -482,9 +217,9 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
         .collect();
     let p = match (m1, m2) {
         (Some(a), Some(b)) => {
-            let (a_values, b_values) = (values(&a)?, values(&b)?);
-            below_vacuum(&a, &a_values)?;
-            below_vacuum(&b, &b_values)?;
+            let (a_values, b_values) = (table.values(&a)?, table.values(&b)?);
+            below_vacuum(p_atm, &table, &a, &a_values)?;
+            below_vacuum(p_atm, &table, &b, &b_values)?;
             let (a, b) = (a_values, b_values);
             Some([
                 a.iter().map(|v| p_atm + v).collect(),
@@ -500,6 +235,103 @@ pub fn read_recording(path: &Path, plant: &Plant) -> Result<Recording, DataError
         x,
         p,
     })
+}
+
+/// Refuses sample times (s) that are too few ([`MIN_ROWS`]), do not increase, or jump
+/// ([`check_timing`]).
+fn check_times(t: &[f64], table: &CsvTable, t_col: &(String, f64)) -> Result<(), DataError> {
+    let name = &table.name;
+    if t.len() < MIN_ROWS {
+        return Err(DataError::TooFewRows {
+            path: name.clone(),
+            rows: t.len(),
+            min: MIN_ROWS,
+        });
+    }
+    for i in 1..t.len() {
+        if t[i] <= t[i - 1] {
+            return Err(DataError::TimeNotIncreasing {
+                path: name.clone(),
+                line: table.line_of(i),
+                column: t_col.0.clone(),
+                t: as_written(t[i] / t_col.1),
+                previous: as_written(t[i - 1] / t_col.1),
+            });
+        }
+    }
+    check_timing(t, name, t_col, &|i| table.line_of(i))
+}
+
+/// Refuses a position (m) beyond the stroke of `plant` by more than [`STROKE_SLACK`] strokes:
+/// it cannot be fitted, and far beyond, the unit is likely wrong.
+fn check_positions(
+    x: &[f64],
+    plant: &Plant,
+    table: &CsvTable,
+    x_col: &(String, f64),
+) -> Result<(), DataError> {
+    let (lo, hi) = (plant.x_min(), plant.x_max());
+    let slack = STROKE_SLACK * plant.stroke;
+    if let Some(i) = x.iter().position(|&v| v < lo - slack || v > hi + slack) {
+        return Err(DataError::BadCell {
+            path: table.name.clone(),
+            line: table.line_of(i),
+            column: x_col.0.clone(),
+            problem: format!(
+                "position {} mm lies beyond the stroke ({:.3}..{:.3} mm from the calibration \
+                 point): is the column's unit right, or the plant's `stroke` and `x0`?",
+                x[i] * 1e3,
+                lo * 1e3,
+                hi * 1e3
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Refuses a gauge pressure (Pa) of column `col` below vacuum at `p_atm`.
+fn below_vacuum(
+    p_atm: f64,
+    table: &CsvTable,
+    col: &(String, f64),
+    v: &[f64],
+) -> Result<(), DataError> {
+    match v.iter().position(|&g| p_atm + g < 0.0) {
+        Some(i) => Err(DataError::BadCell {
+            path: table.name.clone(),
+            line: table.line_of(i),
+            column: col.0.clone(),
+            problem: format!(
+                "{} mbar gauge is below vacuum ({} mbar): is the column's unit right?",
+                v[i] / 100.0,
+                -p_atm / 100.0
+            ),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Refuses a set point (gauge Pa) outside the regulators' [`SET_POINT_RANGE_MBAR`].
+fn check_set_point_range(
+    table: &CsvTable,
+    set_points: [(&(String, f64), &Vec<f64>); 2],
+) -> Result<(), DataError> {
+    for (col, v) in set_points {
+        let (lo, hi) = SET_POINT_RANGE_MBAR;
+        if let Some(i) = v.iter().position(|&g| !(lo..=hi).contains(&(g / 100.0))) {
+            return Err(DataError::BadCell {
+                path: table.name.clone(),
+                line: table.line_of(i),
+                column: col.0.clone(),
+                problem: format!(
+                    "set point {} mbar gauge is outside the regulators' range ({lo}..{hi} mbar, \
+                     MODEL.md §5): is the column's unit right?",
+                    as_written(v[i] / 100.0)
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Noise standard deviation of a channel, from its second differences.

@@ -28,6 +28,7 @@ pub mod posterior;
 pub mod problem;
 pub mod provenance;
 pub mod quantization;
+mod recording_csv;
 pub mod report;
 pub mod synth;
 pub mod validate;

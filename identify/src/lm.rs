@@ -213,6 +213,83 @@ impl LevenbergMarquardt {
         }
     }
 
+    /// The free parameters that move this step: a parameter on a bound whose descent
+    /// direction (the gradient `Jᵀr` at `k`) leaves the box stays there (the active set of a
+    /// projected method), and the others' step is then the box's own.
+    fn moving(
+        &self,
+        j: &DMatrix<f64>,
+        r: &DVector<f64>,
+        theta: &[f64],
+        free: &[usize],
+    ) -> Vec<usize> {
+        free.iter()
+            .copied()
+            .filter(|&k| {
+                let g_k = j.column(k).dot(r);
+                let at_lower = theta[k] <= self.lower[k] && g_k > 0.0;
+                let at_upper = theta[k] >= self.upper[k] && g_k < 0.0;
+                !(at_lower || at_upper)
+            })
+            .collect()
+    }
+
+    /// The damped Gauss–Newton step `(JᵀJ + λ diag JᵀJ) δ = −Jᵀr` (diagonal floored at
+    /// 1e-12), its longest component capped at [`MAX_STEP`]; zero if the system is singular.
+    fn damped_step(&self, jtj: &DMatrix<f64>, g: &DVector<f64>) -> DVector<f64> {
+        let mut a = jtj.clone();
+        for d in 0..g.len() {
+            a[(d, d)] += self.lambda * jtj[(d, d)].max(1e-12);
+        }
+        let mut delta = a
+            .lu()
+            .solve(&(-g))
+            .unwrap_or_else(|| DVector::zeros(g.len()));
+        let longest = delta.amax();
+        if longest > MAX_STEP {
+            delta *= MAX_STEP / longest;
+        }
+        delta
+    }
+
+    /// Whether the fit is converged: the predicted decrease of the damped step is below
+    /// `threshold`, and — since a large λ shrinks the step, and with it the predicted decrease,
+    /// wherever the solver stands — so is the undamped (Gauss–Newton) step's when λ > 1.
+    fn nothing_left(&self, jtj: &DMatrix<f64>, g: &DVector<f64>, threshold: f64) -> bool {
+        self.last_predicted < threshold
+            && (self.lambda <= 1.0 || {
+                let mut a0 = jtj.clone();
+                for d in 0..g.len() {
+                    a0[(d, d)] += 1e-12 * jtj[(d, d)].max(1e-12);
+                }
+                a0.lu()
+                    .solve(&(-g))
+                    .is_none_or(|d0| predicted_decrease(jtj, g, &d0) < threshold)
+            })
+    }
+
+    /// Takes a trial point that lowered the cost from `cost` to `c` (its residuals `rt` and
+    /// Jacobian `jt`): λ falls tenfold when the gain ratio exceeds 0.75, doubles below 0.25.
+    fn accept(&mut self, cost: f64, c: f64, rt: Vec<f64>, jt: Option<DMatrix<f64>>) {
+        let gain = (cost - c) / self.last_predicted;
+        self.residuals = rt;
+        self.jacobian = jt;
+        if gain > 0.75 {
+            self.lambda = (self.lambda / 10.0).max(1e-12);
+        } else if gain < 0.25 {
+            self.lambda *= 2.0;
+        }
+        self.growth = 2.0;
+    }
+
+    /// Refuses a trial point that did not lower the cost (or could not be simulated): the
+    /// point stays, with its Jacobian `j`, and λ grows by a factor that doubles each time.
+    fn reject(&mut self, j: DMatrix<f64>) {
+        self.jacobian = Some(j);
+        self.lambda *= self.growth;
+        self.growth *= 2.0;
+    }
+
     /// Indices of the free parameters.
     fn free(&self, n: usize) -> Vec<usize> {
         (0..n).filter(|k| !self.fixed.contains(k)).collect()
@@ -227,6 +304,12 @@ impl LevenbergMarquardt {
 
 fn cost_of(r: &[f64]) -> f64 {
     0.5 * r.iter().map(|v| v * v).sum::<f64>()
+}
+
+/// The decrease of the cost `½|r|²` that the linear model predicts for step `delta`:
+/// `−(gᵀδ + ½ δᵀ JᵀJ δ)`.
+fn predicted_decrease(jtj: &DMatrix<f64>, g: &DVector<f64>, delta: &DVector<f64>) -> f64 {
+    -(g.dot(delta) + 0.5 * delta.dot(&(jtj * delta)))
 }
 
 fn err(e: SimFailure) -> Error {
@@ -275,18 +358,7 @@ impl<P: LeastSquares> Solver<P, LmState> for LevenbergMarquardt {
             })?,
         };
         let r = DVector::from_column_slice(&self.residuals);
-        // A parameter on a bound whose descent direction leaves the box stays there this step
-        // (the active set of a projected method): the others' step is then the box's own.
-        let moving: Vec<usize> = free
-            .iter()
-            .copied()
-            .filter(|&k| {
-                let g_k = j.column(k).dot(&r);
-                let at_lower = theta[k] <= self.lower[k] && g_k > 0.0;
-                let at_upper = theta[k] >= self.upper[k] && g_k < 0.0;
-                !(at_lower || at_upper)
-            })
-            .collect();
+        let moving = self.moving(&j, &r, &theta, &free);
         if moving.is_empty() {
             // Nothing can move (every parameter held or pressed against its bound, as in the
             // profile of a one-parameter fit): the point is the answer.
@@ -299,35 +371,11 @@ impl<P: LeastSquares> Solver<P, LmState> for LevenbergMarquardt {
         let jf = DMatrix::from_fn(j.nrows(), moving.len(), |i, c| j[(i, moving[c])]);
         let jtj = jf.transpose() * &jf;
         let g = jf.transpose() * &r;
-        let mut a = jtj.clone();
-        for d in 0..moving.len() {
-            a[(d, d)] += self.lambda * jtj[(d, d)].max(1e-12);
-        }
-        let mut delta = a
-            .lu()
-            .solve(&(-&g))
-            .unwrap_or_else(|| DVector::zeros(moving.len()));
-        let longest = delta.amax();
-        if longest > MAX_STEP {
-            delta *= MAX_STEP / longest;
-        }
-        self.last_predicted = -(g.dot(&delta) + 0.5 * delta.dot(&(&jtj * &delta)));
+        let delta = self.damped_step(&jtj, &g);
+        self.last_predicted = predicted_decrease(&jtj, &g, &delta);
         self.last_cost = cost;
         let threshold = self.tol * (1.0 + cost);
-        // A large λ shrinks the step, and with it the predicted decrease, wherever the solver
-        // stands: only when the undamped (Gauss–Newton) step has nothing left to gain either is
-        // the fit converged.
-        let nothing_left = self.last_predicted < threshold
-            && (self.lambda <= 1.0 || {
-                let mut a0 = jtj.clone();
-                for d in 0..moving.len() {
-                    a0[(d, d)] += 1e-12 * jtj[(d, d)].max(1e-12);
-                }
-                a0.lu()
-                    .solve(&(-&g))
-                    .is_none_or(|d0| -(g.dot(&d0) + 0.5 * d0.dot(&(&jtj * &d0))) < threshold)
-            });
-        if nothing_left {
+        if self.nothing_left(&jtj, &g, threshold) {
             self.converged = true;
             self.jacobian = Some(j);
             return Ok((state.param(theta).cost(cost), None));
@@ -351,21 +399,11 @@ impl<P: LeastSquares> Solver<P, LmState> for LevenbergMarquardt {
         match tried {
             Ok((rt, jt)) if cost_of(&rt) < cost => {
                 let c = cost_of(&rt);
-                let gain = (cost - c) / self.last_predicted;
-                self.residuals = rt;
-                self.jacobian = jt;
-                if gain > 0.75 {
-                    self.lambda = (self.lambda / 10.0).max(1e-12);
-                } else if gain < 0.25 {
-                    self.lambda *= 2.0;
-                }
-                self.growth = 2.0;
+                self.accept(cost, c, rt, jt);
                 Ok((state.param(trial).cost(c), None))
             }
             _ => {
-                self.jacobian = Some(j);
-                self.lambda *= self.growth;
-                self.growth *= 2.0;
+                self.reject(j);
                 Ok((state.param(theta).cost(cost), None))
             }
         }
