@@ -8,11 +8,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Args, Parser, Subcommand};
 
-use pouch_montecarlo::report::{SampleReport, TraceReport};
 use pouch_montecarlo::study_run::{RunOptions, StudyResult, run_study};
 use pouch_montecarlo::study_source::StudySource;
-use pouch_montecarlo::{McError, gain_map, mc_report, merge, output, sensitivity, trace};
-use pouch_sim::study::Study;
+use pouch_montecarlo::{McError, gain_map, mc_report, merge, sensitivity, trace};
 
 #[derive(Parser)]
 #[command(
@@ -258,52 +256,19 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             controller,
             sample,
             seed,
-            samples: run_samples,
+            samples,
             out,
             json,
             force,
         }) => {
-            let study_file = Study::from_path(&study)?;
-            trace::check_whole_study(&study_file)?;
-            let index = study_file.find_controller(&controller)?;
-            let replay = sample
-                .map(|sample| {
-                    let r = trace::Replay {
-                        sample,
-                        seed,
-                        samples: run_samples,
-                    };
-                    trace::sample_scenario(&study_file, index, &r).map(|d| (r, d))
-                })
-                .transpose()?;
-            output::check_writable(&out, force)?;
-            let scenario = match &replay {
-                Some((_, (s, _))) => s.clone(),
-                None => study_file.scenario(index),
-            };
-            let warnings = study_file.warnings();
-            warn(&warnings);
-            let (outcome, samples) = trace::run(&scenario);
-            trace::write_csv(&out, &samples, scenario.plant.p_atm, force)?;
-            let report = TraceReport::new(
-                &study.display().to_string(),
-                &scenario,
-                &study_file.theory,
-                &outcome,
-                &out.display().to_string(),
-                samples.len(),
-            );
-            let report = TraceReport {
-                warnings,
-                sample: replay.map(|(r, (_, draw))| SampleReport {
-                    index: r.sample,
-                    seed: r.seed.unwrap_or(study_file.run.seed),
-                    noise_seed: draw.seed,
-                    disturbance_seed: draw.seed,
-                    drawn: trace::drawn_values(&study_file, &draw),
-                }),
-                ..report
-            };
+            let replay = sample.map(|sample| trace::Replay {
+                sample,
+                seed,
+                samples,
+            });
+            let plan = trace::TracePlan::new(&study, &controller, replay, &out, force)?;
+            warn(&plan.warnings());
+            let report = plan.run(&out, force)?;
             if json {
                 println!(
                     "{}",

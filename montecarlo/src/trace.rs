@@ -5,14 +5,20 @@
 //! Columns `t_s,x_mm,xd_mm,p1_mbar,p2_mbar,p1_cmd_mbar,p2_cmd_mbar,fd_hat_n`: gauge pressures,
 //! one row per control update (digital) or every 1 ms (continuous); `fd_hat_n` is empty where
 //! the controller has no observer or is not yet enabled.
+//!
+//! The command's steps: [`TracePlan::new`] reads and checks the study and the destination
+//! before any run, [`TracePlan::run`] runs and writes the CSV and returns the report.
 
 use std::path::Path;
 
 use pouch_sim::closed_loop::{RunOutcome, Sample, Scenario, simulate};
 use pouch_sim::units::{m_to_mm, pa_to_mbar_gauge};
 
+use pouch_sim::study::Study;
+
 use crate::McError;
 use crate::output::write_atomically;
+use crate::report::{SampleReport, TraceReport};
 use crate::sweep::Sweep;
 use crate::uncertainty::{Draw, Plan, Sampler, Uncertainty};
 
@@ -25,6 +31,82 @@ pub fn check_whole_study(study: &pouch_sim::study::Study) -> Result<(), McError>
     Uncertainty::from_study(study).map_err(McError::Uncertainty)?;
     Sweep::from_study(study)?;
     Ok(())
+}
+
+/// A trace ready to run: the study, the scenario of the controller (nominal or replayed), and
+/// the replayed sample with its draw.
+#[derive(Debug, Clone)]
+pub struct TracePlan {
+    /// The study file as given.
+    pub name: String,
+    /// The study.
+    pub study: Study,
+    /// The scenario to run.
+    pub scenario: Scenario,
+    /// The replayed sample and its draw (with `--sample`).
+    pub replay: Option<(Replay, Draw)>,
+}
+
+impl TracePlan {
+    /// Reads the study at `path` (every section checked, [`check_whole_study`]), finds
+    /// `controller` (a kind or a 1-based position), draws the replayed sample, and refuses an
+    /// output `out` that cannot be written — all before any run.
+    pub fn new(
+        path: &Path,
+        controller: &str,
+        replay: Option<Replay>,
+        out: &Path,
+        force: bool,
+    ) -> Result<Self, McError> {
+        let study = Study::from_path(path)?;
+        check_whole_study(&study)?;
+        let index = study.find_controller(controller)?;
+        let replay = replay
+            .map(|r| sample_scenario(&study, index, &r).map(|d| (r, d)))
+            .transpose()?;
+        crate::output::check_writable(out, force)?;
+        let (scenario, replay) = match replay {
+            Some((r, (s, draw))) => (s, Some((r, draw))),
+            None => (study.scenario(index), None),
+        };
+        Ok(Self {
+            name: path.display().to_string(),
+            study,
+            scenario,
+            replay,
+        })
+    }
+
+    /// What the study says it will not do ([`Study::warnings`]).
+    pub fn warnings(&self) -> Vec<String> {
+        self.study.warnings()
+    }
+
+    /// Runs the trace, writes its CSV to `out` and returns the report.
+    pub fn run(&self, out: &Path, force: bool) -> Result<TraceReport, McError> {
+        let scenario = &self.scenario;
+        let (outcome, samples) = run(scenario);
+        write_csv(out, &samples, scenario.plant.p_atm, force)?;
+        let report = TraceReport::new(
+            &self.name,
+            scenario,
+            &self.study.theory,
+            &outcome,
+            &out.display().to_string(),
+            samples.len(),
+        );
+        Ok(TraceReport {
+            warnings: self.warnings(),
+            sample: self.replay.as_ref().map(|(r, draw)| SampleReport {
+                index: r.sample,
+                seed: r.seed.unwrap_or(self.study.run.seed),
+                noise_seed: draw.seed,
+                disturbance_seed: draw.seed,
+                drawn: drawn_values(&self.study, draw),
+            }),
+            ..report
+        })
+    }
 }
 
 /// Which sample of a Monte-Carlo run to replay.
