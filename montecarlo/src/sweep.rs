@@ -86,87 +86,152 @@ fn grid(study: &Study, key: &str, v: &toml::Value) -> Result<Vec<f64>, StudyErro
     Ok(out)
 }
 
+/// The axes of a `[sweep]` table as its entries are read: each controller's own (from
+/// `[sweep.<controller>]`), the top-level gains (for every controller that has them), the
+/// `[digital]` knobs (for all), and the prediction's spacing.
+struct TableAxes {
+    own: Vec<Vec<Axis>>,
+    shared_gains: Vec<Axis>,
+    digital: Vec<Axis>,
+    spacing: f64,
+}
+
+impl TableAxes {
+    fn new(controllers: usize) -> Self {
+        Self {
+            own: vec![Vec::new(); controllers],
+            shared_gains: Vec::new(),
+            digital: Vec::new(),
+            spacing: 1.0,
+        }
+    }
+
+    /// Reads the entry `key = value` of `[sweep]`: `prediction_spacing`, a
+    /// `[sweep.<controller>]` table, a `[digital]` knob (digital studies only) or a gain of
+    /// some controller; anything else is refused, naming the key.
+    fn entry(&mut self, study: &Study, key: &str, value: &toml::Value) -> Result<(), StudyError> {
+        if key == "prediction_spacing" {
+            self.spacing = value
+                .as_float()
+                .or_else(|| value.as_integer().map(|i| i as f64))
+                .filter(|v| v.is_finite() && *v > 0.0)
+                .ok_or_else(|| {
+                    invalid(
+                        study,
+                        "`prediction_spacing` must be a number > 0 (s)".into(),
+                    )
+                })?;
+        } else if let Some(sub) = value.as_table() {
+            self.controller_table(study, key, sub)?;
+        } else if KNOBS.contains(&key) {
+            if study.run.time != TimeKind::Digital {
+                return Err(invalid(
+                    study,
+                    format!(
+                        "`{key}` is a [digital] knob, but the study runs in continuous time; set [run] time = \"digital\""
+                    ),
+                ));
+            }
+            self.digital.push(Axis {
+                name: key.to_string(),
+                values: grid(study, key, value)?,
+                gain: false,
+            });
+        } else if study.controllers.iter().any(|c| c.has_gain(key)) {
+            self.shared_gains.push(Axis {
+                name: key.to_string(),
+                values: grid(study, key, value)?,
+                gain: true,
+            });
+        } else {
+            return Err(invalid(
+                study,
+                format!(
+                    "`{key}` is neither a gain of the study's controllers nor a [digital] knob ({}), nor a [sweep.<controller>] table",
+                    KNOBS.join(", ")
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// `[sweep.<key>]`: a gain axis for each controller `key` names, which must have the gain.
+    fn controller_table(
+        &mut self,
+        study: &Study,
+        key: &str,
+        sub: &toml::Table,
+    ) -> Result<(), StudyError> {
+        let targets = controllers_named(study, key)?;
+        for (gain, v) in sub {
+            let values = grid(study, &format!("{key}.{gain}"), v)?;
+            for &c in &targets {
+                if !study.controllers[c].has_gain(gain) {
+                    let mut spec = study.controllers[c];
+                    let why = spec.set_gain(gain, 0.0).unwrap_err();
+                    return Err(invalid(study, format!("[sweep.{key}] {why}")));
+                }
+                self.own[c].push(Axis {
+                    name: gain.clone(),
+                    values: values.clone(),
+                    gain: true,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Each controller's axes: its own, then the top-level gains it has (unless its own table
+    /// sweeps them), then the digital knobs.
+    fn per_controller(self, study: &Study) -> Vec<Vec<Axis>> {
+        let mut axes = Vec::with_capacity(self.own.len());
+        for (c, mut mine) in self.own.into_iter().enumerate() {
+            for a in &self.shared_gains {
+                if study.controllers[c].has_gain(&a.name) && !mine.iter().any(|m| m.name == a.name)
+                {
+                    mine.push(a.clone());
+                }
+            }
+            mine.extend(self.digital.iter().cloned());
+            axes.push(mine);
+        }
+        axes
+    }
+}
+
+/// Refuses a grid of more than [`MAX_CELLS`] cells, counted before any cell is made: a
+/// 1000 × 1000 × 1000 grid is refused in microseconds instead of filling the memory.
+fn check_cell_count(study: &Study, axes: &[Vec<Axis>]) -> Result<(), StudyError> {
+    let total = axes.iter().fold(0usize, |sum, a| {
+        let cells = a
+            .iter()
+            .fold(1usize, |n, axis| n.saturating_mul(axis.values.len()));
+        sum.saturating_add(cells)
+    });
+    if total > MAX_CELLS {
+        return Err(invalid(
+            study,
+            format!(
+                "the grid has {total} cells (the product of each controller's axes, summed); \
+                 at most {MAX_CELLS} (the bundled gain_limits.toml has 230)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 impl Sweep {
     /// The sweep of `study`, or `None` when it has no `[sweep]`.
     pub fn from_study(study: &Study) -> Result<Option<Self>, StudyError> {
         let Some(table) = &study.sweep else {
             return Ok(None);
         };
-        let nc = study.controllers.len();
-        let mut own: Vec<Vec<Axis>> = vec![Vec::new(); nc];
-        let mut shared_gains: Vec<Axis> = Vec::new();
-        let mut digital: Vec<Axis> = Vec::new();
-        let mut spacing = 1.0;
+        let mut read = TableAxes::new(study.controllers.len());
         for (key, value) in table {
-            if key == "prediction_spacing" {
-                spacing = value
-                    .as_float()
-                    .or_else(|| value.as_integer().map(|i| i as f64))
-                    .filter(|v| v.is_finite() && *v > 0.0)
-                    .ok_or_else(|| {
-                        invalid(
-                            study,
-                            "`prediction_spacing` must be a number > 0 (s)".into(),
-                        )
-                    })?;
-            } else if let Some(sub) = value.as_table() {
-                let targets = controllers_named(study, key)?;
-                for (gain, v) in sub {
-                    let values = grid(study, &format!("{key}.{gain}"), v)?;
-                    for &c in &targets {
-                        if !study.controllers[c].has_gain(gain) {
-                            let mut spec = study.controllers[c];
-                            let why = spec.set_gain(gain, 0.0).unwrap_err();
-                            return Err(invalid(study, format!("[sweep.{key}] {why}")));
-                        }
-                        own[c].push(Axis {
-                            name: gain.clone(),
-                            values: values.clone(),
-                            gain: true,
-                        });
-                    }
-                }
-            } else if KNOBS.contains(&key.as_str()) {
-                if study.run.time != TimeKind::Digital {
-                    return Err(invalid(
-                        study,
-                        format!(
-                            "`{key}` is a [digital] knob, but the study runs in continuous time; set [run] time = \"digital\""
-                        ),
-                    ));
-                }
-                digital.push(Axis {
-                    name: key.clone(),
-                    values: grid(study, key, value)?,
-                    gain: false,
-                });
-            } else if study.controllers.iter().any(|c| c.has_gain(key)) {
-                shared_gains.push(Axis {
-                    name: key.clone(),
-                    values: grid(study, key, value)?,
-                    gain: true,
-                });
-            } else {
-                return Err(invalid(
-                    study,
-                    format!(
-                        "`{key}` is neither a gain of the study's controllers nor a [digital] knob ({}), nor a [sweep.<controller>] table",
-                        KNOBS.join(", ")
-                    ),
-                ));
-            }
+            read.entry(study, key, value)?;
         }
-        let mut axes = Vec::with_capacity(nc);
-        for (c, mut mine) in own.into_iter().enumerate() {
-            for a in &shared_gains {
-                if study.controllers[c].has_gain(&a.name) && !mine.iter().any(|m| m.name == a.name)
-                {
-                    mine.push(a.clone());
-                }
-            }
-            mine.extend(digital.iter().cloned());
-            axes.push(mine);
-        }
+        let spacing = read.spacing;
+        let axes = read.per_controller(study);
         let mut knobs: Vec<String> = Vec::new();
         for a in axes.iter().flatten() {
             if !knobs.contains(&a.name) {
@@ -176,23 +241,7 @@ impl Sweep {
         if knobs.is_empty() {
             return Err(invalid(study, "[sweep] names no knob to sweep".into()));
         }
-        // Counted before any cell is made: a 1000 × 1000 × 1000 grid is refused in
-        // microseconds instead of filling the memory.
-        let total = axes.iter().fold(0usize, |sum, a| {
-            let cells = a
-                .iter()
-                .fold(1usize, |n, axis| n.saturating_mul(axis.values.len()));
-            sum.saturating_add(cells)
-        });
-        if total > MAX_CELLS {
-            return Err(invalid(
-                study,
-                format!(
-                    "the grid has {total} cells (the product of each controller's axes, summed); \
-                     at most {MAX_CELLS} (the bundled gain_limits.toml has 230)"
-                ),
-            ));
-        }
+        check_cell_count(study, &axes)?;
         let sweep = Sweep {
             axes,
             knobs,
