@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-use pouch_sim::StudyError;
 use pouch_sim::study::Study;
 
 use crate::McError;
@@ -23,12 +22,11 @@ pub struct StudySource {
 impl StudySource {
     /// Reads (at most [`pouch_sim::files::MAX_TEXT_BYTES`]) and validates the study at `path`.
     pub fn read(path: &Path) -> Result<Self, McError> {
-        let name = path.display().to_string();
-        let text = pouch_sim::files::read_text(path).map_err(|source| StudyError::Read {
-            path: name.clone(),
-            source,
-        })?;
-        let study = Study::from_str(&text, &name)?;
-        Ok(Self { name, text, study })
+        let (study, text) = Study::read(path)?;
+        Ok(Self {
+            name: path.display().to_string(),
+            text,
+            study,
+        })
     }
 }

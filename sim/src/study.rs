@@ -169,12 +169,18 @@ pub struct Study {
 impl Study {
     /// Reads and validates a study file.
     pub fn from_path(path: &Path) -> Result<Self, StudyError> {
+        Self::read(path).map(|(study, _)| study)
+    }
+
+    /// Reads (at most [`crate::files::MAX_TEXT_BYTES`]) and validates a study file; returns it
+    /// with the text it was parsed from (for a provenance hash).
+    pub fn read(path: &Path) -> Result<(Self, String), StudyError> {
         let name = path.display().to_string();
         let text = crate::files::read_text(path).map_err(|source| StudyError::Read {
             path: name.clone(),
             source,
         })?;
-        Self::from_str(&text, &name)
+        Ok((Self::from_str(&text, &name)?, text))
     }
 
     /// Parses and validates study text; `path` names it in messages.
