@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
+use indicatif::ProgressBar;
 use serde::Serialize;
 
 use pouch_sim::closed_loop::{RunOutcome, Scenario};
@@ -254,16 +255,14 @@ fn with_controller(study: &Study, c: usize, spec: ControllerSpec) -> Scenario {
     s
 }
 
-/// Runs `tune` on the study at `path`.
-pub fn run_tune(
-    path: &Path,
+/// Applies `--budget` and `--controller` to the study's `[tune]` settings and refuses sample
+/// counts that cannot show the required fraction ok (or are out of bounds).
+fn apply_options(
+    settings: &mut TuneSettings,
+    study: &Study,
+    name: &str,
     opts: &TuneOptions,
-    interrupt: &AtomicBool,
-) -> Result<TuneResult, McError> {
-    let name = path.display().to_string();
-    let (study, text) = read_study(path)?;
-    let mut settings = TuneSettings::from_study(&study)?;
-    let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
+) -> Result<(), McError> {
     if let Some(b) = opts.budget {
         if b == 0 || b > crate::tune::settings::MAX_BUDGET {
             return Err(McError::Usage(format!(
@@ -278,7 +277,7 @@ pub fn run_tune(
         settings.controllers.retain(|c| c.controller == wanted);
         if settings.controllers.is_empty() {
             return Err(McError::Study(pouch_sim::StudyError::Invalid {
-                path: name.clone(),
+                path: name.to_string(),
                 section: "tune".into(),
                 message: format!(
                     "--controller {kind}: the study has no [tune.{kind}] table naming its gains"
@@ -299,7 +298,7 @@ pub fn run_tune(
         note: |_| {},
     }
     .check_counts()?;
-    let least = least_samples(&settings);
+    let least = least_samples(settings);
     if opts.samples < least {
         return Err(McError::Usage(format!(
             "--samples {}: with fewer than {least} samples not even all ok can show a fraction ok ≥ {} at {} % confidence (Clopper–Pearson); use --samples {least} or more",
@@ -308,6 +307,167 @@ pub fn run_tune(
             100.0 * settings.confidence
         )));
     }
+    Ok(())
+}
+
+/// What the search and the validation of every tuned controller read.
+struct Tuning<'a> {
+    study: &'a Study,
+    settings: &'a TuneSettings,
+    /// The N samples every candidate runs on.
+    search_draws: &'a [Draw],
+    /// The fresh samples of the validation.
+    fresh: &'a [Draw],
+    samples: u64,
+    validation_n: u64,
+    seed: u64,
+    pool: &'a rayon::ThreadPool,
+    progress: &'a ProgressBar,
+}
+
+/// A controller's search: every candidate evaluated (in order), the best, why it stopped.
+struct Searched {
+    candidates: Vec<Candidate>,
+    best: usize,
+    stop: StopReason,
+}
+
+impl Tuning<'_> {
+    /// Searches the gains of `ct` ([`search`], from its baseline), each candidate on the search
+    /// samples unless its prediction prunes it.
+    fn search(&self, ct: &ControllerTune, interrupt: &AtomicBool) -> Searched {
+        let (study, settings, c) = (self.study, self.settings, ct.controller);
+        let evaluate = |u: &[f64]| {
+            let values: Vec<f64> = ct.ranges.iter().zip(u).map(|(r, u)| r.at(*u)).collect();
+            let spec = ct.spec(study, &values);
+            let template = with_controller(study, c, spec);
+            let prediction = predict(&template, PREDICTION_SPACING);
+            let pruned = matches!((settings.prune_rho, prediction), (Some(limit), Some(p)) if p.rho_max > limit);
+            let figures = if pruned {
+                CandidateFigures::pruned(prediction.map_or(f64::NAN, |p| p.rho_max))
+            } else {
+                let outcomes = self
+                    .pool
+                    .install(|| run_on_draws(&template, self.search_draws));
+                CandidateFigures::of(&outcomes, settings)
+            };
+            self.progress.inc(self.samples);
+            let cost = figures.cost;
+            (
+                cost,
+                Candidate {
+                    spec,
+                    phase: Phase::Start,
+                    figures,
+                    prediction,
+                    pruned,
+                },
+            )
+        };
+        let baseline_u: Vec<f64> = ct
+            .ranges
+            .iter()
+            .zip(ct.baseline(study))
+            .map(|(r, v)| r.position(v))
+            .collect();
+        let found = search(
+            ct.ranges.len(),
+            Some(baseline_u),
+            SearchSettings {
+                budget: settings.budget,
+                starts: settings.starts,
+                seed: splitmix64(self.seed ^ c as u64),
+            },
+            interrupt,
+            &evaluate,
+        );
+        let candidates: Vec<Candidate> = found
+            .evaluations
+            .into_iter()
+            .map(|e| Candidate {
+                phase: e.phase,
+                ..e.figures
+            })
+            .collect();
+        Searched {
+            candidates,
+            best: found.best,
+            stop: found.stop,
+        }
+    }
+
+    /// Validates the search's best of `ct` (its gains rounded to [`DIGITS`]) against the
+    /// study's own gains on the fresh samples, and gives the verdict.
+    fn validate(&self, ct: &ControllerTune, searched: Searched) -> ControllerResult {
+        let (study, settings, c) = (self.study, self.settings, ct.controller);
+        let winner = rounded(searched.candidates[searched.best].spec, ct);
+        let baseline = study.controllers[c];
+        let run = |spec: ControllerSpec| -> Vec<RunOutcome> {
+            let out = self
+                .pool
+                .install(|| run_on_draws(&with_controller(study, c, spec), self.fresh));
+            self.progress.inc(self.validation_n);
+            out
+        };
+        let (w_out, b_out) = (run(winner), run(baseline));
+        let winner_validated = CandidateFigures::of(&w_out, settings);
+        let baseline_validated = CandidateFigures::of(&b_out, settings);
+        ControllerResult {
+            tune: ct.clone(),
+            best: searched.best,
+            stop: searched.stop,
+            winner,
+            baseline,
+            winner_prediction: predict(&with_controller(study, c, winner), PREDICTION_SPACING),
+            baseline_prediction: predict(&with_controller(study, c, baseline), PREDICTION_SPACING),
+            paired: paired(&w_out, &b_out),
+            verdict: verdict(&winner_validated, &baseline_validated),
+            winner_validated,
+            baseline_validated,
+            candidates: searched.candidates,
+        }
+    }
+}
+
+/// `spec` with each tuned gain of `ct` rounded to [`DIGITS`] significant digits.
+fn rounded(spec: ControllerSpec, ct: &ControllerTune) -> ControllerSpec {
+    let mut winner = spec;
+    for r in &ct.ranges {
+        let v = winner
+            .gains()
+            .iter()
+            .find(|(n, _)| *n == r.name)
+            .expect("a gain of the law")
+            .1;
+        winner
+            .set_gain(&r.name, round_significant(v, DIGITS))
+            .expect("a gain of the law");
+    }
+    winner
+}
+
+/// The verdict of the validated winner against the validated baseline.
+fn verdict(winner: &CandidateFigures, baseline: &CandidateFigures) -> Verdict {
+    match (winner.feasible, baseline.feasible) {
+        (true, false) => Verdict::Improves,
+        (true, true) if winner.objective_mm <= baseline.objective_mm => Verdict::Improves,
+        (true, true) => Verdict::NoBetter,
+        (false, true) => Verdict::KeepBaseline,
+        (false, false) => Verdict::NoneRobust,
+    }
+}
+
+/// Runs `tune` on the study at `path`.
+pub fn run_tune(
+    path: &Path,
+    opts: &TuneOptions,
+    interrupt: &AtomicBool,
+) -> Result<TuneResult, McError> {
+    let name = path.display().to_string();
+    let (study, text) = read_study(path)?;
+    let mut settings = TuneSettings::from_study(&study)?;
+    let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
+    apply_options(&mut settings, &study, &name, opts)?;
     let validation_n = opts
         .samples
         .checked_mul(settings.validation_factor)
@@ -326,108 +486,25 @@ pub fn run_tune(
         per_controller * settings.controllers.len() as u64,
         opts.progress,
     );
+    let tuning = Tuning {
+        study: &study,
+        settings: &settings,
+        search_draws: &search_draws,
+        fresh: &fresh,
+        samples: opts.samples,
+        validation_n,
+        seed,
+        pool: &pool,
+        progress: &progress,
+    };
     let mut results = Vec::new();
     let mut complete = true;
     for ct in &settings.controllers {
-        let c = ct.controller;
-        let evaluate = |u: &[f64]| {
-            let values: Vec<f64> = ct.ranges.iter().zip(u).map(|(r, u)| r.at(*u)).collect();
-            let spec = ct.spec(&study, &values);
-            let template = with_controller(&study, c, spec);
-            let prediction = predict(&template, PREDICTION_SPACING);
-            let pruned = matches!((settings.prune_rho, prediction), (Some(limit), Some(p)) if p.rho_max > limit);
-            let figures = if pruned {
-                CandidateFigures::pruned(prediction.map_or(f64::NAN, |p| p.rho_max))
-            } else {
-                let outcomes = pool.install(|| run_on_draws(&template, &search_draws));
-                CandidateFigures::of(&outcomes, &settings)
-            };
-            progress.inc(opts.samples);
-            let cost = figures.cost;
-            (
-                cost,
-                Candidate {
-                    spec,
-                    phase: Phase::Start,
-                    figures,
-                    prediction,
-                    pruned,
-                },
-            )
-        };
-        let baseline_u: Vec<f64> = ct
-            .ranges
-            .iter()
-            .zip(ct.baseline(&study))
-            .map(|(r, v)| r.position(v))
-            .collect();
-        let found = search(
-            ct.ranges.len(),
-            Some(baseline_u),
-            SearchSettings {
-                budget: settings.budget,
-                starts: settings.starts,
-                seed: splitmix64(seed ^ c as u64),
-            },
-            interrupt,
-            &evaluate,
-        );
-        if found.stop == StopReason::Interrupted {
+        let searched = tuning.search(ct, interrupt);
+        if searched.stop == StopReason::Interrupted {
             complete = false;
         }
-        let candidates: Vec<Candidate> = found
-            .evaluations
-            .into_iter()
-            .map(|e| Candidate {
-                phase: e.phase,
-                ..e.figures
-            })
-            .collect();
-        let best = &candidates[found.best];
-        let mut winner = best.spec;
-        for r in &ct.ranges {
-            let v = winner
-                .gains()
-                .iter()
-                .find(|(n, _)| *n == r.name)
-                .expect("a gain of the law")
-                .1;
-            winner
-                .set_gain(&r.name, round_significant(v, DIGITS))
-                .expect("a gain of the law");
-        }
-        let baseline = study.controllers[c];
-        let run = |spec: ControllerSpec| -> Vec<RunOutcome> {
-            let out = pool.install(|| run_on_draws(&with_controller(&study, c, spec), &fresh));
-            progress.inc(validation_n);
-            out
-        };
-        let (w_out, b_out) = (run(winner), run(baseline));
-        let winner_validated = CandidateFigures::of(&w_out, &settings);
-        let baseline_validated = CandidateFigures::of(&b_out, &settings);
-        let verdict = match (winner_validated.feasible, baseline_validated.feasible) {
-            (true, false) => Verdict::Improves,
-            (true, true) if winner_validated.objective_mm <= baseline_validated.objective_mm => {
-                Verdict::Improves
-            }
-            (true, true) => Verdict::NoBetter,
-            (false, true) => Verdict::KeepBaseline,
-            (false, false) => Verdict::NoneRobust,
-        };
-        results.push(ControllerResult {
-            tune: ct.clone(),
-            best: found.best,
-            stop: found.stop,
-            winner,
-            baseline,
-            winner_prediction: predict(&with_controller(&study, c, winner), PREDICTION_SPACING),
-            baseline_prediction: predict(&with_controller(&study, c, baseline), PREDICTION_SPACING),
-            paired: paired(&w_out, &b_out),
-            winner_validated,
-            baseline_validated,
-            candidates,
-            verdict,
-        });
+        results.push(tuning.validate(ct, searched));
         if !complete {
             break;
         }
