@@ -74,8 +74,19 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
 
 /// The result as a table.
 pub fn to_table(r: &StudyResult, out: &str) -> String {
+    let mut s = title_line(r);
+    s.push_str(&summary_lines(r));
+    s.push_str(&failure_lines(r));
+    s.push('\n');
+    s.push_str(&pair_lines(r));
+    s.push_str(&format!("\noutputs in {out}: runs.parquet, summary.parquet, paired.parquet, manifest.json, rmse_*.png/.svg\n"));
+    s
+}
+
+/// The table's first line: the study, the samples done, the seed, the time or shards.
+fn title_line(r: &StudyResult) -> String {
     let p = &r.provenance;
-    let mut s = format!(
+    format!(
         "study {}: {} of {} samples{}, seed {}, {}{}\n\n",
         p.study,
         p.samples_done,
@@ -94,7 +105,12 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
         } else {
             "  — INTERRUPTED: partial results"
         }
-    );
+    )
+}
+
+/// One line per controller: fraction ok with its interval, RMSE, max|e| and peak pressure.
+fn summary_lines(r: &StudyResult) -> String {
+    let mut s = String::new();
     s.push_str(&format!(
         "{:<14}{:>8} {:>17}  {:>10} {:>10} {:>10} {:>10}  {:>10} {:>10}  {:>10}  {:>10}\n",
         "controller",
@@ -136,6 +152,12 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
          the ok runs only; max|e| is often the drift at t_on, before the controller acts; peak P \
          p95: the larger of the two pouches' p95 peak pressures, mbar gauge)\n",
     );
+    s
+}
+
+/// One line per controller with runs that were not ok: the count of each failure.
+fn failure_lines(r: &StudyResult) -> String {
+    let mut s = String::new();
     for sm in r.summaries.iter().filter(|sm| sm.n_ok < sm.n) {
         let [d, o, sat, t] = sm.n_failed;
         s.push_str(&format!(
@@ -144,7 +166,13 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
             sm.note().map(|n| format!(" ({n})")).unwrap_or_default()
         ));
     }
-    s.push('\n');
+    s
+}
+
+/// The paired comparisons: mean RMSE difference with its interval and who wins how often,
+/// where neither diverged and where both are ok.
+fn pair_lines(r: &StudyResult) -> String {
+    let mut s = String::new();
     for q in &r.pairs {
         for (c, what) in [(&q.not_diverged, "neither diverged"), (&q.ok, "both ok")] {
             if c.n_pairs == 0 {
@@ -170,6 +198,5 @@ pub fn to_table(r: &StudyResult, out: &str) -> String {
             ));
         }
     }
-    s.push_str(&format!("\noutputs in {out}: runs.parquet, summary.parquet, paired.parquet, manifest.json, rmse_*.png/.svg\n"));
     s
 }

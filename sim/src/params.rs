@@ -248,13 +248,13 @@ impl PlantParams {
 
     /// Checks every value and derives κ, C and x0: the parameters the physics uses.
     pub fn resolve(&self) -> Result<Plant, ParamError> {
-        let positive = |key: &'static str, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(value)
-            } else {
-                Err(ParamError::NotPositive { key, value })
-            }
-        };
+        self.check_given()?;
+        self.derive()
+    }
+
+    /// Checks the values given directly: positive quantities, the flow law's ratios
+    /// `0 < b < laminar_ratio ≤ 1` and `γ > 1`.
+    fn check_given(&self) -> Result<(), ParamError> {
         positive("mass", self.mass)?;
         positive("damping", self.damping)?;
         positive("pouch_length", self.pouch_length)?;
@@ -295,6 +295,12 @@ impl PlantParams {
                 expected: "γ > 1".into(),
             });
         }
+        Ok(())
+    }
+
+    /// Derives x0 (checked inside the stroke), κ1, κ2 (MODEL.md §1, from the pouch geometry
+    /// unless given) and the line conductances (unless given), each checked positive.
+    fn derive(&self) -> Result<Plant, ParamError> {
         let x0 = self.x0.unwrap_or(self.stroke / 2.0);
         if !(x0 > 0.0 && x0 < self.stroke) {
             return Err(ParamError::OutOfRange {
@@ -350,6 +356,15 @@ impl PlantParams {
             gamma: self.gamma,
             gas_constant: self.gas_constant,
         })
+    }
+}
+
+/// `value` if it is finite and positive, else the error naming `key`.
+fn positive(key: &'static str, value: f64) -> Result<f64, ParamError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(ParamError::NotPositive { key, value })
     }
 }
 

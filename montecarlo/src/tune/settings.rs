@@ -204,67 +204,11 @@ impl TuneSettings {
             prune_rho: None,
             controllers: Vec::new(),
         };
-        let top = |key: &str, m: String| invalid(study, "tune", format!("`{key}` {m}"));
         for (key, value) in table {
             if let Some(sub) = value.as_table() {
                 s.read_controller(study, key, sub)?;
-                continue;
-            }
-            let num = || number(value).filter(|v| v.is_finite());
-            let count = |lo: i64, hi: i64| {
-                value
-                    .as_integer()
-                    .filter(|v| (lo..=hi).contains(v))
-                    .ok_or_else(|| {
-                        top(
-                            key,
-                            format!("must be a whole number in [{lo}, {hi}], got {value}"),
-                        )
-                    })
-            };
-            match key.as_str() {
-                "objective" => {
-                    s.objective = value.as_str().and_then(Objective::parse).ok_or_else(|| {
-                        top(
-                            key,
-                            format!(
-                                "must be \"p<q>\" (an RMSE quantile, 0 < q < 100, e.g. \"p95\") or \"mean\", got {value}"
-                            ),
-                        )
-                    })?
-                }
-                "min_fraction_ok" => {
-                    s.min_fraction_ok = num().filter(|v| (0.0..1.0).contains(v)).ok_or_else(|| {
-                        top(key, format!("must be a number in [0, 1), got {value}"))
-                    })?
-                }
-                "confidence" => {
-                    s.confidence = num().filter(|v| *v > 0.0 && *v < 1.0).ok_or_else(|| {
-                        top(key, format!("must be a number in (0, 1), got {value}"))
-                    })?
-                }
-                "budget" => s.budget = count(1, MAX_BUDGET as i64)? as usize,
-                "starts" => s.starts = count(0, 1000)? as usize,
-                "validation_factor" => {
-                    s.validation_factor = count(MIN_VALIDATION_FACTOR as i64, 1000)? as u64
-                }
-                "prune_rho" => {
-                    s.prune_rho = Some(num().filter(|v| *v >= 1.0).ok_or_else(|| {
-                        top(
-                            key,
-                            format!("must be a number ≥ 1 (a spectral radius), got {value}"),
-                        )
-                    })?)
-                }
-                _ => {
-                    return Err(top(
-                        key,
-                        format!(
-                            "is not a [tune] key ({}) nor a [tune.<controller>] table of gains",
-                            TOP_KEYS.join(", ")
-                        ),
-                    ));
-                }
+            } else {
+                s.read_top_key(study, key, value)?;
             }
         }
         if s.controllers.is_empty() {
@@ -277,6 +221,76 @@ impl TuneSettings {
         }
         s.controllers.sort_by_key(|c| c.controller);
         Ok(s)
+    }
+
+    /// Reads a top-level key of `[tune]` (`objective`, `min_fraction_ok`, `confidence`,
+    /// `budget`, `starts`, `validation_factor`, `prune_rho`), refusing a bad value or another
+    /// key by name.
+    fn read_top_key(
+        &mut self,
+        study: &Study,
+        key: &str,
+        value: &toml::Value,
+    ) -> Result<(), StudyError> {
+        let top = |key: &str, m: String| invalid(study, "tune", format!("`{key}` {m}"));
+        let s = self;
+        let num = || number(value).filter(|v| v.is_finite());
+        let count = |lo: i64, hi: i64| {
+            value
+                .as_integer()
+                .filter(|v| (lo..=hi).contains(v))
+                .ok_or_else(|| {
+                    top(
+                        key,
+                        format!("must be a whole number in [{lo}, {hi}], got {value}"),
+                    )
+                })
+        };
+        match key {
+            "objective" => {
+                s.objective = value.as_str().and_then(Objective::parse).ok_or_else(|| {
+                    top(
+                        key,
+                        format!(
+                            "must be \"p<q>\" (an RMSE quantile, 0 < q < 100, e.g. \"p95\") or \"mean\", got {value}"
+                        ),
+                    )
+                })?
+            }
+            "min_fraction_ok" => {
+                s.min_fraction_ok = num().filter(|v| (0.0..1.0).contains(v)).ok_or_else(|| {
+                    top(key, format!("must be a number in [0, 1), got {value}"))
+                })?
+            }
+            "confidence" => {
+                s.confidence = num().filter(|v| *v > 0.0 && *v < 1.0).ok_or_else(|| {
+                    top(key, format!("must be a number in (0, 1), got {value}"))
+                })?
+            }
+            "budget" => s.budget = count(1, MAX_BUDGET as i64)? as usize,
+            "starts" => s.starts = count(0, 1000)? as usize,
+            "validation_factor" => {
+                s.validation_factor = count(MIN_VALIDATION_FACTOR as i64, 1000)? as u64
+            }
+            "prune_rho" => {
+                s.prune_rho = Some(num().filter(|v| *v >= 1.0).ok_or_else(|| {
+                    top(
+                        key,
+                        format!("must be a number ≥ 1 (a spectral radius), got {value}"),
+                    )
+                })?)
+            }
+            _ => {
+                return Err(top(
+                    key,
+                    format!(
+                        "is not a [tune] key ({}) nor a [tune.<controller>] table of gains",
+                        TOP_KEYS.join(", ")
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn read_controller(
