@@ -20,7 +20,6 @@ use crate::checkpoint::{Checkpoint, RunIdentity, read_chunk};
 use crate::folder::{ResultFolder, read_manifest};
 use crate::runner::{RunError, progress_bar, run_range};
 use crate::stats::{ControllerSummary, Figures, PairedSummary, RunFigures, Statistics};
-use crate::study_source::StudySource;
 use crate::tables::{self, RunsWriter};
 use crate::uncertainty::{Sampler, Uncertainty};
 
@@ -245,7 +244,7 @@ fn io_kind_within(e: &(dyn std::error::Error + 'static)) -> std::io::ErrorKind {
 
 /// Reads the study at `path`; returns it with its text (for the provenance hash).
 pub(crate) fn read_study(path: &Path) -> Result<(Study, String), McError> {
-    StudySource::read(path).map(|s| (s.study, s.text))
+    crate::study_source::StudySource::read(path).map(|s| (s.study, s.text))
 }
 
 /// A rayon pool of `threads` workers (default: every core).
@@ -260,11 +259,11 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, M
 
 /// Runs the study `source` (read once, by the caller).
 pub fn run_study(
-    source: StudySource,
+    source: crate::study_source::StudySource,
     opts: &RunOptions,
     interrupt: &AtomicBool,
 ) -> Result<StudyResult, McError> {
-    let StudySource { name, text, study } = source;
+    let crate::study_source::StudySource { name, text, study } = source;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
     opts.check_counts()?;
     if let Some((k, n)) = opts.shard
