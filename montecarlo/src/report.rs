@@ -151,47 +151,13 @@ impl TraceReport {
             .map(|(k, v)| format!("{k} = {v}"))
             .collect::<Vec<_>>()
             .join(", ");
-        let bound = match &self.bound {
-            Some(b) => format!(
-                "ρ = {:.3e} mm; needs {}α > {:.3}: {}",
-                b.rho_mm,
-                if self.controller == "nested" {
-                    "K2 > K1 and "
-                } else {
-                    ""
-                },
-                b.alpha_min,
-                if b.conditions_met { "met" } else { "NOT met" }
-            ),
-            None => "none (PID)".into(),
-        };
         let mut out = String::new();
         let mut row = |k: &str, v: String| out.push_str(&format!("{k:<13}{v}\n"));
         row("study", self.study.clone());
         row("controller", format!("{} ({gains})", self.controller));
         row("time", self.time.clone());
         if let Some(s) = &self.sample {
-            let drawn = s
-                .drawn
-                .iter()
-                .map(|(k, v)| format!("{k} = {v}"))
-                .collect::<Vec<_>>()
-                .join(", ");
-            row(
-                "sample",
-                format!(
-                    "{} of the run with seed {} (noise seed {}, disturbance seed {}){}",
-                    s.index,
-                    s.seed,
-                    s.noise_seed,
-                    s.disturbance_seed,
-                    if drawn.is_empty() {
-                        String::new()
-                    } else {
-                        format!("; {drawn}")
-                    }
-                ),
-            );
+            row("sample", sample_text(s));
         }
         row("status", self.status.clone());
         row("max |e|", format!("{:.4} mm", self.max_error_mm));
@@ -226,8 +192,49 @@ impl TraceReport {
                     .unwrap_or_default()
             ),
         );
-        row("§8 bound", bound);
+        row("§8 bound", self.bound_text());
         row("trace", format!("{} ({} rows)", self.trace, self.rows));
         out
     }
+
+    /// The §8 bound in words: ρ and whether its conditions hold (none for PID).
+    fn bound_text(&self) -> String {
+        match &self.bound {
+            Some(b) => format!(
+                "ρ = {:.3e} mm; needs {}α > {:.3}: {}",
+                b.rho_mm,
+                if self.controller == "nested" {
+                    "K2 > K1 and "
+                } else {
+                    ""
+                },
+                b.alpha_min,
+                if b.conditions_met { "met" } else { "NOT met" }
+            ),
+            None => "none (PID)".into(),
+        }
+    }
+}
+
+/// A replayed sample in words: its index, the run's seed, its noise and disturbance seeds and
+/// the drawn values.
+fn sample_text(s: &SampleReport) -> String {
+    let drawn = s
+        .drawn
+        .iter()
+        .map(|(k, v)| format!("{k} = {v}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    format!(
+        "{} of the run with seed {} (noise seed {}, disturbance seed {}){}",
+        s.index,
+        s.seed,
+        s.noise_seed,
+        s.disturbance_seed,
+        if drawn.is_empty() {
+            String::new()
+        } else {
+            format!("; {drawn}")
+        }
+    )
 }
