@@ -1,0 +1,139 @@
+//! Snapshot of the integrator's statistics (as diffsol keeps its solvers'): for every bundled
+//! study in `studies/` and each of its controllers, the nominal run's status, RMSE, integrator
+//! step count (every step, stability sub-steps included: the engine counts no other kind) and
+//! stroke-end contacts, held in `step_snapshot.txt` beside this file. A change of step control,
+//! of the drivers or of the arithmetic shows as a failure that names the study and controller,
+//! instead of passing silently.
+//!
+//! Besides the bundled studies' nominal runs, a few variants walk the paths those leave out:
+//! parameter cycling (MODEL.md §6) in continuous and digital time, a push against a stroke end
+//! (stability sub-steps, contacts, a divergence), a regulator lag with latency
+//! and sensor noise (§5), and the batched driver (`simulate_batch`, which must give the same).
+//!
+//! RMSEs are compared to the last bit (`{:?}` prints the shortest string that reads back as the
+//! same `f64`). The file was recorded on x86-64 Linux; a platform whose `exp`/`sin` differ in the
+//! last bit would fail here, loudly: check the differences, then rewrite the file with
+//! `POUCH_UPDATE_SNAPSHOT=1 cargo test -p pouch-sim --test step_snapshot`.
+mod common;
+
+use common::bundled;
+use pouch_sim::closed_loop::{Scenario, simulate, simulate_batch};
+use pouch_sim::disturbance::Disturbance;
+use pouch_sim::{RunOutcome, TimeMode};
+
+const SNAPSHOT: &str = "step_snapshot.txt";
+
+/// Every bundled study, in file-name order.
+fn bundled_studies() -> Vec<String> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .expect("studies/")
+        .filter_map(|e| {
+            let name = e.ok()?.file_name().into_string().ok()?;
+            name.ends_with(".toml").then_some(name)
+        })
+        .collect();
+    names.sort();
+    names
+}
+
+/// `(study, variant, controller, scenario)` for every line of the snapshot.
+fn cases() -> Vec<(String, &'static str, String, Scenario)> {
+    let mut out = Vec::new();
+    for name in bundled_studies() {
+        let study = bundled(&name);
+        for c in 0..study.controllers.len() {
+            let s = study.scenario(c);
+            let kind = format!("{:?}[{c}]", s.controller.kind()).to_lowercase();
+            if name == "paper_sim.toml" || name == "paper_rig.toml" {
+                let mut cycled = s.clone();
+                cycled.cycling = 0.1;
+                out.push((name.clone(), "cycling=0.1", kind.clone(), cycled));
+                // Far beyond what the pouches hold: stability sub-steps at a stroke end.
+                let mut pushed = s.clone();
+                pushed.disturbance = Disturbance::Constant(60.0);
+                out.push((name.clone(), "push=60N", kind.clone(), pushed));
+            }
+            if name == "paper_rig.toml" {
+                let mut lag = s.clone();
+                if let TimeMode::Digital(d) = &mut lag.time {
+                    d.regulator_tau = 0.02;
+                    d.latency = 0.003;
+                    d.position_noise = 0.005;
+                    d.pressure_noise = 0.5;
+                }
+                out.push((name.clone(), "lag+latency+noise", kind.clone(), lag));
+            }
+            out.push((name.clone(), "nominal", kind, s));
+        }
+    }
+    out
+}
+
+fn line(study: &str, variant: &str, controller: &str, o: &RunOutcome) -> String {
+    format!(
+        "{study} {variant} {controller} status={:?} rmse_mm={:?} steps={} contacts={}",
+        o.status, o.metrics.rmse_mm, o.steps, o.stroke_contacts
+    )
+}
+
+#[test]
+fn bundled_studies_keep_their_rmse_and_step_counts() {
+    let cases = cases();
+    assert!(
+        cases.len() >= 21,
+        "{} cases: a bundled study went missing",
+        cases.len()
+    );
+    let scenarios: Vec<Scenario> = cases.iter().map(|c| c.3.clone()).collect();
+    let batched = simulate_batch(&scenarios);
+    let mut now = Vec::new();
+    for ((study, variant, controller, s), b) in cases.iter().zip(&batched) {
+        let alone = simulate(s, |_| {});
+        let l = line(study, variant, controller, &alone);
+        assert_eq!(
+            l,
+            line(study, variant, controller, b),
+            "the batched run differs from the run alone"
+        );
+        now.push(l);
+    }
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join(SNAPSHOT);
+    if std::env::var_os("POUCH_UPDATE_SNAPSHOT").is_some() {
+        std::fs::write(&path, now.join("\n") + "\n").expect("write the snapshot");
+        eprintln!("wrote {}", path.display());
+        return;
+    }
+    let recorded = std::fs::read_to_string(&path).expect("tests/step_snapshot.txt");
+    let recorded: Vec<&str> = recorded.lines().collect();
+    let mut diffs = Vec::new();
+    for l in &now {
+        let key: Vec<&str> = l.split(' ').take(3).collect();
+        match recorded
+            .iter()
+            .find(|r| r.split(' ').take(3).eq(key.iter().copied()))
+        {
+            Some(r) if r == l => {}
+            Some(r) => diffs.push(format!("{}:\n  was {r}\n  now {l}", key.join(" "))),
+            None => diffs.push(format!("{}: not in the snapshot\n  now {l}", key.join(" "))),
+        }
+    }
+    for r in &recorded {
+        let key: Vec<&str> = r.split(' ').take(3).collect();
+        if !now
+            .iter()
+            .any(|l| l.split(' ').take(3).eq(key.iter().copied()))
+        {
+            diffs.push(format!("{}: in the snapshot, no longer run", key.join(" ")));
+        }
+    }
+    assert!(
+        diffs.is_empty(),
+        "{} of {} runs changed (study variant controller):\n{}",
+        diffs.len(),
+        now.len(),
+        diffs.join("\n")
+    );
+}
