@@ -11,7 +11,7 @@
 //!   DAC, wait the latency and are held until the next update; one sample per update.
 
 use crate::classify::{ClassifySettings, Oscillation, OscillationDetector};
-use crate::controller::{AnyController, Controller, ControllerSpec, ControllerState, Measurement};
+use crate::controller::{ControllerSpec, Measurement};
 use crate::digital::{Converter, DigitalSettings};
 use crate::disturbance::Disturbance;
 use crate::lanes::Real;
@@ -19,7 +19,7 @@ use crate::metrics::{Metrics, MetricsAccumulator, RunStatus};
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
 use crate::reference::Trajectory;
-use crate::stepper::{Drive, F_HAT, INTEGRAL, R1, R2, STATE_LEN, StepFailure, Stepper};
+use crate::stepper::{R1, R2, STATE_LEN};
 use crate::units::{PA_PER_MBAR, m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
 
 /// Sample spacing of continuous-time runs, s (MODEL.md §7).
@@ -207,14 +207,16 @@ fn clamp_one<T: Real>(r: T, lo: T, hi: T) -> (T, T) {
 pub fn simulate(scenario: &Scenario, mut on_sample: impl FnMut(&Sample)) -> RunOutcome {
     match scenario.time {
         TimeMode::Continuous => simulate_continuous(scenario, |sample, _| on_sample(sample)),
-        TimeMode::Digital(d) => crate::digital_loop::run_digital(scenario, &d, on_sample),
+        TimeMode::Digital(d) => crate::digital_loop::run_digital_alone(scenario, &d, on_sample),
     }
 }
 
 /// Runs every scenario (no time series), four at a time in lockstep ([`crate::lanes`]):
 /// digital ones with the same settings, duration and `t_on`, continuous ones with the same
-/// controller, model, reference and limits as well. Each outcome is bit-for-bit that of
-/// [`simulate`] on its scenario alone; only the speed differs.
+/// controller, model, reference and limits as well. A batch runs the drivers of [`simulate`]
+/// with four lanes instead of one (the same code), so each outcome is bit for bit that of its
+/// scenario alone; only the speed differs. Where the CPU cannot run batches (no AVX2), or the
+/// scenarios cannot share one, they run alone.
 pub fn simulate_batch(scenarios: &[Scenario]) -> Vec<RunOutcome> {
     let mut out = Vec::with_capacity(scenarios.len());
     let mut rest = scenarios;
@@ -228,8 +230,8 @@ pub fn simulate_batch(scenarios: &[Scenario]) -> Vec<RunOutcome> {
             .count();
         let group: Vec<&Scenario> = rest[..same].iter().collect();
         let batched = match first.time {
-            TimeMode::Digital(d) => crate::digital_loop::run_digital_lanes(&group, &d),
-            TimeMode::Continuous => crate::continuous_lanes::run_continuous_lanes(&group),
+            TimeMode::Digital(d) => crate::digital_loop::run_digital_batch(&group, &d),
+            TimeMode::Continuous => crate::continuous::run_continuous_batch(&group),
         };
         match batched {
             Some(outcomes) => out.extend(outcomes),
@@ -304,8 +306,14 @@ impl Recorder {
         self.detector.push(s.t, e_mm, u_mbar);
     }
 
-    /// The outcome; `failure` is the time of a divergence.
-    pub(crate) fn outcome(&self, failure: Option<f64>, t_end: f64, st: &Stepper) -> RunOutcome {
+    /// The outcome; `failure` is the time of a divergence, `counters` the stepper's (steps,
+    /// stroke-end contacts).
+    pub(crate) fn outcome(
+        &self,
+        failure: Option<f64>,
+        t_end: f64,
+        (steps, stroke_contacts): (u64, u64),
+    ) -> RunOutcome {
         let metrics = self.acc.finish();
         let oscillation = self.detector.finish();
         let clamp_share = metrics.clamp_time_s / self.closed_span;
@@ -329,14 +337,10 @@ impl Recorder {
             oscillation,
             clamp_share,
             t_end: failure.unwrap_or(t_end),
-            stroke_contacts: st.contacts,
-            steps: st.steps,
+            stroke_contacts,
+            steps,
         }
     }
-}
-
-pub(crate) fn failure_time(f: StepFailure) -> f64 {
-    f.time()
 }
 
 /// The continuous-time run of `s`, whatever time mode it names; `on_sample` also sees the
@@ -345,101 +349,5 @@ pub fn simulate_continuous(
     s: &Scenario,
     on_sample: impl FnMut(&Sample, &[f64; STATE_LEN]),
 ) -> RunOutcome {
-    run_continuous(s, &s.controller.build(&s.model), on_sample)
-}
-
-fn run_continuous(
-    s: &Scenario,
-    ctrl: &AnyController,
-    mut on_sample: impl FnMut(&Sample, &[f64; STATE_LEN]),
-) -> RunOutcome {
-    let act = actuation(s, Converter::new(0, 1.0));
-    let rest = [mbar_gauge_to_pa(s.p_rest_mbar, s.plant.p_atm); 2];
-    let dt = CONTINUOUS_SAMPLE;
-    let n = (s.duration / dt).round() as usize;
-    let on_index = ((s.t_on / dt) - 1e-9).ceil().max(0.0) as usize;
-    let mut stepper = Stepper::new(&s.plant, s.cycling, s.plant_step(dt), 0.0);
-    let mut rec = Recorder::new(s, dt, n as f64 * dt);
-    let f_d = |t: f64| s.disturbance.at(t);
-    let mut y = initial_state(s);
-    let command_now = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> ([f64; 2], bool, [f64; 2]) {
-        let m = measurement(y);
-        let r = s.trajectory.at_on_side(t, side);
-        let (sp, flag, dz) = ctrl.stage(&m, &r, [y[F_HAT], y[INTEGRAL]], &act);
-        (sp, flag > 0.5, dz)
-    };
-    // The sample at `t` asks for the command at `(t, y)` on the side the first step's first
-    // stage asks for next: remembered, it is computed once (the same bits either way). Only
-    // a stage at the sample's time can match, so the time is compared first.
-    type Command = ([f64; 2], bool, [f64; 2]);
-    let remembered: std::cell::Cell<(f64, f64)> = std::cell::Cell::new((f64::NAN, f64::NAN));
-    let remembered_at: std::cell::Cell<[f64; STATE_LEN]> = std::cell::Cell::new([0.0; STATE_LEN]);
-    let remembered_command: std::cell::Cell<Command> =
-        std::cell::Cell::new(([0.0; 2], false, [0.0; 2]));
-    let command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> Command {
-        if remembered.get() == (t, side) && remembered_at.get() == *y {
-            return remembered_command.get();
-        }
-        command_now(t, side, y)
-    };
-    let sample_command = |t: f64, side: f64, y: &[f64; STATE_LEN]| -> Command {
-        let c = command_now(t, side, y);
-        remembered.set((t, side));
-        remembered_at.set(*y);
-        remembered_command.set(c);
-        c
-    };
-    for j in 0..=n {
-        let t = j as f64 * dt;
-        let closed = j >= on_index;
-        if j == on_index {
-            y[F_HAT] = 0.0;
-            y[INTEGRAL] = 0.0;
-        }
-        let (sp, clamped, fd_hat) = if closed {
-            // The middle of the first step as the stepper computes it (one chunk of `t1 − t0`).
-            let (sp, clamped, _) = sample_command(t, t + 0.5 * ((t + dt) - t), &y);
-            let z = ControllerState {
-                f_hat: y[F_HAT],
-                integral: y[INTEGRAL],
-            };
-            (sp, clamped, ctrl.disturbance_estimate(&measurement(&y), &z))
-        } else {
-            (rest, false, None)
-        };
-        let sample = Sample {
-            t,
-            x: y[X],
-            xdot: y[V],
-            xd: s.trajectory.at(t).x,
-            p1: y[P1],
-            p2: y[P2],
-            p1_cmd: sp[0],
-            p2_cmd: sp[1],
-            fd_hat,
-        };
-        on_sample(&sample, &y);
-        if closed {
-            rec.push(&sample, clamped);
-        }
-        if j == n {
-            break;
-        }
-        let result = if closed {
-            let mut drive = Drive::Closed {
-                input: |t: f64, side: f64, y: &[f64; STATE_LEN]| {
-                    let (sp, _, dz) = command(t, side, y);
-                    (sp, dz)
-                },
-                exact_damping: !ctrl.cancels_damping(),
-            };
-            stepper.advance(&mut y, t, t + dt, &mut drive, true, &f_d)
-        } else {
-            stepper.advance(&mut y, t, t + dt, &mut Drive::held(rest), false, &f_d)
-        };
-        if let Err(f) = result {
-            return rec.outcome(Some(failure_time(f)), t, &stepper);
-        }
-    }
-    rec.outcome(None, n as f64 * dt, &stepper)
+    crate::continuous::run_continuous_alone(s, on_sample)
 }

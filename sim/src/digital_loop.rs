@@ -6,8 +6,10 @@
 //! DAC, wait the latency (plus the regulators' dead time) and are held until the next update.
 //! The plant is integrated between updates, switching set points as they arrive.
 //!
-//! [`DigitalLoop`] holds everything that carries over from one period to the next, so that the
-//! loop can be run (`run_digital`) and also linearised over a period
+//! [`DigitalLoop`] holds everything that carries over from one period to the next but the
+//! plant's stepper, so that the loop can be run (one run, or four in lockstep: the same driver
+//! over the lane type, [`crate::stepper::Lockstep`], so a batch is the runs alone by
+//! construction) and also linearised over a period
 //! ([`crate::sampled_stability`]): in its *small-signal* form the sensors are exact and the
 //! clamps and the DAC are left out (quantizers have zero slope almost everywhere, which would
 //! hide the feedback).
@@ -19,16 +21,15 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::closed_loop::{
-    Actuation, Recorder, RunOutcome, Sample, Scenario, actuation, failure_time, initial_state,
+    Actuation, Recorder, RunOutcome, Sample, Scenario, actuation, initial_state,
 };
 use crate::controller::{AnyController, Controller, ControllerState, Measurement};
 use crate::digital::{Converter, DigitalSettings, quantize};
-use crate::lane_stepper::{Lane, LaneStepper};
-use crate::lanes::LANES;
+use crate::lanes::{F4, LANES, Lanes};
 use crate::observer::ObserverDiscretization;
 use crate::plant::{P1, P2, V, X};
 use crate::reference::RefPoint;
-use crate::stepper::{Drive, R1, R2, STATE_LEN, StepFailure, Stepper};
+use crate::stepper::{LanePlant, Lockstep, R1, R2, STATE_LEN, StepFailure, Stepper};
 use crate::units::{m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
 
 /// The controller's view of the plant at one update: sensors with noise and quantization.
@@ -78,12 +79,11 @@ pub struct DigitalLoop<'a> {
     delay: f64,
     filter: f64,
     observer: ObserverDiscretization,
-    regulator_lag: bool,
+    regulator_tau: f64,
     act: Actuation,
     /// Set points before `t_on` (calibration pressure through the DAC).
     rest: [f64; 2],
     sensors: Sensors,
-    stepper: Stepper,
     small_signal: bool,
     /// Update index k: the next update happens at `k T_s`.
     pub k: usize,
@@ -119,7 +119,7 @@ impl<'a> DigitalLoop<'a> {
             delay: d.latency + d.regulator_dead_time,
             filter: d.ts / (d.velocity_filter + d.ts),
             observer: d.observer,
-            regulator_lag: d.regulator_tau > 0.0,
+            regulator_tau: d.regulator_tau,
             act,
             rest,
             sensors: Sensors {
@@ -131,7 +131,6 @@ impl<'a> DigitalLoop<'a> {
                 rng: StdRng::seed_from_u64(s.seed),
                 exact: small_signal,
             },
-            stepper: Stepper::new(&s.plant, s.cycling, s.plant_step(d.ts), d.regulator_tau),
             small_signal,
             k: 0,
             y: initial_state(s),
@@ -211,36 +210,39 @@ impl<'a> DigitalLoop<'a> {
         (sample, clamped)
     }
 
-    /// Integrates the plant to the next update, switching set points as they arrive; a
-    /// stroke-end contact fails when `contact_fails`.
-    pub fn integrate(&mut self, contact_fails: bool) -> Result<(), StepFailure> {
-        let t = self.t();
-        let t_next = t + self.ts;
-        let f_d = |t: f64| self.scenario.disturbance.at(t);
-        let mut t_now = t;
-        loop {
-            self.apply_pending(t_now);
-            let t_stop = self.interval_end(t_next);
-            self.stepper.advance(
-                &mut self.y,
-                t_now,
-                t_stop,
-                &mut Drive::held(self.applied),
-                contact_fails,
-                &f_d,
-            )?;
-            t_now = t_stop;
-            if t_stop >= t_next - 1e-12 {
-                break;
-            }
+    /// How the plant of this loop is integrated ([`Stepper`], or one lane of a batch).
+    pub fn lane_plant(&self) -> LanePlant<'a> {
+        let s = self.scenario;
+        LanePlant {
+            plant: &s.plant,
+            cycling: s.cycling,
+            max_step: s.plant_step(self.ts),
+            regulator_tau: self.regulator_tau,
+            disturbance: &s.disturbance,
         }
-        self.k += 1;
-        Ok(())
+    }
+
+    /// A stepper for this loop's plant, to [`Self::integrate`] with.
+    pub fn stepper(&self) -> Stepper<'a> {
+        Stepper::try_new([self.lane_plant()]).expect("one run can always be stepped")
+    }
+
+    /// Integrates the plant with `stepper` (made by [`Self::stepper`]) to the next update,
+    /// switching set points as they arrive; a stroke-end contact fails when `contact_fails`.
+    pub fn integrate(
+        &mut self,
+        stepper: &mut Stepper,
+        contact_fails: bool,
+    ) -> Result<(), StepFailure> {
+        match integrate_lanes(&mut [self], stepper, &mut [true], contact_fails)[0] {
+            Some(f) => Err(f),
+            None => Ok(()),
+        }
     }
 
     /// Whether the regulators have a lag (their outputs are states).
     pub fn has_regulator_lag(&self) -> bool {
-        self.regulator_lag
+        self.regulator_tau > 0.0
     }
 
     /// Indices of `y` that carry state between periods.
@@ -250,11 +252,6 @@ impl<'a> DigitalLoop<'a> {
             v.extend([R1, R2]);
         }
         v
-    }
-
-    /// The stepper (for its counters).
-    pub fn stepper(&self) -> &Stepper {
-        &self.stepper
     }
 
     /// Applies the set points whose time has come by `t_now`.
@@ -279,36 +276,21 @@ impl<'a> DigitalLoop<'a> {
 }
 
 /// Runs `s` in digital time, calling `on_sample` at every update.
-pub(crate) fn run_digital(
+pub(crate) fn run_digital_alone(
     s: &Scenario,
     d: &DigitalSettings,
     mut on_sample: impl FnMut(&Sample),
 ) -> RunOutcome {
-    let n = (s.duration / d.ts).round() as usize;
-    let mut lp = DigitalLoop::new(s, d, false);
-    let mut rec = Recorder::new(s, d.ts, n as f64 * d.ts);
-    loop {
-        let closed = lp.closed();
-        let (sample, clamped) = lp.update();
-        on_sample(&sample);
-        if closed {
-            rec.push(&sample, clamped);
-        }
-        if lp.k == n {
-            break;
-        }
-        let t = lp.t();
-        if let Err(f) = lp.integrate(closed) {
-            return rec.outcome(Some(failure_time(f)), t, lp.stepper());
-        }
-    }
-    rec.outcome(None, n as f64 * d.ts, lp.stepper())
+    let [out] = run_digital::<f64, 1>(&[s], 1, d, |_, sample| on_sample(sample))
+        .expect("one run can always be stepped");
+    out.expect("the run ends")
 }
 
 /// Runs up to [`LANES`] scenarios with the same digital settings, duration and `t_on` in
-/// lockstep ([`crate::lane_stepper`]): each outcome is bit-for-bit that of [`run_digital`].
-/// `None` when the plants cannot step together (cycling, regulator lag).
-pub(crate) fn run_digital_lanes(
+/// lockstep: the driver of [`run_digital_alone`] with four lanes, so each outcome is that of
+/// the run alone. `None` when the plants cannot step together (cycling, different longest
+/// steps) or the CPU cannot run a batch.
+pub(crate) fn run_digital_batch(
     scenarios: &[&Scenario],
     d: &DigitalSettings,
 ) -> Option<Vec<RunOutcome>> {
@@ -324,24 +306,37 @@ pub(crate) fn run_digital_lanes(
             .all(|s| s.duration == s0.duration && s.t_on == s0.t_on),
         "a batch shares its duration and t_on"
     );
-    let n = (s0.duration / d.ts).round() as usize;
     // Unused lanes repeat the last run and are never active.
-    let pick = |i: usize| scenarios[i.min(used - 1)];
-    let mut loops: [DigitalLoop; LANES] =
-        std::array::from_fn(|i| DigitalLoop::new(pick(i), d, false));
-    let mut lane_stepper = LaneStepper::new(
-        std::array::from_fn(|i| &loops[i].stepper),
-        std::array::from_fn(|i| &pick(i).disturbance),
-    )?;
-    let mut recorders: [Recorder; LANES] =
-        std::array::from_fn(|i| Recorder::new(pick(i), d.ts, n as f64 * d.ts));
-    let mut active: [bool; LANES] = std::array::from_fn(|i| i < used);
-    let mut outcomes: Vec<Option<RunOutcome>> = vec![None; used];
+    let lanes: [&Scenario; LANES] = std::array::from_fn(|i| scenarios[i.min(used - 1)]);
+    let out = run_digital::<F4, LANES>(&lanes, used, d, |_, _| {})?;
+    Some(
+        out.into_iter()
+            .take(used)
+            .map(|o| o.expect("every run ends"))
+            .collect(),
+    )
+}
+
+/// The runs of `scenarios` (the first `used`; the others are never active and have no outcome)
+/// in lockstep, `on_sample(lane, sample)` at every update.
+fn run_digital<T: Lanes<W>, const W: usize>(
+    scenarios: &[&Scenario; W],
+    used: usize,
+    d: &DigitalSettings,
+    mut on_sample: impl FnMut(usize, &Sample),
+) -> Option<[Option<RunOutcome>; W]> {
+    let n = (scenarios[0].duration / d.ts).round() as usize;
+    let mut loops: [DigitalLoop; W] = scenarios.map(|s| DigitalLoop::new(s, d, false));
+    let mut stepper = Lockstep::<T, W>::try_new(loops.each_ref().map(|lp| lp.lane_plant()))?;
+    let mut recorders: [Recorder; W] = scenarios.map(|s| Recorder::new(s, d.ts, n as f64 * d.ts));
+    let mut active: [bool; W] = std::array::from_fn(|i| i < used);
+    let mut outcomes: [Option<RunOutcome>; W] = [None; W];
     // Every active lane is at the same update; `lead` is one of them.
-    while let Some(lead) = (0..LANES).find(|&i| active[i]) {
+    while let Some(lead) = (0..W).find(|&i| active[i]) {
         let closed = loops[lead].closed();
-        for i in (0..LANES).filter(|&i| active[i]) {
+        for i in (0..W).filter(|&i| active[i]) {
             let (sample, clamped) = loops[i].update();
+            on_sample(i, &sample);
             if closed {
                 recorders[i].push(&sample, clamped);
             }
@@ -350,58 +345,43 @@ pub(crate) fn run_digital_lanes(
             break;
         }
         let t = loops[lead].t();
-        let failures = integrate_lanes(&mut loops, &mut lane_stepper, &mut active, closed);
+        let failures = integrate_lanes(&mut loops.each_mut(), &mut stepper, &mut active, closed);
         for (i, f) in failures.into_iter().enumerate() {
             if let Some(f) = f {
-                outcomes[i] =
-                    Some(recorders[i].outcome(Some(failure_time(f)), t, loops[i].stepper()));
+                outcomes[i] = Some(recorders[i].outcome(Some(f.time()), t, stepper.counters(i)));
             }
         }
     }
-    for i in (0..used).filter(|&i| active[i]) {
-        outcomes[i] = Some(recorders[i].outcome(None, n as f64 * d.ts, loops[i].stepper()));
+    for i in (0..W).filter(|&i| active[i]) {
+        outcomes[i] = Some(recorders[i].outcome(None, n as f64 * d.ts, stepper.counters(i)));
     }
-    Some(
-        outcomes
-            .into_iter()
-            .map(|o| o.expect("every lane ends"))
-            .collect(),
-    )
+    Some(outcomes)
 }
 
-/// [`DigitalLoop::integrate`] for the active lanes at once; returns each lane's failure.
-fn integrate_lanes(
-    loops: &mut [DigitalLoop; LANES],
-    lane_stepper: &mut LaneStepper,
-    active: &mut [bool; LANES],
+/// [`DigitalLoop::integrate`] of the active lanes at once (every lane at the same update,
+/// with set points arriving at the same times); returns each lane's failure.
+fn integrate_lanes<T: Lanes<W>, const W: usize>(
+    loops: &mut [&mut DigitalLoop; W],
+    stepper: &mut Lockstep<T, W>,
+    active: &mut [bool; W],
     contact_fails: bool,
-) -> [Option<StepFailure>; LANES] {
-    let lead = (0..LANES).find(|&i| active[i]).expect("an active lane");
+) -> [Option<StepFailure>; W] {
+    let lead = (0..W).find(|&i| active[i]).expect("an active lane");
     let t = loops[lead].t();
     let t_next = t + loops[lead].ts;
-    let mut failures = [None; LANES];
+    let mut failures = [None; W];
     let mut t_now = t;
     loop {
-        for i in (0..LANES).filter(|&i| active[i]) {
+        for i in (0..W).filter(|&i| active[i]) {
             loops[i].apply_pending(t_now);
         }
         let t_stop = loops[lead].interval_end(t_next);
-        let mut it = loops.iter_mut();
-        let mut lanes: [Lane; LANES] = std::array::from_fn(|i| {
-            let lp = it.next().expect("LANES loops");
-            Lane {
-                stepper: &mut lp.stepper,
-                y: &mut lp.y,
-                sp: lp.applied,
-                disturbance: &lp.scenario.disturbance,
-                active: active[i],
-            }
-        });
-        let failed = lane_stepper.advance(&mut lanes, t_now, t_stop, contact_fails);
-        for (i, f) in failed.into_iter().enumerate() {
+        let sp = loops.each_ref().map(|lp| lp.applied);
+        let mut ys = loops.each_mut().map(|lp| &mut lp.y);
+        let failed = stepper.advance_held(&mut ys, &sp, active, t_now, t_stop, contact_fails);
+        for (slot, f) in failures.iter_mut().zip(failed) {
             if f.is_some() {
-                failures[i] = f;
-                active[i] = false;
+                *slot = f;
             }
         }
         t_now = t_stop;

@@ -401,7 +401,7 @@ mod tests {
                 let out = F4::inverse_of_ratio(F4::from_fn(|i| w[i]), F4::from_fn(|i| p[i]), &law);
                 for i in 0..4 {
                     let one = f64::inverse_of_ratio(w[i], p[i], &law);
-                    assert_eq!(out.lane(i).to_bits(), one.to_bits(), "q = {}", w[i]);
+                    assert_eq!(out.to_array()[i].to_bits(), one.to_bits(), "q = {}", w[i]);
                 }
             }
         }

@@ -22,7 +22,7 @@
 //! flow law's `√(P_up − P)`); that, not stability, holds the step at 1 ms. The default laminar
 //! branch (MODEL.md §2.1) is smooth there and allows 2.5 ms ([`crate::step_rule`]).
 
-use crate::lanes::{F4, LANES, Real};
+use crate::lanes::{Lanes, Real};
 
 /// φ1, φ2, φ3 at `z`, by series near 0 and closed forms elsewhere.
 fn phi123(z: f64) -> (f64, f64, f64) {
@@ -87,10 +87,13 @@ impl Exponential {
     }
 }
 
-impl Exponential<F4> {
-    /// The coefficients of each lane, all for the same step.
-    pub(crate) fn lanes(c: &[Exponential; LANES]) -> Self {
-        let g = |f: fn(&Exponential) -> f64| F4::from_fn(|i| f(&c[i]));
+impl<T: Real> Exponential<T> {
+    /// The coefficients of each lane, all for the same step (with one lane, those as they are).
+    pub(crate) fn of_lanes<const W: usize>(c: &[Exponential; W]) -> Self
+    where
+        T: Lanes<W>,
+    {
+        let g = |f: fn(&Exponential) -> f64| T::from_fn(|i| f(&c[i]));
         Self {
             lambda: g(|c| c.lambda),
             h: c[0].h,

@@ -12,7 +12,7 @@
 //! `−∂F_p/∂x = 2ν (κ1 (P1 − P_atm) w4³ + κ2 (P2 − P_atm) w3³)` and the pneumatic springs are
 //! `γ κi² wi² Pi / Vi` (`w4` with motor 1, `w3` with motor 2).
 
-use crate::lanes::{F4, LANES, Real};
+use crate::lanes::{Lanes, Real};
 use crate::params::Plant;
 use crate::plant::{DELTA_L_FLOOR, P1, P2, V, X};
 
@@ -62,10 +62,13 @@ impl PlantKernel {
     }
 }
 
-impl PlantKernel<F4> {
-    /// One kernel per lane.
-    pub(crate) fn lanes(k: &[PlantKernel; LANES]) -> Self {
-        let g = |f: fn(&PlantKernel) -> f64| F4::from_fn(|i| f(&k[i]));
+impl<T: Real> PlantKernel<T> {
+    /// One kernel per lane (with one lane, that kernel as it is).
+    pub(crate) fn of_lanes<const W: usize>(k: &[PlantKernel; W]) -> Self
+    where
+        T: Lanes<W>,
+    {
+        let g = |f: fn(&PlantKernel) -> f64| T::from_fn(|i| f(&k[i]));
         Self {
             geometry: GeometryConstants {
                 upper: g(|k| k.geometry.upper),

@@ -66,6 +66,73 @@ impl Real for f64 {
     }
 }
 
+/// A lane type of width `W`: one run (`f64`, `W = 1`) or a batch ([`LANES`] runs in one `F4`).
+/// The drivers ([`crate::stepper::Lockstep`], the continuous, digital and open-loop runs) are
+/// written once over it, so that a batch is the run alone by construction.
+pub trait Lanes<const W: usize>: Real {
+    /// Lanes from a function of the lane index.
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self;
+    /// The lanes as an array.
+    fn to_array(self) -> [f64; W];
+    /// Runs `f` where this lane type's operations are single instructions: for `F4` on x86-64,
+    /// inside a function compiled for AVX2 (its intrinsics are calls anywhere else, measured:
+    /// ten times slower); for `f64`, as it is. Everything `f` calls on the hot path must be
+    /// `#[inline(always)]` to be compiled into it.
+    fn vectorized<R>(f: impl FnOnce() -> R) -> R;
+    /// Whether this CPU can run this lane type (false only for `F4` without AVX2).
+    fn supported() -> bool;
+}
+
+impl Lanes<1> for f64 {
+    #[inline(always)]
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> f64 {
+        f(0)
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f64; 1] {
+        [self]
+    }
+    #[inline(always)]
+    fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+        f()
+    }
+    #[inline(always)]
+    fn supported() -> bool {
+        true
+    }
+}
+
+impl Lanes<LANES> for F4 {
+    #[inline(always)]
+    fn from_fn(f: impl FnMut(usize) -> f64) -> F4 {
+        F4::from_fn(f)
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f64; LANES] {
+        F4::to_array(self)
+    }
+    #[inline(always)]
+    fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+        #[cfg(target_arch = "x86_64")]
+        {
+            /// `f` compiled for AVX2 (a closure called once is inlined into its caller).
+            #[target_feature(enable = "avx2")]
+            fn avx2<R>(f: impl FnOnce() -> R) -> R {
+                f()
+            }
+            // SAFETY: an `F4` value, and so a call that computes with one, exists only where
+            // the CPU has AVX2 (`available`, checked by every constructor of lanes).
+            unsafe { avx2(f) }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        f()
+    }
+    #[inline(always)]
+    fn supported() -> bool {
+        available()
+    }
+}
+
 /// Whether this CPU can run batches (`F4` needs AVX2-era x86-64; always true elsewhere).
 #[inline]
 pub fn available() -> bool {
@@ -111,12 +178,6 @@ mod avx {
             let mut a = [0.0; LANES];
             unsafe { _mm256_storeu_pd(a.as_mut_ptr(), self.0) };
             a
-        }
-
-        /// Lane `i`.
-        #[inline(always)]
-        pub(crate) fn lane(self, i: usize) -> f64 {
-            self.to_array()[i]
         }
     }
 
@@ -211,12 +272,6 @@ mod portable {
         pub(crate) fn to_array(self) -> [f64; LANES] {
             self.0
         }
-
-        /// Lane `i`.
-        #[inline(always)]
-        pub(crate) fn lane(self, i: usize) -> f64 {
-            self.0[i]
-        }
     }
 
     macro_rules! lane_op {
@@ -302,19 +357,19 @@ mod tests {
         let b = [2.0, 2.5, 0.1, 7.0];
         let lanes = generic(F4::from_fn(|i| a[i]), F4::from_fn(|i| b[i]));
         for i in 0..LANES {
-            assert_eq!(lanes.lane(i).to_bits(), scalar(a[i], b[i]).to_bits());
+            assert_eq!(lanes.to_array()[i].to_bits(), scalar(a[i], b[i]).to_bits());
             assert_eq!(generic(a[i], b[i]).to_bits(), scalar(a[i], b[i]).to_bits());
         }
         // Negation flips the sign bit, zeros included; max takes the second when unordered.
         let z = -F4::from_fn(|i| [0.0, -0.0, 1.5, f64::NAN][i]);
         let expect = [-0.0f64, 0.0, -1.5];
         for (i, e) in expect.iter().enumerate() {
-            assert_eq!(z.lane(i).to_bits(), e.to_bits());
+            assert_eq!(z.to_array()[i].to_bits(), e.to_bits());
         }
         let m = F4::from_fn(|i| [f64::NAN, 1.0, 2.0, 3.0][i]).max(F4::splat(2.0));
         for i in 0..LANES {
             let x = [f64::NAN, 1.0, 2.0, 3.0][i];
-            assert_eq!(m.lane(i).to_bits(), Real::max(x, 2.0).to_bits());
+            assert_eq!(m.to_array()[i].to_bits(), Real::max(x, 2.0).to_bits());
         }
     }
 }

@@ -28,7 +28,7 @@
 
 pub mod classify;
 pub mod closed_loop;
-pub(crate) mod continuous_lanes;
+pub(crate) mod continuous;
 pub mod controller;
 pub mod digital;
 pub mod digital_loop;
@@ -40,7 +40,6 @@ pub mod flow;
 pub mod folder_lock;
 pub mod integrator;
 pub mod kernel;
-pub(crate) mod lane_stepper;
 pub mod lanes;
 pub mod linearize;
 pub mod metrics;

@@ -4,14 +4,14 @@
 //! Each command holds from its time until the next one; the plant is integrated with the same
 //! stepper as the closed loop (ETDRK4, stability sub-steps, stroke-end projection) and sampled
 //! at the requested times. `HeldIntervals` cuts the time line into the pieces between command
-//! switches and sample times; one plant and a batch of plants both walk it.
+//! switches and sample times; one driver walks it for one plant (`f64`) or four in lockstep
+//! (`F4`), written once over the lane type ([`crate::lanes`]).
 
 use crate::disturbance::Disturbance;
-use crate::lane_stepper::{Lane, LaneStepper};
-use crate::lanes::LANES;
+use crate::lanes::{F4, LANES, Lanes};
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
-use crate::stepper::{Drive, R1, R2, STATE_LEN, StepFailure, Stepper};
+use crate::stepper::{LanePlant, Lockstep, R1, R2, STATE_LEN};
 
 /// One piece of the time line over which the set points hold.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,15 +92,10 @@ fn initial_state(initial: [f64; 4]) -> [f64; STATE_LEN] {
     y
 }
 
-/// When a failure happened.
-fn failure_time(f: StepFailure) -> f64 {
-    f.time()
-}
-
 /// The plant state `(x, ẋ, P1, P2)` at each sample time (all `≥ t0`), starting from `initial`
 /// at `t0`; or the time at which the state stopped being finite. Steps are at most `max_step`
 /// long, and every `max_step` chunk of the held interval that starts at `t` takes at least
-/// `min_substeps(t)` of them ([`Stepper::set_min_substeps`]; `|_| 1` for the stability rule
+/// `min_substeps(t)` of them ([`Lockstep::set_min_substeps`]; `|_| 1` for the stability rule
 /// alone).
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_open_loop(
@@ -113,25 +108,24 @@ pub fn simulate_open_loop(
     max_step: f64,
     min_substeps: impl Fn(f64) -> usize,
 ) -> Result<Vec<[f64; 4]>, f64> {
-    let mut stepper = Stepper::new(plant, 0.0, max_step, 0.0);
-    let mut y = initial_state(initial);
-    let f_d = |t: f64| disturbance.at(t);
-    let mut out = Vec::with_capacity(sample_times.len());
-    for iv in HeldIntervals::new(t0, initial, schedule, sample_times) {
-        stepper.set_min_substeps(min_substeps(iv.from));
-        let mut drive = Drive::held(iv.set_points);
-        stepper
-            .advance(&mut y, iv.from, iv.to, &mut drive, false, &f_d)
-            .map_err(failure_time)?;
-        if iv.at_sample {
-            out.push([y[X], y[V], y[P1], y[P2]]);
-        }
-    }
-    Ok(out)
+    let run = OpenLoop {
+        t0,
+        initial,
+        schedule,
+        sample_times,
+        disturbance,
+        max_step,
+        min_substeps: &min_substeps,
+    };
+    let [result] = run
+        .lanes::<f64, 1>(&[plant])
+        .expect("one run can always be stepped");
+    result
 }
 
 /// [`simulate_open_loop`] for several plants under the same schedule, four at a time in
-/// lockstep ([`crate::lanes`]): each result is bit-for-bit that of the plant alone.
+/// lockstep where the CPU can ([`crate::lanes`]): the same driver, so each result is bit for
+/// bit that of the plant alone.
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_open_loop_batch(
     plants: &[Plant],
@@ -143,71 +137,97 @@ pub fn simulate_open_loop_batch(
     max_step: f64,
     min_substeps: impl Fn(f64) -> usize,
 ) -> Vec<Result<Vec<[f64; 4]>, f64>> {
-    let alone = |p: &Plant| {
-        simulate_open_loop(
-            p,
-            t0,
-            initial,
-            schedule,
-            sample_times,
-            disturbance,
-            max_step,
-            &min_substeps,
-        )
+    let run = OpenLoop {
+        t0,
+        initial,
+        schedule,
+        sample_times,
+        disturbance,
+        max_step,
+        min_substeps: &min_substeps,
     };
     let mut results = Vec::with_capacity(plants.len());
     for group in plants.chunks(LANES) {
-        // Unused lanes repeat the last plant and are never active.
-        let pick = |i: usize| &group[i.min(group.len() - 1)];
-        let mut steppers: [Stepper; LANES] =
-            std::array::from_fn(|i| Stepper::new(pick(i), 0.0, max_step, 0.0));
-        let Some(mut lanes) =
-            LaneStepper::new(std::array::from_fn(|i| &steppers[i]), [disturbance; LANES])
-        else {
-            results.extend(group.iter().map(alone));
-            continue;
-        };
-        let mut ys = [initial_state(initial); LANES];
-        let mut active: [bool; LANES] = std::array::from_fn(|i| i < group.len());
-        let mut failed: [Option<f64>; LANES] = [None; LANES];
-        let mut outs: Vec<Vec<[f64; 4]>> = (0..LANES)
-            .map(|_| Vec::with_capacity(sample_times.len()))
-            .collect();
-        for iv in HeldIntervals::new(t0, initial, schedule, sample_times) {
-            let floor = min_substeps(iv.from);
-            for s in &mut steppers {
-                s.set_min_substeps(floor);
-            }
-            let mut st = steppers.iter_mut();
-            let mut yi = ys.iter_mut();
-            let mut lane: [Lane; LANES] = std::array::from_fn(|i| Lane {
-                stepper: st.next().expect("LANES steppers"),
-                y: yi.next().expect("LANES states"),
-                sp: iv.set_points,
-                disturbance,
-                active: active[i],
-            });
-            let failures = lanes.advance(&mut lane, iv.from, iv.to, false);
-            for (i, f) in failures.into_iter().enumerate() {
-                if let Some(f) = f {
-                    failed[i] = Some(failure_time(f));
-                    active[i] = false;
+        // Unused lanes repeat the last plant; their results are dropped.
+        let pick: [&Plant; LANES] = std::array::from_fn(|i| &group[i.min(group.len() - 1)]);
+        match run.lanes::<F4, LANES>(&pick) {
+            Some(out) => results.extend(out.into_iter().take(group.len())),
+            None => {
+                for p in group {
+                    let [r] = run.lanes::<f64, 1>(&[p]).expect("one run");
+                    results.push(r);
                 }
             }
-            if iv.at_sample {
-                for i in (0..LANES).filter(|&i| active[i]) {
-                    outs[i].push([ys[i][X], ys[i][V], ys[i][P1], ys[i][P2]]);
-                }
-            }
-        }
-        for (out, failure) in outs.into_iter().zip(failed).take(group.len()) {
-            results.push(match failure {
-                Some(t) => Err(t),
-                None => Ok(out),
-            });
         }
     }
     results
+}
+
+/// What an open-loop run is, but its plant.
+struct OpenLoop<'a, M> {
+    t0: f64,
+    initial: [f64; 4],
+    schedule: &'a [(f64, [f64; 2])],
+    sample_times: &'a [f64],
+    disturbance: &'a Disturbance,
+    max_step: f64,
+    min_substeps: &'a M,
+}
+
+impl<M: Fn(f64) -> usize> OpenLoop<'_, M> {
+    /// The run of each of `W` plants in lockstep, or `None` when the CPU cannot run the lanes.
+    #[allow(clippy::type_complexity)]
+    fn lanes<T: Lanes<W>, const W: usize>(
+        &self,
+        plants: &[&Plant; W],
+    ) -> Option<[Result<Vec<[f64; 4]>, f64>; W]> {
+        let mut stepper = Lockstep::<T, W>::try_new(plants.map(|plant| LanePlant {
+            plant,
+            cycling: 0.0,
+            max_step: self.max_step,
+            regulator_tau: 0.0,
+            disturbance: self.disturbance,
+        }))?;
+        let mut ys = [initial_state(self.initial); W];
+        let mut active = [true; W];
+        let mut failed: [Option<f64>; W] = [None; W];
+        let mut outs: [Vec<[f64; 4]>; W] =
+            std::array::from_fn(|_| Vec::with_capacity(self.sample_times.len()));
+        let intervals = HeldIntervals::new(self.t0, self.initial, self.schedule, self.sample_times);
+        for iv in intervals {
+            stepper.set_min_substeps((self.min_substeps)(iv.from));
+            let mut lanes = ys.each_mut();
+            let failures = stepper.advance_held(
+                &mut lanes,
+                &[iv.set_points; W],
+                &mut active,
+                iv.from,
+                iv.to,
+                false,
+            );
+            for (slot, f) in failed.iter_mut().zip(failures) {
+                if let Some(f) = f {
+                    *slot = Some(f.time());
+                }
+            }
+            if iv.at_sample {
+                for i in (0..W).filter(|&i| active[i]) {
+                    outs[i].push([ys[i][X], ys[i][V], ys[i][P1], ys[i][P2]]);
+                }
+            }
+            if !active.iter().any(|&a| a) {
+                break;
+            }
+        }
+        let mut outs = outs.into_iter();
+        Some(std::array::from_fn(|i| {
+            let out = outs.next().expect("W results");
+            match failed[i] {
+                Some(t) => Err(t),
+                None => Ok(out),
+            }
+        }))
+    }
 }
 
 #[cfg(test)]

@@ -35,7 +35,7 @@ use crate::digital::DigitalSettings;
 use crate::digital_loop::DigitalLoop;
 use crate::linearize::{SampledLoop, dominant_eigenvalue, period_jacobian};
 use crate::plant::{V, X};
-use crate::stepper::{F_HAT, INTEGRAL, R1, R2, STATE_LEN};
+use crate::stepper::{F_HAT, INTEGRAL, R1, R2, STATE_LEN, Stepper};
 
 /// Length of the linearisation horizon, s.
 pub const HORIZON: f64 = 0.1;
@@ -68,6 +68,7 @@ impl StabilityPrediction {
 /// One period of the small-signal loop from a given state, at a fixed update index.
 struct Period<'a> {
     lp: DigitalLoop<'a>,
+    stepper: Stepper<'a>,
     /// Whether the flow laws of plant and model are differentiable at zero pressure drop
     /// (laminar branch): infinitesimal rather than resolution-step differences.
     differentiable: bool,
@@ -169,7 +170,7 @@ impl SampledLoop for Period<'_> {
             self.lp.update();
             // A stroke contact or a non-finite state leaves y as it is: the map is then not
             // smooth there, and the prediction says so through a non-finite or large ρ.
-            let _ = self.lp.integrate(false);
+            let _ = self.lp.integrate(&mut self.stepper, false);
         }
         let out = self.state();
         // Restore the queue's shape (one entry was pushed, those due were applied).
@@ -297,6 +298,7 @@ pub fn jacobian_at(
         differentiable: s.plant.flow_law().is_laminar() && s.model.flow_law().is_laminar(),
         slots: lp.plant_slots(),
         pending: lp.pending.len(),
+        stepper: lp.stepper(),
         lp,
         k0: k,
         periods,

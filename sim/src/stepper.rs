@@ -1,19 +1,32 @@
-//! Plant integration between two events (MODEL.md §2.4, §5, §6 parameter cycling).
+//! Plant integration between two events (MODEL.md §2.4, §5, §6 parameter cycling), for one run
+//! or for a batch of runs in lockstep, written once over the lane type ([`crate::lanes`]).
 //!
 //! The closed-loop state is `y = (x, ẋ, P1, P2, R1, R2, F̂, I)`: the plant, the regulator
 //! outputs (integrated only with a regulator lag `τ`: `Ṙi = (Si − Ri)/τ`), and the controller's
 //! internal states (integrated here in continuous time, held in digital time).
 //!
-//! An interval is cut into equal steps no longer than the configured step and short enough for
-//! explicit stability: `h ≤ 2/ρ`, with `ρ = √(k/M)` from the plant's mechanical stiffness
-//! ([`Plant::mechanical_stiffness`], large near the stroke ends), plus `c/M` when that mode is
-//! left explicit, plus `1/τ`. Each step is an exponential RK4 step ([`crate::integrator`]);
-//! after it, the position is projected onto the stroke. With parameter cycling, c, M, κ1, κ2 of
-//! the plant alternate between `(1 + a)` and `(1 − a)` times their values at every step.
+//! An interval is cut into equal chunks no longer than the configured step, and each chunk into
+//! equal steps short enough for explicit stability: `h ≤ 2/ρ`, with `ρ = √(k/M)` from the
+//! plant's mechanical stiffness at the chunk's start ([`Plant::mechanical_stiffness`], large
+//! near the stroke ends), plus `c/M` when that mode is left explicit, plus `1/τ`. Each step is
+//! an exponential RK4 step ([`crate::integrator`]); after it, the position is projected onto the
+//! stroke. With parameter cycling, c, M, κ1, κ2 of the plant alternate between `(1 + a)` and
+//! `(1 − a)` times their values at every step.
+//!
+//! [`Lockstep`] does this for `W` runs at once with values of a lane type `T` ([`Lanes`]): one
+//! run is `Lockstep<f64, 1>` ([`Stepper`]), a batch `Lockstep<F4, 4>`. Lanes that need the same
+//! number of steps for a chunk (almost always all of them, one step) take them together; where
+//! they differ (next to a stroke end), one pass per count, the other lanes computed but left as
+//! they were. Every lane has its own step and contact counters, its own failure, and its own
+//! plant for the projection, so each lane's run is the run alone, by construction: there is no
+//! second copy of the stepping to keep in agreement. A batch needs the same longest step and
+//! regulator lag in every lane and no parameter cycling (the cycled plant alternates with each
+//! lane's own step count).
 
-use crate::integrator::{Exponential, Rhs, rk4_step, rk4_step_from};
+use crate::disturbance::Disturbance;
+use crate::integrator::{Exponential, Rhs, rk4_step_from};
 use crate::kernel::PlantKernel;
-use crate::lanes::Real;
+use crate::lanes::{Lanes, Real};
 use crate::params::Plant;
 use crate::plant::{P1, P2, V, X};
 
@@ -67,72 +80,231 @@ impl StepFailure {
 /// steps, alone and in a batch the same.
 pub const MIN_SUBSTEP: f64 = 1e-6;
 
-/// What drives the plant over an interval.
-pub enum Drive<F> {
-    /// Set points (Pa absolute) held over the interval; nothing else evolves but the plant and
-    /// the regulators.
-    Held([f64; 2]),
-    /// A controller inside the right-hand side (continuous time).
-    Closed {
-        /// `(t, side, y) → (set points (Pa abs), (dF̂/dt, dI/dt))`; `side` is the middle of
-        /// the current step, for inputs with jumps.
-        input: F,
-        /// Treat `−c/M` exactly (a law that does not cancel the damping).
-        exact_damping: bool,
-    },
+/// One lane of a [`Lockstep`]: the run's plant, how it is integrated, its disturbance.
+#[derive(Debug, Clone, Copy)]
+pub struct LanePlant<'a> {
+    /// The true plant.
+    pub plant: &'a Plant,
+    /// Parameter-cycling amplitude a (0: none).
+    pub cycling: f64,
+    /// The longest step, s.
+    pub max_step: f64,
+    /// The regulators' time constant, s (0: ideal).
+    pub regulator_tau: f64,
+    /// `F_d(t)`.
+    pub disturbance: &'a Disturbance,
 }
 
-/// The input closure type of drives that have none.
-pub type NoInput = fn(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]);
+/// The set points and the controller states' rates inside the right-hand side, at one stage.
+pub(crate) trait Input<T> {
+    /// `(set points (Pa abs), clamp flag (1 where a clamp acted, else 0), (dF̂/dt, dI/dt))` at
+    /// stage time `tt` and state `s`, of a step whose middle is `side` (for inputs with jumps).
+    fn stage(&mut self, tt: f64, side: f64, s: &[T; STATE_LEN]) -> ([T; 2], T, [T; 2]);
+}
 
-impl Drive<NoInput> {
-    /// Set points held over an interval.
-    pub fn held(sp: [f64; 2]) -> Self {
-        Drive::Held(sp)
+/// Set points held over an interval (with a regulator lag, the lag's input).
+pub(crate) struct Held<T>(pub(crate) [T; 2]);
+
+impl<T: Real> Input<T> for Held<T> {
+    #[inline(always)]
+    fn stage(&mut self, _: f64, _: f64, _: &[T; STATE_LEN]) -> ([T; 2], T, [T; 2]) {
+        let zero = T::splat(0.0);
+        (self.0, zero, [zero; 2])
     }
 }
 
-/// Integrates the plant; counts steps and stroke-end contacts.
-#[derive(Debug, Clone)]
-pub struct Stepper {
-    plants: [Plant; 2],
-    kernels: [PlantKernel; 2],
-    max_step: f64,
-    regulator_tau: f64,
-    /// Steps taken so far.
-    pub steps: u64,
-    /// Stroke-end contacts so far (steps after which the position was projected).
-    pub contacts: u64,
-    cache: [Exponential; 4],
-    cache_next: usize,
-    last_disturbance: (f64, f64),
-    min_substeps: usize,
+/// Which λ a step treats exactly: the damping mode of the plant of one parity, or none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    Damping(usize),
+    None,
 }
 
-impl Stepper {
-    /// A stepper for `plant`, cycled by `cycling` (0: no cycling), with steps of at most
-    /// `max_step` seconds and regulators of time constant `regulator_tau` (0: ideal).
-    pub fn new(plant: &Plant, cycling: f64, max_step: f64, regulator_tau: f64) -> Self {
-        let scaled = |f: f64| Plant {
-            damping: plant.damping * f,
-            mass: plant.mass * f,
-            kappa1: plant.kappa1 * f,
-            kappa2: plant.kappa2 * f,
-            ..*plant
+/// Integrates `W` plants in lockstep; counts each lane's steps and stroke-end contacts. One run
+/// is [`Stepper`]; see the module docs.
+#[derive(Debug, Clone)]
+pub struct Lockstep<'a, T, const W: usize> {
+    /// Each lane's plant at both parities of the cycling.
+    plants: [[Plant; 2]; W],
+    /// The lanes' kernels at both parities.
+    kernels: [PlantKernel<T>; 2],
+    /// −c/M of each lane at both parities, 1/s.
+    damping_rates: [[f64; W]; 2],
+    max_step: f64,
+    regulator_tau: f64,
+    min_substeps: usize,
+    steps: [u64; W],
+    contacts: [u64; W],
+    cache: [Option<(Mode, Exponential<T>)>; 4],
+    cache_next: usize,
+    disturbance: LaneDisturbance<'a, T, W>,
+}
+
+/// One run's stepper.
+pub type Stepper<'a> = Lockstep<'a, f64, 1>;
+
+/// `F_d` of every lane at a time: once for all when the lanes share their disturbance, and
+/// remembered for the next call at the same time (a step's end is the next one's start). The
+/// value is the same function of `t` either way, so the memory changes no result.
+#[derive(Debug, Clone)]
+struct LaneDisturbance<'a, T, const W: usize> {
+    of: [&'a Disturbance; W],
+    shared: bool,
+    last: Option<(f64, T)>,
+}
+
+impl<T: Lanes<W>, const W: usize> LaneDisturbance<'_, T, W> {
+    #[inline(always)]
+    fn at(&mut self, t: f64) -> T {
+        if let Some((tl, v)) = self.last
+            && tl == t
+        {
+            return v;
+        }
+        let v = if self.shared {
+            T::splat(self.of[0].at(t))
+        } else {
+            T::from_fn(|i| self.of[i].at(t))
         };
-        let plants = [scaled(1.0 + cycling), scaled(1.0 - cycling)];
-        Self {
-            kernels: [PlantKernel::new(&plants[0]), PlantKernel::new(&plants[1])],
-            plants,
+        self.last = Some((t, v));
+        v
+    }
+}
+
+impl<'a> Stepper<'a> {
+    /// A stepper for `plant`, cycled by `cycling` (0: no cycling), with steps of at most
+    /// `max_step` seconds, regulators of time constant `regulator_tau` (0: ideal) and the
+    /// disturbance `disturbance`.
+    pub fn new(
+        plant: &'a Plant,
+        cycling: f64,
+        max_step: f64,
+        regulator_tau: f64,
+        disturbance: &'a Disturbance,
+    ) -> Self {
+        Self::try_new([LanePlant {
+            plant,
+            cycling,
             max_step,
             regulator_tau,
-            steps: 0,
-            contacts: 0,
-            cache: [Exponential::none(0.0); 4],
-            cache_next: 0,
-            last_disturbance: (f64::NAN, 0.0),
-            min_substeps: 1,
+            disturbance,
+        }])
+        .expect("one run can always be stepped")
+    }
+
+    /// Advances `y` from `t0` to `t1` under set points `sp` (Pa absolute) held over the
+    /// interval; a stroke-end contact is a failure when `contact_fails`.
+    pub fn hold(
+        &mut self,
+        y: &mut [f64; STATE_LEN],
+        t0: f64,
+        t1: f64,
+        sp: [f64; 2],
+        contact_fails: bool,
+    ) -> Result<(), StepFailure> {
+        match self.advance_held(&mut [y], &[sp], &mut [true], t0, t1, contact_fails)[0] {
+            Some(f) => Err(f),
+            None => Ok(()),
         }
+    }
+}
+
+/// The lanes' states, component `j` of lane `i` in lane `i` of component `j`.
+#[inline(always)]
+fn gather<T: Lanes<W>, const W: usize, const N: usize>(ys: &[&mut [f64; STATE_LEN]; W]) -> [T; N] {
+    // A loop, not `array::from_fn`: that one was kept out of line, outside the AVX2 code.
+    let mut y = [T::splat(0.0); N];
+    for (j, v) in y.iter_mut().enumerate() {
+        *v = T::from_fn(|i| ys[i][j]);
+    }
+    y
+}
+
+/// The lanes that agree on a step count, one group per count in lane order: `(count,
+/// members)` in the first `len` slots.
+#[inline(always)]
+fn groups<const W: usize>(counts: &[Option<usize>; W]) -> ([(usize, [bool; W]); W], usize) {
+    let mut out = [(0, [false; W]); W];
+    let mut len = 0;
+    let mut done = [false; W];
+    for i in 0..W {
+        let Some(n) = counts[i].filter(|_| !done[i]) else {
+            continue;
+        };
+        let mut members = [false; W];
+        for l in i..W {
+            if !done[l] && counts[l] == Some(n) {
+                members[l] = true;
+                done[l] = true;
+            }
+        }
+        out[len] = (n, members);
+        len += 1;
+    }
+    (out, len)
+}
+
+impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
+    /// A stepper for the `W` lanes, or `None` when they cannot step together: different
+    /// longest steps or regulator lags, parameter cycling in a batch, or a lane type the CPU
+    /// cannot run ([`Lanes::supported`]: nothing of it is made then).
+    pub fn try_new(lanes: [LanePlant<'a>; W]) -> Option<Self> {
+        let l0 = lanes[0];
+        let alike = lanes.iter().all(|l| {
+            l.max_step == l0.max_step
+                && l.regulator_tau == l0.regulator_tau
+                && (W == 1 || l.cycling == 0.0)
+        });
+        if !alike || !T::supported() {
+            return None;
+        }
+        let plants = lanes.map(|l| {
+            let scaled = |f: f64| Plant {
+                damping: l.plant.damping * f,
+                mass: l.plant.mass * f,
+                kappa1: l.plant.kappa1 * f,
+                kappa2: l.plant.kappa2 * f,
+                ..*l.plant
+            };
+            [scaled(1.0 + l.cycling), scaled(1.0 - l.cycling)]
+        });
+        let kernel =
+            |parity: usize| PlantKernel::of_lanes(&plants.map(|p| PlantKernel::new(&p[parity])));
+        let rate = |parity: usize| plants.map(|p| -p[parity].damping / p[parity].mass);
+        let of = lanes.map(|l| l.disturbance);
+        Some(Self {
+            kernels: [kernel(0), kernel(1)],
+            damping_rates: [rate(0), rate(1)],
+            plants,
+            max_step: l0.max_step,
+            regulator_tau: l0.regulator_tau,
+            min_substeps: 1,
+            steps: [0; W],
+            contacts: [0; W],
+            cache: [None; 4],
+            cache_next: 0,
+            disturbance: LaneDisturbance {
+                of,
+                shared: of.iter().all(|d| *d == of[0]),
+                last: None,
+            },
+        })
+    }
+
+    /// Steps lane `lane` has taken so far.
+    pub fn steps(&self, lane: usize) -> u64 {
+        self.steps[lane]
+    }
+
+    /// Lane `lane`'s (steps, stroke-end contacts) so far.
+    pub(crate) fn counters(&self, lane: usize) -> (u64, u64) {
+        (self.steps[lane], self.contacts[lane])
+    }
+
+    /// Stroke-end contacts of lane `lane` so far (steps after which the position was
+    /// projected).
+    pub fn contacts(&self, lane: usize) -> u64 {
+        self.contacts[lane]
     }
 
     /// From now on every chunk of at most the longest step is cut into at least `n` steps
@@ -144,84 +316,306 @@ impl Stepper {
         self.min_substeps = n.max(1);
     }
 
-    /// The sub-step floor ([`Self::set_min_substeps`]).
-    pub(crate) fn min_substeps(&self) -> usize {
-        self.min_substeps
+    /// The parity of the cycling (without cycling, both parities are the same plant; with it
+    /// there is one lane).
+    #[inline(always)]
+    fn parity(&self) -> usize {
+        (self.steps[0] & 1) as usize
     }
 
-    /// Advances `y` from `t0` to `t1` under `drive` with disturbance `f_d(t)`; a stroke-end
-    /// contact is a failure when `contact_fails`.
-    pub fn advance<F>(
+    /// Advances every active lane from `t0` to `t1` under its set points `sp` (Pa absolute),
+    /// held over the interval; a lane that fails is made inactive and its failure returned in
+    /// its slot. A stroke-end contact is a failure when `contact_fails`.
+    pub(crate) fn advance_held(
         &mut self,
-        y: &mut [f64; STATE_LEN],
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        sp: &[[f64; 2]; W],
+        active: &mut [bool; W],
         t0: f64,
         t1: f64,
-        drive: &mut Drive<F>,
         contact_fails: bool,
-        f_d: &impl Fn(f64) -> f64,
-    ) -> Result<(), StepFailure>
-    where
-        F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
-    {
-        let span = t1 - t0;
-        if span <= 0.0 {
-            return Ok(());
+    ) -> [Option<StepFailure>; W] {
+        let sp = [T::from_fn(|i| sp[i][0]), T::from_fn(|i| sp[i][1])];
+        if self.regulator_tau > 0.0 {
+            // The regulators' outputs are states: the whole state's steps.
+            let mut held = Held(sp);
+            return self.advance_with(ys, active, t0, t1, &mut held, true, contact_fails, None);
         }
-        // Chunks of at most `max_step`; each is cut further for stability from its own start.
-        let (chunks, chunk) = self.chunks(t0, t1);
-        for c in 0..chunks {
-            let start = t0 + c as f64 * chunk;
-            if let Drive::Held(sp) = drive
-                && self.regulator_tau == 0.0
-            {
-                let first = self.held_chunk_start(y, start, *sp, f_d);
-                self.held_chunk(y, start, chunk, *sp, first, contact_fails, f_d)?;
-                continue;
-            }
-            match drive {
-                Drive::Held(sp) => {
-                    let sp = *sp;
-                    let mut input = |_: f64, _: f64, _: &[f64; STATE_LEN]| (sp, [0.0; 2]);
-                    self.closed_chunk(y, start, chunk, &mut input, true, contact_fails, f_d)?;
-                }
-                Drive::Closed {
-                    input,
-                    exact_damping,
-                } => {
-                    let exact = *exact_damping;
-                    self.closed_chunk(y, start, chunk, input, exact, contact_fails, f_d)?;
-                }
-            }
-        }
-        Ok(())
+        T::vectorized(
+            #[inline(always)]
+            || self.held_interval(ys, sp, active, t0, t1, contact_fails),
+        )
     }
 
-    /// One chunk with an input inside the right-hand side (or regulator lags): as many equal
-    /// steps as the stability rule asks for at its start.
-    #[allow(clippy::too_many_arguments)]
+    /// [`Self::advance_held`] without a regulator lag: the plant's four states alone.
     #[inline(always)]
-    pub(crate) fn closed_chunk<F>(
+    fn held_interval(
         &mut self,
-        y: &mut [f64; STATE_LEN],
-        start: f64,
-        chunk: f64,
-        input: &mut F,
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        sp: [T; 2],
+        active: &mut [bool; W],
+        t0: f64,
+        t1: f64,
+        contact_fails: bool,
+    ) -> [Option<StepFailure>; W] {
+        let mut failures = [None; W];
+        if t1 - t0 <= 0.0 {
+            return failures;
+        }
+        let (chunks, chunk) = self.chunks(t0, t1);
+        for c in 0..chunks {
+            if !active.iter().any(|&a| a) {
+                break;
+            }
+            let start = t0 + c as f64 * chunk;
+            let y4: [T; 4] = gather(ys);
+            let parity = self.parity();
+            let fd0 = self.disturbance.at(start);
+            let kernel = &self.kernels[parity];
+            let (first, k) = kernel.rates_and_stiffness(&y4, sp, fd0);
+            let rho = (k * kernel.inv_mass()).sqrt().to_array();
+            let counts = self.counts(active, &mut failures, chunk, start, &rho);
+            let (groups, len) = groups(&counts);
+            for &(n, members) in &groups[..len] {
+                let h = chunk / n as f64;
+                let mut y4 = y4;
+                let mut rates = Some(first);
+                for s in 0..n {
+                    let t = start + s as f64 * h;
+                    let parity = self.parity();
+                    let coef = self.coefficients(Mode::Damping(parity), h);
+                    let fd = [
+                        self.disturbance.at(t),
+                        self.disturbance.at(t + 0.5 * h),
+                        self.disturbance.at(t + h),
+                    ];
+                    let kernel = &self.kernels[parity];
+                    let first = rates.take().unwrap_or_else(|| kernel.rates(&y4, sp, fd[0]));
+                    let out = held_plant_step(kernel, &y4, sp, fd, t, first, &coef);
+                    let running = self.finish(
+                        ys,
+                        &out,
+                        members,
+                        active,
+                        &mut failures,
+                        t + h,
+                        contact_fails,
+                    );
+                    if !running {
+                        // Every member failed: the rest of the steps would change nothing.
+                        break;
+                    }
+                    // The projection onto the stroke may have changed a lane's state.
+                    y4 = gather(ys);
+                }
+            }
+        }
+        failures
+    }
+
+    /// Advances every active lane from `t0` to `t1` with `input` inside the right-hand side
+    /// (a controller in continuous time, or held set points through regulator lags), the whole
+    /// state; `exact_damping` treats `−c/M` exactly (a law that does not cancel the damping).
+    /// `known` is the lanes' rates at `(t0, y)` on the side it names, if already evaluated.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn advance_with<I: Input<T>>(
+        &mut self,
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        active: &mut [bool; W],
+        t0: f64,
+        t1: f64,
+        input: &mut I,
         exact_damping: bool,
         contact_fails: bool,
-        f_d: &impl Fn(f64) -> f64,
-    ) -> Result<(), StepFailure>
-    where
-        F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
-    {
-        let n = self.stability_substeps(y, chunk, exact_damping);
-        Self::check_substeps(chunk, n, start)?;
-        let h = chunk / n as f64;
-        for i in 0..n {
-            let t = start + i as f64 * h;
-            self.full_step(y, t, h, exact_damping, input, f_d);
-            self.finish_step(y, t + h, contact_fails)?;
+        known: Option<(f64, [T; STATE_LEN])>,
+    ) -> [Option<StepFailure>; W] {
+        T::vectorized(
+            #[inline(always)]
+            || {
+                self.input_interval(
+                    ys,
+                    active,
+                    t0,
+                    t1,
+                    input,
+                    exact_damping,
+                    contact_fails,
+                    known,
+                )
+            },
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn input_interval<I: Input<T>>(
+        &mut self,
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        active: &mut [bool; W],
+        t0: f64,
+        t1: f64,
+        input: &mut I,
+        exact_damping: bool,
+        contact_fails: bool,
+        known: Option<(f64, [T; STATE_LEN])>,
+    ) -> [Option<StepFailure>; W] {
+        let mut failures = [None; W];
+        if t1 - t0 <= 0.0 {
+            return failures;
         }
-        Ok(())
+        let (chunks, chunk) = self.chunks(t0, t1);
+        for c in 0..chunks {
+            if !active.iter().any(|&a| a) {
+                break;
+            }
+            let start = t0 + c as f64 * chunk;
+            let rho = self.stability_rho(ys, exact_damping);
+            let counts = self.counts(active, &mut failures, chunk, start, &rho);
+            let (groups, len) = groups(&counts);
+            for &(n, members) in &groups[..len] {
+                let h = chunk / n as f64;
+                for s in 0..n {
+                    let t = start + s as f64 * h;
+                    let y: [T; STATE_LEN] = gather(ys);
+                    let side = t + 0.5 * h;
+                    let parity = self.parity();
+                    let mode = if exact_damping {
+                        Mode::Damping(parity)
+                    } else {
+                        Mode::None
+                    };
+                    let coef = self.coefficients(mode, h);
+                    let mut rhs = FullRhs {
+                        kernel: &self.kernels[parity],
+                        tau: self.regulator_tau,
+                        side,
+                        input: &mut *input,
+                        disturbance: &mut self.disturbance,
+                    };
+                    let first = match known {
+                        Some((known_side, rates)) if c == 0 && s == 0 && known_side == side => {
+                            rates
+                        }
+                        _ => rhs.rates(t, &y),
+                    };
+                    let out = rk4_step_from::<T, STATE_LEN, V>(&mut rhs, t, &y, first, &coef);
+                    let running = self.finish(
+                        ys,
+                        &out,
+                        members,
+                        active,
+                        &mut failures,
+                        t + h,
+                        contact_fails,
+                    );
+                    if !running {
+                        break;
+                    }
+                }
+            }
+        }
+        failures
+    }
+
+    /// `input`'s set points and clamp flag at `(t, y)` for a step whose middle is `side`, and
+    /// the lanes' rates there (what [`Self::advance_with`] takes as `known`).
+    #[inline(always)]
+    pub(crate) fn evaluate<I: Input<T>>(
+        &mut self,
+        ys: &[&mut [f64; STATE_LEN]; W],
+        input: &mut I,
+        t: f64,
+        side: f64,
+    ) -> ([T; 2], T, [T; STATE_LEN]) {
+        let y: [T; STATE_LEN] = gather(ys);
+        let parity = self.parity();
+        FullRhs {
+            kernel: &self.kernels[parity],
+            tau: self.regulator_tau,
+            side,
+            input,
+            disturbance: &mut self.disturbance,
+        }
+        .evaluate(t, &y)
+    }
+
+    /// The stability bound `ρ` (1/s) of each lane for steps with an input inside the
+    /// right-hand side: `√(k/M)`, plus `c/M` unless `exact_damping`, plus `1/τ` with a lag.
+    #[inline(always)]
+    fn stability_rho(&self, ys: &[&mut [f64; STATE_LEN]; W], exact_damping: bool) -> [f64; W] {
+        let y: [T; 4] = gather(ys);
+        let kernel = &self.kernels[0];
+        let mut rho = (kernel.stiffness(&y) * kernel.inv_mass()).sqrt();
+        if !exact_damping {
+            rho = rho + -T::from_fn(|i| self.damping_rates[0][i]);
+        }
+        if self.regulator_tau > 0.0 {
+            rho = rho + T::splat(1.0 / self.regulator_tau);
+        }
+        rho.to_array()
+    }
+
+    /// Each active lane's step count for a chunk of length `chunk` from the stability bounds
+    /// `rho`; a lane whose count is too stiff to follow fails ([`StepFailure::Stiff`]) and
+    /// leaves the lanes.
+    #[inline(always)]
+    fn counts(
+        &self,
+        active: &mut [bool; W],
+        failures: &mut [Option<StepFailure>; W],
+        chunk: f64,
+        start: f64,
+        rho: &[f64; W],
+    ) -> [Option<usize>; W] {
+        let mut counts = [None; W];
+        for i in 0..W {
+            if !active[i] {
+                continue;
+            }
+            let n = self.substeps_for(chunk, rho[i]);
+            if let Err(f) = Self::check_substeps(chunk, n, start) {
+                failures[i] = Some(f);
+                active[i] = false;
+            } else {
+                counts[i] = Some(n);
+            }
+        }
+        counts
+    }
+
+    /// Writes a step's result `out` (its first `N` components) into the active `members` and
+    /// finishes their steps ([`Self::finish_step`]); a lane that fails leaves the lanes.
+    /// Returns whether a member is still running.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn finish<const N: usize>(
+        &mut self,
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        out: &[T; N],
+        members: [bool; W],
+        active: &mut [bool; W],
+        failures: &mut [Option<StepFailure>; W],
+        t_end: f64,
+        contact_fails: bool,
+    ) -> bool {
+        let out = out.map(|v| v.to_array());
+        let mut running = false;
+        for i in 0..W {
+            if !(members[i] && active[i]) {
+                continue;
+            }
+            for (j, v) in out.iter().enumerate() {
+                ys[i][j] = v[i];
+            }
+            match self.finish_step(i, ys[i], t_end, contact_fails) {
+                Ok(()) => running = true,
+                Err(f) => {
+                    failures[i] = Some(f);
+                    active[i] = false;
+                }
+            }
+        }
+        running
     }
 
     /// Chunks of at most the longest step that cut `[t0, t1]` into equal parts: their number
@@ -236,173 +630,33 @@ impl Stepper {
         (chunks, span / chunks as f64)
     }
 
-    /// Whether [`Self::held_chunk`] applies: no regulator lag and no parameter cycling (the
-    /// conditions under which runs can also be batched, [`crate::lane_stepper`]).
-    pub(crate) fn plain(&self) -> bool {
-        self.regulator_tau == 0.0 && self.plants[0] == self.plants[1]
-    }
-
-    /// The kernel of the plant (without cycling, both parities are the same).
-    pub(crate) fn kernel(&self) -> &PlantKernel {
-        &self.kernels[0]
-    }
-
-    /// −c/M of the plant, 1/s, as the held steps compute it.
-    pub(crate) fn damping_rate(&self) -> f64 {
-        -self.plants[0].damping / self.plants[0].mass
-    }
-
-    /// The longest step, s.
-    pub(crate) fn max_step(&self) -> f64 {
-        self.max_step
-    }
-
-    /// First-stage rates and mechanical stiffness at the start of a held chunk.
-    #[inline]
-    fn held_chunk_start(
-        &mut self,
-        y: &[f64; STATE_LEN],
-        start: f64,
-        sp: [f64; 2],
-        f_d: &impl Fn(f64) -> f64,
-    ) -> ([f64; 4], f64) {
-        let parity = (self.steps & 1) as usize;
-        let fd = self.disturbance(start, f_d);
-        self.kernels[parity].rates_and_stiffness(&[y[X], y[V], y[P1], y[P2]], sp, fd)
-    }
-
-    /// One chunk under held set points and ideal regulators, in as many equal steps as the
-    /// stiffness at its start asks for; `first` = (rates, stiffness) at the start.
-    #[allow(clippy::too_many_arguments)]
-    #[inline]
-    pub(crate) fn held_chunk(
-        &mut self,
-        y: &mut [f64; STATE_LEN],
-        start: f64,
-        chunk: f64,
-        sp: [f64; 2],
-        first: ([f64; 4], f64),
-        contact_fails: bool,
-        f_d: &impl Fn(f64) -> f64,
-    ) -> Result<(), StepFailure> {
-        let n = self.held_substeps(chunk, first.1);
-        Self::check_substeps(chunk, n, start)?;
-        let h = chunk / n as f64;
-        let mut rates = Some(first.0);
-        for i in 0..n {
-            let t = start + i as f64 * h;
-            self.held_step(y, t, h, sp, f_d, rates.take());
-            self.finish_step(y, t + h, contact_fails)?;
-        }
-        Ok(())
-    }
-
     /// Refuses `n` sub-steps of a chunk of length `chunk` that starts at `t` when they would be
     /// shorter than [`MIN_SUBSTEP`].
     #[inline]
     pub(crate) fn check_substeps(chunk: f64, n: usize, t: f64) -> Result<(), StepFailure> {
-        if Self::too_stiff(chunk, n) {
+        if n > 1 && chunk / (n as f64) < MIN_SUBSTEP {
             return Err(StepFailure::Stiff { t });
         }
         Ok(())
     }
 
-    /// Whether `n` sub-steps of `chunk` are shorter than [`MIN_SUBSTEP`].
+    /// Counts lane `i`'s step, checks finiteness and projects onto the stroke.
     #[inline]
-    pub(crate) fn too_stiff(chunk: f64, n: usize) -> bool {
-        n > 1 && chunk / (n as f64) < MIN_SUBSTEP
-    }
-
-    /// Steps of a held chunk of length `chunk` that start at stiffness `k` (N/m).
-    #[inline]
-    pub(crate) fn held_substeps(&self, chunk: f64, k: f64) -> usize {
-        let parity = (self.steps & 1) as usize;
-        self.substeps_for(chunk, (k * self.kernels[parity].inv_mass()).sqrt())
-    }
-
-    /// `F_d` at `t`, remembering the last value (a step's end is the next one's start).
-    #[inline]
-    fn disturbance(&mut self, t: f64, f_d: &impl Fn(f64) -> f64) -> f64 {
-        if self.last_disturbance.0 == t {
-            return self.last_disturbance.1;
-        }
-        let v = f_d(t);
-        self.last_disturbance = (t, v);
-        v
-    }
-
-    /// One step of the plant alone under held set points and ideal regulators.
-    #[inline]
-    fn held_step(
+    fn finish_step(
         &mut self,
-        y: &mut [f64; STATE_LEN],
-        t: f64,
-        h: f64,
-        sp: [f64; 2],
-        f_d: &impl Fn(f64) -> f64,
-        first: Option<[f64; 4]>,
-    ) {
-        let parity = (self.steps & 1) as usize;
-        let coef = self.coefficients(-self.plants[parity].damping / self.plants[parity].mass, h);
-        let fd = [
-            self.disturbance(t, f_d),
-            f_d(t + 0.5 * h),
-            self.disturbance(t + h, f_d),
-        ];
-        let kernel = &self.kernels[parity];
-        let y0 = [y[X], y[V], y[P1], y[P2]];
-        let first = first.unwrap_or_else(|| kernel.rates(&y0, sp, fd[0]));
-        let s = held_plant_step(kernel, &y0, sp, fd, t, first, &coef);
-        y[..4].copy_from_slice(&s);
-    }
-
-    /// One step of the whole state: regulators with a lag, or a controller in the loop.
-    #[inline]
-    fn full_step<F>(
-        &mut self,
-        y: &mut [f64; STATE_LEN],
-        t: f64,
-        h: f64,
-        exact_damping: bool,
-        input: &mut F,
-        f_d: &impl Fn(f64) -> f64,
-    ) where
-        F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
-    {
-        let parity = (self.steps & 1) as usize;
-        let plant = &self.plants[parity];
-        let lambda = if exact_damping {
-            -plant.damping / plant.mass
-        } else {
-            0.0
-        };
-        let coef = self.coefficients(lambda, h);
-        let mut rhs = ClosedRhs {
-            kernel: &self.kernels[parity],
-            tau: self.regulator_tau,
-            side: t + 0.5 * h,
-            input,
-            f_d,
-        };
-        *y = rk4_step::<f64, STATE_LEN, V>(&mut rhs, t, y, &coef);
-    }
-
-    /// Counts the step, checks finiteness and projects onto the stroke.
-    #[inline]
-    pub(crate) fn finish_step(
-        &mut self,
+        i: usize,
         y: &mut [f64; STATE_LEN],
         t: f64,
         contact_fails: bool,
     ) -> Result<(), StepFailure> {
-        let plant = &self.plants[(self.steps & 1) as usize];
-        self.steps += 1;
+        let plant = &self.plants[i][(self.steps[i] & 1) as usize];
+        self.steps[i] += 1;
         if !y.iter().all(|v| v.is_finite()) {
             return Err(StepFailure::NonFinite { t });
         }
         let mut plant_state = [y[X], y[V], y[P1], y[P2]];
         if plant.project_onto_stroke(&mut plant_state) {
-            self.contacts += 1;
+            self.contacts[i] += 1;
             y[X] = plant_state[0];
             y[V] = plant_state[1];
             if contact_fails {
@@ -412,94 +666,94 @@ impl Stepper {
         Ok(())
     }
 
-    /// ETDRK4 coefficients for (λ, h), from a small cache (they repeat step after step).
-    fn coefficients(&mut self, lambda: f64, h: f64) -> Exponential {
-        for c in &self.cache {
-            if c.lambda == lambda && c.h == h {
+    /// The lanes' ETDRK4 coefficients for steps of `h` with `mode` treated exactly, from a small
+    /// cache (they repeat step after step).
+    #[inline(always)]
+    fn coefficients(&mut self, mode: Mode, h: f64) -> Exponential<T> {
+        for (m, c) in self.cache.iter().flatten() {
+            if *m == mode && c.h == h {
                 return *c;
             }
         }
-        let c = Exponential::new(lambda, h);
-        self.cache[self.cache_next] = c;
+        let lambda = |i: usize| match mode {
+            Mode::Damping(parity) => self.damping_rates[parity][i],
+            Mode::None => 0.0,
+        };
+        let lanes: [Exponential; W] = std::array::from_fn(|i| Exponential::new(lambda(i), h));
+        let c = Exponential::of_lanes(&lanes);
+        self.cache[self.cache_next] = Some((mode, c));
         self.cache_next = (self.cache_next + 1) % self.cache.len();
         c
     }
 
-    /// Number of equal steps that keep `span` seconds from state `y` explicitly stable.
-    pub(crate) fn stability_substeps(
-        &self,
-        y: &[f64; STATE_LEN],
-        span: f64,
-        exact_damping: bool,
-    ) -> usize {
-        // The kernel's stiffness and `√(k/M) + c/M` in the operations `continuous_lanes` uses
-        // for four plants at once, so that both take the same steps.
-        let kernel = &self.kernels[0];
-        let mut rho = (kernel.stiffness(&[y[X], y[V], y[P1], y[P2]]) * kernel.inv_mass()).sqrt();
-        if !exact_damping {
-            rho += -self.damping_rate();
-        }
-        if self.regulator_tau > 0.0 {
-            rho += 1.0 / self.regulator_tau;
-        }
-        self.substeps_for(span, rho)
-    }
-
     /// Steps over `span` for the stability bound `ρ` (1/s), at least the floor.
     #[inline]
-    pub(crate) fn substeps_for(&self, span: f64, rho: f64) -> usize {
-        Self::substeps(span, rho).max(self.min_substeps)
+    fn substeps_for(&self, span: f64, rho: f64) -> usize {
+        substeps(span, rho).max(self.min_substeps)
     }
+}
 
-    /// Equal steps over `span` for an explicit step bound `h ≤ 2/ρ`.
+impl Stepper<'_> {
+    /// Equal steps over `span` for an explicit step bound `h ≤ 2/ρ` ([`substeps`]).
     #[inline]
     pub fn substeps(span: f64, rho: f64) -> usize {
-        let x = span * rho / 2.0;
-        // The usual case without a call to `ceil` (a library call on baseline x86-64).
-        if x <= 1.0 || x.is_nan() {
-            return 1;
-        }
-        let n = x.ceil();
-        if n.is_finite() { n as usize } else { 1 }
+        substeps(span, rho)
     }
 }
 
-/// The whole state's rates with a controller (or regulator lags) in the loop; `side` is the
-/// middle of the step, for inputs with jumps.
-struct ClosedRhs<'a, F, D> {
-    kernel: &'a PlantKernel,
-    tau: f64,
-    side: f64,
-    input: &'a mut F,
-    f_d: &'a D,
+/// Equal steps over `span` for an explicit step bound `h ≤ 2/ρ`.
+#[inline]
+pub fn substeps(span: f64, rho: f64) -> usize {
+    let x = span * rho / 2.0;
+    // The usual case without a call to `ceil` (a library call on baseline x86-64).
+    if x <= 1.0 || x.is_nan() {
+        return 1;
+    }
+    let n = x.ceil();
+    if n.is_finite() { n as usize } else { 1 }
 }
 
-impl<F, D> Rhs<f64, STATE_LEN> for ClosedRhs<'_, F, D>
-where
-    F: FnMut(f64, f64, &[f64; STATE_LEN]) -> ([f64; 2], [f64; 2]),
-    D: Fn(f64) -> f64,
-{
+/// The whole state's rates with an input inside the right-hand side (a controller, or set
+/// points through regulator lags); `side` is the middle of the step, for inputs with jumps.
+struct FullRhs<'s, 'a, T, I, const W: usize> {
+    kernel: &'s PlantKernel<T>,
+    tau: f64,
+    side: f64,
+    input: &'s mut I,
+    disturbance: &'s mut LaneDisturbance<'a, T, W>,
+}
+
+impl<T: Lanes<W>, I: Input<T>, const W: usize> FullRhs<'_, '_, T, I, W> {
+    /// The input's set points and clamp flag at `(tt, s)`, and the rates there.
     #[inline(always)]
-    fn rates(&mut self, tt: f64, s: &[f64; STATE_LEN]) -> [f64; STATE_LEN] {
-        let (sp, dz) = (self.input)(tt, self.side, s);
+    fn evaluate(&mut self, tt: f64, s: &[T; STATE_LEN]) -> ([T; 2], T, [T; STATE_LEN]) {
+        let (sp, flag, dz) = self.input.stage(tt, self.side, s);
         let lag = self.tau > 0.0;
         let p_up = if lag { [s[R1], s[R2]] } else { sp };
         let d = self
             .kernel
-            .rates(&[s[X], s[V], s[P1], s[P2]], p_up, (self.f_d)(tt));
+            .rates(&[s[X], s[V], s[P1], s[P2]], p_up, self.disturbance.at(tt));
+        let zero = T::splat(0.0);
         let (dr1, dr2) = if lag {
-            ((sp[0] - s[R1]) / self.tau, (sp[1] - s[R2]) / self.tau)
+            let tau = T::splat(self.tau);
+            ((sp[0] - s[R1]) / tau, (sp[1] - s[R2]) / tau)
         } else {
-            (0.0, 0.0)
+            (zero, zero)
         };
-        [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]]
+        (sp, flag, [d[0], d[1], d[2], d[3], dr1, dr2, dz[0], dz[1]])
+    }
+}
+
+impl<T: Lanes<W>, I: Input<T>, const W: usize> Rhs<T, STATE_LEN> for FullRhs<'_, '_, T, I, W> {
+    #[inline(always)]
+    fn rates(&mut self, tt: f64, s: &[T; STATE_LEN]) -> [T; STATE_LEN] {
+        self.evaluate(tt, s).2
     }
 }
 
 /// One ETDRK4 step of the plant alone under held set points `sp` from `(t, y)`, of length
 /// `coef.h`, with `F_d` at the step's start, middle and end in `fd` and `first` = the rates at
-/// `(t, y)`: one plant (`T = f64`, [`Stepper`]) or one per lane (`T = F4`,
-/// [`crate::lane_stepper`]), the same operations either way.
+/// `(t, y)`: of one plant (`T = f64`) or one per lane (`T = F4`), the same operations.
 #[inline(always)]
 pub(crate) fn held_plant_step<T: Real>(
     kernel: &PlantKernel<T>,
