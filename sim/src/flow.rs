@@ -389,11 +389,13 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        not(pouch_batches),
+        ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+    )]
     fn lanes_invert_bit_for_bit_as_one_run() {
         use crate::lanes::F4;
-        if !crate::lanes::available() {
-            return;
-        }
+        crate::lanes::require_batches();
         let p = [116_325.0, 141_325.0, 200_000.0, 104_325.0];
         for law in laws() {
             let qs = [-1.5, -0.5, -0.03, -1e-9, 0.0, 0.02, 0.06, 0.5, 1.5, 3.0];

@@ -133,6 +133,19 @@ impl Lanes<LANES> for F4 {
     }
 }
 
+/// For tests that compare a batch with the runs alone: panics, saying why, where this CPU
+/// cannot run batches (a batch would then run alone, and the test compare a run with itself).
+/// Such tests are also `#[cfg_attr(not(pouch_batches), ignore = "…")]`, so that a machine
+/// without AVX2 reports them as ignored with the reason rather than passed; this check catches
+/// a test binary built on a machine with AVX2 and run on one without.
+pub fn require_batches() {
+    assert!(
+        available(),
+        "this CPU has no AVX2: batches run alone here, and a comparison of a batch with the runs \
+         alone would be vacuous (build the tests on this machine to have them ignored instead)"
+    );
+}
+
 /// Whether this CPU can run batches (`F4` needs AVX2-era x86-64; always true elsewhere).
 #[inline]
 pub fn available() -> bool {
@@ -349,10 +362,12 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        not(pouch_batches),
+        ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+    )]
     fn lanes_are_bit_identical_to_scalar_code() {
-        if !available() {
-            return;
-        }
+        require_batches();
         let a = [1.0, 2.5, 3.0, 1e-300];
         let b = [2.0, 2.5, 0.1, 7.0];
         let lanes = generic(F4::from_fn(|i| a[i]), F4::from_fn(|i| b[i]));

@@ -272,7 +272,12 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        not(pouch_batches),
+        ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+    )]
     fn batched_plants_equal_plants_alone_bit_for_bit() {
+        crate::lanes::require_batches();
         let base = Plant::default();
         let pa = |m| mbar_gauge_to_pa(m, base.p_atm);
         let plants: Vec<Plant> = (0..6)

@@ -1,4 +1,8 @@
 //! Batched runs ([`simulate_batch`], four plants in lockstep) are bit-for-bit the runs alone.
+//! They share the drivers with the runs alone (one code over the lane type), so these tests
+//! check the lanes' bookkeeping (grouping by sub-step count, failures, idle lanes) and the
+//! vector arithmetic. Without AVX2 a batch runs alone: the tests are then ignored, saying so
+//! (`build.rs`, [`pouch_sim::lanes::require_batches`]).
 mod common;
 
 use common::bundled;
@@ -34,7 +38,12 @@ fn scenarios() -> Vec<Scenario> {
 }
 
 #[test]
+#[cfg_attr(
+    not(pouch_batches),
+    ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+)]
 fn batched_runs_equal_runs_alone_bit_for_bit() {
+    pouch_sim::lanes::require_batches();
     let scenarios = scenarios();
     assert!(matches!(scenarios[0].time, TimeMode::Digital(_)));
     let batched = simulate_batch(&scenarios);
@@ -51,7 +60,12 @@ fn batched_runs_equal_runs_alone_bit_for_bit() {
 }
 
 #[test]
+#[cfg_attr(
+    not(pouch_batches),
+    ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+)]
 fn batches_with_latency_and_sensor_noise_equal_runs_alone() {
+    pouch_sim::lanes::require_batches();
     // A latency that lands set points between updates (intervals split mid-period) and noisy
     // sensors with a seed per lane.
     let study = bundled("paper_rig.toml");
@@ -73,7 +87,12 @@ fn batches_with_latency_and_sensor_noise_equal_runs_alone() {
 }
 
 #[test]
+#[cfg_attr(
+    not(pouch_batches),
+    ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+)]
 fn batches_fall_back_to_single_runs_where_lanes_cannot_be_shared() {
+    pouch_sim::lanes::require_batches();
     let study = bundled("paper_rig.toml");
     let mut a = study.scenario(1);
     a.cycling = 0.1;
@@ -91,7 +110,12 @@ fn batches_fall_back_to_single_runs_where_lanes_cannot_be_shared() {
 /// that hits a stroke end among them, and an odd count; grouped as `pouch-mc` groups them
 /// (one controller per batch).
 #[test]
+#[cfg_attr(
+    not(pouch_batches),
+    ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+)]
 fn continuous_batches_equal_runs_alone_bit_for_bit() {
+    pouch_sim::lanes::require_batches();
     let study = bundled("paper_sim.toml");
     let mut statuses = Vec::new();
     for c in 0..study.controllers.len() {
@@ -134,7 +158,12 @@ fn continuous_batches_equal_runs_alone_bit_for_bit() {
 /// from a lognormal with σ = 50 hung `pouch-mc run` while `trace` returned) end as `diverged`
 /// in a batch exactly as alone, after a bounded number of steps, in digital and continuous time.
 #[test]
+#[cfg_attr(
+    not(pouch_batches),
+    ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+)]
 fn runaway_runs_end_as_diverged_in_batches_as_alone() {
+    pouch_sim::lanes::require_batches();
     for study in ["paper_rig.toml", "paper_sim.toml"] {
         let study = bundled(study);
         let mut scenarios = Vec::new();

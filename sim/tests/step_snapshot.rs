@@ -77,56 +77,28 @@ fn line(study: &str, variant: &str, controller: &str, o: &RunOutcome) -> String 
     )
 }
 
-#[test]
-fn bundled_studies_keep_their_rmse_and_step_counts() {
-    let cases = cases();
-    assert!(
-        cases.len() >= 21,
-        "{} cases: a bundled study went missing",
-        cases.len()
-    );
-    let scenarios: Vec<Scenario> = cases.iter().map(|c| c.3.clone()).collect();
-    let batched = simulate_batch(&scenarios);
-    let mut now = Vec::new();
-    for ((study, variant, controller, s), b) in cases.iter().zip(&batched) {
-        let alone = simulate(s, |_| {});
-        let l = line(study, variant, controller, &alone);
-        assert_eq!(
-            l,
-            line(study, variant, controller, b),
-            "the batched run differs from the run alone"
-        );
-        now.push(l);
-    }
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+fn snapshot_path() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests")
-        .join(SNAPSHOT);
-    if std::env::var_os("POUCH_UPDATE_SNAPSHOT").is_some() {
-        std::fs::write(&path, now.join("\n") + "\n").expect("write the snapshot");
-        eprintln!("wrote {}", path.display());
-        return;
-    }
-    let recorded = std::fs::read_to_string(&path).expect("tests/step_snapshot.txt");
+        .join(SNAPSHOT)
+}
+
+/// Fails, naming every run whose line differs from the snapshot's.
+fn check(now: &[String]) {
+    let recorded = std::fs::read_to_string(snapshot_path()).expect("tests/step_snapshot.txt");
     let recorded: Vec<&str> = recorded.lines().collect();
+    let key = |l: &str| l.split(' ').take(3).collect::<Vec<_>>().join(" ");
     let mut diffs = Vec::new();
-    for l in &now {
-        let key: Vec<&str> = l.split(' ').take(3).collect();
-        match recorded
-            .iter()
-            .find(|r| r.split(' ').take(3).eq(key.iter().copied()))
-        {
+    for l in now {
+        match recorded.iter().find(|r| key(r) == key(l)) {
             Some(r) if r == l => {}
-            Some(r) => diffs.push(format!("{}:\n  was {r}\n  now {l}", key.join(" "))),
-            None => diffs.push(format!("{}: not in the snapshot\n  now {l}", key.join(" "))),
+            Some(r) => diffs.push(format!("{}:\n  was {r}\n  now {l}", key(l))),
+            None => diffs.push(format!("{}: not in the snapshot\n  now {l}", key(l))),
         }
     }
     for r in &recorded {
-        let key: Vec<&str> = r.split(' ').take(3).collect();
-        if !now
-            .iter()
-            .any(|l| l.split(' ').take(3).eq(key.iter().copied()))
-        {
-            diffs.push(format!("{}: in the snapshot, no longer run", key.join(" ")));
+        if !now.iter().any(|l| key(l) == key(r)) {
+            diffs.push(format!("{}: in the snapshot, no longer run", key(r)));
         }
     }
     assert!(
@@ -136,4 +108,45 @@ fn bundled_studies_keep_their_rmse_and_step_counts() {
         now.len(),
         diffs.join("\n")
     );
+}
+
+#[test]
+fn bundled_studies_keep_their_rmse_and_step_counts() {
+    let cases = cases();
+    assert!(
+        cases.len() >= 21,
+        "{} cases: a bundled study went missing",
+        cases.len()
+    );
+    let now: Vec<String> = cases
+        .iter()
+        .map(|(study, variant, controller, s)| {
+            line(study, variant, controller, &simulate(s, |_| {}))
+        })
+        .collect();
+    if std::env::var_os("POUCH_UPDATE_SNAPSHOT").is_some() {
+        std::fs::write(snapshot_path(), now.join("\n") + "\n").expect("write the snapshot");
+        eprintln!("wrote {}", snapshot_path().display());
+        return;
+    }
+    check(&now);
+}
+
+/// The same runs four at a time ([`simulate_batch`]: the lanes of a batch are different
+/// studies, controllers and time modes, grouped as they come).
+#[test]
+#[cfg_attr(
+    not(pouch_batches),
+    ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+)]
+fn batched_runs_keep_the_same_rmse_and_step_counts() {
+    pouch_sim::lanes::require_batches();
+    let cases = cases();
+    let scenarios: Vec<Scenario> = cases.iter().map(|c| c.3.clone()).collect();
+    let now: Vec<String> = cases
+        .iter()
+        .zip(simulate_batch(&scenarios))
+        .map(|((study, variant, controller, _), b)| line(study, variant, controller, &b))
+        .collect();
+    check(&now);
 }
