@@ -170,8 +170,9 @@ fn run_continuous<T: Lanes<W> + InverseOfRatio, const W: usize>(
                 },
             )
         } else {
+            let xd = s0.trajectory.at(t).x;
             for (i, r) in runs.iter().enumerate().filter(|&(i, _)| active[i]) {
-                let sample = sample_at(r, &s0.trajectory, t, r.rest, None);
+                let sample = sample_at(r, xd, t, r.rest, None);
                 on_sample(i, &sample, &r.y);
             }
             // Samples before `t_on` enter no metric.
@@ -195,20 +196,14 @@ fn run_continuous<T: Lanes<W> + InverseOfRatio, const W: usize>(
     Some(runs.map(|r| r.outcome))
 }
 
-/// Lane `r`'s sample at `t` under the commands `sp`.
+/// Lane `r`'s sample at `t` under the commands `sp`, with the reference `xd` there.
 #[inline(always)]
-fn sample_at(
-    r: &Run,
-    trajectory: &Trajectory,
-    t: f64,
-    sp: [f64; 2],
-    fd_hat: Option<f64>,
-) -> Sample {
+fn sample_at(r: &Run, xd: f64, t: f64, sp: [f64; 2], fd_hat: Option<f64>) -> Sample {
     Sample {
         t,
         x: r.y[X],
         xdot: r.y[V],
-        xd: trajectory.at(t).x,
+        xd,
         p1: r.y[P1],
         p2: r.y[P2],
         p1_cmd: sp[0],
@@ -239,13 +234,14 @@ fn closed_interval<T: Lanes<W> + InverseOfRatio, const W: usize>(
     };
     let (sp, flag) = ([sp[0].to_array(), sp[1].to_array()], flag.to_array());
     let ctrl = input.ctrl;
+    let xd = input.trajectory.at(t).x;
     for (i, r) in runs.iter_mut().enumerate().filter(|&(i, _)| active[i]) {
         let z = ControllerState {
             f_hat: r.y[F_HAT],
             integral: r.y[INTEGRAL],
         };
         let fd_hat = ctrl.disturbance_estimate(&measurement(&r.y), &z);
-        let sample = sample_at(r, input.trajectory, t, [sp[0][i], sp[1][i]], fd_hat);
+        let sample = sample_at(r, xd, t, [sp[0][i], sp[1][i]], fd_hat);
         on_sample(i, &sample, &r.y);
         r.rec.push(&sample, flag[i] > 0.5);
     }

@@ -113,12 +113,14 @@ impl<T: Real> Input<T> for Held<T> {
     }
 }
 
-/// Which λ a step treats exactly: the damping mode of the plant of one parity, or none.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Mode {
-    Damping(usize),
-    None,
-}
+/// Which λ a step treats exactly: the damping mode of the plant of one parity (0, 1), or none
+/// ([`NO_MODE`]); a small integer, so that the coefficient cache compares keys in one
+/// instruction.
+type Mode = u8;
+/// λ = 0: classical RK4.
+const NO_MODE: Mode = 2;
+/// An empty slot of the coefficient cache.
+const UNSET: Mode = u8::MAX;
 
 /// Integrates `W` plants in lockstep; counts each lane's steps and stroke-end contacts. One run
 /// is [`Stepper`]; see the module docs.
@@ -135,7 +137,7 @@ pub struct Lockstep<'a, T, const W: usize> {
     min_substeps: usize,
     steps: [u64; W],
     contacts: [u64; W],
-    cache: [Option<(Mode, Exponential<T>)>; 4],
+    cache: [(Mode, Exponential<T>); 4],
     cache_next: usize,
     disturbance: LaneDisturbance<'a, T, W>,
 }
@@ -150,23 +152,22 @@ pub type Stepper<'a> = Lockstep<'a, f64, 1>;
 struct LaneDisturbance<'a, T, const W: usize> {
     of: [&'a Disturbance; W],
     shared: bool,
-    last: Option<(f64, T)>,
+    /// The last time asked for (NaN: none yet) and the value there.
+    last: (f64, T),
 }
 
 impl<T: Lanes<W>, const W: usize> LaneDisturbance<'_, T, W> {
     #[inline(always)]
     fn at(&mut self, t: f64) -> T {
-        if let Some((tl, v)) = self.last
-            && tl == t
-        {
-            return v;
+        if self.last.0 == t {
+            return self.last.1;
         }
         let v = if self.shared {
             T::splat(self.of[0].at(t))
         } else {
             T::from_fn(|i| self.of[i].at(t))
         };
-        self.last = Some((t, v));
+        self.last = (t, v);
         v
     }
 }
@@ -281,12 +282,12 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             min_substeps: 1,
             steps: [0; W],
             contacts: [0; W],
-            cache: [None; 4],
+            cache: [(UNSET, Exponential::of_lanes(&[Exponential::none(0.0); W])); 4],
             cache_next: 0,
             disturbance: LaneDisturbance {
                 of,
                 shared: of.iter().all(|d| *d == of[0]),
-                last: None,
+                last: (f64::NAN, T::splat(0.0)),
             },
         })
     }
@@ -373,9 +374,8 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             let fd0 = self.disturbance.at(start);
             let kernel = &self.kernels[parity];
             let (first, k) = kernel.rates_and_stiffness(&y4, sp, fd0);
-            let rho = (k * kernel.inv_mass()).sqrt().to_array();
-            let counts = self.counts(active, &mut failures, chunk, start, &rho);
-            let (groups, len) = groups(&counts);
+            let rho = (k * kernel.inv_mass()).sqrt();
+            let (groups, len) = self.plan(active, &mut failures, chunk, start, rho);
             for &(n, members) in &groups[..len] {
                 let h = chunk / n as f64;
                 let mut y4 = y4;
@@ -383,7 +383,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                 for s in 0..n {
                     let t = start + s as f64 * h;
                     let parity = self.parity();
-                    let coef = self.coefficients(Mode::Damping(parity), h);
+                    let coef = self.coefficients(parity as Mode, h);
                     let fd = [
                         self.disturbance.at(t),
                         self.disturbance.at(t + 0.5 * h),
@@ -405,8 +405,10 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                         // Every member failed: the rest of the steps would change nothing.
                         break;
                     }
-                    // The projection onto the stroke may have changed a lane's state.
-                    y4 = gather(ys);
+                    if s + 1 < n {
+                        // The projection onto the stroke may have changed a lane's state.
+                        y4 = gather(ys);
+                    }
                 }
             }
         }
@@ -470,8 +472,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             }
             let start = t0 + c as f64 * chunk;
             let rho = self.stability_rho(ys, exact_damping);
-            let counts = self.counts(active, &mut failures, chunk, start, &rho);
-            let (groups, len) = groups(&counts);
+            let (groups, len) = self.plan(active, &mut failures, chunk, start, rho);
             for &(n, members) in &groups[..len] {
                 let h = chunk / n as f64;
                 for s in 0..n {
@@ -480,9 +481,9 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                     let side = t + 0.5 * h;
                     let parity = self.parity();
                     let mode = if exact_damping {
-                        Mode::Damping(parity)
+                        parity as Mode
                     } else {
-                        Mode::None
+                        NO_MODE
                     };
                     let coef = self.coefficients(mode, h);
                     let mut rhs = FullRhs {
@@ -542,7 +543,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     /// The stability bound `ρ` (1/s) of each lane for steps with an input inside the
     /// right-hand side: `√(k/M)`, plus `c/M` unless `exact_damping`, plus `1/τ` with a lag.
     #[inline(always)]
-    fn stability_rho(&self, ys: &[&mut [f64; STATE_LEN]; W], exact_damping: bool) -> [f64; W] {
+    fn stability_rho(&self, ys: &[&mut [f64; STATE_LEN]; W], exact_damping: bool) -> T {
         let y: [T; 4] = gather(ys);
         let kernel = &self.kernels[0];
         let mut rho = (kernel.stiffness(&y) * kernel.inv_mass()).sqrt();
@@ -552,7 +553,30 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         if self.regulator_tau > 0.0 {
             rho = rho + T::splat(1.0 / self.regulator_tau);
         }
-        rho.to_array()
+        rho
+    }
+
+    /// The groups of active lanes that take a chunk of length `chunk` in the same number of
+    /// steps, from each lane's stability bound `rho` (1/s): `(count, members)` in the first
+    /// `len` slots. Almost always every lane takes one step (`chunk ρ / 2 ≤ 1`, as [`substeps`]
+    /// decides, for all lanes in one vector operation, and no floor): one group, at once.
+    #[inline(always)]
+    fn plan(
+        &self,
+        active: &mut [bool; W],
+        failures: &mut [Option<StepFailure>; W],
+        chunk: f64,
+        start: f64,
+        rho: T,
+    ) -> ([(usize, [bool; W]); W], usize) {
+        let x = (T::splat(chunk) * rho / T::splat(2.0)).to_array();
+        if self.min_substeps == 1 && (0..W).all(|i| !active[i] || x[i] <= 1.0 || x[i].is_nan()) {
+            let mut out = [(0, [false; W]); W];
+            out[0] = (1, *active);
+            return (out, 1);
+        }
+        let counts = self.counts(active, failures, chunk, start, &rho.to_array());
+        groups(&counts)
     }
 
     /// Each active lane's step count for a chunk of length `chunk` from the stability bounds
@@ -670,18 +694,18 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     /// cache (they repeat step after step).
     #[inline(always)]
     fn coefficients(&mut self, mode: Mode, h: f64) -> Exponential<T> {
-        for (m, c) in self.cache.iter().flatten() {
+        for (m, c) in &self.cache {
             if *m == mode && c.h == h {
                 return *c;
             }
         }
         let lambda = |i: usize| match mode {
-            Mode::Damping(parity) => self.damping_rates[parity][i],
-            Mode::None => 0.0,
+            0 | 1 => self.damping_rates[mode as usize][i],
+            _ => 0.0,
         };
         let lanes: [Exponential; W] = std::array::from_fn(|i| Exponential::new(lambda(i), h));
         let c = Exponential::of_lanes(&lanes);
-        self.cache[self.cache_next] = Some((mode, c));
+        self.cache[self.cache_next] = (mode, c);
         self.cache_next = (self.cache_next + 1) % self.cache.len();
         c
     }
