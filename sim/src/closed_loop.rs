@@ -9,6 +9,10 @@
 //!   estimates the velocity by the first difference, computes its set points with the current
 //!   `F̂`, then advances its states by one step of `T_s`; the set points are clamped, pass the
 //!   DAC, wait the latency and are held until the next update; one sample per update.
+//!
+//! The two drivers, one per time mode, are `continuous` and [`crate::digital_loop`], each
+//! written once over the lane type ([`crate::lanes`]): [`simulate`] runs one scenario with
+//! width 1, [`simulate_batch`] four at a time with width 4, the same code.
 
 use crate::classify::{ClassifySettings, Oscillation, OscillationDetector};
 use crate::controller::{ControllerSpec, Measurement};

@@ -394,3 +394,67 @@ fn integrate_lanes<T: Lanes<W>, const W: usize>(
     }
     failures
 }
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+    use crate::closed_loop::TimeMode;
+    use crate::disturbance::Disturbance;
+    use crate::lanes::Portable4;
+    use crate::metrics::RunStatus;
+
+    /// The batch's bookkeeping (one pass per sub-step count, failing lanes, idle lanes) on any
+    /// CPU: four lanes of the portable lane type, which needs no AVX2, give each run's outcome
+    /// bit for bit.
+    #[test]
+    fn portable_lanes_equal_runs_alone_on_any_cpu() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/paper_rig.toml");
+        let study = crate::study::Study::from_path(&path).unwrap();
+        let mut scenarios = Vec::new();
+        for k in 0..3 {
+            for c in 0..3 {
+                let mut s = study.scenario(c);
+                let f = 1.0 + 0.03 * (k as f64 - 1.0);
+                s.plant.mass *= f;
+                s.plant.damping /= f;
+                if k == 2 {
+                    // Against a stroke end: sub-steps that differ from lane to lane, a divergence.
+                    s.disturbance = Disturbance::Constant(60.0);
+                }
+                scenarios.push(s);
+            }
+        }
+        let TimeMode::Digital(d) = scenarios[0].time else {
+            panic!("a digital study")
+        };
+        let mut statuses = Vec::new();
+        // 4 + 4 + 1: the second batch mixes pushed and free plants, the last has idle lanes.
+        for group in scenarios.chunks(LANES) {
+            let lanes: [&Scenario; LANES] = std::array::from_fn(|i| &group[i.min(group.len() - 1)]);
+            let out = run_digital::<Portable4, LANES>(&lanes, group.len(), &d, |_, _| {}).unwrap();
+            for (i, s) in group.iter().enumerate() {
+                let alone = run_digital_alone(s, &d, |_| {});
+                assert_eq!(format!("{alone:?}"), format!("{:?}", out[i].unwrap()));
+                statuses.push((alone.status, alone.steps));
+            }
+            assert!(
+                out[group.len()..].iter().all(Option::is_none),
+                "idle lanes have no outcome"
+            );
+        }
+        assert!(
+            statuses.iter().any(|s| s.0 == RunStatus::Diverged),
+            "{statuses:?}"
+        );
+        assert!(
+            statuses.iter().any(|s| s.0 == RunStatus::Ok),
+            "{statuses:?}"
+        );
+        // The pushed runs took extra sub-steps: lanes of one batch stepped apart.
+        assert!(
+            statuses[4..8].iter().any(|s| s.1 != statuses[4].1),
+            "{statuses:?}"
+        );
+    }
+}

@@ -1,21 +1,30 @@
 //! Lane arithmetic: the same floating-point code on one run (`f64`) or on [`LANES`] runs at once
-//! (`F4`, crate-internal).
+//! (`F4`, crate-internal), and the lane type the drivers are written over ([`Lanes`]).
 //!
-//! The plant's right-hand side and the integrator's stages are written once over [`Real`].
-//! Every operation of `F4` is the `f64` operation applied lane by lane (IEEE add, multiply,
-//! divide and square root are correctly rounded, and Rust never contracts `a * b + c` into a
-//! fused multiply-add), so lane `i` of a batched run is bit-for-bit the run alone: batching
-//! changes the speed, never a result. Branches become selections ([`Real::select_ge`]) that
-//! pick the value the branch would have computed; [`Real::max`] is `if a > b { a } else { b }`
-//! in both, the vector instruction's rule.
+//! The plant's right-hand side, the integrator's stages, the controllers' continuous-time stage
+//! and the drivers of every time mode ([`crate::stepper::Lockstep`], the continuous, digital and
+//! open-loop runs) are written once over [`Real`] / [`Lanes`]: one run is width 1 (`f64`), a
+//! batch width 4 (`F4`). Every operation of `F4` is the `f64` operation applied lane by lane
+//! (IEEE add, multiply, divide and square root are correctly rounded, and Rust never contracts
+//! `a * b + c` into a fused multiply-add), so lane `i` of a batched run is bit-for-bit the run
+//! alone: batching changes the speed, never a result. Branches become selections
+//! ([`Real::select_ge`]) that pick the value the branch would have computed; [`Real::max`] is
+//! `if a > b { a } else { b }` in both, the vector instruction's rule.
 //!
 //! On x86-64 `F4` is one 256-bit AVX register and its operations are single instructions
 //! (LLVM left the portable four-element arrays as scalar and two-wide code, measured). They
-//! need AVX at run time: `F4` values exist only behind [`available`], which the lane stepper
-//! checks before it makes any. They are single instructions only where they are inlined into
-//! code compiled for AVX2 (the lane stepper's `advance_avx2` and `substeps_together`);
-//! anywhere else each would be a function call. Elsewhere than x86-64 `F4` is the portable
-//! array.
+//! need AVX2 at run time: `F4` values exist only behind [`available`], which every constructor
+//! of lanes checks ([`Lanes::supported`]) before it makes any. They are single instructions only
+//! where they are inlined into code compiled for AVX2: the drivers run their hot loops inside
+//! [`Lanes::vectorized`], and everything those call is `#[inline(always)]`; anywhere else each
+//! would be a function call. Elsewhere than x86-64 `F4` is the portable array.
+//!
+//! **Tests without AVX2.** A batch then runs alone, so a test that compares a batch with the
+//! runs alone would compare a run with itself. Such tests are `#[ignore]`d with that reason
+//! where the build machine has no AVX2 (`build.rs` sets `cfg(pouch_batches)` where it has), so
+//! `cargo test` lists them as ignored instead of passing them; and they call
+//! [`require_batches`] first, which fails, saying why, if the binary runs on a CPU without AVX2
+//! anyway. The width-1 path is every run alone: every other test runs it, on any CPU.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -262,9 +271,16 @@ mod avx {
     }
 }
 
-#[cfg(not(target_arch = "x86_64"))]
+/// The portable four lanes, also in x86-64 test builds: there they run the drivers' batch
+/// bookkeeping (groups by sub-step count, failing and idle lanes) on any CPU, AVX2 or not.
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(crate) use portable::F4 as Portable4;
+
+#[cfg(any(test, not(target_arch = "x86_64")))]
 mod portable {
     //! `F4` as four `f64`s, lane by lane.
+    #[cfg(target_arch = "x86_64")]
+    use super::Lanes;
     use super::{LANES, Real};
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -331,6 +347,23 @@ mod portable {
         #[inline(always)]
         fn select_gt(a: F4, b: F4, x: F4, y: F4) -> F4 {
             F4::from_fn(|i| if a.0[i] > b.0[i] { x.0[i] } else { y.0[i] })
+        }
+    }
+
+    /// In x86-64 test builds (elsewhere this is `super::F4`, whose impl is above).
+    #[cfg(target_arch = "x86_64")]
+    impl Lanes<LANES> for F4 {
+        fn from_fn(f: impl FnMut(usize) -> f64) -> F4 {
+            F4::from_fn(f)
+        }
+        fn to_array(self) -> [f64; LANES] {
+            F4::to_array(self)
+        }
+        fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        fn supported() -> bool {
+            true
         }
     }
 }

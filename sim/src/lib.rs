@@ -11,11 +11,15 @@
 //! | [`controller`] | §4 | `nested` (25), `simplified` (33) and `pid` behind one trait |
 //! | [`digital`] | §5 | quantizers, noise, DAC, latency, regulator lag of the digital loop |
 //! | [`reference`](mod@reference), [`disturbance`] | §6 | trajectories, disturbances |
-//! | [`integrator`] | §5 | fixed-step exponential Runge–Kutta 4 (ETDRK4) with stability sub-steps |
+//! | [`integrator`] | §5 | fixed-step exponential Runge–Kutta 4 (ETDRK4) |
+//! | [`kernel`] | §2 (13)–(17) | the plant's right-hand side folded for the hot path |
 //! | [`step_rule`] | §5 | the integrator step the flow law allows |
-//! | [`lanes`] | — | the same arithmetic on one run or four at once (bit-identical) |
-//! | [`closed_loop`] | §4.4, §5, §6 | the driver that owns time, sampling and recording |
-//! | [`digital_loop`] | §5 | the sampled loop, one control period at a time |
+//! | [`lanes`] | — | the lane type: one run (`f64`) or four at once (`F4`), bit-identical |
+//! | [`stepper`] | §2.4, §5, §6 | plant integration between events, stability sub-steps, stroke ends, for one run or four in lockstep |
+//! | [`closed_loop`] | §4.4, §5, §6 | scenarios, outcomes, recording; `simulate`, `simulate_batch` |
+//! | `continuous` (crate) | §4.4, §5 | the continuous-time run, one or four in lockstep |
+//! | [`digital_loop`] | §5 | the sampled loop, one control period at a time; the digital run, one or four in lockstep |
+//! | [`open_loop`] | §9 | the plant under a schedule of set points (step tests, fits), one or four in lockstep |
 //! | [`metrics`] | §7 | error statistics and run status |
 //! | [`classify`] | §7+ | oscillating, saturated and poorly tracking runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |

@@ -271,6 +271,38 @@ mod tests {
         );
     }
 
+    /// The batch's bookkeeping on any CPU: four lanes of the portable lane type (no AVX2).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn portable_lanes_equal_plants_alone_on_any_cpu() {
+        let base = Plant::default();
+        let pa = |m| mbar_gauge_to_pa(m, base.p_atm);
+        let plants: Vec<Plant> = (0..3)
+            .map(|k| Plant {
+                nu: base.nu * (1.0 + 0.2 * k as f64),
+                ..base
+            })
+            .collect();
+        let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.1, [pa(0.0), pa(900.0)])];
+        let times: Vec<f64> = (1..=60).map(|i| i as f64 * 0.01).collect();
+        let run = OpenLoop {
+            t0: 0.0,
+            initial: [0.0, 0.0, pa(150.0), pa(150.0)],
+            schedule: &schedule,
+            sample_times: &times,
+            disturbance: &Disturbance::None,
+            max_step: 1e-3,
+            min_substeps: &|t: f64| if t < 0.3 { 1 } else { 3 },
+        };
+        let lanes = [&plants[0], &plants[1], &plants[2], &plants[2]];
+        let batch = run.lanes::<crate::lanes::Portable4, LANES>(&lanes).unwrap();
+        for (p, b) in plants.iter().zip(&batch) {
+            let [alone] = run.lanes::<f64, 1>(&[p]).unwrap();
+            assert_eq!(format!("{alone:?}"), format!("{b:?}"));
+            assert!(alone.is_ok());
+        }
+    }
+
     #[test]
     #[cfg_attr(
         not(pouch_batches),
