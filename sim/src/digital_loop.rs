@@ -425,12 +425,24 @@ mod tests {
                 scenarios.push(s);
             }
         }
-        let TimeMode::Digital(d) = scenarios[0].time else {
-            panic!("a digital study")
-        };
+        // Then the same with a regulator lag (the whole state's steps).
+        let lagged: Vec<Scenario> = scenarios
+            .iter()
+            .map(|s| {
+                let mut s = s.clone();
+                if let TimeMode::Digital(d) = &mut s.time {
+                    d.regulator_tau = 0.02;
+                }
+                s
+            })
+            .collect();
         let mut statuses = Vec::new();
-        // 4 + 4 + 1: the second batch mixes pushed and free plants, the last has idle lanes.
-        for group in scenarios.chunks(LANES) {
+        // 4 + 4 + 1 of each: the second batch mixes pushed and free plants, the last has idle
+        // lanes.
+        for group in scenarios.chunks(LANES).chain(lagged.chunks(LANES)) {
+            let TimeMode::Digital(d) = group[0].time else {
+                panic!("a digital study")
+            };
             let lanes: [&Scenario; LANES] = std::array::from_fn(|i| &group[i.min(group.len() - 1)]);
             let out = run_digital::<Portable4, LANES>(&lanes, group.len(), &d, |_, _| {}).unwrap();
             for (i, s) in group.iter().enumerate() {

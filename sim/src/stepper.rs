@@ -559,7 +559,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     /// The groups of active lanes that take a chunk of length `chunk` in the same number of
     /// steps, from each lane's stability bound `rho` (1/s): `(count, members)` in the first
     /// `len` slots. Almost always every lane takes one step (`chunk ρ / 2 ≤ 1`, as [`substeps`]
-    /// decides, for all lanes in one vector operation, and no floor): one group, at once.
+    /// decides, for all lanes in one vector operation), or the floor's count: one group, at once.
     #[inline(always)]
     fn plan(
         &self,
@@ -570,9 +570,13 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         rho: T,
     ) -> ([(usize, [bool; W]); W], usize) {
         let x = (T::splat(chunk) * rho / T::splat(2.0)).to_array();
-        if self.min_substeps == 1 && (0..W).all(|i| !active[i] || x[i] <= 1.0 || x[i].is_nan()) {
+        // Every lane within one step of the rule: all take the floor's count.
+        let n = self.min_substeps;
+        if (0..W).all(|i| !active[i] || x[i] <= 1.0 || x[i].is_nan())
+            && Self::check_substeps(chunk, n, start).is_ok()
+        {
             let mut out = [(0, [false; W]); W];
-            out[0] = (1, *active);
+            out[0] = (n, *active);
             return (out, 1);
         }
         let counts = self.counts(active, failures, chunk, start, &rho.to_array());

@@ -198,3 +198,36 @@ fn runaway_runs_end_as_diverged_in_batches_as_alone() {
         }
     }
 }
+
+/// Regulator lags (their outputs are states: the whole state's steps under held set points)
+/// batch too: four lanes with the same lag, plants off by a few percent, equal the runs alone.
+#[test]
+#[cfg_attr(
+    not(pouch_batches),
+    ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+)]
+fn batches_with_regulator_lag_equal_runs_alone() {
+    pouch_sim::lanes::require_batches();
+    let study = bundled("paper_rig.toml");
+    let scenarios: Vec<Scenario> = (0..7)
+        .map(|k| {
+            let mut s = study.scenario(k % 3);
+            if let TimeMode::Digital(d) = &mut s.time {
+                d.regulator_tau = 0.02;
+                d.latency = 0.003;
+            }
+            s.plant.mass *= 1.0 + 0.03 * (k as f64 - 3.0);
+            if k == 5 {
+                s.disturbance = Disturbance::Constant(60.0);
+            }
+            s
+        })
+        .collect();
+    let mut statuses = Vec::new();
+    for (s, b) in scenarios.iter().zip(simulate_batch(&scenarios)) {
+        let alone = simulate(s, |_| {});
+        assert_eq!(format!("{alone:?}"), format!("{b:?}"), "{:?}", s.controller);
+        statuses.push(alone.status);
+    }
+    assert!(statuses.contains(&RunStatus::Ok), "{statuses:?}");
+}

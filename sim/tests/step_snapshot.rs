@@ -132,8 +132,9 @@ fn bundled_studies_keep_their_rmse_and_step_counts() {
     check(&now);
 }
 
-/// The same runs four at a time ([`simulate_batch`]: the lanes of a batch are different
-/// studies, controllers and time modes, grouped as they come).
+/// The same runs in batches ([`simulate_batch`]): each run as the first lane of a batch of
+/// four (with copies of itself in the other lanes, so that every variant, the regulator lag
+/// and the stroke-end push included, is batched; only cycling runs alone).
 #[test]
 #[cfg_attr(
     not(pouch_batches),
@@ -141,12 +142,17 @@ fn bundled_studies_keep_their_rmse_and_step_counts() {
 )]
 fn batched_runs_keep_the_same_rmse_and_step_counts() {
     pouch_sim::lanes::require_batches();
-    let cases = cases();
-    let scenarios: Vec<Scenario> = cases.iter().map(|c| c.3.clone()).collect();
-    let now: Vec<String> = cases
-        .iter()
-        .zip(simulate_batch(&scenarios))
-        .map(|((study, variant, controller, _), b)| line(study, variant, controller, &b))
+    let now: Vec<String> = cases()
+        .into_iter()
+        .map(|(study, variant, controller, s)| {
+            let batch = simulate_batch(&[s.clone(), s.clone(), s.clone(), s]);
+            let lines: Vec<String> = batch
+                .iter()
+                .map(|b| line(&study, variant, &controller, b))
+                .collect();
+            assert!(lines.iter().all(|l| *l == lines[0]), "{lines:#?}");
+            lines[0].clone()
+        })
         .collect();
     check(&now);
 }
