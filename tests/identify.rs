@@ -568,7 +568,7 @@ fn simulate_sequences_warn_of_clipping_and_singular_fits_round_trip() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&fit).unwrap();
-    let back = pouch_sim::fit_file::FitFile::from_toml(&text).unwrap();
+    let back = pouch_sim::config::fit_file::FitFile::from_toml(&text).unwrap();
     assert_eq!(back.fit.names, ["damping"]);
     assert!(
         back.fit

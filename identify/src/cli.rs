@@ -2,12 +2,12 @@
 
 use std::path::{Path, PathBuf};
 
-use pouch_sim::params::PlantParams;
+use pouch_sim::model::params::PlantParams;
 
 use crate::data::{DataError, read_recording};
 use crate::fit::{FitResult, ParamResult, fit};
 use crate::problem::{FitProblem, FitSpec, default_bounds};
-use pouch_sim::fit_file::{FitCombination, FitFile, FitSection};
+use pouch_sim::config::fit_file::{FitCombination, FitFile, FitSection};
 
 /// Errors of `pouch-id`: user errors (exit 2) and failures (exit 1).
 #[derive(Debug, thiserror::Error)]
@@ -51,7 +51,7 @@ impl IdError {
         IdError::Write {
             path: path.display().to_string(),
             message: e.to_string(),
-            users: pouch_sim::files::io_error_is_users(e.kind()),
+            users: pouch_sim::output::files::io_error_is_users(e.kind()),
         }
     }
 
@@ -107,25 +107,27 @@ pub fn read_params(path: Option<&Path>) -> Result<PlantParams, IdError> {
 /// Refuses, before any work, a file path that cannot be written: a folder, or one whose folder
 /// does not exist (user errors).
 pub fn check_file_destination(path: &Path) -> Result<(), IdError> {
-    match pouch_sim::files::destination_problem(path) {
+    match pouch_sim::output::files::destination_problem(path) {
         Some(problem) => Err(IdError::Usage(problem)),
         None => Ok(()),
     }
 }
 
 /// Writes `text` to `path` unless it exists and not `force` (also one that appears meanwhile);
-/// whole or not at all ([`pouch_sim::staging::write_file`]).
+/// whole or not at all ([`pouch_sim::output::staging::write_file`]).
 pub fn write_file(path: &Path, text: &str, force: bool) -> Result<(), IdError> {
     if path.exists() && !force {
         return Err(IdError::Exists(path.display().to_string()));
     }
-    pouch_sim::staging::write_file(path, force, |w| w.write_all(text.as_bytes())).map_err(|e| {
-        if e.source.kind() == std::io::ErrorKind::AlreadyExists && !force {
-            IdError::Exists(path.display().to_string())
-        } else {
-            e.into()
-        }
-    })
+    pouch_sim::output::staging::write_file(path, force, |w| w.write_all(text.as_bytes())).map_err(
+        |e| {
+            if e.source.kind() == std::io::ErrorKind::AlreadyExists && !force {
+                IdError::Exists(path.display().to_string())
+            } else {
+                e.into()
+            }
+        },
+    )
 }
 
 /// Options of `fit`.

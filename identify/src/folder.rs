@@ -1,7 +1,7 @@
 //! The folders `pouch-id` writes (`fit --report DIR`, `grid --out DIR`): one writer at a time,
 //! every file of a set staged and moved into place together, nothing left by a failure.
 //!
-//! The same rules as `pouch-mc`'s ([`pouch_sim::folder_lock`], [`pouch_sim::staging`]): the
+//! The same rules as `pouch-mc`'s ([`pouch_sim::output::folder_lock`], [`pouch_sim::output::staging`]): the
 //! folder is locked for the write (a second writer is refused and told who holds it; the lock
 //! of a dead one is taken over), temporary files of a writer that was killed are removed when
 //! the folder is opened, the files are written under temporary names and renamed into place
@@ -10,8 +10,8 @@
 
 use std::path::{Path, PathBuf};
 
-use pouch_sim::folder_lock::{FolderLock, LockError};
-use pouch_sim::staging::{Staging, WriteFailure, is_leftover};
+use pouch_sim::output::folder_lock::{FolderLock, LockError};
+use pouch_sim::output::staging::{Staging, WriteFailure, is_leftover};
 
 use crate::cli::IdError;
 

@@ -33,7 +33,7 @@ pub mod report;
 pub mod synth;
 pub mod validate;
 
-use pouch_sim::params::PlantParams;
+use pouch_sim::model::params::PlantParams;
 
 /// The value of `name` in `params` (derived ones resolved); panics on an unknown name, which
 /// callers have checked.

@@ -10,10 +10,10 @@
 //! σ of each channel and recording is estimated from the data ([`crate::data::noise_sd`]).
 //! A simulation that fails is an error value, never a large number.
 
-use pouch_sim::disturbance::Disturbance;
-use pouch_sim::open_loop::simulate_open_loop_batch;
-use pouch_sim::params::{Plant, PlantParams};
-use pouch_sim::stepper::Stepper;
+use pouch_sim::model::params::{Plant, PlantParams};
+use pouch_sim::numeric::stepper::Stepper;
+use pouch_sim::run::disturbance::Disturbance;
+use pouch_sim::run::open_loop::simulate_open_loop_batch;
 
 use crate::data::{Recording, noise_sd, quantum};
 use crate::quantization::Channel;

@@ -18,7 +18,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use polars::prelude::{Column, DataFrame};
 
-use pouch_sim::units::{PA_PER_MBAR, m_to_mm};
+use pouch_sim::model::units::{PA_PER_MBAR, m_to_mm};
 
 use crate::cli::IdError;
 use crate::fit::{CHI2_95, FitResult};
@@ -100,7 +100,7 @@ pub fn write_parquet_file(
     replace: bool,
 ) -> Result<(), IdError> {
     let mut encode_error = None;
-    let written = pouch_sim::staging::write_file(target, replace, |w| {
+    let written = pouch_sim::output::staging::write_file(target, replace, |w| {
         pouch_parquet::write(w, df, &[(pouch_parquet::PROVENANCE_KEY, provenance)]).map_err(|e| {
             match e {
                 pouch_parquet::WriteError::Io(io) => io,
@@ -193,7 +193,7 @@ pub fn write_overlays(
     problem: &FitProblem,
     sims: &[Vec<[f64; 4]>],
     p_atm: f64,
-    set: &mut pouch_sim::staging::Staging,
+    set: &mut pouch_sim::output::staging::Staging,
 ) -> Result<(), IdError> {
     register_font();
     let gauge = |p: f64| (p - p_atm) / PA_PER_MBAR;
@@ -212,7 +212,7 @@ pub fn write_overlays(
 
 /// Draws one figure as PNG and SVG into the staging `set`.
 fn save(
-    set: &mut pouch_sim::staging::Staging,
+    set: &mut pouch_sim::output::staging::Staging,
     name: &str,
     size: (u32, u32),
     png: impl Fn(&DrawingArea<BitMapBackend, Shift>) -> Result<(), String>,

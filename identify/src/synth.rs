@@ -9,11 +9,11 @@
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
-use pouch_sim::digital::{Converter, quantize};
-use pouch_sim::disturbance::Disturbance;
-use pouch_sim::open_loop::simulate_open_loop;
-use pouch_sim::params::Plant;
-use pouch_sim::units::{mbar_gauge_to_pa, pa_to_mbar_gauge};
+use pouch_sim::model::params::Plant;
+use pouch_sim::model::units::{mbar_gauge_to_pa, pa_to_mbar_gauge};
+use pouch_sim::run::digital::{Converter, quantize};
+use pouch_sim::run::disturbance::Disturbance;
+use pouch_sim::run::open_loop::simulate_open_loop;
 
 /// What to record.
 #[derive(Debug, Clone, PartialEq)]

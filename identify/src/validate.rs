@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use pouch_sim::fit_file::FitFile;
-use pouch_sim::params::PlantParams;
+use pouch_sim::config::fit_file::FitFile;
+use pouch_sim::model::params::PlantParams;
 
 use crate::cli::{IdError, read_params};
 use crate::data::read_recording;

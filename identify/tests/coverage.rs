@@ -13,7 +13,7 @@ use pouch_identify::data::read_recording;
 use pouch_identify::fit::fit;
 use pouch_identify::problem::{FitProblem, FitSpec, default_bounds};
 use pouch_identify::synth::{StepTest, step_csv};
-use pouch_sim::params::PlantParams;
+use pouch_sim::model::params::PlantParams;
 
 const FITTED: [&str; 3] = ["damping", "conductance1", "conductance2"];
 

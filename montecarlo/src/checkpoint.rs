@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use polars::prelude::DataFrame;
 use serde::{Deserialize, Serialize};
 
-use pouch_sim::staging::{Staging, write_file};
+use pouch_sim::output::staging::{Staging, write_file};
 
 use crate::McError;
 use crate::study_run::polars_err;

@@ -10,7 +10,7 @@
 //! Every draw is `quantile(u)` of a uniform `u`, so random and Latin-hypercube plans share one
 //! path; `mean`/`median` default to the nominal value.
 
-use pouch_sim::tagged_table::{Numbers, TableError};
+use pouch_sim::config::tagged_table::{Numbers, TableError};
 use serde::Deserialize;
 
 use crate::special::{normal_cdf, normal_quantile};
@@ -50,7 +50,7 @@ pub struct TruncatedNormalSpec {
 
 /// A distribution as written in `[uncertainty]`: `dist` and that distribution's fields.
 ///
-/// Read by [`pouch_sim::tagged_table`], so that errors name their keys.
+/// Read by [`pouch_sim::config::tagged_table`], so that errors name their keys.
 #[derive(Debug, Clone)]
 pub enum DistSpec {
     /// Uniform.
@@ -75,7 +75,7 @@ enum DistKind {
 
 impl<'de> Deserialize<'de> for DistSpec {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        pouch_sim::tagged_table::deserialize_tagged(
+        pouch_sim::config::tagged_table::deserialize_tagged(
             deserializer,
             "dist",
             "a distribution table: `dist` and its fields",
@@ -85,7 +85,7 @@ impl<'de> Deserialize<'de> for DistSpec {
 }
 
 impl DistSpec {
-    /// The distribution `kind` with `fields` (read key by key, [`pouch_sim::tagged_table`]).
+    /// The distribution `kind` with `fields` (read key by key, [`pouch_sim::config::tagged_table`]).
     fn from_table(kind: DistKind, fields: Numbers) -> Result<Self, TableError> {
         let allowed: &'static [&'static str] = match kind {
             DistKind::Uniform => &["rel", "low", "high"],

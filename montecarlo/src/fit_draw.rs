@@ -1,6 +1,6 @@
 //! `[uncertainty] from_fit`: the draws an identified fit allows.
 //!
-//! A fit file ([`pouch_sim::fit_file`]) that points at posterior samples (`pouch-id fit
+//! A fit file ([`pouch_sim::config::fit_file`]) that points at posterior samples (`pouch-id fit
 //! --posterior N`) is resampled: each sample of the study picks one of them with its own
 //! uniform, so sample `i` still depends only on `(seed, i)`, and its Δχ² goes into
 //! `runs.parquet` ([`crate::uncertainty::DELTA_CHI2_COLUMN`]). Without samples, a draw is
@@ -11,7 +11,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use pouch_sim::fit_file::FitFile;
+use pouch_sim::config::fit_file::FitFile;
 
 use crate::special::normal_quantile;
 use crate::uncertainty::UncertaintyError;
@@ -91,7 +91,7 @@ impl FitDraw {
     }
 }
 
-/// Reads a fit file for `from_fit` ([`pouch_sim::fit_file::FitFile`]) and the posterior
+/// Reads a fit file for `from_fit` ([`pouch_sim::config::fit_file::FitFile`]) and the posterior
 /// samples it points at.
 pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
     let name = path.display().to_string();
@@ -100,7 +100,8 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
         section: ".from_fit".into(),
         message,
     };
-    let text = pouch_sim::files::read_text(path).map_err(|e| err(format!("cannot read: {e}")))?;
+    let text =
+        pouch_sim::output::files::read_text(path).map_err(|e| err(format!("cannot read: {e}")))?;
     let file = FitFile::from_toml(&text).map_err(|e| err(e.0))?;
     let names = file.fit.names.clone();
     let n = names.len();

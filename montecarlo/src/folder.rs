@@ -2,7 +2,7 @@
 //! leftovers of earlier or interrupted runs.
 //!
 //! - **One writer.** [`ResultFolder::open`] holds the folder's lock
-//!   ([`pouch_sim::folder_lock`]) until the value is dropped: a second run into the same
+//!   ([`pouch_sim::output::folder_lock`]) until the value is dropped: a second run into the same
 //!   folder is refused (exit 2) and told which process holds it; the lock of a process that
 //!   died is taken over, with a note.
 //! - **The manifest is the commit point.** Results are staged under temporary names and moved
@@ -12,7 +12,7 @@
 //!   (`.commit.json`) names the files the commit puts in place and the earlier ones it removes;
 //!   a run killed during the renames leaves that journal, and the next writer rolls the half
 //!   commit back (the checkpoint of a study is kept, so `--resume` writes it again).
-//! - **No leftovers.** Temporary files of a dead writer ([`pouch_sim::staging::is_leftover`])
+//! - **No leftovers.** Temporary files of a dead writer ([`pouch_sim::output::staging::is_leftover`])
 //!   are removed when the folder is opened; `--force` removes, at the commit, what this program
 //!   wrote there before (the files its manifest lists, or for a folder without one the names
 //!   `pouch-mc` writes: study tables, map tables, RMSE plots, heatmaps), and nothing else.
@@ -21,8 +21,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use pouch_sim::folder_lock::{FolderLock, LockError};
-use pouch_sim::staging::{is_leftover, sync_folder, write_file};
+use pouch_sim::output::folder_lock::{FolderLock, LockError};
+use pouch_sim::output::staging::{is_leftover, sync_folder, write_file};
 
 use crate::McError;
 use crate::output::Staging;

@@ -185,9 +185,9 @@ mod tests {
     //! characteristic polynomial is `z² − (2 − pT²/2 − dT) z + (1 − dT + pT²/2)`, and Jury's
     //! conditions give stability iff `pT/2 < d < 2/T`: the limit of Kd is `2m/T`.
     use super::*;
-    use pouch_sim::classify::{ClassifySettings, OscillationDetector};
-    use pouch_sim::integrator::{Exponential, rk4_step};
-    use pouch_sim::linearize::{SampledLoop, dominant_eigenvalue, period_jacobian};
+    use pouch_sim::analysis::classify::{ClassifySettings, OscillationDetector};
+    use pouch_sim::analysis::linearize::{SampledLoop, dominant_eigenvalue, period_jacobian};
+    use pouch_sim::numeric::integrator::{Exponential, rk4_step};
 
     struct SampledPd {
         m: f64,

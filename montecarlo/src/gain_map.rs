@@ -2,12 +2,12 @@
 //!
 //! Every cell of every controller's grid ([`crate::sweep`]) runs the same N samples of
 //! `[uncertainty]`. Per cell: the status counts (ok, diverged, oscillating, saturated, poor
-//! tracking — [`pouch_sim::classify`]), the fraction ok with its 95 % Clopper–Pearson interval,
+//! tracking — [`pouch_sim::analysis::classify`]), the fraction ok with its 95 % Clopper–Pearson interval,
 //! p50 and p95 of the RMSE over the runs that did not diverge, the median dominant frequency of
 //! the oscillating runs, the median RMS of the high-passed error over the final window (the
 //! size of what is left of a limit cycle), the §8 bound and conditions of the cell's gains with
 //! the model, and the spectral-radius prediction of the nominal cell
-//! ([`pouch_sim::sampled_stability`]). A cell is ok when at least 95 % of its samples are;
+//! ([`pouch_sim::analysis::sampled_stability`]). A cell is ok when at least 95 % of its samples are;
 //! prediction and simulation agree when "predicted stable" equals "cell ok", and where they
 //! do not the note says in words which to trust and why ([`CellSummary::note`]).
 //!
@@ -24,7 +24,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
 
 use crate::McError;
 use crate::gain_limits::{GainLimit, gain_limits};

@@ -1,15 +1,15 @@
 //! One cell of a gain-limit map: what each of its runs leaves behind ([`RunRecord`]), and the
-//! cell's figures from them ([`CellSummary`]): the status counts ([`pouch_sim::classify`]), the
+//! cell's figures from them ([`CellSummary`]): the status counts ([`pouch_sim::analysis::classify`]), the
 //! fraction ok with its 95 % Clopper–Pearson interval, p50 and p95 of the RMSE over the runs
 //! that did not diverge, the median dominant frequency of the oscillating runs, the median RMS
 //! of the high-passed error over the final window, the §8 bound (MODEL.md §8) and the
-//! spectral-radius prediction ([`pouch_sim::sampled_stability`]), and the note that says in
+//! spectral-radius prediction ([`pouch_sim::analysis::sampled_stability`]), and the note that says in
 //! words where prediction and simulation disagree, which to trust and why
 //! ([`CellSummary::note`]). A cell is ok when at least [`OK_SHARE`] of its samples are.
 
-use pouch_sim::classify::ClassifySettings;
-use pouch_sim::sampled_stability::StabilityPrediction;
-use pouch_sim::theory::Bound;
+use pouch_sim::analysis::classify::ClassifySettings;
+use pouch_sim::analysis::sampled_stability::StabilityPrediction;
+use pouch_sim::analysis::theory::Bound;
 use pouch_sim::{RunOutcome, RunStatus};
 
 use crate::gain_limits::OK_SHARE;
@@ -145,7 +145,7 @@ impl CellSummary {
         let Some(p) = self.prediction else {
             return format!(
                 "{sim}; no prediction (continuous time, or a delay beyond {} sampling periods)",
-                pouch_sim::sampled_stability::MAX_PREDICTION_DELAY_PERIODS
+                pouch_sim::analysis::sampled_stability::MAX_PREDICTION_DELAY_PERIODS
             );
         };
         let rho = format!("ρ = {:.3}", p.rho_max);

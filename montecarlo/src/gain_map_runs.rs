@@ -1,8 +1,8 @@
 //! The runs of a gain-limit map: every cell of the grid on the same N samples of
 //! `[uncertainty]`, cells in parallel batches of about 4096 runs, each cell's samples
 //! [`LANES`] at a time (a batch of lanes is bit for bit its runs alone,
-//! [`pouch_sim::closed_loop::simulate_batch`]), with each batch's spectral-radius predictions
-//! ([`pouch_sim::sampled_stability`]). Draws are made again per cell from the seed and the
+//! [`pouch_sim::run::closed_loop::simulate_batch`]), with each batch's spectral-radius predictions
+//! ([`pouch_sim::analysis::sampled_stability`]). Draws are made again per cell from the seed and the
 //! sample index, so memory does not grow with the sample count. An interrupt stops the runs in
 //! progress; the cells that finished are kept.
 
@@ -13,11 +13,11 @@ use indicatif::ProgressBar;
 use rayon::prelude::*;
 
 use pouch_sim::Scenario;
-use pouch_sim::closed_loop::simulate_batch;
-use pouch_sim::lanes::LANES;
-use pouch_sim::sampled_stability::{StabilityPrediction, predict};
-use pouch_sim::study::Study;
-use pouch_sim::theory::bound;
+use pouch_sim::analysis::sampled_stability::{StabilityPrediction, predict};
+use pouch_sim::analysis::theory::bound;
+use pouch_sim::config::study::Study;
+use pouch_sim::numeric::lanes::LANES;
+use pouch_sim::run::closed_loop::simulate_batch;
 
 use crate::gain_map_cell::{CellSummary, RunRecord, summarize_cell};
 use crate::runner::on_draw;

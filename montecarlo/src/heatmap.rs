@@ -522,7 +522,7 @@ mod tests {
     use super::*;
     use crate::gain_map::MapProvenance;
     use crate::sweep::Sweep;
-    use pouch_sim::study::Study;
+    use pouch_sim::config::study::Study;
 
     /// A map of `text`'s sweep whose cells have `n_ok` of `n` samples ok, in cell order.
     fn map(text: &str, n: u64, n_ok: &[u64]) -> MapResult {

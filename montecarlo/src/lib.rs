@@ -51,7 +51,7 @@ use thiserror::Error;
 
 /// Errors of `pouch-mc`: user errors (exit status 2) and failures of the machine (exit 1); a
 /// write that fails for want of permission or of a folder is the user's
-/// ([`pouch_sim::files::io_error_is_users`]).
+/// ([`pouch_sim::output::files::io_error_is_users`]).
 #[derive(Debug, Error)]
 pub enum McError {
     /// A study file that cannot be run.
@@ -92,7 +92,7 @@ impl McError {
             | McError::Usage(_)
             | McError::Merge(_) => 2,
             McError::Write { source, .. } => {
-                if pouch_sim::files::io_error_is_users(source.kind()) {
+                if pouch_sim::output::files::io_error_is_users(source.kind()) {
                     2
                 } else {
                     1

@@ -2,7 +2,7 @@
 
 use serde_json::{Value, json};
 
-use pouch_sim::theory;
+use pouch_sim::analysis::theory;
 
 use crate::stats::METRICS;
 use crate::study_run::StudyResult;

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
 
 use crate::McError;
 use crate::folder::ResultFolder;

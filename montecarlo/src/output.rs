@@ -1,13 +1,13 @@
 //! Output files that are never half written and never silently replaced.
 //!
-//! The content goes to a temporary file beside the target ([`pouch_sim::staging`]), which is
+//! The content goes to a temporary file beside the target ([`pouch_sim::output::staging`]), which is
 //! moved onto the target only when complete; an existing target is refused unless `force` is
 //! set. Result folders (several files and a manifest) go through [`crate::folder`].
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use pouch_sim::staging::WriteFailure;
+use pouch_sim::output::staging::WriteFailure;
 
 use crate::McError;
 
@@ -23,7 +23,7 @@ impl From<WriteFailure> for McError {
 /// Refuses an existing `path` unless `force`, and a path that cannot be a file: a folder, or
 /// one whose folder does not exist (user errors, before any work).
 pub fn check_writable(path: &Path, force: bool) -> Result<(), McError> {
-    if let Some(problem) = pouch_sim::files::destination_problem(path) {
+    if let Some(problem) = pouch_sim::output::files::destination_problem(path) {
         return Err(McError::Usage(problem));
     }
     if path.exists() && !force {
@@ -42,7 +42,7 @@ pub fn write_atomically(
     fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), McError> {
     check_writable(path, force)?;
-    pouch_sim::staging::write_file(path, force, fill).map_err(|e| {
+    pouch_sim::output::staging::write_file(path, force, fill).map_err(|e| {
         if e.source.kind() == std::io::ErrorKind::AlreadyExists && !force {
             McError::OutputExists {
                 path: path.display().to_string(),
@@ -56,12 +56,12 @@ pub fn write_atomically(
 /// The files of one result set, written under temporary names in the output folder and moved
 /// into place together ([`crate::folder::ResultFolder::commit`]): a failure while any of them
 /// is written leaves none of the set behind, and earlier results stay as they were.
-pub struct Staging(pub(crate) pouch_sim::staging::Staging);
+pub struct Staging(pub(crate) pouch_sim::output::staging::Staging);
 
 impl Staging {
     /// A set to be written into folder `out`.
     pub fn new(out: &Path) -> Self {
-        Self(pouch_sim::staging::Staging::new(out))
+        Self(pouch_sim::output::staging::Staging::new(out))
     }
 
     /// The temporary path to write target `file` (a name in the folder) to; the extension is

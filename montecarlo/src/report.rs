@@ -2,8 +2,8 @@
 
 use serde::Serialize;
 
-use pouch_sim::closed_loop::{RunOutcome, Scenario, TimeMode};
-use pouch_sim::theory::{self, TheoryConstants};
+use pouch_sim::analysis::theory::{self, TheoryConstants};
+use pouch_sim::run::closed_loop::{RunOutcome, Scenario, TimeMode};
 
 /// The §8 bound in report units.
 #[derive(Debug, Clone, Serialize)]

@@ -14,9 +14,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 
-use pouch_sim::closed_loop::{RunOutcome, Scenario, simulate_batch};
-use pouch_sim::lanes::LANES;
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
+use pouch_sim::numeric::lanes::LANES;
+use pouch_sim::run::closed_loop::{RunOutcome, Scenario, simulate_batch};
 
 use crate::uncertainty::{Draw, DrawError, Sampler};
 

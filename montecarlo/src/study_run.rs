@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
 
 use crate::McError;
 use crate::checkpoint::{Checkpoint, RunIdentity};

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
 
 use crate::McError;
 
@@ -20,7 +20,7 @@ pub struct StudySource {
 }
 
 impl StudySource {
-    /// Reads (at most [`pouch_sim::files::MAX_TEXT_BYTES`]) and validates the study at `path`.
+    /// Reads (at most [`pouch_sim::output::files::MAX_TEXT_BYTES`]) and validates the study at `path`.
     pub fn read(path: &Path) -> Result<Self, McError> {
         let (study, text) = Study::read(path)?;
         Ok(Self {

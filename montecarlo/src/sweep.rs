@@ -13,9 +13,9 @@
 //! of `[uncertainty]` (common random numbers across cells and controllers).
 
 use pouch_sim::StudyError;
-use pouch_sim::closed_loop::{Scenario, TimeMode};
-use pouch_sim::digital::KNOBS;
-use pouch_sim::study::{Study, TimeKind};
+use pouch_sim::config::study::{Study, TimeKind};
+use pouch_sim::run::closed_loop::{Scenario, TimeMode};
+use pouch_sim::run::digital::KNOBS;
 
 /// The most cells a `[sweep]` may have over all its controllers (each runs every sample).
 pub const MAX_CELLS: usize = 10_000;

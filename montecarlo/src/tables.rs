@@ -24,8 +24,8 @@ use polars::prelude::{
     Column, DataFrame, DataType, ParquetReader, PolarsError, SerReader, SortMultipleOptions,
 };
 
-use pouch_sim::study::Study;
-use pouch_sim::theory;
+use pouch_sim::analysis::theory;
+use pouch_sim::config::study::Study;
 
 use crate::runner::SampleResult;
 use crate::stats::{Comparison, ControllerSummary, METRICS, MetricStats, PairedSummary};

@@ -11,10 +11,10 @@
 
 use std::path::Path;
 
-use pouch_sim::closed_loop::{RunOutcome, Sample, Scenario, simulate};
-use pouch_sim::units::{m_to_mm, pa_to_mbar_gauge};
+use pouch_sim::model::units::{m_to_mm, pa_to_mbar_gauge};
+use pouch_sim::run::closed_loop::{RunOutcome, Sample, Scenario, simulate};
 
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
 
 use crate::McError;
 use crate::output::write_atomically;
@@ -27,7 +27,7 @@ pub const HEADER: &str = "t_s,x_mm,xd_mm,p1_mbar,p2_mbar,p1_cmd_mbar,p2_cmd_mbar
 
 /// Checks the parts of `study` a trace does not use (`[uncertainty]`, `[sweep]`), so that a
 /// trace also validates the file a Monte-Carlo run or a gain map would read.
-pub fn check_whole_study(study: &pouch_sim::study::Study) -> Result<(), McError> {
+pub fn check_whole_study(study: &pouch_sim::config::study::Study) -> Result<(), McError> {
     Uncertainty::from_study(study).map_err(McError::Uncertainty)?;
     Sweep::from_study(study)?;
     Ok(())
@@ -124,7 +124,7 @@ pub struct Replay {
 /// The scenario of controller `index` on sample `replay.sample` of a Monte-Carlo run of
 /// `study`, and its draw.
 pub fn sample_scenario(
-    study: &pouch_sim::study::Study,
+    study: &pouch_sim::config::study::Study,
     index: usize,
     replay: &Replay,
 ) -> Result<(Scenario, Draw), McError> {
@@ -155,7 +155,7 @@ pub fn sample_scenario(
 
 /// The drawn values of `draw` by their column names.
 pub fn drawn_values(
-    study: &pouch_sim::study::Study,
+    study: &pouch_sim::config::study::Study,
     draw: &Draw,
 ) -> serde_json::Map<String, serde_json::Value> {
     let columns = Uncertainty::from_study(study)

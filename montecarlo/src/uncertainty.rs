@@ -24,9 +24,9 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Deserialize;
 
-use pouch_sim::disturbance::Disturbance;
-use pouch_sim::params::{Plant, PlantParams};
-use pouch_sim::study::{RunSection, Study, disturbance_of};
+use pouch_sim::config::study::{RunSection, Study, disturbance_of};
+use pouch_sim::model::params::{Plant, PlantParams};
+use pouch_sim::run::disturbance::Disturbance;
 
 use crate::distribution::{Dist, DistSpec};
 pub use crate::fit_draw::{FitDraw, FitProvenance, PosteriorSamples, cholesky, read_fit};
@@ -444,7 +444,7 @@ impl<'a> Sampler<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pouch_sim::fit_file::FitFile;
+    use pouch_sim::config::fit_file::FitFile;
 
     fn study(unc: &str) -> Study {
         Study::from_str(

@@ -1,15 +1,15 @@
 //! What a study cannot mean as written, said before its numbers are read: warning lines for
 //! stderr, the JSON output and the manifest.
 //!
-//! - a `[digital]` table in a continuous-time study ([`pouch_sim::study::Study::warnings`]);
+//! - a `[digital]` table in a continuous-time study ([`pouch_sim::config::study::Study::warnings`]);
 //! - more than one sample when nothing varies from sample to sample — no `[uncertainty]`, no
 //!   sensor noise (`[digital] position_noise`, `pressure_noise`), no `random` disturbance: the
 //!   samples are copies of one run, so the intervals of `fraction_ok` are those of N
 //!   independent trials that did not happen, and paired differences have zero width.
 //!
-//! (An implausible sampling period is refused, not warned: [`pouch_sim::digital::MAX_TS`].)
+//! (An implausible sampling period is refused, not warned: [`pouch_sim::run::digital::MAX_TS`].)
 
-use pouch_sim::study::{DisturbanceKind, Study, TimeKind};
+use pouch_sim::config::study::{DisturbanceKind, Study, TimeKind};
 
 use crate::uncertainty::Uncertainty;
 

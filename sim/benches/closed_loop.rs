@@ -10,8 +10,8 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Instant;
 
-use pouch_sim::closed_loop::{simulate, simulate_batch};
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
+use pouch_sim::run::closed_loop::{simulate, simulate_batch};
 
 fn bench(label: &str, study: &str, controller: &str, lanes: bool, laminar_ratio: f64) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -6,8 +6,8 @@
 //! and its change from the reference (the halving rule of MODEL.md §5 for runs whose sensor
 //! codes flip with any change of the integration), plus the largest single-run change.
 //! The steps are taken as given (`fixed_step`), beyond the engine's automatic step.
-use pouch_sim::closed_loop::{Scenario, TimeMode};
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
+use pouch_sim::run::closed_loop::{Scenario, TimeMode};
 
 fn run_at(s: &Scenario, h: f64) -> (pouch_sim::RunOutcome, Vec<(f64, f64)>, std::time::Duration) {
     let mut s = s.clone();

@@ -1,7 +1,7 @@
 //! `figures`: the MODEL.md §9 figures of the bundled `paper_sim` and `paper_rig` studies for
 //! both flow laws (`laminar_ratio` 1 and the default 0.999), RMSE over t ≥ 4 s and t ≥ 4.5 s,
 //! with the engine's step.
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
 
 fn main() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies");

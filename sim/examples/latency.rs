@@ -2,9 +2,9 @@
 //! worth at 1 ms) as one chain, and as two and four independent chains interleaved in the same
 //! loop. If k chains cost about what one does, a run alone is bound by the latency of its
 //! dependency chain (each stage waits for the last one's square roots), not by throughput.
-use pouch_sim::integrator::{Exponential, rk4_step};
-use pouch_sim::kernel::PlantKernel;
-use pouch_sim::params::PlantParams;
+use pouch_sim::model::kernel::PlantKernel;
+use pouch_sim::model::params::PlantParams;
+use pouch_sim::numeric::integrator::{Exponential, rk4_step};
 use std::hint::black_box;
 use std::time::Instant;
 

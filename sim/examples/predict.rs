@@ -1,8 +1,8 @@
 //! `predict STUDY`: the sampled-loop stability prediction beside the simulated status, for
 //! each controller of a study over a few sampling periods.
-use pouch_sim::closed_loop::TimeMode;
-use pouch_sim::sampled_stability::predict;
-use pouch_sim::study::Study;
+use pouch_sim::analysis::sampled_stability::predict;
+use pouch_sim::config::study::Study;
+use pouch_sim::run::closed_loop::TimeMode;
 
 fn main() {
     let path = std::env::args().nth(1).expect("study file");
@@ -10,7 +10,7 @@ fn main() {
     for c in 0..study.controllers.len() {
         for ts in [0.001, 0.002, 0.005, 0.01, 0.02] {
             let mut s = study.scenario(c);
-            s.time = TimeMode::Digital(pouch_sim::digital::DigitalSettings {
+            s.time = TimeMode::Digital(pouch_sim::run::digital::DigitalSettings {
                 ts,
                 ..study.digital
             });

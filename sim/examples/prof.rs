@@ -1,8 +1,8 @@
 //! Profiling helper: `prof STUDY INDEX RUNS [batch]` runs one controller's nominal scenario
-//! repeatedly, alone or [`LANES`] at a time ([`pouch_sim::closed_loop::simulate_batch`]).
-use pouch_sim::closed_loop::{simulate, simulate_batch};
-use pouch_sim::lanes::LANES;
-use pouch_sim::study::Study;
+//! repeatedly, alone or [`LANES`] at a time ([`pouch_sim::run::closed_loop::simulate_batch`]).
+use pouch_sim::config::study::Study;
+use pouch_sim::numeric::lanes::LANES;
+use pouch_sim::run::closed_loop::{simulate, simulate_batch};
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     let study = Study::from_path(std::path::Path::new(&a[1])).unwrap();

@@ -30,41 +30,17 @@
 //! Everything inside is SI (m, s, kg, N, Pa absolute); [`units`] converts mm and mbar gauge at
 //! the edges.
 #![warn(missing_docs)]
-
-pub mod classify;
-pub mod closed_loop;
-pub(crate) mod continuous;
+pub mod analysis;
+pub mod config;
 pub mod controller;
-pub mod digital;
-pub mod digital_loop;
-pub mod disturbance;
 pub mod error;
-pub mod files;
-pub mod fit_file;
-pub mod flow;
-pub mod folder_lock;
-pub mod integrator;
-pub mod kernel;
-pub mod lanes;
-pub mod linearize;
-pub mod metrics;
-pub mod observer;
-pub mod open_loop;
-pub mod params;
-pub mod plant;
-pub mod reference;
-pub mod sampled_stability;
-pub mod staging;
-pub mod step_rule;
-pub mod stepper;
-pub mod study;
-pub mod study_sections;
-pub mod tagged_table;
-pub mod theory;
-pub mod units;
+pub mod model;
+pub mod numeric;
+pub mod output;
+pub mod run;
 
-pub use closed_loop::{RunOutcome, Sample, Scenario, TimeMode, simulate};
+pub use analysis::metrics::{Metrics, RunStatus};
 pub use controller::{Controller, ControllerKind, ControllerSpec};
 pub use error::{ParamError, StudyError};
-pub use metrics::{Metrics, RunStatus};
-pub use params::{Plant, PlantParams};
+pub use model::params::{Plant, PlantParams};
+pub use run::closed_loop::{RunOutcome, Sample, Scenario, TimeMode, simulate};

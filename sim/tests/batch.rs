@@ -2,12 +2,12 @@
 //! They share the drivers with the runs alone (one code over the lane type), so these tests
 //! check the lanes' bookkeeping (grouping by sub-step count, failures, idle lanes) and the
 //! vector arithmetic. Without AVX2 a batch runs alone: the tests are then ignored, saying so
-//! (`build.rs`, [`pouch_sim::lanes::require_batches`]).
+//! (`build.rs`, [`pouch_sim::numeric::lanes::require_batches`]).
 mod common;
 
 use common::bundled;
-use pouch_sim::closed_loop::{Scenario, simulate, simulate_batch};
-use pouch_sim::disturbance::Disturbance;
+use pouch_sim::run::closed_loop::{Scenario, simulate, simulate_batch};
+use pouch_sim::run::disturbance::Disturbance;
 use pouch_sim::{RunStatus, TimeMode};
 
 /// The rig study's three controllers on plants off by a few percent, a diverging run among
@@ -43,7 +43,7 @@ fn scenarios() -> Vec<Scenario> {
     ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
 )]
 fn batched_runs_equal_runs_alone_bit_for_bit() {
-    pouch_sim::lanes::require_batches();
+    pouch_sim::numeric::lanes::require_batches();
     let scenarios = scenarios();
     assert!(matches!(scenarios[0].time, TimeMode::Digital(_)));
     let batched = simulate_batch(&scenarios);
@@ -65,7 +65,7 @@ fn batched_runs_equal_runs_alone_bit_for_bit() {
     ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
 )]
 fn batches_with_latency_and_sensor_noise_equal_runs_alone() {
-    pouch_sim::lanes::require_batches();
+    pouch_sim::numeric::lanes::require_batches();
     // A latency that lands set points between updates (intervals split mid-period) and noisy
     // sensors with a seed per lane.
     let study = bundled("paper_rig.toml");
@@ -92,7 +92,7 @@ fn batches_with_latency_and_sensor_noise_equal_runs_alone() {
     ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
 )]
 fn batches_fall_back_to_single_runs_where_lanes_cannot_be_shared() {
-    pouch_sim::lanes::require_batches();
+    pouch_sim::numeric::lanes::require_batches();
     let study = bundled("paper_rig.toml");
     let mut a = study.scenario(1);
     a.cycling = 0.1;
@@ -115,7 +115,7 @@ fn batches_fall_back_to_single_runs_where_lanes_cannot_be_shared() {
     ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
 )]
 fn continuous_batches_equal_runs_alone_bit_for_bit() {
-    pouch_sim::lanes::require_batches();
+    pouch_sim::numeric::lanes::require_batches();
     let study = bundled("paper_sim.toml");
     let mut statuses = Vec::new();
     for c in 0..study.controllers.len() {
@@ -163,7 +163,7 @@ fn continuous_batches_equal_runs_alone_bit_for_bit() {
     ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
 )]
 fn runaway_runs_end_as_diverged_in_batches_as_alone() {
-    pouch_sim::lanes::require_batches();
+    pouch_sim::numeric::lanes::require_batches();
     for study in ["paper_rig.toml", "paper_sim.toml"] {
         let study = bundled(study);
         let mut scenarios = Vec::new();
@@ -207,7 +207,7 @@ fn runaway_runs_end_as_diverged_in_batches_as_alone() {
     ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
 )]
 fn batches_with_regulator_lag_equal_runs_alone() {
-    pouch_sim::lanes::require_batches();
+    pouch_sim::numeric::lanes::require_batches();
     let study = bundled("paper_rig.toml");
     let scenarios: Vec<Scenario> = (0..7)
         .map(|k| {

@@ -6,10 +6,10 @@ mod common;
 
 use common::{bundled, rel, rmse_from, run};
 use pouch_sim::controller::{ControllerSpec, NestedGains};
-use pouch_sim::disturbance::Disturbance;
-use pouch_sim::open_loop::simulate_open_loop;
-use pouch_sim::params::Plant;
-use pouch_sim::units::mbar_gauge_to_pa;
+use pouch_sim::model::params::Plant;
+use pouch_sim::model::units::mbar_gauge_to_pa;
+use pouch_sim::run::disturbance::Disturbance;
+use pouch_sim::run::open_loop::simulate_open_loop;
 use pouch_sim::{ControllerKind, RunStatus, Scenario};
 
 /// Within a few percent, allowing for the two significant digits MODEL.md prints.

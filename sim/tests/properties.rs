@@ -5,8 +5,8 @@ mod common;
 
 use common::{bundled, rel, rmse_from, run, slope, study};
 use pouch_sim::RunStatus;
-use pouch_sim::closed_loop::{CONTINUOUS_SAMPLE, Scenario, TimeMode};
-use pouch_sim::digital::DigitalSettings;
+use pouch_sim::run::closed_loop::{CONTINUOUS_SAMPLE, Scenario, TimeMode};
+use pouch_sim::run::digital::DigitalSettings;
 
 #[test]
 fn observer_converges_at_rate_alpha_for_a_constant_disturbance() {

@@ -3,10 +3,10 @@
 //! the limit in cases measured on either side of it.
 
 use pouch_sim::RunStatus;
-use pouch_sim::closed_loop::{Scenario, TimeMode, simulate};
-use pouch_sim::digital::DigitalSettings;
-use pouch_sim::sampled_stability::predict;
-use pouch_sim::study::Study;
+use pouch_sim::analysis::sampled_stability::predict;
+use pouch_sim::config::study::Study;
+use pouch_sim::run::closed_loop::{Scenario, TimeMode, simulate};
+use pouch_sim::run::digital::DigitalSettings;
 
 fn scenario(controller: &str, gains: &[(&str, f64)], ts: f64) -> Scenario {
     let study = Study::from_str(

@@ -17,8 +17,8 @@
 mod common;
 
 use common::bundled;
-use pouch_sim::closed_loop::{Scenario, simulate, simulate_batch};
-use pouch_sim::disturbance::Disturbance;
+use pouch_sim::run::closed_loop::{Scenario, simulate, simulate_batch};
+use pouch_sim::run::disturbance::Disturbance;
 use pouch_sim::{RunOutcome, TimeMode};
 
 const SNAPSHOT: &str = "step_snapshot.txt";
@@ -141,7 +141,7 @@ fn bundled_studies_keep_their_rmse_and_step_counts() {
     ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
 )]
 fn batched_runs_keep_the_same_rmse_and_step_counts() {
-    pouch_sim::lanes::require_batches();
+    pouch_sim::numeric::lanes::require_batches();
     let now: Vec<String> = cases()
         .into_iter()
         .map(|(study, variant, controller, s)| {

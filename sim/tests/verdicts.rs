@@ -1,4 +1,4 @@
-//! Run verdicts that mean what a user reads (crate::classify): a sine reference's forced
+//! Run verdicts that mean what a user reads (crate::analysis::classify): a sine reference's forced
 //! response is not a limit cycle, a real limit cycle stays one under any reference, and a loop
 //! that barely acts is not `ok`. The rig of `studies/paper_rig.toml` (100 Hz, 0.01 mm encoder,
 //! 14-bit pressure sensors, 12-bit DAC), Table 2 gains.
@@ -6,8 +6,8 @@
 mod common;
 
 use common::{bundled, study};
-use pouch_sim::closed_loop::simulate;
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
+use pouch_sim::run::closed_loop::simulate;
 use pouch_sim::{ControllerKind, RunStatus};
 
 fn rig_text() -> String {

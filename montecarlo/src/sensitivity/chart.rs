@@ -8,7 +8,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
 
 use super::run::{IndexRow, OUTPUTS, SensitivityProvenance};
 use crate::McError;

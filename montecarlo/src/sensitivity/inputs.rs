@@ -21,7 +21,7 @@ use std::collections::BTreeMap;
 
 use serde::Deserialize;
 
-use pouch_sim::study::{DisturbanceKind, Study, TimeKind};
+use pouch_sim::config::study::{DisturbanceKind, Study, TimeKind};
 
 use super::design::Factor;
 use crate::McError;

@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use pouch_sim::RunStatus;
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
 
 use super::design::Design;
 use super::estimators::{FactorIndices, Undefined, sobol_indices};

@@ -18,7 +18,7 @@
 //! figures, not the cost, are what the outputs report.
 
 use pouch_sim::RunStatus;
-use pouch_sim::closed_loop::RunOutcome;
+use pouch_sim::run::closed_loop::RunOutcome;
 
 use crate::special::clopper_pearson;
 use crate::stats::quantile;

@@ -5,7 +5,7 @@
 //! samples, outcomes in sample order: the same for any thread count); the search
 //! ([`crate::tune::search`]) minimises the cost of [`crate::tune::objective`]. Each candidate
 //! also gets the spectral radius of its nominal linearised loop
-//! ([`pouch_sim::sampled_stability`]), and with `[tune] prune_rho` a candidate above it is not
+//! ([`pouch_sim::analysis::sampled_stability`]), and with `[tune] prune_rho` a candidate above it is not
 //! simulated (counted and reported as pruned).
 //!
 //! **Validation**: the winner, its gains rounded to four significant digits (as `best.toml`
@@ -20,10 +20,10 @@ use std::time::Instant;
 use indicatif::ProgressBar;
 use serde::Serialize;
 
-use pouch_sim::closed_loop::{RunOutcome, Scenario};
+use pouch_sim::analysis::sampled_stability::{StabilityPrediction, predict};
+use pouch_sim::config::study::Study;
 use pouch_sim::controller::ControllerSpec;
-use pouch_sim::sampled_stability::{StabilityPrediction, predict};
-use pouch_sim::study::Study;
+use pouch_sim::run::closed_loop::{RunOutcome, Scenario};
 
 use crate::McError;
 use crate::runner::{progress_bar, run_on_draws};

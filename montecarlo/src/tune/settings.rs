@@ -20,8 +20,8 @@
 //! Every error names the file, the table (`[tune]` or `[tune.<controller>]`) and the key.
 
 use pouch_sim::StudyError;
+use pouch_sim::config::study::Study;
 use pouch_sim::controller::ControllerSpec;
-use pouch_sim::study::Study;
 
 /// What the search minimises over the samples' RMSE (diverged runs count as +∞).
 #[derive(Debug, Clone, Copy, PartialEq)]

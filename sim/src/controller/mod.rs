@@ -8,6 +8,7 @@
 //! (digital time), so one implementation serves both (§5).
 
 mod nested;
+pub mod observer;
 mod pid;
 mod simplified;
 mod spec;
@@ -19,8 +20,8 @@ pub use spec::{
     AnyController, ControllerKind, ControllerSpec, NestedGains, PidGains, SimplifiedGains,
 };
 
-use crate::observer::ObserverDiscretization;
-use crate::reference::RefPoint;
+use crate::controller::observer::ObserverDiscretization;
+use crate::run::reference::RefPoint;
 
 /// What the controller reads: position, velocity (true in continuous time, estimated in
 /// digital time) and absolute pouch pressures, SI.
@@ -49,8 +50,8 @@ pub struct ControllerState {
 /// `dF̂/dt` of an observer-based law at measurement `m` (model force from the measured
 /// pressures), as a controller-state rate.
 pub fn observer_rate(
-    observer: &crate::observer::Observer,
-    model: &crate::params::Plant,
+    observer: &crate::controller::observer::Observer,
+    model: &crate::model::params::Plant,
     m: &Measurement,
     s: &ControllerState,
 ) -> ControllerState {
@@ -63,8 +64,8 @@ pub fn observer_rate(
 
 /// The observer state one sampling period later, as a controller state.
 pub fn observer_advance(
-    observer: &crate::observer::Observer,
-    model: &crate::params::Plant,
+    observer: &crate::controller::observer::Observer,
+    model: &crate::model::params::Plant,
     m: &Measurement,
     s: &ControllerState,
     dt: f64,
@@ -126,7 +127,7 @@ pub trait Controller {
 #[cfg(test)]
 pub(crate) fn random_inputs(
     rng: &mut impl rand::Rng,
-    p: &crate::params::Plant,
+    p: &crate::model::params::Plant,
 ) -> (Measurement, RefPoint, ControllerState) {
     use rand::RngExt;
     let m = Measurement {

@@ -13,11 +13,11 @@
 use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
 };
-use crate::flow::{FlowLaw, InverseOfRatio};
-use crate::kernel::{GeometryConstants, Intermediates};
-use crate::observer::{Observer, ObserverDiscretization};
-use crate::params::Plant;
-use crate::reference::RefPoint;
+use crate::controller::observer::{Observer, ObserverDiscretization};
+use crate::model::flow::{FlowLaw, InverseOfRatio};
+use crate::model::kernel::{GeometryConstants, Intermediates};
+use crate::model::params::Plant;
+use crate::run::reference::RefPoint;
 
 /// The nested-sliding-surface controller (25).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -200,7 +200,7 @@ impl Controller for Nested {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flow;
+    use crate::model::flow;
     use rand::SeedableRng;
 
     /// The law as MODEL.md §4.1 writes it, through the plant's own functions.
@@ -226,7 +226,7 @@ mod tests {
     #[test]
     fn the_folded_law_matches_the_reference_equations() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(5);
-        let model = crate::params::PlantParams {
+        let model = crate::model::params::PlantParams {
             conductance1_out: Some(3.1e-11),
             ..Default::default()
         }

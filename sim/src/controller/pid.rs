@@ -5,10 +5,10 @@
 //! point is clamped (anti-windup).
 
 use super::{Controller, ControllerKind, ControllerState, Measurement};
-use crate::closed_loop::Actuation;
-use crate::lanes::Real;
-use crate::reference::RefPoint;
-use crate::units::{M_PER_MM, PA_PER_MBAR};
+use crate::model::units::{M_PER_MM, PA_PER_MBAR};
+use crate::numeric::lanes::Real;
+use crate::run::closed_loop::Actuation;
+use crate::run::reference::RefPoint;
 
 /// Pascal per bar.
 const PA_PER_BAR: f64 = 1000.0 * PA_PER_MBAR;

@@ -10,11 +10,11 @@
 use super::{
     Controller, ControllerKind, ControllerState, Measurement, observer_advance, observer_rate,
 };
-use crate::kernel::GeometryConstants;
-use crate::lanes::Real;
-use crate::observer::{Observer, ObserverDiscretization};
-use crate::params::Plant;
-use crate::reference::RefPoint;
+use crate::controller::observer::{Observer, ObserverDiscretization};
+use crate::model::kernel::GeometryConstants;
+use crate::model::params::Plant;
+use crate::numeric::lanes::Real;
+use crate::run::reference::RefPoint;
 
 /// The simplified controller (33).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -4,12 +4,12 @@
 use serde::{Deserialize, Serialize};
 
 use super::{Controller, ControllerState, Measurement, Nested, Pid, Simplified};
-use crate::closed_loop::Actuation;
-use crate::flow::InverseOfRatio;
-use crate::observer::ObserverDiscretization;
-use crate::params::Plant;
-use crate::reference::RefPoint;
-use crate::units::PA_PER_MBAR;
+use crate::controller::observer::ObserverDiscretization;
+use crate::model::flow::InverseOfRatio;
+use crate::model::params::Plant;
+use crate::model::units::PA_PER_MBAR;
+use crate::run::closed_loop::Actuation;
+use crate::run::reference::RefPoint;
 
 /// The three laws of MODEL.md §4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -112,7 +112,7 @@ impl Default for PidGains {
 /// One controller as a study describes it: a law and its gains.
 ///
 /// Written as a table with `kind` and that law's gains (those absent take their defaults),
-/// read by [`crate::tagged_table`] so that errors name their keys.
+/// read by [`crate::config::tagged_table`] so that errors name their keys.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum ControllerSpec {
@@ -126,15 +126,16 @@ pub enum ControllerSpec {
 
 impl<'de> Deserialize<'de> for ControllerSpec {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        crate::tagged_table::deserialize_tagged(
+        crate::config::tagged_table::deserialize_tagged(
             deserializer,
             "kind",
             "a controller table: `kind` and its gains",
             |kind, gains| {
                 let mut spec = ControllerSpec::with_defaults(kind);
                 for (key, value) in gains {
-                    spec.set_gain(&key, value)
-                        .map_err(|e| crate::tagged_table::TableError::Other(e.to_string()))?;
+                    spec.set_gain(&key, value).map_err(|e| {
+                        crate::config::tagged_table::TableError::Other(e.to_string())
+                    })?;
                 }
                 Ok(spec)
             },

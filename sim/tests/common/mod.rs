@@ -1,8 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use pouch_sim::closed_loop::{RunOutcome, Sample, Scenario, simulate};
-use pouch_sim::study::Study;
+use pouch_sim::config::study::Study;
+use pouch_sim::run::closed_loop::{RunOutcome, Sample, Scenario, simulate};
 
 /// The study in `text`, which must be valid.
 pub fn study(text: &str) -> Study {

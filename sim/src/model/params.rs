@@ -9,7 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::ParamError;
-use crate::flow::FlowLaw;
+use crate::model::flow::FlowLaw;
 
 /// The §1 parameters as they appear in files (`[plant]`, `[model]`, `fit.toml`).
 ///
@@ -368,7 +368,7 @@ fn positive(key: &'static str, value: f64) -> Result<f64, ParamError> {
     }
 }
 
-/// Resolved plant parameters in SI, everything derived: what [`crate::plant`] computes with.
+/// Resolved plant parameters in SI, everything derived: what [`crate::model::plant`] computes with.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plant {
     /// M, kg.

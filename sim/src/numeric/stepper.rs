@@ -1,5 +1,5 @@
 //! Plant integration between two events (MODEL.md §2.4, §5, §6 parameter cycling), for one run
-//! or for a batch of runs in lockstep, written once over the lane type ([`crate::lanes`]).
+//! or for a batch of runs in lockstep, written once over the lane type ([`crate::numeric::lanes`]).
 //!
 //! The closed-loop state is `y = (x, ẋ, P1, P2, R1, R2, F̂, I)`: the plant, the regulator
 //! outputs (integrated only with a regulator lag `τ`: `Ṙi = (Si − Ri)/τ`), and the controller's
@@ -9,7 +9,7 @@
 //! equal steps short enough for explicit stability: `h ≤ 2/ρ`, with `ρ = √(k/M)` from the
 //! plant's mechanical stiffness at the chunk's start ([`Plant::mechanical_stiffness`], large
 //! near the stroke ends), plus `c/M` when that mode is left explicit, plus `1/τ`. Each step is
-//! an exponential RK4 step ([`crate::integrator`]); after it, the position is projected onto the
+//! an exponential RK4 step ([`crate::numeric::integrator`]); after it, the position is projected onto the
 //! stroke. With parameter cycling, c, M, κ1, κ2 of the plant alternate between `(1 + a)` and
 //! `(1 − a)` times their values at every step.
 //!
@@ -23,12 +23,12 @@
 //! regulator lag in every lane and no parameter cycling (the cycled plant alternates with each
 //! lane's own step count).
 
-use crate::disturbance::Disturbance;
-use crate::integrator::{Exponential, Rhs, rk4_step_from};
-use crate::kernel::PlantKernel;
-use crate::lanes::{Lanes, Real};
-use crate::params::Plant;
-use crate::plant::{P1, P2, V, X};
+use crate::model::kernel::PlantKernel;
+use crate::model::params::Plant;
+use crate::model::plant::{P1, P2, V, X};
+use crate::numeric::integrator::{Exponential, Rhs, rk4_step_from};
+use crate::numeric::lanes::{Lanes, Real};
+use crate::run::disturbance::Disturbance;
 
 /// Length of the closed-loop state vector.
 pub const STATE_LEN: usize = 8;

@@ -7,11 +7,11 @@
 //! M ẍ = −c ẋ + F_p + F_d                                                   (13)
 //! Ṗi = γ (R_s T0 ṁi − Pi V̇i) / Vi,  V̇1 = −κ1 ẋ/(2ν σ4),  V̇2 = +κ2 ẋ/(2ν σ3)   (14)–(16)
 //! ```
-//! with `ṁi = ρ0 Qi` from [`crate::flow`]. Forces use gauge pressure, gas law and orifice
+//! with `ṁi = ρ0 Qi` from [`crate::model::flow`]. Forces use gauge pressure, gas law and orifice
 //! absolute pressure (§2 **\[choice\]**). The state is `y = (x, ẋ, P1, P2)`.
 
-use crate::flow;
-use crate::params::Plant;
+use crate::model::flow;
+use crate::model::params::Plant;
 
 /// Floor on the contraction δL inside σ, m (§2.4).
 pub const DELTA_L_FLOOR: f64 = 1e-6;
@@ -211,7 +211,7 @@ impl Plant {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::units::mbar_gauge_to_pa;
+    use crate::model::units::mbar_gauge_to_pa;
 
     fn pa(mbar: f64) -> f64 {
         mbar_gauge_to_pa(mbar, 101_325.0)

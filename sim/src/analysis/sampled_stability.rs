@@ -1,10 +1,10 @@
 //! Prediction of the digital loop's stability: the spectral radius of the linearised
-//! sampled-data loop along the nominal run ([`crate::linearize`]).
+//! sampled-data loop along the nominal run ([`crate::analysis::linearize`]).
 //!
 //! The state carried over a period `T_s` is
 //! `z = (x, ẋ, P1, P2, [R1, R2 with a regulator lag], F̂ or I, x̃_{k−1}, v̂, applied set points,
 //! set points waiting out the latency)`; the period map is the digital loop of
-//! [`crate::digital_loop`] in small-signal form: exact sensors, no clamps, no DAC (the plant,
+//! [`crate::run::digital_loop`] in small-signal form: exact sensors, no clamps, no DAC (the plant,
 //! zero-order hold, latency, velocity estimator, observer and controller are all in it).
 //!
 //! Operating points: the **continuous-time** nominal run of the same scenario (smooth, and
@@ -29,13 +29,13 @@
 //! as the step shrank from 1 mbar to 0.01 Pa); the steps are then one resolution step
 //! (0.01 mm, 1 mm/s, 1 mbar, 1 mN), the secant gain that the rig's quantized loop sees.
 
-use crate::closed_loop::{Scenario, TimeMode, measurement, simulate_continuous};
+use crate::analysis::linearize::{SampledLoop, dominant_eigenvalue, period_jacobian};
 use crate::controller::{Controller, ControllerKind, ControllerState};
-use crate::digital::DigitalSettings;
-use crate::digital_loop::DigitalLoop;
-use crate::linearize::{SampledLoop, dominant_eigenvalue, period_jacobian};
-use crate::plant::{V, X};
-use crate::stepper::{F_HAT, INTEGRAL, R1, R2, STATE_LEN, Stepper};
+use crate::model::plant::{V, X};
+use crate::numeric::stepper::{F_HAT, INTEGRAL, R1, R2, STATE_LEN, Stepper};
+use crate::run::closed_loop::{Scenario, TimeMode, measurement, simulate_continuous};
+use crate::run::digital::DigitalSettings;
+use crate::run::digital_loop::DigitalLoop;
 
 /// Length of the linearisation horizon, s.
 pub const HORIZON: f64 = 0.1;

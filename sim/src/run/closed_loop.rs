@@ -10,21 +10,21 @@
 //!   `F̂`, then advances its states by one step of `T_s`; the set points are clamped, pass the
 //!   DAC, wait the latency and are held until the next update; one sample per update.
 //!
-//! The two drivers, one per time mode, are `continuous` and [`crate::digital_loop`], each
-//! written once over the lane type ([`crate::lanes`]): [`simulate`] runs one scenario with
+//! The two drivers, one per time mode, are `continuous` and [`crate::run::digital_loop`], each
+//! written once over the lane type ([`crate::numeric::lanes`]): [`simulate`] runs one scenario with
 //! width 1, [`simulate_batch`] four at a time with width 4, the same code.
 
-use crate::classify::{ClassifySettings, Oscillation, OscillationDetector};
+use crate::analysis::classify::{ClassifySettings, Oscillation, OscillationDetector};
+use crate::analysis::metrics::{Metrics, MetricsAccumulator, RunStatus};
 use crate::controller::{ControllerSpec, Measurement};
-use crate::digital::{Converter, DigitalSettings};
-use crate::disturbance::Disturbance;
-use crate::lanes::Real;
-use crate::metrics::{Metrics, MetricsAccumulator, RunStatus};
-use crate::params::Plant;
-use crate::plant::{P1, P2, V, X};
-use crate::reference::Trajectory;
-use crate::stepper::{R1, R2, STATE_LEN};
-use crate::units::{PA_PER_MBAR, m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
+use crate::model::params::Plant;
+use crate::model::plant::{P1, P2, V, X};
+use crate::model::units::{PA_PER_MBAR, m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
+use crate::numeric::lanes::Real;
+use crate::numeric::stepper::{R1, R2, STATE_LEN};
+use crate::run::digital::{Converter, DigitalSettings};
+use crate::run::disturbance::Disturbance;
+use crate::run::reference::Trajectory;
 
 /// Sample spacing of continuous-time runs, s (MODEL.md §7).
 pub const CONTINUOUS_SAMPLE: f64 = 1e-3;
@@ -73,7 +73,7 @@ pub struct Scenario {
     pub time: TimeMode,
     /// Longest integrator step, s: the study's `[solver] step` (∞ when the study leaves the
     /// step to the engine). The engine takes the shorter of it and
-    /// [`crate::step_rule::automatic_step`], unless `fixed_step`.
+    /// [`crate::numeric::step_rule::automatic_step`], unless `fixed_step`.
     pub step: f64,
     /// Take `step` as it is, beyond the automatic step (for studies of the integrator itself).
     pub fixed_step: bool,
@@ -85,7 +85,7 @@ pub struct Scenario {
 
 impl Scenario {
     /// The frequencies at which the study forces the loop periodically, Hz: a `sine`
-    /// reference's and a `sine` disturbance's ([`crate::classify`] removes their harmonics).
+    /// reference's and a `sine` disturbance's ([`crate::analysis::classify`] removes their harmonics).
     pub fn forcing_hz(&self) -> Vec<f64> {
         let mut f = Vec::new();
         if let Trajectory::Sine { frequency, .. } = self.trajectory {
@@ -99,13 +99,15 @@ impl Scenario {
 
     /// The integrator's longest step for intervals of `interval` seconds (the control period or
     /// the continuous sampling): the shorter of the interval, `step` and, unless `fixed_step`,
-    /// the step the flow laws allow ([`crate::step_rule::automatic_step`]).
+    /// the step the flow laws allow ([`crate::numeric::step_rule::automatic_step`]).
     pub fn plant_step(&self, interval: f64) -> f64 {
         let step = if self.fixed_step {
             self.step
         } else {
-            self.step
-                .min(crate::step_rule::automatic_step(&self.plant, &self.model))
+            self.step.min(crate::numeric::step_rule::automatic_step(
+                &self.plant,
+                &self.model,
+            ))
         };
         step.min(interval)
     }
@@ -211,11 +213,13 @@ fn clamp_one<T: Real>(r: T, lo: T, hi: T) -> (T, T) {
 pub fn simulate(scenario: &Scenario, mut on_sample: impl FnMut(&Sample)) -> RunOutcome {
     match scenario.time {
         TimeMode::Continuous => simulate_continuous(scenario, |sample, _| on_sample(sample)),
-        TimeMode::Digital(d) => crate::digital_loop::run_digital_alone(scenario, &d, on_sample),
+        TimeMode::Digital(d) => {
+            crate::run::digital_loop::run_digital_alone(scenario, &d, on_sample)
+        }
     }
 }
 
-/// Runs every scenario (no time series), four at a time in lockstep ([`crate::lanes`]):
+/// Runs every scenario (no time series), four at a time in lockstep ([`crate::numeric::lanes`]):
 /// digital ones with the same settings, duration and `t_on`, continuous ones with the same
 /// controller, model, reference and limits as well. A batch runs the drivers of [`simulate`]
 /// with four lanes instead of one (the same code), so each outcome is bit for bit that of its
@@ -227,15 +231,15 @@ pub fn simulate_batch(scenarios: &[Scenario]) -> Vec<RunOutcome> {
     while let Some(first) = rest.first() {
         let same = rest
             .iter()
-            .take(crate::lanes::LANES)
+            .take(crate::numeric::lanes::LANES)
             .take_while(|s| {
                 s.time == first.time && s.duration == first.duration && s.t_on == first.t_on
             })
             .count();
         let group: Vec<&Scenario> = rest[..same].iter().collect();
         let batched = match first.time {
-            TimeMode::Digital(d) => crate::digital_loop::run_digital_batch(&group, &d),
-            TimeMode::Continuous => crate::continuous::run_continuous_batch(&group),
+            TimeMode::Digital(d) => crate::run::digital_loop::run_digital_batch(&group, &d),
+            TimeMode::Continuous => crate::run::continuous::run_continuous_batch(&group),
         };
         match batched {
             Some(outcomes) => out.extend(outcomes),
@@ -353,5 +357,5 @@ pub fn simulate_continuous(
     s: &Scenario,
     on_sample: impl FnMut(&Sample, &[f64; STATE_LEN]),
 ) -> RunOutcome {
-    crate::continuous::run_continuous_alone(s, on_sample)
+    crate::run::continuous::run_continuous_alone(s, on_sample)
 }

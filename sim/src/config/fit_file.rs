@@ -30,7 +30,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::params::PlantParams;
+use crate::model::params::PlantParams;
 
 /// A whole fit file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -1,7 +1,7 @@
 //! The sections of a study file as written, with their defaults (MODEL.md §6 for the
 //! reference, disturbance and cycling of `[run]`; §5 for the digital loop's `[digital]`, in
-//! [`crate::digital`]): `[run]` ([`RunSection`], checked by [`RunSection::validate`]) and
-//! `[solver]` ([`SolverSection`]). [`crate::study`] reads them and checks the study as a whole.
+//! [`crate::run::digital`]): `[run]` ([`RunSection`], checked by [`RunSection::validate`]) and
+//! `[solver]` ([`SolverSection`]). [`crate::config::study`] reads them and checks the study as a whole.
 
 use serde::{Deserialize, Serialize};
 
@@ -120,7 +120,7 @@ impl Default for RunSection {
 #[serde(deny_unknown_fields, default)]
 pub struct SolverSection {
     /// Longest integrator step, s: an upper bound on the step the engine chooses
-    /// ([`crate::step_rule`]); `None` leaves the step to the engine.
+    /// ([`crate::numeric::step_rule`]); `None` leaves the step to the engine.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub step: Option<f64>,
 }

@@ -20,9 +20,9 @@
 //! Fourth order holds where the right-hand side is smooth. With the article's pure (17)
 //! (`laminar_ratio = 1`) it is not where a pouch reaches or crosses its regulator pressure (the
 //! flow law's `√(P_up − P)`); that, not stability, holds the step at 1 ms. The default laminar
-//! branch (MODEL.md §2.1) is smooth there and allows 2.5 ms ([`crate::step_rule`]).
+//! branch (MODEL.md §2.1) is smooth there and allows 2.5 ms ([`crate::numeric::step_rule`]).
 
-use crate::lanes::{Lanes, Real};
+use crate::numeric::lanes::{Lanes, Real};
 
 /// φ1, φ2, φ3 at `z`, by series near 0 and closed forms elsewhere.
 fn phi123(z: f64) -> (f64, f64, f64) {

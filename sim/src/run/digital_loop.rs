@@ -8,9 +8,9 @@
 //!
 //! [`DigitalLoop`] holds everything that carries over from one period to the next but the
 //! plant's stepper, so that the loop can be run (one run, or four in lockstep: the same driver
-//! over the lane type, [`crate::stepper::Lockstep`], so a batch is the runs alone by
+//! over the lane type, [`crate::numeric::stepper::Lockstep`], so a batch is the runs alone by
 //! construction) and also linearised over a period
-//! ([`crate::sampled_stability`]): in its *small-signal* form the sensors are exact and the
+//! ([`crate::analysis::sampled_stability`]): in its *small-signal* form the sensors are exact and the
 //! clamps and the DAC are left out (quantizers have zero slope almost everywhere, which would
 //! hide the feedback).
 
@@ -20,17 +20,17 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::closed_loop::{
+use crate::controller::observer::ObserverDiscretization;
+use crate::controller::{AnyController, Controller, ControllerState, Measurement};
+use crate::model::plant::{P1, P2, V, X};
+use crate::model::units::{m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
+use crate::numeric::lanes::{F4, LANES, Lanes};
+use crate::numeric::stepper::{LanePlant, Lockstep, R1, R2, STATE_LEN, StepFailure, Stepper};
+use crate::run::closed_loop::{
     Actuation, Recorder, RunOutcome, Sample, Scenario, actuation, initial_state,
 };
-use crate::controller::{AnyController, Controller, ControllerState, Measurement};
-use crate::digital::{Converter, DigitalSettings, quantize};
-use crate::lanes::{F4, LANES, Lanes};
-use crate::observer::ObserverDiscretization;
-use crate::plant::{P1, P2, V, X};
-use crate::reference::RefPoint;
-use crate::stepper::{LanePlant, Lockstep, R1, R2, STATE_LEN, StepFailure, Stepper};
-use crate::units::{m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
+use crate::run::digital::{Converter, DigitalSettings, quantize};
+use crate::run::reference::RefPoint;
 
 /// The controller's view of the plant at one update: sensors with noise and quantization.
 #[derive(Debug)]
@@ -398,10 +398,10 @@ fn integrate_lanes<T: Lanes<W>, const W: usize>(
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
-    use crate::closed_loop::TimeMode;
-    use crate::disturbance::Disturbance;
-    use crate::lanes::Portable4;
-    use crate::metrics::RunStatus;
+    use crate::analysis::metrics::RunStatus;
+    use crate::numeric::lanes::Portable4;
+    use crate::run::closed_loop::TimeMode;
+    use crate::run::disturbance::Disturbance;
 
     /// The batch's bookkeeping (one pass per sub-step count, failing lanes, idle lanes) on any
     /// CPU: four lanes of the portable lane type, which needs no AVX2, give each run's outcome
@@ -410,7 +410,7 @@ mod tests {
     fn portable_lanes_equal_runs_alone_on_any_cpu() {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/paper_rig.toml");
-        let study = crate::study::Study::from_path(&path).unwrap();
+        let study = crate::config::study::Study::from_path(&path).unwrap();
         let mut scenarios = Vec::new();
         for k in 0..3 {
             for c in 0..3 {

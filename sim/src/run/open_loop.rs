@@ -5,13 +5,13 @@
 //! stepper as the closed loop (ETDRK4, stability sub-steps, stroke-end projection) and sampled
 //! at the requested times. `HeldIntervals` cuts the time line into the pieces between command
 //! switches and sample times; one driver walks it for one plant (`f64`) or four in lockstep
-//! (`F4`), written once over the lane type ([`crate::lanes`]).
+//! (`F4`), written once over the lane type ([`crate::numeric::lanes`]).
 
-use crate::disturbance::Disturbance;
-use crate::lanes::{F4, LANES, Lanes};
-use crate::params::Plant;
-use crate::plant::{P1, P2, V, X};
-use crate::stepper::{LanePlant, Lockstep, R1, R2, STATE_LEN};
+use crate::model::params::Plant;
+use crate::model::plant::{P1, P2, V, X};
+use crate::numeric::lanes::{F4, LANES, Lanes};
+use crate::numeric::stepper::{LanePlant, Lockstep, R1, R2, STATE_LEN};
+use crate::run::disturbance::Disturbance;
 
 /// One piece of the time line over which the set points hold.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -124,7 +124,7 @@ pub fn simulate_open_loop(
 }
 
 /// [`simulate_open_loop`] for several plants under the same schedule, four at a time in
-/// lockstep where the CPU can ([`crate::lanes`]): the same driver, so each result is bit for
+/// lockstep where the CPU can ([`crate::numeric::lanes`]): the same driver, so each result is bit for
 /// bit that of the plant alone.
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_open_loop_batch(
@@ -233,7 +233,7 @@ impl<M: Fn(f64) -> usize> OpenLoop<'_, M> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::units::mbar_gauge_to_pa;
+    use crate::model::units::mbar_gauge_to_pa;
 
     #[test]
     fn step_settles_at_the_closed_form_equilibrium() {
@@ -295,7 +295,9 @@ mod tests {
             min_substeps: &|t: f64| if t < 0.3 { 1 } else { 3 },
         };
         let lanes = [&plants[0], &plants[1], &plants[2], &plants[2]];
-        let batch = run.lanes::<crate::lanes::Portable4, LANES>(&lanes).unwrap();
+        let batch = run
+            .lanes::<crate::numeric::lanes::Portable4, LANES>(&lanes)
+            .unwrap();
         for (p, b) in plants.iter().zip(&batch) {
             let [alone] = run.lanes::<f64, 1>(&[p]).unwrap();
             assert_eq!(format!("{alone:?}"), format!("{b:?}"));
@@ -309,7 +311,7 @@ mod tests {
         ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
     )]
     fn batched_plants_equal_plants_alone_bit_for_bit() {
-        crate::lanes::require_batches();
+        crate::numeric::lanes::require_batches();
         let base = Plant::default();
         let pa = |m| mbar_gauge_to_pa(m, base.p_atm);
         let plants: Vec<Plant> = (0..6)

@@ -12,9 +12,9 @@
 //! `−∂F_p/∂x = 2ν (κ1 (P1 − P_atm) w4³ + κ2 (P2 − P_atm) w3³)` and the pneumatic springs are
 //! `γ κi² wi² Pi / Vi` (`w4` with motor 1, `w3` with motor 2).
 
-use crate::lanes::{Lanes, Real};
-use crate::params::Plant;
-use crate::plant::{DELTA_L_FLOOR, P1, P2, V, X};
+use crate::model::params::Plant;
+use crate::model::plant::{DELTA_L_FLOOR, P1, P2, V, X};
+use crate::numeric::lanes::{Lanes, Real};
 
 /// Constants of one [`Plant`] (or, with `T = F4`, of one plant per lane) folded for
 /// [`PlantKernel::rates`].
@@ -285,7 +285,7 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         for (nu, laminar_ratio) in [(1.5, 0.999), (3.5, 1.0), (4.2, 0.999), (3.5, 0.99)] {
             // Outflow through a narrower line than inflow, so both directions are checked.
-            let plant = crate::params::PlantParams {
+            let plant = crate::model::params::PlantParams {
                 nu,
                 laminar_ratio,
                 conductance1_out: Some(3.1e-11),

@@ -2,7 +2,7 @@
 //! (`F4`, crate-internal), and the lane type the drivers are written over ([`Lanes`]).
 //!
 //! The plant's right-hand side, the integrator's stages, the controllers' continuous-time stage
-//! and the drivers of every time mode ([`crate::stepper::Lockstep`], the continuous, digital and
+//! and the drivers of every time mode ([`crate::numeric::stepper::Lockstep`], the continuous, digital and
 //! open-loop runs) are written once over [`Real`] / [`Lanes`]: one run is width 1 (`f64`), a
 //! batch width 4 (`F4`). Every operation of `F4` is the `f64` operation applied lane by lane
 //! (IEEE add, multiply, divide and square root are correctly rounded, and Rust never contracts
@@ -76,7 +76,7 @@ impl Real for f64 {
 }
 
 /// A lane type of width `W`: one run (`f64`, `W = 1`) or a batch ([`LANES`] runs in one `F4`).
-/// The drivers ([`crate::stepper::Lockstep`], the continuous, digital and open-loop runs) are
+/// The drivers ([`crate::numeric::stepper::Lockstep`], the continuous, digital and open-loop runs) are
 /// written once over it, so that a batch is the run alone by construction.
 pub trait Lanes<const W: usize>: Real {
     /// Lanes from a function of the lane index.

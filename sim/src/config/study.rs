@@ -13,7 +13,7 @@
 //! [solver]
 //! step = 0.001               # s, an upper bound on the engine's step (omitted: the engine's)
 //! [theory]                   # constants of the §8 bounds
-//! [classify]                 # thresholds of `oscillating`, `saturated`, `poor_tracking` (crate::classify)
+//! [classify]                 # thresholds of `oscillating`, `saturated`, `poor_tracking` (crate::analysis::classify)
 //! [plant]                    # MODEL.md §1 names; omitted = defaults
 //! damping = 100.0
 //! [model]                    # what the controllers believe; omitted keys take [plant]'s
@@ -28,18 +28,18 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::classify::ClassifySettings;
-use crate::closed_loop::{CONTINUOUS_SAMPLE, MAX_ROWS, Scenario, TimeMode};
+use crate::analysis::classify::ClassifySettings;
+use crate::analysis::theory::TheoryConstants;
 use crate::controller::ControllerSpec;
-use crate::digital::DigitalSettings;
-use crate::disturbance::Disturbance;
 use crate::error::StudyError;
-use crate::params::{Plant, PlantParams};
-use crate::reference::Trajectory;
-use crate::theory::TheoryConstants;
-use crate::units::{m_to_mm, mm_to_m, pa_to_mbar_gauge};
+use crate::model::params::{Plant, PlantParams};
+use crate::model::units::{m_to_mm, mm_to_m, pa_to_mbar_gauge};
+use crate::run::closed_loop::{CONTINUOUS_SAMPLE, MAX_ROWS, Scenario, TimeMode};
+use crate::run::digital::DigitalSettings;
+use crate::run::disturbance::Disturbance;
+use crate::run::reference::Trajectory;
 
-pub use crate::study_sections::{
+pub use crate::config::study_sections::{
     DisturbanceKind, RunSection, SolverSection, TimeKind, TrajectoryKind,
 };
 
@@ -172,11 +172,11 @@ impl Study {
         Self::read(path).map(|(study, _)| study)
     }
 
-    /// Reads (at most [`crate::files::MAX_TEXT_BYTES`]) and validates a study file; returns it
+    /// Reads (at most [`crate::output::files::MAX_TEXT_BYTES`]) and validates a study file; returns it
     /// with the text it was parsed from (for a provenance hash).
     pub fn read(path: &Path) -> Result<(Self, String), StudyError> {
         let name = path.display().to_string();
-        let text = crate::files::read_text(path).map_err(|source| StudyError::Read {
+        let text = crate::output::files::read_text(path).map_err(|source| StudyError::Read {
             path: name.clone(),
             source,
         })?;

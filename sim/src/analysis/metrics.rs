@@ -5,7 +5,7 @@
 //! same samples; the time during which a set point sits at a clamp; and the RMS of the reference
 //! `√(mean x_d²)` over the same samples (the scale of `poor_tracking`). A run is `diverged` when
 //! its state stops being finite or the block hits a stroke end after `t_on`; `oscillating`,
-//! `saturated` and `poor_tracking` are decided by [`crate::classify`]; otherwise it is `ok`.
+//! `saturated` and `poor_tracking` are decided by [`crate::analysis::classify`]; otherwise it is `ok`.
 
 use serde::Serialize;
 
@@ -17,12 +17,12 @@ pub enum RunStatus {
     Ok,
     /// The state stopped being finite, or a stroke end was hit after `t_on`.
     Diverged,
-    /// A limit cycle persisted after the transient ([`crate::classify`]).
+    /// A limit cycle persisted after the transient ([`crate::analysis::classify`]).
     Oscillating,
     /// A set point sat at a clamp for more than the study's share of the time.
     Saturated,
     /// Neither of the above, but the RMSE exceeds the study's share of the reference's RMS
-    /// ([`crate::classify`]): the loop does not follow the reference.
+    /// ([`crate::analysis::classify`]): the loop does not follow the reference.
     PoorTracking,
 }
 

@@ -1,7 +1,7 @@
 //! The integrator's step, chosen by the engine (MODEL.md §5: halving the plant step must move a
 //! run's RMSE by less than 1 %).
 //!
-//! What limits the step of the fixed-step ETDRK4 ([`crate::integrator`]) is the smoothness of
+//! What limits the step of the fixed-step ETDRK4 ([`crate::numeric::integrator`]) is the smoothness of
 //! the flow law where a pouch sits on its regulator pressure (MODEL.md §2.1). With the article's
 //! pure (17) (`laminar_ratio = 1`) the flow is `∝ √(P_up − P)` there, the solution is not
 //! smooth and every fixed-step method loses its order: the 1 % halving rule holds at
@@ -14,10 +14,10 @@
 //! falls back to the pure law's step; a wider one keeps [`LAMINAR_STEP`].
 //!
 //! Explicit stability is not this rule's business: the stepper cuts every step further where
-//! the mechanical stiffness asks for it ([`crate::stepper`]), and the study's `[solver] step`
+//! the mechanical stiffness asks for it ([`crate::numeric::stepper`]), and the study's `[solver] step`
 //! is an upper bound on top.
 
-use crate::params::Plant;
+use crate::model::params::Plant;
 
 /// The step with the article's pure (17), s.
 pub const PURE_LAW_STEP: f64 = 1e-3;

@@ -7,8 +7,8 @@
 //! so that `Δ = F̂_tot − F_d` obeys `Δ̇ = −α Δ − Ḟ_d`. The observer uses the controller's model
 //! parameters, never the plant's, and starts at the enable time with `F̂ = 0`.
 
-use crate::lanes::Real;
-use crate::params::Plant;
+use crate::model::params::Plant;
+use crate::numeric::lanes::Real;
 
 /// How the digital loop advances the observer over one sampling period.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]

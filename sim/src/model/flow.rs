@@ -23,7 +23,7 @@
 //! q ≤ −1:       P_up = b P      (choked outflow: the flow saturates at −C P)
 //! ```
 
-use crate::lanes::Real;
+use crate::numeric::lanes::Real;
 
 /// The two ratios of the law (MODEL.md §1 `critical_ratio`, `laminar_ratio`) and the laminar
 /// branch's constants folded from them.
@@ -45,7 +45,7 @@ pub struct FlowLaw {
 
 impl FlowLaw {
     /// The law with critical ratio `b` and laminar ratio `b_lam`; the caller checks
-    /// `0 < b < b_lam ≤ 1` ([`crate::params::PlantParams::resolve`] does).
+    /// `0 < b < b_lam ≤ 1` ([`crate::model::params::PlantParams::resolve`] does).
     pub fn new(critical_ratio: f64, laminar_ratio: f64) -> Self {
         let k_lam = flow_factor(laminar_ratio, critical_ratio);
         let laminar = laminar_ratio < 1.0;
@@ -182,7 +182,7 @@ impl InverseOfRatio for f64 {
     }
 }
 
-impl InverseOfRatio for crate::lanes::F4 {
+impl InverseOfRatio for crate::numeric::lanes::F4 {
     #[inline(always)]
     fn inverse_of_ratio(q: Self, p: Self, law: &FlowLaw) -> Self {
         let b = law.critical_ratio;
@@ -394,8 +394,8 @@ mod tests {
         ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
     )]
     fn lanes_invert_bit_for_bit_as_one_run() {
-        use crate::lanes::F4;
-        crate::lanes::require_batches();
+        use crate::numeric::lanes::F4;
+        crate::numeric::lanes::require_batches();
         let p = [116_325.0, 141_325.0, 200_000.0, 104_325.0];
         for law in laws() {
             let qs = [-1.5, -0.5, -0.03, -1e-9, 0.0, 0.02, 0.06, 0.5, 1.5, 3.0];

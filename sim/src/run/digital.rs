@@ -10,8 +10,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::closed_loop::MAX_ROWS;
-use crate::observer::ObserverDiscretization;
+use crate::controller::observer::ObserverDiscretization;
+use crate::run::closed_loop::MAX_ROWS;
 
 /// Knobs of the digital loop, in the units of study files (s, mm, mbar gauge).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -1,5 +1,5 @@
 //! The continuous-time run (MODEL.md §4.4, §5 continuous, §7), for one run or a batch in
-//! lockstep, written once over the lane type ([`crate::lanes`]).
+//! lockstep, written once over the lane type ([`crate::numeric::lanes`]).
 //!
 //! Every run starts at rest at the calibration point; until `t_on` both set points are
 //! `P_rest` (the plant alone under held set points). From `t_on` the controller and observer
@@ -11,21 +11,21 @@
 //!
 //! One run is width 1 (`f64`); a batch ([`run_continuous_batch`]) is four runs with the same
 //! controller, model, reference, limits, duration, `t_on` and longest step, and no parameter
-//! cycling, in one `F4` ([`crate::stepper::Lockstep`]): the same code, so each lane's outcome is
+//! cycling, in one `F4` ([`crate::numeric::stepper::Lockstep`]): the same code, so each lane's outcome is
 //! the run alone.
 
-use crate::closed_loop::{
+use crate::controller::{AnyController, Controller, ControllerState, Measurement};
+use crate::model::flow::InverseOfRatio;
+use crate::model::plant::{P1, P2, V, X};
+use crate::model::units::mbar_gauge_to_pa;
+use crate::numeric::lanes::{F4, LANES, Lanes};
+use crate::numeric::stepper::{F_HAT, INTEGRAL, Input, LanePlant, Lockstep, STATE_LEN};
+use crate::run::closed_loop::{
     Actuation, CONTINUOUS_SAMPLE, Recorder, RunOutcome, Sample, Scenario, actuation, initial_state,
     measurement,
 };
-use crate::controller::{AnyController, Controller, ControllerState, Measurement};
-use crate::digital::Converter;
-use crate::flow::InverseOfRatio;
-use crate::lanes::{F4, LANES, Lanes};
-use crate::plant::{P1, P2, V, X};
-use crate::reference::{RefPoint, Trajectory};
-use crate::stepper::{F_HAT, INTEGRAL, Input, LanePlant, Lockstep, STATE_LEN};
-use crate::units::mbar_gauge_to_pa;
+use crate::run::digital::Converter;
+use crate::run::reference::{RefPoint, Trajectory};
 
 /// The controller inside the right-hand side.
 struct ControllerInput<'a> {
@@ -223,7 +223,7 @@ fn closed_interval<T: Lanes<W> + InverseOfRatio, const W: usize>(
     t: f64,
     advance: bool,
     on_sample: &mut impl FnMut(usize, &Sample, &[f64; STATE_LEN]),
-) -> [Option<crate::stepper::StepFailure>; W] {
+) -> [Option<crate::numeric::stepper::StepFailure>; W] {
     let dt = CONTINUOUS_SAMPLE;
     let t1 = t + dt;
     // The middle of the first step as the stepper computes it (one chunk of `t1 − t0`).

@@ -46,7 +46,7 @@ impl Disturbance {
     /// A bounded-rate random disturbance over `[0, duration]`: `|F_d| ≤ |amplitude|` (a
     /// signal symmetric about 0 has no sign; a drawn amplitude may be negative), `|Ḟ_d| ≤ rate`,
     /// knots `spacing` apart, drawn from `seed`. The study bounds the knot count
-    /// ([`crate::study::MAX_KNOTS`]).
+    /// ([`crate::config::study::MAX_KNOTS`]).
     pub fn random(amplitude: f64, rate: f64, spacing: f64, duration: f64, seed: u64) -> Self {
         let amplitude = amplitude.abs();
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::controller::ControllerSpec;
-use crate::params::Plant;
+use crate::model::params::Plant;
 
 /// The constants the bounds depend on (defaults: MODEL.md §8).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
