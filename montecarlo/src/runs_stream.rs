@@ -16,8 +16,9 @@ use polars::prelude::{DataFrame, ParquetReader, PolarsError, SerReader};
 use crate::streaming_stats::{FigureRows, FigureSource};
 use crate::tables::{self, RunsWriter};
 
-/// Samples per slice read.
-pub const SLICE_SAMPLES: usize = crate::runner::CHUNK as usize;
+/// Samples per slice read: a row group of `runs.parquet` (a checkpoint chunk, smaller, is read
+/// whole).
+pub const SLICE_SAMPLES: usize = crate::runner::RUNS_GROUP as usize;
 
 /// Parquet files of runs, read in order, a slice of rows at a time.
 #[derive(Debug, Clone)]

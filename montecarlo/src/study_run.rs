@@ -531,7 +531,7 @@ fn reread(
 }
 
 /// Writes `runs.parquet` to `path` from `source` (checkpoint chunks, or shards), in row groups
-/// of [`crate::runner::CHUNK`] samples from the first row whatever the chunks were (a resumed
+/// of [`crate::runner::RUNS_GROUP`] samples from the first row whatever the chunks were (a resumed
 /// run's file is the uninterrupted run's, byte for byte).
 pub(crate) fn write_runs(
     source: &RunsFiles,
@@ -540,7 +540,7 @@ pub(crate) fn write_runs(
     study: &Study,
     columns: &[String],
 ) -> Result<(), WriteRowsError> {
-    let rows = crate::runner::CHUNK as usize * study.controllers.len();
+    let rows = crate::runner::RUNS_GROUP as usize * study.controllers.len();
     let empty = tables::runs_frame(study, columns, &[]).map_err(WriteRowsError::Write)?;
     let prov = serde_json::to_string(provenance).expect("serializes");
     write_row_groups(source, path, &prov, rows, &empty)
