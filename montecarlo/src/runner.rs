@@ -23,12 +23,13 @@ use crate::uncertainty::{Draw, DrawError, Sampler};
 /// Samples per chunk by default (`--checkpoint-every`).
 pub const CHUNK: u64 = 2048;
 
-/// Samples per row group of `runs.parquet` (16 chunks), counted from its first row. The
+/// Samples per row group of `runs.parquet` (4 chunks), counted from its first row. polars'
 /// Parquet writer keeps about 3 kB of metadata per column and row group until it writes the
-/// footer (`pouch-parquet`'s `retained` test), so row groups of [`CHUNK`] samples cost ≈ 46
-/// bytes a sample of three controllers and 16 times larger ones ≈ 2.9; a reader of the file
-/// holds one row group (≈ 24 MB of three controllers' rows).
-pub const RUNS_GROUP: u64 = 16 * CHUNK;
+/// footer (`pouch-parquet`'s `retained` test): ≈ 46 bytes a sample of three controllers in
+/// groups of [`CHUNK`] samples, ≈ 12 in these. A group's rows are held while it is written
+/// (≈ 6 MB of three controllers'), so larger groups trade a fixed cost for the slope; this
+/// size is about where the two meet at 1e6 samples.
+pub const RUNS_GROUP: u64 = 4 * CHUNK;
 
 /// The most samples a chunk may have (`--checkpoint-every`): a chunk's rows are held in memory.
 pub const MAX_CHUNK: u64 = 65_536;
