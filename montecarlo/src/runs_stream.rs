@@ -141,3 +141,61 @@ pub enum WriteRowsError {
     /// The target could not be written.
     Write(PolarsError),
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use polars::prelude::Column;
+
+    /// Rows `from..to` of a runs-like table (one controller).
+    fn rows(from: u64, to: u64) -> DataFrame {
+        DataFrame::new_infer_height(vec![
+            Column::new("sample".into(), (from..to).collect::<Vec<_>>()),
+            Column::new(
+                "controller_position".into(),
+                (from..to).map(|_| 1u32).collect::<Vec<_>>(),
+            ),
+            Column::new(
+                "x".into(),
+                (from..to).map(|i| i as f64 * 0.5).collect::<Vec<_>>(),
+            ),
+        ])
+        .unwrap()
+    }
+
+    /// Writes `cuts` (consecutive row ranges) as files in `dir`, then copies them into one file
+    /// in groups of `group` rows; returns its path.
+    fn regrouped(dir: &Path, name: &str, cuts: &[(u64, u64)], group: usize) -> PathBuf {
+        let mut files = Vec::new();
+        for (k, &(a, b)) in cuts.iter().enumerate() {
+            let path = dir.join(format!("{name}-{k}.parquet"));
+            tables::write_parquet(&path, &mut rows(a, b), "{}").unwrap();
+            files.push(path);
+        }
+        let out = dir.join(format!("{name}.parquet"));
+        let source = RunsFiles::new(files, 1);
+        write_row_groups(&source, &out, "{}", group, &rows(0, 0)).unwrap();
+        out
+    }
+
+    #[test]
+    fn row_groups_count_from_the_first_row_whatever_the_files() {
+        let dir = std::env::temp_dir().join(format!("pouch-runs-stream-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let a = regrouped(&dir, "a", &[(0, 3), (3, 6), (6, 9), (9, 10)], 4);
+        let b = regrouped(&dir, "b", &[(0, 7), (7, 10)], 4);
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        let mut reader = ParquetReader::new(File::open(&a).unwrap());
+        let groups: Vec<usize> = reader
+            .get_metadata()
+            .unwrap()
+            .row_groups
+            .iter()
+            .map(|g| g.num_rows())
+            .collect();
+        assert_eq!(groups, [4, 4, 2]);
+        let back = tables::read_parquet(&a).unwrap();
+        assert!(back.equals_missing(&rows(0, 10)));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
