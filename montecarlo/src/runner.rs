@@ -25,10 +25,10 @@ pub const CHUNK: u64 = 2048;
 
 /// Samples per row group of `runs.parquet` (4 chunks), counted from its first row. polars'
 /// Parquet writer keeps about 3 kB of metadata per column and row group until it writes the
-/// footer (`pouch-parquet`'s `retained` test): ≈ 46 bytes a sample of three controllers in
-/// groups of [`CHUNK`] samples, ≈ 12 in these. A group's rows are held while it is written
-/// (≈ 6 MB of three controllers'), so larger groups trade a fixed cost for the slope; this
-/// size is about where the two meet at 1e6 samples.
+/// footer (`pouch-parquet`'s `retained` test): ≈ 45 bytes a sample (30 columns) in
+/// groups of [`CHUNK`] samples, ≈ 11 in these. A group's rows are held while it is written
+/// (≈ 6 MB of three controllers'), so larger groups trade a fixed cost for the slope (at this
+/// size the two meet near 300 000 samples: README, Memory).
 pub const RUNS_GROUP: u64 = 4 * CHUNK;
 
 /// The most samples a chunk may have (`--checkpoint-every`): a chunk's rows are held in memory.

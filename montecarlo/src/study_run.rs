@@ -31,8 +31,8 @@ pub const MAX_SAMPLES: u64 = 1_000_000_000;
 /// The most samples one process runs (a shard's range, or a map's samples per cell). A run's
 /// statistics no longer hold its samples ([`crate::streaming_stats`]), but the Parquet writer
 /// of its `runs.parquet` keeps every row group's metadata until it writes the footer — about
-/// 12 bytes a sample of three controllers in row groups of [`crate::runner::RUNS_GROUP`]
-/// samples, so some 120 MB at 1e7 samples — the checkpoint's `state.json` (one line a chunk)
+/// 11 bytes a sample in row groups of [`crate::runner::RUNS_GROUP`] samples, so some 110 MB
+/// at 1e7 samples — the checkpoint's `state.json` (one line a chunk)
 /// is rewritten with every chunk, and a map's cell holds its runs; at about a millisecond a
 /// run 1e7 is also hours of computing. More go in shards.
 pub const MAX_SAMPLES_PER_RUN: u64 = 10_000_000;

@@ -6,7 +6,7 @@
 //! and the footer. That is about 3 kB per column and row group (≈ 2.5 kB the chunk, ≈ 0.5 kB a
 //! page), whatever the statistics options or the page size: the lever is the number of row
 //! groups, hence `runs.parquet`'s row groups of `RUNS_GROUP` samples (pouch-montecarlo's
-//! `runner`), ≈ 2.9 bytes a sample of three controllers.
+//! `runner`), ≈ 11 bytes a sample of its 30 columns.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicIsize, Ordering};
