@@ -30,10 +30,11 @@ pub const MAX_SAMPLES: u64 = 1_000_000_000;
 
 /// The most samples one process runs (a shard's range, or a map's samples per cell). A run's
 /// statistics no longer hold its samples ([`crate::streaming_stats`]), but the Parquet writer
-/// of its `runs.parquet` keeps every row group's page metadata until it writes the footer —
-/// about 45 bytes a sample of three controllers, so some 450 MB at 1e7 samples — and a map's
-/// cell holds its runs; at about a millisecond a run 1e7 is also hours of computing. More go
-/// in shards.
+/// of its `runs.parquet` keeps every row group's metadata until it writes the footer — about
+/// 11 bytes a sample in row groups of [`crate::runner::RUNS_GROUP`] samples, so some 110 MB
+/// at 1e7 samples — the checkpoint's `state.json` (one line a chunk)
+/// is rewritten with every chunk, and a map's cell holds its runs; at about a millisecond a
+/// run 1e7 is also hours of computing. More go in shards.
 pub const MAX_SAMPLES_PER_RUN: u64 = 10_000_000;
 
 /// The most worker threads: more than any machine's cores gains nothing (results do not depend
@@ -524,7 +525,7 @@ fn reread(
 }
 
 /// Writes `runs.parquet` to `path` from `source` (checkpoint chunks, or shards), in row groups
-/// of [`crate::runner::CHUNK`] samples from the first row whatever the chunks were (a resumed
+/// of [`crate::runner::RUNS_GROUP`] samples from the first row whatever the chunks were (a resumed
 /// run's file is the uninterrupted run's, byte for byte).
 pub(crate) fn write_runs(
     source: &RunsFiles,
@@ -533,7 +534,7 @@ pub(crate) fn write_runs(
     study: &Study,
     columns: &[String],
 ) -> Result<(), WriteRowsError> {
-    let rows = crate::runner::CHUNK as usize * study.controllers.len();
+    let rows = crate::runner::RUNS_GROUP as usize * study.controllers.len();
     let empty = tables::runs_frame(study, columns, &[]).map_err(WriteRowsError::Write)?;
     let prov = serde_json::to_string(provenance).expect("serializes");
     write_row_groups(source, path, &prov, rows, &empty)
