@@ -1,7 +1,8 @@
 //! The fit: global multi-start, local Levenberg–Marquardt, and honest uncertainty.
 //!
 //! 1. **Global stage**: Latin-hypercube starts in the log box plus the given start; each runs
-//!    Levenberg–Marquardt ([`crate::lm`]) to convergence, in parallel (rayon); the best wins.
+//!    Levenberg–Marquardt ([`crate::lm`]) to convergence, all at once, their simulations
+//!    pooled into full four-lane batches ([`crate::lockstep`]); the best wins.
 //! 2. **Standard errors**: the likelihood's scale is `s² = max(|r|²/(m − n), 1) · (1 + ρ₁)/(1 − ρ₁)`:
 //!    the reduced χ², never below 1 (a fit better than the estimated noise does not shrink the
 //!    intervals), inflated for the lag-1 autocorrelation ρ₁ of the residuals. A quantized
@@ -26,10 +27,13 @@
 //!    parameter trades off with another: alone it is known to its interval, the combination
 //!    far better); `NOT identifiable` (the profile does not close).
 
+use std::sync::Mutex;
+
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::lm::{LocalFit, StopReason, minimize};
+use crate::lockstep::run_together;
 use crate::problem::{FitProblem, SimFailure};
 use crate::quantization::error_sandwich;
 
@@ -204,9 +208,14 @@ fn local_fit_capped(
     tol: f64,
     max_iters: u64,
 ) -> Result<LocalFit, SimFailure> {
-    let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
-    let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
-    minimize(problem.clone(), theta0, lower, upper, fixed, tol, max_iters)
+    let (lower, upper) = log_bounds(problem);
+    minimize(problem, theta0, lower, upper, fixed, tol, max_iters)
+}
+
+/// The log box: the logarithms of the bounds.
+fn log_bounds(problem: &FitProblem) -> (Vec<f64>, Vec<f64>) {
+    let ln = |v: &[f64]| v.iter().map(|v| v.ln()).collect();
+    (ln(&problem.spec.lower), ln(&problem.spec.upper))
 }
 
 /// Latin-hypercube points in the log box (deterministic from `seed`).
@@ -250,10 +259,13 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             .collect::<Vec<f64>>(),
     ];
     points.extend(lhs_starts(problem, starts, seed));
-    let results: Vec<Result<LocalFit, SimFailure>> = points
-        .into_par_iter()
-        .map(|p| local_fit_capped(problem, p, Vec::new(), FIT_TOL, START_MAX_ITERS))
-        .collect();
+    // The starts together, their simulations pooled into full four-lane batches
+    // (crate::lockstep): the same runs as one by one, in fewer batches.
+    let (lower, upper) = log_bounds(problem);
+    let results: Vec<Result<LocalFit, SimFailure>> = run_together(problem, points, |p, start| {
+        let (lower, upper) = (lower.clone(), upper.clone());
+        minimize(p, start, lower, upper, Vec::new(), FIT_TOL, START_MAX_ITERS)
+    });
     let ok: Vec<&LocalFit> = results.iter().filter_map(|r| r.as_ref().ok()).collect();
     let best = ok
         .iter()
@@ -627,18 +639,16 @@ fn profile_interval(
     se_log: f64,
     slope: &[f64],
 ) -> Result<Profile, SimFailure> {
-    let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
-    let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
-    let (lo_bound, hi_bound) = (lower[k], upper[k]);
-    let points = std::sync::Mutex::new(vec![(theta[k], 0.0)]);
-    let delta_chi2 = |value: f64, start: &[f64]| -> Result<(f64, Vec<f64>), SimFailure> {
-        let mut t = start.to_vec();
-        t[k] = value;
-        let (best, c) = local_fit(problem, t, vec![k], FIT_TOL)?;
-        let d = 2.0 * (c - cost) / s2;
-        points.lock().expect("not poisoned").push((value, d));
-        Ok((d, best))
+    let (lower, upper) = log_bounds(problem);
+    let refit = Refit {
+        problem,
+        cost,
+        s2,
+        k,
+        lower,
+        upper,
     };
+    let points = Mutex::new(vec![(theta[k], 0.0)]);
     let optimum = ProfilePoint {
         value: theta[k],
         delta: 0.0,
@@ -651,26 +661,91 @@ fn profile_interval(
         delta: f64::NAN,
         best: theta.iter().zip(slope).map(|(t, s)| t + s).collect(),
     };
+    let first_step = if se_log.is_finite() && se_log > 0.0 {
+        2.0 * se_log
+    } else {
+        0.05
+    };
     // The two sides are independent: run them in parallel.
-    let side = |sign: f64| -> Result<(f64, bool), SimFailure> {
-        let bound = if sign < 0.0 { lo_bound } else { hi_bound };
-        let mut step = if se_log.is_finite() && se_log > 0.0 {
-            2.0 * se_log
+    let side = |sign| refit.side(sign, &optimum, &along, first_step, &points);
+    let (low, high) = rayon::join(|| side(-1.0), || side(1.0));
+    let ((lo, lo_closed), (hi, hi_closed)) = (low?, high?);
+    let mut points = points.into_inner().expect("not poisoned");
+    points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    points.dedup_by(|a, b| a.0 == b.0);
+    let points = points.into_iter().map(|(v, d)| (v.exp(), d)).collect();
+    Ok(([lo, hi], [lo_closed, hi_closed], points))
+}
+
+/// The profile points evaluated, `(θ_k, Δχ²)`.
+type Points = Mutex<Vec<(f64, f64)>>;
+
+/// Re-fits of the other parameters with parameter `k` held: the profile of `k`.
+struct Refit<'a> {
+    problem: &'a FitProblem,
+    /// The cost at the optimum.
+    cost: f64,
+    /// The variance scale of `k`'s `Δχ²`.
+    s2: f64,
+    k: usize,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+}
+
+impl Refit<'_> {
+    /// `Δχ²` and the optimum of the others with `θ_k = value`, re-fitted from `start`; the
+    /// point is recorded in `points`.
+    fn delta_chi2(
+        &self,
+        value: f64,
+        start: &[f64],
+        points: &Points,
+    ) -> Result<(f64, Vec<f64>), SimFailure> {
+        let mut t = start.to_vec();
+        t[self.k] = value;
+        let (best, c) = local_fit(self.problem, t, vec![self.k], FIT_TOL)?;
+        let d = 2.0 * (c - self.cost) / self.s2;
+        points.lock().expect("not poisoned").push((value, d));
+        Ok((d, best))
+    }
+
+    /// The next value out from `from` by `step` towards `bound`, not beyond it.
+    fn towards(sign: f64, from: f64, step: f64, bound: f64) -> f64 {
+        if sign < 0.0 {
+            (from - step).max(bound)
         } else {
-            0.05
+            (from + step).min(bound)
+        }
+    }
+
+    /// One side of the profile (`sign` −1: below the optimum): the interval's end there and
+    /// whether it closed. Steps out from the optimum, doubling from `first_step`, until
+    /// `Δχ²` passes [`CHI2_95`]; then, at once, locates the crossing ([`crossing`]) and
+    /// follows the profile on to the bound ([`Refit::second_valley`]), whose valley, if any,
+    /// opens the side (the crossing's points are then not kept: they would not have been
+    /// evaluated one after the other).
+    fn side(
+        &self,
+        sign: f64,
+        optimum: &ProfilePoint,
+        along: &ProfilePoint,
+        first_step: f64,
+        points: &Points,
+    ) -> Result<(f64, bool), SimFailure> {
+        let bound = if sign < 0.0 {
+            self.lower[self.k]
+        } else {
+            self.upper[self.k]
         };
+        let mut step = first_step;
         let (mut previous, mut inside) = (along.clone(), optimum.clone());
         let mut outside = None;
         // Where the model cannot be simulated the profile is unknown: the side stays open.
         let mut unknown = false;
         for _ in 0..40 {
-            let next = if sign < 0.0 {
-                (inside.value - step).max(bound)
-            } else {
-                (inside.value + step).min(bound)
-            };
-            let start = predicted_start(&inside, &previous, next, k, &lower, &upper);
-            match delta_chi2(next, &start) {
+            let next = Self::towards(sign, inside.value, step, bound);
+            let start = predicted_start(&inside, &previous, next, self.k, &self.lower, &self.upper);
+            match self.delta_chi2(next, &start, points) {
                 Ok((d, best)) => {
                     let point = ProfilePoint {
                         value: next,
@@ -693,59 +768,62 @@ fn profile_interval(
             }
             step *= 2.0;
         }
-        // Follow the profile on to the bound: a second valley below the threshold opens it.
-        if let Some(o) = &outside {
-            let mut far_step = step;
-            let (mut before, mut probe) = (inside.clone(), o.clone());
-            while probe.value != bound {
-                let next = if sign < 0.0 {
-                    (probe.value - far_step).max(bound)
-                } else {
-                    (probe.value + far_step).min(bound)
-                };
-                far_step *= 2.0;
-                let start = predicted_start(&probe, &before, next, k, &lower, &upper);
-                match delta_chi2(next, &start) {
-                    Ok((d, _)) if d < CHI2_95 => {
-                        outside = None;
-                        break;
-                    }
-                    // Far up the wall: no valley of this profile comes back from there.
-                    Ok((d, _)) if d > FOLLOW_LIMIT => break,
-                    Ok((d, best)) => {
-                        let point = ProfilePoint {
-                            value: next,
-                            delta: d,
-                            best,
-                        };
-                        before = std::mem::replace(&mut probe, point);
-                    }
-                    Err(_) => break,
+        let Some(o) = outside else {
+            let end = if unknown { inside.value } else { bound };
+            return Ok((end.exp(), false));
+        };
+        let crossing_points = Mutex::new(Vec::new());
+        let delta_chi2 =
+            |value: f64, start: &[f64]| self.delta_chi2(value, start, &crossing_points);
+        let bounds = (&self.lower[..], &self.upper[..]);
+        let (valley, end) = rayon::join(
+            || self.second_valley(sign, bound, step, &inside, &o, points),
+            || crossing(&delta_chi2, inside.clone(), o.clone(), self.k, bounds),
+        );
+        if valley {
+            return Ok((bound.exp(), false));
+        }
+        let crossing_points = crossing_points.into_inner().expect("not poisoned");
+        points.lock().expect("not poisoned").extend(crossing_points);
+        Ok((end.exp(), true))
+    }
+
+    /// Whether the profile, followed on from `outside` (above [`CHI2_95`], after `inside`)
+    /// towards `bound` with steps doubling from `step`, falls below [`CHI2_95`] again: a
+    /// second valley. It stops at the bound, where a point cannot be simulated, or beyond
+    /// [`FOLLOW_LIMIT`].
+    fn second_valley(
+        &self,
+        sign: f64,
+        bound: f64,
+        step: f64,
+        inside: &ProfilePoint,
+        outside: &ProfilePoint,
+        points: &Points,
+    ) -> bool {
+        let mut far_step = step;
+        let (mut before, mut probe) = (inside.clone(), outside.clone());
+        while probe.value != bound {
+            let next = Self::towards(sign, probe.value, far_step, bound);
+            far_step *= 2.0;
+            let start = predicted_start(&probe, &before, next, self.k, &self.lower, &self.upper);
+            match self.delta_chi2(next, &start, points) {
+                Ok((d, _)) if d < CHI2_95 => return true,
+                // Far up the wall: no valley of this profile comes back from there.
+                Ok((d, _)) if d > FOLLOW_LIMIT => break,
+                Ok((d, best)) => {
+                    let point = ProfilePoint {
+                        value: next,
+                        delta: d,
+                        best,
+                    };
+                    before = std::mem::replace(&mut probe, point);
                 }
+                Err(_) => break,
             }
         }
-        match outside {
-            None => Ok((
-                if unknown {
-                    inside.value.exp()
-                } else {
-                    bound.exp()
-                },
-                false,
-            )),
-            Some(o) => Ok((
-                crossing(&delta_chi2, inside, o, k, (&lower, &upper)).exp(),
-                true,
-            )),
-        }
-    };
-    let (low, high) = rayon::join(|| side(-1.0), || side(1.0));
-    let ((lo, lo_closed), (hi, hi_closed)) = (low?, high?);
-    let mut points = points.into_inner().expect("not poisoned");
-    points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    points.dedup_by(|a, b| a.0 == b.0);
-    let points = points.into_iter().map(|(v, d)| (v.exp(), d)).collect();
-    Ok(([lo, hi], [lo_closed, hi_closed], points))
+        false
+    }
 }
 
 #[cfg(test)]

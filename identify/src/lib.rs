@@ -2,7 +2,8 @@
 //!
 //! Identifies MODEL.md §1 parameters (by default ν, damping and the two line conductances) from
 //! open-loop step recordings: [`data`] reads them, [`problem`] states the weighted
-//! least-squares problem, [`lm`] is a Levenberg–Marquardt argmin solver, [`fit`] runs the
+//! least-squares problem, [`lm`] is a Levenberg–Marquardt argmin solver ([`lockstep`] pools
+//! the simulations of concurrent runs), [`fit`] runs the
 //! multi-start search and the uncertainty analysis (standard errors, correlations, profile
 //! likelihood, identifiability), [`quantization`] the error model of quantized sensors its
 //! intervals use, [`posterior`] samples the fit's posterior with the ensemble MCMC of
@@ -19,6 +20,7 @@ pub mod fit;
 pub mod folder;
 pub mod grid;
 pub mod lm;
+pub mod lockstep;
 pub mod posterior;
 pub mod problem;
 pub mod provenance;

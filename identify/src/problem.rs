@@ -370,21 +370,28 @@ impl FitProblem {
         theta: &[f64],
         columns: &[usize],
     ) -> Result<(Vec<f64>, Option<nalgebra::DMatrix<f64>>), SimFailure> {
-        let points: Vec<Vec<f64>> = std::iter::once(theta.to_vec())
-            .chain(forward_points(theta, columns))
-            .collect();
-        let mut results = self.residuals_many(&points);
+        let points = trial_points(theta, columns);
+        self.trial_with_jacobian(theta.len(), columns, self.residuals_many(&points))
+    }
+
+    /// The residuals and Jacobian of [`FitProblem::residuals_with_jacobian`] from `results`,
+    /// the residuals at [`trial_points`]`(θ, columns)` (`n` = the length of θ), however they
+    /// were simulated.
+    pub fn trial_with_jacobian(
+        &self,
+        n: usize,
+        columns: &[usize],
+        mut results: Vec<Result<Vec<f64>, SimFailure>>,
+    ) -> Result<(Vec<f64>, Option<nalgebra::DMatrix<f64>>), SimFailure> {
         let shifted = results.split_off(1);
         let r0 = results.pop().expect("the trial point")?;
-        let j = self
-            .forward_columns(theta.len(), &r0, columns, shifted)
-            .ok();
+        let j = self.forward_columns(n, &r0, columns, shifted).ok();
         Ok((r0, j))
     }
 
     /// The Jacobian (`n` columns, those not in `columns` zero) from the residuals `r0` at θ and
-    /// `shifted`, those at θ + [`FORWARD_STEP`] along each of `columns`.
-    fn forward_columns(
+    /// `shifted`, those at θ + [`FORWARD_STEP`] along each of `columns` ([`forward_points`]).
+    pub fn forward_columns(
         &self,
         n: usize,
         r0: &[f64],
@@ -431,8 +438,15 @@ impl FitProblem {
     }
 }
 
+/// The points of [`FitProblem::residuals_with_jacobian`]: `theta`, then [`forward_points`].
+pub fn trial_points(theta: &[f64], columns: &[usize]) -> Vec<Vec<f64>> {
+    std::iter::once(theta.to_vec())
+        .chain(forward_points(theta, columns))
+        .collect()
+}
+
 /// `theta` shifted by [`FORWARD_STEP`] along each of `columns`, in order.
-fn forward_points<'a>(
+pub fn forward_points<'a>(
     theta: &'a [f64],
     columns: &'a [usize],
 ) -> impl Iterator<Item = Vec<f64>> + 'a {

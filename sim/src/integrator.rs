@@ -63,9 +63,34 @@ pub struct Exponential<T = f64> {
     w3: T,
 }
 
+/// Slots of the per-thread memo of [`Exponential::new`] (direct-mapped on the bits of λ and h).
+const MEMO_SLOTS: usize = 64;
+
+thread_local! {
+    /// The coefficients computed last on this thread, by slot: a batch's lanes and step lengths
+    /// repeat (the sub-step count of a chunk switches back and forth), and each computation
+    /// costs two φ series; a lane stepper keeps only the last step length's.
+    static MEMO: std::cell::RefCell<[Option<Exponential>; MEMO_SLOTS]> =
+        const { std::cell::RefCell::new([None; MEMO_SLOTS]) };
+}
+
 impl Exponential {
-    /// Coefficients for step `h`.
+    /// Coefficients for step `h` (remembered per thread: the same bits as computed anew).
     pub fn new(lambda: f64, h: f64) -> Self {
+        let (a, b) = (lambda.to_bits(), h.to_bits());
+        let slot = ((a ^ b.rotate_left(29)).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 58) as usize;
+        MEMO.with_borrow_mut(|memo| match memo[slot] {
+            Some(c) if c.lambda.to_bits() == a && c.h.to_bits() == b => c,
+            _ => {
+                let c = Self::compute(lambda, h);
+                memo[slot] = Some(c);
+                c
+            }
+        })
+    }
+
+    /// [`Self::new`] without the memo.
+    fn compute(lambda: f64, h: f64) -> Self {
         let z = lambda * h;
         let (q1, _, _) = phi123(0.5 * z);
         let (p1, p2, p3) = phi123(z);
@@ -240,6 +265,31 @@ mod tests {
         let (p1, p2, p3) = phi123(0.0);
         assert_eq!((p1, p2), (1.0, 0.5));
         assert!((p3 - 1.0 / 6.0).abs() < 1e-16);
+    }
+
+    #[test]
+    fn remembered_coefficients_are_those_computed_anew() {
+        // More pairs than slots, each asked for twice in a row and again after the others
+        // (hits, misses and evictions), among them λ = 0 and h = 0.
+        let pairs: Vec<(f64, f64)> = (0..200)
+            .map(|i| (-1666.7 * f64::from(i % 7), 2.5e-3 / f64::from(1 + i % 16)))
+            .chain([(0.0, 0.0), (0.0, 1e-3), (-1e4, 2.5e-3)])
+            .collect();
+        for _ in 0..2 {
+            for &(lambda, h) in &pairs {
+                let fresh = Exponential::compute(lambda, h);
+                for _ in 0..2 {
+                    let c = Exponential::new(lambda, h);
+                    let bits = |e: &Exponential| {
+                        [
+                            e.lambda, e.h, e.e_half, e.g_half, e.e_full, e.w1, e.w2, e.w3,
+                        ]
+                        .map(f64::to_bits)
+                    };
+                    assert_eq!(bits(&c), bits(&fresh), "λ {lambda}, h {h}");
+                }
+            }
+        }
     }
 
     #[test]
