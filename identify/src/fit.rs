@@ -209,7 +209,7 @@ fn local_fit_capped(
     max_iters: u64,
 ) -> Result<LocalFit, SimFailure> {
     let (lower, upper) = log_bounds(problem);
-    minimize(problem, theta0, lower, upper, fixed, tol, max_iters)
+    minimize(problem.clone(), theta0, lower, upper, fixed, tol, max_iters)
 }
 
 /// The log box: the logarithms of the bounds.

@@ -72,27 +72,6 @@ impl LeastSquares for FitProblem {
     }
 }
 
-impl<P: LeastSquares + ?Sized> LeastSquares for &P {
-    fn residuals(&self, theta: &[f64]) -> Result<Vec<f64>, SimFailure> {
-        (**self).residuals(theta)
-    }
-    fn residuals_with_jacobian(
-        &self,
-        theta: &[f64],
-        columns: &[usize],
-    ) -> Result<(Vec<f64>, Option<DMatrix<f64>>), SimFailure> {
-        (**self).residuals_with_jacobian(theta, columns)
-    }
-    fn jacobian_forward(
-        &self,
-        theta: &[f64],
-        r0: &[f64],
-        columns: &[usize],
-    ) -> Result<DMatrix<f64>, SimFailure> {
-        (**self).jacobian_forward(theta, r0, columns)
-    }
-}
-
 /// Why a run of the solver stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]

@@ -116,7 +116,7 @@ impl<'a> Pool<'a> {
 
 /// One run's view of the pool: the [`LeastSquares`] problem it minimises. Dropping it (the run
 /// ended, or panicked) leaves the pool.
-struct Member<'p, 'a> {
+pub struct Member<'p, 'a> {
     pool: &'p Pool<'a>,
 }
 
@@ -159,12 +159,13 @@ impl LeastSquares for Member<'_, '_> {
 }
 
 /// Runs `run` once per start, each in its own thread, with a [`LeastSquares`] problem that
-/// pools the runs' simulations; the results in the order of `starts`. `run` gets the problem
-/// and its start and must minimise that problem (any other use of it would stall the pool).
+/// pools the runs' simulations ([`Member`]); the results in the order of `starts`. `run` gets
+/// the problem and its start and must minimise that problem and drop it when done (any other
+/// use of it would stall the pool).
 pub fn run_together<S: Send, T: Send>(
     problem: &FitProblem,
     starts: Vec<S>,
-    run: impl Fn(&dyn LeastSquares, S) -> T + Sync,
+    run: impl Fn(Member<'_, '_>, S) -> T + Sync,
 ) -> Vec<T> {
     let pool = Pool {
         problem,
@@ -179,10 +180,7 @@ pub fn run_together<S: Send, T: Send>(
             .into_iter()
             .map(|start| {
                 let (pool, run) = (&pool, &run);
-                scope.spawn(move || {
-                    let member = Member { pool };
-                    run(&member, start)
-                })
+                scope.spawn(move || run(Member { pool }, start))
             })
             .collect();
         handles
@@ -197,7 +195,18 @@ mod tests {
     use super::*;
     use crate::cli::{FitOptions, build_problem};
     use crate::fit::FIT_TOL;
-    use crate::lm::minimize;
+    use crate::lm::{LocalFit, minimize};
+
+    /// `problem` minimised from `start` for at most `iters` iterations.
+    fn fit(
+        problem: impl LeastSquares,
+        start: Vec<f64>,
+        bounds: &[Vec<f64>; 2],
+        iters: u64,
+    ) -> LocalFit {
+        let [lower, upper] = bounds.clone();
+        minimize(problem, start, lower, upper, vec![], FIT_TOL, iters).unwrap()
+    }
 
     /// Starts run together, some converging and some cut at the iteration limit (so that runs
     /// leave the pool at different rounds), reach what each reaches alone, bit for bit.
@@ -206,26 +215,14 @@ mod tests {
         let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../datasets/reference");
         let opts = FitOptions::new(vec![data.join("step_up.csv"), data.join("step_down.csv")]);
         let problem = build_problem(&opts).expect("the reference problem");
-        let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
-        let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
+        let ln = |v: &[f64]| v.iter().map(|v| v.ln()).collect();
+        let bounds = [ln(&problem.spec.lower), ln(&problem.spec.upper)];
         let starts = crate::fit::lhs_starts(&problem, 3, 7);
         let iters = [4, 6, 9];
-        let fit = |p: &dyn LeastSquares, start: Vec<f64>, k: usize| {
-            minimize(
-                p,
-                start,
-                lower.clone(),
-                upper.clone(),
-                vec![],
-                FIT_TOL,
-                iters[k],
-            )
-            .unwrap()
-        };
         let numbered: Vec<(usize, Vec<f64>)> = starts.iter().cloned().enumerate().collect();
-        let together = run_together(&problem, numbered, |p, (k, s)| fit(p, s, k));
+        let together = run_together(&problem, numbered, |p, (k, s)| fit(p, s, &bounds, iters[k]));
         for (k, (start, pooled)) in starts.into_iter().zip(together).enumerate() {
-            let alone = fit(&problem, start, k);
+            let alone = fit(problem.clone(), start, &bounds, iters[k]);
             assert_eq!(pooled.iterations, alone.iterations);
             assert_eq!(pooled, alone);
         }
