@@ -158,14 +158,32 @@ impl LeastSquares for Member<'_, '_> {
     }
 }
 
-/// Runs `run` once per start, each in its own thread, with a [`LeastSquares`] problem that
-/// pools the runs' simulations ([`Member`]); the results in the order of `starts`. `run` gets
-/// the problem and its start and must minimise that problem and drop it when done (any other
-/// use of it would stall the pool).
+/// Most runs (threads) at once: more starts run in waves of this many.
+pub const MAX_RUNS: usize = 16;
+
+/// Runs `run` once per start, each in its own thread (at most [`MAX_RUNS`] at once), with a
+/// [`LeastSquares`] problem that pools the runs' simulations ([`Member`]); the results in the
+/// order of `starts`. `run` gets the problem and its start and must minimise that problem and
+/// drop it when done (any other use of it would stall the pool).
 pub fn run_together<S: Send, T: Send>(
     problem: &FitProblem,
     starts: Vec<S>,
     run: impl Fn(Member<'_, '_>, S) -> T + Sync,
+) -> Vec<T> {
+    let mut starts = starts.into_iter().peekable();
+    let mut out = Vec::new();
+    while starts.peek().is_some() {
+        let wave: Vec<S> = starts.by_ref().take(MAX_RUNS).collect();
+        out.extend(run_wave(problem, wave, &run));
+    }
+    out
+}
+
+/// [`run_together`] for one wave of starts, all at once.
+fn run_wave<S: Send, T: Send>(
+    problem: &FitProblem,
+    starts: Vec<S>,
+    run: &(impl Fn(Member<'_, '_>, S) -> T + Sync),
 ) -> Vec<T> {
     let pool = Pool {
         problem,
@@ -179,7 +197,7 @@ pub fn run_together<S: Send, T: Send>(
         let handles: Vec<_> = starts
             .into_iter()
             .map(|start| {
-                let (pool, run) = (&pool, &run);
+                let pool = &pool;
                 scope.spawn(move || run(Member { pool }, start))
             })
             .collect();
@@ -208,8 +226,9 @@ mod tests {
         minimize(problem, start, lower, upper, vec![], FIT_TOL, iters).unwrap()
     }
 
-    /// Starts run together, some converging and some cut at the iteration limit (so that runs
-    /// leave the pool at different rounds), reach what each reaches alone, bit for bit.
+    /// Starts run together, cut at different iteration limits (so that runs leave the pool at
+    /// different rounds), more of them than run at once (two waves), reach what each reaches
+    /// alone, bit for bit.
     #[test]
     fn pooled_starts_equal_starts_alone() {
         let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../datasets/reference");
@@ -217,8 +236,8 @@ mod tests {
         let problem = build_problem(&opts).expect("the reference problem");
         let ln = |v: &[f64]| v.iter().map(|v| v.ln()).collect();
         let bounds = [ln(&problem.spec.lower), ln(&problem.spec.upper)];
-        let starts = crate::fit::lhs_starts(&problem, 3, 7);
-        let iters = [4, 6, 9];
+        let starts = crate::fit::lhs_starts(&problem, MAX_RUNS + 2, 7);
+        let iters: Vec<u64> = (0..starts.len() as u64).map(|k| 1 + 2 * (k % 4)).collect();
         let numbered: Vec<(usize, Vec<f64>)> = starts.iter().cloned().enumerate().collect();
         let together = run_together(&problem, numbered, |p, (k, s)| fit(p, s, &bounds, iters[k]));
         for (k, (start, pooled)) in starts.into_iter().zip(together).enumerate() {
