@@ -5,7 +5,7 @@
 //! least-squares problem, [`lm`] is a Levenberg–Marquardt argmin solver ([`lockstep`] pools
 //! the simulations of concurrent runs), [`fit`] runs the
 //! multi-start search and the uncertainty analysis (standard errors, correlations, profile
-//! likelihood, identifiability), [`quantization`] the error model of quantized sensors its
+//! likelihood ([`profile`]), identifiability), [`quantization`] the error model of quantized sensors its
 //! intervals use, [`posterior`] samples the fit's posterior with the ensemble MCMC of
 //! [`ensemble`] and the checks of [`diagnostics`], [`validate`] checks a fit against held-out
 //! recordings, [`report`] draws and tabulates a fit, [`grid`] is the article's one-parameter
@@ -23,6 +23,7 @@ pub mod lm;
 pub mod lockstep;
 pub mod posterior;
 pub mod problem;
+pub mod profile;
 pub mod provenance;
 pub mod quantization;
 pub mod report;

@@ -1,0 +1,335 @@
+//! Profile-likelihood intervals of the fit ([`crate::fit`], its step 3).
+//!
+//! For parameter `k`, fix `θ_k` at values stepped out from the optimum θ* (first `2 se`, then
+//! doubling) and re-fit the others (LM, [`crate::fit::local_fit`]), each re-fit started from a
+//! linear predictor along the profile (the covariance's `C_jk/C_kk`, then the last two optima);
+//! `Δχ² = 2 (cost − cost*) / s²_k`. The 95 % interval ends where `Δχ²` crosses
+//! [`CHI2_95`] (χ²₁ at 95 %), located by regula falsi (Illinois) to `|Δχ² − 3.84| < 0.01`.
+//! Beyond the crossing the profile is followed on towards the bound until `Δχ²` passes
+//! [`FOLLOW_LIMIT`]; a second valley below 3.84 opens that side. The crossing and the follow
+//! are independent and run in parallel, as do the two sides and the parameters.
+
+use std::sync::Mutex;
+
+use crate::fit::{CHI2_95, FIT_TOL, FOLLOW_LIMIT, local_fit, log_bounds};
+use crate::problem::{FitProblem, SimFailure};
+
+/// A profile interval, whether each side closed, and the points evaluated `(θ_k, Δχ²)`.
+pub(crate) type Profile = ([f64; 2], [bool; 2], Vec<(f64, f64)>);
+
+/// A re-fitted profile point: the fixed parameter's log value, its `Δχ²`, and the other
+/// parameters' optimum there (log values, the fixed one included).
+#[derive(Debug, Clone)]
+struct ProfilePoint {
+    value: f64,
+    delta: f64,
+    best: Vec<f64>,
+}
+
+/// The start of the re-fit at `value`: the optima at `a` and `b` extended along their line to
+/// `value` (a linear predictor: on a straight ridge of non-separable parameters it lands on the
+/// floor, and the re-fit has only the curvature left to do), clamped into the log box.
+fn predicted_start(
+    a: &ProfilePoint,
+    b: &ProfilePoint,
+    value: f64,
+    k: usize,
+    lower: &[f64],
+    upper: &[f64],
+) -> Vec<f64> {
+    let s = if b.value != a.value {
+        (value - a.value) / (b.value - a.value)
+    } else {
+        0.0
+    };
+    let mut start: Vec<f64> = a
+        .best
+        .iter()
+        .zip(&b.best)
+        .enumerate()
+        .map(|(j, (pa, pb))| (pa + s * (pb - pa)).clamp(lower[j], upper[j]))
+        .collect();
+    start[k] = value;
+    start
+}
+
+/// Where the profile `Δχ²` crosses [`CHI2_95`] between `inside` (below) and `outside`
+/// (above), in log space: regula falsi with the Illinois modification, to `|Δχ² − 3.84| <
+/// 0.01` or a bracket of 1e-4 (the profile is smooth and near-quadratic there, so a handful of
+/// re-fits replaces bisection's dozen), each re-fit started from the optima at the bracket's
+/// ends interpolated ([`predicted_start`]). A point that cannot be simulated counts as outside.
+fn crossing(
+    delta_chi2: &impl Fn(f64, &[f64]) -> Result<(f64, Vec<f64>), SimFailure>,
+    mut inside: ProfilePoint,
+    mut outside: ProfilePoint,
+    k: usize,
+    bounds: (&[f64], &[f64]),
+) -> f64 {
+    let mut f_in = inside.delta - CHI2_95;
+    let mut f_out = if outside.delta.is_finite() {
+        outside.delta - CHI2_95
+    } else {
+        1.0
+    };
+    let mut last_side = 0i8;
+    for _ in 0..10 {
+        if (outside.value - inside.value).abs() < 1e-4 {
+            break;
+        }
+        let (a, b) = (inside.value, outside.value);
+        let denom = f_out - f_in;
+        let mut x = if denom.abs() > 0.0 {
+            a - f_in * (b - a) / denom
+        } else {
+            0.5 * (a + b)
+        };
+        if !x.is_finite() || (x - a) * (x - b) >= 0.0 {
+            x = 0.5 * (a + b);
+        }
+        let start = predicted_start(&inside, &outside, x, k, bounds.0, bounds.1);
+        match delta_chi2(x, &start) {
+            Ok((d, best)) if d < CHI2_95 => {
+                let f = d - CHI2_95;
+                if f.abs() < 0.01 {
+                    return x;
+                }
+                inside = ProfilePoint {
+                    value: x,
+                    delta: d,
+                    best,
+                };
+                f_in = f;
+                if last_side == -1 {
+                    f_out *= 0.5;
+                }
+                last_side = -1;
+            }
+            Ok((d, best)) => {
+                let f = d - CHI2_95;
+                if f.abs() < 0.01 {
+                    return x;
+                }
+                outside = ProfilePoint {
+                    value: x,
+                    delta: d,
+                    best,
+                };
+                f_out = f;
+                if last_side == 1 {
+                    f_in *= 0.5;
+                }
+                last_side = 1;
+            }
+            Err(_) => {
+                outside = ProfilePoint {
+                    value: x,
+                    delta: f64::INFINITY,
+                    best: inside.best.clone(),
+                };
+                f_out = 1.0;
+                last_side = 1;
+            }
+        }
+    }
+    0.5 * (inside.value + outside.value)
+}
+
+/// The profile-likelihood 95 % interval of parameter `k` and whether each side closed.
+/// `slope` is the covariance's first-order response of the log parameters to `θ_k`
+/// (`C_jk / C_kk`), the predictor of the first step out from the optimum.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn profile_interval(
+    problem: &FitProblem,
+    theta: &[f64],
+    cost: f64,
+    s2: f64,
+    k: usize,
+    se_log: f64,
+    slope: &[f64],
+) -> Result<Profile, SimFailure> {
+    let (lower, upper) = log_bounds(problem);
+    let refit = Refit {
+        problem,
+        cost,
+        s2,
+        k,
+        lower,
+        upper,
+    };
+    let points = Mutex::new(vec![(theta[k], 0.0)]);
+    let optimum = ProfilePoint {
+        value: theta[k],
+        delta: 0.0,
+        best: theta.to_vec(),
+    };
+    // A virtual point one log unit out along the covariance's direction: with the optimum, the
+    // line of the first predictor.
+    let along = ProfilePoint {
+        value: theta[k] + 1.0,
+        delta: f64::NAN,
+        best: theta.iter().zip(slope).map(|(t, s)| t + s).collect(),
+    };
+    let first_step = if se_log.is_finite() && se_log > 0.0 {
+        2.0 * se_log
+    } else {
+        0.05
+    };
+    // The two sides are independent: run them in parallel.
+    let side = |sign| refit.side(sign, &optimum, &along, first_step, &points);
+    let (low, high) = rayon::join(|| side(-1.0), || side(1.0));
+    let ((lo, lo_closed), (hi, hi_closed)) = (low?, high?);
+    let mut points = points.into_inner().expect("not poisoned");
+    points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    points.dedup_by(|a, b| a.0 == b.0);
+    let points = points.into_iter().map(|(v, d)| (v.exp(), d)).collect();
+    Ok(([lo, hi], [lo_closed, hi_closed], points))
+}
+
+/// The profile points evaluated, `(θ_k, Δχ²)`.
+type Points = Mutex<Vec<(f64, f64)>>;
+
+/// Re-fits of the other parameters with parameter `k` held: the profile of `k`.
+struct Refit<'a> {
+    problem: &'a FitProblem,
+    /// The cost at the optimum.
+    cost: f64,
+    /// The variance scale of `k`'s `Δχ²`.
+    s2: f64,
+    k: usize,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+}
+
+impl Refit<'_> {
+    /// `Δχ²` and the optimum of the others with `θ_k = value`, re-fitted from `start`; the
+    /// point is recorded in `points`.
+    fn delta_chi2(
+        &self,
+        value: f64,
+        start: &[f64],
+        points: &Points,
+    ) -> Result<(f64, Vec<f64>), SimFailure> {
+        let mut t = start.to_vec();
+        t[self.k] = value;
+        let (best, c) = local_fit(self.problem, t, vec![self.k], FIT_TOL)?;
+        let d = 2.0 * (c - self.cost) / self.s2;
+        points.lock().expect("not poisoned").push((value, d));
+        Ok((d, best))
+    }
+
+    /// The next value out from `from` by `step` towards `bound`, not beyond it.
+    fn towards(sign: f64, from: f64, step: f64, bound: f64) -> f64 {
+        if sign < 0.0 {
+            (from - step).max(bound)
+        } else {
+            (from + step).min(bound)
+        }
+    }
+
+    /// One side of the profile (`sign` −1: below the optimum): the interval's end there and
+    /// whether it closed. Steps out from the optimum, doubling from `first_step`, until
+    /// `Δχ²` passes [`CHI2_95`]; then, at once, locates the crossing ([`crossing`]) and
+    /// follows the profile on to the bound ([`Refit::second_valley`]), whose valley, if any,
+    /// opens the side (the crossing's points are then not kept: they would not have been
+    /// evaluated one after the other).
+    fn side(
+        &self,
+        sign: f64,
+        optimum: &ProfilePoint,
+        along: &ProfilePoint,
+        first_step: f64,
+        points: &Points,
+    ) -> Result<(f64, bool), SimFailure> {
+        let bound = if sign < 0.0 {
+            self.lower[self.k]
+        } else {
+            self.upper[self.k]
+        };
+        let mut step = first_step;
+        let (mut previous, mut inside) = (along.clone(), optimum.clone());
+        let mut outside = None;
+        // Where the model cannot be simulated the profile is unknown: the side stays open.
+        let mut unknown = false;
+        for _ in 0..40 {
+            let next = Self::towards(sign, inside.value, step, bound);
+            let start = predicted_start(&inside, &previous, next, self.k, &self.lower, &self.upper);
+            match self.delta_chi2(next, &start, points) {
+                Ok((d, best)) => {
+                    let point = ProfilePoint {
+                        value: next,
+                        delta: d,
+                        best,
+                    };
+                    if d >= CHI2_95 {
+                        outside = Some(point);
+                        break;
+                    }
+                    previous = std::mem::replace(&mut inside, point);
+                }
+                Err(_) => {
+                    unknown = true;
+                    break;
+                }
+            }
+            if next == bound {
+                break;
+            }
+            step *= 2.0;
+        }
+        let Some(o) = outside else {
+            let end = if unknown { inside.value } else { bound };
+            return Ok((end.exp(), false));
+        };
+        let crossing_points = Mutex::new(Vec::new());
+        let delta_chi2 =
+            |value: f64, start: &[f64]| self.delta_chi2(value, start, &crossing_points);
+        let bounds = (&self.lower[..], &self.upper[..]);
+        let (valley, end) = rayon::join(
+            || self.second_valley(sign, bound, step, &inside, &o, points),
+            || crossing(&delta_chi2, inside.clone(), o.clone(), self.k, bounds),
+        );
+        if valley {
+            return Ok((bound.exp(), false));
+        }
+        let crossing_points = crossing_points.into_inner().expect("not poisoned");
+        points.lock().expect("not poisoned").extend(crossing_points);
+        Ok((end.exp(), true))
+    }
+
+    /// Whether the profile, followed on from `outside` (above [`CHI2_95`], after `inside`)
+    /// towards `bound` with steps doubling from `step`, falls below [`CHI2_95`] again: a
+    /// second valley. It stops at the bound, where a point cannot be simulated, or beyond
+    /// [`FOLLOW_LIMIT`].
+    fn second_valley(
+        &self,
+        sign: f64,
+        bound: f64,
+        step: f64,
+        inside: &ProfilePoint,
+        outside: &ProfilePoint,
+        points: &Points,
+    ) -> bool {
+        let mut far_step = step;
+        let (mut before, mut probe) = (inside.clone(), outside.clone());
+        while probe.value != bound {
+            let next = Self::towards(sign, probe.value, far_step, bound);
+            far_step *= 2.0;
+            let start = predicted_start(&probe, &before, next, self.k, &self.lower, &self.upper);
+            match self.delta_chi2(next, &start, points) {
+                Ok((d, _)) if d < CHI2_95 => return true,
+                // Far up the wall: no valley of this profile comes back from there.
+                Ok((d, _)) if d > FOLLOW_LIMIT => break,
+                Ok((d, best)) => {
+                    let point = ProfilePoint {
+                        value: next,
+                        delta: d,
+                        best,
+                    };
+                    before = std::mem::replace(&mut probe, point);
+                }
+                Err(_) => break,
+            }
+        }
+        false
+    }
+}
