@@ -1,7 +1,8 @@
 //! The fit: global multi-start, local Levenberg–Marquardt, and honest uncertainty.
 //!
 //! 1. **Global stage**: Latin-hypercube starts in the log box plus the given start; each runs
-//!    Levenberg–Marquardt ([`crate::lm`]) to convergence, in parallel (rayon); the best wins.
+//!    Levenberg–Marquardt ([`crate::lm`]) to convergence, all at once, their simulations
+//!    pooled into full four-lane batches ([`crate::lockstep`]); the best wins.
 //! 2. **Standard errors**: the likelihood's scale is `s² = max(|r|²/(m − n), 1) · (1 + ρ₁)/(1 − ρ₁)`:
 //!    the reduced χ², never below 1 (a fit better than the estimated noise does not shrink the
 //!    intervals), inflated for the lag-1 autocorrelation ρ₁ of the residuals. A quantized
@@ -30,7 +31,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::lm::{LocalFit, StopReason, minimize};
+use crate::lockstep::run_together;
 use crate::problem::{FitProblem, SimFailure};
+use crate::profile::{Profile, profile_interval};
 use crate::quantization::error_sandwich;
 
 /// Beyond this magnitude of correlation two parameters are not told apart.
@@ -204,9 +207,14 @@ fn local_fit_capped(
     tol: f64,
     max_iters: u64,
 ) -> Result<LocalFit, SimFailure> {
-    let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
-    let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
+    let (lower, upper) = log_bounds(problem);
     minimize(problem.clone(), theta0, lower, upper, fixed, tol, max_iters)
+}
+
+/// The log box: the logarithms of the bounds.
+pub(crate) fn log_bounds(problem: &FitProblem) -> (Vec<f64>, Vec<f64>) {
+    let ln = |v: &[f64]| v.iter().map(|v| v.ln()).collect();
+    (ln(&problem.spec.lower), ln(&problem.spec.upper))
 }
 
 /// Latin-hypercube points in the log box (deterministic from `seed`).
@@ -250,10 +258,13 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             .collect::<Vec<f64>>(),
     ];
     points.extend(lhs_starts(problem, starts, seed));
-    let results: Vec<Result<LocalFit, SimFailure>> = points
-        .into_par_iter()
-        .map(|p| local_fit_capped(problem, p, Vec::new(), FIT_TOL, START_MAX_ITERS))
-        .collect();
+    // The starts together, their simulations pooled into full four-lane batches
+    // (crate::lockstep): the same runs as one by one, in fewer batches.
+    let (lower, upper) = log_bounds(problem);
+    let results: Vec<Result<LocalFit, SimFailure>> = run_together(problem, points, |p, start| {
+        let (lower, upper) = (lower.clone(), upper.clone());
+        minimize(p, start, lower, upper, Vec::new(), FIT_TOL, START_MAX_ITERS)
+    });
     let ok: Vec<&LocalFit> = results.iter().filter_map(|r| r.as_ref().ok()).collect();
     let best = ok
         .iter()
@@ -449,9 +460,6 @@ fn start_warnings(starts: &[&LocalFit], best: StopReason) -> Vec<String> {
     out
 }
 
-/// A profile interval, whether each side closed, and the points evaluated `(θ_k, Δχ²)`.
-type Profile = ([f64; 2], [bool; 2], Vec<(f64, f64)>);
-
 /// Lag-1 autocorrelation of a residual vector.
 pub fn lag1_autocorrelation(r: &[f64]) -> f64 {
     let n = r.len() as f64;
@@ -495,257 +503,6 @@ fn combination(
         value: log_value.exp(),
         relative_std_error: sd,
     }
-}
-
-/// A re-fitted profile point: the fixed parameter's log value, its `Δχ²`, and the other
-/// parameters' optimum there (log values, the fixed one included).
-#[derive(Debug, Clone)]
-struct ProfilePoint {
-    value: f64,
-    delta: f64,
-    best: Vec<f64>,
-}
-
-/// The start of the re-fit at `value`: the optima at `a` and `b` extended along their line to
-/// `value` (a linear predictor: on a straight ridge of non-separable parameters it lands on the
-/// floor, and the re-fit has only the curvature left to do), clamped into the log box.
-fn predicted_start(
-    a: &ProfilePoint,
-    b: &ProfilePoint,
-    value: f64,
-    k: usize,
-    lower: &[f64],
-    upper: &[f64],
-) -> Vec<f64> {
-    let s = if b.value != a.value {
-        (value - a.value) / (b.value - a.value)
-    } else {
-        0.0
-    };
-    let mut start: Vec<f64> = a
-        .best
-        .iter()
-        .zip(&b.best)
-        .enumerate()
-        .map(|(j, (pa, pb))| (pa + s * (pb - pa)).clamp(lower[j], upper[j]))
-        .collect();
-    start[k] = value;
-    start
-}
-
-/// Where the profile `Δχ²` crosses [`CHI2_95`] between `inside` (below) and `outside`
-/// (above), in log space: regula falsi with the Illinois modification, to `|Δχ² − 3.84| <
-/// 0.01` or a bracket of 1e-4 (the profile is smooth and near-quadratic there, so a handful of
-/// re-fits replaces bisection's dozen), each re-fit started from the optima at the bracket's
-/// ends interpolated ([`predicted_start`]). A point that cannot be simulated counts as outside.
-fn crossing(
-    delta_chi2: &impl Fn(f64, &[f64]) -> Result<(f64, Vec<f64>), SimFailure>,
-    mut inside: ProfilePoint,
-    mut outside: ProfilePoint,
-    k: usize,
-    bounds: (&[f64], &[f64]),
-) -> f64 {
-    let mut f_in = inside.delta - CHI2_95;
-    let mut f_out = if outside.delta.is_finite() {
-        outside.delta - CHI2_95
-    } else {
-        1.0
-    };
-    let mut last_side = 0i8;
-    for _ in 0..10 {
-        if (outside.value - inside.value).abs() < 1e-4 {
-            break;
-        }
-        let (a, b) = (inside.value, outside.value);
-        let denom = f_out - f_in;
-        let mut x = if denom.abs() > 0.0 {
-            a - f_in * (b - a) / denom
-        } else {
-            0.5 * (a + b)
-        };
-        if !x.is_finite() || (x - a) * (x - b) >= 0.0 {
-            x = 0.5 * (a + b);
-        }
-        let start = predicted_start(&inside, &outside, x, k, bounds.0, bounds.1);
-        match delta_chi2(x, &start) {
-            Ok((d, best)) if d < CHI2_95 => {
-                let f = d - CHI2_95;
-                if f.abs() < 0.01 {
-                    return x;
-                }
-                inside = ProfilePoint {
-                    value: x,
-                    delta: d,
-                    best,
-                };
-                f_in = f;
-                if last_side == -1 {
-                    f_out *= 0.5;
-                }
-                last_side = -1;
-            }
-            Ok((d, best)) => {
-                let f = d - CHI2_95;
-                if f.abs() < 0.01 {
-                    return x;
-                }
-                outside = ProfilePoint {
-                    value: x,
-                    delta: d,
-                    best,
-                };
-                f_out = f;
-                if last_side == 1 {
-                    f_in *= 0.5;
-                }
-                last_side = 1;
-            }
-            Err(_) => {
-                outside = ProfilePoint {
-                    value: x,
-                    delta: f64::INFINITY,
-                    best: inside.best.clone(),
-                };
-                f_out = 1.0;
-                last_side = 1;
-            }
-        }
-    }
-    0.5 * (inside.value + outside.value)
-}
-
-/// The profile-likelihood 95 % interval of parameter `k` and whether each side closed.
-/// `slope` is the covariance's first-order response of the log parameters to `θ_k`
-/// (`C_jk / C_kk`), the predictor of the first step out from the optimum.
-#[allow(clippy::too_many_arguments)]
-fn profile_interval(
-    problem: &FitProblem,
-    theta: &[f64],
-    cost: f64,
-    s2: f64,
-    k: usize,
-    se_log: f64,
-    slope: &[f64],
-) -> Result<Profile, SimFailure> {
-    let lower: Vec<f64> = problem.spec.lower.iter().map(|v| v.ln()).collect();
-    let upper: Vec<f64> = problem.spec.upper.iter().map(|v| v.ln()).collect();
-    let (lo_bound, hi_bound) = (lower[k], upper[k]);
-    let points = std::sync::Mutex::new(vec![(theta[k], 0.0)]);
-    let delta_chi2 = |value: f64, start: &[f64]| -> Result<(f64, Vec<f64>), SimFailure> {
-        let mut t = start.to_vec();
-        t[k] = value;
-        let (best, c) = local_fit(problem, t, vec![k], FIT_TOL)?;
-        let d = 2.0 * (c - cost) / s2;
-        points.lock().expect("not poisoned").push((value, d));
-        Ok((d, best))
-    };
-    let optimum = ProfilePoint {
-        value: theta[k],
-        delta: 0.0,
-        best: theta.to_vec(),
-    };
-    // A virtual point one log unit out along the covariance's direction: with the optimum, the
-    // line of the first predictor.
-    let along = ProfilePoint {
-        value: theta[k] + 1.0,
-        delta: f64::NAN,
-        best: theta.iter().zip(slope).map(|(t, s)| t + s).collect(),
-    };
-    // The two sides are independent: run them in parallel.
-    let side = |sign: f64| -> Result<(f64, bool), SimFailure> {
-        let bound = if sign < 0.0 { lo_bound } else { hi_bound };
-        let mut step = if se_log.is_finite() && se_log > 0.0 {
-            2.0 * se_log
-        } else {
-            0.05
-        };
-        let (mut previous, mut inside) = (along.clone(), optimum.clone());
-        let mut outside = None;
-        // Where the model cannot be simulated the profile is unknown: the side stays open.
-        let mut unknown = false;
-        for _ in 0..40 {
-            let next = if sign < 0.0 {
-                (inside.value - step).max(bound)
-            } else {
-                (inside.value + step).min(bound)
-            };
-            let start = predicted_start(&inside, &previous, next, k, &lower, &upper);
-            match delta_chi2(next, &start) {
-                Ok((d, best)) => {
-                    let point = ProfilePoint {
-                        value: next,
-                        delta: d,
-                        best,
-                    };
-                    if d >= CHI2_95 {
-                        outside = Some(point);
-                        break;
-                    }
-                    previous = std::mem::replace(&mut inside, point);
-                }
-                Err(_) => {
-                    unknown = true;
-                    break;
-                }
-            }
-            if next == bound {
-                break;
-            }
-            step *= 2.0;
-        }
-        // Follow the profile on to the bound: a second valley below the threshold opens it.
-        if let Some(o) = &outside {
-            let mut far_step = step;
-            let (mut before, mut probe) = (inside.clone(), o.clone());
-            while probe.value != bound {
-                let next = if sign < 0.0 {
-                    (probe.value - far_step).max(bound)
-                } else {
-                    (probe.value + far_step).min(bound)
-                };
-                far_step *= 2.0;
-                let start = predicted_start(&probe, &before, next, k, &lower, &upper);
-                match delta_chi2(next, &start) {
-                    Ok((d, _)) if d < CHI2_95 => {
-                        outside = None;
-                        break;
-                    }
-                    // Far up the wall: no valley of this profile comes back from there.
-                    Ok((d, _)) if d > FOLLOW_LIMIT => break,
-                    Ok((d, best)) => {
-                        let point = ProfilePoint {
-                            value: next,
-                            delta: d,
-                            best,
-                        };
-                        before = std::mem::replace(&mut probe, point);
-                    }
-                    Err(_) => break,
-                }
-            }
-        }
-        match outside {
-            None => Ok((
-                if unknown {
-                    inside.value.exp()
-                } else {
-                    bound.exp()
-                },
-                false,
-            )),
-            Some(o) => Ok((
-                crossing(&delta_chi2, inside, o, k, (&lower, &upper)).exp(),
-                true,
-            )),
-        }
-    };
-    let (low, high) = rayon::join(|| side(-1.0), || side(1.0));
-    let ((lo, lo_closed), (hi, hi_closed)) = (low?, high?);
-    let mut points = points.into_inner().expect("not poisoned");
-    points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    points.dedup_by(|a, b| a.0 == b.0);
-    let points = points.into_iter().map(|(v, d)| (v.exp(), d)).collect();
-    Ok(([lo, hi], [lo_closed, hi_closed], points))
 }
 
 #[cfg(test)]
