@@ -9,7 +9,7 @@
 //! batches in parallel (rayon).
 //!
 //! Pooling changes no result: a plant's simulation is the same bit for bit in any lane of any
-//! batch ([`pouch_sim::open_loop::simulate_open_loop_batch`], tested there), so each run takes
+//! batch ([`pouch_sim::run::open_loop::simulate_open_loop_batch`], tested there), so each run takes
 //! the same steps as alone, whatever the other runs do and however the threads interleave.
 //!
 //! Each run has its own thread ([`run_together`]); a round is simulated by the run whose
