@@ -15,37 +15,13 @@
 //! - `pouch-mc sensitivity STUDY`: Sobol' indices of each controller's errors and failures over
 //!   the study's uncertain inputs ([`sensitivity`]);
 #![warn(missing_docs)]
-
-pub mod checkpoint;
-pub mod distribution;
-pub mod fit_draw;
-pub mod folder;
-pub mod gain_limits;
-pub mod gain_map;
-pub mod gain_map_cell;
-pub mod gain_map_output;
-mod gain_map_runs;
-pub mod heatmap;
-pub mod mc_report;
-pub mod merge;
+pub mod map;
 pub mod output;
-pub mod plots;
-pub mod radix_select;
-pub mod report;
-pub mod runner;
-pub mod runs_stream;
+pub mod sampling;
 pub mod sensitivity;
-pub mod special;
-pub mod stats;
-pub mod streaming_stats;
-pub mod study_run;
-pub mod study_source;
-pub mod sweep;
-pub mod tables;
+pub mod study;
 pub mod trace;
 pub mod tune;
-pub mod uncertainty;
-pub mod warnings;
 
 use thiserror::Error;
 
@@ -65,7 +41,7 @@ pub enum McError {
     },
     /// `[uncertainty]` cannot be used.
     #[error(transparent)]
-    Uncertainty(#[from] crate::uncertainty::UncertaintyError),
+    Uncertainty(#[from] crate::sampling::uncertainty::UncertaintyError),
     /// A bad command-line value.
     #[error("{0}")]
     Usage(String),

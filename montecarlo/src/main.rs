@@ -8,9 +8,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Args, Parser, Subcommand};
 
-use pouch_montecarlo::study_run::{RunOptions, StudyResult, run_study};
-use pouch_montecarlo::study_source::StudySource;
-use pouch_montecarlo::{McError, gain_map, mc_report, merge, sensitivity, trace};
+use pouch_montecarlo::study::run::{RunOptions, StudyResult, run_study};
+use pouch_montecarlo::study::source::StudySource;
+
+use pouch_montecarlo::{McError, map::gain_map, sensitivity, study::merge, study::report, trace};
 
 #[derive(Parser)]
 #[command(
@@ -57,7 +58,7 @@ struct RunArgs {
     #[arg(long, conflicts_with = "force")]
     resume: bool,
     /// Samples per checkpoint chunk: what a kill can lose at most (see --resume).
-    #[arg(long, default_value_t = pouch_montecarlo::runner::CHUNK, value_name = "N")]
+    #[arg(long, default_value_t = pouch_montecarlo::study::runner::CHUNK, value_name = "N")]
     checkpoint_every: u64,
     /// No table and no progress bar: errors only (for batch jobs).
     #[arg(long, conflicts_with = "json")]
@@ -221,9 +222,9 @@ fn warn(warnings: &[String]) {
 fn print_result(r: &StudyResult, out: &str, json: bool) {
     warn(&r.provenance.warnings);
     if json {
-        println!("{}", mc_report::to_json(r, out));
+        println!("{}", report::to_json(r, out));
     } else {
-        print!("{}", mc_report::to_table(r, out));
+        print!("{}", report::to_table(r, out));
     }
 }
 
@@ -261,12 +262,12 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             json,
             force,
         }) => {
-            let replay = sample.map(|sample| trace::Replay {
+            let replay = sample.map(|sample| trace::run::Replay {
                 sample,
                 seed,
                 samples,
             });
-            let plan = trace::TracePlan::new(&study, &controller, replay, &out, force)?;
+            let plan = trace::run::TracePlan::new(&study, &controller, replay, &out, force)?;
             warn(&plan.warnings());
             let report = plan.run(&out, force)?;
             if json {
@@ -323,7 +324,7 @@ fn sensitivity(args: SensitivityArgs) -> Result<ExitCode, McError> {
             force: args.force,
             progress: std::io::stderr().is_terminal(),
             resume: false,
-            checkpoint_every: pouch_montecarlo::runner::CHUNK,
+            checkpoint_every: pouch_montecarlo::study::runner::CHUNK,
             note,
         },
         bootstrap: args.bootstrap,

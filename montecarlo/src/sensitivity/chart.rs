@@ -12,8 +12,8 @@ use pouch_sim::config::study::Study;
 
 use super::run::{IndexRow, OUTPUTS, SensitivityProvenance};
 use crate::McError;
-use crate::output::Staging;
-use crate::plots::{controller_file_name, draw_err, register_font};
+use crate::output::plots::{controller_file_name, draw_err, register_font};
+use crate::output::write::Staging;
 
 const S1_COLOUR: RGBColor = RGBColor(40, 100, 170);
 const ST_COLOUR: RGBColor = RGBColor(230, 130, 30);

@@ -22,7 +22,7 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
 use super::design::Split;
-use crate::stats::quantile;
+use crate::study::stats::quantile;
 
 /// An estimate with its 95 % bootstrap interval.
 #[derive(Debug, Clone, Copy, PartialEq)]

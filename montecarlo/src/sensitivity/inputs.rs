@@ -25,7 +25,7 @@ use pouch_sim::config::study::{DisturbanceKind, Study, TimeKind};
 
 use super::design::Factor;
 use crate::McError;
-use crate::uncertainty::Uncertainty;
+use crate::sampling::uncertainty::Uncertainty;
 
 /// The input name of the sensor-noise realisation.
 pub const NOISE: &str = "noise";

@@ -2,10 +2,10 @@
 //! the indices of its outputs.
 //!
 //! Run `r` of the design ([`super::design`]) is one sample of the study: its uniforms give the
-//! `[uncertainty]` draws ([`crate::uncertainty::Sampler::draw_at`]) and, hashed, the seeds of
+//! `[uncertainty]` draws ([`crate::sampling::uncertainty::Sampler::draw_at`]) and, hashed, the seeds of
 //! the sensor noise and of a random disturbance; every controller runs on it (common random
 //! numbers), four runs at a time in lockstep, in index order on any thread count
-//! ([`crate::runner::run_draws`]). A shard (`--shard K/N`) runs a range of base points and
+//! ([`crate::study::runner::run_draws`]). A shard (`--shard K/N`) runs a range of base points and
 //! writes its runs; `pouch-mc merge` of the shards computes the indices, equal to one run's.
 //!
 //! The outputs, per controller: `rmse_mm`, `mae_mm` (MODEL.md §7, from `t_on`, over every run
@@ -29,14 +29,16 @@ use super::estimators::{FactorIndices, Undefined, sobol_indices};
 use super::inputs::{DISTURBANCE, Inputs, NOISE, Settings};
 use super::screening::{Screening, screening};
 use crate::McError;
-use crate::folder::ResultFolder;
-use crate::output::Staging;
-use crate::runner::{RunError, SampleResult, progress_bar, run_draws};
-use crate::study_run::{
+use crate::output::folder::ResultFolder;
+use crate::output::tables::{self, RunsWriter};
+use crate::output::write::Staging;
+use crate::sampling::uncertainty::{
+    Draw, DrawError, Sampler, Uncertainty, sample_seed, splitmix64,
+};
+use crate::study::run::{
     Provenance, RunOptions, polars_err, read_study, sha256_hex, shard_range, thread_pool,
 };
-use crate::tables::{self, RunsWriter};
-use crate::uncertainty::{Draw, DrawError, Sampler, Uncertainty, sample_seed, splitmix64};
+use crate::study::runner::{RunError, SampleResult, progress_bar, run_draws};
 
 /// The outputs whose indices are computed, by name.
 pub const OUTPUTS: [&str; 4] = ["rmse_mm", "mae_mm", "peak_mbar", "ok"];
@@ -306,7 +308,7 @@ pub fn run_sensitivity(
         study,
         &draw,
         runs.clone(),
-        crate::runner::CHUNK,
+        crate::study::runner::CHUNK,
         &pool,
         &progress,
         interrupt,
@@ -496,7 +498,7 @@ pub fn merge_sensitivity(
     threads: Option<usize>,
 ) -> Result<SensitivityResult, McError> {
     let started = Instant::now();
-    let (first, runs) = crate::merge::read_shards(dirs, RUNS_FILE)?;
+    let (first, runs) = crate::study::merge::read_shards(dirs, RUNS_FILE)?;
     let manifest = dirs[0].join("manifest.json");
     let text = std::fs::read_to_string(&manifest)
         .map_err(|e| McError::Merge(format!("{}: cannot read: {e}", manifest.display())))?;

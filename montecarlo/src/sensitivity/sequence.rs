@@ -7,7 +7,7 @@
 //! The crate's limits are this module's: at most [`MAX_POINTS`] points and [`MAX_DIMENSIONS`]
 //! coordinates.
 
-use crate::uncertainty::splitmix64;
+use crate::sampling::uncertainty::splitmix64;
 
 /// The most points of one sequence (2¹⁶).
 pub const MAX_POINTS: u64 = 1 << 16;

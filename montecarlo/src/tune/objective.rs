@@ -20,8 +20,8 @@
 use pouch_sim::RunStatus;
 use pouch_sim::run::closed_loop::RunOutcome;
 
-use crate::special::clopper_pearson;
-use crate::stats::quantile;
+use crate::sampling::special::clopper_pearson;
+use crate::study::stats::quantile;
 use crate::tune::settings::{Objective, TuneSettings};
 
 /// The cost offset of infeasible candidates (far above any RMSE in mm).

@@ -10,7 +10,7 @@
 //! - `best.toml`: a ready-to-paste `[[controller]]` block per controller, under comments with
 //!   the validated figures (a block whose gains meet no constraint is commented out).
 //!
-//! Everything is staged ([`crate::output::Staging`]) and moved into place together; a folder
+//! Everything is staged ([`crate::output::write::Staging`]) and moved into place together; a folder
 //! with an earlier tuning is refused without `force`.
 
 use std::fmt::Write as _;
@@ -21,9 +21,9 @@ use pouch_sim::RunStatus;
 use pouch_sim::controller::ControllerSpec;
 
 use crate::McError;
-use crate::folder::ResultFolder;
-use crate::stats::PairedSummary;
-use crate::study_run::polars_err;
+use crate::output::folder::ResultFolder;
+use crate::study::run::polars_err;
+use crate::study::stats::PairedSummary;
 use crate::tune::objective::CandidateFigures;
 use crate::tune::run::{ControllerResult, TuneResult};
 
@@ -39,7 +39,7 @@ pub fn is_tune_plot(name: &str) -> bool {
 /// The label of a tuned controller in file names: its kind, with its position when the study
 /// has that kind twice.
 pub fn label(r: &TuneResult, c: &ControllerResult) -> String {
-    crate::plots::rmse_plot_name(&r.study, c.tune.controller, "x")
+    crate::output::plots::rmse_plot_name(&r.study, c.tune.controller, "x")
         .trim_start_matches("rmse_")
         .trim_end_matches(".x")
         .to_string()
@@ -333,7 +333,7 @@ pub fn write(r: &TuneResult, folder: &mut ResultFolder) -> Result<(), McError> {
     let target = out.join("tune.parquet");
     let tmp = set.path("tune.parquet")?;
     let mut df = tune_frame(r).map_err(polars_err(&target))?;
-    crate::tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
+    crate::output::tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
     set.sync("tune.parquet")?;
     let best = best_toml(r);
     set.write("best.toml", |w| w.write_all(best.as_bytes()))?;

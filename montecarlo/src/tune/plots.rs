@@ -1,4 +1,4 @@
-//! The plots of a tuning, per controller (PNG and SVG, the bundled font of [`crate::plots`]):
+//! The plots of a tuning, per controller (PNG and SVG, the bundled font of [`crate::output::plots`]):
 //!
 //! - `search_<kind>`: the objective of every candidate over the evaluations, feasible ones as
 //!   dots, infeasible or pruned ones as crosses along the top edge, and the best feasible so
@@ -12,8 +12,8 @@ use plotters::prelude::*;
 use pouch_sim::RunStatus;
 
 use crate::McError;
-use crate::output::Staging;
-use crate::plots::{histogram, register_font};
+use crate::output::plots::{histogram, register_font};
+use crate::output::write::Staging;
 use crate::tune::output::{label, show};
 use crate::tune::run::{ControllerResult, TuneResult};
 

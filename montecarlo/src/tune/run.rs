@@ -26,13 +26,13 @@ use pouch_sim::controller::ControllerSpec;
 use pouch_sim::run::closed_loop::{RunOutcome, Scenario};
 
 use crate::McError;
-use crate::runner::{progress_bar, run_on_draws};
-use crate::stats::{Figures, PairedSummary, RunFigures};
-use crate::study_run::{read_study, sha256_hex, thread_pool};
+use crate::sampling::uncertainty::{Draw, Sampler, Uncertainty, splitmix64};
+use crate::study::run::{read_study, sha256_hex, thread_pool};
+use crate::study::runner::{progress_bar, run_on_draws};
+use crate::study::stats::{Figures, PairedSummary, RunFigures};
 use crate::tune::objective::{CandidateFigures, least_samples};
 use crate::tune::search::{Phase, SearchSettings, StopReason, search};
 use crate::tune::settings::{ControllerTune, TuneSettings};
-use crate::uncertainty::{Draw, Sampler, Uncertainty, splitmix64};
 
 /// Seconds between the linearisation points of the spectral-radius prediction.
 pub const PREDICTION_SPACING: f64 = 1.0;
@@ -285,7 +285,7 @@ fn apply_options(
             }));
         }
     }
-    crate::study_run::RunOptions {
+    crate::study::run::RunOptions {
         samples: opts.samples,
         out: opts.out.clone(),
         seed: None,
@@ -294,7 +294,7 @@ fn apply_options(
         force: opts.force,
         progress: false,
         resume: false,
-        checkpoint_every: crate::runner::CHUNK,
+        checkpoint_every: crate::study::runner::CHUNK,
         note: |_| {},
     }
     .check_counts()?;
@@ -471,14 +471,14 @@ pub fn run_tune(
     let validation_n = opts
         .samples
         .checked_mul(settings.validation_factor)
-        .filter(|n| *n <= crate::study_run::MAX_SAMPLES)
+        .filter(|n| *n <= crate::study::run::MAX_SAMPLES)
         .ok_or_else(|| McError::Usage("--samples × validation_factor is too large".into()))?;
     let started = Instant::now();
     let seed = opts.seed.unwrap_or(study.run.seed);
     let vseed = validation_seed(seed);
     let search_draws = draws(&name, &study, &unc, seed, opts.samples)?;
     let fresh = draws(&name, &study, &unc, vseed, validation_n)?;
-    let mut folder = crate::folder::ResultFolder::open(&opts.out, opts.force)?;
+    let mut folder = crate::output::folder::ResultFolder::open(&opts.out, opts.force)?;
     folder.notes.iter().for_each(|n| eprintln!("pouch-mc: {n}"));
     let pool = thread_pool(opts.threads)?;
     let per_controller = settings.budget as u64 * opts.samples + 2 * validation_n;
@@ -538,7 +538,7 @@ pub fn run_tune(
 }
 
 /// The paired comparison of the winner (a) and the baseline (b) on the same samples
-/// ([`crate::stats`]' paired summary: over the samples where neither diverged, and where both
+/// ([`crate::study::stats`]' paired summary: over the samples where neither diverged, and where both
 /// are ok).
 fn paired(winner: &[RunOutcome], baseline: &[RunOutcome]) -> PairedSummary {
     let mut figures = Figures::with_capacity(2, winner.len());

@@ -19,9 +19,9 @@ use plotters::style::colors::colormaps::ViridisRGB;
 use plotters::style::text_anchor;
 
 use crate::McError;
-use crate::gain_limits::OK_SHARE;
-use crate::gain_map::{CellSummary, MapResult};
-use crate::sweep::Axis;
+use crate::map::gain_limits::OK_SHARE;
+use crate::map::gain_map::{CellSummary, MapResult};
+use crate::map::sweep::Axis;
 
 /// One figure: which axes go across and up, and the cells at one setting of the others.
 struct Figure<'a> {
@@ -491,9 +491,9 @@ pub fn is_heatmap(name: &str) -> bool {
 pub fn draw_maps(
     r: &MapResult,
     out: &Path,
-    set: &mut crate::output::Staging,
+    set: &mut crate::output::write::Staging,
 ) -> Result<(), McError> {
-    crate::plots::register_font();
+    crate::output::plots::register_font();
     for f in figures(r) {
         let size = (
             (190 + 120 + 90 * f.x_values.len() as u32).max(840),
@@ -520,8 +520,8 @@ pub fn draw_maps(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gain_map::MapProvenance;
-    use crate::sweep::Sweep;
+    use crate::map::gain_map::MapProvenance;
+    use crate::map::sweep::Sweep;
     use pouch_sim::config::study::Study;
 
     /// A map of `text`'s sweep whose cells have `n_ok` of `n` samples ok, in cell order.
@@ -597,7 +597,7 @@ mod tests {
         assert_eq!(f.len(), 1);
         let dir = std::env::temp_dir().join(format!("pouch-heatmap-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let mut set = crate::output::Staging::new(&dir);
+        let mut set = crate::output::write::Staging::new(&dir);
         draw_maps(&r, &dir, &mut set).unwrap();
         set.0.commit().unwrap();
         assert!(dir.join("map_1_simplified.png").exists());

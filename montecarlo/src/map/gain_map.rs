@@ -1,6 +1,6 @@
 //! `pouch-mc` on a study with `[sweep]`: the gain-limit map.
 //!
-//! Every cell of every controller's grid ([`crate::sweep`]) runs the same N samples of
+//! Every cell of every controller's grid ([`crate::map::sweep`]) runs the same N samples of
 //! `[uncertainty]`. Per cell: the status counts (ok, diverged, oscillating, saturated, poor
 //! tracking — [`pouch_sim::analysis::classify`]), the fraction ok with its 95 % Clopper–Pearson interval,
 //! p50 and p95 of the RMSE over the runs that did not diverge, the median dominant frequency of
@@ -16,8 +16,8 @@
 //! place at the end; an interrupted map keeps the cells that finished.
 //!
 //! This file holds the map as a whole ([`run_map`], [`MapResult`], [`MapProvenance`]); a cell's
-//! figures are [`crate::gain_map_cell`], the runs [`crate::gain_map_runs`], the tables,
-//! printouts and folder [`crate::gain_map_output`].
+//! figures are [`crate::map::cell`], the runs [`crate::map::runs`], the tables,
+//! printouts and folder [`crate::map::output`].
 
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
@@ -27,16 +27,16 @@ use serde::Serialize;
 use pouch_sim::config::study::Study;
 
 use crate::McError;
-use crate::gain_limits::{GainLimit, gain_limits};
-use crate::gain_map_runs::MapRuns;
-use crate::runner::progress_bar;
-use crate::study_run::{RunOptions, sha256_hex, thread_pool};
-use crate::study_source::StudySource;
-use crate::sweep::Sweep;
-use crate::uncertainty::{DrawError, Sampler, Uncertainty};
+use crate::map::gain_limits::{GainLimit, gain_limits};
+use crate::map::runs::MapRuns;
+use crate::map::sweep::Sweep;
+use crate::sampling::uncertainty::{DrawError, Sampler, Uncertainty};
+use crate::study::run::{RunOptions, sha256_hex, thread_pool};
+use crate::study::runner::progress_bar;
+use crate::study::source::StudySource;
 
-pub use crate::gain_map_cell::CellSummary;
-pub use crate::gain_map_output::{limits_frame, map_frame, to_json, to_table};
+pub use crate::map::cell::CellSummary;
+pub use crate::map::output::{limits_frame, map_frame, to_json, to_table};
 
 /// The files a map writes into its folder (besides its heatmaps).
 pub const MAP_OUTPUTS: [&str; 3] = ["gain_map.parquet", "gain_limits.parquet", "manifest.json"];
@@ -79,7 +79,7 @@ pub struct MapProvenance {
     pub cells_done: usize,
     /// Whether every cell finished.
     pub complete: bool,
-    /// What the study cannot mean as written ([`crate::warnings`]).
+    /// What the study cannot mean as written ([`crate::study::warnings`]).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
 }
@@ -112,7 +112,7 @@ pub fn run_map(
         .ok_or_else(|| McError::Usage(format!("{name}: has no [sweep]; nothing to map")))?;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
     check_map_options(opts)?;
-    let mut folder = crate::folder::ResultFolder::open(&opts.out, opts.force)?;
+    let mut folder = crate::output::folder::ResultFolder::open(&opts.out, opts.force)?;
     folder.notes.iter().for_each(|n| (opts.note)(n));
     let started = Instant::now();
     let seed = opts.seed.unwrap_or(study.run.seed);
@@ -155,7 +155,7 @@ pub fn run_map(
         cells: cells.len(),
         cells_done: summaries.len(),
         complete: summaries.len() == cells.len(),
-        warnings: crate::warnings::study_warnings(&study, &unc, n),
+        warnings: crate::study::warnings::study_warnings(&study, &unc, n),
     };
     let result = MapResult {
         study,
@@ -165,7 +165,7 @@ pub fn run_map(
         provenance,
         seconds: 0.0,
     };
-    crate::gain_map_output::write_map(&result, &mut folder)?;
+    crate::map::output::write_map(&result, &mut folder)?;
     Ok(MapResult {
         seconds: started.elapsed().as_secs_f64(),
         ..result

@@ -17,10 +17,10 @@ use pouch_sim::run::closed_loop::{RunOutcome, Sample, Scenario, simulate};
 use pouch_sim::config::study::Study;
 
 use crate::McError;
-use crate::output::write_atomically;
-use crate::report::{SampleReport, TraceReport};
-use crate::sweep::Sweep;
-use crate::uncertainty::{Draw, Plan, Sampler, Uncertainty};
+use crate::map::sweep::Sweep;
+use crate::output::write::write_atomically;
+use crate::sampling::uncertainty::{Draw, Plan, Sampler, Uncertainty};
+use crate::trace::report::{SampleReport, TraceReport};
 
 /// The CSV header.
 pub const HEADER: &str = "t_s,x_mm,xd_mm,p1_mbar,p2_mbar,p1_cmd_mbar,p2_cmd_mbar,fd_hat_n";
@@ -64,7 +64,7 @@ impl TracePlan {
         let replay = replay
             .map(|r| sample_scenario(&study, index, &r).map(|d| (r, d)))
             .transpose()?;
-        crate::output::check_writable(out, force)?;
+        crate::output::write::check_writable(out, force)?;
         let (scenario, replay) = match replay {
             Some((r, (s, draw))) => (s, Some((r, draw))),
             None => (study.scenario(index), None),
@@ -150,7 +150,7 @@ pub fn sample_scenario(
     let draw = Sampler::new(study, &unc, seed, total)
         .draw(i)
         .map_err(|e| McError::Usage(format!("{}: {e}", study.path)))?;
-    Ok((crate::runner::scenario(study, index, &draw), draw))
+    Ok((crate::study::runner::scenario(study, index, &draw), draw))
 }
 
 /// The drawn values of `draw` by their column names.

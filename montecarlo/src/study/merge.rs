@@ -6,15 +6,15 @@ use std::path::{Path, PathBuf};
 use pouch_sim::config::study::Study;
 
 use crate::McError;
-use crate::folder::ResultFolder;
-use crate::runs_stream::{RunsFiles, WriteRowsError};
-use crate::study_run::{Provenance, StudyResult, finish, polars_err, write_runs};
-use crate::tables;
+use crate::output::folder::ResultFolder;
+use crate::output::tables;
+use crate::study::run::{Provenance, StudyResult, finish, polars_err, write_runs};
+use crate::study::runs_stream::{RunsFiles, WriteRowsError};
 
 /// A shard's committed manifest: a folder without one (a run still writing, or killed while
 /// it wrote) holds no results to merge.
 fn read_manifest(dir: &Path) -> Result<Provenance, McError> {
-    crate::folder::read_manifest(dir)?.ok_or_else(|| {
+    crate::output::folder::read_manifest(dir)?.ok_or_else(|| {
         McError::Merge(format!(
             "{}: no complete manifest.json, so no finished results (a run still writing \
              there, or one that was killed: `pouch-mc run … --resume` finishes it)",
@@ -235,7 +235,8 @@ pub fn merge(
         shards.iter().map(|s| s.dir.join("runs.parquet")).collect(),
         nc,
     );
-    let (stats, _) = crate::streaming_stats::statistics(&runs, nc).map_err(McError::Merge)?;
+    let (stats, _) =
+        crate::study::streaming_stats::statistics(&runs, nc).map_err(McError::Merge)?;
     let provenance = Provenance {
         shard: None,
         first_sample: 0,

@@ -15,7 +15,7 @@
 //! the seed alone), so shards of one study draw the same samples as the whole.
 //!
 //! `from_fit` draws from an identified fit: its posterior samples, or its normal in log space
-//! ([`crate::fit_draw`]).
+//! ([`crate::sampling::fit_draw`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -28,8 +28,8 @@ use pouch_sim::config::study::{RunSection, Study, disturbance_of};
 use pouch_sim::model::params::{Plant, PlantParams};
 use pouch_sim::run::disturbance::Disturbance;
 
-use crate::distribution::{Dist, DistSpec};
-pub use crate::fit_draw::{FitDraw, FitProvenance, PosteriorSamples, cholesky, read_fit};
+use crate::sampling::distribution::{Dist, DistSpec};
+pub use crate::sampling::fit_draw::{FitDraw, FitProvenance, PosteriorSamples, cholesky, read_fit};
 
 /// `[run]` keys that may be drawn per sample.
 pub const DISTURBANCE_KEYS: [&str; 4] = [

@@ -3,8 +3,8 @@
 //! Output folder: `runs.parquet`, `summary.parquet`, `paired.parquet`, `manifest.json` (the
 //! provenance, also in each Parquet file's metadata, and the list of committed files),
 //! `rmse_<controller>.png/.svg`. The folder is locked for the run and its results are committed
-//! together, manifest last ([`crate::folder`]); finished samples are checkpointed as the run
-//! goes, so that `--resume` continues a run that was stopped or killed ([`crate::checkpoint`]).
+//! together, manifest last ([`crate::output::folder`]); finished samples are checkpointed as the run
+//! goes, so that `--resume` continues a run that was stopped or killed ([`crate::study::checkpoint`]).
 //! A folder that holds earlier results is refused without `force`.
 
 use std::path::{Path, PathBuf};
@@ -16,22 +16,22 @@ use serde::{Deserialize, Serialize};
 use pouch_sim::config::study::Study;
 
 use crate::McError;
-use crate::checkpoint::{Checkpoint, RunIdentity};
-use crate::folder::{ResultFolder, read_manifest};
-use crate::runner::{RunError, progress_bar, run_range};
-use crate::runs_stream::{RunsFiles, WriteRowsError, write_row_groups};
-use crate::stats::{ControllerSummary, PairedSummary, Statistics};
-use crate::tables;
-use crate::uncertainty::{Sampler, Uncertainty};
+use crate::output::folder::{ResultFolder, read_manifest};
+use crate::output::tables;
+use crate::sampling::uncertainty::{Sampler, Uncertainty};
+use crate::study::checkpoint::{Checkpoint, RunIdentity};
+use crate::study::runner::{RunError, progress_bar, run_range};
+use crate::study::runs_stream::{RunsFiles, WriteRowsError, write_row_groups};
+use crate::study::stats::{ControllerSummary, PairedSummary, Statistics};
 
 /// The most samples one study may have: the Latin hypercube's strata are counted in `u32`, and
 /// at about a millisecond a run this is years of computing.
 pub const MAX_SAMPLES: u64 = 1_000_000_000;
 
 /// The most samples one process runs (a shard's range, or a map's samples per cell). A run's
-/// statistics no longer hold its samples ([`crate::streaming_stats`]), but the Parquet writer
+/// statistics no longer hold its samples ([`crate::study::streaming_stats`]), but the Parquet writer
 /// of its `runs.parquet` keeps every row group's metadata until it writes the footer — about
-/// 11 bytes a sample in row groups of [`crate::runner::RUNS_GROUP`] samples, so some 110 MB
+/// 11 bytes a sample in row groups of [`crate::study::runner::RUNS_GROUP`] samples, so some 110 MB
 /// at 1e7 samples — the checkpoint's `state.json` (one line a chunk)
 /// is rewritten with every chunk, and a map's cell holds its runs; at about a millisecond a
 /// run 1e7 is also hours of computing. More go in shards.
@@ -80,13 +80,13 @@ pub struct Provenance {
     pub controllers: Vec<String>,
     /// Drawn parameters, in column order.
     pub parameters: Vec<String>,
-    /// What the study cannot mean as written ([`crate::warnings`]).
+    /// What the study cannot mean as written ([`crate::study::warnings`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
     /// The fit `[uncertainty] from_fit` drew from, with its SHA-256 (and its posterior
     /// samples').
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub from_fit: Option<crate::uncertainty::FitProvenance>,
+    pub from_fit: Option<crate::sampling::uncertainty::FitProvenance>,
 }
 
 /// Options of `run`.
@@ -108,7 +108,7 @@ pub struct RunOptions {
     pub progress: bool,
     /// Continue the interrupted run in `out` (`--resume`).
     pub resume: bool,
-    /// Samples per checkpoint chunk (`--checkpoint-every`, default [`crate::runner::CHUNK`]).
+    /// Samples per checkpoint chunk (`--checkpoint-every`, default [`crate::study::runner::CHUNK`]).
     pub checkpoint_every: u64,
     /// Where notes go (a stale lock taken over, leftovers removed): stderr, or nowhere with
     /// `--quiet`.
@@ -130,10 +130,10 @@ impl RunOptions {
                 self.samples
             )));
         }
-        if !(1..=crate::runner::MAX_CHUNK).contains(&self.checkpoint_every) {
+        if !(1..=crate::study::runner::MAX_CHUNK).contains(&self.checkpoint_every) {
             return Err(McError::Usage(format!(
                 "--checkpoint-every is 1 to {} samples, got {}",
-                crate::runner::MAX_CHUNK,
+                crate::study::runner::MAX_CHUNK,
                 self.checkpoint_every
             )));
         }
@@ -248,7 +248,7 @@ fn io_kind_within(e: &(dyn std::error::Error + 'static)) -> std::io::ErrorKind {
 
 /// Reads the study at `path`; returns it with its text (for the provenance hash).
 pub(crate) fn read_study(path: &Path) -> Result<(Study, String), McError> {
-    crate::study_source::StudySource::read(path).map(|s| (s.study, s.text))
+    crate::study::source::StudySource::read(path).map(|s| (s.study, s.text))
 }
 
 /// A rayon pool of `threads` workers (default: every core).
@@ -263,11 +263,11 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, M
 
 /// Runs the study `source` (read once, by the caller).
 pub fn run_study(
-    source: crate::study_source::StudySource,
+    source: crate::study::source::StudySource,
     opts: &RunOptions,
     interrupt: &AtomicBool,
 ) -> Result<StudyResult, McError> {
-    let crate::study_source::StudySource { name, text, study } = source;
+    let crate::study::source::StudySource { name, text, study } = source;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
     opts.check_counts()?;
     if let Some((k, n)) = opts.shard
@@ -306,7 +306,7 @@ pub fn run_study(
             .map(|c| c.kind().id().to_string())
             .collect(),
         parameters: unc.columns(),
-        warnings: crate::warnings::study_warnings(&study, &unc, opts.samples),
+        warnings: crate::study::warnings::study_warnings(&study, &unc, opts.samples),
         from_fit: unc.fit.as_ref().map(|f| f.provenance.clone()),
     };
     // Opened without refusing earlier results: what to say about them depends on the
@@ -431,7 +431,7 @@ fn run_checkpointed(
             "a checkpoint chunk that cannot be read ({e}); --force starts the run over"
         ))
     };
-    let (stats, _) = crate::streaming_stats::statistics(&chunks, nc).map_err(unreadable)?;
+    let (stats, _) = crate::study::streaming_stats::statistics(&chunks, nc).map_err(unreadable)?;
     let mut set = folder.staging();
     let runs_tmp = set.path("runs.parquet")?;
     write_runs(&chunks, &runs_tmp, &provenance, &study, &columns).map_err(|e| match e {
@@ -519,13 +519,13 @@ fn reread(
         vec![folder.path().join("runs.parquet")],
         study.controllers.len(),
     );
-    let (stats, _) = crate::streaming_stats::statistics(&runs, study.controllers.len())
+    let (stats, _) = crate::study::streaming_stats::statistics(&runs, study.controllers.len())
         .map_err(McError::Merge)?;
     Ok(StudyResult::new(study, provenance, stats, started))
 }
 
 /// Writes `runs.parquet` to `path` from `source` (checkpoint chunks, or shards), in row groups
-/// of [`crate::runner::RUNS_GROUP`] samples from the first row whatever the chunks were (a resumed
+/// of [`crate::study::runner::RUNS_GROUP`] samples from the first row whatever the chunks were (a resumed
 /// run's file is the uninterrupted run's, byte for byte).
 pub(crate) fn write_runs(
     source: &RunsFiles,
@@ -534,7 +534,7 @@ pub(crate) fn write_runs(
     study: &Study,
     columns: &[String],
 ) -> Result<(), WriteRowsError> {
-    let rows = crate::runner::RUNS_GROUP as usize * study.controllers.len();
+    let rows = crate::study::runner::RUNS_GROUP as usize * study.controllers.len();
     let empty = tables::runs_frame(study, columns, &[]).map_err(WriteRowsError::Write)?;
     let prov = serde_json::to_string(provenance).expect("serializes");
     write_row_groups(source, path, &prov, rows, &empty)
@@ -548,7 +548,7 @@ pub fn finish(
     folder: &mut ResultFolder,
     provenance: Provenance,
     stats: Statistics,
-    mut set: crate::output::Staging,
+    mut set: crate::output::write::Staging,
     started: Instant,
 ) -> Result<StudyResult, McError> {
     write_tables(&study, &mut set, &provenance, &stats)?;
@@ -559,7 +559,7 @@ pub fn finish(
 /// Stages summary, paired and the plots into `set` (the manifest is the commit's).
 pub fn write_tables(
     study: &Study,
-    set: &mut crate::output::Staging,
+    set: &mut crate::output::write::Staging,
     provenance: &Provenance,
     stats: &Statistics,
 ) -> Result<(), McError> {
@@ -577,7 +577,7 @@ pub fn write_tables(
         tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(target))?;
         set.sync(file)?;
     }
-    crate::plots::rmse_histograms(study, stats, set)
+    crate::output::plots::rmse_histograms(study, stats, set)
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@
 
 use pouch_sim::config::study::{DisturbanceKind, Study, TimeKind};
 
-use crate::uncertainty::Uncertainty;
+use crate::sampling::uncertainty::Uncertainty;
 
 /// Whether anything in `study` differs from one sample to the next.
 pub fn anything_random(study: &Study, unc: &Uncertainty) -> bool {

@@ -14,12 +14,12 @@
 //! Means and sds sum with an exactly rounded sum (`xsum`), so that they do not depend on the
 //! order of the values. [`Figures`] holds every run's figures in memory (the reference, and
 //! what `tune` compares a few hundred runs with); a study's run, resume and merge compute the
-//! same figures in memory bounded by a chunk with [`crate::streaming_stats`].
+//! same figures in memory bounded by a chunk with [`crate::study::streaming_stats`].
 
 use pouch_sim::RunStatus;
 use xsum::{Xsum, XsumSmall};
 
-use crate::special::{clopper_pearson, t_quantile};
+use crate::sampling::special::{clopper_pearson, t_quantile};
 
 /// The metrics a summary covers, by column name.
 pub const METRICS: [&str; 5] = [
@@ -69,7 +69,7 @@ impl RunFigures {
 
 /// The figures of every run, in memory, column by column: a status byte and five metrics a run
 /// (41 bytes); [`Figures::statistics`] sorts the columns. The in-memory reference of
-/// [`crate::streaming_stats::statistics`], which gives the same figures without holding them.
+/// [`crate::study::streaming_stats::statistics`], which gives the same figures without holding them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Figures {
     last_sample: Option<u64>,
@@ -96,7 +96,7 @@ pub struct Statistics {
     /// Per pair of controllers.
     pub pairs: Vec<PairedSummary>,
     /// Per controller, the histogram ([`RMSE_BINS`] bins: left, right, count) of the RMSE of
-    /// its runs that did not diverge, mm ([`crate::plots::histogram`]).
+    /// its runs that did not diverge, mm ([`crate::output::plots::histogram`]).
     pub rmse_histograms: Vec<Vec<(f64, f64, u32)>>,
 }
 
@@ -156,7 +156,7 @@ impl Figures {
         let rmse_histograms = (0..self.controllers())
             .map(|c| {
                 let v = self.values(c, 0, |st| st != RunStatus::Diverged);
-                crate::plots::histogram(&v, RMSE_BINS)
+                crate::output::plots::histogram(&v, RMSE_BINS)
             })
             .collect();
         Statistics {

@@ -1,8 +1,8 @@
 //! The distribution functions the sampling and the intervals need, over `statrs`:
 //! the standard normal CDF Φ and quantile Φ⁻¹ (inverse-CDF sampling of the normal family,
-//! [`crate::distribution`], and of Latin-hypercube strata, [`crate::uncertainty`]), the exact
+//! [`crate::sampling::distribution`], and of Latin-hypercube strata, [`crate::sampling::uncertainty`]), the exact
 //! Clopper–Pearson interval of a binomial proportion (`fraction_ok`) and Student's t quantile
-//! (paired differences, [`crate::stats`]).
+//! (paired differences, [`crate::study::stats`]).
 //!
 //! Clopper–Pearson: for `k` successes in `n`, the two-sided `1 − α` interval is
 //! `[B⁻¹(α/2; k, n − k + 1), B⁻¹(1 − α/2; k + 1, n − k)]`, with the ends 0 and 1 at `k = 0` and

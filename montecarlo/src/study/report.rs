@@ -4,8 +4,8 @@ use serde_json::{Value, json};
 
 use pouch_sim::analysis::theory;
 
-use crate::stats::METRICS;
-use crate::study_run::StudyResult;
+use crate::study::run::StudyResult;
+use crate::study::stats::METRICS;
 
 fn label(r: &StudyResult, index: usize) -> String {
     let kind = r.study.controllers[index].kind().id();

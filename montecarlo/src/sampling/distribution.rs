@@ -13,7 +13,7 @@
 use pouch_sim::config::tagged_table::{Numbers, TableError};
 use serde::Deserialize;
 
-use crate::special::{normal_cdf, normal_quantile};
+use crate::sampling::special::{normal_cdf, normal_quantile};
 
 /// `uniform`: `rel` (± relative to nominal) or `low` and `high`.
 #[derive(Debug, Clone)]

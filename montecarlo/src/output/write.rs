@@ -2,7 +2,7 @@
 //!
 //! The content goes to a temporary file beside the target ([`pouch_sim::output::staging`]), which is
 //! moved onto the target only when complete; an existing target is refused unless `force` is
-//! set. Result folders (several files and a manifest) go through [`crate::folder`].
+//! set. Result folders (several files and a manifest) go through [`crate::output::folder`].
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -54,7 +54,7 @@ pub fn write_atomically(
 }
 
 /// The files of one result set, written under temporary names in the output folder and moved
-/// into place together ([`crate::folder::ResultFolder::commit`]): a failure while any of them
+/// into place together ([`crate::output::folder::ResultFolder::commit`]): a failure while any of them
 /// is written leaves none of the set behind, and earlier results stay as they were.
 pub struct Staging(pub(crate) pouch_sim::output::staging::Staging);
 

@@ -6,8 +6,8 @@
 //! the highest ok value), below or above them. "Ok up to the grid's top" is said only when no
 //! value fails.
 
-use crate::gain_map::CellSummary;
-use crate::sweep::Sweep;
+use crate::map::gain_map::CellSummary;
+use crate::map::sweep::Sweep;
 
 /// Share of ok samples that makes a cell ok.
 pub const OK_SHARE: f64 = 0.95;

@@ -18,7 +18,7 @@ use pouch_sim::config::study::Study;
 use pouch_sim::numeric::lanes::LANES;
 use pouch_sim::run::closed_loop::{RunOutcome, Scenario, simulate_batch};
 
-use crate::uncertainty::{Draw, DrawError, Sampler};
+use crate::sampling::uncertainty::{Draw, DrawError, Sampler};
 
 /// Samples per chunk by default (`--checkpoint-every`).
 pub const CHUNK: u64 = 2048;

@@ -1,7 +1,7 @@
 //! What a gain-limit map writes and prints: `gain_map.parquet` (one row per controller and
 //! cell, [`map_frame`]), `gain_limits.parquet` (the ok ranges of each gain, [`limits_frame`]),
-//! the heatmaps ([`crate::heatmap`]), staged and committed with the manifest
-//! ([`crate::folder`]), and the table ([`to_table`]) and JSON object ([`to_json`]) that
+//! the heatmaps ([`crate::map::heatmap`]), staged and committed with the manifest
+//! ([`crate::output::folder`]), and the table ([`to_table`]) and JSON object ([`to_json`]) that
 //! `pouch-mc` prints. Column meanings are the README's (Gain-limit maps).
 
 use polars::prelude::{Column, DataFrame, PolarsError};
@@ -9,10 +9,10 @@ use polars::prelude::{Column, DataFrame, PolarsError};
 use pouch_sim::RunStatus;
 
 use crate::McError;
-use crate::gain_limits::{GainLimit, OK_SHARE, OkRanges};
-use crate::gain_map::MapResult;
-use crate::gain_map_cell::{CellSummary, finite};
-use crate::study_run::polars_err;
+use crate::map::cell::{CellSummary, finite};
+use crate::map::gain_limits::{GainLimit, OK_SHARE, OkRanges};
+use crate::map::gain_map::MapResult;
+use crate::study::run::polars_err;
 
 /// `gain_map.parquet`: one row per (controller, cell).
 pub fn map_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
@@ -196,10 +196,10 @@ pub fn limits_frame(r: &MapResult) -> Result<DataFrame, PolarsError> {
     DataFrame::new_infer_height(cols)
 }
 
-/// Stages the tables and heatmaps and commits them with the manifest ([`crate::folder`]).
+/// Stages the tables and heatmaps and commits them with the manifest ([`crate::output::folder`]).
 pub(crate) fn write_map(
     r: &MapResult,
-    folder: &mut crate::folder::ResultFolder,
+    folder: &mut crate::output::folder::ResultFolder,
 ) -> Result<(), McError> {
     let prov = serde_json::to_string(&r.provenance).expect("serializes");
     let mut set = folder.staging();
@@ -210,10 +210,10 @@ pub(crate) fn write_map(
         let target = folder.path().join(file);
         let tmp = set.path(file)?;
         let mut df = df.map_err(polars_err(&target))?;
-        crate::tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
+        crate::output::tables::write_parquet(&tmp, &mut df, &prov).map_err(polars_err(&target))?;
         set.sync(file)?;
     }
-    crate::heatmap::draw_maps(r, folder.path(), &mut set)?;
+    crate::map::heatmap::draw_maps(r, folder.path(), &mut set)?;
     folder.commit(set, &r.provenance)
 }
 

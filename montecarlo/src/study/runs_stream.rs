@@ -5,7 +5,7 @@
 //! `runs.parquet`, the shards of a merge) in order, [`SLICE_SAMPLES`] samples of rows at a
 //! time (each file's footer is read once), and is the [`FigureSource`] of the streaming
 //! statistics. [`write_row_groups`] copies such files into one `runs.parquet` in row groups of
-//! [`crate::runner::CHUNK`] samples counted from the first row, whatever the slices or chunks
+//! [`crate::study::runner::CHUNK`] samples counted from the first row, whatever the slices or chunks
 //! were: a resumed run's file, or merged shards', is byte for byte the uninterrupted run's.
 
 use std::fs::File;
@@ -13,12 +13,12 @@ use std::path::{Path, PathBuf};
 
 use polars::prelude::{DataFrame, ParquetReader, PolarsError, SerReader};
 
-use crate::streaming_stats::{FigureRows, FigureSource};
-use crate::tables::{self, RunsWriter};
+use crate::output::tables::{self, RunsWriter};
+use crate::study::streaming_stats::{FigureRows, FigureSource};
 
 /// Samples per slice read: a row group of `runs.parquet` (a checkpoint chunk, smaller, is read
 /// whole).
-pub const SLICE_SAMPLES: usize = crate::runner::RUNS_GROUP as usize;
+pub const SLICE_SAMPLES: usize = crate::study::runner::RUNS_GROUP as usize;
 
 /// Parquet files of runs, read in order, a slice of rows at a time.
 #[derive(Debug, Clone)]

@@ -1,4 +1,4 @@
-//! The statistics of [`crate::stats`] in memory bounded by a chunk, not by the run: the
+//! The statistics of [`crate::study::stats`] in memory bounded by a chunk, not by the run: the
 //! figures of the runs are read again from disk (the checkpoint's chunks, or a runs file read
 //! in slices) in a few passes, and nothing per run is kept between them.
 //!
@@ -6,12 +6,12 @@
 //!   a sample's runs (one per controller) are consecutive, so the difference RMSE(a) − RMSE(b)
 //!   of a sample is formed as it passes. The paired mean is Σd / n summed in sample order, and
 //!   the sd is the two-pass Σ(d − mean)² / (n − 1) with the mean of the first pass: the same
-//!   arithmetic, in the same order, as [`crate::stats::Figures`], so bit for bit its figures.
+//!   arithmetic, in the same order, as [`crate::study::stats::Figures`], so bit for bit its figures.
 //! - **Means and sds** of the metrics: the sums Σv (first pass) and Σ(v − mean)² (second pass)
 //!   are exactly rounded (Neal's superaccumulator, the `xsum` crate), so they do not depend on
-//!   the order the values come in; [`crate::stats::metric_stats`] sums the same way.
+//!   the order the values come in; [`crate::study::stats::metric_stats`] sums the same way.
 //! - **Quantiles** (type 7, `h = (n − 1) p`) need the order statistics `x₍⌊h⌋₎` and
-//!   `x₍⌊h⌋+1₎`; each is found exactly by radix selection ([`crate::radix_select`]), a few
+//!   `x₍⌊h⌋+1₎`; each is found exactly by radix selection ([`crate::study::radix_select`]), a few
 //!   passes with fixed-size histograms for all columns at once. The maximum is the largest key.
 //! - The **histogram** of each controller's non-diverged RMSEs (the plots) takes its range in
 //!   the first pass and its counts in the second.
@@ -25,9 +25,9 @@ use std::collections::HashMap;
 use pouch_sim::RunStatus;
 use xsum::{Xsum, XsumSmall};
 
-use crate::plots::Histogram;
-use crate::radix_select::{COLLECT, DIGIT_BITS, Selection, key, unkey};
-use crate::stats::{
+use crate::output::plots::Histogram;
+use crate::study::radix_select::{COLLECT, DIGIT_BITS, Selection, key, unkey};
+use crate::study::stats::{
     Comparison, ControllerSummary, METRICS, MetricStats, PairedSummary, QUANTILES, RMSE_BINS,
     Statistics, quantile_of,
 };
@@ -213,7 +213,7 @@ fn each_value(c: usize, st: RunStatus, m: [f64; 5], mut f: impl FnMut(usize, f64
 }
 
 /// The statistics of the runs of `source` (of `controllers` controllers), exactly those of
-/// [`crate::stats::Figures::statistics`] on the same runs, with the state of the passes.
+/// [`crate::study::stats::Figures::statistics`] on the same runs, with the state of the passes.
 pub fn statistics(
     source: &dyn FigureSource,
     controllers: usize,
@@ -488,7 +488,7 @@ fn pair_mean(ps: &PairSums) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stats::{Figures, RunFigures};
+    use crate::study::stats::{Figures, RunFigures};
     use rand::rngs::StdRng;
     use rand::{Rng, SeedableRng};
 

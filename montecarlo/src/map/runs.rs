@@ -19,10 +19,10 @@ use pouch_sim::config::study::Study;
 use pouch_sim::numeric::lanes::LANES;
 use pouch_sim::run::closed_loop::simulate_batch;
 
-use crate::gain_map_cell::{CellSummary, RunRecord, summarize_cell};
-use crate::runner::on_draw;
-use crate::sweep::{Cell, Sweep};
-use crate::uncertainty::{DrawError, Sampler};
+use crate::map::cell::{CellSummary, RunRecord, summarize_cell};
+use crate::map::sweep::{Cell, Sweep};
+use crate::sampling::uncertainty::{DrawError, Sampler};
+use crate::study::runner::on_draw;
 
 /// One cell's runs in sample order: `None` where an interrupt stopped them, an error where a
 /// draw failed.

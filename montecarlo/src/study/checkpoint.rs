@@ -1,6 +1,6 @@
 //! Durable checkpoints of a study run, for `--resume`.
 //!
-//! While a study runs, every finished chunk of samples ([`crate::runner::CHUNK`], or the
+//! While a study runs, every finished chunk of samples ([`crate::study::runner::CHUNK`], or the
 //! finished prefix of one when the run is stopped) is written as a Parquet file of its runs in
 //! the folder's `.checkpoint/` — whole, fsynced, renamed into place — and only then listed in
 //! the checkpoint's state file (`state.json`, replaced the same way), which also records the
@@ -19,8 +19,8 @@ use serde::{Deserialize, Serialize};
 use pouch_sim::output::staging::{Staging, write_file};
 
 use crate::McError;
-use crate::study_run::polars_err;
-use crate::tables;
+use crate::output::tables;
+use crate::study::run::polars_err;
 
 /// The checkpoint's folder inside an output folder.
 pub const CHECKPOINT_DIR: &str = ".checkpoint";

@@ -7,7 +7,7 @@
 //! bits found so far, in a histogram of 2^11 bins per wanted rank (ranks of one column share a
 //! histogram while their prefixes agree); once at most [`COLLECT`] values remain in a rank's
 //! bucket the next pass collects them and the rank is picked after a sort. Six passes at most
-//! (64 / 11), usually three or four. [`crate::streaming_stats`] drives the passes.
+//! (64 / 11), usually three or four. [`crate::study::streaming_stats`] drives the passes.
 
 use std::collections::HashMap;
 

@@ -25,7 +25,7 @@ use pouch_sim::output::folder_lock::{FolderLock, LockError};
 use pouch_sim::output::staging::{is_leftover, sync_folder, write_file};
 
 use crate::McError;
-use crate::output::Staging;
+use crate::output::write::Staging;
 
 /// The manifest's file name.
 pub const MANIFEST: &str = "manifest.json";
@@ -62,10 +62,10 @@ struct Journal {
 
 /// Whether `name` is a result file `pouch-mc` writes into a folder (of a study or a map).
 pub fn is_result_name(name: &str) -> bool {
-    crate::study_run::OUTPUTS.contains(&name)
-        || crate::gain_map::MAP_OUTPUTS.contains(&name)
-        || crate::plots::is_rmse_plot(name)
-        || crate::heatmap::is_heatmap(name)
+    crate::study::run::OUTPUTS.contains(&name)
+        || crate::map::gain_map::MAP_OUTPUTS.contains(&name)
+        || crate::output::plots::is_rmse_plot(name)
+        || crate::map::heatmap::is_heatmap(name)
         || crate::sensitivity::run::FILES.contains(&name)
         || crate::sensitivity::chart::is_chart(name)
         || crate::tune::output::TUNE_OUTPUTS.contains(&name)
@@ -178,7 +178,7 @@ impl ResultFolder {
         set.0.check_targets()?;
         let put = set.names();
         let journal = Journal {
-            manifest_sha256: crate::study_run::sha256_hex(manifest.as_bytes()),
+            manifest_sha256: crate::study::run::sha256_hex(manifest.as_bytes()),
             remove: self
                 .earlier
                 .iter()
@@ -367,7 +367,7 @@ fn roll_back(out: &Path) -> Result<Option<String>, McError> {
     };
     let done = std::fs::read(out.join(MANIFEST))
         .ok()
-        .map(|m| crate::study_run::sha256_hex(&m));
+        .map(|m| crate::study::run::sha256_hex(&m));
     let note = match serde_json::from_str::<Journal>(&text) {
         Ok(j) if done.as_deref() == Some(j.manifest_sha256.as_str()) => None,
         Ok(j) => {
@@ -423,7 +423,7 @@ mod tests {
         std::fs::write(&path, &content).unwrap();
         let (bytes, hex) = sha256_of_file(&path).unwrap();
         assert_eq!(bytes, 150_001);
-        assert_eq!(hex, crate::study_run::sha256_hex(&content));
+        assert_eq!(hex, crate::study::run::sha256_hex(&content));
         std::fs::write(&path, b"abc").unwrap();
         assert_eq!(
             sha256_of_file(&path).unwrap().1,

@@ -11,14 +11,14 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use pouch_sim::config::study::Study;
 
 use crate::McError;
-use crate::stats::Statistics;
+use crate::study::stats::Statistics;
 
 static FONT: Once = Once::new();
 
 /// Registers the bundled font as `sans-serif` (once per process).
 pub fn register_font() {
     FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
+        let bytes: &'static [u8] = include_bytes!("../../assets/DejaVuSans.ttf");
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
     });
 }
@@ -31,7 +31,7 @@ pub(crate) fn draw_err(path: &Path) -> impl Fn(String) -> McError + '_ {
     }
 }
 
-/// Histogram bins of `values`: (left, right, count); [`RMSE_BINS`](crate::stats::RMSE_BINS)
+/// Histogram bins of `values`: (left, right, count); [`RMSE_BINS`](crate::study::stats::RMSE_BINS)
 /// equal bins from the least to the greatest value (NaN left out of the range).
 pub fn histogram(values: &[f64], bins: usize) -> Vec<(f64, f64, u32)> {
     let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
@@ -183,7 +183,7 @@ pub fn is_rmse_plot(name: &str) -> bool {
 pub fn rmse_histograms(
     study: &Study,
     stats: &Statistics,
-    set: &mut crate::output::Staging,
+    set: &mut crate::output::write::Staging,
 ) -> Result<(), McError> {
     register_font();
     for (c, spec) in study.controllers.iter().enumerate() {
@@ -276,15 +276,15 @@ mod tests {
         let mut filler = std::fs::File::create(out.join("filler")).unwrap();
         while filler.write_all(&[1u8; 4096]).is_ok() {}
         let study = Study::from_str(
-            include_str!("../../studies/paper_rig.toml"),
+            include_str!("../../../studies/paper_rig.toml"),
             "paper_rig.toml",
         )
         .unwrap();
-        let mut figures = crate::stats::Figures::with_capacity(3, 2);
+        let mut figures = crate::study::stats::Figures::with_capacity(3, 2);
         for sample in 0..2 {
             for c in 0..3 {
                 figures
-                    .push(crate::stats::RunFigures {
+                    .push(crate::study::stats::RunFigures {
                         sample,
                         controller: c,
                         status: pouch_sim::RunStatus::Ok,
@@ -293,7 +293,7 @@ mod tests {
                     .unwrap();
             }
         }
-        let mut set = crate::output::Staging::new(&out);
+        let mut set = crate::output::write::Staging::new(&out);
         let err = rmse_histograms(&study, &figures.statistics(), &mut set).unwrap_err();
         let msg = err.to_string();
         let png = out.join("rmse_nested.png");

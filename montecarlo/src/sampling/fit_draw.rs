@@ -3,7 +3,7 @@
 //! A fit file ([`pouch_sim::config::fit_file`]) that points at posterior samples (`pouch-id fit
 //! --posterior N`) is resampled: each sample of the study picks one of them with its own
 //! uniform, so sample `i` still depends only on `(seed, i)`, and its Δχ² goes into
-//! `runs.parquet` ([`crate::uncertainty::DELTA_CHI2_COLUMN`]). Without samples, a draw is
+//! `runs.parquet` ([`crate::sampling::uncertainty::DELTA_CHI2_COLUMN`]). Without samples, a draw is
 //! `exp(ln μ + L z)` with `L Lᵀ` the log covariance and `z` standard normal: the fit's normal in
 //! log space, where its ridges `ν · C²` are straight lines and every draw is positive.
 
@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use pouch_sim::config::fit_file::FitFile;
 
-use crate::special::normal_quantile;
-use crate::uncertainty::UncertaintyError;
+use crate::sampling::special::normal_quantile;
+use crate::sampling::uncertainty::UncertaintyError;
 
 /// What `from_fit` draws from: an identified fit's posterior samples, or else its normal in
 /// log space.
@@ -125,7 +125,7 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
     })?;
     let mut provenance = FitProvenance {
         path: name.clone(),
-        sha256: crate::study_run::sha256_hex(text.as_bytes()),
+        sha256: crate::study::run::sha256_hex(text.as_bytes()),
         posterior: None,
         posterior_sha256: None,
     };
@@ -191,7 +191,7 @@ fn read_posterior(path: &Path, names: &[String]) -> Result<(PosteriorSamples, St
         .collect();
     Ok((
         PosteriorSamples { rows, delta_chi2 },
-        crate::study_run::sha256_hex(&bytes),
+        crate::study::run::sha256_hex(&bytes),
     ))
 }
 

@@ -12,10 +12,10 @@ use pouch_sim::analysis::sampled_stability::StabilityPrediction;
 use pouch_sim::analysis::theory::Bound;
 use pouch_sim::{RunOutcome, RunStatus};
 
-use crate::gain_limits::OK_SHARE;
-use crate::special::clopper_pearson;
-use crate::stats::quantile;
-use crate::sweep::Cell;
+use crate::map::gain_limits::OK_SHARE;
+use crate::map::sweep::Cell;
+use crate::sampling::special::clopper_pearson;
+use crate::study::stats::quantile;
 
 /// What one run of a cell leaves behind.
 #[derive(Debug, Clone, Copy)]

@@ -4,11 +4,11 @@
 //! - `runs.parquet`: one row per (sample, controller): `sample`, `controller`,
 //!   `controller_position` (1-based, file order), the gains, every drawn parameter,
 //!   `noise_seed` and `disturbance_seed` (the seeds of the sample's sensor noise and random
-//!   disturbance: both [`crate::uncertainty::sample_seed`]`(master seed, sample)`, its 64 bits
+//!   disturbance: both [`crate::sampling::uncertainty::sample_seed`]`(master seed, sample)`, its 64 bits
 //!   stored as a signed integer — `as u64` recovers it — so that `pouch-mc trace --sample`
 //!   replays the run), `status`, the MODEL.md §7 metrics, `t_end_s`
 //!   and `stroke_contacts`;
-//! - `summary.parquet`: one row per controller ([`crate::stats`]): status counts, fraction
+//! - `summary.parquet`: one row per controller ([`crate::study::stats`]): status counts, fraction
 //!   ok, `<metric>_<stat>` over the runs that did not diverge and `ok_<metric>_<stat>` over
 //!   the ok runs, `note` (why a figure is NaN), the §8 bound;
 //! - `paired.parquet`: one row per pair of controllers, over the samples where neither
@@ -27,9 +27,9 @@ use polars::prelude::{
 use pouch_sim::analysis::theory;
 use pouch_sim::config::study::Study;
 
-use crate::runner::SampleResult;
-use crate::stats::{Comparison, ControllerSummary, METRICS, MetricStats, PairedSummary};
-use crate::streaming_stats::FigureRows;
+use crate::study::runner::SampleResult;
+use crate::study::stats::{Comparison, ControllerSummary, METRICS, MetricStats, PairedSummary};
+use crate::study::streaming_stats::FigureRows;
 
 /// Key of the provenance JSON in the Parquet metadata.
 pub const PROVENANCE_KEY: &str = pouch_parquet::PROVENANCE_KEY;
