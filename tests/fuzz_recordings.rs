@@ -11,8 +11,8 @@ mod support;
 
 use std::time::Duration;
 
-use rand::rngs::StdRng;
-use rand::{RngExt, SeedableRng};
+use pouch_sim::rng::{SeededRng, seeded};
+use rand::RngExt;
 use support::{assert_sane, files_below, fuzz_settings, repo, run_bounded, tempdir, truncate_at};
 
 const ID: &str = env!("CARGO_BIN_EXE_pouch-id");
@@ -23,7 +23,7 @@ const CELLS: [&str; 14] = [
 ];
 
 /// One mutated recording (a CSV text).
-fn mutate(rng: &mut StdRng, base: &str) -> String {
+fn mutate(rng: &mut SeededRng, base: &str) -> String {
     let mut rows: Vec<Vec<String>> = base
         .lines()
         .map(|l| l.split(',').map(String::from).collect())
@@ -93,7 +93,7 @@ fn mutate(rng: &mut StdRng, base: &str) -> String {
 #[test]
 fn mutated_recordings_never_panic_hang_or_leave_partial_output() {
     let (cases, seed) = fuzz_settings(24);
-    let mut rng = StdRng::seed_from_u64(seed);
+    let mut rng = seeded(seed);
     let bases = ["step_up.csv", "step_down.csv"]
         .map(|f| std::fs::read_to_string(repo(&format!("datasets/reference/{f}"))).unwrap());
     let dir = tempdir("fuzz-recordings");

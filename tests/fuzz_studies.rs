@@ -11,8 +11,8 @@ mod support;
 
 use std::time::Duration;
 
-use rand::rngs::StdRng;
-use rand::{RngExt, SeedableRng};
+use pouch_sim::rng::{SeededRng, seeded};
+use rand::RngExt;
 use support::{
     assert_sane, bundled_with, files_below, fuzz_settings, run_bounded, tempdir, truncate_at,
 };
@@ -20,7 +20,7 @@ use support::{
 const MC: &str = env!("CARGO_BIN_EXE_pouch-mc");
 
 /// Values a mutation puts in place of a key's: signs, zeros, extremes, wrong types, huge text.
-fn weird_value(rng: &mut StdRng) -> String {
+fn weird_value(rng: &mut SeededRng) -> String {
     let values = [
         "-1",
         "0",
@@ -75,7 +75,7 @@ fn bases() -> Vec<String> {
 }
 
 /// One mutated study.
-fn mutate(rng: &mut StdRng, base: &str) -> String {
+fn mutate(rng: &mut SeededRng, base: &str) -> String {
     let mut lines: Vec<String> = base.lines().map(String::from).collect();
     for _ in 0..rng.random_range(1..=2) {
         let i = rng.random_range(0..lines.len());
@@ -131,7 +131,7 @@ fn mutate(rng: &mut StdRng, base: &str) -> String {
 #[test]
 fn mutated_studies_never_panic_hang_or_leave_partial_output() {
     let (cases, seed) = fuzz_settings(40);
-    let mut rng = StdRng::seed_from_u64(seed);
+    let mut rng = seeded(seed);
     let bases = bases();
     let dir = tempdir("fuzz-studies");
     let mut codes = [0usize; 3];

@@ -533,7 +533,6 @@ pub fn quantum(y: &[f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
     /// The same recording written as users have them: semicolons with decimal commas, tabs,
@@ -601,7 +600,7 @@ mod tests {
 
     #[test]
     fn noise_estimate_recovers_white_noise_on_a_smooth_signal() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+        let mut rng = pouch_sim::rng::seeded(1);
         let n = Normal::new(0.0, 0.5).unwrap();
         let y: Vec<f64> = (0..3000)
             .map(|k| 150.0 + 20.0 * (k as f64 * 0.003).sin() + n.sample(&mut rng))

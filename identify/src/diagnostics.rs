@@ -142,11 +142,10 @@ pub fn autocorrelation_time(chains: &[Vec<f64>]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
     fn ar1(phi: f64, n: usize, seed: u64, offset: f64) -> Vec<f64> {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut rng = pouch_sim::rng::seeded(seed);
         let z = Normal::new(0.0, 1.0).unwrap();
         let mut x = 0.0;
         (0..n)

@@ -23,8 +23,7 @@
 //!
 //! [`crate::diagnostics`] measures the chains (acceptance, R̂, effective sample size).
 
-use rand::SeedableRng;
-use rand::rngs::StdRng;
+use pouch_sim::rng::{SeededRng, seeded};
 use rand::{Rng, RngExt};
 
 /// The stretch scale `a` (Goodman & Weare's and emcee's default).
@@ -59,7 +58,7 @@ impl GlobalProposal {
     }
 
     /// A draw from `rng`.
-    fn draw(&self, rng: &mut StdRng) -> Vec<f64> {
+    fn draw(&self, rng: &mut SeededRng) -> Vec<f64> {
         let d = self.dim();
         let z: Vec<f64> = (0..d)
             .map(|_| rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng))
@@ -121,14 +120,14 @@ impl Chains {
 }
 
 /// A uniform in (0, 1) from the generator of `(seed, step, walker)`.
-fn generator(seed: u64, step: usize, walker: usize) -> StdRng {
+fn generator(seed: u64, step: usize, walker: usize) -> SeededRng {
     let mix = |z: u64| {
         let z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         let z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     };
-    StdRng::seed_from_u64(mix(seed ^ mix((step as u64) << 20 ^ walker as u64)))
+    seeded(mix(seed ^ mix((step as u64) << 20 ^ walker as u64)))
 }
 
 /// Runs `steps` steps of the ensemble started at `start` (one point per walker, an even

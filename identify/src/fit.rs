@@ -209,28 +209,18 @@ fn local_fit_capped(
     minimize(problem.clone(), theta0, lower, upper, fixed, tol, max_iters)
 }
 
-/// Latin-hypercube points in the log box (deterministic from `seed`).
+/// Latin-hypercube points ([`pouch_sim::sampling`]) in the log box (deterministic from
+/// `seed`).
 pub fn lhs_starts(problem: &FitProblem, count: usize, seed: u64) -> Vec<Vec<f64>> {
-    use rand::{Rng, SeedableRng};
-    let n = problem.spec.names.len();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let perms: Vec<Vec<usize>> = (0..n)
-        .map(|_| {
-            let mut p: Vec<usize> = (0..count).collect();
-            for k in (1..count).rev() {
-                p.swap(k, (rng.next_u64() % (k as u64 + 1)) as usize);
-            }
-            p
-        })
-        .collect();
-    (0..count)
-        .map(|i| {
-            (0..n)
-                .map(|d| {
-                    let u = (perms[d][i] as f64
-                        + (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
-                        / count as f64;
-                    let (lo, hi) = (problem.spec.lower[d].ln(), problem.spec.upper[d].ln());
+    let spec = &problem.spec;
+    let mut rng = pouch_sim::rng::seeded(seed);
+    pouch_sim::sampling::latin_hypercube(count, spec.names.len(), &mut rng)
+        .into_iter()
+        .map(|u| {
+            u.iter()
+                .enumerate()
+                .map(|(d, u)| {
+                    let (lo, hi) = (spec.lower[d].ln(), spec.upper[d].ln());
                     lo + u * (hi - lo)
                 })
                 .collect()

@@ -290,7 +290,10 @@ fn run(cli: Cli) -> Result<(), IdError> {
                     let provenance = pouch_identify::provenance::provenance(
                         "posterior",
                         &recordings,
-                        serde_json::json!({ "draws": n, "walkers": walkers, "seed": seed }),
+                        serde_json::json!({
+                            "draws": n, "walkers": walkers, "seed": seed,
+                            "rng": pouch_sim::rng::RNG_NAME,
+                        }),
                     );
                     write_parquet_file(p, &df, &provenance, force)?;
                     Some(post)

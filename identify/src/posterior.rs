@@ -17,7 +17,6 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -192,7 +191,7 @@ pub fn sample_posterior(
         .l();
     let density = PosteriorDensity::new(problem, fit.variance_scale);
     let theta0 = &fit.log_estimate;
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut rng = pouch_sim::rng::seeded(seed);
     let mut start = Vec::with_capacity(walkers);
     // Starting points inside the box, from the normal approximation (a few tries each).
     while start.len() < walkers {

@@ -118,7 +118,7 @@ pub fn error_sandwich(j: &DMatrix<f64>, channels: &[Channel]) -> DMatrix<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{RngExt, SeedableRng};
+    use rand::RngExt;
 
     /// The series against the closed form `q²/12 − q² d(1 − d)/2` of a bare quantizer, and
     /// against a Monte-Carlo over the grid's phase with noise.
@@ -135,7 +135,7 @@ mod tests {
         }
         // With noise σ = 0.2 q: average over phase and noise.
         let (sigma, d) = (0.2 * q, 0.3 * q);
-        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let mut rng = pouch_sim::rng::seeded(5);
         let normal = rand_distr::Normal::new(0.0, sigma).unwrap();
         let n = 400_000;
         let mut acc = 0.0;

@@ -6,7 +6,6 @@
 //! 0–1034 mbar — the sensors of the data README, which clip outside that range (reported:
 //! [`Synthetic::clipped`]). `noise = false` records the exact values.
 
-use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
 use pouch_sim::digital::{Converter, quantize};
@@ -87,7 +86,7 @@ pub fn step_recording(plant: &Plant, test: &StepTest) -> Result<Synthetic, f64> 
         1e-4,
         |_| 1,
     )?;
-    let mut rng = rand::rngs::StdRng::seed_from_u64(test.seed);
+    let mut rng = pouch_sim::rng::seeded(test.seed);
     let normal = Normal::new(0.0, 0.5).expect("valid");
     let sensor = Converter::new(14, SENSOR_RANGE_MBAR);
     let mut out = String::from("t_s,p1_cmd_mbar,p2_cmd_mbar,x_mm,p1_mbar,p2_mbar\n");

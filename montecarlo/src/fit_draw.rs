@@ -5,10 +5,12 @@
 //! uniform, so sample `i` still depends only on `(seed, i)`, and its Δχ² goes into
 //! `runs.parquet` ([`crate::uncertainty::DELTA_CHI2_COLUMN`]). Without samples, a draw is
 //! `exp(ln μ + L z)` with `L Lᵀ` the log covariance and `z` standard normal: the fit's normal in
-//! log space, where its ridges `ν · C²` are straight lines and every draw is positive.
+//! log space, where its ridges `ν · C²` are straight lines and every draw is positive. `L` is
+//! nalgebra's Cholesky factor.
 
 use std::path::Path;
 
+use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use pouch_sim::fit_file::FitFile;
@@ -26,8 +28,8 @@ pub struct FitDraw {
     pub mean: Vec<f64>,
     /// Their logs.
     pub log_mean: Vec<f64>,
-    /// Lower Cholesky factor of the log covariance (row-major, n × n).
-    pub chol: Vec<f64>,
+    /// Lower Cholesky factor `L` of the log covariance (n × n).
+    pub chol: DMatrix<f64>,
     /// Posterior samples, when the fit points at them.
     pub samples: Option<PosteriorSamples>,
     /// Where the fit and its samples came from.
@@ -77,14 +79,12 @@ impl FitDraw {
                 v
             }
             None => {
-                let n = self.names.len();
-                let z: Vec<f64> = u.iter().map(|&p| normal_quantile(p)).collect();
-                (0..n)
-                    .map(|r| {
-                        (self.log_mean[r]
-                            + (0..=r).map(|c| self.chol[r * n + c] * z[c]).sum::<f64>())
-                        .exp()
-                    })
+                let z = DVector::from_iterator(u.len(), u.iter().map(|&p| normal_quantile(p)));
+                let lz = &self.chol * z;
+                self.log_mean
+                    .iter()
+                    .zip(lz.iter())
+                    .map(|(m, d)| (m + d).exp())
                     .collect()
             }
         }
@@ -103,7 +103,6 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
     let text = pouch_sim::files::read_text(path).map_err(|e| err(format!("cannot read: {e}")))?;
     let file = FitFile::from_toml(&text).map_err(|e| err(e.0))?;
     let names = file.fit.names.clone();
-    let n = names.len();
     let mean = file.mean();
     if let Some((nm, v)) = names
         .iter()
@@ -114,8 +113,7 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
             "the estimate of `{nm}` is {v}: from_fit draws positive parameters"
         )));
     }
-    let log_cov: Vec<f64> = file.log_covariance().into_iter().flatten().collect();
-    let chol = cholesky(&log_cov, n).ok_or_else(|| {
+    let chol = cholesky(&file.log_covariance()).ok_or_else(|| {
         err(
             "covariance is not symmetric positive definite (a singular fit: its Jacobian leaves \
              some combination free); re-fit fewer parameters"
@@ -194,29 +192,69 @@ fn read_posterior(path: &Path, names: &[String]) -> Result<(PosteriorSamples, St
     ))
 }
 
-/// Lower Cholesky factor of a symmetric positive-definite n × n matrix (row-major).
-pub fn cholesky(a: &[f64], n: usize) -> Option<Vec<f64>> {
-    let mut l = vec![0.0; n * n];
-    for i in 0..n {
-        for j in 0..=i {
-            if (a[i * n + j] - a[j * n + i]).abs()
-                > 1e-9 * (a[i * n + j].abs() + a[j * n + i].abs())
-            {
-                return None;
-            }
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= l[i * n + k] * l[j * n + k];
-            }
-            if i == j {
-                if s.is_nan() || s <= 0.0 {
-                    return None;
-                }
-                l[i * n + i] = s.sqrt();
-            } else {
-                l[i * n + j] = s / l[j * n + j];
+/// Lower Cholesky factor `L` (`L Lᵀ = A`) of a symmetric positive-definite matrix given by its
+/// rows: nalgebra's [`nalgebra::Cholesky`], after a check that `A` is square and symmetric
+/// (nalgebra reads only the lower triangle). `None` when it is not, or not positive definite.
+pub fn cholesky(rows: &[Vec<f64>]) -> Option<DMatrix<f64>> {
+    let n = rows.len();
+    if rows.iter().any(|r| r.len() != n) {
+        return None;
+    }
+    let a = DMatrix::from_fn(n, n, |i, j| rows[i][j]);
+    let symmetric = (0..n).all(|i| {
+        (0..i).all(|j| (a[(i, j)] - a[(j, i)]).abs() <= 1e-9 * (a[(i, j)].abs() + a[(j, i)].abs()))
+    });
+    if !symmetric {
+        return None;
+    }
+    nalgebra::Cholesky::new(a).map(|c| c.l())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_reproduces_the_matrix() {
+        let rows = vec![
+            vec![4.0, 2.0, 0.6],
+            vec![2.0, 5.0, 1.0],
+            vec![0.6, 1.0, 3.0],
+        ];
+        let l = cholesky(&rows).unwrap();
+        for i in 0..3 {
+            for j in (i + 1)..3 {
+                assert_eq!(l[(i, j)], 0.0, "lower triangular");
             }
         }
+        let back = &l * l.transpose();
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((back[(i, j)] - rows[i][j]).abs() < 1e-12, "({i}, {j})");
+            }
+        }
+        assert!(cholesky(&[vec![1.0, 2.0], vec![2.0, 1.0]]).is_none(), "indefinite");
+        assert!(cholesky(&[vec![1.0, 0.5], vec![0.4, 1.0]]).is_none(), "not symmetric");
+        assert!(cholesky(&[vec![1.0, f64::NAN], vec![f64::NAN, 1.0]]).is_none(), "NaN");
+        assert!(cholesky(&[vec![1.0, 0.0]]).is_none(), "not square");
     }
-    Some(l)
+
+    /// A fit whose covariance is not positive definite (correlation 1.2) is refused, naming
+    /// the fit file and what to do.
+    #[test]
+    fn an_indefinite_fit_names_its_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("singular_fit.toml");
+        std::fs::write(
+            &f,
+            "nu = 4.2\ndamping = 80.0\n[fit]\nnames = [\"nu\", \"damping\"]\n\
+             covariance = [[0.01, 0.12], [0.12, 1.0]]\n",
+        )
+        .unwrap();
+        let msg = read_fit(&f).unwrap_err().to_string();
+        assert!(
+            msg.contains("singular_fit.toml") && msg.contains("not symmetric positive definite"),
+            "{msg}"
+        );
+    }
 }

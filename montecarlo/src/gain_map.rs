@@ -240,6 +240,8 @@ pub struct MapProvenance {
     pub study_sha256: String,
     /// Master seed.
     pub seed: u64,
+    /// The generator behind it ([`pouch_sim::rng::RNG_NAME`]).
+    pub rng: String,
     /// Samples per cell.
     pub samples: u64,
     /// Cells of the whole map.
@@ -391,6 +393,7 @@ pub fn run_map(
         study: name,
         study_sha256: sha256_hex(text.as_bytes()),
         seed,
+        rng: crate::study_run::rng_name(),
         samples: n,
         cells: cells.len(),
         cells_done: summaries.len(),

@@ -463,6 +463,7 @@ mod tests {
                 study: "m.toml".into(),
                 study_sha256: String::new(),
                 seed: 1,
+                rng: crate::study_run::rng_name(),
                 samples: n,
                 cells: 0,
                 cells_done: 0,

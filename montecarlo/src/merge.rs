@@ -92,6 +92,7 @@ pub(crate) fn read_shards(
         let here = d.display();
         let same = m.study_sha256 == first.study_sha256
             && m.seed == first.seed
+            && m.rng == first.rng
             && m.samples == first.samples
             && m.parameters == first.parameters
             && m.controllers == first.controllers;

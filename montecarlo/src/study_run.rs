@@ -60,6 +60,10 @@ pub struct Provenance {
     pub study_text: String,
     /// Master seed.
     pub seed: u64,
+    /// The generator behind the seed ([`pouch_sim::rng::RNG_NAME`]; a manifest without it was
+    /// drawn by the same one, rand 0.10's `StdRng`).
+    #[serde(default = "rng_name")]
+    pub rng: String,
     /// Samples of the whole study.
     pub samples: u64,
     /// `[k, n]` for shard k of n (0-based), or none for the whole study.
@@ -83,6 +87,11 @@ pub struct Provenance {
     /// samples').
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub from_fit: Option<crate::uncertainty::FitProvenance>,
+}
+
+/// The name of the generator behind every seed, as manifests record it.
+pub fn rng_name() -> String {
+    pouch_sim::rng::RNG_NAME.into()
 }
 
 /// Options of `run`.
@@ -297,6 +306,7 @@ pub fn run_study(
         study_sha256: sha256_hex(text.as_bytes()),
         study_text: text.clone(),
         seed,
+        rng: rng_name(),
         samples: opts.samples,
         shard: opts.shard.map(|(k, n)| [k, n]),
         first_sample: range.start,

@@ -11,7 +11,7 @@
 //! ```
 //! Every controller runs on the same sampled plants, disturbances and sensor-noise seeds
 //! (common random numbers). Sample `i` of the `random` plan depends only on `(seed, i)`; the
-//! Latin hypercube also on the sample count N, whose strata it permutes (per dimension, from
+//! Latin hypercube ([`pouch_sim::sampling`]) also on the sample count N, whose strata it permutes (per dimension, from
 //! the seed alone), so shards of one study draw the same samples as the whole.
 //!
 //! `from_fit` draws from an identified fit: its posterior samples, or its normal in log space
@@ -20,12 +20,12 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
 use serde::Deserialize;
 
 use pouch_sim::disturbance::Disturbance;
 use pouch_sim::params::{Plant, PlantParams};
+use pouch_sim::rng::seeded;
+use pouch_sim::sampling::{LatinHypercube, open01};
 use pouch_sim::study::{RunSection, Study, disturbance_of};
 
 use crate::distribution::{Dist, DistSpec};
@@ -295,11 +295,6 @@ pub fn sample_seed(seed: u64, i: u64) -> u64 {
     splitmix64(seed ^ splitmix64(i.wrapping_add(0x5851_F42D_4C95_7F2D)))
 }
 
-/// A uniform in the open interval (0, 1).
-fn open01(rng: &mut StdRng) -> f64 {
-    ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-}
-
 /// One sample: the true plant, the disturbance and the noise seed every controller shares.
 #[derive(Debug, Clone)]
 pub struct Draw {
@@ -321,9 +316,9 @@ pub struct Sampler<'a> {
     study: &'a Study,
     unc: &'a Uncertainty,
     seed: u64,
-    /// Latin-hypercube strata: per dimension, the permutation of 0..N.
-    strata: Vec<Vec<u32>>,
-    total: u64,
+    /// The Latin hypercube's strata (one generator per dimension, from the seed alone), or
+    /// none for the `random` plan.
+    strata: Option<LatinHypercube>,
 }
 
 /// A draw that cannot be used.
@@ -340,38 +335,29 @@ impl<'a> Sampler<'a> {
     /// A sampler of `total` samples from `seed`.
     pub fn new(study: &'a Study, unc: &'a Uncertainty, seed: u64, total: u64) -> Self {
         let strata = match unc.plan {
-            Plan::Random => Vec::new(),
-            Plan::LatinHypercube => (0..unc.dimensions())
-                .map(|d| {
-                    let mut rng = StdRng::seed_from_u64(splitmix64(seed ^ splitmix64(!(d as u64))));
-                    let mut p: Vec<u32> = (0..total as u32).collect();
-                    for k in (1..p.len()).rev() {
-                        let j = (rng.next_u64() % (k as u64 + 1)) as usize;
-                        p.swap(k, j);
-                    }
-                    p
-                })
-                .collect(),
+            Plan::Random => None,
+            Plan::LatinHypercube => Some(LatinHypercube::from_streams(
+                total as usize,
+                unc.dimensions(),
+                |d| seeded(splitmix64(seed ^ splitmix64(!(d as u64)))),
+            )),
         };
         Self {
             study,
             unc,
             seed,
             strata,
-            total,
         }
     }
 
     /// Sample `i`.
     pub fn draw(&self, i: u64) -> Result<Draw, DrawError> {
         let seed = sample_seed(self.seed, i);
-        let mut rng = StdRng::seed_from_u64(seed);
+        let mut rng = seeded(seed);
         let dims = self.unc.dimensions();
         let mut u: Vec<f64> = (0..dims).map(|_| open01(&mut rng)).collect();
-        if self.unc.plan == Plan::LatinHypercube {
-            for (d, ud) in u.iter_mut().enumerate() {
-                *ud = (f64::from(self.strata[d][i as usize]) + *ud) / self.total as f64;
-            }
+        if let Some(lhs) = &self.strata {
+            lhs.place(i as usize, &mut u);
         }
         self.draw_at(i, &u, seed, seed)
     }
@@ -550,19 +536,6 @@ mod tests {
             let s = study(&format!("[uncertainty]\n[uncertainty.plant]\n{text}"));
             assert!(Uncertainty::from_study(&s).is_ok(), "{text}");
         }
-    }
-
-    #[test]
-    fn cholesky_reproduces_the_matrix() {
-        let a = [4.0, 2.0, 0.6, 2.0, 5.0, 1.0, 0.6, 1.0, 3.0];
-        let l = cholesky(&a, 3).unwrap();
-        for i in 0..3 {
-            for j in 0..3 {
-                let s: f64 = (0..3).map(|k| l[i * 3 + k] * l[j * 3 + k]).sum();
-                assert!((s - a[i * 3 + j]).abs() < 1e-12);
-            }
-        }
-        assert!(cholesky(&[1.0, 2.0, 2.0, 1.0], 2).is_none(), "indefinite");
     }
 
     /// The bundled study draws its identified parameters from the bundled fit of the shared

@@ -14,8 +14,7 @@
 
 use std::collections::VecDeque;
 
-use rand::SeedableRng;
-use rand::rngs::StdRng;
+use crate::rng::{SeededRng, seeded};
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::closed_loop::{
@@ -39,7 +38,7 @@ struct Sensors {
     pressure: Converter,
     pressure_noise: f64,
     p_atm: f64,
-    rng: StdRng,
+    rng: SeededRng,
     exact: bool,
 }
 
@@ -128,7 +127,7 @@ impl<'a> DigitalLoop<'a> {
                 pressure: Converter::new(d.pressure_bits, d.pressure_range),
                 pressure_noise: d.pressure_noise,
                 p_atm,
-                rng: StdRng::seed_from_u64(s.seed),
+                rng: seeded(s.seed),
                 exact: small_signal,
             },
             stepper: Stepper::new(&s.plant, s.cycling, s.plant_step(d.ts), d.regulator_tau),

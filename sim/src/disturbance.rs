@@ -7,7 +7,7 @@
 //!   knot moved from the last by at most `rate·Δ` and kept in `[−A, A]`, so `|Ḟ_d| ≤ rate` and
 //!   `|F_d| ≤ A`; the knots are drawn from a seed.
 
-use rand::{RngExt, SeedableRng};
+use rand::RngExt;
 use std::f64::consts::PI;
 
 /// A disturbance force history.
@@ -49,7 +49,7 @@ impl Disturbance {
     /// ([`crate::study::MAX_KNOTS`]).
     pub fn random(amplitude: f64, rate: f64, spacing: f64, duration: f64, seed: u64) -> Self {
         let amplitude = amplitude.abs();
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut rng = crate::rng::seeded(seed);
         let n = (duration / spacing).ceil() as usize + 2;
         let mut knots = Vec::with_capacity(n);
         let mut value: f64 = 0.0;

@@ -275,11 +275,11 @@ impl<T: Real> GeometryConstants<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{RngExt, SeedableRng};
+    use rand::RngExt;
 
     #[test]
     fn matches_the_reference_equations() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut rng = crate::rng::seeded(3);
         for (nu, laminar_ratio) in [(1.5, 0.999), (3.5, 1.0), (4.2, 0.999), (3.5, 0.99)] {
             // Outflow through a narrower line than inflow, so both directions are checked.
             let plant = crate::params::PlantParams {
@@ -300,7 +300,7 @@ mod tests {
                     plant.p_atm + rng.random_range(0.0..50_000.0),
                 ];
                 // Half the set points within 300 Pa of the pouch: the laminar branch.
-                let near = |rng: &mut rand::rngs::StdRng, p: f64| {
+                let near = |rng: &mut crate::rng::SeededRng, p: f64| {
                     if rng.random_range(0.0..1.0) < 0.5 {
                         p + rng.random_range(-300.0..300.0)
                     } else {

@@ -19,6 +19,7 @@
 //! | [`metrics`] | §7 | error statistics and run status |
 //! | [`classify`] | §7+ | oscillating, saturated and poorly tracking runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
+//! | [`rng`], [`sampling`] | — | the named generator behind every seed; the one Latin hypercube |
 //! | [`study`] | — | the TOML study file that describes one scenario |
 //! | [`files`], [`staging`], [`folder_lock`] | — | what the binaries write: unusable paths, result sets written whole, one writer per folder |
 //!
@@ -49,7 +50,9 @@ pub mod open_loop;
 pub mod params;
 pub mod plant;
 pub mod reference;
+pub mod rng;
 pub mod sampled_stability;
+pub mod sampling;
 pub mod staging;
 pub mod step_rule;
 pub mod stepper;

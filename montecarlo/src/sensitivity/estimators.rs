@@ -18,8 +18,8 @@
 //! percentiles of the R estimates (type 7 quantiles). The resamples come from a seeded
 //! generator: the same inputs give the same intervals on any machine and thread count.
 
-use rand::rngs::StdRng;
-use rand::{RngExt, SeedableRng};
+use pouch_sim::rng::seeded;
+use rand::RngExt;
 
 use super::design::Split;
 use crate::stats::quantile;
@@ -106,7 +106,7 @@ pub fn sobol_indices(
     let k = s.ab.len();
     let mut boot_s1: Vec<Vec<f64>> = vec![Vec::with_capacity(resamples); k];
     let mut boot_st: Vec<Vec<f64>> = vec![Vec::with_capacity(resamples); k];
-    let mut rng = StdRng::seed_from_u64(seed);
+    let mut rng = seeded(seed);
     let mut idx = vec![0usize; n];
     for _ in 0..resamples {
         for j in idx.iter_mut() {

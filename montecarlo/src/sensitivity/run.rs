@@ -271,6 +271,7 @@ pub fn run_sensitivity(
             study_sha256: sha256_hex(p.text.as_bytes()),
             study_text: p.text.clone(),
             seed: p.seed,
+            rng: crate::study_run::rng_name(),
             samples: p.design.runs(),
             shard: opts.run.shard.map(|(k, n)| [k, n]),
             first_sample: runs.start,

@@ -185,6 +185,8 @@ pub struct TuneProvenance {
     pub study_sha256: String,
     /// Master seed of the search samples.
     pub seed: u64,
+    /// The generator behind the seeds ([`pouch_sim::rng::RNG_NAME`]).
+    pub rng: String,
     /// Samples per candidate.
     pub samples: u64,
     /// Seed of the validation samples.
@@ -439,6 +441,7 @@ pub fn run_tune(
         study: name,
         study_sha256: sha256_hex(text.as_bytes()),
         seed,
+        rng: crate::study_run::rng_name(),
         samples: opts.samples,
         validation_seed: vseed,
         validation_samples: validation_n,

@@ -27,8 +27,7 @@ use argmin::core::{
     CostFunction, Error as ArgminError, Executor, TerminationReason, TerminationStatus,
 };
 use argmin::solver::neldermead::NelderMead;
-use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
+use pouch_sim::rng::seeded;
 
 /// Nelder–Mead runs from the best starts.
 pub const REFINEMENTS: usize = 2;
@@ -123,23 +122,9 @@ pub struct SearchSettings {
     pub seed: u64,
 }
 
-/// `n` points of a Latin hypercube of `[0, 1]^dim`: per dimension one point in each of the
-/// `n` strata, the strata permuted and the point placed within its stratum from `seed`.
+/// `n` points of a Latin hypercube of `[0, 1]^dim` ([`pouch_sim::sampling`]) from `seed`.
 pub fn latin_hypercube(n: usize, dim: usize, seed: u64) -> Vec<Vec<f64>> {
-    let mut rng = StdRng::seed_from_u64(seed);
-    let mut points = vec![vec![0.0; dim]; n];
-    for d in 0..dim {
-        let mut strata: Vec<usize> = (0..n).collect();
-        for k in (1..n).rev() {
-            let j = (rng.next_u64() % (k as u64 + 1)) as usize;
-            strata.swap(k, j);
-        }
-        for (p, s) in points.iter_mut().zip(strata) {
-            let within = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-            p[d] = (s as f64 + within) / n as f64;
-        }
-    }
-    points
+    pouch_sim::sampling::latin_hypercube(n, dim, &mut seeded(seed))
 }
 
 struct Log<F> {

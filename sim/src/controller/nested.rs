@@ -201,7 +201,6 @@ impl Controller for Nested {
 mod tests {
     use super::*;
     use crate::flow;
-    use rand::SeedableRng;
 
     /// The law as MODEL.md §4.1 writes it, through the plant's own functions.
     fn reference_mass_flow(c: &Nested, m: &Measurement, r: &RefPoint, s: &ControllerState) -> f64 {
@@ -225,7 +224,7 @@ mod tests {
 
     #[test]
     fn the_folded_law_matches_the_reference_equations() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let mut rng = crate::rng::seeded(5);
         let model = crate::params::PlantParams {
             conductance1_out: Some(3.1e-11),
             ..Default::default()

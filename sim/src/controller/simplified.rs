@@ -128,11 +128,10 @@ impl Controller for Simplified {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
 
     #[test]
     fn the_folded_law_matches_the_reference_equations() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+        let mut rng = crate::rng::seeded(8);
         let p = Plant::default();
         let c = Simplified::new(180.0, 30_000.0, 40.0, &p);
         for _ in 0..5000 {
