@@ -233,9 +233,18 @@ mod tests {
                 assert!((back[(i, j)] - rows[i][j]).abs() < 1e-12, "({i}, {j})");
             }
         }
-        assert!(cholesky(&[vec![1.0, 2.0], vec![2.0, 1.0]]).is_none(), "indefinite");
-        assert!(cholesky(&[vec![1.0, 0.5], vec![0.4, 1.0]]).is_none(), "not symmetric");
-        assert!(cholesky(&[vec![1.0, f64::NAN], vec![f64::NAN, 1.0]]).is_none(), "NaN");
+        assert!(
+            cholesky(&[vec![1.0, 2.0], vec![2.0, 1.0]]).is_none(),
+            "indefinite"
+        );
+        assert!(
+            cholesky(&[vec![1.0, 0.5], vec![0.4, 1.0]]).is_none(),
+            "not symmetric"
+        );
+        assert!(
+            cholesky(&[vec![1.0, f64::NAN], vec![f64::NAN, 1.0]]).is_none(),
+            "NaN"
+        );
         assert!(cholesky(&[vec![1.0, 0.0]]).is_none(), "not square");
     }
 
