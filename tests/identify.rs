@@ -579,3 +579,49 @@ fn simulate_sequences_warn_of_clipping_and_singular_fits_round_trip() {
         "{text}"
     );
 }
+
+/// A posterior's seed is a promise: its samples record the seed and the generator by name
+/// (`"rng": "ChaCha12"`, pouch_sim::rng), and the same seed draws the same samples again.
+#[test]
+fn posterior_samples_name_their_seed_and_generator_and_repeat() {
+    let (up, down) = (shared("step_up.csv"), shared("step_down.csv"));
+    let dir = tempdir("posterior-seed");
+    let draw = |name: &str| {
+        let fit = dir.join(name);
+        let o = run(&[
+            "fit",
+            &up,
+            &down,
+            "--starts",
+            "2",
+            "--seed",
+            "5",
+            "--out",
+            fit.to_str().unwrap(),
+            "--posterior",
+            "48",
+            "--walkers",
+            "8",
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        dir.join(name.replace(".toml", ".posterior.parquet"))
+    };
+    let (a, b) = (draw("a.toml"), draw("b.toml"));
+    let (_, meta) = pouch_parquet::stored_schema(&a).unwrap();
+    let prov = &meta
+        .iter()
+        .find(|(k, _)| k == "pouch.provenance")
+        .unwrap()
+        .1;
+    let prov: serde_json::Value = serde_json::from_str(prov).unwrap();
+    assert_eq!(prov["seed"], 5, "{prov}");
+    assert_eq!(prov["rng"], "ChaCha12", "{prov}");
+    assert_eq!(prov["walkers"], 8, "{prov}");
+    let rows = |p: &Path| {
+        let df = polars::prelude::ParquetReader::new(std::fs::File::open(p).unwrap());
+        polars::prelude::SerReader::finish(df).unwrap()
+    };
+    let (ra, rb) = (rows(&a), rows(&b));
+    assert!(ra.height() >= 48, "{}", ra.height());
+    assert!(ra.equals_missing(&rb), "the same seed drew other samples");
+}

@@ -561,6 +561,8 @@ fn from_fit_runs_record_the_draws_and_the_fit() {
     }
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    // The generator behind the seed is named (pouch_sim::rng), not rand's StdRng.
+    assert_eq!(manifest["rng"], "ChaCha12", "{manifest}");
     let fit = &manifest["from_fit"];
     assert!(
         fit["path"].as_str().unwrap().ends_with("shared_rig.toml"),
