@@ -618,8 +618,10 @@ fn posterior_samples_name_their_seed_and_generator_and_repeat() {
     assert_eq!(prov["rng"], "ChaCha12", "{prov}");
     assert_eq!(prov["walkers"], 8, "{prov}");
     let rows = |p: &Path| {
-        let df = polars::prelude::ParquetReader::new(std::fs::File::open(p).unwrap());
-        polars::prelude::SerReader::finish(df).unwrap()
+        use polars::prelude::{ParquetReader, SerReader};
+        ParquetReader::new(std::fs::File::open(p).unwrap())
+            .finish()
+            .unwrap()
     };
     let (ra, rb) = (rows(&a), rows(&b));
     assert!(ra.height() >= 48, "{}", ra.height());
