@@ -11,8 +11,9 @@
 //! ```
 //! Every controller runs on the same sampled plants, disturbances and sensor-noise seeds
 //! (common random numbers). Sample `i` of the `random` plan depends only on `(seed, i)`; the
-//! Latin hypercube ([`pouch_sim::sampling`]) also on the sample count N, whose strata it permutes (per dimension, from
-//! the seed alone), so shards of one study draw the same samples as the whole.
+//! Latin hypercube ([`pouch_sim::sampling`]) also on the sample count N, whose strata it
+//! permutes (per dimension, from the seed alone), so shards of one study draw the same samples
+//! as the whole. Every generator is the named [`pouch_sim::rng::SeededRng`].
 //!
 //! `from_fit` draws from an identified fit: its posterior samples, or its normal in log space
 //! ([`crate::fit_draw`]).
