@@ -1,21 +1,30 @@
 //! Lane arithmetic: the same floating-point code on one run (`f64`) or on [`LANES`] runs at once
-//! (`F4`, crate-internal).
+//! (`F4`, crate-internal), and the lane type the drivers are written over ([`Lanes`]).
 //!
-//! The plant's right-hand side and the integrator's stages are written once over [`Real`].
-//! Every operation of `F4` is the `f64` operation applied lane by lane (IEEE add, multiply,
-//! divide and square root are correctly rounded, and Rust never contracts `a * b + c` into a
-//! fused multiply-add), so lane `i` of a batched run is bit-for-bit the run alone: batching
-//! changes the speed, never a result. Branches become selections ([`Real::select_ge`]) that
-//! pick the value the branch would have computed; [`Real::max`] is `if a > b { a } else { b }`
-//! in both, the vector instruction's rule.
+//! The plant's right-hand side, the integrator's stages, the controllers' continuous-time stage
+//! and the drivers of every time mode ([`crate::stepper::Lockstep`], the continuous, digital and
+//! open-loop runs) are written once over [`Real`] / [`Lanes`]: one run is width 1 (`f64`), a
+//! batch width 4 (`F4`). Every operation of `F4` is the `f64` operation applied lane by lane
+//! (IEEE add, multiply, divide and square root are correctly rounded, and Rust never contracts
+//! `a * b + c` into a fused multiply-add), so lane `i` of a batched run is bit-for-bit the run
+//! alone: batching changes the speed, never a result. Branches become selections
+//! ([`Real::select_ge`]) that pick the value the branch would have computed; [`Real::max`] is
+//! `if a > b { a } else { b }` in both, the vector instruction's rule.
 //!
 //! On x86-64 `F4` is one 256-bit AVX register and its operations are single instructions
 //! (LLVM left the portable four-element arrays as scalar and two-wide code, measured). They
-//! need AVX at run time: `F4` values exist only behind [`available`], which the lane stepper
-//! checks before it makes any. They are single instructions only where they are inlined into
-//! code compiled for AVX2 (the lane stepper's `advance_avx2` and `substeps_together`);
-//! anywhere else each would be a function call. Elsewhere than x86-64 `F4` is the portable
-//! array.
+//! need AVX2 at run time: `F4` values exist only behind [`available`], which every constructor
+//! of lanes checks ([`Lanes::supported`]) before it makes any. They are single instructions only
+//! where they are inlined into code compiled for AVX2: the drivers run their hot loops inside
+//! [`Lanes::vectorized`], and everything those call is `#[inline(always)]`; anywhere else each
+//! would be a function call. Elsewhere than x86-64 `F4` is the portable array.
+//!
+//! **Tests without AVX2.** A batch then runs alone, so a test that compares a batch with the
+//! runs alone would compare a run with itself. Such tests are `#[ignore]`d with that reason
+//! where the build machine has no AVX2 (`build.rs` sets `cfg(pouch_batches)` where it has), so
+//! `cargo test` lists them as ignored instead of passing them; and they call
+//! [`require_batches`] first, which fails, saying why, if the binary runs on a CPU without AVX2
+//! anyway. The width-1 path is every run alone: every other test runs it, on any CPU.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -66,6 +75,86 @@ impl Real for f64 {
     }
 }
 
+/// A lane type of width `W`: one run (`f64`, `W = 1`) or a batch ([`LANES`] runs in one `F4`).
+/// The drivers ([`crate::stepper::Lockstep`], the continuous, digital and open-loop runs) are
+/// written once over it, so that a batch is the run alone by construction.
+pub trait Lanes<const W: usize>: Real {
+    /// Lanes from a function of the lane index.
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self;
+    /// The lanes as an array.
+    fn to_array(self) -> [f64; W];
+    /// Runs `f` where this lane type's operations are single instructions: for `F4` on x86-64,
+    /// inside a function compiled for AVX2 (its intrinsics are calls anywhere else, measured:
+    /// ten times slower); for `f64`, as it is. Everything `f` calls on the hot path must be
+    /// `#[inline(always)]` to be compiled into it.
+    fn vectorized<R>(f: impl FnOnce() -> R) -> R;
+    /// Whether this CPU can run this lane type (false only for `F4` without AVX2).
+    fn supported() -> bool;
+}
+
+impl Lanes<1> for f64 {
+    #[inline(always)]
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> f64 {
+        f(0)
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f64; 1] {
+        [self]
+    }
+    #[inline(always)]
+    fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+        f()
+    }
+    #[inline(always)]
+    fn supported() -> bool {
+        true
+    }
+}
+
+impl Lanes<LANES> for F4 {
+    #[inline(always)]
+    fn from_fn(f: impl FnMut(usize) -> f64) -> F4 {
+        F4::from_fn(f)
+    }
+    #[inline(always)]
+    fn to_array(self) -> [f64; LANES] {
+        F4::to_array(self)
+    }
+    #[inline(always)]
+    fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+        #[cfg(target_arch = "x86_64")]
+        {
+            /// `f` compiled for AVX2 (a closure called once is inlined into its caller).
+            #[target_feature(enable = "avx2")]
+            fn avx2<R>(f: impl FnOnce() -> R) -> R {
+                f()
+            }
+            // SAFETY: an `F4` value, and so a call that computes with one, exists only where
+            // the CPU has AVX2 (`available`, checked by every constructor of lanes).
+            unsafe { avx2(f) }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        f()
+    }
+    #[inline(always)]
+    fn supported() -> bool {
+        available()
+    }
+}
+
+/// For tests that compare a batch with the runs alone: panics, saying why, where this CPU
+/// cannot run batches (a batch would then run alone, and the test compare a run with itself).
+/// Such tests are also `#[cfg_attr(not(pouch_batches), ignore = "…")]`, so that a machine
+/// without AVX2 reports them as ignored with the reason rather than passed; this check catches
+/// a test binary built on a machine with AVX2 and run on one without.
+pub fn require_batches() {
+    assert!(
+        available(),
+        "this CPU has no AVX2: batches run alone here, and a comparison of a batch with the runs \
+         alone would be vacuous (build the tests on this machine to have them ignored instead)"
+    );
+}
+
 /// Whether this CPU can run batches (`F4` needs AVX2-era x86-64; always true elsewhere).
 #[inline]
 pub fn available() -> bool {
@@ -111,12 +200,6 @@ mod avx {
             let mut a = [0.0; LANES];
             unsafe { _mm256_storeu_pd(a.as_mut_ptr(), self.0) };
             a
-        }
-
-        /// Lane `i`.
-        #[inline(always)]
-        pub(crate) fn lane(self, i: usize) -> f64 {
-            self.to_array()[i]
         }
     }
 
@@ -188,9 +271,16 @@ mod avx {
     }
 }
 
-#[cfg(not(target_arch = "x86_64"))]
+/// The portable four lanes, also in x86-64 test builds: there they run the drivers' batch
+/// bookkeeping (groups by sub-step count, failing and idle lanes) on any CPU, AVX2 or not.
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(crate) use portable::F4 as Portable4;
+
+#[cfg(any(test, not(target_arch = "x86_64")))]
 mod portable {
     //! `F4` as four `f64`s, lane by lane.
+    #[cfg(target_arch = "x86_64")]
+    use super::Lanes;
     use super::{LANES, Real};
     use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -210,12 +300,6 @@ mod portable {
         #[inline(always)]
         pub(crate) fn to_array(self) -> [f64; LANES] {
             self.0
-        }
-
-        /// Lane `i`.
-        #[inline(always)]
-        pub(crate) fn lane(self, i: usize) -> f64 {
-            self.0[i]
         }
     }
 
@@ -265,6 +349,23 @@ mod portable {
             F4::from_fn(|i| if a.0[i] > b.0[i] { x.0[i] } else { y.0[i] })
         }
     }
+
+    /// In x86-64 test builds (elsewhere this is `super::F4`, whose impl is above).
+    #[cfg(target_arch = "x86_64")]
+    impl Lanes<LANES> for F4 {
+        fn from_fn(f: impl FnMut(usize) -> f64) -> F4 {
+            F4::from_fn(f)
+        }
+        fn to_array(self) -> [f64; LANES] {
+            F4::to_array(self)
+        }
+        fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+            f()
+        }
+        fn supported() -> bool {
+            true
+        }
+    }
 }
 
 #[cfg(test)]
@@ -294,27 +395,29 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        not(pouch_batches),
+        ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+    )]
     fn lanes_are_bit_identical_to_scalar_code() {
-        if !available() {
-            return;
-        }
+        require_batches();
         let a = [1.0, 2.5, 3.0, 1e-300];
         let b = [2.0, 2.5, 0.1, 7.0];
         let lanes = generic(F4::from_fn(|i| a[i]), F4::from_fn(|i| b[i]));
         for i in 0..LANES {
-            assert_eq!(lanes.lane(i).to_bits(), scalar(a[i], b[i]).to_bits());
+            assert_eq!(lanes.to_array()[i].to_bits(), scalar(a[i], b[i]).to_bits());
             assert_eq!(generic(a[i], b[i]).to_bits(), scalar(a[i], b[i]).to_bits());
         }
         // Negation flips the sign bit, zeros included; max takes the second when unordered.
         let z = -F4::from_fn(|i| [0.0, -0.0, 1.5, f64::NAN][i]);
         let expect = [-0.0f64, 0.0, -1.5];
         for (i, e) in expect.iter().enumerate() {
-            assert_eq!(z.lane(i).to_bits(), e.to_bits());
+            assert_eq!(z.to_array()[i].to_bits(), e.to_bits());
         }
         let m = F4::from_fn(|i| [f64::NAN, 1.0, 2.0, 3.0][i]).max(F4::splat(2.0));
         for i in 0..LANES {
             let x = [f64::NAN, 1.0, 2.0, 3.0][i];
-            assert_eq!(m.lane(i).to_bits(), Real::max(x, 2.0).to_bits());
+            assert_eq!(m.to_array()[i].to_bits(), Real::max(x, 2.0).to_bits());
         }
     }
 }
