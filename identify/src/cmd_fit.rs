@@ -194,7 +194,10 @@ fn draw_posterior(
     let provenance = crate::provenance::provenance(
         "posterior",
         &recordings,
-        serde_json::json!({ "draws": n, "walkers": args.walkers, "seed": args.seed }),
+        serde_json::json!({
+            "draws": n, "walkers": args.walkers, "seed": args.seed,
+            "rng": pouch_sim::random::rng::RNG_NAME,
+        }),
     );
     write_parquet_file(path, &df, &provenance, args.force)?;
     Ok(post)

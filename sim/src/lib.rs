@@ -23,6 +23,7 @@
 //! | [`metrics`] | §7 | error statistics and run status |
 //! | [`classify`] | §7+ | oscillating, saturated and poorly tracking runs |
 //! | [`theory`] | §8 | analytic ultimate bounds and gain conditions |
+//! | [`rng`], [`sampling`] | — | the named generator behind every seed; the one Latin hypercube |
 //! | [`study`] | — | the TOML study file that describes one scenario |
 //! | [`study_sections`] | §5, §6 | its `[run]` and `[solver]` sections as written, with defaults |
 //! | [`files`], [`staging`], [`folder_lock`] | — | what the binaries write: unusable paths, result sets written whole, one writer per folder |
@@ -37,6 +38,7 @@ pub mod error;
 pub mod model;
 pub mod numeric;
 pub mod output;
+pub mod random;
 pub mod run;
 
 pub use analysis::metrics::{Metrics, RunStatus};

@@ -71,6 +71,8 @@ pub struct MapProvenance {
     pub study_sha256: String,
     /// Master seed.
     pub seed: u64,
+    /// The generator behind it ([`pouch_sim::random::rng::RNG_NAME`]).
+    pub rng: String,
     /// Samples per cell.
     pub samples: u64,
     /// Cells of the whole map.
@@ -151,6 +153,7 @@ pub fn run_map(
         study: name,
         study_sha256: sha256_hex(text.as_bytes()),
         seed,
+        rng: crate::study::run::rng_name(),
         samples: n,
         cells: cells.len(),
         cells_done: summaries.len(),

@@ -545,6 +545,7 @@ mod tests {
                 study: "m.toml".into(),
                 study_sha256: String::new(),
                 seed: 1,
+                rng: crate::study::run::rng_name(),
                 samples: n,
                 cells: 0,
                 cells_done: 0,

@@ -95,6 +95,7 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(Provenance, Vec<Shard>), McError> {
         let here = d.display();
         let same = m.study_sha256 == first.study_sha256
             && m.seed == first.seed
+            && m.rng == first.rng
             && m.samples == first.samples
             && m.parameters == first.parameters
             && m.controllers == first.controllers;

@@ -186,6 +186,8 @@ pub struct TuneProvenance {
     pub study_sha256: String,
     /// Master seed of the search samples.
     pub seed: u64,
+    /// The generator behind the seeds ([`pouch_sim::random::rng::RNG_NAME`]).
+    pub rng: String,
     /// Samples per candidate.
     pub samples: u64,
     /// Seed of the validation samples.
@@ -516,6 +518,7 @@ pub fn run_tune(
         study: name,
         study_sha256: sha256_hex(text.as_bytes()),
         seed,
+        rng: crate::study::run::rng_name(),
         samples: opts.samples,
         validation_seed: vseed,
         validation_samples: validation_n,
