@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use pouch_identify::cli::{FitOptions, run_fit};
+use pouch_identify::command::cli::{FitOptions, run_fit};
 
 fn main() {
     // `cargo test` runs benches without --bench; only measure when asked to.

@@ -13,28 +13,11 @@
 //! [`cmd_validate`] and [`cmd_simulate`] are the steps of each `pouch-id` subcommand.
 #![warn(missing_docs)]
 
-pub mod cli;
-pub mod cmd_fit;
-pub mod cmd_grid;
-pub mod cmd_simulate;
-pub mod cmd_validate;
-pub mod data;
-pub mod diagnostics;
-pub mod ensemble;
-pub mod fit;
-pub mod folder;
-pub mod grid;
-pub mod lm;
-pub mod lockstep;
-pub mod posterior;
-pub mod problem;
-pub mod profile;
-pub mod provenance;
-pub mod quantization;
-mod recording_csv;
-pub mod report;
-pub mod synth;
-pub mod validate;
+pub mod command;
+pub mod estimate;
+pub mod mcmc;
+pub mod output;
+pub mod recording;
 
 use pouch_sim::model::params::PlantParams;
 

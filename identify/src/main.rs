@@ -6,12 +6,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use pouch_identify::cli::IdError;
-use pouch_identify::cmd_fit::{FitArgs, fit_command};
-use pouch_identify::cmd_grid::{GridArgs, grid_command};
-use pouch_identify::cmd_simulate::{SimulateArgs, simulate_command};
-use pouch_identify::cmd_validate::{ValidateArgs, validate_command};
-use pouch_identify::validate::validation_table;
+use pouch_identify::command::cli::IdError;
+use pouch_identify::command::fit::{FitArgs, fit_command};
+use pouch_identify::command::grid::{GridArgs, grid_command};
+use pouch_identify::command::simulate::{SimulateArgs, simulate_command};
+use pouch_identify::command::validate::{ValidateArgs, validate_command};
+use pouch_identify::estimate::validate::validation_table;
 
 #[derive(Parser)]
 #[command(

@@ -9,17 +9,17 @@
 
 use std::path::PathBuf;
 
-use pouch_identify::data::read_recording;
-use pouch_identify::fit::fit;
-use pouch_identify::problem::{FitProblem, FitSpec, default_bounds};
-use pouch_identify::synth::{StepTest, step_csv};
+use pouch_identify::estimate::fit::fit;
+use pouch_identify::estimate::problem::{FitProblem, FitSpec, default_bounds};
+use pouch_identify::recording::data::read_recording;
+use pouch_identify::recording::synth::{StepTest, step_csv};
 use pouch_sim::model::params::PlantParams;
 
 const FITTED: [&str; 3] = ["damping", "conductance1", "conductance2"];
 
 fn truth() -> PlantParams {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../datasets/rig_a.toml");
-    pouch_identify::cli::read_params(Some(&path)).unwrap()
+    pouch_identify::command::cli::read_params(Some(&path)).unwrap()
 }
 
 /// Where the profile `points` `(value, Δχ²)` (value order) stay below `level`, by linear

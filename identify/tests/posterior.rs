@@ -9,8 +9,8 @@
 
 use std::path::PathBuf;
 
-use pouch_identify::cli::{FitOptions, run_fit};
-use pouch_identify::posterior::{chi2_95, sample_posterior};
+use pouch_identify::command::cli::{FitOptions, run_fit};
+use pouch_identify::mcmc::posterior::{chi2_95, sample_posterior};
 
 fn shared(file: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

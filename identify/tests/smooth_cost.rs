@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
-use pouch_identify::cli::{FitOptions, build_problem};
-use pouch_identify::fit::{FIT_TOL, local_fit};
+use pouch_identify::command::cli::{FitOptions, build_problem};
+use pouch_identify::estimate::fit::{FIT_TOL, local_fit};
 
 #[test]
 fn refits_at_a_fixed_damping_agree_from_starts_along_the_ridge() {

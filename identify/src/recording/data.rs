@@ -13,8 +13,8 @@ use std::path::Path;
 
 use pouch_sim::Plant;
 
-use crate::recording_csv::CsvTable;
-pub use crate::recording_csv::{delimiter_of, normalized_header};
+use crate::recording::recording_csv::CsvTable;
+pub use crate::recording::recording_csv::{delimiter_of, normalized_header};
 
 /// One recording in SI.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,6 +1,6 @@
 //! `pouch-id grid`: the article's identification, a grid search over one parameter with every
 //! other one fixed, as a curve of the fit's cost and of each channel's RMSE — for comparison
-//! with [`crate::fit`].
+//! with [`crate::estimate::fit`].
 //!
 //! Output folder: `grid.parquet` (one row per grid value: `value`, `cost` = ½ Σ weighted
 //! residuals², `chi2` = 2·cost / residuals, and one RMSE column per recording and channel) and
@@ -13,8 +13,8 @@ use plotters::prelude::*;
 use polars::prelude::{Column, DataFrame};
 use rayon::prelude::*;
 
-use crate::cli::IdError;
-use crate::problem::FitProblem;
+use crate::command::cli::IdError;
+use crate::estimate::problem::FitProblem;
 
 /// One grid point.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -104,14 +104,14 @@ pub fn warnings(name: &str, points: &[GridPoint], residuals: usize) -> Vec<Strin
 }
 
 /// The grid as a table; each channel's RMSE column is named by its recording's file stem
-/// (`rmse step_up:x_mm`, [`crate::provenance::recording_names`]), its path is in the file's
+/// (`rmse step_up:x_mm`, [`crate::output::provenance::recording_names`]), its path is in the file's
 /// metadata.
 pub fn grid_frame(
     points: &[GridPoint],
     residuals: usize,
     recordings: &[String],
 ) -> Result<DataFrame, polars::prelude::PolarsError> {
-    let names = crate::provenance::recording_names(recordings);
+    let names = crate::output::provenance::recording_names(recordings);
     let column = |channel: &str| match channel.rsplit_once(':') {
         Some((path, ch)) => match recordings.iter().position(|r| r == path) {
             Some(k) => format!("rmse {}:{ch}", names[k]),
@@ -242,21 +242,21 @@ pub fn write_grid(
         return Err(IdError::Exists(f.display().to_string()));
     }
     let werr = |path: &Path, m: String| IdError::write_other(path, m);
-    let folder = crate::folder::OutFolder::open(dir)?;
+    let folder = crate::output::folder::OutFolder::open(dir)?;
     if !force && let Some(f) = files.iter().find(|f| f.exists()) {
         return Err(IdError::Exists(f.display().to_string()));
     }
     let mut set = folder.staging();
-    crate::report::register_font();
+    crate::output::report::register_font();
     let tmp = set.path("grid.parquet")?;
     let df =
         grid_frame(points, residuals, recordings).map_err(|e| werr(&files[0], e.to_string()))?;
-    let provenance = crate::provenance::provenance(
+    let provenance = crate::output::provenance::provenance(
         "grid",
         recordings,
         serde_json::json!({ "parameter": name, "values": points.len() }),
     );
-    crate::report::write_parquet(&tmp, &files[0], &df, &provenance)?;
+    crate::output::report::write_parquet(&tmp, &files[0], &df, &provenance)?;
     set.sync("grid.parquet")?;
     let tmp = set.path("grid.png")?;
     {

@@ -4,9 +4,9 @@ use std::path::{Path, PathBuf};
 
 use pouch_sim::model::params::PlantParams;
 
-use crate::data::{DataError, read_recording};
-use crate::fit::{FitResult, ParamResult, fit};
-use crate::problem::{FitProblem, FitSpec, default_bounds};
+use crate::estimate::fit::{FitResult, ParamResult, fit};
+use crate::estimate::problem::{FitProblem, FitSpec, default_bounds};
+use crate::recording::data::{DataError, read_recording};
 use pouch_sim::config::fit_file::{FitCombination, FitFile, FitSection};
 
 /// Errors of `pouch-id`: user errors (exit 2) and failures (exit 1).

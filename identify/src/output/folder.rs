@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use pouch_sim::output::folder_lock::{FolderLock, LockError};
 use pouch_sim::output::staging::{Staging, WriteFailure, is_leftover};
 
-use crate::cli::IdError;
+use crate::command::cli::IdError;
 
 impl From<WriteFailure> for IdError {
     fn from(e: WriteFailure) -> Self {

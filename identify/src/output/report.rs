@@ -9,7 +9,7 @@
 //!   95 % threshold 3.84 and the interval it gives.
 //!
 //! Every file is written under a temporary name and the set is renamed into place together,
-//! in a locked folder ([`crate::folder`]); existing files are refused without `force`.
+//! in a locked folder ([`crate::output::folder`]); existing files are refused without `force`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Once;
@@ -20,16 +20,16 @@ use polars::prelude::{Column, DataFrame};
 
 use pouch_sim::model::units::{PA_PER_MBAR, m_to_mm};
 
-use crate::cli::IdError;
-use crate::fit::{CHI2_95, FitResult};
-use crate::problem::FitProblem;
+use crate::command::cli::IdError;
+use crate::estimate::fit::{CHI2_95, FitResult};
+use crate::estimate::problem::FitProblem;
 
 static FONT: Once = Once::new();
 
 /// Registers the workspace's bundled DejaVu Sans as `sans-serif` (once).
 pub fn register_font() {
     FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../../montecarlo/assets/DejaVuSans.ttf");
+        let bytes: &'static [u8] = include_bytes!("../../assets/DejaVuSans.ttf");
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
     });
 }
@@ -127,7 +127,7 @@ pub fn write_report(
     force: bool,
 ) -> Result<(), IdError> {
     check_report(problem, result, dir, force)?;
-    let folder = crate::folder::OutFolder::open(dir)?;
+    let folder = crate::output::folder::OutFolder::open(dir)?;
     // Checked again under the lock: another run may have written here meanwhile.
     check_report(problem, result, dir, force)?;
     let mut set = folder.staging();
@@ -155,8 +155,11 @@ pub fn write_report(
         .iter()
         .map(|p| (p.name.clone(), serde_json::json!(p.estimate)))
         .collect();
-    let provenance =
-        crate::provenance::provenance("fit", &paths, serde_json::json!({ "estimates": fitted }));
+    let provenance = crate::output::provenance::provenance(
+        "fit",
+        &paths,
+        serde_json::json!({ "estimates": fitted }),
+    );
     write_parquet(&tmp, &target, &df, &provenance)?;
     set.sync("residuals.parquet")?;
     write_overlays(problem, &sims, p_atm, &mut set)?;
@@ -310,7 +313,7 @@ fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
 
 fn overlay<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    r: &crate::data::Recording,
+    r: &crate::recording::data::Recording,
     sim: &[[f64; 4]],
     gauge: &dyn Fn(f64) -> f64,
 ) -> Result<(), String> {
@@ -427,7 +430,7 @@ impl std::fmt::Display for Short {
 
 fn profile<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    p: &crate::fit::ParamResult,
+    p: &crate::estimate::fit::ParamResult,
 ) -> Result<(), String> {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;

@@ -1,12 +1,12 @@
 //! `pouch-id validate`: a fitted model against held-out recordings as a command — its flags
 //! ([`ValidateArgs`]), the checks of the report folder before any work, the validation
-//! ([`crate::validate`]) and its overlays ([`crate::report::write_overlays`]).
+//! ([`crate::estimate::validate`]) and its overlays ([`crate::output::report::write_overlays`]).
 
 use std::path::PathBuf;
 
-use crate::cli::IdError;
-use crate::report::{overlay_files, write_overlays};
-use crate::validate::{Validation, fitted_params, held_out_problem, validate};
+use crate::command::cli::IdError;
+use crate::estimate::validate::{Validation, fitted_params, held_out_problem, validate};
+use crate::output::report::{overlay_files, write_overlays};
 
 /// The flags of `pouch-id validate`.
 #[derive(clap::Args, Debug, Clone)]
@@ -53,7 +53,7 @@ pub fn validate_command(args: &ValidateArgs) -> Result<Validation, IdError> {
     }
     let (v, sims) = validate(&problem, &args.fit)?;
     if let Some(d) = &args.report {
-        let folder = crate::folder::OutFolder::open(d)?;
+        let folder = crate::output::folder::OutFolder::open(d)?;
         let p_atm = problem
             .spec
             .base

@@ -21,8 +21,8 @@ use std::sync::{Condvar, Mutex, MutexGuard};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
-use crate::lm::LeastSquares;
-use crate::problem::{FitProblem, SimFailure, forward_points, trial_points};
+use crate::estimate::lm::LeastSquares;
+use crate::estimate::problem::{FitProblem, SimFailure, forward_points, trial_points};
 
 /// Residuals of one point, or why it could not be simulated.
 type Residuals = Result<Vec<f64>, SimFailure>;
@@ -211,9 +211,9 @@ fn run_wave<S: Send, T: Send>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cli::{FitOptions, build_problem};
-    use crate::fit::FIT_TOL;
-    use crate::lm::{LocalFit, minimize};
+    use crate::command::cli::{FitOptions, build_problem};
+    use crate::estimate::fit::FIT_TOL;
+    use crate::estimate::lm::{LocalFit, minimize};
 
     /// `problem` minimised from `start` for at most `iters` iterations.
     fn fit(
@@ -236,7 +236,7 @@ mod tests {
         let problem = build_problem(&opts).expect("the reference problem");
         let ln = |v: &[f64]| v.iter().map(|v| v.ln()).collect();
         let bounds = [ln(&problem.spec.lower), ln(&problem.spec.upper)];
-        let starts = crate::fit::lhs_starts(&problem, MAX_RUNS + 2, 7);
+        let starts = crate::estimate::fit::lhs_starts(&problem, MAX_RUNS + 2, 7);
         let iters: Vec<u64> = (0..starts.len() as u64).map(|k| 1 + 2 * (k % 4)).collect();
         let numbered: Vec<(usize, Vec<f64>)> = starts.iter().cloned().enumerate().collect();
         let together = run_together(&problem, numbered, |p, (k, s)| fit(p, s, &bounds, iters[k]));

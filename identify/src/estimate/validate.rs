@@ -3,7 +3,7 @@
 //! The fit file's estimates (over `--params` for everything not fitted) simulate each
 //! recording from its first row, as in a fit. Per channel the figures are the RMSE (mm, mbar)
 //! and `χ²/n = Σ ((sim − y)/σ)² / n`, σ the channel's noise estimated from the held-out data
-//! itself ([`crate::data::noise_sd`]): about 1 where the model explains the recording to its
+//! itself ([`crate::recording::data::noise_sd`]): about 1 where the model explains the recording to its
 //! noise. A channel above [`GOOD_CHI2`] (an RMS residual beyond twice the noise) makes the
 //! verdict "fits badly", naming it.
 
@@ -14,9 +14,9 @@ use serde::Serialize;
 use pouch_sim::config::fit_file::FitFile;
 use pouch_sim::model::params::PlantParams;
 
-use crate::cli::{IdError, read_params};
-use crate::data::read_recording;
-use crate::problem::{FitProblem, FitSpec};
+use crate::command::cli::{IdError, read_params};
+use crate::estimate::problem::{FitProblem, FitSpec};
+use crate::recording::data::read_recording;
 
 /// The largest per-channel `χ²/n` of a model that fits: RMS residual within twice the noise.
 pub const GOOD_CHI2: f64 = 4.0;

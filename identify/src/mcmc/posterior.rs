@@ -1,11 +1,11 @@
 //! Posterior samples of a fit: what parameter sets the recordings accept, and how often.
 //!
 //! With flat priors on `θ = ln p` inside the fit's box, the posterior is the fit's weighted
-//! least-squares likelihood with its variance scale `s²` ([`crate::fit::FitResult`]):
+//! least-squares likelihood with its variance scale `s²` ([`crate::estimate::fit::FitResult`]):
 //! ```text
 //! ln π(θ) = −|r(θ)|² / (2 s²)   inside the log box,   −∞ outside
 //! ```
-//! sampled by the affine-invariant ensemble of [`crate::ensemble`] (in log space the
+//! sampled by the affine-invariant ensemble of [`crate::mcmc::ensemble`] (in log space the
 //! non-separable pairs' ridges `ν · C₂^a = const` are straight lines, which the stretch move
 //! follows whatever their direction). The walkers start from the fit's normal approximation,
 //! `θ* + L z` with `L Lᵀ` its log covariance; the first [`BURN_IN_SHARE`] of the steps are
@@ -21,11 +21,11 @@ use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::cli::IdError;
-use crate::diagnostics::Diagnostics;
-use crate::ensemble::{self, GlobalProposal, LogDensity};
-use crate::fit::FitResult;
-use crate::problem::FitProblem;
+use crate::command::cli::IdError;
+use crate::estimate::fit::FitResult;
+use crate::estimate::problem::FitProblem;
+use crate::mcmc::diagnostics::Diagnostics;
+use crate::mcmc::ensemble::{self, GlobalProposal, LogDensity};
 
 /// Share of the steps discarded as burn-in.
 pub const BURN_IN_SHARE: f64 = 0.25;

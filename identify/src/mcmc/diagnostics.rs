@@ -12,7 +12,7 @@
 
 use serde::Serialize;
 
-use crate::ensemble::Chains;
+use crate::mcmc::ensemble::Chains;
 
 /// Sokal's window constant.
 pub const WINDOW_C: f64 = 5.0;

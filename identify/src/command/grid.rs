@@ -1,10 +1,10 @@
 //! `pouch-id grid`: the article's one-parameter grid search as a command — its flags
-//! ([`GridArgs`]), the grid's runs and files ([`crate::grid`]) and what is printed.
+//! ([`GridArgs`]), the grid's runs and files ([`crate::estimate::grid`]) and what is printed.
 
 use std::path::PathBuf;
 
-use crate::cli::{FitOptions, IdError, build_problem, check_parameter_name};
-use crate::grid::{self, GridPoint};
+use crate::command::cli::{FitOptions, IdError, build_problem, check_parameter_name};
+use crate::estimate::grid::{self, GridPoint};
 
 /// The flags of `pouch-id grid`.
 #[derive(clap::Args, Debug, Clone)]

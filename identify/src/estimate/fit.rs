@@ -1,15 +1,15 @@
 //! The fit: global multi-start, local Levenberg–Marquardt, and honest uncertainty.
 //!
 //! 1. **Global stage**: Latin-hypercube starts in the log box plus the given start; each runs
-//!    Levenberg–Marquardt ([`crate::lm`]) to convergence, all at once, their simulations
-//!    pooled into full four-lane batches ([`crate::lockstep`]); the best wins.
+//!    Levenberg–Marquardt ([`crate::estimate::lm`]) to convergence, all at once, their simulations
+//!    pooled into full four-lane batches ([`crate::estimate::lockstep`]); the best wins.
 //! 2. **Standard errors**: the likelihood's scale is `s² = max(|r|²/(m − n), 1) · (1 + ρ₁)/(1 − ρ₁)`:
 //!    the reduced χ², never below 1 (a fit better than the estimated noise does not shrink the
 //!    intervals), inflated for the lag-1 autocorrelation ρ₁ of the residuals. A quantized
 //!    channel's rounding errors are correlated wherever the truth rests (the same error for
 //!    every row of a resting encoder, and for every repetition of the same test), which ρ₁
 //!    barely sees: the estimate's covariance is the sandwich `χ² H⁻¹ B H⁻¹`, `H = JᵀJ`,
-//!    `B = Jᵀ Σ J` with Σ the rounding-error covariance of [`crate::quantization`], and each
+//!    `B = Jᵀ Σ J` with Σ the rounding-error covariance of [`crate::recording::quantization`], and each
 //!    parameter's scale is `s²_k = max(C_kk / H⁻¹_kk, s²)`. The log-space covariance `C` has
 //!    the sandwich's correlations and the diagonal `s²_k H⁻¹_kk`; a parameter's standard
 //!    error is `p √C_kk` (delta method); correlations are `C_ij/√(C_ii C_jj)`.
@@ -30,11 +30,11 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::lm::{LocalFit, StopReason, minimize};
-use crate::lockstep::run_together;
-use crate::problem::{FitProblem, SimFailure};
-use crate::profile::{Profile, profile_interval};
-use crate::quantization::error_sandwich;
+use crate::estimate::lm::{LocalFit, StopReason, minimize};
+use crate::estimate::lockstep::run_together;
+use crate::estimate::problem::{FitProblem, SimFailure};
+use crate::estimate::profile::{Profile, profile_interval};
+use crate::recording::quantization::error_sandwich;
 
 /// Beyond this magnitude of correlation two parameters are not told apart.
 pub const MAX_CORRELATION: f64 = 0.99;
@@ -249,7 +249,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     ];
     points.extend(lhs_starts(problem, starts, seed));
     // The starts together, their simulations pooled into full four-lane batches
-    // (crate::lockstep): the same runs as one by one, in fewer batches.
+    // (crate::estimate::lockstep): the same runs as one by one, in fewer batches.
     let (lower, upper) = log_bounds(problem);
     let results: Vec<Result<LocalFit, SimFailure>> = run_together(problem, points, |p, start| {
         let (lower, upper) = (lower.clone(), upper.clone());
@@ -289,7 +289,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     let jtj = j.transpose() * &j;
     let h_inv = jtj.clone().try_inverse();
     // The quantized channels' rounding errors, correlated where the truth rests
-    // (crate::quantization): each parameter's variance from the sandwich H⁻¹BH⁻¹, never below
+    // (crate::recording::quantization): each parameter's variance from the sandwich H⁻¹BH⁻¹, never below
     // the white-noise likelihood's s² H⁻¹.
     let sims = problem.simulate(&problem.params(&theta)?)?;
     let sandwich = h_inv.as_ref().map(|hi| {

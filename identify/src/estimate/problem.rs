@@ -7,7 +7,7 @@
 //! ```text
 //! r = [(x_sim − x)/σ_x ; (P1_sim − P1)/σ_P1 ; (P2_sim − P2)/σ_P2]   per recording
 //! ```
-//! σ of each channel and recording is estimated from the data ([`crate::data::noise_sd`]).
+//! σ of each channel and recording is estimated from the data ([`crate::recording::data::noise_sd`]).
 //! A simulation that fails is an error value, never a large number.
 
 use pouch_sim::model::params::{Plant, PlantParams};
@@ -15,8 +15,8 @@ use pouch_sim::numeric::stepper::Stepper;
 use pouch_sim::run::disturbance::Disturbance;
 use pouch_sim::run::open_loop::simulate_open_loop_batch;
 
-use crate::data::{Recording, noise_sd, quantum};
-use crate::quantization::Channel;
+use crate::recording::data::{Recording, noise_sd, quantum};
+use crate::recording::quantization::Channel;
 
 /// Integrator step for fits, s. Against 0.1 ms steps on the shared step test, 1 ms steps are
 /// off by at most 2.6e-5 mm and 0.02 mbar (measured). 2 ms steps (2.3e-4 mm) are 30 % faster
@@ -285,7 +285,7 @@ impl FitProblem {
         out
     }
 
-    /// The channels of the residual vector with their error model ([`crate::quantization`]):
+    /// The channels of the residual vector with their error model ([`crate::recording::quantization`]):
     /// each channel's step `q` from its data, its white-noise sd `√(w² − q²/12)` (none where
     /// the weight is the quantization floor), and as its true values the simulations `sims`
     /// at the estimate.

@@ -21,7 +21,7 @@
 //! a step or two, where it is poor the global moves are rejected and the stretch moves remain
 //! (the acceptance of each kind is reported).
 //!
-//! [`crate::diagnostics`] measures the chains (acceptance, R̂, effective sample size).
+//! [`crate::mcmc::diagnostics`] measures the chains (acceptance, R̂, effective sample size).
 
 use pouch_sim::random::rng::{SeededRng, seeded};
 use rand::{Rng, RngExt};
@@ -231,7 +231,7 @@ pub fn sample(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::diagnostics::Diagnostics;
+    use crate::mcmc::diagnostics::Diagnostics;
 
     /// Starting points spread around `centre` (a small ball: the ensemble must find the
     /// density's own shape).

@@ -1,11 +1,11 @@
 //! `pouch-id simulate`: a synthetic step recording as a command — its flags
 //! ([`SimulateArgs`]), the checks of the steps, rate and length ([`parse_steps`]), the
-//! recording ([`crate::synth::step_recording`]) and its file.
+//! recording ([`crate::recording::synth::step_recording`]) and its file.
 
 use std::path::PathBuf;
 
-use crate::cli::{IdError, check_file_destination, read_params, write_file};
-use crate::synth::{SENSOR_RANGE_MBAR, StepTest, step_recording};
+use crate::command::cli::{IdError, check_file_destination, read_params, write_file};
+use crate::recording::synth::{SENSOR_RANGE_MBAR, StepTest, step_recording};
 
 /// The flags of `pouch-id simulate`.
 #[derive(clap::Args, Debug, Clone)]

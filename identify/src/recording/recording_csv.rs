@@ -3,12 +3,12 @@
 //! points), every row's field count checked against the header's, then read by polars as text
 //! columns; columns found by name with their unit ([`normalized_header`], `t_s`, `x_mm`,
 //! `p1_cmd_mbar`; units s, ms, m, mm, um, Pa, kPa, mbar, bar) and their cells parsed into SI
-//! numbers. Every error names the file line as written. [`crate::data`] checks what the
+//! numbers. Every error names the file line as written. [`crate::recording::data`] checks what the
 //! numbers mean.
 
 use polars::prelude::{CsvReadOptions, DataFrame, DataType, SerReader};
 
-use crate::data::DataError;
+use crate::recording::data::DataError;
 
 /// A recording's text as a table of text columns, with the file line of each data row.
 pub(crate) struct CsvTable {

@@ -1,7 +1,7 @@
-//! Profile-likelihood intervals of the fit ([`crate::fit`], its step 3).
+//! Profile-likelihood intervals of the fit ([`crate::estimate::fit`], its step 3).
 //!
 //! For parameter `k`, fix `θ_k` at values stepped out from the optimum θ* (first `2 se`, then
-//! doubling) and re-fit the others (LM, [`crate::fit::local_fit`]), each re-fit started from a
+//! doubling) and re-fit the others (LM, [`crate::estimate::fit::local_fit`]), each re-fit started from a
 //! linear predictor along the profile (the covariance's `C_jk/C_kk`, then the last two optima);
 //! `Δχ² = 2 (cost − cost*) / s²_k`. The 95 % interval ends where `Δχ²` crosses
 //! [`CHI2_95`] (χ²₁ at 95 %), located by regula falsi (Illinois) to `|Δχ² − 3.84| < 0.01`.
@@ -11,8 +11,8 @@
 
 use std::sync::Mutex;
 
-use crate::fit::{CHI2_95, FIT_TOL, FOLLOW_LIMIT, local_fit, log_bounds};
-use crate::problem::{FitProblem, SimFailure};
+use crate::estimate::fit::{CHI2_95, FIT_TOL, FOLLOW_LIMIT, local_fit, log_bounds};
+use crate::estimate::problem::{FitProblem, SimFailure};
 
 /// A profile interval, whether each side closed, and the points evaluated `(θ_k, Δχ²)`.
 pub(crate) type Profile = ([f64; 2], [bool; 2], Vec<(f64, f64)>);

@@ -15,7 +15,7 @@
 //! for `σ ≳ q/2`. With `cos(a − b) = cos a cos b + sin a sin b` the information sandwich
 //! `B = Jᵀ Σ J` costs `O(K m n)` for `K` terms ([`error_sandwich`]), never the `m × m` matrix.
 //! The estimate's covariance is then `H⁻¹ B H⁻¹` with `H = JᵀJ` (the weighted residuals' white
-//! model gives `B = H`): [`crate::fit`] uses its diagonal against `H⁻¹`'s to widen each
+//! model gives `B = H`): [`crate::estimate::fit`] uses its diagonal against `H⁻¹`'s to widen each
 //! parameter's profile interval.
 
 use nalgebra::DMatrix;

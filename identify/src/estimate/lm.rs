@@ -24,7 +24,7 @@ use argmin::core::{
 };
 use nalgebra::{DMatrix, DVector};
 
-use crate::problem::{FitProblem, SimFailure};
+use crate::estimate::problem::{FitProblem, SimFailure};
 
 /// Residuals and their forward-difference Jacobian: what the solver needs of a problem
 /// ([`FitProblem`], or a known-answer problem in the tests).

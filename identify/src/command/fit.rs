@@ -1,17 +1,19 @@
 //! `pouch-id fit`: its flags ([`FitArgs`]); the checks of every destination before any work
-//! (fit file, posterior samples beside it, report folder); the fit ([`crate::fit`]), its
-//! report ([`crate::report`]), posterior samples ([`crate::posterior`]) and fit file
-//! ([`crate::cli::fit_toml`]); and what is printed ([`FitRun::json`], [`FitRun::table`]).
+//! (fit file, posterior samples beside it, report folder); the fit ([`crate::estimate::fit`]), its
+//! report ([`crate::output::report`]), posterior samples ([`crate::mcmc::posterior`]) and fit file
+//! ([`crate::command::cli::fit_toml`]); and what is printed ([`FitRun::json`], [`FitRun::table`]).
 
 use std::path::PathBuf;
 
-use crate::cli::{
+use crate::command::cli::{
     FitOptions, IdError, check_file_destination, fit_table, fit_toml, run_fit, write_file,
 };
-use crate::fit::FitResult;
-use crate::posterior::{Posterior, check_posterior_options, posterior_file, sample_posterior};
-use crate::problem::FitProblem;
-use crate::report::write_parquet_file;
+use crate::estimate::fit::FitResult;
+use crate::estimate::problem::FitProblem;
+use crate::mcmc::posterior::{
+    Posterior, check_posterior_options, posterior_file, sample_posterior,
+};
+use crate::output::report::write_parquet_file;
 
 /// The flags of `pouch-id fit`.
 #[derive(clap::Args, Debug, Clone)]
@@ -51,7 +53,7 @@ pub struct FitArgs {
     #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "4000")]
     pub posterior: Option<usize>,
     /// Walkers of the posterior's ensemble (even, at least 4).
-    #[arg(long, default_value_t = crate::posterior::DEFAULT_WALKERS)]
+    #[arg(long, default_value_t = crate::mcmc::posterior::DEFAULT_WALKERS)]
     pub walkers: usize,
     /// Write overlay and profile plots and the residuals (Parquet) into this folder.
     #[arg(long)]
@@ -144,8 +146,8 @@ pub fn fit_command(args: &FitArgs, progress: bool) -> Result<FitRun, IdError> {
     let posterior_path = args.check_destinations()?;
     let (problem, result) = run_fit(&args.options())?;
     if let Some(d) = &args.report {
-        crate::report::check_report(&problem, &result, d, args.force)?;
-        crate::report::write_report(&problem, &result, d, args.force)?;
+        crate::output::report::check_report(&problem, &result, d, args.force)?;
+        crate::output::report::write_report(&problem, &result, d, args.force)?;
     }
     let posterior = match (args.posterior, posterior_path) {
         (Some(n), Some(p)) => {
@@ -191,7 +193,7 @@ fn draw_posterior(
         .frame()
         .map_err(|e| IdError::write_other(path, e.to_string()))?;
     let recordings: Vec<String> = problem.recordings.iter().map(|r| r.path.clone()).collect();
-    let provenance = crate::provenance::provenance(
+    let provenance = crate::output::provenance::provenance(
         "posterior",
         &recordings,
         serde_json::json!({
