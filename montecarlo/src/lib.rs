@@ -1,16 +1,21 @@
 //! # pouch-montecarlo — the library behind `pouch-mc`
 //!
-//! - `pouch-mc [run] --samples N STUDY`: every controller on N sampled plants ([`uncertainty`],
-//!   [`runner`], [`stats`], [`tables`], [`plots`], [`study_run`], the study file read once:
-//!   [`study_source`]); `merge` joins shards
-//!   ([`merge`]); output folders are locked, committed by their manifest ([`folder`]) and
-//!   checkpointed for `--resume` ([`checkpoint`]);
+//! The folders are the layers: [`sampling`] (what a sample is drawn from) → [`study`] (a
+//! Monte-Carlo study end to end) and [`map`] (gain maps), [`trace`] (one run), [`tune`] and
+//! [`sensitivity`], all writing through [`output`].
+//!
+//! - `pouch-mc [run] --samples N STUDY`: every controller on N sampled plants
+//!   ([`sampling::uncertainty`], [`study::runner`], [`study::run`], the study file read once:
+//!   [`study::source`]); summaries streamed from disk ([`study::streaming_stats`],
+//!   [`study::radix_select`], [`study::runs_stream`]; in memory: [`study::stats`]); `merge`
+//!   joins shards ([`study::merge`]); output folders are locked, committed by their manifest
+//!   ([`output::folder`]) and checkpointed for `--resume` ([`study::checkpoint`]); tables and
+//!   plots in [`output::tables`], [`output::plots`];
 //! - the same command on a study with `[sweep]`: a gain-limit map over gains and digital knobs
-//!   ([`sweep`], [`gain_map`] with its cells [`gain_map_cell`] and outputs [`gain_map_output`],
-//!   [`gain_limits`], [`heatmap`]);
+//!   ([`map::sweep`], [`map::gain_map`] with its cells [`map::cell`], runs `map::runs` and
+//!   outputs [`map::output`], [`map::gain_limits`], [`map::heatmap`]);
 //! - `pouch-mc trace`: one nominal run's (or one replayed sample's) time series, §7 metrics and
-//!   §8 bound ([`trace`],
-//!   [`report`]);
+//!   §8 bound ([`trace::run`], [`trace::report`]);
 //! - `pouch-mc tune`: robust gains for the study's rig, validated on fresh samples ([`tune`]).
 //! - `pouch-mc sensitivity STUDY`: Sobol' indices of each controller's errors and failures over
 //!   the study's uncertain inputs ([`sensitivity`]);

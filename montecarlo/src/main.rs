@@ -32,7 +32,7 @@ struct RunArgs {
     /// The study file (TOML). One per run: more are refused with a message that says so.
     #[arg(value_name = "STUDY")]
     studies: Vec<PathBuf>,
-    /// Samples of the whole study (every controller runs on each); with [sweep], per cell.
+    /// Samples of the whole study (every controller runs on each); with `[sweep]`, per cell.
     #[arg(long, default_value_t = 1000)]
     samples: u64,
     /// Output folder (default: results/<study name>).

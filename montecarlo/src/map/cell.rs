@@ -1,4 +1,4 @@
-//! One cell of a gain-limit map: what each of its runs leaves behind ([`RunRecord`]), and the
+//! One cell of a gain-limit map: what each of its runs leaves behind (`RunRecord`), and the
 //! cell's figures from them ([`CellSummary`]): the status counts ([`pouch_sim::analysis::classify`]), the
 //! fraction ok with its 95 % Clopper–Pearson interval, p50 and p95 of the RMSE over the runs
 //! that did not diverge, the median dominant frequency of the oscillating runs, the median RMS

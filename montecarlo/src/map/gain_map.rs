@@ -16,7 +16,7 @@
 //! place at the end; an interrupted map keeps the cells that finished.
 //!
 //! This file holds the map as a whole ([`run_map`], [`MapResult`], [`MapProvenance`]); a cell's
-//! figures are [`crate::map::cell`], the runs [`crate::map::runs`], the tables,
+//! figures are [`crate::map::cell`], the runs `crate::map::runs`, the tables,
 //! printouts and folder [`crate::map::output`].
 
 use std::sync::atomic::AtomicBool;

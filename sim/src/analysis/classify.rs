@@ -52,7 +52,7 @@ pub struct ClassifySettings {
     pub command_rms_mbar: f64,
     /// Share of the time after `t_on` at a clamp above which a run is saturated [0.25].
     pub saturation_share: f64,
-    /// Harmonics of a periodic reference or disturbance removed as forced response [3].
+    /// Harmonics of a periodic reference or disturbance removed as forced response \[3\].
     pub harmonics: u32,
     /// RMSE, as a share of the reference's RMS, above which a run tracks poorly [0.3].
     pub tracking_share: f64,
