@@ -133,7 +133,8 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(Provenance, Vec<Shard>), McError> {
     let seen: Vec<u64> = shards.iter().map(|s| s.0).collect();
     if seen != (0..n).collect::<Vec<_>>() {
         return Err(McError::Merge(format!(
-            "shards {seen:?} given; need each of 0..{n} exactly once"
+            "shards {seen:?} given; need each of 0 to {} exactly once",
+            n - 1
         )));
     }
     Ok((first, shards.into_iter().map(|s| s.1).collect()))

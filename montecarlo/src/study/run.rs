@@ -151,7 +151,8 @@ impl RunOptions {
         if in_this_run > MAX_SAMPLES_PER_RUN {
             return Err(McError::Usage(format!(
                 "--samples {} puts {in_this_run} samples in one process; at most \
-                 {MAX_SAMPLES_PER_RUN} (memory grows with them): split the study with --shard K/N \
+                 {MAX_SAMPLES_PER_RUN} (a run that size computes for hours, and its checkpoint state and Parquet \
+                 footer grow by a few bytes a sample): split the study with --shard K/N \
                  and merge the shards",
                 self.samples
             )));
