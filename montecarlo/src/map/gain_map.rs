@@ -30,8 +30,9 @@ use crate::McError;
 use crate::map::gain_limits::{GainLimit, gain_limits};
 use crate::map::runs::MapRuns;
 use crate::map::sweep::Sweep;
+use crate::output::origin::Origin;
 use crate::sampling::uncertainty::{DrawError, Sampler, Uncertainty};
-use crate::study::run::{RunOptions, sha256_hex, thread_pool};
+use crate::study::run::{RunOptions, thread_pool};
 use crate::study::runner::progress_bar;
 use crate::study::source::StudySource;
 
@@ -61,18 +62,9 @@ pub struct MapResult {
 /// Where a map's numbers came from.
 #[derive(Debug, Clone, Serialize)]
 pub struct MapProvenance {
-    /// `pouch-mc`.
-    pub tool: String,
-    /// Its version.
-    pub version: String,
-    /// The study file as given.
-    pub study: String,
-    /// SHA-256 of the study file.
-    pub study_sha256: String,
-    /// Master seed.
-    pub seed: u64,
-    /// The generator behind it ([`pouch_sim::random::rng::RNG_NAME`]).
-    pub rng: String,
+    /// Tool, version, study file and its SHA-256, seed and generator.
+    #[serde(flatten)]
+    pub origin: Origin,
     /// Samples per cell.
     pub samples: u64,
     /// Cells of the whole map.
@@ -148,12 +140,7 @@ pub fn run_map(
     progress.finish_and_clear();
     let limits = gain_limits(&sweep, &summaries);
     let provenance = MapProvenance {
-        tool: "pouch-mc".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        study: name,
-        study_sha256: sha256_hex(text.as_bytes()),
-        seed,
-        rng: crate::study::run::rng_name(),
+        origin: Origin::new("pouch-mc", &name, &text, seed),
         samples: n,
         cells: cells.len(),
         cells_done: summaries.len(),

@@ -540,12 +540,7 @@ mod tests {
             cells,
             limits: Vec::new(),
             provenance: MapProvenance {
-                tool: "pouch-mc".into(),
-                version: "0".into(),
-                study: "m.toml".into(),
-                study_sha256: String::new(),
-                seed: 1,
-                rng: crate::study::run::rng_name(),
+                origin: crate::output::origin::Origin::new("pouch-mc", "m.toml", "", 1),
                 samples: n,
                 cells: 0,
                 cells_done: 0,

@@ -223,7 +223,7 @@ pub fn to_table(r: &MapResult, out: &str) -> String {
     let p = &r.provenance;
     s.push_str(&format!(
         "{}: {} cells × {} samples{} in {:.1} s → {out}\n",
-        p.study,
+        p.origin.study,
         p.cells_done,
         p.samples,
         if p.complete { "" } else { " (INTERRUPTED)" },

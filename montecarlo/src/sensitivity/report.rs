@@ -78,7 +78,7 @@ fn headline(r: &SensitivityResult, out: &str) -> String {
     format!(
         "pouch-mc sensitivity: {} -> {out}\n{what}N = {} base points x {} = {} runs of {} \
          ({} done{}), {} inputs, seed {}, {:.1} s\n",
-        p.run.study,
+        p.run.origin.study,
         p.base_samples,
         p.factors.len() + 2,
         p.run.samples,
@@ -93,7 +93,7 @@ fn headline(r: &SensitivityResult, out: &str) -> String {
             ", INTERRUPTED: indices over the complete base points"
         },
         p.factors.len(),
-        p.run.seed,
+        p.run.origin.seed,
         r.seconds
     )
 }

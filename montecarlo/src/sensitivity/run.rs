@@ -30,14 +30,13 @@ use super::inputs::{DISTURBANCE, Inputs, NOISE, Settings};
 use super::screening::{Screening, screening};
 use crate::McError;
 use crate::output::folder::ResultFolder;
+use crate::output::origin::Origin;
 use crate::output::tables::{self, RunsWriter};
 use crate::output::write::Staging;
 use crate::sampling::uncertainty::{
     Draw, DrawError, Sampler, Uncertainty, sample_seed, splitmix64,
 };
-use crate::study::run::{
-    Provenance, RunOptions, polars_err, read_study, sha256_hex, shard_range, thread_pool,
-};
+use crate::study::run::{Provenance, RunOptions, polars_err, read_study, shard_range, thread_pool};
 use crate::study::runner::{RunError, SampleResult, progress_bar, run_draws};
 
 /// The outputs whose indices are computed, by name.
@@ -267,13 +266,8 @@ pub fn run_sensitivity(
     let study = &p.study;
     let mut provenance = SensitivityProvenance {
         run: Provenance {
-            tool: "pouch-mc".into(),
-            version: env!("CARGO_PKG_VERSION").into(),
-            study: name.clone(),
-            study_sha256: sha256_hex(p.text.as_bytes()),
+            origin: Origin::new("pouch-mc", &name, &p.text, p.seed),
             study_text: p.text.clone(),
-            seed: p.seed,
-            rng: crate::study::run::rng_name(),
             samples: p.design.runs(),
             shard: opts.run.shard.map(|(k, n)| [k, n]),
             first_sample: runs.start,
@@ -509,12 +503,12 @@ pub fn merge_sensitivity(
             manifest.display()
         ))
     })?;
-    let study = Study::from_str(&first.study_text, &first.study)?;
+    let study = Study::from_str(&first.study_text, &first.origin.study)?;
     let p = prepare_text(
         study,
         first.study_text.clone(),
         sp.base_samples,
-        Some(first.seed),
+        Some(first.origin.seed),
         Some(sp.bootstrap),
     )?;
     if p.factor_records() != sp.factors {

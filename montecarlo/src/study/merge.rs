@@ -93,9 +93,9 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(Provenance, Vec<Shard>), McError> {
     for d in dirs {
         let m = read_manifest(d)?;
         let here = d.display();
-        let same = m.study_sha256 == first.study_sha256
-            && m.seed == first.seed
-            && m.rng == first.rng
+        let same = m.origin.study_sha256 == first.origin.study_sha256
+            && m.origin.seed == first.origin.seed
+            && m.origin.rng == first.origin.rng
             && m.samples == first.samples
             && m.parameters == first.parameters
             && m.controllers == first.controllers;
@@ -232,7 +232,7 @@ pub fn merge(
     }
     let mut folder = ResultFolder::open(out, force)?;
     folder.notes.iter().for_each(|n| note(n));
-    let study = Study::from_str(&first.study_text, &first.study)?;
+    let study = Study::from_str(&first.study_text, &first.origin.study)?;
     let runs = RunsFiles::new(
         shards.iter().map(|s| s.dir.join("runs.parquet")).collect(),
         nc,

@@ -65,7 +65,7 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
         })
         .collect();
     json!({
-        "study": p.study, "study_sha256": p.study_sha256, "seed": p.seed, "samples": p.samples,
+        "study": p.origin.study, "study_sha256": p.origin.study_sha256, "seed": p.origin.seed, "samples": p.samples,
         "shard": p.shard, "samples_done": p.samples_done, "complete": p.complete,
         "seconds": r.seconds, "merged_shards": r.merged_shards, "out": out,
         "controllers": controllers, "paired": paired, "warnings": p.warnings,
@@ -88,13 +88,13 @@ fn title_line(r: &StudyResult) -> String {
     let p = &r.provenance;
     format!(
         "study {}: {} of {} samples{}, seed {}, {}{}\n\n",
-        p.study,
+        p.origin.study,
         p.samples_done,
         p.end_sample - p.first_sample,
         p.shard
             .map(|[k, n]| format!(" (shard {k}/{n})"))
             .unwrap_or_default(),
-        p.seed,
+        p.origin.seed,
         if r.merged_shards > 0 {
             format!("merged from {} shards", r.merged_shards)
         } else {

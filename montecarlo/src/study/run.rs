@@ -17,6 +17,7 @@ use pouch_sim::config::study::Study;
 
 use crate::McError;
 use crate::output::folder::{ResultFolder, read_manifest};
+use crate::output::origin::Origin;
 use crate::output::tables;
 use crate::sampling::uncertainty::{Sampler, Uncertainty};
 use crate::study::checkpoint::{Checkpoint, RunIdentity};
@@ -52,22 +53,11 @@ pub const OUTPUTS: [&str; 4] = [
 /// Where a run's numbers came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
-    /// `pouch-mc`.
-    pub tool: String,
-    /// Its version.
-    pub version: String,
-    /// The study file as given.
-    pub study: String,
-    /// SHA-256 of the study file.
-    pub study_sha256: String,
+    /// Tool, version, study file and its SHA-256, seed and generator.
+    #[serde(flatten)]
+    pub origin: Origin,
     /// The study text (so that shards can be merged anywhere).
     pub study_text: String,
-    /// Master seed.
-    pub seed: u64,
-    /// The generator behind the seed ([`pouch_sim::random::rng::RNG_NAME`]; a manifest without it was
-    /// drawn by the same one, rand 0.10's `StdRng`).
-    #[serde(default = "rng_name")]
-    pub rng: String,
     /// Samples of the whole study.
     pub samples: u64,
     /// `[k, n]` for shard k of n (0-based), or none for the whole study.
@@ -91,11 +81,6 @@ pub struct Provenance {
     /// samples').
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub from_fit: Option<crate::sampling::uncertainty::FitProvenance>,
-}
-
-/// The name of the generator behind every seed, as manifests record it.
-pub fn rng_name() -> String {
-    pouch_sim::random::rng::RNG_NAME.into()
 }
 
 /// Options of `run`.
@@ -176,12 +161,12 @@ impl Provenance {
     /// What makes two runs the same run (for `--resume`).
     pub fn identity(&self) -> RunIdentity {
         RunIdentity {
-            study: self.study.clone(),
-            study_sha256: self.study_sha256.clone(),
-            seed: self.seed,
+            study: self.origin.study.clone(),
+            study_sha256: self.origin.study_sha256.clone(),
+            seed: self.origin.seed,
             samples: self.samples,
             shard: self.shard,
-            version: self.version.clone(),
+            version: self.origin.version.clone(),
         }
     }
 }
@@ -298,13 +283,8 @@ pub fn run_study(
     }
     let seed = opts.seed.unwrap_or(study.run.seed);
     let provenance = Provenance {
-        tool: "pouch-mc".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        study: name.clone(),
-        study_sha256: sha256_hex(text.as_bytes()),
+        origin: Origin::new("pouch-mc", &name, &text, seed),
         study_text: text.clone(),
-        seed,
-        rng: rng_name(),
         samples: opts.samples,
         shard: opts.shard.map(|(k, n)| [k, n]),
         first_sample: range.start,
@@ -398,9 +378,9 @@ fn run_checkpointed(
     interrupt: &AtomicBool,
     started: Instant,
 ) -> Result<StudyResult, McError> {
-    let name = provenance.study.clone();
+    let name = provenance.origin.study.clone();
     let range = provenance.first_sample..provenance.end_sample;
-    let sampler = Sampler::new(&study, unc, provenance.seed, opts.samples);
+    let sampler = Sampler::new(&study, unc, provenance.origin.seed, opts.samples);
     let pool = thread_pool(opts.threads)?;
     let nc = study.controllers.len();
     let columns = unc.columns();

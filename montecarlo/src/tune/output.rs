@@ -258,8 +258,8 @@ pub fn best_toml(r: &TuneResult) -> String {
     let _ = writeln!(
         s,
         "# pouch-mc tune of {} (sha256 {}): minimise the {} RMSE subject to the lower end of the {} % Clopper–Pearson interval of the fraction ok ≥ {}",
-        p.study,
-        &p.study_sha256[..12],
+        p.origin.study,
+        &p.origin.study_sha256[..12],
         p.objective,
         100.0 * p.confidence,
         p.min_fraction_ok
@@ -268,7 +268,7 @@ pub fn best_toml(r: &TuneResult) -> String {
         s,
         "# search: {} samples (seed {}), up to {} candidates per controller; figures below: {} fresh samples (seed {}){}",
         p.samples,
-        p.seed,
+        p.origin.seed,
         p.budget,
         p.validation_samples,
         p.validation_seed,

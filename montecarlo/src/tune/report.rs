@@ -84,7 +84,7 @@ pub fn to_table(r: &TuneResult, out: &str) -> String {
     let mut s = format!(
         "{}: tuned on {} samples, validated on {} fresh ones, in {:.1} s{} → {out}\n\
          objective: {} RMSE; constraint: lower end of the {} % Clopper–Pearson interval of the fraction ok ≥ {}\n",
-        p.study,
+        p.origin.study,
         p.samples,
         p.validation_samples,
         r.seconds,

@@ -26,8 +26,9 @@ use pouch_sim::controller::ControllerSpec;
 use pouch_sim::run::closed_loop::{RunOutcome, Scenario};
 
 use crate::McError;
+use crate::output::origin::Origin;
 use crate::sampling::uncertainty::{Draw, Sampler, Uncertainty, splitmix64};
-use crate::study::run::{read_study, sha256_hex, thread_pool};
+use crate::study::run::{read_study, thread_pool};
 use crate::study::runner::{progress_bar, run_on_draws};
 use crate::study::stats::{Figures, PairedSummary, RunFigures};
 use crate::tune::objective::{CandidateFigures, least_samples};
@@ -176,18 +177,10 @@ impl ControllerResult {
 /// Where a tuning's numbers came from.
 #[derive(Debug, Clone, Serialize)]
 pub struct TuneProvenance {
-    /// `pouch-mc tune`.
-    pub tool: String,
-    /// Its version.
-    pub version: String,
-    /// The study file as given.
-    pub study: String,
-    /// SHA-256 of the study file.
-    pub study_sha256: String,
-    /// Master seed of the search samples.
-    pub seed: u64,
-    /// The generator behind the seeds ([`pouch_sim::random::rng::RNG_NAME`]).
-    pub rng: String,
+    /// Tool, version, study file and its SHA-256, the search samples' master seed and
+    /// generator.
+    #[serde(flatten)]
+    pub origin: Origin,
     /// Samples per candidate.
     pub samples: u64,
     /// Seed of the validation samples.
@@ -513,12 +506,7 @@ pub fn run_tune(
     }
     progress.finish_and_clear();
     let provenance = TuneProvenance {
-        tool: "pouch-mc tune".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        study: name,
-        study_sha256: sha256_hex(text.as_bytes()),
-        seed,
-        rng: crate::study::run::rng_name(),
+        origin: Origin::new("pouch-mc tune", &name, &text, seed),
         samples: opts.samples,
         validation_seed: vseed,
         validation_samples: validation_n,
