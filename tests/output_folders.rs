@@ -338,9 +338,12 @@ fn sigterm_commits_what_finished_and_resume_completes_it() {
     assert!(stderr(&r).contains("the study file"), "{}", stderr(&r));
     assert_eq!(files(&out), before);
     s.resume_equals_reference(&out, "after SIGTERM");
-    // Resuming a finished run changes nothing and reports it.
-    let r = run(&s.args(o, &["--resume"]));
+    // Resuming a finished run changes nothing and says so (a note, silenced by --quiet).
+    let mut a = s.args(o, &["--resume"]);
+    a.retain(|x| *x != "--quiet");
+    let r = run(&a);
     ok(&r);
+    assert!(stderr(&r).contains("nothing ran"), "{}", stderr(&r));
     assert_eq!(files(&out), s.reference);
     std::fs::remove_dir_all(&s.dir).unwrap();
 }

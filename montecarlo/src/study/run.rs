@@ -265,6 +265,45 @@ pub fn run_study(
     let crate::study::source::StudySource { name, text, study } = source;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
     opts.check_counts()?;
+    let range = checked_shard_range(opts)?;
+    let seed = opts.seed.unwrap_or(study.run.seed);
+    let provenance = Provenance::of_run(&name, &text, seed, &study, &unc, opts, range.clone());
+    // Opened without refusing earlier results: what to say about them depends on the
+    // checkpoint beside them.
+    let mut folder = ResultFolder::open(&opts.out, true)?;
+    folder.notes.iter().for_each(|n| (opts.note)(n));
+    let started = Instant::now();
+    let mut checkpoint = match open_checkpoint(&folder, opts, provenance.identity(), &range)? {
+        Resume::From(cp) => cp,
+        Resume::Complete(earlier) => {
+            (opts.note)(&format!(
+                "{}: this run already finished ({} samples); nothing ran, its summary is read \
+                 back from the folder",
+                opts.out.display(),
+                earlier.samples_done
+            ));
+            return reread(study, &folder, *earlier, started);
+        }
+    };
+    checkpoint.verify(study.controllers.len())?;
+    let resumed = checkpoint.done_until() > range.start;
+    let result = run_checkpointed(
+        study,
+        &unc,
+        opts,
+        provenance,
+        &mut folder,
+        &mut checkpoint,
+        interrupt,
+        started,
+    );
+    settle_checkpoint(&result, &checkpoint, opts, range.start, resumed)?;
+    result
+}
+
+/// This process's sample range: all of them, or shard K of N (refused when empty or when
+/// K ≥ N).
+fn checked_shard_range(opts: &RunOptions) -> Result<std::ops::Range<u64>, McError> {
     if let Some((k, n)) = opts.shard
         && (n == 0 || k >= n)
     {
@@ -281,88 +320,104 @@ pub fn run_study(
             opts.samples
         )));
     }
-    let seed = opts.seed.unwrap_or(study.run.seed);
-    let provenance = Provenance {
-        origin: Origin::new("pouch-mc", &name, &text, seed),
-        study_text: text.clone(),
-        samples: opts.samples,
-        shard: opts.shard.map(|(k, n)| [k, n]),
-        first_sample: range.start,
-        end_sample: range.end,
-        samples_done: 0,
-        complete: false,
-        controllers: study
-            .controllers
-            .iter()
-            .map(|c| c.kind().id().to_string())
-            .collect(),
-        parameters: unc.columns(),
-        warnings: crate::study::warnings::study_warnings(&study, &unc, opts.samples),
-        from_fit: unc.fit.as_ref().map(|f| f.provenance.clone()),
-    };
-    // Opened without refusing earlier results: what to say about them depends on the
-    // checkpoint beside them.
-    let mut folder = ResultFolder::open(&opts.out, true)?;
-    folder.notes.iter().for_each(|n| (opts.note)(n));
-    let started = Instant::now();
-    let identity = provenance.identity();
-    let mut checkpoint = if opts.resume {
-        match resume_point(&folder, &identity)? {
-            Resume::From(cp) => cp,
-            Resume::Complete(earlier) => return reread(study, &folder, *earlier, started),
+    Ok(range)
+}
+
+impl Provenance {
+    /// The provenance of a run of `study` (file `name`, text `text`) over the samples `range`,
+    /// before any of them ran.
+    fn of_run(
+        name: &str,
+        text: &str,
+        seed: u64,
+        study: &Study,
+        unc: &Uncertainty,
+        opts: &RunOptions,
+        range: std::ops::Range<u64>,
+    ) -> Self {
+        Provenance {
+            origin: Origin::new("pouch-mc", name, text, seed),
+            study_text: text.into(),
+            samples: opts.samples,
+            shard: opts.shard.map(|(k, n)| [k, n]),
+            first_sample: range.start,
+            end_sample: range.end,
+            samples_done: 0,
+            complete: false,
+            controllers: study
+                .controllers
+                .iter()
+                .map(|c| c.kind().id().to_string())
+                .collect(),
+            parameters: unc.columns(),
+            warnings: crate::study::warnings::study_warnings(study, unc, opts.samples),
+            from_fit: unc.fit.as_ref().map(|f| f.provenance.clone()),
         }
-    } else {
-        if Checkpoint::exists(&opts.out) {
-            if !opts.force {
-                let done = Checkpoint::open(&opts.out)
-                    .map(|cp| format!(" ({} samples done)", cp.done_until() - range.start))
-                    .unwrap_or_default();
-                return Err(McError::Usage(format!(
-                    "{}: holds the checkpoint of an interrupted run{done}; pass --resume to \
-                     continue it, or --force to start over",
-                    opts.out.display()
-                )));
-            }
-            Checkpoint::discard(&opts.out)?;
+    }
+}
+
+/// The checkpoint to run from: the interrupted run's with `--resume` (or the finished run's
+/// results, to read back), else a new one — refused over an interrupted run's checkpoint or
+/// earlier results unless `--force`.
+fn open_checkpoint(
+    folder: &ResultFolder,
+    opts: &RunOptions,
+    identity: RunIdentity,
+    range: &std::ops::Range<u64>,
+) -> Result<Resume, McError> {
+    if opts.resume {
+        return resume_point(folder, &identity);
+    }
+    if Checkpoint::exists(&opts.out) {
+        if !opts.force {
+            let done = Checkpoint::open(&opts.out)
+                .map(|cp| format!(" ({} samples done)", cp.done_until() - range.start))
+                .unwrap_or_default();
+            return Err(McError::Usage(format!(
+                "{}: holds the checkpoint of an interrupted run{done}; pass --resume to \
+                 continue it, or --force to start over",
+                opts.out.display()
+            )));
         }
-        if !opts.force
-            && let Some(f) = folder.earlier().first()
-        {
-            return Err(McError::OutputExists {
-                path: opts.out.join(f).display().to_string(),
-            });
-        }
-        Checkpoint::start(&opts.out, identity, range.start)?
-    };
-    checkpoint.verify(study.controllers.len())?;
-    let resumed = checkpoint.done_until() > range.start;
-    let result = run_checkpointed(
-        study,
-        &unc,
-        opts,
-        provenance,
-        &mut folder,
-        &mut checkpoint,
-        interrupt,
-        started,
-    );
-    match &result {
+        Checkpoint::discard(&opts.out)?;
+    }
+    if !opts.force
+        && let Some(f) = folder.earlier().first()
+    {
+        return Err(McError::OutputExists {
+            path: opts.out.join(f).display().to_string(),
+        });
+    }
+    Ok(Resume::From(Checkpoint::start(
+        &opts.out,
+        identity,
+        range.start,
+    )?))
+}
+
+/// After the run: a finished run's checkpoint is removed; a failure of the machine (a full
+/// disk…) after samples finished keeps them for `--resume`; anything else leaves nothing of
+/// a run that started here.
+fn settle_checkpoint(
+    result: &Result<StudyResult, McError>,
+    checkpoint: &Checkpoint,
+    opts: &RunOptions,
+    first: u64,
+    resumed: bool,
+) -> Result<(), McError> {
+    match result {
         Ok(r) if r.provenance.complete => Checkpoint::discard(&opts.out)?,
         Ok(_) => {}
-        // A failure of the machine (a full disk…) after samples finished keeps them for
-        // `--resume`; anything else leaves nothing of a run that started here.
-        Err(e) if e.exit_code() == 1 && checkpoint.done_until() > range.start => {
-            (opts.note)(&format!(
-                "{}: the {} finished samples are kept; `--resume` continues once the cause \
-                 is fixed",
-                opts.out.display(),
-                checkpoint.done_until() - range.start
-            ))
-        }
+        Err(e) if e.exit_code() == 1 && checkpoint.done_until() > first => (opts.note)(&format!(
+            "{}: the {} finished samples are kept; `--resume` continues once the cause \
+             is fixed",
+            opts.out.display(),
+            checkpoint.done_until() - first
+        )),
         Err(_) if !resumed => Checkpoint::discard(&opts.out)?,
         Err(_) => {}
     }
-    result
+    Ok(())
 }
 
 /// Runs the samples after the checkpoint's, checkpointing each chunk, and commits the results
