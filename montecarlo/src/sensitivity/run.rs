@@ -13,6 +13,7 @@
 //! `ok` (1 for a run whose status is `ok`, else 0: its indices apportion the variance of the
 //! failure indicator, whose mean is the fraction ok).
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
@@ -250,83 +251,23 @@ pub fn run_sensitivity(
         return Err(McError::Usage("--threads must be at least 1".into()));
     }
     let per = p.design.runs_per_point();
-    let points = shard_range(p.design.points, opts.run.shard);
-    if let Some((k, n)) = opts.run.shard
-        && points.is_empty()
-    {
-        return Err(McError::Usage(format!(
-            "--shard {k}/{n} holds none of the {} base points: use at most as many shards as \
-             points",
-            p.design.points
-        )));
-    }
-    let runs = points.start * per..points.end * per;
+    let runs = checked_runs(&p, opts.run.shard)?;
     let mut folder = ResultFolder::open(&opts.run.out, opts.run.force)?;
     folder.notes.iter().for_each(|n| (opts.run.note)(n));
-    let study = &p.study;
-    let mut provenance = SensitivityProvenance {
-        run: Provenance {
-            origin: Origin::new("pouch-mc", &name, &p.text, p.seed),
-            study_text: p.text.clone(),
-            samples: p.design.runs(),
-            shard: opts.run.shard.map(|(k, n)| [k, n]),
-            first_sample: runs.start,
-            end_sample: runs.end,
-            samples_done: runs.end - runs.start,
-            complete: true,
-            controllers: study
-                .controllers
-                .iter()
-                .map(|c| c.kind().id().to_string())
-                .collect(),
-            parameters: p.unc.columns(),
-            warnings: Vec::new(),
-            from_fit: p.unc.fit.as_ref().map(|f| f.provenance.clone()),
-        },
-        analysis: "sensitivity".into(),
-        base_samples: p.design.points,
-        factors: p.factor_records(),
-        bootstrap: p.bootstrap,
-        method: p.method(),
-    };
-    let sampler = Sampler::new(study, &p.unc, p.seed, 0);
-    let draw = |r: u64| p.draw(&sampler, r);
+    let mut provenance = SensitivityProvenance::of_run(&p, &name, opts.run.shard, runs.clone());
     let pool = thread_pool(opts.run.threads)?;
     let mut set = folder.staging();
     let runs_tmp = set.path(RUNS_FILE)?;
-    let mut writer = RunsWriter::new(&runs_tmp, &prov_json(&provenance));
-    let nc = study.controllers.len();
-    let mut values = Values::new(nc, runs.clone());
-    let progress = progress_bar(runs.end - runs.start, opts.run.progress);
-    let columns = p.unc.columns();
-    let interrupted = run_draws(
-        study,
-        &draw,
+    let (values, interrupted) = simulate_into(
+        &p,
+        &name,
+        &provenance,
         runs.clone(),
-        crate::study::runner::CHUNK,
+        &runs_tmp,
         &pool,
-        &progress,
+        opts,
         interrupt,
-        |chunk| {
-            writer.write(&runs_frame(&p, &columns, &chunk)?)?;
-            for s in &chunk {
-                for (c, o) in s.outcomes.iter().enumerate() {
-                    let m = &o.metrics;
-                    values.set(s.draw.index, c, o.status, m.rmse_mm, m.mae_mm, peak(m));
-                }
-            }
-            Ok::<(), polars::prelude::PolarsError>(())
-        },
-    )
-    .map_err(|e| match e {
-        RunError::Draw(d) => McError::Usage(format!("{name}: {d}")),
-        RunError::Sink(e) => polars_err(Path::new(RUNS_FILE))(e),
-    })?;
-    progress.finish_and_clear();
-    let empty = runs_frame(&p, &columns, &[]).map_err(polars_err(Path::new(RUNS_FILE)))?;
-    writer
-        .finish(&empty)
-        .map_err(polars_err(Path::new(RUNS_FILE)))?;
+    )?;
     let done_points = values.complete_points(per);
     if interrupted || done_points * per != runs.end - runs.start {
         // Rewrite the runs file's provenance: the run stopped early.
@@ -343,6 +284,107 @@ pub fn run_sensitivity(
     };
     set.sync(RUNS_FILE)?;
     finish(&p, &mut folder, provenance, rows, set, started, 0)
+}
+
+/// The design's runs this process makes: all, or those of shard K of N's base points (refused
+/// when it holds none).
+fn checked_runs(p: &Prepared, shard: Option<(u64, u64)>) -> Result<Range<u64>, McError> {
+    let per = p.design.runs_per_point();
+    let points = shard_range(p.design.points, shard);
+    if let Some((k, n)) = shard
+        && points.is_empty()
+    {
+        return Err(McError::Usage(format!(
+            "--shard {k}/{n} holds none of the {} base points: use at most as many shards as \
+             points",
+            p.design.points
+        )));
+    }
+    Ok(points.start * per..points.end * per)
+}
+
+impl SensitivityProvenance {
+    /// The provenance of the runs `runs` of `p`'s design (study file `name`), as if they all
+    /// finish.
+    fn of_run(p: &Prepared, name: &str, shard: Option<(u64, u64)>, runs: Range<u64>) -> Self {
+        SensitivityProvenance {
+            run: Provenance {
+                origin: Origin::new("pouch-mc", name, &p.text, p.seed),
+                study_text: p.text.clone(),
+                samples: p.design.runs(),
+                shard: shard.map(|(k, n)| [k, n]),
+                first_sample: runs.start,
+                end_sample: runs.end,
+                samples_done: runs.end - runs.start,
+                complete: true,
+                controllers: p
+                    .study
+                    .controllers
+                    .iter()
+                    .map(|c| c.kind().id().to_string())
+                    .collect(),
+                parameters: p.unc.columns(),
+                warnings: Vec::new(),
+                from_fit: p.unc.fit.as_ref().map(|f| f.provenance.clone()),
+            },
+            analysis: "sensitivity".into(),
+            base_samples: p.design.points,
+            factors: p.factor_records(),
+            bootstrap: p.bootstrap,
+            method: p.method(),
+        }
+    }
+}
+
+/// Simulates the design's runs `runs` on `pool`, writing each chunk's rows to `runs_tmp` and
+/// keeping the outputs the indices need; whether it was interrupted.
+#[allow(clippy::too_many_arguments)]
+fn simulate_into(
+    p: &Prepared,
+    name: &str,
+    provenance: &SensitivityProvenance,
+    runs: Range<u64>,
+    runs_tmp: &Path,
+    pool: &rayon::ThreadPool,
+    opts: &SensitivityOptions,
+    interrupt: &AtomicBool,
+) -> Result<(Values, bool), McError> {
+    let study = &p.study;
+    let sampler = Sampler::new(study, &p.unc, p.seed, 0);
+    let draw = |r: u64| p.draw(&sampler, r);
+    let mut writer = RunsWriter::new(runs_tmp, &prov_json(provenance));
+    let mut values = Values::new(study.controllers.len(), runs.clone());
+    let progress = progress_bar(runs.end - runs.start, opts.run.progress);
+    let columns = p.unc.columns();
+    let interrupted = run_draws(
+        study,
+        &draw,
+        runs,
+        crate::study::runner::CHUNK,
+        pool,
+        &progress,
+        interrupt,
+        |chunk| {
+            writer.write(&runs_frame(p, &columns, &chunk)?)?;
+            for s in &chunk {
+                for (c, o) in s.outcomes.iter().enumerate() {
+                    let m = &o.metrics;
+                    values.set(s.draw.index, c, o.status, m.rmse_mm, m.mae_mm, peak(m));
+                }
+            }
+            Ok::<(), polars::prelude::PolarsError>(())
+        },
+    )
+    .map_err(|e| match e {
+        RunError::Draw(d) => McError::Usage(format!("{name}: {d}")),
+        RunError::Sink(e) => polars_err(Path::new(RUNS_FILE))(e),
+    })?;
+    progress.finish_and_clear();
+    let empty = runs_frame(p, &columns, &[]).map_err(polars_err(Path::new(RUNS_FILE)))?;
+    writer
+        .finish(&empty)
+        .map_err(polars_err(Path::new(RUNS_FILE)))?;
+    Ok((values, interrupted))
 }
 
 /// The higher of the two motors' peak gauge pressures, mbar.
