@@ -21,7 +21,8 @@ use std::fs::File;
 use std::path::Path;
 
 use polars::prelude::{
-    Column, DataFrame, DataType, ParquetReader, PolarsError, SerReader, SortMultipleOptions,
+    Column, DataFrame, DataType, NamedFrom, ParquetReader, PolarsError, SerReader, Series,
+    SortMultipleOptions,
 };
 
 use pouch_sim::analysis::theory;
@@ -214,76 +215,55 @@ pub fn figure_rows(runs: &DataFrame) -> Result<FigureRows, String> {
     Ok(out)
 }
 
-/// The summary table.
+/// The summary table: per controller the status counts and the fraction ok with its
+/// interval, the statistics of each metric over all samples that did not diverge and over
+/// the ok ones (`ok_`), a note, and the article's bounds (MODEL.md §8).
 pub fn summary_frame(
     study: &Study,
     summaries: &[ControllerSummary],
 ) -> Result<DataFrame, PolarsError> {
-    let mut cols = vec![
-        Column::new(
-            "controller".into(),
-            summaries
-                .iter()
-                .map(|s| study.controllers[s.index].kind().id())
-                .collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "controller_position".into(),
-            summaries
-                .iter()
-                .map(|s| s.index as u32 + 1)
-                .collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "n".into(),
-            summaries.iter().map(|s| s.n).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "n_ok".into(),
-            summaries.iter().map(|s| s.n_ok).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "n_diverged".into(),
-            summaries.iter().map(|s| s.n_failed[0]).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "n_oscillating".into(),
-            summaries.iter().map(|s| s.n_failed[1]).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "n_saturated".into(),
-            summaries.iter().map(|s| s.n_failed[2]).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "n_poor_tracking".into(),
-            summaries.iter().map(|s| s.n_failed[3]).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "n_not_diverged".into(),
-            summaries
-                .iter()
-                .map(|s| s.n_not_diverged)
-                .collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "fraction_ok".into(),
-            summaries.iter().map(|s| s.fraction_ok).collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "fraction_ok_ci95_low".into(),
-            summaries
-                .iter()
-                .map(|s| s.fraction_ok_ci95.0)
-                .collect::<Vec<_>>(),
-        ),
-        Column::new(
-            "fraction_ok_ci95_high".into(),
-            summaries
-                .iter()
-                .map(|s| s.fraction_ok_ci95.1)
-                .collect::<Vec<_>>(),
-        ),
-    ];
+    let mut cols = count_columns(study, summaries);
+    cols.extend(metric_columns(summaries));
+    cols.push(per("note", summaries, |s| s.note()));
+    cols.extend(bound_columns(study, summaries));
+    DataFrame::new_infer_height(cols)
+}
+
+/// One column of `f` of each controller's summary.
+fn per<T>(
+    name: &str,
+    summaries: &[ControllerSummary],
+    f: impl Fn(&ControllerSummary) -> T,
+) -> Column
+where
+    Series: NamedFrom<Vec<T>, [T]>,
+{
+    Column::new(name.into(), summaries.iter().map(f).collect::<Vec<T>>())
+}
+
+/// The controller, its status counts and the fraction ok with its 95 % interval.
+fn count_columns(study: &Study, summaries: &[ControllerSummary]) -> Vec<Column> {
+    vec![
+        per("controller", summaries, |s| {
+            study.controllers[s.index].kind().id()
+        }),
+        per("controller_position", summaries, |s| s.index as u32 + 1),
+        per("n", summaries, |s| s.n),
+        per("n_ok", summaries, |s| s.n_ok),
+        per("n_diverged", summaries, |s| s.n_failed[0]),
+        per("n_oscillating", summaries, |s| s.n_failed[1]),
+        per("n_saturated", summaries, |s| s.n_failed[2]),
+        per("n_poor_tracking", summaries, |s| s.n_failed[3]),
+        per("n_not_diverged", summaries, |s| s.n_not_diverged),
+        per("fraction_ok", summaries, |s| s.fraction_ok),
+        per("fraction_ok_ci95_low", summaries, |s| s.fraction_ok_ci95.0),
+        per("fraction_ok_ci95_high", summaries, |s| s.fraction_ok_ci95.1),
+    ]
+}
+
+/// Mean, sd, quantiles and max of each metric, over the samples that did not diverge and,
+/// `ok_`, over the ok ones.
+fn metric_columns(summaries: &[ControllerSummary]) -> Vec<Column> {
     type Stat = fn(&MetricStats) -> f64;
     let stats: [(&str, Stat); 7] = [
         ("mean", |m| m.mean),
@@ -294,53 +274,36 @@ pub fn summary_frame(
         ("p99", |m| m.p99),
         ("max", |m| m.max),
     ];
+    let mut cols = Vec::new();
     for (prefix, ok_only) in [("", false), ("ok_", true)] {
         for (k, metric) in METRICS.iter().enumerate() {
             for (name, f) in stats {
-                let values: Vec<f64> = summaries
-                    .iter()
-                    .map(|s| f(&if ok_only { &s.metrics_ok } else { &s.metrics }[k]))
-                    .collect();
-                cols.push(Column::new(
-                    format!("{prefix}{metric}_{name}").into(),
-                    values,
-                ));
+                cols.push(per(&format!("{prefix}{metric}_{name}"), summaries, |s| {
+                    f(&if ok_only { &s.metrics_ok } else { &s.metrics }[k])
+                }));
             }
         }
     }
-    cols.push(Column::new(
-        "note".into(),
-        summaries
-            .iter()
-            .map(|s| s.note())
-            .collect::<Vec<Option<String>>>(),
-    ));
-    let bounds: Vec<_> = summaries
-        .iter()
-        .map(|s| theory::bound(&study.controllers[s.index], &study.model, &study.theory))
-        .collect();
-    cols.push(Column::new(
-        "bound_rho_mm".into(),
-        bounds
-            .iter()
-            .map(|b| b.map(|b| b.rho_m * 1e3))
-            .collect::<Vec<_>>(),
-    ));
-    cols.push(Column::new(
-        "bound_alpha_min".into(),
-        bounds
-            .iter()
-            .map(|b| b.map(|b| b.alpha_min))
-            .collect::<Vec<_>>(),
-    ));
-    cols.push(Column::new(
-        "bound_conditions_met".into(),
-        bounds
-            .iter()
-            .map(|b| b.map(|b| b.conditions_met))
-            .collect::<Vec<_>>(),
-    ));
-    DataFrame::new_infer_height(cols)
+    cols
+}
+
+/// The article's bound ρ (mm), its least α and whether its conditions hold (MODEL.md §8;
+/// null where the controller has none).
+fn bound_columns(study: &Study, summaries: &[ControllerSummary]) -> Vec<Column> {
+    let bound = |s: &ControllerSummary| {
+        theory::bound(&study.controllers[s.index], &study.model, &study.theory)
+    };
+    vec![
+        per("bound_rho_mm", summaries, |s| {
+            bound(s).map(|b| b.rho_m * 1e3)
+        }),
+        per("bound_alpha_min", summaries, |s| {
+            bound(s).map(|b| b.alpha_min)
+        }),
+        per("bound_conditions_met", summaries, |s| {
+            bound(s).map(|b| b.conditions_met)
+        }),
+    ]
 }
 
 /// The paired-comparison table: `n_pairs`, `mean_rmse_diff_mm`, `ci95_low_mm`,
