@@ -220,22 +220,71 @@ pub fn search<F>(
     if let Some(s) = &start {
         let _ = problem.evaluate(s);
     }
-    log.lock().expect("not poisoned").phase = Phase::Start;
+    problem.log().phase = Phase::Start;
     for p in latin_hypercube(settings.starts, dim, settings.seed) {
         let _ = problem.evaluate(&p);
     }
-    // Refine from the best starts, cheapest first, then polish from the best so far.
-    let mut order: Vec<(f64, Vec<f64>)> = {
-        let log = log.lock().expect("not poisoned");
-        log.evaluations
+    let converged = problem.refine_and_polish(dim, &settings);
+    log.into_inner().expect("not poisoned").result(converged)
+}
+
+impl<F> Problem<'_, F> {
+    fn log(&self) -> std::sync::MutexGuard<'_, Log<F>> {
+        self.log.lock().expect("not poisoned")
+    }
+
+    /// Refines from the best starts, cheapest first, then polishes from the best so far with
+    /// a simplex halved at each restart; whether the last polish converged without improving.
+    fn refine_and_polish(&self, dim: usize, settings: &SearchSettings) -> bool {
+        let mut order: Vec<(f64, Vec<f64>)> = self
+            .log()
+            .evaluations
             .iter()
             .map(|e| (e.cost, e.u.clone()))
-            .collect()
-    };
-    order.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let local = |from: &[f64], edge: f64, share: f64, phase: Phase| -> Option<bool> {
+            .collect();
+        order.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (k, (_, from)) in order.iter().take(REFINEMENTS).enumerate() {
+            let phase = Phase::Refine(k);
+            if self
+                .local(dim, settings, from, SIMPLEX_EDGE, REFINEMENT_SHARE, phase)
+                .is_none()
+            {
+                // What is left may still let the polish run (it takes all of it, not a share).
+                break;
+            }
+        }
+        let mut edge = SIMPLEX_EDGE / 2.0;
+        for k in 0.. {
+            let Some((cost, from)) = self.best_so_far() else {
+                return false;
+            };
+            match self.local(dim, settings, &from, edge, 1.0, Phase::Polish(k)) {
+                None => return false,
+                Some(done) => {
+                    let (after, _) = self.best_so_far().expect("evaluated");
+                    if done && cost - after <= SD_TOLERANCE {
+                        return true;
+                    }
+                }
+            }
+            edge = (edge / 2.0).max(MIN_EDGE);
+        }
+        unreachable!("the loop returns")
+    }
+
+    /// One Nelder–Mead run from a simplex of `edge` at `from`, allowed `share` of the budget
+    /// left: none when nothing is left (or the search stopped), else whether it converged.
+    fn local(
+        &self,
+        dim: usize,
+        settings: &SearchSettings,
+        from: &[f64],
+        edge: f64,
+        share: f64,
+        phase: Phase,
+    ) -> Option<bool> {
         {
-            let mut log = log.lock().expect("not poisoned");
+            let mut log = self.log();
             let left = settings.budget - log.evaluations.len().min(settings.budget);
             log.allowance = (left as f64 * share).floor() as usize;
             if log.stopped.is_some() || log.allowance == 0 {
@@ -248,9 +297,9 @@ pub fn search<F>(
             .with_sd_tolerance(SD_TOLERANCE)
             .expect("a valid tolerance");
         let problem = Problem {
-            log: &log,
-            eval,
-            interrupt,
+            log: self.log,
+            eval: self.eval,
+            interrupt: self.interrupt,
         };
         let run = Executor::new(problem, solver)
             .configure(|s| s.max_iters(50 * settings.budget as u64 + 100))
@@ -261,50 +310,38 @@ pub fn search<F>(
                 TerminationReason::SolverConverged
             ))
         ))
-    };
-    let best_so_far = || {
-        let log = log.lock().expect("not poisoned");
-        log.evaluations
+    }
+
+    /// The least cost evaluated so far and its point.
+    fn best_so_far(&self) -> Option<(f64, Vec<f64>)> {
+        self.log()
+            .evaluations
             .iter()
             .min_by(|a, b| a.cost.total_cmp(&b.cost))
             .map(|e| (e.cost, e.u.clone()))
-    };
-    let mut converged = false;
-    for (k, (_, from)) in order.iter().take(REFINEMENTS).enumerate() {
-        if local(from, SIMPLEX_EDGE, REFINEMENT_SHARE, Phase::Refine(k)).is_none() {
-            break;
-        }
     }
-    let mut edge = SIMPLEX_EDGE / 2.0;
-    for k in 0.. {
-        let Some((cost, from)) = best_so_far() else {
-            break;
+}
+
+impl<F> Log<F> {
+    /// The search's result: every evaluation, the best, and why it stopped.
+    fn result(self, converged: bool) -> SearchResult<F> {
+        let best = (0..self.evaluations.len())
+            .min_by(|&a, &b| {
+                self.evaluations[a]
+                    .cost
+                    .total_cmp(&self.evaluations[b].cost)
+            })
+            .unwrap_or(0);
+        let stop = match self.stopped {
+            Some(s) => s,
+            None if converged => StopReason::Converged,
+            None => StopReason::Budget,
         };
-        match local(&from, edge, 1.0, Phase::Polish(k)) {
-            None => break,
-            Some(done) => {
-                let (after, _) = best_so_far().expect("evaluated");
-                if done && cost - after <= SD_TOLERANCE {
-                    converged = true;
-                    break;
-                }
-            }
+        SearchResult {
+            evaluations: self.evaluations,
+            best,
+            stop,
         }
-        edge = (edge / 2.0).max(MIN_EDGE);
-    }
-    let log = log.into_inner().expect("not poisoned");
-    let best = (0..log.evaluations.len())
-        .min_by(|&a, &b| log.evaluations[a].cost.total_cmp(&log.evaluations[b].cost))
-        .unwrap_or(0);
-    let stop = match log.stopped {
-        Some(s) => s,
-        None if converged => StopReason::Converged,
-        None => StopReason::Budget,
-    };
-    SearchResult {
-        evaluations: log.evaluations,
-        best,
-        stop,
     }
 }
 
