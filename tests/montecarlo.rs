@@ -123,6 +123,22 @@ fn results_do_not_depend_on_threads_and_shards_merge_into_the_whole() {
             "{f}: merged shards are not the whole run's bytes"
         );
     }
+    // `--quiet` merges the same and prints nothing.
+    let quiet = run(&[
+        "merge",
+        &out("shard0"),
+        &out("shard1"),
+        &out("shard2"),
+        "--out",
+        &out("merged_quiet"),
+        "--quiet",
+    ]);
+    assert!(quiet.status.success());
+    assert!(quiet.stdout.is_empty() && quiet.stderr.is_empty());
+    assert!(
+        std::fs::read(dir.join("merged").join("runs.parquet")).unwrap()
+            == std::fs::read(dir.join("merged_quiet").join("runs.parquet")).unwrap()
+    );
     // An incomplete set of shards is refused.
     let o = run(&[
         "merge",

@@ -309,6 +309,17 @@ fn sigterm_commits_what_finished_and_resume_completes_it() {
     let done = manifest["samples_done"].as_u64().unwrap();
     assert!((16..160).contains(&done), "{done}");
     assert!(!out.join(".pouch.lock").exists(), "the lock is released");
+    // merge names it for what it is: a whole run, interrupted, not a shard.
+    let m = s.dir.join("merged");
+    let r = run(&["merge", o, "--out", m.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(2), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("the run (not a shard) is incomplete")
+            && stderr(&r).contains("--resume"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(!m.exists());
     // A resume of another run is refused, naming what differs, and changes nothing.
     let before = files(&out);
     for (args, what) in [

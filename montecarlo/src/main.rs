@@ -83,6 +83,9 @@ enum Command {
         /// Replace earlier results in the output folder.
         #[arg(long)]
         force: bool,
+        /// No table and no notes: errors only (for batch jobs).
+        #[arg(long, conflicts_with = "json")]
+        quiet: bool,
     },
     /// Search the gains of the study's [tune] table for the best robust objective, validated on fresh samples.
     Tune(TuneArgs),
@@ -145,6 +148,9 @@ struct TuneArgs {
     /// Replace an earlier tuning in the output folder.
     #[arg(long)]
     force: bool,
+    /// No table and no progress bar: errors only (for batch jobs).
+    #[arg(long, conflicts_with = "json")]
+    quiet: bool,
 }
 
 #[derive(Args, Clone)]
@@ -175,6 +181,9 @@ struct SensitivityArgs {
     /// Replace earlier results in the output folder.
     #[arg(long)]
     force: bool,
+    /// No table and no progress bar: errors only (for batch jobs).
+    #[arg(long, conflicts_with = "json")]
+    quiet: bool,
 }
 
 fn parse_shard(s: &str) -> Result<(u64, u64), String> {
@@ -237,17 +246,22 @@ fn dispatch(cli: Cli) -> Result<ExitCode, McError> {
             out,
             json,
             force,
+            quiet,
         }) => {
             if dirs
                 .first()
                 .is_some_and(|d| sensitivity::run::is_sensitivity_folder(d))
             {
                 let r = sensitivity::run::merge_sensitivity(&dirs, &out, force, None)?;
-                print_sensitivity(&r, &out.display().to_string(), json);
+                if !quiet {
+                    print_sensitivity(&r, &out.display().to_string(), json);
+                }
                 return Ok(ExitCode::SUCCESS);
             }
-            let r = merge::merge(&dirs, &out, force, note)?;
-            print_result(&r, &out.display().to_string(), json);
+            let r = merge::merge(&dirs, &out, force, if quiet { |_| {} } else { note })?;
+            if !quiet {
+                print_result(&r, &out.display().to_string(), json);
+            }
             Ok(ExitCode::SUCCESS)
         }
         Some(Command::Tune(args)) => tune(args),
@@ -322,15 +336,17 @@ fn sensitivity(args: SensitivityArgs) -> Result<ExitCode, McError> {
             threads: args.threads,
             shard: args.shard,
             force: args.force,
-            progress: std::io::stderr().is_terminal(),
+            progress: !args.quiet && std::io::stderr().is_terminal(),
             resume: false,
             checkpoint_every: pouch_montecarlo::study::runner::CHUNK,
-            note,
+            note: if args.quiet { |_| {} } else { note },
         },
         bootstrap: args.bootstrap,
     };
     let r = sensitivity::run::run_sensitivity(&args.study, &opts, &interrupt)?;
-    print_sensitivity(&r, &out.display().to_string(), args.json);
+    if !args.quiet {
+        print_sensitivity(&r, &out.display().to_string(), args.json);
+    }
     Ok(if r.provenance.run.complete {
         ExitCode::SUCCESS
     } else {
@@ -436,13 +452,13 @@ fn tune(args: TuneArgs) -> Result<ExitCode, McError> {
         seed: args.seed,
         threads: args.threads,
         force: args.force,
-        progress: std::io::stderr().is_terminal(),
+        progress: !args.quiet && std::io::stderr().is_terminal(),
     };
     let r = pouch_montecarlo::tune::run_tune(&args.study, &opts, &interrupt)?;
     let out = out.display().to_string();
     if args.json {
         println!("{}", pouch_montecarlo::tune::report::to_json(&r, &out));
-    } else {
+    } else if !args.quiet {
         print!("{}", pouch_montecarlo::tune::report::to_table(&r, &out));
     }
     Ok(if r.provenance.complete {

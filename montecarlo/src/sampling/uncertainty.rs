@@ -31,6 +31,7 @@ use pouch_sim::run::disturbance::Disturbance;
 
 use crate::sampling::distribution::{Dist, DistSpec};
 pub use crate::sampling::fit_draw::{FitDraw, FitProvenance, PosteriorSamples, cholesky, read_fit};
+use crate::sampling::support::{check_joint_support, check_support};
 
 /// `[run]` keys that may be drawn per sample.
 pub const DISTURBANCE_KEYS: [&str; 4] = [
@@ -89,83 +90,6 @@ pub struct UncertaintyError {
     pub section: String,
     /// What is wrong.
     pub message: String,
-}
-
-/// Probability left in each tail when checking what a distribution can draw.
-const SUPPORT_TAIL: f64 = 1e-9;
-
-/// Refuses a distribution of plant parameter `name` whose draws can leave the parameter's
-/// admissible range: its values at probability [`SUPPORT_TAIL`] and `1 − SUPPORT_TAIL` (the
-/// ends of a uniform, ±6σ of a normal) must each make a valid plant with the study's other
-/// values, whose stroke holds the reference. Otherwise whether the study runs would depend on
-/// the seed and the sample count. Jointly: [`check_joint_support`].
-fn check_support(study: &Study, name: &str, dist: &Dist) -> Result<(), String> {
-    for (u, end) in [(SUPPORT_TAIL, "lower"), (1.0 - SUPPORT_TAIL, "upper")] {
-        if let Err(e) = plant_with(study, [(name, dist.quantile(u))]) {
-            return Err(format!(
-                "at the {end} end of its draws (probability {SUPPORT_TAIL:e}), {e}; narrow it, \
-                 or bound it (`low`/`high` of a uniform or truncated_normal)"
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// Whether the study's plant with `values` set is valid and its stroke holds the reference.
-fn plant_with<'a>(
-    study: &Study,
-    values: impl IntoIterator<Item = (&'a str, f64)>,
-) -> Result<(), String> {
-    let mut params = study.plant_params.clone();
-    for (name, v) in values {
-        params.set(name, v).map_err(|e| e.to_string())?;
-    }
-    let plant = params.resolve().map_err(|e| e.to_string())?;
-    study.reference_within_stroke(&plant)
-}
-
-/// The most sampled plant parameters whose joint ends are all checked (2^n corners).
-const MAX_JOINT_CHECK: usize = 12;
-
-/// Refuses sampled plant parameters whose draws, each admissible alone ([`check_support`]),
-/// can together make an invalid plant or one whose stroke does not hold the reference (`x0`
-/// and `stroke` both drawn, say): every corner of their ends is checked, for up to
-/// [`MAX_JOINT_CHECK`] parameters.
-fn check_joint_support(study: &Study, plant: &[(String, Dist)]) -> Result<(), String> {
-    let n = plant.len();
-    if !(2..=MAX_JOINT_CHECK).contains(&n) {
-        return Ok(());
-    }
-    let ends: Vec<[f64; 2]> = plant
-        .iter()
-        .map(|(_, d)| [d.quantile(SUPPORT_TAIL), d.quantile(1.0 - SUPPORT_TAIL)])
-        .collect();
-    for corner in 0..(1usize << n) {
-        let values = plant
-            .iter()
-            .zip(&ends)
-            .enumerate()
-            .map(|(k, ((name, _), e))| (name.as_str(), e[(corner >> k) & 1]));
-        if let Err(e) = plant_with(study, values) {
-            let at: Vec<String> = plant
-                .iter()
-                .enumerate()
-                .map(|(k, (name, _))| {
-                    let end = if (corner >> k) & 1 == 0 {
-                        "lower"
-                    } else {
-                        "upper"
-                    };
-                    format!("`{name}` at its {end} end")
-                })
-                .collect();
-            return Err(format!(
-                "with {} (probability {SUPPORT_TAIL:e} each), {e}; narrow them",
-                at.join(", ")
-            ));
-        }
-    }
-    Ok(())
 }
 
 impl Uncertainty {
@@ -491,7 +415,7 @@ mod tests {
             ),
             (
                 "[uncertainty]\n[uncertainty.plant]\ndamping = { dist = \"uniform\", rel = 1.5 }",
-                "lower end",
+                "(the lowest)",
             ),
             (
                 "[uncertainty]\n[uncertainty.plant]\nmass = { dist = \"normal\", rel_sd = 0.2 }",
@@ -499,7 +423,7 @@ mod tests {
             ),
             (
                 "[uncertainty]\n[uncertainty.plant]\ncritical_ratio = { dist = \"uniform\", low = 0.5, high = 1.2 }",
-                "upper end",
+                "(the highest)",
             ),
             (
                 "[uncertainty]\n[uncertainty.plant]\nx0 = { dist = \"uniform\", low = 0.0004, high = 0.0008 }",

@@ -106,10 +106,21 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(Provenance, Vec<Shard>), McError> {
             )));
         }
         if !m.complete {
+            let what = match m.shard {
+                Some([k, n]) => format!("shard {k}/{n}"),
+                None => "the run (not a shard)".into(),
+            };
             return Err(McError::Merge(format!(
-                "{here}: shard is incomplete ({} of {} samples); run it again",
+                "{here}: {what} is incomplete ({} of {} samples); `pouch-mc … --resume` \
+                 finishes it",
                 m.samples_done,
                 m.end_sample - m.first_sample
+            )));
+        }
+        if m.shard.is_none() {
+            return Err(McError::Merge(format!(
+                "{here}: a whole run, not a shard: it needs no merge (merge joins the \
+                 folders of `--shard K/N` runs)"
             )));
         }
         match m.shard {

@@ -510,11 +510,13 @@ fn resume_point(folder: &ResultFolder, now: &RunIdentity) -> Result<Resume, McEr
     let refuse = |then: &RunIdentity, what: &str| {
         let d = then.differences(now);
         (!d.is_empty()).then(|| {
+            // The advice first and one difference a line: a long difference (a study path)
+            // is cut by the terminal excerpt without cutting what to do.
             McError::Usage(format!(
-                "--resume: {} holds {what} of another run; different are {}. Run with the \
-                 same study, --seed, --samples and --shard, or --force to start over",
+                "--resume: {} holds {what} of another run: run with the same study, --seed, \
+                 --samples and --shard, or --force to start over. Different are:\n  {}",
                 out.display(),
-                d.join("; ")
+                d.join("\n  ")
             ))
         })
     };
