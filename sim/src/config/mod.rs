@@ -4,3 +4,4 @@ pub mod fit_file;
 pub mod study;
 pub mod study_sections;
 pub mod tagged_table;
+pub mod toml_error;

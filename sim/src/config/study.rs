@@ -187,7 +187,7 @@ impl Study {
     pub fn from_str(text: &str, path: &str) -> Result<Self, StudyError> {
         let file: StudyFile = toml::from_str(text).map_err(|e| StudyError::Parse {
             path: path.to_string(),
-            message: e.to_string().trim_end().to_string(),
+            message: crate::config::toml_error::at_key(text, &e),
         })?;
         let invalid = |section: &str, message: String| invalid(path, section, message);
         let model_params =
@@ -599,6 +599,11 @@ mod tests {
         let msg = Study::from_str(text, "c.toml").unwrap_err().to_string();
         assert!(
             msg.contains("`k1` is not a gain of `pid`") && msg.contains("kp"),
+            "{msg}"
+        );
+        // …with the caret on the gain's line, not on `[[controller]]`.
+        assert!(
+            msg.contains("line 3, column 1") && msg.contains("3 | k1 = 3.0\n  | ^^\n"),
             "{msg}"
         );
         let msg = Study::from_str("[[controller]]\nk1 = 3.0\n", "c.toml")
