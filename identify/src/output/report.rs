@@ -311,6 +311,7 @@ fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
         .map_err(|e| e.to_string())
 }
 
+/// A recording and the fitted model's simulation of it: position above, pressures below.
 fn overlay<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     r: &crate::recording::data::Recording,
@@ -320,13 +321,25 @@ fn overlay<DB: DrawingBackend>(
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
     let (top, bottom) = root.split_vertically(root.dim_in_pixel().1 / 2);
+    position_panel(&top, r, sim)?;
+    pressure_panel(&bottom, r, sim, gauge)?;
+    root.present().map_err(e)
+}
+
+/// The measured position (dots) and the fitted model's (a line), mm.
+fn position_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    r: &crate::recording::data::Recording,
+    sim: &[[f64; 4]],
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let (t0, t1) = (r.t[0], *r.t.last().expect("rows"));
     let (lo, hi) = span(
         r.x.iter()
             .chain(sim.iter().map(|s| &s[0]))
             .map(|v| m_to_mm(*v)),
     );
-    let mut c = ChartBuilder::on(&top)
+    let mut c = ChartBuilder::on(area)
         .caption(
             format!("{}: measured (dots) and fitted model (lines)", r.path),
             ("sans-serif", 18),
@@ -364,7 +377,19 @@ fn overlay<DB: DrawingBackend>(
     } else {
         SeriesLabelPosition::UpperRight
     };
-    legend(&mut c, corner, 13)?;
+    legend(&mut c, corner, 13)
+}
+
+/// The measured pressures (light dots, when recorded) and the fitted model's (dark lines of
+/// the same hue), mbar gauge.
+fn pressure_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    r: &crate::recording::data::Recording,
+    sim: &[[f64; 4]],
+    gauge: &dyn Fn(f64) -> f64,
+) -> Result<(), String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let (t0, t1) = (r.t[0], *r.t.last().expect("rows"));
     let mut all = sim
         .iter()
         .flat_map(|s| [gauge(s[2]), gauge(s[3])])
@@ -373,7 +398,7 @@ fn overlay<DB: DrawingBackend>(
         all.extend(p[0].iter().chain(&p[1]).map(|v| gauge(*v)));
     }
     let (lo, hi) = span(all.into_iter());
-    let mut c = ChartBuilder::on(&bottom)
+    let mut c = ChartBuilder::on(area)
         .margin(10)
         .x_label_area_size(36)
         .y_label_area_size(64)
@@ -385,7 +410,6 @@ fn overlay<DB: DrawingBackend>(
         .axis_desc_style(("sans-serif", 14))
         .draw()
         .map_err(e)?;
-    // Measured: light dots; fitted: a dark line of the same hue, drawn over them.
     let channels = [
         (0usize, RGBColor(90, 140, 230), RGBColor(0, 30, 120)),
         (1, RGBColor(110, 200, 110), RGBColor(0, 90, 0)),
@@ -409,8 +433,7 @@ fn overlay<DB: DrawingBackend>(
         .label(format!("P{} fitted", ch + 1))
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], dark.stroke_width(2)));
     }
-    legend(&mut c, SeriesLabelPosition::MiddleRight, 13)?;
-    root.present().map_err(e)
+    legend(&mut c, SeriesLabelPosition::MiddleRight, 13)
 }
 
 /// A value printed with 4 significant digits, in scientific notation outside 1e-3..1e4.
