@@ -262,3 +262,137 @@ fn closed_interval<T: Lanes<W> + InverseOfRatio, const W: usize>(
         Some((side, rates)),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::ControllerSpec;
+    use crate::numeric::stepper::Stepper;
+    use nalgebra::DMatrix;
+
+    /// The states the continuous right-hand side moves without a regulator lag.
+    const MOVING: [usize; 6] = [X, V, P1, P2, F_HAT, INTEGRAL];
+
+    /// The Jacobian of the closed-loop right-hand side (controller inside, MODEL.md §5) at
+    /// `(t, y)`, over [`MOVING`], by central differences; with `exact_damping` the `−c/M` mode
+    /// that ETDRK4 treats exactly is taken out of the velocity's row (what is left to the
+    /// explicit stages).
+    fn closed_loop_jacobian(s: &Scenario, t: f64, y: &[f64; STATE_LEN]) -> DMatrix<f64> {
+        let ctrl = s.controller.build(&s.model);
+        let act = actuation(s, Converter::new(0, 1.0));
+        let mut input = ControllerInput {
+            ctrl: &ctrl,
+            act: &act,
+            trajectory: &s.trajectory,
+            last: None,
+        };
+        let mut stepper = Stepper::new(&s.plant, 0.0, 1e-3, 0.0, &s.disturbance);
+        let scale = [1e-3, 1e-2, 1e5, 1e5, 0.1, 1.0];
+        let n = MOVING.len();
+        let mut j = DMatrix::zeros(n, n);
+        for (c, &k) in MOVING.iter().enumerate() {
+            let h = 1e-7 * scale[c];
+            let mut rates = |sign: f64| {
+                let mut z = *y;
+                z[k] += sign * h;
+                stepper.evaluate(&[&mut z], &mut input, t, t).2
+            };
+            let (fp, fm) = (rates(1.0), rates(-1.0));
+            for (r, &i) in MOVING.iter().enumerate() {
+                j[(r, c)] = (fp[i] - fm[i]) / (2.0 * h);
+            }
+        }
+        if !ctrl.cancels_damping() {
+            j[(1, 1)] += s.plant.damping / s.plant.mass;
+        }
+        j
+    }
+
+    /// The longest step for which classical RK4, the explicit part of ETDRK4 here, is stable on
+    /// every eigenvalue `λ` of `j`: `|R(λh)| ≤ 1` with `R(z) = 1 + z + z²/2 + z³/6 + z⁴/24`
+    /// (on the negative real axis `h ≤ 2.785/|λ|`), by bisection, s; modes slower than 1 s⁻¹ are
+    /// left out.
+    fn longest_stable_step(j: &DMatrix<f64>) -> f64 {
+        let ev = j.complex_eigenvalues();
+        let stable = |h: f64| {
+            // The neutral modes (the pouches' total mass under `nested`, an unused state) are 0
+            // up to the differences' round-off, which may have either sign: left out.
+            ev.iter().filter(|l| l.norm() > 1.0).all(|l| {
+                let z = *l * h;
+                (z.powi(4) / 24.0 + z.powi(3) / 6.0 + z * z / 2.0 + z + 1.0).norm() <= 1.0 + 1e-12
+            })
+        };
+        let (mut lo, mut hi) = (0.0, 0.1);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if stable(mid) { lo = mid } else { hi = mid }
+        }
+        lo
+    }
+
+    /// What bounds the continuous run's step (README, "Continuous runs"): the closed loop's
+    /// fastest modes that the explicit stages see, along the Table 1 runs of `paper_sim`.
+    /// `nested` has its design poles `−K1, −K2, −K2` and the observer's `−α` (MODEL.md §3, §4.1:
+    /// a known answer for the Jacobian) wherever no set point is clamped, and the damping mode
+    /// `≈ −c/M` while one is (the 25 ms after `t_on`); `simplified` cancels the damping through the
+    /// pouches' pressure lag and keeps a real mode near `c/M` all along (`−1640 s⁻¹` at `t_on`, `−1810 s⁻¹` from 5 s); `pid` (whose
+    /// `−c/M` ETDRK4 treats exactly) keeps a pair near `−117 ± 1206i s⁻¹`. So a step beyond
+    /// 1.54 ms (`simplified`), 2.4 ms (`pid`) or, during the clamp, 1.73 ms (`nested`) is
+    /// unstable (7.7 ms for `nested` outside it).
+    #[test]
+    fn the_fastest_closed_loop_modes_bound_the_step() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/paper_sim.toml");
+        let study = crate::config::study::Study::from_path(&path).unwrap();
+        for c in 0..study.controllers.len() {
+            let s = study.scenario(c);
+            let times = [4.002, 4.05, 5.0, 8.0, 11.0, 14.0, 17.0, 20.0];
+            let mut states = Vec::new();
+            run_continuous_alone(&s, |sample, y| {
+                if times.iter().any(|t| (sample.t - t).abs() < 1e-9) {
+                    states.push((sample.t, *y));
+                }
+            });
+            assert_eq!(states.len(), times.len());
+            let damping_rate = s.plant.damping / s.plant.mass;
+            for (t, y) in &states {
+                let j = closed_loop_jacobian(&s, *t, y);
+                let mut ev: Vec<_> = j.complex_eigenvalues().iter().copied().collect();
+                ev.sort_by(|a, b| a.re.total_cmp(&b.re));
+                let h = longest_stable_step(&j);
+                let what = format!(
+                    "{:?} at t = {t} s: λ {ev:.0?}, stable to {h:.2e} s",
+                    s.controller.kind()
+                );
+                println!("{what}");
+                match s.controller {
+                    ControllerSpec::Nested(g) if *t > 4.03 => {
+                        let mut want = [-g.k2, -g.k2, -g.k1, -g.alpha];
+                        want.sort_by(f64::total_cmp);
+                        for (l, w) in ev.iter().zip(want) {
+                            assert!((l.re - w).abs() < 0.05 * w.abs() + 15.0, "{what}");
+                        }
+                        assert!(h > 7e-3, "{what}");
+                    }
+                    ControllerSpec::Nested(_) => {
+                        assert!(
+                            (ev[0].re + damping_rate).abs() < 0.1 * damping_rate,
+                            "{what}"
+                        );
+                        assert!(h < 1.8e-3, "{what}");
+                    }
+                    ControllerSpec::Simplified(_) => {
+                        assert!(ev[0].re < -0.95 * damping_rate && ev[0].im == 0.0, "{what}");
+                        assert!(h < 1.75e-3, "{what}");
+                    }
+                    ControllerSpec::Pid(_) if *t > 4.03 => {
+                        let fastest = ev.iter().map(|l| l.norm()).fold(0.0, f64::max);
+                        assert!(fastest > 1100.0, "{what}");
+                        assert!(h < 2.5e-3, "{what}");
+                    }
+                    ControllerSpec::Pid(_) => {}
+                }
+            }
+        }
+    }
+}
