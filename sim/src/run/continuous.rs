@@ -37,6 +37,18 @@ struct ControllerInput<'a> {
     last: Option<(f64, f64, RefPoint)>,
 }
 
+impl<'a> ControllerInput<'a> {
+    /// `ctrl` under the limits `act`, following `trajectory`, with nothing remembered yet.
+    fn new(ctrl: &'a AnyController, act: &'a Actuation, trajectory: &'a Trajectory) -> Self {
+        Self {
+            ctrl,
+            act,
+            trajectory,
+            last: None,
+        }
+    }
+}
+
 impl<T: InverseOfRatio> Input<T> for ControllerInput<'_> {
     #[inline(always)]
     fn stage(&mut self, tt: f64, side: f64, s: &[T; STATE_LEN]) -> ([T; 2], T, [T; 2]) {
@@ -136,12 +148,7 @@ fn run_continuous<T: Lanes<W> + InverseOfRatio, const W: usize>(
     });
     let mut active: [bool; W] = std::array::from_fn(|i| i < used);
     let act = actuation(s0, Converter::new(0, 1.0));
-    let mut input = ControllerInput {
-        ctrl: &ctrl,
-        act: &act,
-        trajectory: &s0.trajectory,
-        last: None,
-    };
+    let mut input = ControllerInput::new(&ctrl, &act, &s0.trajectory);
     let on_index = ((s0.t_on / dt) - 1e-9).ceil().max(0.0) as usize;
     for j in 0..=n {
         if !active.iter().any(|&a| a) {
@@ -280,12 +287,7 @@ mod tests {
     fn closed_loop_jacobian(s: &Scenario, t: f64, y: &[f64; STATE_LEN]) -> DMatrix<f64> {
         let ctrl = s.controller.build(&s.model);
         let act = actuation(s, Converter::new(0, 1.0));
-        let mut input = ControllerInput {
-            ctrl: &ctrl,
-            act: &act,
-            trajectory: &s.trajectory,
-            last: None,
-        };
+        let mut input = ControllerInput::new(&ctrl, &act, &s.trajectory);
         let mut stepper = Stepper::new(&s.plant, 0.0, 1e-3, 0.0, &s.disturbance);
         let scale = [1e-3, 1e-2, 1e5, 1e5, 0.1, 1.0];
         let n = MOVING.len();
