@@ -2,7 +2,8 @@
 //! `[uncertainty]`, cells in parallel batches of about 4096 runs, each cell's samples
 //! [`LANES`] at a time (a batch of lanes is bit for bit its runs alone,
 //! [`pouch_sim::run::closed_loop::simulate_batch`]), with each batch's spectral-radius predictions
-//! ([`pouch_sim::analysis::sampled_stability`]). Draws are made again per cell from the seed and the
+//! ([`pouch_sim::analysis::sampled_stability`]) computed beside the runs, one continuous-time
+//! nominal run for the cells that differ only in their `[digital]` knobs. Draws are made again per cell from the seed and the
 //! sample index, so memory does not grow with the sample count. An interrupt stops the runs in
 //! progress; the cells that finished are kept.
 
@@ -13,7 +14,7 @@ use indicatif::ProgressBar;
 use rayon::prelude::*;
 
 use pouch_sim::Scenario;
-use pouch_sim::analysis::sampled_stability::{StabilityPrediction, predict};
+use pouch_sim::analysis::sampled_stability::{StabilityPrediction, predict_all, same_nominal_run};
 use pouch_sim::analysis::theory::bound;
 use pouch_sim::config::study::Study;
 use pouch_sim::numeric::lanes::LANES;
@@ -65,8 +66,13 @@ impl MapRuns<'_> {
                 break;
             }
             let last = (first + batch).min(self.cells.len());
-            let (records, predictions) =
-                pool.install(|| (self.batch_runs(first..last), self.predictions(first..last)));
+            // The predictions run beside the runs, so that no core waits at the batch's end.
+            let (records, predictions) = pool.install(|| {
+                rayon::join(
+                    || self.batch_runs(first..last),
+                    || self.predictions(first..last),
+                )
+            });
             for ((c, runs), prediction) in (first..last).zip(records).zip(predictions) {
                 let Some(runs) = runs.into_iter().collect::<Option<Vec<_>>>() else {
                     break;
@@ -92,11 +98,15 @@ impl MapRuns<'_> {
             .collect()
     }
 
-    /// The spectral-radius predictions of the cells `cells`, in parallel.
+    /// The spectral-radius predictions of the cells `cells`, in parallel: the cells that
+    /// differ only in their `[digital]` knobs (consecutive, the knobs being the last axes) share
+    /// one continuous-time nominal run ([`predict_all`]).
     fn predictions(&self, cells: Range<usize>) -> Vec<Option<StabilityPrediction>> {
-        cells
+        let scenarios: Vec<&Scenario> = self.scenarios[cells].iter().collect();
+        let groups: Vec<&[&Scenario]> = scenarios.chunk_by(|a, b| same_nominal_run(a, b)).collect();
+        groups
             .into_par_iter()
-            .map(|c| predict(&self.scenarios[c], self.sweep.prediction_spacing))
+            .flat_map_iter(|g| predict_all(g, self.sweep.prediction_spacing))
             .collect()
     }
 

@@ -3,9 +3,10 @@
 //! Samples are processed in chunks of [`CHUNK`]; within a chunk rayon runs batches of
 //! [`LANES`] consecutive samples in parallel (each controller's four runs in lockstep,
 //! bit-for-bit the runs alone) and collects them in index order, so results are bit-identical for any number of threads. Each
-//! finished chunk goes to a sink (the Parquet writer) and is dropped: no time series and no
-//! more than one chunk of rows are held. An interrupt flag stops new samples; the finished ones
-//! of the current chunk up to the first that did not run are still handed over. The progress
+//! finished chunk goes to a sink (the Parquet writer), on the calling thread while the next
+//! chunk runs, and is dropped: no time series and no more than two chunks of rows are held. An
+//! interrupt flag stops new samples; the finished ones of the current chunk up to the first
+//! that did not run are still handed over. The progress
 //! bar's rate is printed to three significant figures ([`three_significant`]).
 
 use std::ops::Range;
@@ -145,6 +146,13 @@ pub fn run_range<E>(
 }
 
 /// [`run_range`] with the draw of index `i` given by `draw` (a sensitivity design's runs).
+///
+/// The sink of a chunk runs on the calling thread while `pool` runs the next chunk: writing a
+/// chunk (a Parquet file and its `fsync`) leaves no core idle. `sink` still sees the chunks
+/// one at a time and in sample order, so its output is what it is without the overlap; at most
+/// two chunks' results are held (the one being handed over and the one running). A failing
+/// sink stops the run after the chunk running beside it (whose results are dropped); a failed
+/// draw stops it after the sink of the chunk before.
 #[allow(clippy::too_many_arguments)]
 pub fn run_draws<E>(
     study: &Study,
@@ -156,43 +164,89 @@ pub fn run_draws<E>(
     interrupt: &AtomicBool,
     mut sink: impl FnMut(Vec<SampleResult>) -> Result<(), E>,
 ) -> Result<bool, RunError<E>> {
+    let chunks = ChunkRunner {
+        study,
+        draw,
+        pool,
+        progress,
+        interrupt,
+    };
     let mut start = range.start;
-    while start < range.end {
-        let end = (start + chunk.max(1)).min(range.end);
-        // Batches of LANES consecutive samples; collected in index order.
-        let results: Vec<Option<Result<Vec<SampleResult>, DrawError>>> = pool.install(|| {
+    // The chunk that ran and waits for the sink.
+    let mut finished: Option<Vec<SampleResult>> = None;
+    loop {
+        let next = (start < range.end && !interrupt.load(Ordering::Relaxed))
+            .then(|| start..(start + chunk.max(1)).min(range.end));
+        if next.is_none() && finished.is_none() {
+            return Ok(interrupt.load(Ordering::Relaxed));
+        }
+        let (ran, sunk) = std::thread::scope(|scope| {
+            let running = next.clone().map(|r| scope.spawn(|| chunks.run(r)));
+            let sunk = finished.take().map_or(Ok(()), &mut sink);
+            let ran = running.map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+            (ran, sunk)
+        });
+        sunk.map_err(RunError::Sink)?;
+        let Some(ran) = ran else {
+            continue;
+        };
+        let (done, complete) = ran.map_err(RunError::Draw)?;
+        if !done.is_empty() {
+            finished = Some(done);
+        }
+        if !complete {
+            // Interrupted: hand over what finished, start nothing more.
+            if let Some(last) = finished.take() {
+                sink(last).map_err(RunError::Sink)?;
+            }
+            return Ok(true);
+        }
+        start = next.expect("ran").end;
+    }
+}
+
+/// What a chunk's runs read: the study, the draws, the pool, the progress bar and the interrupt.
+struct ChunkRunner<'a> {
+    study: &'a Study,
+    draw: &'a (dyn Fn(u64) -> Result<Draw, DrawError> + Sync),
+    pool: &'a rayon::ThreadPool,
+    progress: &'a ProgressBar,
+    interrupt: &'a AtomicBool,
+}
+
+impl ChunkRunner<'_> {
+    /// Runs the samples `range` in `pool`, in batches of [`LANES`] consecutive samples: the
+    /// finished batches before the first unstarted one (what is kept, and checkpointed, is
+    /// always a contiguous range of samples) and whether that is all of `range`.
+    fn run(&self, range: Range<u64>) -> Result<(Vec<SampleResult>, bool), DrawError> {
+        let (start, end) = (range.start, range.end);
+        let results: Vec<Option<Result<Vec<SampleResult>, DrawError>>> = self.pool.install(|| {
             (start..end)
                 .step_by(LANES)
                 .collect::<Vec<_>>()
                 .into_par_iter()
                 .map(|i0| {
-                    if interrupt.load(Ordering::Relaxed) {
+                    if self.interrupt.load(Ordering::Relaxed) {
                         return None;
                     }
                     let draws = (i0..(i0 + LANES as u64).min(end))
-                        .map(draw)
+                        .map(self.draw)
                         .collect::<Result<Vec<_>, _>>();
-                    let r = draws.map(|d| run_samples(study, d));
+                    let r = draws.map(|d| run_samples(self.study, d));
                     if let Ok(done) = &r {
-                        progress.inc(done.len() as u64);
+                        self.progress.inc(done.len() as u64);
                     }
                     Some(r)
                 })
                 .collect()
         });
-        // Only the finished batches before the first unstarted one: what is kept (and
-        // checkpointed) is always a contiguous range of samples.
         let mut done = Vec::with_capacity((end - start) as usize);
         for r in results.into_iter().map_while(|r| r) {
-            done.extend(r.map_err(RunError::Draw)?);
+            done.extend(r?);
         }
-        sink(done).map_err(RunError::Sink)?;
-        if interrupt.load(Ordering::Relaxed) {
-            return Ok(true);
-        }
-        start = end;
+        let complete = done.len() as u64 == end - start;
+        Ok((done, complete))
     }
-    Ok(false)
 }
 
 /// Why a range could not be run.

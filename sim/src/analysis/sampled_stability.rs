@@ -192,6 +192,33 @@ pub const MAX_PREDICTION_DELAY_PERIODS: f64 = 100.0;
 /// `spacing` seconds along the continuous-time nominal run; `None` without a digital loop or
 /// with a delay beyond [`MAX_PREDICTION_DELAY_PERIODS`].
 pub fn predict(s: &Scenario, spacing: f64) -> Option<StabilityPrediction> {
+    predict_all(&[s], spacing).pop().flatten()
+}
+
+/// [`predict`] of each of `scenarios`, in order. Consecutive scenarios that differ only in
+/// their time mode (a gain map's cells along its `ts`, `latency`, … axes) have the same
+/// continuous-time nominal run ([`same_nominal_run`]): it is run once for all of them, and
+/// each takes its operating points from it, the same states as from a run of its own.
+pub fn predict_all(scenarios: &[&Scenario], spacing: f64) -> Vec<Option<StabilityPrediction>> {
+    scenarios
+        .chunk_by(|a, b| same_nominal_run(a, b))
+        .flat_map(|group| predict_group(group, spacing))
+        .collect()
+}
+
+/// Whether `a` and `b` have the same continuous-time nominal run: equal in everything but the
+/// time mode, which that run does not read.
+pub fn same_nominal_run(a: &Scenario, b: &Scenario) -> bool {
+    let continuous = |s: &Scenario| Scenario {
+        time: TimeMode::Continuous,
+        ..s.clone()
+    };
+    continuous(a) == continuous(b)
+}
+
+/// The update indices of the operating points of `s` (none without a digital loop or with a
+/// delay beyond [`MAX_PREDICTION_DELAY_PERIODS`]) and its digital settings.
+fn operating_updates(s: &Scenario, spacing: f64) -> Option<(DigitalSettings, Vec<usize>)> {
     let TimeMode::Digital(d) = s.time else {
         return None;
     };
@@ -199,35 +226,69 @@ pub fn predict(s: &Scenario, spacing: f64) -> Option<StabilityPrediction> {
         return None;
     }
     let ts = d.ts;
-    let first = s.t_on + 0.5;
     let mut targets = Vec::new();
-    let mut t = first;
+    let mut t = s.t_on + 0.5;
     while t <= s.duration - ts {
         targets.push((t / ts).round() as usize);
         t += spacing;
     }
     targets.dedup();
-    let mut states: Vec<(usize, [f64; STATE_LEN])> = Vec::new();
-    let mut next = 0;
-    simulate_continuous(s, |sample, y| {
-        while next < targets.len() && sample.t >= targets[next] as f64 * ts - 5e-10 {
-            if (sample.t - targets[next] as f64 * ts).abs() < 5e-4 {
-                states.push((targets[next], *y));
+    Some((d, targets))
+}
+
+/// The predictions of `group`, scenarios with one nominal run ([`same_nominal_run`]).
+fn predict_group(group: &[&Scenario], spacing: f64) -> Vec<Option<StabilityPrediction>> {
+    let plans: Vec<Option<(DigitalSettings, Vec<usize>)>> = group
+        .iter()
+        .map(|s| operating_updates(s, spacing))
+        .collect();
+    let Some(first) = group.first() else {
+        return Vec::new();
+    };
+    if plans.iter().all(Option::is_none) {
+        return vec![None; group.len()];
+    }
+    // Per scenario: its operating points so far (update index, state) and its next target.
+    let mut states: Vec<Vec<(usize, [f64; STATE_LEN])>> = vec![Vec::new(); group.len()];
+    let mut next = vec![0; group.len()];
+    simulate_continuous(first, |sample, y| {
+        for ((plan, states), next) in plans.iter().zip(&mut states).zip(&mut next) {
+            let Some((d, targets)) = plan else {
+                continue;
+            };
+            while *next < targets.len() && sample.t >= targets[*next] as f64 * d.ts - 5e-10 {
+                if (sample.t - targets[*next] as f64 * d.ts).abs() < 5e-4 {
+                    states.push((targets[*next], *y));
+                }
+                *next += 1;
             }
-            next += 1;
         }
     });
+    group
+        .iter()
+        .zip(plans)
+        .zip(states)
+        .map(|((s, plan), states)| plan.and_then(|(d, _)| prediction(s, &d, states)))
+        .collect()
+}
+
+/// The prediction of `s` from its operating points `states` (update index, continuous state).
+fn prediction(
+    s: &Scenario,
+    d: &DigitalSettings,
+    states: Vec<(usize, [f64; STATE_LEN])>,
+) -> Option<StabilityPrediction> {
     let mut rhos = Vec::new();
     let mut worst = (f64::NEG_INFINITY, f64::NAN);
     for (k, y) in states {
-        let (rho, angle) = radius_at(s, &d, k, &y);
+        let (rho, angle) = radius_at(s, d, k, &y);
         if !rho.is_finite() {
             worst = (f64::INFINITY, f64::NAN);
             rhos.push(f64::INFINITY);
             continue;
         }
         if rho > worst.0 {
-            worst = (rho, angle / (2.0 * std::f64::consts::PI * ts));
+            worst = (rho, angle / (2.0 * std::f64::consts::PI * d.ts));
         }
         rhos.push(rho);
     }
