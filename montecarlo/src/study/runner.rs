@@ -260,7 +260,117 @@ pub enum RunError<E> {
 
 #[cfg(test)]
 mod tests {
-    use super::three_significant;
+    use super::*;
+    use crate::sampling::uncertainty::Uncertainty;
+
+    /// A short two-controller study with an uncertain damping.
+    fn study() -> Study {
+        Study::from_str(
+            "[run]\nduration = 1.0\nt_on = 0.5\ntime = \"digital\"\n[uncertainty]\n\
+             [uncertainty.plant]\ndamping = { dist = \"uniform\", rel = 0.1 }\n\
+             [[controller]]\nkind = \"pid\"\n[[controller]]\nkind = \"simplified\"\n",
+            "s.toml",
+        )
+        .unwrap()
+    }
+
+    /// Runs samples `0..n` in chunks of `chunk` with `sink`, the draw failing at `fail_at`.
+    fn run<E>(
+        n: u64,
+        chunk: u64,
+        fail_at: Option<u64>,
+        interrupt: &AtomicBool,
+        sink: impl FnMut(Vec<SampleResult>) -> Result<(), E>,
+    ) -> Result<bool, RunError<E>> {
+        let s = study();
+        let unc = Uncertainty::from_study(&s).unwrap();
+        let sampler = Sampler::new(&s, &unc, 5, n);
+        let draw = |i: u64| match fail_at {
+            Some(f) if i == f => Err(DrawError {
+                index: i,
+                message: "refused".into(),
+            }),
+            _ => sampler.draw(i),
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let progress = ProgressBar::hidden();
+        run_draws(&s, &draw, 0..n, chunk, &pool, &progress, interrupt, sink)
+    }
+
+    /// Each handed-over chunk's sample range and its runs' RMSE bits.
+    type Seen = Vec<(Range<u64>, Vec<u64>)>;
+
+    fn seen(chunk: &[SampleResult]) -> (Range<u64>, Vec<u64>) {
+        let first = chunk[0].draw.index;
+        let bits = chunk
+            .iter()
+            .flat_map(|r| r.outcomes.iter().map(|o| o.metrics.rmse_mm.to_bits()))
+            .collect();
+        (first..first + chunk.len() as u64, bits)
+    }
+
+    #[test]
+    fn chunks_reach_the_sink_in_order_and_equal_one_chunk() {
+        let never = AtomicBool::new(false);
+        let mut chunked: Seen = Vec::new();
+        let r = run(10, 3, None, &never, |c| {
+            chunked.push(seen(&c));
+            Ok::<(), ()>(())
+        });
+        assert!(!r.unwrap());
+        let ranges: Vec<Range<u64>> = chunked.iter().map(|c| c.0.clone()).collect();
+        assert_eq!(ranges, [0..3, 3..6, 6..9, 9..10]);
+        let mut whole: Seen = Vec::new();
+        run(10, 10, None, &never, |c| {
+            whole.push(seen(&c));
+            Ok::<(), ()>(())
+        })
+        .unwrap();
+        let bits: Vec<u64> = chunked.into_iter().flat_map(|c| c.1).collect();
+        assert_eq!(bits.len(), 20);
+        assert_eq!(bits, whole[0].1);
+    }
+
+    #[test]
+    fn a_failing_sink_or_draw_stops_the_run_after_the_chunks_before() {
+        let never = AtomicBool::new(false);
+        let mut calls = 0;
+        let r = run(12, 3, None, &never, |_| {
+            calls += 1;
+            if calls == 2 { Err("disk full") } else { Ok(()) }
+        });
+        assert!(matches!(r, Err(RunError::Sink("disk full"))));
+        assert_eq!(calls, 2);
+        let mut ranges = Vec::new();
+        let r = run(12, 3, Some(7), &never, |c| {
+            ranges.push(seen(&c).0);
+            Ok::<(), ()>(())
+        });
+        assert!(matches!(r, Err(RunError::Draw(DrawError { index: 7, .. }))));
+        assert_eq!(ranges, [0..3, 3..6]);
+    }
+
+    #[test]
+    fn an_interrupt_hands_over_a_contiguous_prefix() {
+        let interrupt = AtomicBool::new(false);
+        let mut ranges = Vec::new();
+        let r = run(40, 8, None, &interrupt, |c| {
+            ranges.push(seen(&c).0);
+            interrupt.store(true, Ordering::Relaxed);
+            Ok::<(), ()>(())
+        });
+        assert!(r.unwrap());
+        // The first chunk, and of the one that ran beside its sink what finished.
+        assert_eq!(ranges[0], 0..8);
+        assert!(ranges.len() <= 2, "{ranges:?}");
+        if let Some(second) = ranges.get(1) {
+            assert_eq!(second.start, 8);
+            assert!(second.end <= 16);
+        }
+    }
 
     #[test]
     fn rates_have_three_significant_figures() {
