@@ -90,6 +90,22 @@ pub trait Lanes<const W: usize>: Real {
     fn vectorized<R>(f: impl FnOnce() -> R) -> R;
     /// Whether this CPU can run this lane type (false only for `F4` without AVX2).
     fn supported() -> bool;
+    /// The lanes where `a >= b` (false where either is NaN), as bits: lane `i` is bit `i`.
+    fn ge_bits(a: Self, b: Self) -> u32;
+    /// The lanes where `a > b` (false where either is NaN), as bits.
+    fn gt_bits(a: Self, b: Self) -> u32;
+    /// The lanes whose value is finite, as bits.
+    fn finite_bits(self) -> u32;
+}
+
+/// The lanes set in `lanes`, as the bits of [`Lanes::ge_bits`].
+#[inline(always)]
+pub fn lane_bits<const W: usize>(lanes: &[bool; W]) -> u32 {
+    let mut bits = 0;
+    for (i, &on) in lanes.iter().enumerate() {
+        bits |= u32::from(on) << i;
+    }
+    bits
 }
 
 impl Lanes<1> for f64 {
@@ -108,6 +124,18 @@ impl Lanes<1> for f64 {
     #[inline(always)]
     fn supported() -> bool {
         true
+    }
+    #[inline(always)]
+    fn ge_bits(a: f64, b: f64) -> u32 {
+        u32::from(a >= b)
+    }
+    #[inline(always)]
+    fn gt_bits(a: f64, b: f64) -> u32 {
+        u32::from(a > b)
+    }
+    #[inline(always)]
+    fn finite_bits(self) -> u32 {
+        u32::from(self.is_finite())
     }
 }
 
@@ -139,6 +167,18 @@ impl Lanes<LANES> for F4 {
     #[inline(always)]
     fn supported() -> bool {
         available()
+    }
+    #[inline(always)]
+    fn ge_bits(a: F4, b: F4) -> u32 {
+        F4::ge_bits(a, b)
+    }
+    #[inline(always)]
+    fn gt_bits(a: F4, b: F4) -> u32 {
+        F4::gt_bits(a, b)
+    }
+    #[inline(always)]
+    fn finite_bits(self) -> u32 {
+        F4::finite_bits(self)
     }
 }
 
@@ -200,6 +240,28 @@ mod avx {
             let mut a = [0.0; LANES];
             unsafe { _mm256_storeu_pd(a.as_mut_ptr(), self.0) };
             a
+        }
+
+        /// The lanes where `a >= b` (ordered), as bits.
+        #[inline(always)]
+        pub(crate) fn ge_bits(a: F4, b: F4) -> u32 {
+            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(a.0, b.0)) as u32 }
+        }
+
+        /// The lanes where `a > b` (ordered), as bits.
+        #[inline(always)]
+        pub(crate) fn gt_bits(a: F4, b: F4) -> u32 {
+            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(a.0, b.0)) as u32 }
+        }
+
+        /// The finite lanes, as bits: `|v| < ∞` (false for ±∞ and NaN), as `is_finite`.
+        #[inline(always)]
+        pub(crate) fn finite_bits(self) -> u32 {
+            unsafe {
+                let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0);
+                let inf = _mm256_set1_pd(f64::INFINITY);
+                _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(abs, inf)) as u32
+            }
         }
     }
 
@@ -301,6 +363,30 @@ mod portable {
         pub(crate) fn to_array(self) -> [f64; LANES] {
             self.0
         }
+
+        /// Bit `i` set where `f` holds of lane `i`.
+        #[inline(always)]
+        fn bits(f: impl Fn(usize) -> bool) -> u32 {
+            (0..LANES).fold(0, |m, i| m | (u32::from(f(i)) << i))
+        }
+
+        /// The lanes where `a >= b`, as bits.
+        #[inline(always)]
+        pub(crate) fn ge_bits(a: F4, b: F4) -> u32 {
+            Self::bits(|i| a.0[i] >= b.0[i])
+        }
+
+        /// The lanes where `a > b`, as bits.
+        #[inline(always)]
+        pub(crate) fn gt_bits(a: F4, b: F4) -> u32 {
+            Self::bits(|i| a.0[i] > b.0[i])
+        }
+
+        /// The finite lanes, as bits.
+        #[inline(always)]
+        pub(crate) fn finite_bits(self) -> u32 {
+            Self::bits(|i| self.0[i].is_finite())
+        }
     }
 
     macro_rules! lane_op {
@@ -364,6 +450,15 @@ mod portable {
         }
         fn supported() -> bool {
             true
+        }
+        fn ge_bits(a: F4, b: F4) -> u32 {
+            F4::ge_bits(a, b)
+        }
+        fn gt_bits(a: F4, b: F4) -> u32 {
+            F4::gt_bits(a, b)
+        }
+        fn finite_bits(self) -> u32 {
+            F4::finite_bits(self)
         }
     }
 }

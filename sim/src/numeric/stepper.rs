@@ -27,7 +27,7 @@ use crate::model::kernel::PlantKernel;
 use crate::model::params::Plant;
 use crate::model::plant::{P1, P2, V, X};
 use crate::numeric::integrator::{Exponential, Rhs, rk4_step_from};
-use crate::numeric::lanes::Lanes;
+use crate::numeric::lanes::{Lanes, lane_bits};
 use crate::run::disturbance::Disturbance;
 
 mod failure;
@@ -86,6 +86,10 @@ pub struct Lockstep<'a, T, const W: usize> {
     kernels: [PlantKernel<T>; 2],
     /// −c/M of each lane at both parities, 1/s.
     damping_rates: [[f64; W]; 2],
+    /// Each lane's lowest and highest admissible positions (the stroke), m.
+    stroke: [T; 2],
+    /// Whether a lane's parameters are cycled (its two parities differ).
+    cycled: bool,
     max_step: f64,
     regulator_tau: f64,
     min_substeps: usize,
@@ -175,6 +179,21 @@ fn gather<T: Lanes<W>, const W: usize, const N: usize>(ys: &[&mut [f64; STATE_LE
     y
 }
 
+/// Writes the plant states `y4` back into the active lanes' states.
+#[inline(always)]
+fn scatter<T: Lanes<W>, const W: usize>(
+    ys: &mut [&mut [f64; STATE_LEN]; W],
+    y4: &[T; 4],
+    active: &[bool; W],
+) {
+    let y4 = y4.map(|v| v.to_array());
+    for (i, y) in ys.iter_mut().enumerate().filter(|(i, _)| active[*i]) {
+        for (j, v) in y4.iter().enumerate() {
+            y[j] = v[i];
+        }
+    }
+}
+
 /// The lanes that agree on a step count, one group per count in lane order: `(count,
 /// members)` in the first `len` slots.
 #[inline(always)]
@@ -227,7 +246,13 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             |parity: usize| PlantKernel::of_lanes(&plants.map(|p| PlantKernel::new(&p[parity])));
         let rate = |parity: usize| plants.map(|p| -p[parity].damping / p[parity].mass);
         let of = lanes.map(|l| l.disturbance);
+        let stroke = [
+            T::from_fn(|i| plants[i][0].x_min()),
+            T::from_fn(|i| plants[i][0].x_max()),
+        ];
         Some(Self {
+            stroke,
+            cycled: lanes.iter().any(|l| l.cycling != 0.0),
             kernels: [kernel(0), kernel(1)],
             damping_rates: [rate(0), rate(1)],
             plants,
@@ -303,6 +328,12 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     }
 
     /// [`Self::advance_held`] without a regulator lag: the plant's four states alone.
+    ///
+    /// The lanes' plant states stay in `y4` from step to step and chunk to chunk, and are
+    /// written back to `ys` only where a lane needs its own handling (a failure, a stroke-end
+    /// contact, sub-step counts that differ between lanes) and at the end: a step after which
+    /// every running lane is finite and inside the stroke is what [`Self::finish`] would make
+    /// of it (its count), without the lane-by-lane bookkeeping.
     #[inline(always)]
     fn held_interval(
         &mut self,
@@ -318,18 +349,81 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             return failures;
         }
         let (chunks, chunk) = self.chunks(t0, t1);
+        // The held components (regulators, controller states) do not change here.
+        let held_finite = lane_bits(&ys.each_ref().map(|y| y[4..].iter().all(|v| v.is_finite())));
+        let mut y4: [T; 4] = gather(ys);
+        // Whether `y4` holds steps of the active lanes not yet written to `ys`.
+        let mut unwritten = false;
+        // Every chunk has the same length, so the same steps where the lanes agree (unless the
+        // parity alternates): their coefficients once.
+        let mut cached = None;
         for c in 0..chunks {
             if !active.iter().any(|&a| a) {
                 break;
             }
             let start = t0 + c as f64 * chunk;
-            let y4: [T; 4] = gather(ys);
             let parity = self.parity();
             let fd0 = self.disturbance.at(start);
             let kernel = &self.kernels[parity];
             let (first, k) = kernel.rates_and_stiffness(&y4, sp, fd0);
             let rho = (k * kernel.inv_mass()).sqrt();
-            let (groups, len) = self.plan(active, &mut failures, chunk, start, rho);
+            if let Some(n) = self.uniform_count(active, chunk, start, rho) {
+                // Every active lane takes the same `n` steps (almost always).
+                let h = chunk / n as f64;
+                let mut rates = Some(first);
+                for s in 0..n {
+                    let t = start + s as f64 * h;
+                    let parity = self.parity();
+                    let coef = match cached {
+                        Some(c) if !self.cycled => c,
+                        _ => *cached.insert(self.coefficients(parity as Mode, h)),
+                    };
+                    let fd = [
+                        self.disturbance.at(t),
+                        self.disturbance.at(t + 0.5 * h),
+                        self.disturbance.at(t + h),
+                    ];
+                    let kernel = &self.kernels[parity];
+                    let first = rates.take().unwrap_or_else(|| kernel.rates(&y4, sp, fd[0]));
+                    let out = held_plant_step(kernel, &y4, sp, fd, t, first, &coef);
+                    let running = lane_bits(active);
+                    let fine = out.iter().fold(held_finite, |m, v| m & v.finite_bits())
+                        & T::ge_bits(out[X], self.stroke[0])
+                        & T::ge_bits(self.stroke[1], out[X]);
+                    if fine & running == running {
+                        for (steps, _) in self.steps.iter_mut().zip(*active).filter(|s| s.1) {
+                            *steps += 1;
+                        }
+                        y4 = out;
+                        unwritten = true;
+                        continue;
+                    }
+                    let members = *active;
+                    let running = self.finish(
+                        ys,
+                        &out,
+                        members,
+                        active,
+                        &mut failures,
+                        t + h,
+                        contact_fails,
+                    );
+                    unwritten = false;
+                    if !running {
+                        // Every member failed: the rest of the steps would change nothing.
+                        break;
+                    }
+                    // The projection onto the stroke may have changed a lane's state.
+                    y4 = gather(ys);
+                }
+                continue;
+            }
+            if unwritten {
+                scatter(ys, &y4, active);
+                unwritten = false;
+            }
+            let counts = self.counts(active, &mut failures, chunk, start, &rho.to_array());
+            let (groups, len) = groups(&counts);
             for &(n, members) in &groups[..len] {
                 let h = chunk / n as f64;
                 let mut y4 = y4;
@@ -356,15 +450,17 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                         contact_fails,
                     );
                     if !running {
-                        // Every member failed: the rest of the steps would change nothing.
                         break;
                     }
                     if s + 1 < n {
-                        // The projection onto the stroke may have changed a lane's state.
                         y4 = gather(ys);
                     }
                 }
             }
+            y4 = gather(ys);
+        }
+        if unwritten {
+            scatter(ys, &y4, active);
         }
         failures
     }
@@ -512,8 +608,8 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
 
     /// The groups of active lanes that take a chunk of length `chunk` in the same number of
     /// steps, from each lane's stability bound `rho` (1/s): `(count, members)` in the first
-    /// `len` slots. Almost always every lane takes one step (`chunk ρ / 2 ≤ 1`, as [`substeps`]
-    /// decides, for all lanes in one vector operation), or the floor's count: one group, at once.
+    /// `len` slots. Almost always every lane takes the floor's count ([`Self::uniform_count`]):
+    /// one group, at once.
     #[inline(always)]
     fn plan(
         &self,
@@ -523,18 +619,24 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         start: f64,
         rho: T,
     ) -> ([(usize, [bool; W]); W], usize) {
-        let x = (T::splat(chunk) * rho / T::splat(2.0)).to_array();
-        // Every lane within one step of the rule: all take the floor's count.
-        let n = self.min_substeps;
-        if (0..W).all(|i| !active[i] || x[i] <= 1.0 || x[i].is_nan())
-            && Self::check_substeps(chunk, n, start).is_ok()
-        {
+        if let Some(n) = self.uniform_count(active, chunk, start, rho) {
             let mut out = [(0, [false; W]); W];
             out[0] = (n, *active);
             return (out, 1);
         }
         let counts = self.counts(active, failures, chunk, start, &rho.to_array());
         groups(&counts)
+    }
+
+    /// The floor's count of steps when every active lane is within one step of the stability
+    /// rule (`chunk ρ / 2 ≤ 1`, as [`substeps`] decides, for all lanes in one vector
+    /// operation) and the floor's steps are not too short; `None` otherwise.
+    #[inline(always)]
+    fn uniform_count(&self, active: &[bool; W], chunk: f64, start: f64, rho: T) -> Option<usize> {
+        let x = T::splat(chunk) * rho / T::splat(2.0);
+        let n = self.min_substeps;
+        let beyond = T::gt_bits(x, T::splat(1.0)) & lane_bits(active);
+        (beyond == 0 && Self::check_substeps(chunk, n, start).is_ok()).then_some(n)
     }
 
     /// Each active lane's step count for a chunk of length `chunk` from the stability bounds

@@ -214,9 +214,31 @@ impl DigitalSettings {
 #[inline]
 pub fn quantize(value: f64, step: f64) -> f64 {
     if step > 0.0 {
-        step * (value / step).round()
+        step * round_half_away(value / step)
     } else {
         value
+    }
+}
+
+/// `v.round()` (halves away from zero), bit for bit, without the library call that baseline
+/// x86-64 makes of it (five per control update): below 2⁵² in magnitude the conversion to an
+/// integer truncates exactly, and `v − trunc(v)` is exact; from 2⁵² on every value is an
+/// integer already (and NaN, ±∞ stay as they are).
+#[inline]
+fn round_half_away(v: f64) -> f64 {
+    if v.abs() < 4_503_599_627_370_496.0 {
+        let t = v as i64 as f64;
+        let r = if v - t >= 0.5 {
+            t + 1.0
+        } else if v - t <= -0.5 {
+            t - 1.0
+        } else {
+            t
+        };
+        // −0.3 rounds to −0, as `round` does.
+        r.copysign(v)
+    } else {
+        v
     }
 }
 
@@ -282,6 +304,42 @@ mod tests {
             let mut d = DigitalSettings::default();
             d.set(k, 3.0).unwrap();
         }
+    }
+
+    #[test]
+    fn rounding_is_that_of_the_library_bit_for_bit() {
+        let mut rng = crate::random::rng::seeded(11);
+        let mut values = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -2.5,
+            0.499_999_999_999_999_94,
+            -0.499_999_999_999_999_94,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            9.007_199_254_740_993e15,
+            1e300,
+            f64::MIN_POSITIVE,
+            -5e-324,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for _ in 0..100_000 {
+            use rand::RngExt;
+            let scale = 10f64.powi(rng.random_range(-3..17));
+            values.push(rng.random_range(-1.0..1.0) * scale);
+            // Halves and their neighbours.
+            let half = f64::from(rng.random_range(-10_000..10_000)) + 0.5;
+            values.extend([half, half.next_up(), half.next_down()]);
+        }
+        for v in values {
+            assert_eq!(round_half_away(v).to_bits(), v.round().to_bits(), "{v:e}");
+        }
+        assert!(round_half_away(f64::NAN).is_nan());
     }
 
     #[test]
