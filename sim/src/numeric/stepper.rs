@@ -31,8 +31,10 @@ use crate::numeric::lanes::{Lanes, lane_bits};
 use crate::run::disturbance::Disturbance;
 
 mod failure;
+mod lane_disturbance;
 mod rhs;
 pub use failure::StepFailure;
+use lane_disturbance::LaneDisturbance;
 use rhs::FullRhs;
 pub(crate) use rhs::{Held, Input, held_plant_step};
 
@@ -102,33 +104,6 @@ pub struct Lockstep<'a, T, const W: usize> {
 
 /// One run's stepper.
 pub type Stepper<'a> = Lockstep<'a, f64, 1>;
-
-/// `F_d` of every lane at a time: once for all when the lanes share their disturbance, and
-/// remembered for the next call at the same time (a step's end is the next one's start). The
-/// value is the same function of `t` either way, so the memory changes no result.
-#[derive(Debug, Clone)]
-struct LaneDisturbance<'a, T, const W: usize> {
-    of: [&'a Disturbance; W],
-    shared: bool,
-    /// The last time asked for (NaN: none yet) and the value there.
-    last: (f64, T),
-}
-
-impl<T: Lanes<W>, const W: usize> LaneDisturbance<'_, T, W> {
-    #[inline(always)]
-    fn at(&mut self, t: f64) -> T {
-        if self.last.0 == t {
-            return self.last.1;
-        }
-        let v = if self.shared {
-            T::splat(self.of[0].at(t))
-        } else {
-            T::from_fn(|i| self.of[i].at(t))
-        };
-        self.last = (t, v);
-        v
-    }
-}
 
 impl<'a> Stepper<'a> {
     /// A stepper for `plant`, cycled by `cycling` (0: no cycling), with steps of at most
@@ -263,11 +238,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             contacts: [0; W],
             cache: [(UNSET, Exponential::of_lanes(&[Exponential::none(0.0); W])); 4],
             cache_next: 0,
-            disturbance: LaneDisturbance {
-                of,
-                shared: of.iter().all(|d| *d == of[0]),
-                last: (f64::NAN, T::splat(0.0)),
-            },
+            disturbance: LaneDisturbance::new(of),
         })
     }
 
@@ -387,10 +358,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                     let first = rates.take().unwrap_or_else(|| kernel.rates(&y4, sp, fd[0]));
                     let out = held_plant_step(kernel, &y4, sp, fd, t, first, &coef);
                     let running = lane_bits(active);
-                    let fine = out.iter().fold(held_finite, |m, v| m & v.finite_bits())
-                        & T::ge_bits(out[X], self.stroke[0])
-                        & T::ge_bits(self.stroke[1], out[X]);
-                    if fine & running == running {
+                    if self.fine_bits(&out, held_finite) & running == running {
                         for (steps, _) in self.steps.iter_mut().zip(*active).filter(|s| s.1) {
                             *steps += 1;
                         }
@@ -405,7 +373,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                         members,
                         active,
                         &mut failures,
-                        t + h,
+                        (t + h, held_finite),
                         contact_fails,
                     );
                     unwritten = false;
@@ -446,7 +414,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                         members,
                         active,
                         &mut failures,
-                        t + h,
+                        (t + h, held_finite),
                         contact_fails,
                     );
                     if !running {
@@ -556,7 +524,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                         members,
                         active,
                         &mut failures,
-                        t + h,
+                        (t + h, u32::MAX),
                         contact_fails,
                     );
                     if !running {
@@ -667,9 +635,21 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         counts
     }
 
+    /// The lanes whose step result `out` (the first `N` components) is finite and inside the
+    /// stroke, and whose other components are finite (the lanes of `held`), as bits: those
+    /// whose step [`Self::finish_step`] would only count.
+    #[inline(always)]
+    fn fine_bits<const N: usize>(&self, out: &[T; N], held: u32) -> u32 {
+        out.iter().fold(held, |m, v| m & v.finite_bits())
+            & T::ge_bits(out[X], self.stroke[0])
+            & T::ge_bits(self.stroke[1], out[X])
+    }
+
     /// Writes a step's result `out` (its first `N` components) into the active `members` and
-    /// finishes their steps ([`Self::finish_step`]); a lane that fails leaves the lanes.
-    /// Returns whether a member is still running.
+    /// finishes their steps ([`Self::finish_step`]; only counted where [`Self::fine_bits`]
+    /// says so); a lane that fails leaves the lanes. `(t_end, held)`: the step's end and the
+    /// lanes whose components from `N` on are finite. Returns whether a member is still
+    /// running.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn finish<const N: usize>(
@@ -679,9 +659,10 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         members: [bool; W],
         active: &mut [bool; W],
         failures: &mut [Option<StepFailure>; W],
-        t_end: f64,
+        (t_end, held): (f64, u32),
         contact_fails: bool,
     ) -> bool {
+        let fine = self.fine_bits(out, held);
         let out = out.map(|v| v.to_array());
         let mut running = false;
         for i in 0..W {
@@ -690,6 +671,11 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             }
             for (j, v) in out.iter().enumerate() {
                 ys[i][j] = v[i];
+            }
+            if fine >> i & 1 == 1 {
+                self.steps[i] += 1;
+                running = true;
+                continue;
             }
             match self.finish_step(i, ys[i], t_end, contact_fails) {
                 Ok(()) => running = true,
