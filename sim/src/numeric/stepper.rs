@@ -344,19 +344,11 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                 let mut rates = Some(first);
                 for s in 0..n {
                     let t = start + s as f64 * h;
-                    let parity = self.parity();
                     let coef = match cached {
                         Some(c) if !self.cycled => c,
-                        _ => *cached.insert(self.coefficients(parity as Mode, h)),
+                        _ => *cached.insert(self.coefficients(self.parity() as Mode, h)),
                     };
-                    let fd = [
-                        self.disturbance.at(t),
-                        self.disturbance.at(t + 0.5 * h),
-                        self.disturbance.at(t + h),
-                    ];
-                    let kernel = &self.kernels[parity];
-                    let first = rates.take().unwrap_or_else(|| kernel.rates(&y4, sp, fd[0]));
-                    let out = held_plant_step(kernel, &y4, sp, fd, t, first, &coef);
+                    let out = self.held_step(&y4, sp, t, &coef, rates.take());
                     let running = lane_bits(active);
                     if self.fine_bits(&out, held_finite) & running == running {
                         for (steps, _) in self.steps.iter_mut().zip(*active).filter(|s| s.1) {
@@ -390,47 +382,82 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                 scatter(ys, &y4, active);
                 unwritten = false;
             }
-            let counts = self.counts(active, &mut failures, chunk, start, &rho.to_array());
-            let (groups, len) = groups(&counts);
-            for &(n, members) in &groups[..len] {
-                let h = chunk / n as f64;
-                let mut y4 = y4;
-                let mut rates = Some(first);
-                for s in 0..n {
-                    let t = start + s as f64 * h;
-                    let parity = self.parity();
-                    let coef = self.coefficients(parity as Mode, h);
-                    let fd = [
-                        self.disturbance.at(t),
-                        self.disturbance.at(t + 0.5 * h),
-                        self.disturbance.at(t + h),
-                    ];
-                    let kernel = &self.kernels[parity];
-                    let first = rates.take().unwrap_or_else(|| kernel.rates(&y4, sp, fd[0]));
-                    let out = held_plant_step(kernel, &y4, sp, fd, t, first, &coef);
-                    let running = self.finish(
-                        ys,
-                        &out,
-                        members,
-                        active,
-                        &mut failures,
-                        (t + h, held_finite),
-                        contact_fails,
-                    );
-                    if !running {
-                        break;
-                    }
-                    if s + 1 < n {
-                        y4 = gather(ys);
-                    }
-                }
-            }
+            let chunk_at = (start, chunk, rho, (y4, first));
+            self.held_groups(
+                ys,
+                sp,
+                active,
+                &mut failures,
+                chunk_at,
+                held_finite,
+                contact_fails,
+            );
             y4 = gather(ys);
         }
         if unwritten {
             scatter(ys, &y4, active);
         }
         failures
+    }
+
+    /// One held step of every lane from `(t, y4)` of length `coef.h` under set points `sp`;
+    /// `first`: the lanes' rates at `(t, y4)`, if already evaluated.
+    #[inline(always)]
+    fn held_step(
+        &mut self,
+        y4: &[T; 4],
+        sp: [T; 2],
+        t: f64,
+        coef: &Exponential<T>,
+        first: Option<[T; 4]>,
+    ) -> [T; 4] {
+        let h = coef.h;
+        let fd = [
+            self.disturbance.at(t),
+            self.disturbance.at(t + 0.5 * h),
+            self.disturbance.at(t + h),
+        ];
+        let kernel = &self.kernels[self.parity()];
+        let first = first.unwrap_or_else(|| kernel.rates(y4, sp, fd[0]));
+        held_plant_step(kernel, y4, sp, fd, t, first, coef)
+    }
+
+    /// The chunk of length `chunk` from `start` where the active lanes need different step
+    /// counts (next to a stroke end; `rho`: their stability bounds, `y0` and `first`: their
+    /// plant states, as in `ys`, and rates at the start): one pass per count, each lane's
+    /// steps finished alone ([`Self::finish`]) into `ys`. `held`: the lanes whose held
+    /// components are finite.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn held_groups(
+        &mut self,
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        sp: [T; 2],
+        active: &mut [bool; W],
+        failures: &mut [Option<StepFailure>; W],
+        (start, chunk, rho, (y0, first)): (f64, f64, T, ([T; 4], [T; 4])),
+        held: u32,
+        contact_fails: bool,
+    ) {
+        let counts = self.counts(active, failures, chunk, start, &rho.to_array());
+        let (groups, len) = groups(&counts);
+        for &(n, members) in &groups[..len] {
+            let h = chunk / n as f64;
+            let mut y4 = y0;
+            let mut rates = Some(first);
+            for s in 0..n {
+                let t = start + s as f64 * h;
+                let coef = self.coefficients(self.parity() as Mode, h);
+                let out = self.held_step(&y4, sp, t, &coef, rates.take());
+                let end = (t + h, held);
+                if !self.finish(ys, &out, members, active, failures, end, contact_fails) {
+                    break;
+                }
+                if s + 1 < n {
+                    y4 = gather(ys);
+                }
+            }
+        }
     }
 
     /// Advances every active lane from `t0` to `t1` with `input` inside the right-hand side
