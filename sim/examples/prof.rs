@@ -15,6 +15,10 @@ use pouch_sim::run::open_loop::simulate_open_loop_batch;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
+    if a.len() < 4 {
+        eprintln!("usage: prof STUDY INDEX RUNS [batch] | prof openloop RUNS FLOOR");
+        std::process::exit(2);
+    }
     if a[1] == "openloop" {
         open_loop(a[2].parse().unwrap(), a[3].parse().unwrap());
         return;
