@@ -382,7 +382,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                 scatter(ys, &y4, active);
                 unwritten = false;
             }
-            let chunk_at = (start, chunk, rho, (y4, first));
+            let chunk_at = (start, chunk, rho, first);
             self.held_groups(
                 ys,
                 sp,
@@ -423,10 +423,9 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     }
 
     /// The chunk of length `chunk` from `start` where the active lanes need different step
-    /// counts (next to a stroke end; `rho`: their stability bounds, `y0` and `first`: their
-    /// plant states, as in `ys`, and rates at the start): one pass per count, each lane's
-    /// steps finished alone ([`Self::finish`]) into `ys`. `held`: the lanes whose held
-    /// components are finite.
+    /// counts (next to a stroke end; `rho`: their stability bounds, `first`: their rates at
+    /// the start): one pass per count, each lane's steps finished alone ([`Self::finish`]),
+    /// from and into `ys`. `held`: the lanes whose held components are finite.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn held_groups(
@@ -435,7 +434,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         sp: [T; 2],
         active: &mut [bool; W],
         failures: &mut [Option<StepFailure>; W],
-        (start, chunk, rho, (y0, first)): (f64, f64, T, ([T; 4], [T; 4])),
+        (start, chunk, rho, first): (f64, f64, T, [T; 4]),
         held: u32,
         contact_fails: bool,
     ) {
@@ -443,7 +442,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         let (groups, len) = groups(&counts);
         for &(n, members) in &groups[..len] {
             let h = chunk / n as f64;
-            let mut y4 = y0;
+            let mut y4: [T; 4] = gather(ys);
             let mut rates = Some(first);
             for s in 0..n {
                 let t = start + s as f64 * h;

@@ -16,17 +16,19 @@ use std::cell::RefCell;
 use crate::numeric::lanes::Lanes;
 use crate::run::disturbance::Disturbance;
 
-/// The longest replay kept per thread, entries (16 bytes each: 4 MiB), about the calls of
-/// 50 digital runs of 22 s; a longer run records its first so many.
-const MAX_RECORDED: usize = 1 << 18;
+/// The longest replay kept per thread, entries (16 bytes each: 1 MiB, twice: the replay and
+/// the record), more than the calls of a 22 s run (17 600 digital, 44 000 continuous); a
+/// longer run records its first so many.
+const MAX_RECORDED: usize = 1 << 16;
 
 /// How far ahead of its position the replay looks for a time that does not match.
 const LOOKAHEAD: usize = 8;
 
 thread_local! {
-    /// The `paper_log` values of the last run on this thread that asked for them: (bits of
-    /// `t`, `F_d(t)`) in the order asked.
-    static LAST_RUN: RefCell<Vec<(u64, f64)>> = const { RefCell::new(Vec::new()) };
+    /// The `paper_log` values of the last run on this thread that asked for them, (bits of
+    /// `t`, `F_d(t)`) in the order asked, and a spare buffer for the next record.
+    static LAST_RUN: RefCell<(Vec<(u64, f64)>, Vec<(u64, f64)>)> =
+        const { RefCell::new((Vec::new(), Vec::new())) };
 }
 
 /// `F_d` of every lane at a time: once for all when the lanes share their disturbance.
@@ -51,10 +53,11 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
         let shared = of.iter().all(|d| *d == of[0]);
         let replayed = shared && *of[0] == Disturbance::PaperLog;
         let (replay, mut record) = if replayed {
-            (LAST_RUN.take(), Vec::new())
+            LAST_RUN.take()
         } else {
             (Vec::new(), Vec::new())
         };
+        record.clear();
         if replayed {
             record.reserve(replay.len().min(MAX_RECORDED));
         }
@@ -123,7 +126,8 @@ impl<T, const W: usize> Drop for LaneDisturbance<'_, T, W> {
     fn drop(&mut self) {
         if self.replayed && !self.record.is_empty() {
             let record = std::mem::take(&mut self.record);
-            LAST_RUN.set(record);
+            let spare = std::mem::take(&mut self.replay);
+            LAST_RUN.set((record, spare));
         }
     }
 }
