@@ -24,11 +24,13 @@ const MAX_RECORDED: usize = 1 << 16;
 /// How far ahead of its position the replay looks for a time that does not match.
 const LOOKAHEAD: usize = 8;
 
+/// (bits of `t`, `F_d(t)`) in the order asked.
+type Values = Vec<(u64, f64)>;
+
 thread_local! {
-    /// The `paper_log` values of the last run on this thread that asked for them, (bits of
-    /// `t`, `F_d(t)`) in the order asked, and a spare buffer for the next record.
-    static LAST_RUN: RefCell<(Vec<(u64, f64)>, Vec<(u64, f64)>)> =
-        const { RefCell::new((Vec::new(), Vec::new())) };
+    /// The `paper_log` values of the last run on this thread that asked for them, and a spare
+    /// buffer for the next record.
+    static LAST_RUN: RefCell<(Values, Values)> = const { RefCell::new((Vec::new(), Vec::new())) };
 }
 
 /// `F_d` of every lane at a time: once for all when the lanes share their disturbance.
@@ -41,10 +43,10 @@ pub(super) struct LaneDisturbance<'a, T, const W: usize> {
     /// Whether the lanes share `paper_log` (the replay's case).
     replayed: bool,
     /// The previous run's values, and the position in them of the next time expected.
-    replay: Vec<(u64, f64)>,
+    replay: Values,
     position: usize,
     /// This run's values, for the next run.
-    record: Vec<(u64, f64)>,
+    record: Values,
 }
 
 impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
