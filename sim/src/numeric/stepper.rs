@@ -27,12 +27,14 @@ use crate::model::kernel::PlantKernel;
 use crate::model::params::Plant;
 use crate::model::plant::{P1, P2, V, X};
 use crate::numeric::integrator::{Exponential, Rhs, rk4_step_from};
-use crate::numeric::lanes::Lanes;
+use crate::numeric::lanes::{Lanes, lane_bits};
 use crate::run::disturbance::Disturbance;
 
 mod failure;
+mod lane_disturbance;
 mod rhs;
 pub use failure::StepFailure;
+use lane_disturbance::LaneDisturbance;
 use rhs::FullRhs;
 pub(crate) use rhs::{Held, Input, held_plant_step};
 
@@ -86,6 +88,10 @@ pub struct Lockstep<'a, T, const W: usize> {
     kernels: [PlantKernel<T>; 2],
     /// −c/M of each lane at both parities, 1/s.
     damping_rates: [[f64; W]; 2],
+    /// Each lane's lowest and highest admissible positions (the stroke), m.
+    stroke: [T; 2],
+    /// Whether a lane's parameters are cycled (its two parities differ).
+    cycled: bool,
     max_step: f64,
     regulator_tau: f64,
     min_substeps: usize,
@@ -98,33 +104,6 @@ pub struct Lockstep<'a, T, const W: usize> {
 
 /// One run's stepper.
 pub type Stepper<'a> = Lockstep<'a, f64, 1>;
-
-/// `F_d` of every lane at a time: once for all when the lanes share their disturbance, and
-/// remembered for the next call at the same time (a step's end is the next one's start). The
-/// value is the same function of `t` either way, so the memory changes no result.
-#[derive(Debug, Clone)]
-struct LaneDisturbance<'a, T, const W: usize> {
-    of: [&'a Disturbance; W],
-    shared: bool,
-    /// The last time asked for (NaN: none yet) and the value there.
-    last: (f64, T),
-}
-
-impl<T: Lanes<W>, const W: usize> LaneDisturbance<'_, T, W> {
-    #[inline(always)]
-    fn at(&mut self, t: f64) -> T {
-        if self.last.0 == t {
-            return self.last.1;
-        }
-        let v = if self.shared {
-            T::splat(self.of[0].at(t))
-        } else {
-            T::from_fn(|i| self.of[i].at(t))
-        };
-        self.last = (t, v);
-        v
-    }
-}
 
 impl<'a> Stepper<'a> {
     /// A stepper for `plant`, cycled by `cycling` (0: no cycling), with steps of at most
@@ -173,6 +152,21 @@ fn gather<T: Lanes<W>, const W: usize, const N: usize>(ys: &[&mut [f64; STATE_LE
         *v = T::from_fn(|i| ys[i][j]);
     }
     y
+}
+
+/// Writes the plant states `y4` back into the active lanes' states.
+#[inline(always)]
+fn scatter<T: Lanes<W>, const W: usize>(
+    ys: &mut [&mut [f64; STATE_LEN]; W],
+    y4: &[T; 4],
+    active: &[bool; W],
+) {
+    let y4 = y4.map(|v| v.to_array());
+    for (i, y) in ys.iter_mut().enumerate().filter(|(i, _)| active[*i]) {
+        for (j, v) in y4.iter().enumerate() {
+            y[j] = v[i];
+        }
+    }
 }
 
 /// The lanes that agree on a step count, one group per count in lane order: `(count,
@@ -227,7 +221,13 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             |parity: usize| PlantKernel::of_lanes(&plants.map(|p| PlantKernel::new(&p[parity])));
         let rate = |parity: usize| plants.map(|p| -p[parity].damping / p[parity].mass);
         let of = lanes.map(|l| l.disturbance);
+        let stroke = [
+            T::from_fn(|i| plants[i][0].x_min()),
+            T::from_fn(|i| plants[i][0].x_max()),
+        ];
         Some(Self {
+            stroke,
+            cycled: lanes.iter().any(|l| l.cycling != 0.0),
             kernels: [kernel(0), kernel(1)],
             damping_rates: [rate(0), rate(1)],
             plants,
@@ -238,11 +238,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             contacts: [0; W],
             cache: [(UNSET, Exponential::of_lanes(&[Exponential::none(0.0); W])); 4],
             cache_next: 0,
-            disturbance: LaneDisturbance {
-                of,
-                shared: of.iter().all(|d| *d == of[0]),
-                last: (f64::NAN, T::splat(0.0)),
-            },
+            disturbance: LaneDisturbance::new(of),
         })
     }
 
@@ -303,6 +299,12 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     }
 
     /// [`Self::advance_held`] without a regulator lag: the plant's four states alone.
+    ///
+    /// The lanes' plant states stay in `y4` from step to step and chunk to chunk, and are
+    /// written back to `ys` only where a lane needs its own handling (a failure, a stroke-end
+    /// contact, sub-step counts that differ between lanes) and at the end: a step after which
+    /// every running lane is finite and inside the stroke is what [`Self::finish`] would make
+    /// of it (its count), without the lane-by-lane bookkeeping.
     #[inline(always)]
     fn held_interval(
         &mut self,
@@ -318,55 +320,143 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             return failures;
         }
         let (chunks, chunk) = self.chunks(t0, t1);
+        // The held components (regulators, controller states) do not change here.
+        let held_finite = lane_bits(&ys.each_ref().map(|y| y[4..].iter().all(|v| v.is_finite())));
+        let mut y4: [T; 4] = gather(ys);
+        // Whether `y4` holds steps of the active lanes not yet written to `ys`.
+        let mut unwritten = false;
+        // Every chunk has the same length, so the same steps where the lanes agree (unless the
+        // parity alternates): their coefficients once.
+        let mut cached = None;
         for c in 0..chunks {
             if !active.iter().any(|&a| a) {
                 break;
             }
             let start = t0 + c as f64 * chunk;
-            let y4: [T; 4] = gather(ys);
             let parity = self.parity();
             let fd0 = self.disturbance.at(start);
             let kernel = &self.kernels[parity];
             let (first, k) = kernel.rates_and_stiffness(&y4, sp, fd0);
             let rho = (k * kernel.inv_mass()).sqrt();
-            let (groups, len) = self.plan(active, &mut failures, chunk, start, rho);
-            for &(n, members) in &groups[..len] {
+            if let Some(n) = self.uniform_count(active, chunk, start, rho) {
+                // Every active lane takes the same `n` steps (almost always).
                 let h = chunk / n as f64;
-                let mut y4 = y4;
                 let mut rates = Some(first);
                 for s in 0..n {
                     let t = start + s as f64 * h;
-                    let parity = self.parity();
-                    let coef = self.coefficients(parity as Mode, h);
-                    let fd = [
-                        self.disturbance.at(t),
-                        self.disturbance.at(t + 0.5 * h),
-                        self.disturbance.at(t + h),
-                    ];
-                    let kernel = &self.kernels[parity];
-                    let first = rates.take().unwrap_or_else(|| kernel.rates(&y4, sp, fd[0]));
-                    let out = held_plant_step(kernel, &y4, sp, fd, t, first, &coef);
+                    let coef = match cached {
+                        Some(c) if !self.cycled => c,
+                        _ => *cached.insert(self.coefficients(self.parity() as Mode, h)),
+                    };
+                    let out = self.held_step(&y4, sp, t, &coef, rates.take());
+                    let running = lane_bits(active);
+                    if self.fine_bits(&out, held_finite) & running == running {
+                        for (steps, _) in self.steps.iter_mut().zip(*active).filter(|s| s.1) {
+                            *steps += 1;
+                        }
+                        y4 = out;
+                        unwritten = true;
+                        continue;
+                    }
+                    let members = *active;
                     let running = self.finish(
                         ys,
                         &out,
                         members,
                         active,
                         &mut failures,
-                        t + h,
+                        (t + h, held_finite),
                         contact_fails,
                     );
+                    unwritten = false;
                     if !running {
                         // Every member failed: the rest of the steps would change nothing.
                         break;
                     }
-                    if s + 1 < n {
-                        // The projection onto the stroke may have changed a lane's state.
-                        y4 = gather(ys);
-                    }
+                    // The projection onto the stroke may have changed a lane's state.
+                    y4 = gather(ys);
+                }
+                continue;
+            }
+            if unwritten {
+                scatter(ys, &y4, active);
+                unwritten = false;
+            }
+            let chunk_at = (start, chunk, rho, first);
+            self.held_groups(
+                ys,
+                sp,
+                active,
+                &mut failures,
+                chunk_at,
+                held_finite,
+                contact_fails,
+            );
+            y4 = gather(ys);
+        }
+        if unwritten {
+            scatter(ys, &y4, active);
+        }
+        failures
+    }
+
+    /// One held step of every lane from `(t, y4)` of length `coef.h` under set points `sp`;
+    /// `first`: the lanes' rates at `(t, y4)`, if already evaluated.
+    #[inline(always)]
+    fn held_step(
+        &mut self,
+        y4: &[T; 4],
+        sp: [T; 2],
+        t: f64,
+        coef: &Exponential<T>,
+        first: Option<[T; 4]>,
+    ) -> [T; 4] {
+        let h = coef.h;
+        let fd = [
+            self.disturbance.at(t),
+            self.disturbance.at(t + 0.5 * h),
+            self.disturbance.at(t + h),
+        ];
+        let kernel = &self.kernels[self.parity()];
+        let first = first.unwrap_or_else(|| kernel.rates(y4, sp, fd[0]));
+        held_plant_step(kernel, y4, sp, fd, t, first, coef)
+    }
+
+    /// The chunk of length `chunk` from `start` where the active lanes need different step
+    /// counts (next to a stroke end; `rho`: their stability bounds, `first`: their rates at
+    /// the start): one pass per count, each lane's steps finished alone ([`Self::finish`]),
+    /// from and into `ys`. `held`: the lanes whose held components are finite.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn held_groups(
+        &mut self,
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        sp: [T; 2],
+        active: &mut [bool; W],
+        failures: &mut [Option<StepFailure>; W],
+        (start, chunk, rho, first): (f64, f64, T, [T; 4]),
+        held: u32,
+        contact_fails: bool,
+    ) {
+        let counts = self.counts(active, failures, chunk, start, &rho.to_array());
+        let (groups, len) = groups(&counts);
+        for &(n, members) in &groups[..len] {
+            let h = chunk / n as f64;
+            let mut y4: [T; 4] = gather(ys);
+            let mut rates = Some(first);
+            for s in 0..n {
+                let t = start + s as f64 * h;
+                let coef = self.coefficients(self.parity() as Mode, h);
+                let out = self.held_step(&y4, sp, t, &coef, rates.take());
+                let end = (t + h, held);
+                if !self.finish(ys, &out, members, active, failures, end, contact_fails) {
+                    break;
+                }
+                if s + 1 < n {
+                    y4 = gather(ys);
                 }
             }
         }
-        failures
     }
 
     /// Advances every active lane from `t0` to `t1` with `input` inside the right-hand side
@@ -460,7 +550,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                         members,
                         active,
                         &mut failures,
-                        t + h,
+                        (t + h, u32::MAX),
                         contact_fails,
                     );
                     if !running {
@@ -512,8 +602,8 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
 
     /// The groups of active lanes that take a chunk of length `chunk` in the same number of
     /// steps, from each lane's stability bound `rho` (1/s): `(count, members)` in the first
-    /// `len` slots. Almost always every lane takes one step (`chunk ρ / 2 ≤ 1`, as [`substeps`]
-    /// decides, for all lanes in one vector operation), or the floor's count: one group, at once.
+    /// `len` slots. Almost always every lane takes the floor's count ([`Self::uniform_count`]):
+    /// one group, at once.
     #[inline(always)]
     fn plan(
         &self,
@@ -523,18 +613,24 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         start: f64,
         rho: T,
     ) -> ([(usize, [bool; W]); W], usize) {
-        let x = (T::splat(chunk) * rho / T::splat(2.0)).to_array();
-        // Every lane within one step of the rule: all take the floor's count.
-        let n = self.min_substeps;
-        if (0..W).all(|i| !active[i] || x[i] <= 1.0 || x[i].is_nan())
-            && Self::check_substeps(chunk, n, start).is_ok()
-        {
+        if let Some(n) = self.uniform_count(active, chunk, start, rho) {
             let mut out = [(0, [false; W]); W];
             out[0] = (n, *active);
             return (out, 1);
         }
         let counts = self.counts(active, failures, chunk, start, &rho.to_array());
         groups(&counts)
+    }
+
+    /// The floor's count of steps when every active lane is within one step of the stability
+    /// rule (`chunk ρ / 2 ≤ 1`, as [`substeps`] decides, for all lanes in one vector
+    /// operation) and the floor's steps are not too short; `None` otherwise.
+    #[inline(always)]
+    fn uniform_count(&self, active: &[bool; W], chunk: f64, start: f64, rho: T) -> Option<usize> {
+        let x = T::splat(chunk) * rho / T::splat(2.0);
+        let n = self.min_substeps;
+        let beyond = T::gt_bits(x, T::splat(1.0)) & lane_bits(active);
+        (beyond == 0 && Self::check_substeps(chunk, n, start).is_ok()).then_some(n)
     }
 
     /// Each active lane's step count for a chunk of length `chunk` from the stability bounds
@@ -565,9 +661,21 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         counts
     }
 
+    /// The lanes whose step result `out` (the first `N` components) is finite and inside the
+    /// stroke, and whose other components are finite (the lanes of `held`), as bits: those
+    /// whose step [`Self::finish_step`] would only count.
+    #[inline(always)]
+    fn fine_bits<const N: usize>(&self, out: &[T; N], held: u32) -> u32 {
+        out.iter().fold(held, |m, v| m & v.finite_bits())
+            & T::ge_bits(out[X], self.stroke[0])
+            & T::ge_bits(self.stroke[1], out[X])
+    }
+
     /// Writes a step's result `out` (its first `N` components) into the active `members` and
-    /// finishes their steps ([`Self::finish_step`]); a lane that fails leaves the lanes.
-    /// Returns whether a member is still running.
+    /// finishes their steps ([`Self::finish_step`]; only counted where [`Self::fine_bits`]
+    /// says so); a lane that fails leaves the lanes. `(t_end, held)`: the step's end and the
+    /// lanes whose components from `N` on are finite. Returns whether a member is still
+    /// running.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn finish<const N: usize>(
@@ -577,9 +685,10 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         members: [bool; W],
         active: &mut [bool; W],
         failures: &mut [Option<StepFailure>; W],
-        t_end: f64,
+        (t_end, held): (f64, u32),
         contact_fails: bool,
     ) -> bool {
+        let fine = self.fine_bits(out, held);
         let out = out.map(|v| v.to_array());
         let mut running = false;
         for i in 0..W {
@@ -588,6 +697,11 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
             }
             for (j, v) in out.iter().enumerate() {
                 ys[i][j] = v[i];
+            }
+            if fine >> i & 1 == 1 {
+                self.steps[i] += 1;
+                running = true;
+                continue;
             }
             match self.finish_step(i, ys[i], t_end, contact_fails) {
                 Ok(()) => running = true,
