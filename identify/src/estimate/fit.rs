@@ -236,9 +236,59 @@ pub fn lhs_starts(problem: &FitProblem, count: usize, seed: u64) -> Vec<Vec<f64>
         .collect()
 }
 
-/// Fits `problem` with `starts` Latin-hypercube starts plus the given start point.
+/// Fits `problem` with `starts` Latin-hypercube starts plus the given start point: the global
+/// stage ([`global_stage`]), the uncertainty at its best point ([`Uncertainty::at`]), the
+/// profiles ([`profiles`]) and the verdicts ([`verdicts`]) — steps 1–4 of the module docs.
 pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, SimFailure> {
+    let global = global_stage(problem, starts, seed)?;
+    let (theta, cost) = (&global.theta, global.cost);
+    let unc = Uncertainty::at(problem, theta, cost)?;
+    let profiles = profiles(problem, theta, cost, &unc)?;
+    let (parameters, combinations) = verdicts(problem, theta, &unc, profiles);
     let n = problem.spec.names.len();
+    let best = problem.params(theta)?;
+    Ok(FitResult {
+        parameters,
+        correlation: unc.corr,
+        log_covariance: unc.cov.map(|c| {
+            (0..n)
+                .map(|a| (0..n).map(|b| c[(a, b)]).collect())
+                .collect()
+        }),
+        interval_widening: unc.scales.iter().map(|v| (v / unc.s2).sqrt()).collect(),
+        log_estimate: theta.clone(),
+        cost,
+        warnings: global.warnings,
+        reduced_chi2: 2.0 * cost / unc.dof,
+        residual_autocorrelation: unc.rho1,
+        variance_scale: unc.s2,
+        residuals: problem.len(),
+        starts: global.simulated,
+        starts_at_best: global.starts_at_best,
+        channel_rmse: problem.channel_rmse(&best)?,
+        combinations,
+    })
+}
+
+/// The global stage's outcome: the best start's optimum and what the starts say.
+struct GlobalStage {
+    /// The best optimum (log values).
+    theta: Vec<f64>,
+    /// Its cost `½|r|²`.
+    cost: f64,
+    /// Starts that could be simulated (converged or not).
+    simulated: usize,
+    /// Starts within 1e-6 of the best cost.
+    starts_at_best: usize,
+    /// Starts that did not converge or could not be simulated.
+    warnings: Vec<String>,
+}
+
+/// Step 1: LM from the given start and `starts` Latin-hypercube starts, all together, their
+/// simulations pooled into full four-lane batches ([`crate::estimate::lockstep`]: the same
+/// runs as one by one, in fewer batches); the best wins. An error when no start can be
+/// simulated.
+fn global_stage(problem: &FitProblem, starts: usize, seed: u64) -> Result<GlobalStage, SimFailure> {
     let mut points = vec![
         problem
             .spec
@@ -248,8 +298,6 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             .collect::<Vec<f64>>(),
     ];
     points.extend(lhs_starts(problem, starts, seed));
-    // The starts together, their simulations pooled into full four-lane batches
-    // (crate::estimate::lockstep): the same runs as one by one, in fewer batches.
     let (lower, upper) = log_bounds(problem);
     let results: Vec<Result<LocalFit, SimFailure>> = run_together(problem, points, |p, start| {
         let (lower, upper) = (lower.clone(), upper.clone());
@@ -266,7 +314,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
                 .find_map(|r| r.as_ref().err().cloned())
                 .expect("some result")
         })?;
-    let (theta, cost) = (best.theta.clone(), best.cost);
+    let cost = best.cost;
     let starts_at_best = ok
         .iter()
         .filter(|f| (f.cost - cost).abs() <= 1e-6 * cost.max(1e-300) + 1e-9)
@@ -279,145 +327,205 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
             results.len()
         ));
     }
-    let m = problem.len();
-    let dof = (m.saturating_sub(n)).max(1) as f64;
-    let r = problem.residuals(&theta)?;
-    let rho1 = lag1_autocorrelation(&r).clamp(0.0, 0.98);
-    let chi2_scale = (2.0 * cost / dof).max(1.0);
-    let s2 = chi2_scale * (1.0 + rho1) / (1.0 - rho1);
-    let j = problem.jacobian(&theta)?;
-    let jtj = j.transpose() * &j;
-    let h_inv = jtj.clone().try_inverse();
-    // The quantized channels' rounding errors, correlated where the truth rests
-    // (crate::recording::quantization): each parameter's variance from the sandwich H⁻¹BH⁻¹, never below
-    // the white-noise likelihood's s² H⁻¹.
-    let sims = problem.simulate(&problem.params(&theta)?)?;
-    let sandwich = h_inv.as_ref().map(|hi| {
-        let b = error_sandwich(&j, &problem.channels(&sims));
-        let c = hi * b * hi * chi2_scale;
-        // Symmetric to rounding (the product is not quite).
-        (&c + c.transpose()) * 0.5
-    });
-    let scales: Vec<f64> = (0..n)
-        .map(|k| match (&h_inv, &sandwich) {
-            (Some(hi), Some(sw)) if hi[(k, k)] > 0.0 && sw[(k, k)].is_finite() => {
-                (sw[(k, k)] / hi[(k, k)]).max(s2)
-            }
-            _ => s2,
-        })
-        .collect();
-    // The covariance: the sandwich's correlations with the diagonal s²_k H⁻¹_kk.
-    let cov = match (&h_inv, &sandwich) {
-        (Some(hi), Some(sw)) => Some(nalgebra::DMatrix::from_fn(n, n, |a, b| {
-            let ra = (scales[a] * hi[(a, a)] / sw[(a, a)]).sqrt();
-            let rb = (scales[b] * hi[(b, b)] / sw[(b, b)]).sqrt();
-            sw[(a, b)] * ra * rb
-        }))
-        .filter(|c| c.iter().all(|v| v.is_finite())),
-        _ => None,
-    };
-    let mut corr = vec![vec![f64::NAN; n]; n];
-    let mut se_log = vec![f64::INFINITY; n];
-    if let Some(c) = &cov {
-        for a in 0..n {
-            se_log[a] = c[(a, a)].max(0.0).sqrt();
-            for b in 0..n {
-                corr[a][b] = c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
+    Ok(GlobalStage {
+        theta: best.theta.clone(),
+        cost,
+        simulated: ok.len(),
+        starts_at_best,
+        warnings,
+    })
+}
+
+/// Step 2: the likelihood's scale and the estimate's covariance at the optimum.
+struct Uncertainty {
+    /// Degrees of freedom `max(m − n, 1)`.
+    dof: f64,
+    /// Lag-1 autocorrelation of the residuals, clamped into [0, 0.98].
+    rho1: f64,
+    /// The white-noise variance scale `s²`.
+    s2: f64,
+    /// Per parameter: `s²_k = max(C_kk / H⁻¹_kk, s²)`.
+    scales: Vec<f64>,
+    /// The log covariance (none when the Jacobian is singular or it is not finite).
+    cov: Option<nalgebra::DMatrix<f64>>,
+    /// Correlations (NaN without a covariance).
+    corr: Vec<Vec<f64>>,
+    /// Standard errors of the log parameters (∞ without a covariance).
+    se_log: Vec<f64>,
+}
+
+impl Uncertainty {
+    /// At the optimum `theta` of cost `cost`: `s²` from the reduced χ² and ρ₁, the sandwich
+    /// `χ² H⁻¹ B H⁻¹` of the quantized channels' rounding errors
+    /// ([`crate::recording::quantization`]), each parameter's scale never below `s²`, and the
+    /// covariance with the sandwich's correlations and the diagonal `s²_k H⁻¹_kk`.
+    fn at(problem: &FitProblem, theta: &[f64], cost: f64) -> Result<Self, SimFailure> {
+        let n = theta.len();
+        let dof = (problem.len().saturating_sub(n)).max(1) as f64;
+        let r = problem.residuals(theta)?;
+        let rho1 = lag1_autocorrelation(&r).clamp(0.0, 0.98);
+        let chi2_scale = (2.0 * cost / dof).max(1.0);
+        let s2 = chi2_scale * (1.0 + rho1) / (1.0 - rho1);
+        let j = problem.jacobian(theta)?;
+        let jtj = j.transpose() * &j;
+        let h_inv = jtj.clone().try_inverse();
+        let sims = problem.simulate(&problem.params(theta)?)?;
+        let sandwich = h_inv.as_ref().map(|hi| {
+            let b = error_sandwich(&j, &problem.channels(&sims));
+            let c = hi * b * hi * chi2_scale;
+            // Symmetric to rounding (the product is not quite).
+            (&c + c.transpose()) * 0.5
+        });
+        let scales: Vec<f64> = (0..n)
+            .map(|k| match (&h_inv, &sandwich) {
+                (Some(hi), Some(sw)) if hi[(k, k)] > 0.0 && sw[(k, k)].is_finite() => {
+                    (sw[(k, k)] / hi[(k, k)]).max(s2)
+                }
+                _ => s2,
+            })
+            .collect();
+        let cov = match (&h_inv, &sandwich) {
+            (Some(hi), Some(sw)) => Some(nalgebra::DMatrix::from_fn(n, n, |a, b| {
+                let ra = (scales[a] * hi[(a, a)] / sw[(a, a)]).sqrt();
+                let rb = (scales[b] * hi[(b, b)] / sw[(b, b)]).sqrt();
+                sw[(a, b)] * ra * rb
+            }))
+            .filter(|c| c.iter().all(|v| v.is_finite())),
+            _ => None,
+        };
+        let mut corr = vec![vec![f64::NAN; n]; n];
+        let mut se_log = vec![f64::INFINITY; n];
+        if let Some(c) = &cov {
+            for a in 0..n {
+                se_log[a] = c[(a, a)].max(0.0).sqrt();
+                for b in 0..n {
+                    corr[a][b] = c[(a, b)] / (c[(a, a)] * c[(b, b)]).sqrt();
+                }
             }
         }
+        Ok(Self {
+            dof,
+            rho1,
+            s2,
+            scales,
+            cov,
+            corr,
+            se_log,
+        })
     }
-    // Profiles, in parallel over parameters.
-    let profiles: Vec<Result<Profile, SimFailure>> = (0..n)
+
+    /// The covariance's first-order response of the log parameters to `θ_k`, `C_jk / C_kk`
+    /// (the unit vector of `k` without a covariance): the profile's first predictor.
+    fn slope(&self, k: usize) -> Vec<f64> {
+        let n = self.scales.len();
+        (0..n)
+            .map(|j| match &self.cov {
+                Some(c) if c[(k, k)] > 0.0 && j != k => c[(j, k)] / c[(k, k)],
+                _ => f64::from(u8::from(j == k)),
+            })
+            .collect()
+    }
+}
+
+/// Step 3: every parameter's profile ([`profile_interval`]), in parallel over parameters.
+fn profiles(
+    problem: &FitProblem,
+    theta: &[f64],
+    cost: f64,
+    unc: &Uncertainty,
+) -> Result<Vec<Profile>, SimFailure> {
+    (0..theta.len())
         .into_par_iter()
         .map(|k| {
-            let slope: Vec<f64> = (0..n)
-                .map(|j| match &cov {
-                    Some(c) if c[(k, k)] > 0.0 && j != k => c[(j, k)] / c[(k, k)],
-                    _ => f64::from(u8::from(j == k)),
-                })
-                .collect();
-            profile_interval(problem, &theta, cost, scales[k], k, se_log[k], &slope)
+            let slope = unc.slope(k);
+            profile_interval(
+                problem,
+                theta,
+                cost,
+                unc.scales[k],
+                k,
+                unc.se_log[k],
+                &slope,
+            )
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .collect()
+}
+
+/// Step 4: each parameter's result with its verdict and note, and the combinations the data
+/// determine for the pairs that trade off.
+fn verdicts(
+    problem: &FitProblem,
+    theta: &[f64],
+    unc: &Uncertainty,
+    profiles: Vec<Profile>,
+) -> (Vec<ParamResult>, Vec<Combination>) {
+    let n = theta.len();
+    let names = &problem.spec.names;
+    let mut combinations = Vec::new();
+    let parameters = profiles
+        .into_iter()
+        .enumerate()
+        .map(|(k, (ci, closed, profile))| {
+            let worst = (0..n)
+                .filter(|&b| b != k)
+                .map(|b| (b, unc.corr[k][b].abs()))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let r_worst = worst.map_or(0.0, |(_, r)| r);
+            let verdict = Verdict::of(closed, r_worst);
+            let mut note = open_side_note(closed);
+            if !r_worst.is_finite() {
+                note = Some(
+                    "the Jacobian is singular (no covariance): the data leave some combination of the parameters free".into(),
+                );
+            } else if let Some((b, r)) = worst
+                && r > MAX_CORRELATION
+            {
+                note = Some(format!(
+                    "trades off with `{}` (correlation {:.3})",
+                    names[b], unc.corr[k][b]
+                ));
+                if k < b
+                    && let Some(c) = &unc.cov
+                {
+                    combinations.push(combination(problem, theta, c, k, b));
+                }
+            }
+            // A profile much wider than the Jacobian's ±1.96 se means the cost is far from
+            // quadratic there: say so, so that the standard error is not read as the precision.
+            let identifiable = verdict == Verdict::Identifiable;
+            if identifiable && (ci[1].ln() - ci[0].ln()) > 4.0 * 1.96 * unc.se_log[k] {
+                note = Some("profile interval much wider than ±1.96 standard errors: the standard error understates the uncertainty".into());
+            }
+            let estimate = theta[k].exp();
+            ParamResult {
+                name: names[k].clone(),
+                estimate,
+                std_error: estimate * unc.se_log[k],
+                ci95: ci,
+                ci95_closed: closed,
+                identifiable,
+                verdict,
+                note,
+                profile,
+            }
         })
         .collect();
-    let mut parameters = Vec::with_capacity(n);
-    let mut combinations = Vec::new();
-    for k in 0..n {
-        let (ci, closed, profile) = profiles[k].clone()?;
-        let est = theta[k].exp();
-        let worst = (0..n)
-            .filter(|&b| b != k)
-            .map(|b| (b, corr[k][b].abs()))
-            .max_by(|a, b| a.1.total_cmp(&b.1));
-        let r_worst = worst.map_or(0.0, |(_, r)| r);
-        let verdict = Verdict::of(closed, r_worst);
-        let mut note = None;
-        if !(closed[0] && closed[1]) {
-            note = Some(format!(
-                "profile does not close inside the bounds or cannot be followed ({}): the data do not bound it",
-                match closed {
-                    [false, false] => "either side",
-                    [false, true] => "below",
-                    _ => "above",
-                }
-            ));
-        }
-        if !r_worst.is_finite() {
-            note = Some(
-                "the Jacobian is singular (no covariance): the data leave some combination of the parameters free".into(),
-            );
-        } else if let Some((b, r)) = worst
-            && r > MAX_CORRELATION
-        {
-            note = Some(format!(
-                "trades off with `{}` (correlation {:.3})",
-                problem.spec.names[b], corr[k][b]
-            ));
-            if k < b
-                && let Some(c) = &cov
-            {
-                combinations.push(combination(problem, &theta, c, k, b));
-            }
-        }
-        // A profile much wider than the Jacobian's ±1.96 se means the cost is far from
-        // quadratic there: say so, so that the standard error is not read as the precision.
-        let identifiable = verdict == Verdict::Identifiable;
-        if identifiable && (ci[1].ln() - ci[0].ln()) > 4.0 * 1.96 * se_log[k] {
-            note = Some("profile interval much wider than ±1.96 standard errors: the standard error understates the uncertainty".into());
-        }
-        parameters.push(ParamResult {
-            name: problem.spec.names[k].clone(),
-            estimate: est,
-            std_error: est * se_log[k],
-            ci95: ci,
-            ci95_closed: closed,
-            identifiable,
-            verdict,
-            note,
-            profile,
-        });
-    }
-    let best = problem.params(&theta)?;
-    Ok(FitResult {
-        parameters,
-        correlation: corr,
-        log_covariance: cov.map(|c| {
-            (0..n)
-                .map(|a| (0..n).map(|b| c[(a, b)]).collect())
-                .collect()
-        }),
-        interval_widening: scales.iter().map(|v| (v / s2).sqrt()).collect(),
-        log_estimate: theta.clone(),
-        cost,
-        warnings,
-        reduced_chi2: 2.0 * cost / dof,
-        residual_autocorrelation: rho1,
-        variance_scale: s2,
-        residuals: m,
-        starts: ok.len(),
-        starts_at_best,
-        channel_rmse: problem.channel_rmse(&best)?,
-        combinations,
-    })
+    (parameters, combinations)
+}
+
+/// The note of a profile that did not close on a side (`closed` below, above), if any.
+fn open_side_note(closed: [bool; 2]) -> Option<String> {
+    let side = match closed {
+        [true, true] => return None,
+        [false, false] => "either side",
+        [false, true] => "below",
+        [true, false] => "above",
+    };
+    Some(format!(
+        "profile does not close inside the bounds or cannot be followed ({side}): the data do not bound it"
+    ))
 }
 
 /// What the starts' stops say: a warning when the best did not converge, and a count of the

@@ -18,11 +18,37 @@ use pouch_sim::run::open_loop::simulate_open_loop_batch;
 use crate::recording::data::{Recording, noise_sd, quantum};
 use crate::recording::quantization::Channel;
 
-/// Integrator step for fits, s. Against 0.1 ms steps on the shared step test, 1 ms steps are
-/// off by at most 2.6e-5 mm and 0.02 mbar (measured). 2 ms steps (2.3e-4 mm) are 30 % faster
-/// but their error is coherent over a recording: on a well-identified synthetic fit (four
-/// conductances) they moved an estimate by 0.6 of its standard error.
+/// Integrator step for fits with the article's pure (17) (`laminar_ratio = 1`), s. Against
+/// 0.1 ms steps on the shared step test, 1 ms steps are off by at most 2.6e-5 mm and 0.02 mbar
+/// (measured). 2 ms steps (2.3e-4 mm) are 30 % faster but their error is coherent over a
+/// recording: on a well-identified synthetic fit (four conductances) they moved an estimate by
+/// 0.6 of its standard error.
 pub const FIT_STEP: f64 = 1e-3;
+
+/// Integrator step for fits with the laminar branch of the flow law (MODEL.md §2.1, the default
+/// `laminar_ratio` = 0.999 or wider), s: the engine's own step for that law
+/// ([`pouch_sim::numeric::step_rule::LAMINAR_STEP`]). Without the `√ΔP` corner at the regulator
+/// pressure the fixed-step error is smooth and small: on the shared recordings the estimates
+/// and the profile intervals' ends it gives differ from those of 0.1 ms steps by less than a
+/// twentieth of the intervals' widths (`identify/tests/fit_step.rs`).
+pub const LAMINAR_FIT_STEP: f64 = pouch_sim::numeric::step_rule::LAMINAR_STEP;
+
+/// The integrator step of a fit whose fixed parameters are `base` and whose fitted ones are
+/// `fitted`: [`LAMINAR_FIT_STEP`] where the engine takes its laminar step
+/// ([`pouch_sim::numeric::step_rule::automatic_step`]), else [`FIT_STEP`] — also when
+/// `laminar_ratio` itself is fitted (the law then changes within the search box).
+pub fn fit_step(base: &PlantParams, fitted: &[String]) -> f64 {
+    let Ok(plant) = base.resolve() else {
+        return FIT_STEP;
+    };
+    let laminar = pouch_sim::numeric::step_rule::automatic_step(&plant, &plant)
+        >= pouch_sim::numeric::step_rule::LAMINAR_STEP;
+    if laminar && !fitted.iter().any(|n| n == "laminar_ratio") {
+        LAMINAR_FIT_STEP
+    } else {
+        FIT_STEP
+    }
+}
 
 /// Step of the optimiser's forward-difference Jacobian, in log space. Forward differences are
 /// biased by `O(h)`: at 1e-4 that bias, not the data, set the gradient along the ν–conductance
@@ -76,28 +102,31 @@ pub struct FitProblem {
     pub spec: FitSpec,
     /// Per recording.
     pub weights: Vec<Weights>,
-    /// Per recording and row: sub-steps every 1 ms chunk of the interval from that row takes at
-    /// least ([`substep_floor`]).
+    /// Per recording and row: sub-steps every chunk ([`FitProblem::step`]) of the interval from
+    /// that row takes at least ([`substep_floor`]).
     pub min_substeps: Vec<Vec<usize>>,
+    /// The integrator step, s ([`fit_step`]).
+    pub step: f64,
 }
 
 /// Margin on the frequency `√(k/M)` of the recorded states when [`substep_floor`] picks the
 /// fit's sub-step count (1.5: 2.25 times the stiffness).
 pub const SUBSTEP_MARGIN: f64 = 1.5;
 
-/// Most sub-steps per chunk the floor asks for (0.0625 ms steps); the stepper's own stability
-/// rule still adds more where a simulated state needs them.
-pub const MAX_SUBSTEP_FLOOR: usize = 16;
+/// The shortest sub-step the floor asks for, s (16 sub-steps of a 1 ms step); the stepper's own
+/// stability rule still adds more where a simulated state needs them.
+pub const MIN_FLOOR_SUBSTEP: f64 = 62.5e-6;
 
 /// Rows either side of a recorded state whose sub-step need it covers: the simulated
 /// trajectory may lead or lag the recorded one by this many samples (20 ms at 100 Hz).
 pub const SUBSTEP_WINDOW: usize = 2;
 
-/// The sub-step floor of a recording, row by row: the stepper's stability rule (`h ≤ 2/ρ`,
-/// [`Stepper::substeps`]) at the recorded states (at rest, with the recorded pressures or else
+/// The sub-step floor of a recording for steps of `step`, row by row: the stepper's stability
+/// rule (`h ≤ 2/ρ`, [`Stepper::substeps`]) at the recorded states (at rest, with the recorded pressures or else
 /// the set points) with the base parameters, the frequency raised by [`SUBSTEP_MARGIN`], the
-/// most over the rows within [`SUBSTEP_WINDOW`]. The interval that starts at a row takes at
-/// least that row's count in every 1 ms chunk.
+/// most over the rows within [`SUBSTEP_WINDOW`], sub-steps no shorter than
+/// [`MIN_FLOOR_SUBSTEP`]. The interval that starts at a row takes at least that row's count in
+/// every chunk of `step`.
 ///
 /// Left to itself the stepper chooses each chunk's sub-steps from the simulated state, and where
 /// the count switches (2 ↔ 3 near a stroke end) the simulation jumps: the cost is then not a
@@ -106,8 +135,9 @@ pub const SUBSTEP_WINDOW: usize = 2;
 /// five starts found Δχ² 5.48–69.7; with a fixed count all five agree on 2.83). A floor taken
 /// from the data, not from the parameters being fitted, keeps the count fixed wherever the
 /// simulation stays near the recording.
-pub fn substep_floor(recording: &Recording, base: &PlantParams) -> Vec<usize> {
+pub fn substep_floor(recording: &Recording, base: &PlantParams, step: f64) -> Vec<usize> {
     let n = recording.t.len();
+    let most = ((step / MIN_FLOOR_SUBSTEP).round() as usize).max(1);
     let Ok(plant) = base.resolve() else {
         return vec![1; n];
     };
@@ -118,8 +148,7 @@ pub fn substep_floor(recording: &Recording, base: &PlantParams) -> Vec<usize> {
                 .as_ref()
                 .map_or(recording.cmd[i], |p| [p[0][i], p[1][i]]);
             let k = plant.mechanical_stiffness(&[recording.x[i], 0.0, p[0], p[1]]);
-            Stepper::substeps(FIT_STEP, SUBSTEP_MARGIN * (k / plant.mass).sqrt())
-                .clamp(1, MAX_SUBSTEP_FLOOR)
+            Stepper::substeps(step, SUBSTEP_MARGIN * (k / plant.mass).sqrt()).clamp(1, most)
         })
         .collect();
     (0..n)
@@ -131,7 +160,8 @@ pub fn substep_floor(recording: &Recording, base: &PlantParams) -> Vec<usize> {
 }
 
 impl FitProblem {
-    /// A problem; pressures enter when every recording has them and `use_pressure`.
+    /// A problem, simulated with the step of [`fit_step`]; pressures enter when every recording
+    /// has them and `use_pressure`.
     pub fn new(recordings: Vec<Recording>, spec: FitSpec, use_pressure: bool) -> Self {
         let weights = recordings
             .iter()
@@ -143,15 +173,32 @@ impl FitProblem {
                     .map(|p| [noise_sd(&p[0]), noise_sd(&p[1])]),
             })
             .collect();
+        let step = fit_step(&spec.base, &spec.names);
         let min_substeps = recordings
             .iter()
-            .map(|r| substep_floor(r, &spec.base))
+            .map(|r| substep_floor(r, &spec.base, step))
             .collect();
         Self {
             recordings,
             spec,
             weights,
             min_substeps,
+            step,
+        }
+    }
+
+    /// The same problem simulated with steps of `step` (s), its sub-step floor taken again for
+    /// that step: e.g. to check a fit's step against a finer one.
+    pub fn at_step(&self, step: f64) -> Self {
+        let min_substeps = self
+            .recordings
+            .iter()
+            .map(|r| substep_floor(r, &self.spec.base, step))
+            .collect();
+        Self {
+            min_substeps,
+            step,
+            ..self.clone()
         }
     }
 
@@ -215,7 +262,7 @@ impl FitProblem {
                 &schedule,
                 &r.t,
                 &Disturbance::None,
-                FIT_STEP,
+                self.step,
                 floor_at,
             );
             for (acc, run) in per_plant.iter_mut().zip(runs) {
