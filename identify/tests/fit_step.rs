@@ -1,7 +1,8 @@
-//! The fit's integrator step with the laminar flow law (MODEL.md §2.1) against 0.1 ms steps.
+//! The fit's integrator step ([`FIT_STEP`]) with the default laminar flow law (MODEL.md §2.1)
+//! against 0.1 ms steps.
 //!
-//! The four-parameter fit of the shared recordings, as `pouch-id fit` runs it (its step
-//! [`fit_step`], 2.5 ms with the default law), against the same data simulated at 0.1 ms:
+//! The four-parameter fit of the shared recordings, as `pouch-id fit` runs it, against the same
+//! data simulated at 0.1 ms:
 //!
 //! - each **estimate** re-fitted at 0.1 ms (LM from the fit's optimum) moves by less than a
 //!   twentieth of its 95 % interval's width (in log space, where the fit works);
@@ -10,13 +11,16 @@
 //!   interval is, for the finer simulation, a 94.0–95.8 % interval (χ²₁ at 3.54 and 4.14)
 //!   instead of 95 %.
 //!
-//! About 30 re-fits at 0.1 ms: a few seconds.
+//! With the engine's laminar step (2.5 ms) the first check fails: ν moves by 0.080 of its
+//! interval's width (3.992 against 4.439). About 10 re-fits at 0.1 ms: 73 s CPU in the test
+//! profile, so opt-in:
+//! `cargo test -p pouch-identify --test fit_step -- --ignored --nocapture`.
 
 use std::path::Path;
 
 use pouch_identify::command::cli::{FitOptions, run_fit};
 use pouch_identify::estimate::fit::{CHI2_95, FIT_TOL, local_fit};
-use pouch_identify::estimate::problem::{LAMINAR_FIT_STEP, fit_step};
+use pouch_identify::estimate::problem::FIT_STEP;
 
 /// The finer step the fit's step is checked against, s.
 const FINE_STEP: f64 = 1e-4;
@@ -28,15 +32,12 @@ const MAX_SHIFT: f64 = 0.05;
 const MAX_DELTA_CHI2_ERROR: f64 = 0.3;
 
 #[test]
-fn laminar_fit_step_gives_the_estimates_and_intervals_of_0_1_ms_steps() {
+#[ignore = "0.1 ms re-fits, over a minute: cargo test -p pouch-identify --test fit_step -- --ignored"]
+fn fit_step_gives_the_estimates_and_intervals_of_0_1_ms_steps() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../datasets/reference");
     let opts = FitOptions::new(vec![data.join("step_up.csv"), data.join("step_down.csv")]);
     let (coarse, fit) = run_fit(&opts).expect("the reference fit");
-    assert_eq!(
-        fit_step(&coarse.spec.base, &coarse.spec.names),
-        LAMINAR_FIT_STEP
-    );
-    assert_eq!(coarse.step, LAMINAR_FIT_STEP);
+    assert_eq!(coarse.step, FIT_STEP);
     let fine = coarse.at_step(FINE_STEP);
     let theta = &fit.log_estimate;
     let (theta_fine, cost_fine) =

@@ -23,32 +23,14 @@ use crate::recording::quantization::Channel;
 /// (measured). 2 ms steps (2.3e-4 mm) are 30 % faster but their error is coherent over a
 /// recording: on a well-identified synthetic fit (four conductances) they moved an estimate by
 /// 0.6 of its standard error.
+///
+/// The fit keeps this step with the default laminar law too. The engine's laminar step
+/// ([`pouch_sim::numeric::step_rule::LAMINAR_STEP`], 2.5 ms) was tried: on the shared
+/// recordings it moved the ν estimate from 4.439 (0.1 ms steps) to 3.992, 0.080 of its 95 %
+/// interval's log width, against 4.419 (0.004 of the width) at 1 ms — a coherent error along
+/// the ν–conductance ridge, beyond the twentieth of a width that `identify/tests/fit_step.rs`
+/// allows (README, Performance, "pouch-id fit").
 pub const FIT_STEP: f64 = 1e-3;
-
-/// Integrator step for fits with the laminar branch of the flow law (MODEL.md §2.1, the default
-/// `laminar_ratio` = 0.999 or wider), s: the engine's own step for that law
-/// ([`pouch_sim::numeric::step_rule::LAMINAR_STEP`]). Without the `√ΔP` corner at the regulator
-/// pressure the fixed-step error is smooth and small: on the shared recordings the estimates
-/// and the profile intervals' ends it gives differ from those of 0.1 ms steps by less than a
-/// twentieth of the intervals' widths (`identify/tests/fit_step.rs`).
-pub const LAMINAR_FIT_STEP: f64 = pouch_sim::numeric::step_rule::LAMINAR_STEP;
-
-/// The integrator step of a fit whose fixed parameters are `base` and whose fitted ones are
-/// `fitted`: [`LAMINAR_FIT_STEP`] where the engine takes its laminar step
-/// ([`pouch_sim::numeric::step_rule::automatic_step`]), else [`FIT_STEP`] — also when
-/// `laminar_ratio` itself is fitted (the law then changes within the search box).
-pub fn fit_step(base: &PlantParams, fitted: &[String]) -> f64 {
-    let Ok(plant) = base.resolve() else {
-        return FIT_STEP;
-    };
-    let laminar = pouch_sim::numeric::step_rule::automatic_step(&plant, &plant)
-        >= pouch_sim::numeric::step_rule::LAMINAR_STEP;
-    if laminar && !fitted.iter().any(|n| n == "laminar_ratio") {
-        LAMINAR_FIT_STEP
-    } else {
-        FIT_STEP
-    }
-}
 
 /// Step of the optimiser's forward-difference Jacobian, in log space. Forward differences are
 /// biased by `O(h)`: at 1e-4 that bias, not the data, set the gradient along the ν–conductance
@@ -105,7 +87,7 @@ pub struct FitProblem {
     /// Per recording and row: sub-steps every chunk ([`FitProblem::step`]) of the interval from
     /// that row takes at least ([`substep_floor`]).
     pub min_substeps: Vec<Vec<usize>>,
-    /// The integrator step, s ([`fit_step`]).
+    /// The integrator step, s ([`FIT_STEP`]).
     pub step: f64,
 }
 
@@ -160,7 +142,7 @@ pub fn substep_floor(recording: &Recording, base: &PlantParams, step: f64) -> Ve
 }
 
 impl FitProblem {
-    /// A problem, simulated with the step of [`fit_step`]; pressures enter when every recording
+    /// A problem, simulated with steps of [`FIT_STEP`]; pressures enter when every recording
     /// has them and `use_pressure`.
     pub fn new(recordings: Vec<Recording>, spec: FitSpec, use_pressure: bool) -> Self {
         let weights = recordings
@@ -173,7 +155,7 @@ impl FitProblem {
                     .map(|p| [noise_sd(&p[0]), noise_sd(&p[1])]),
             })
             .collect();
-        let step = fit_step(&spec.base, &spec.names);
+        let step = FIT_STEP;
         let min_substeps = recordings
             .iter()
             .map(|r| substep_floor(r, &spec.base, step))
