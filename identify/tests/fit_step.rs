@@ -11,9 +11,10 @@
 //!   interval is, for the finer simulation, a 94.0–95.8 % interval (χ²₁ at 3.54 and 4.14)
 //!   instead of 95 %.
 //!
-//! With the engine's laminar step (2.5 ms) the first check fails: ν moves by 0.080 of its
-//! interval's width (3.992 against 4.439). About 10 re-fits at 0.1 ms: 73 s CPU in the test
-//! profile, so opt-in:
+//! With the 1 ms step both hold (shifts 0.0043 of the widths, interval ends at Δχ² 3.80–4.00);
+//! with the engine's laminar step (2.5 ms) the first fails: ν moves by 0.080 of its interval's
+//! width (3.992 against 4.439). Nine re-fits at 0.1 ms: 73 s CPU in the test profile, so
+//! opt-in:
 //! `cargo test -p pouch-identify --test fit_step -- --ignored --nocapture`.
 
 use std::path::Path;
