@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use polars::prelude::{DataFrame, ParquetReader, SerReader, SortMultipleOptions};
+use pouch_parquet::prelude::{DataFrame, ParquetReader, SerReader, SortMultipleOptions};
 use serde_norway::Value;
 
 fn repo() -> PathBuf {

@@ -3,7 +3,7 @@
 mod cli;
 
 use cli::{ok, read, run, tempdir};
-use polars::prelude::DataFrame;
+use pouch_parquet::prelude::DataFrame;
 
 /// The rig of paper_rig.toml with ±10 % on c and M, over cells chosen on both sides of the
 /// limits (measured with 200 samples per cell in studies/gain_limits.toml).

@@ -6,7 +6,7 @@ mod support;
 use std::path::Path;
 use std::time::Duration;
 
-use polars::prelude::{ArrowDataType, ParquetReader, SerReader};
+use pouch_parquet::prelude::{ArrowDataType, ParquetReader, SerReader};
 use support::{Ran, assert_sane, bundled_with, run_bounded, tempdir};
 
 const MC: &str = env!("CARGO_BIN_EXE_pouch-mc");

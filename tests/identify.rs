@@ -618,7 +618,7 @@ fn posterior_samples_name_their_seed_and_generator_and_repeat() {
     assert_eq!(prov["rng"], "ChaCha12", "{prov}");
     assert_eq!(prov["walkers"], 8, "{prov}");
     let rows = |p: &Path| {
-        use polars::prelude::{ParquetReader, SerReader};
+        use pouch_parquet::prelude::{ParquetReader, SerReader};
         ParquetReader::new(std::fs::File::open(p).unwrap())
             .finish()
             .unwrap()

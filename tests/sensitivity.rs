@@ -5,7 +5,7 @@ mod cli;
 use std::path::{Path, PathBuf};
 
 use cli::{ok, read, run, tempdir};
-use polars::prelude::DataFrame;
+use pouch_parquet::prelude::DataFrame;
 use serde_json::Value;
 
 /// The rig at 100 Hz with a 0.01 mm encoder and 14-bit pressure codes: damping ±30 %, four other

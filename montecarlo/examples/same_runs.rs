@@ -11,8 +11,8 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use polars::prelude::{AnyValue, DataFrame};
 use pouch_montecarlo::output::tables::{read_parquet, sort_runs};
+use pouch_parquet::prelude::{AnyValue, DataFrame};
 
 fn load(path: &str) -> Result<DataFrame, String> {
     let df = read_parquet(Path::new(path)).map_err(|e| format!("{path}: {e}"))?;

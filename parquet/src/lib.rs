@@ -12,9 +12,11 @@
 
 #![warn(missing_docs)]
 
+pub mod prelude;
+
 use std::io::Write;
 
-use polars::prelude::{CompatLevel, DataFrame, DataType, PolarsError, SchemaExt};
+use crate::prelude::{CompatLevel, DataFrame, DataType, PolarsError, SchemaExt};
 use polars_parquet::write::{
     CompressionOptions, FileWriter, KeyValue, RowGroupIterator, StatisticsOptions, Version,
     WriteOptions, get_dtype_encoding, schema_to_metadata_key,
@@ -86,7 +88,7 @@ impl<W> Recording<W> {
 /// [`Self::finish`] with its key-value metadata.
 pub struct BatchWriter<W: Write> {
     writer: FileWriter<Recording<W>>,
-    schema: polars::prelude::ArrowSchema,
+    schema: crate::prelude::ArrowSchema,
     options: WriteOptions,
     error: FirstError,
 }
@@ -209,7 +211,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 /// polars' own reader turns every string into a view), with the file's key-value metadata.
 pub fn stored_schema(
     path: &std::path::Path,
-) -> Result<(polars::prelude::ArrowSchema, Vec<(String, String)>), PolarsError> {
+) -> Result<(crate::prelude::ArrowSchema, Vec<(String, String)>), PolarsError> {
     use base64::Engine as _;
     let mut file = std::fs::File::open(path)?;
     let meta = polars_parquet::read::read_metadata(&mut file)?;
@@ -240,7 +242,7 @@ pub fn stored_schema(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use polars::prelude::{ArrowDataType, Column, ParquetReader, SerReader};
+    use crate::prelude::{ArrowDataType, Column, ParquetReader, SerReader};
 
     fn table() -> DataFrame {
         DataFrame::new_infer_height(vec![

@@ -11,7 +11,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicIsize, Ordering};
 
-use polars::prelude::{Column, DataFrame};
+use pouch_parquet::prelude::{Column, DataFrame};
 
 /// The system allocator, counting the bytes live.
 struct Counting;

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use polars::prelude::{DataFrame, ParquetReader, SerReader};
+use pouch_parquet::prelude::{DataFrame, ParquetReader, SerReader};
 
 /// A fresh, empty folder for test `name`.
 pub fn tempdir(name: &str) -> PathBuf {

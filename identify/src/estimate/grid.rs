@@ -10,7 +10,7 @@ use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use polars::prelude::{Column, DataFrame};
+use pouch_parquet::prelude::{Column, DataFrame};
 use rayon::prelude::*;
 
 use crate::command::cli::IdError;
@@ -110,7 +110,7 @@ pub fn grid_frame(
     points: &[GridPoint],
     residuals: usize,
     recordings: &[String],
-) -> Result<DataFrame, polars::prelude::PolarsError> {
+) -> Result<DataFrame, pouch_parquet::prelude::PolarsError> {
     let names = crate::output::provenance::recording_names(recordings);
     let column = |channel: &str| match channel.rsplit_once(':') {
         Some((path, ch)) => match recordings.iter().position(|r| r == path) {

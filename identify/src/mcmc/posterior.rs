@@ -260,8 +260,8 @@ pub fn sample_posterior(
 impl Posterior {
     /// `posterior.parquet`'s frame: `draw`, `walker`, `step`, a column per parameter (MODEL.md
     /// names, SI) and `delta_chi2`.
-    pub fn frame(&self) -> polars::prelude::PolarsResult<polars::prelude::DataFrame> {
-        use polars::prelude::{Column, DataFrame};
+    pub fn frame(&self) -> pouch_parquet::prelude::PolarsResult<pouch_parquet::prelude::DataFrame> {
+        use pouch_parquet::prelude::{Column, DataFrame};
         let mut cols = vec![
             Column::new(
                 "draw".into(),

@@ -16,7 +16,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use polars::prelude::{Column, DataFrame};
+use pouch_parquet::prelude::{Column, DataFrame};
 
 use pouch_sim::model::units::{PA_PER_MBAR, m_to_mm};
 
@@ -243,7 +243,7 @@ fn residual_frame(
     problem: &FitProblem,
     sims: &[Vec<[f64; 4]>],
     gauge: &dyn Fn(f64) -> f64,
-) -> Result<DataFrame, polars::prelude::PolarsError> {
+) -> Result<DataFrame, pouch_parquet::prelude::PolarsError> {
     let mut rec = Vec::new();
     let mut t = Vec::new();
     let mut x = Vec::new();

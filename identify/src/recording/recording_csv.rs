@@ -6,7 +6,7 @@
 //! numbers. Every error names the file line as written. [`crate::recording::data`] checks what the
 //! numbers mean.
 
-use polars::prelude::{CsvReadOptions, DataFrame, DataType, SerReader};
+use pouch_parquet::prelude::{CsvReadOptions, DataFrame, DataType, SerReader};
 
 use crate::recording::data::DataError;
 

@@ -4,7 +4,7 @@
 //! ([`crate::output::folder`]), and the table ([`to_table`]) and JSON object ([`to_json`]) that
 //! `pouch-mc` prints. Column meanings are the README's (Gain-limit maps).
 
-use polars::prelude::{Column, DataFrame, PolarsError};
+use pouch_parquet::prelude::{Column, DataFrame, PolarsError};
 
 use pouch_sim::RunStatus;
 

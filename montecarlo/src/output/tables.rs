@@ -20,7 +20,7 @@
 use std::fs::File;
 use std::path::Path;
 
-use polars::prelude::{
+use pouch_parquet::prelude::{
     Column, DataFrame, DataType, ParquetReader, PolarsError, SerReader, SortMultipleOptions,
 };
 
@@ -151,8 +151,8 @@ fn sample_and_position(
     runs: &DataFrame,
 ) -> Result<
     (
-        polars::prelude::UInt64Chunked,
-        polars::prelude::UInt32Chunked,
+        pouch_parquet::prelude::UInt64Chunked,
+        pouch_parquet::prelude::UInt32Chunked,
     ),
     String,
 > {

@@ -153,7 +153,7 @@ pub fn read_fit(path: &Path) -> Result<FitDraw, UncertaintyError> {
 
 /// Posterior samples (Parquet: a column per name and `delta_chi2`) and the file's SHA-256.
 fn read_posterior(path: &Path, names: &[String]) -> Result<(PosteriorSamples, String), String> {
-    use polars::prelude::{ParquetReader, SerReader};
+    use pouch_parquet::prelude::{ParquetReader, SerReader};
     let bytes =
         std::fs::read(path).map_err(|e| format!("cannot read the posterior samples: {e}"))?;
     let df = ParquetReader::new(std::io::Cursor::new(&bytes))

@@ -6,7 +6,7 @@
 //! units), `n` (base points) and `note` (why an output has no indices; its numbers are then
 //! null).
 
-use polars::prelude::{Column, DataFrame, PolarsError};
+use pouch_parquet::prelude::{Column, DataFrame, PolarsError};
 use serde_json::{Value, json};
 
 use super::run::{IndexRow, SensitivityResult};

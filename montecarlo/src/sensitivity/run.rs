@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use polars::prelude::{Column, DataFrame, DataType};
+use pouch_parquet::prelude::{Column, DataFrame, DataType};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -321,7 +321,7 @@ pub fn run_sensitivity(
                     values.set(s.draw.index, c, o.status, m.rmse_mm, m.mae_mm, peak(m));
                 }
             }
-            Ok::<(), polars::prelude::PolarsError>(())
+            Ok::<(), pouch_parquet::prelude::PolarsError>(())
         },
     )
     .map_err(|e| match e {
@@ -366,7 +366,7 @@ fn runs_frame(
     p: &Prepared,
     columns: &[String],
     chunk: &[SampleResult],
-) -> Result<DataFrame, polars::prelude::PolarsError> {
+) -> Result<DataFrame, pouch_parquet::prelude::PolarsError> {
     let mut df = tables::runs_frame(&p.study, columns, chunk)?;
     let nc = p.study.controllers.len();
     let runs = chunk
@@ -526,7 +526,7 @@ pub fn merge_sensitivity(
     let mut folder = ResultFolder::open(out, force)?;
     let nc = p.study.controllers.len();
     let mut values = Values::new(nc, 0..p.design.runs());
-    let bad = |e: polars::prelude::PolarsError| McError::Merge(format!("{RUNS_FILE}: {e}"));
+    let bad = |e: pouch_parquet::prelude::PolarsError| McError::Merge(format!("{RUNS_FILE}: {e}"));
     let col = |n: &str| runs.column(n).map_err(bad);
     // Integers are written signed (pouch-parquet); read back at their own width.
     let as_type = |n: &str, t: DataType| col(n)?.cast(&t).map_err(bad);
@@ -551,7 +551,7 @@ pub fn merge_sensitivity(
             .get(i)
             .and_then(RunStatus::parse)
             .ok_or_else(|| McError::Merge(format!("{RUNS_FILE}: row {i}: unknown status")))?;
-        let num = |c: &polars::prelude::Float64Chunked| c.get(i).unwrap_or(f64::NAN);
+        let num = |c: &pouch_parquet::prelude::Float64Chunked| c.get(i).unwrap_or(f64::NAN);
         let c = pos
             .get(i)
             .map(|p| p as usize)

@@ -13,7 +13,7 @@
 
 use std::path::{Path, PathBuf};
 
-use polars::prelude::DataFrame;
+use pouch_parquet::prelude::DataFrame;
 use serde::{Deserialize, Serialize};
 
 use pouch_sim::output::staging::{Staging, write_file};
@@ -195,10 +195,10 @@ impl Checkpoint {
         for c in &self.state.chunks {
             let path = self.dir.join(&c.file);
             let rows = std::fs::File::open(&path)
-                .map_err(polars::prelude::PolarsError::from)
+                .map_err(pouch_parquet::prelude::PolarsError::from)
                 .and_then(|f| {
-                    use polars::prelude::SerReader as _;
-                    polars::prelude::ParquetReader::new(f).num_rows()
+                    use pouch_parquet::prelude::SerReader as _;
+                    pouch_parquet::prelude::ParquetReader::new(f).num_rows()
                 })
                 .map_err(|e| {
                     McError::Usage(format!(
@@ -311,7 +311,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path();
         let mut cp = Checkpoint::start(out, identity(), 0).unwrap();
-        let mut df = DataFrame::new_infer_height(vec![polars::prelude::Column::new(
+        let mut df = DataFrame::new_infer_height(vec![pouch_parquet::prelude::Column::new(
             "sample".into(),
             vec![0i64, 1],
         )])

@@ -26,14 +26,14 @@ fn read_manifest(dir: &Path) -> Result<Provenance, McError> {
 /// Checks that a shard's runs are the ones its manifest describes: every sample of its range,
 /// once per controller (a runs file copied from another shard or cut short is refused).
 fn check_runs_match(
-    runs: &polars::prelude::DataFrame,
+    runs: &pouch_parquet::prelude::DataFrame,
     first: u64,
     end: u64,
     controllers: u64,
 ) -> Result<(), String> {
     let column = |name: &str| {
         runs.column(name)
-            .and_then(|c| c.cast(&polars::prelude::DataType::UInt64))
+            .and_then(|c| c.cast(&pouch_parquet::prelude::DataType::UInt64))
             .and_then(|c| c.u64().cloned())
             .map_err(|e| e.to_string())
     };
@@ -147,10 +147,10 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(Provenance, Vec<Shard>), McError> {
 pub(crate) fn read_shards(
     dirs: &[PathBuf],
     runs_file: &str,
-) -> Result<(Provenance, polars::prelude::DataFrame), McError> {
+) -> Result<(Provenance, pouch_parquet::prelude::DataFrame), McError> {
     let (first, shards) = check_shards(dirs)?;
     let controllers = first.controllers.len() as u64;
-    let mut merged: Option<polars::prelude::DataFrame> = None;
+    let mut merged: Option<pouch_parquet::prelude::DataFrame> = None;
     for shard in &shards {
         let path = shard.dir.join(runs_file);
         let df = tables::read_parquet(&path)

@@ -236,7 +236,9 @@ pub(crate) fn sha256_hex(bytes: &[u8]) -> String {
     pouch_parquet::sha256_hex(bytes)
 }
 
-pub(crate) fn polars_err(path: &Path) -> impl Fn(polars::prelude::PolarsError) -> McError + '_ {
+pub(crate) fn polars_err(
+    path: &Path,
+) -> impl Fn(pouch_parquet::prelude::PolarsError) -> McError + '_ {
     move |e| McError::Write {
         path: path.display().to_string(),
         // The kind of an I/O error inside (permission, read-only…) decides the exit status.
@@ -455,7 +457,7 @@ fn run_checkpointed(
 
 /// Why a chunk could not be kept.
 enum Sink {
-    Table(polars::prelude::PolarsError),
+    Table(pouch_parquet::prelude::PolarsError),
     Folder(McError),
 }
 
@@ -598,10 +600,10 @@ mod tests {
     #[test]
     fn a_polars_write_error_keeps_its_io_kind() {
         let io = std::io::Error::from(std::io::ErrorKind::ReadOnlyFilesystem);
-        let e = polars::prelude::PolarsError::from(io);
+        let e = pouch_parquet::prelude::PolarsError::from(io);
         let err = polars_err(Path::new("runs.parquet"))(e);
         assert_eq!(err.exit_code(), 2, "{err}");
-        let e = polars::prelude::PolarsError::ComputeError("not a file system's".into());
+        let e = pouch_parquet::prelude::PolarsError::ComputeError("not a file system's".into());
         assert_eq!(polars_err(Path::new("runs.parquet"))(e).exit_code(), 1);
     }
 }

@@ -11,7 +11,7 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use polars::prelude::{DataFrame, ParquetReader, PolarsError, SerReader};
+use pouch_parquet::prelude::{DataFrame, ParquetReader, PolarsError, SerReader};
 
 use crate::output::tables::{self, RunsWriter};
 use crate::study::streaming_stats::{FigureRows, FigureSource};
@@ -145,7 +145,7 @@ pub enum WriteRowsError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use polars::prelude::Column;
+    use pouch_parquet::prelude::Column;
 
     /// Rows `from..to` of a runs-like table (one controller).
     fn rows(from: u64, to: u64) -> DataFrame {

@@ -15,7 +15,7 @@
 
 use std::fmt::Write as _;
 
-use polars::prelude::{Column, DataFrame, PolarsError};
+use pouch_parquet::prelude::{Column, DataFrame, PolarsError};
 
 use pouch_sim::RunStatus;
 use pouch_sim::controller::ControllerSpec;
