@@ -309,6 +309,17 @@ fn sigterm_commits_what_finished_and_resume_completes_it() {
     let done = manifest["samples_done"].as_u64().unwrap();
     assert!((16..160).contains(&done), "{done}");
     assert!(!out.join(".pouch.lock").exists(), "the lock is released");
+    // merge names it for what it is: a whole run, interrupted, not a shard.
+    let m = s.dir.join("merged");
+    let r = run(&["merge", o, "--out", m.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(2), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("the run (not a shard) is incomplete")
+            && stderr(&r).contains("--resume"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(!m.exists());
     // A resume of another run is refused, naming what differs, and changes nothing.
     let before = files(&out);
     for (args, what) in [
@@ -338,9 +349,12 @@ fn sigterm_commits_what_finished_and_resume_completes_it() {
     assert!(stderr(&r).contains("the study file"), "{}", stderr(&r));
     assert_eq!(files(&out), before);
     s.resume_equals_reference(&out, "after SIGTERM");
-    // Resuming a finished run changes nothing and reports it.
-    let r = run(&s.args(o, &["--resume"]));
+    // Resuming a finished run changes nothing and says so (a note, silenced by --quiet).
+    let mut a = s.args(o, &["--resume"]);
+    a.retain(|x| *x != "--quiet");
+    let r = run(&a);
     ok(&r);
+    assert!(stderr(&r).contains("nothing ran"), "{}", stderr(&r));
     assert_eq!(files(&out), s.reference);
     std::fs::remove_dir_all(&s.dir).unwrap();
 }

@@ -12,6 +12,7 @@
 
 pub use polars_core::prelude::{
     AnyValue, ArrowDataType, ArrowSchema, Column, CompatLevel, DataFrame, DataType, Float64Chunked,
-    PolarsError, PolarsResult, SchemaExt, SortMultipleOptions, UInt32Chunked, UInt64Chunked,
+    NamedFrom, PolarsError, PolarsResult, SchemaExt, Series, SortMultipleOptions, UInt32Chunked,
+    UInt64Chunked,
 };
 pub use polars_io::prelude::{CsvReadOptions, ParquetReader, SerReader};

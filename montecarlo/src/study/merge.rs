@@ -93,9 +93,9 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(Provenance, Vec<Shard>), McError> {
     for d in dirs {
         let m = read_manifest(d)?;
         let here = d.display();
-        let same = m.study_sha256 == first.study_sha256
-            && m.seed == first.seed
-            && m.rng == first.rng
+        let same = m.origin.study_sha256 == first.origin.study_sha256
+            && m.origin.seed == first.origin.seed
+            && m.origin.rng == first.origin.rng
             && m.samples == first.samples
             && m.parameters == first.parameters
             && m.controllers == first.controllers;
@@ -106,10 +106,21 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(Provenance, Vec<Shard>), McError> {
             )));
         }
         if !m.complete {
+            let what = match m.shard {
+                Some([k, n]) => format!("shard {k}/{n}"),
+                None => "the run (not a shard)".into(),
+            };
             return Err(McError::Merge(format!(
-                "{here}: shard is incomplete ({} of {} samples); run it again",
+                "{here}: {what} is incomplete ({} of {} samples); `pouch-mc … --resume` \
+                 finishes it",
                 m.samples_done,
                 m.end_sample - m.first_sample
+            )));
+        }
+        if m.shard.is_none() {
+            return Err(McError::Merge(format!(
+                "{here}: a whole run, not a shard: it needs no merge (merge joins the \
+                 folders of `--shard K/N` runs)"
             )));
         }
         match m.shard {
@@ -232,7 +243,7 @@ pub fn merge(
     }
     let mut folder = ResultFolder::open(out, force)?;
     folder.notes.iter().for_each(|n| note(n));
-    let study = Study::from_str(&first.study_text, &first.study)?;
+    let study = Study::from_str(&first.study_text, &first.origin.study)?;
     let runs = RunsFiles::new(
         shards.iter().map(|s| s.dir.join("runs.parquet")).collect(),
         nc,

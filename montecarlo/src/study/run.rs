@@ -17,6 +17,7 @@ use pouch_sim::config::study::Study;
 
 use crate::McError;
 use crate::output::folder::{ResultFolder, read_manifest};
+use crate::output::origin::Origin;
 use crate::output::tables;
 use crate::sampling::uncertainty::{Sampler, Uncertainty};
 use crate::study::checkpoint::{Checkpoint, RunIdentity};
@@ -52,22 +53,11 @@ pub const OUTPUTS: [&str; 4] = [
 /// Where a run's numbers came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
-    /// `pouch-mc`.
-    pub tool: String,
-    /// Its version.
-    pub version: String,
-    /// The study file as given.
-    pub study: String,
-    /// SHA-256 of the study file.
-    pub study_sha256: String,
+    /// Tool, version, study file and its SHA-256, seed and generator.
+    #[serde(flatten)]
+    pub origin: Origin,
     /// The study text (so that shards can be merged anywhere).
     pub study_text: String,
-    /// Master seed.
-    pub seed: u64,
-    /// The generator behind the seed ([`pouch_sim::random::rng::RNG_NAME`]; a manifest without it was
-    /// drawn by the same one, rand 0.10's `StdRng`).
-    #[serde(default = "rng_name")]
-    pub rng: String,
     /// Samples of the whole study.
     pub samples: u64,
     /// `[k, n]` for shard k of n (0-based), or none for the whole study.
@@ -91,11 +81,6 @@ pub struct Provenance {
     /// samples').
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub from_fit: Option<crate::sampling::uncertainty::FitProvenance>,
-}
-
-/// The name of the generator behind every seed, as manifests record it.
-pub fn rng_name() -> String {
-    pouch_sim::random::rng::RNG_NAME.into()
 }
 
 /// Options of `run`.
@@ -176,12 +161,12 @@ impl Provenance {
     /// What makes two runs the same run (for `--resume`).
     pub fn identity(&self) -> RunIdentity {
         RunIdentity {
-            study: self.study.clone(),
-            study_sha256: self.study_sha256.clone(),
-            seed: self.seed,
+            study: self.origin.study.clone(),
+            study_sha256: self.origin.study_sha256.clone(),
+            seed: self.origin.seed,
             samples: self.samples,
             shard: self.shard,
-            version: self.version.clone(),
+            version: self.origin.version.clone(),
         }
     }
 }
@@ -282,6 +267,45 @@ pub fn run_study(
     let crate::study::source::StudySource { name, text, study } = source;
     let unc = Uncertainty::from_study(&study).map_err(McError::Uncertainty)?;
     opts.check_counts()?;
+    let range = checked_shard_range(opts)?;
+    let seed = opts.seed.unwrap_or(study.run.seed);
+    let provenance = Provenance::of_run(&name, &text, seed, &study, &unc, opts, range.clone());
+    // Opened without refusing earlier results: what to say about them depends on the
+    // checkpoint beside them.
+    let mut folder = ResultFolder::open(&opts.out, true)?;
+    folder.notes.iter().for_each(|n| (opts.note)(n));
+    let started = Instant::now();
+    let mut checkpoint = match open_checkpoint(&folder, opts, provenance.identity(), &range)? {
+        Resume::From(cp) => cp,
+        Resume::Complete(earlier) => {
+            (opts.note)(&format!(
+                "{}: this run already finished ({} samples); nothing ran, its summary is read \
+                 back from the folder",
+                opts.out.display(),
+                earlier.samples_done
+            ));
+            return reread(study, &folder, *earlier, started);
+        }
+    };
+    checkpoint.verify(study.controllers.len())?;
+    let resumed = checkpoint.done_until() > range.start;
+    let result = run_checkpointed(
+        study,
+        &unc,
+        opts,
+        provenance,
+        &mut folder,
+        &mut checkpoint,
+        interrupt,
+        started,
+    );
+    settle_checkpoint(&result, &checkpoint, opts, range.start, resumed)?;
+    result
+}
+
+/// This process's sample range: all of them, or shard K of N (refused when empty or when
+/// K ≥ N).
+fn checked_shard_range(opts: &RunOptions) -> Result<std::ops::Range<u64>, McError> {
     if let Some((k, n)) = opts.shard
         && (n == 0 || k >= n)
     {
@@ -298,93 +322,104 @@ pub fn run_study(
             opts.samples
         )));
     }
-    let seed = opts.seed.unwrap_or(study.run.seed);
-    let provenance = Provenance {
-        tool: "pouch-mc".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        study: name.clone(),
-        study_sha256: sha256_hex(text.as_bytes()),
-        study_text: text.clone(),
-        seed,
-        rng: rng_name(),
-        samples: opts.samples,
-        shard: opts.shard.map(|(k, n)| [k, n]),
-        first_sample: range.start,
-        end_sample: range.end,
-        samples_done: 0,
-        complete: false,
-        controllers: study
-            .controllers
-            .iter()
-            .map(|c| c.kind().id().to_string())
-            .collect(),
-        parameters: unc.columns(),
-        warnings: crate::study::warnings::study_warnings(&study, &unc, opts.samples),
-        from_fit: unc.fit.as_ref().map(|f| f.provenance.clone()),
-    };
-    // Opened without refusing earlier results: what to say about them depends on the
-    // checkpoint beside them.
-    let mut folder = ResultFolder::open(&opts.out, true)?;
-    folder.notes.iter().for_each(|n| (opts.note)(n));
-    let started = Instant::now();
-    let identity = provenance.identity();
-    let mut checkpoint = if opts.resume {
-        match resume_point(&folder, &identity)? {
-            Resume::From(cp) => cp,
-            Resume::Complete(earlier) => return reread(study, &folder, *earlier, started),
+    Ok(range)
+}
+
+impl Provenance {
+    /// The provenance of a run of `study` (file `name`, text `text`) over the samples `range`,
+    /// before any of them ran.
+    fn of_run(
+        name: &str,
+        text: &str,
+        seed: u64,
+        study: &Study,
+        unc: &Uncertainty,
+        opts: &RunOptions,
+        range: std::ops::Range<u64>,
+    ) -> Self {
+        Provenance {
+            origin: Origin::new("pouch-mc", name, text, seed),
+            study_text: text.into(),
+            samples: opts.samples,
+            shard: opts.shard.map(|(k, n)| [k, n]),
+            first_sample: range.start,
+            end_sample: range.end,
+            samples_done: 0,
+            complete: false,
+            controllers: study
+                .controllers
+                .iter()
+                .map(|c| c.kind().id().to_string())
+                .collect(),
+            parameters: unc.columns(),
+            warnings: crate::study::warnings::study_warnings(study, unc, opts.samples),
+            from_fit: unc.fit.as_ref().map(|f| f.provenance.clone()),
         }
-    } else {
-        if Checkpoint::exists(&opts.out) {
-            if !opts.force {
-                let done = Checkpoint::open(&opts.out)
-                    .map(|cp| format!(" ({} samples done)", cp.done_until() - range.start))
-                    .unwrap_or_default();
-                return Err(McError::Usage(format!(
-                    "{}: holds the checkpoint of an interrupted run{done}; pass --resume to \
-                     continue it, or --force to start over",
-                    opts.out.display()
-                )));
-            }
-            Checkpoint::discard(&opts.out)?;
+    }
+}
+
+/// The checkpoint to run from: the interrupted run's with `--resume` (or the finished run's
+/// results, to read back), else a new one — refused over an interrupted run's checkpoint or
+/// earlier results unless `--force`.
+fn open_checkpoint(
+    folder: &ResultFolder,
+    opts: &RunOptions,
+    identity: RunIdentity,
+    range: &std::ops::Range<u64>,
+) -> Result<Resume, McError> {
+    if opts.resume {
+        return resume_point(folder, &identity);
+    }
+    if Checkpoint::exists(&opts.out) {
+        if !opts.force {
+            let done = Checkpoint::open(&opts.out)
+                .map(|cp| format!(" ({} samples done)", cp.done_until() - range.start))
+                .unwrap_or_default();
+            return Err(McError::Usage(format!(
+                "{}: holds the checkpoint of an interrupted run{done}; pass --resume to \
+                 continue it, or --force to start over",
+                opts.out.display()
+            )));
         }
-        if !opts.force
-            && let Some(f) = folder.earlier().first()
-        {
-            return Err(McError::OutputExists {
-                path: opts.out.join(f).display().to_string(),
-            });
-        }
-        Checkpoint::start(&opts.out, identity, range.start)?
-    };
-    checkpoint.verify(study.controllers.len())?;
-    let resumed = checkpoint.done_until() > range.start;
-    let result = run_checkpointed(
-        study,
-        &unc,
-        opts,
-        provenance,
-        &mut folder,
-        &mut checkpoint,
-        interrupt,
-        started,
-    );
-    match &result {
+        Checkpoint::discard(&opts.out)?;
+    }
+    if !opts.force
+        && let Some(f) = folder.earlier().first()
+    {
+        return Err(McError::OutputExists {
+            path: opts.out.join(f).display().to_string(),
+        });
+    }
+    Ok(Resume::From(Checkpoint::start(
+        &opts.out,
+        identity,
+        range.start,
+    )?))
+}
+
+/// After the run: a finished run's checkpoint is removed; a failure of the machine (a full
+/// disk…) after samples finished keeps them for `--resume`; anything else leaves nothing of
+/// a run that started here.
+fn settle_checkpoint(
+    result: &Result<StudyResult, McError>,
+    checkpoint: &Checkpoint,
+    opts: &RunOptions,
+    first: u64,
+    resumed: bool,
+) -> Result<(), McError> {
+    match result {
         Ok(r) if r.provenance.complete => Checkpoint::discard(&opts.out)?,
         Ok(_) => {}
-        // A failure of the machine (a full disk…) after samples finished keeps them for
-        // `--resume`; anything else leaves nothing of a run that started here.
-        Err(e) if e.exit_code() == 1 && checkpoint.done_until() > range.start => {
-            (opts.note)(&format!(
-                "{}: the {} finished samples are kept; `--resume` continues once the cause \
-                 is fixed",
-                opts.out.display(),
-                checkpoint.done_until() - range.start
-            ))
-        }
+        Err(e) if e.exit_code() == 1 && checkpoint.done_until() > first => (opts.note)(&format!(
+            "{}: the {} finished samples are kept; `--resume` continues once the cause \
+             is fixed",
+            opts.out.display(),
+            checkpoint.done_until() - first
+        )),
         Err(_) if !resumed => Checkpoint::discard(&opts.out)?,
         Err(_) => {}
     }
-    result
+    Ok(())
 }
 
 /// Runs the samples after the checkpoint's, checkpointing each chunk, and commits the results
@@ -400,9 +435,9 @@ fn run_checkpointed(
     interrupt: &AtomicBool,
     started: Instant,
 ) -> Result<StudyResult, McError> {
-    let name = provenance.study.clone();
+    let name = provenance.origin.study.clone();
     let range = provenance.first_sample..provenance.end_sample;
-    let sampler = Sampler::new(&study, unc, provenance.seed, opts.samples);
+    let sampler = Sampler::new(&study, unc, provenance.origin.seed, opts.samples);
     let pool = thread_pool(opts.threads)?;
     let nc = study.controllers.len();
     let columns = unc.columns();
@@ -477,11 +512,13 @@ fn resume_point(folder: &ResultFolder, now: &RunIdentity) -> Result<Resume, McEr
     let refuse = |then: &RunIdentity, what: &str| {
         let d = then.differences(now);
         (!d.is_empty()).then(|| {
+            // The advice first and one difference a line: a long difference (a study path)
+            // is cut by the terminal excerpt without cutting what to do.
             McError::Usage(format!(
-                "--resume: {} holds {what} of another run; different are {}. Run with the \
-                 same study, --seed, --samples and --shard, or --force to start over",
+                "--resume: {} holds {what} of another run: run with the same study, --seed, \
+                 --samples and --shard, or --force to start over. Different are:\n  {}",
                 out.display(),
-                d.join("; ")
+                d.join("\n  ")
             ))
         })
     };
