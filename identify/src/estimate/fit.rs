@@ -237,8 +237,8 @@ pub fn lhs_starts(problem: &FitProblem, count: usize, seed: u64) -> Vec<Vec<f64>
 }
 
 /// Fits `problem` with `starts` Latin-hypercube starts plus the given start point: the global
-/// stage ([`global_stage`]), the uncertainty at its best point ([`Uncertainty::at`]), the
-/// profiles ([`profiles`]) and the verdicts ([`verdicts`]) — steps 1–4 of the module docs.
+/// stage (`global_stage`), the uncertainty at its best point (`Uncertainty::at`), the
+/// profiles (`profiles`) and the verdicts (`verdicts`) — steps 1–4 of the module docs.
 pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, SimFailure> {
     let global = global_stage(problem, starts, seed)?;
     let (theta, cost) = (&global.theta, global.cost);

@@ -1,6 +1,6 @@
 //! What a study's distributions can draw: every plant parameter's draws, alone and together,
 //! must make a valid plant whose stroke holds the reference — checked at the ends of each
-//! distribution (its values at probability [`SUPPORT_TAIL`] from either end), so that whether a
+//! distribution (its values at probability `SUPPORT_TAIL`, 1e-9, from either end), so that whether a
 //! study runs never depends on the seed or the sample count. A refusal says how much of the
 //! distribution is inadmissible.
 
