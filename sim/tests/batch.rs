@@ -231,3 +231,29 @@ fn batches_with_regulator_lag_equal_runs_alone() {
     }
     assert!(statuses.contains(&RunStatus::Ok), "{statuses:?}");
 }
+
+#[test]
+#[cfg_attr(
+    not(pouch_batches),
+    ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+)]
+fn random_disturbances_of_each_lane_equal_runs_alone_bit_for_bit() {
+    pouch_sim::numeric::lanes::require_batches();
+    // Each sample its own random disturbance (as in a study), digital and continuous; one lane
+    // of the last batch with another knot spacing, so it takes the lane-by-lane path.
+    for file in ["paper_rig.toml", "paper_sim.toml"] {
+        let study = bundled(file);
+        let scenarios: Vec<Scenario> = (0..8u64)
+            .map(|k| {
+                let mut s = study.scenario(2);
+                let spacing = if k == 6 { 0.3 } else { 0.5 };
+                s.disturbance = Disturbance::random(0.2, 0.2, spacing, 22.0, 11 + k);
+                s
+            })
+            .collect();
+        for (s, b) in scenarios.iter().zip(&simulate_batch(&scenarios)) {
+            let alone = simulate(s, |_| {});
+            assert_eq!(format!("{alone:?}"), format!("{b:?}"), "{file}");
+        }
+    }
+}

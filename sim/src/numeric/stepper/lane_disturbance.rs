@@ -42,6 +42,9 @@ pub(super) struct LaneDisturbance<'a, T, const W: usize> {
     last: (f64, T),
     /// Whether the lanes share `paper_log` (the replay's case).
     replayed: bool,
+    /// Each lane's `random` knots when every lane has its own with the same spacing (a
+    /// study's samples): the knot index and weight are then the same for all lanes.
+    random: Option<(f64, [&'a [f64]; W])>,
     /// The previous run's values, and the position in them of the next time expected.
     replay: Values,
     position: usize,
@@ -63,11 +66,26 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
         if replayed {
             record.reserve(replay.len().min(MAX_RECORDED));
         }
+        let spacing = |d: &Disturbance| match d {
+            Disturbance::Random { spacing, .. } => Some(spacing.to_bits()),
+            _ => None,
+        };
+        let random = (!shared
+            && spacing(of[0]).is_some()
+            && of.iter().all(|d| spacing(d) == spacing(of[0])))
+        .then(|| {
+            let knots = of.map(|d| match d {
+                Disturbance::Random { knots, .. } => knots.as_slice(),
+                _ => unreachable!("checked"),
+            });
+            (f64::from_bits(spacing(of[0]).expect("checked")), knots)
+        });
         Self {
             of,
             shared,
             last: (f64::NAN, T::splat(0.0)),
             replayed,
+            random,
             replay,
             position: 0,
             record,
@@ -84,6 +102,16 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
             T::splat(self.replayed_at(t))
         } else if self.shared {
             T::splat(self.of[0].at(t))
+        } else if let Some((spacing, knots)) = &self.random {
+            // `Disturbance::at`'s interpolation, its index found once for all lanes.
+            let u = (t / spacing).max(0.0);
+            let knot = u.floor() as usize;
+            T::from_fn(|l| {
+                let k = knots[l];
+                let i = knot.min(k.len() - 2);
+                let w = (u - i as f64).min(1.0);
+                k[i] * (1.0 - w) + k[i + 1] * w
+            })
         } else {
             T::from_fn(|i| self.of[i].at(t))
         };
