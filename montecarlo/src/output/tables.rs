@@ -290,19 +290,32 @@ fn metric_columns(summaries: &[ControllerSummary]) -> Vec<Column> {
 /// The article's bound ρ (mm), its least α and whether its conditions hold (MODEL.md §8;
 /// null where the controller has none).
 fn bound_columns(study: &Study, summaries: &[ControllerSummary]) -> Vec<Column> {
-    let bound = |s: &ControllerSummary| {
-        theory::bound(&study.controllers[s.index], &study.model, &study.theory)
-    };
+    let bounds: Vec<_> = summaries
+        .iter()
+        .map(|s| theory::bound(&study.controllers[s.index], &study.model, &study.theory))
+        .collect();
     vec![
-        per("bound_rho_mm", summaries, |s| {
-            bound(s).map(|b| b.rho_m * 1e3)
-        }),
-        per("bound_alpha_min", summaries, |s| {
-            bound(s).map(|b| b.alpha_min)
-        }),
-        per("bound_conditions_met", summaries, |s| {
-            bound(s).map(|b| b.conditions_met)
-        }),
+        Column::new(
+            "bound_rho_mm".into(),
+            bounds
+                .iter()
+                .map(|b| b.map(|b| b.rho_m * 1e3))
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "bound_alpha_min".into(),
+            bounds
+                .iter()
+                .map(|b| b.map(|b| b.alpha_min))
+                .collect::<Vec<_>>(),
+        ),
+        Column::new(
+            "bound_conditions_met".into(),
+            bounds
+                .iter()
+                .map(|b| b.map(|b| b.conditions_met))
+                .collect::<Vec<_>>(),
+        ),
     ]
 }
 
