@@ -326,6 +326,41 @@ fn overlay<DB: DrawingBackend>(
     root.present().map_err(e)
 }
 
+/// A panel of the overlay: time `t` against `y`, labelled `y_desc`, with its mesh drawn.
+fn time_panel<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: Option<&str>,
+    t: (f64, f64),
+    y: (f64, f64),
+    y_desc: &str,
+) -> Result<
+    ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    String,
+> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let mut builder = ChartBuilder::on(area);
+    if let Some(caption) = caption {
+        builder.caption(caption, ("sans-serif", 18));
+    }
+    let mut c = builder
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(64)
+        .build_cartesian_2d(t.0..t.1, y.0..y.1)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_desc)
+        .axis_desc_style(("sans-serif", 14))
+        .draw()
+        .map_err(e)?;
+    Ok(c)
+}
+
 /// The measured position (dots) and the fitted model's (a line), mm.
 fn position_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
@@ -339,22 +374,8 @@ fn position_panel<DB: DrawingBackend>(
             .chain(sim.iter().map(|s| &s[0]))
             .map(|v| m_to_mm(*v)),
     );
-    let mut c = ChartBuilder::on(area)
-        .caption(
-            format!("{}: measured (dots) and fitted model (lines)", r.path),
-            ("sans-serif", 18),
-        )
-        .margin(10)
-        .x_label_area_size(36)
-        .y_label_area_size(64)
-        .build_cartesian_2d(t0..t1, lo..hi)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("x (mm)")
-        .axis_desc_style(("sans-serif", 14))
-        .draw()
-        .map_err(e)?;
+    let caption = format!("{}: measured (dots) and fitted model (lines)", r.path);
+    let mut c = time_panel(area, Some(&caption), (t0, t1), (lo, hi), "x (mm)")?;
     c.draw_series(
         r.t.iter()
             .zip(&r.x)
@@ -398,18 +419,7 @@ fn pressure_panel<DB: DrawingBackend>(
         all.extend(p[0].iter().chain(&p[1]).map(|v| gauge(*v)));
     }
     let (lo, hi) = span(all.into_iter());
-    let mut c = ChartBuilder::on(area)
-        .margin(10)
-        .x_label_area_size(36)
-        .y_label_area_size(64)
-        .build_cartesian_2d(t0..t1, lo..hi)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc("pressure (mbar gauge)")
-        .axis_desc_style(("sans-serif", 14))
-        .draw()
-        .map_err(e)?;
+    let mut c = time_panel(area, None, (t0, t1), (lo, hi), "pressure (mbar gauge)")?;
     let channels = [
         (0usize, RGBColor(90, 140, 230), RGBColor(0, 30, 120)),
         (1, RGBColor(110, 200, 110), RGBColor(0, 90, 0)),
