@@ -437,6 +437,8 @@ fn bad_input_exits_2_and_overwrites_nothing() {
     let dir = tempdir("bad");
     let out = dir.join("out");
     let o = out.to_str().unwrap();
+    let rell_line = STUDY[..STUDY.find("rel = 0.1").unwrap()].lines().count();
+    let rell_at = &format!("line {rell_line}, column ");
     let cases = [
         (
             STUDY.replace(
@@ -447,6 +449,8 @@ fn bad_input_exits_2_and_overwrites_nothing() {
         ),
         (STUDY.replace("rel = 0.1", "rel = -0.1"), "rel"),
         (format!("{STUDY}\n[uncertainty.extra]\n"), "extra"),
+        // A misspelt key of a distribution is shown at its line and key.
+        (STUDY.replacen("rel = 0.1", "rell = 0.1", 1), rell_at),
         (
             STUDY.replace(
                 "plan = \"latin_hypercube\"",

@@ -355,6 +355,12 @@ fn sigterm_commits_what_finished_and_resume_completes_it() {
     let r = run(&a);
     ok(&r);
     assert!(stderr(&r).contains("nothing ran"), "{}", stderr(&r));
+    // Its table says where the figures came from, not a run time of "0.0 s".
+    let table = String::from_utf8_lossy(&r.stdout);
+    assert!(
+        table.contains("read back from the finished run's folder") && !table.contains(" 0.0 s"),
+        "{table}"
+    );
     assert_eq!(files(&out), s.reference);
     std::fs::remove_dir_all(&s.dir).unwrap();
 }

@@ -74,8 +74,12 @@ pub fn read_params(path: Option<&Path>) -> Result<PlantParams, IdError> {
     let name = path.display().to_string();
     let text = std::fs::read_to_string(path)
         .map_err(|e| IdError::Usage(format!("{name}: cannot read: {e}")))?;
-    let mut table: toml::Table =
-        toml::from_str(&text).map_err(|e| IdError::Usage(format!("{name}: {e}")))?;
+    let mut table: toml::Table = toml::from_str(&text).map_err(|e| {
+        IdError::Usage(format!(
+            "{name}: {}",
+            pouch_sim::config::toml_error::at_key(&text, &e)
+        ))
+    })?;
     table.remove("fit");
     // Either bare parameters or a [plant] table (as `fit --out` writes), not both: a key beside
     // the table would otherwise be dropped without a word.

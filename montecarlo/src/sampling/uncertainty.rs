@@ -24,6 +24,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use pouch_sim::config::study::{RunSection, Study, disturbance_of};
+use pouch_sim::config::toml_error;
 use pouch_sim::model::params::{Plant, PlantParams};
 use pouch_sim::random::rng::seeded;
 use pouch_sim::random::sampling::{LatinHypercube, open01};
@@ -113,10 +114,14 @@ impl Uncertainty {
             section: section.to_string(),
             message,
         };
-        let file: UncertaintyFile = table
-            .clone()
-            .try_into()
-            .map_err(|e: toml::de::Error| err("", e.to_string().trim_end().to_string()))?;
+        let file: UncertaintyFile = table.clone().try_into().map_err(|e: toml::de::Error| {
+            // Shown at its line when the study's text gives it one.
+            let shown = toml_error::in_table::<UncertaintyFile>(&study.text, "uncertainty");
+            err(
+                "",
+                shown.unwrap_or_else(|| e.to_string().trim_end().to_string()),
+            )
+        })?;
         let mut plant = Vec::new();
         for (name, spec) in &file.plant {
             let section = format!(".plant.{name}");

@@ -22,6 +22,7 @@ use std::collections::BTreeMap;
 use serde::Deserialize;
 
 use pouch_sim::config::study::{DisturbanceKind, Study, TimeKind};
+use pouch_sim::config::toml_error;
 
 use super::design::Factor;
 use crate::McError;
@@ -69,10 +70,14 @@ impl Settings {
     pub fn from_study(study: &Study) -> Result<Self, McError> {
         let file: SensitivityFile = match &study.sensitivity {
             None => SensitivityFile::default(),
-            Some(t) => t
-                .clone()
-                .try_into()
-                .map_err(|e: toml::de::Error| usage(study, "", e.to_string().trim_end()))?,
+            Some(t) => t.clone().try_into().map_err(|e: toml::de::Error| {
+                let shown = toml_error::in_table::<SensitivityFile>(&study.text, "sensitivity");
+                usage(
+                    study,
+                    "",
+                    shown.as_deref().unwrap_or(e.to_string().trim_end()),
+                )
+            })?,
         };
         if file.samples == Some(0) {
             return Err(usage(study, ".samples", "must be at least 2"));

@@ -67,7 +67,7 @@ pub fn to_json(r: &StudyResult, out: &str) -> Value {
     json!({
         "study": p.origin.study, "study_sha256": p.origin.study_sha256, "seed": p.origin.seed, "samples": p.samples,
         "shard": p.shard, "samples_done": p.samples_done, "complete": p.complete,
-        "seconds": r.seconds, "merged_shards": r.merged_shards, "out": out,
+        "seconds": r.seconds, "merged_shards": r.merged_shards, "reread": r.reread, "out": out,
         "controllers": controllers, "paired": paired, "warnings": p.warnings,
     })
 }
@@ -97,6 +97,8 @@ fn title_line(r: &StudyResult) -> String {
         p.origin.seed,
         if r.merged_shards > 0 {
             format!("merged from {} shards", r.merged_shards)
+        } else if r.reread {
+            "read back from the finished run's folder".to_string()
         } else {
             format!("{:.1} s", r.seconds)
         },

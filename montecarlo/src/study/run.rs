@@ -186,6 +186,8 @@ pub struct StudyResult {
     pub study: Study,
     /// Shards merged into this result (0: a run).
     pub merged_shards: usize,
+    /// Whether the result was read back from a finished run's folder (nothing ran).
+    pub reread: bool,
 }
 
 impl StudyResult {
@@ -201,6 +203,7 @@ impl StudyResult {
             seconds: started.elapsed().as_secs_f64(),
             study,
             merged_shards: 0,
+            reread: false,
         }
     }
 }
@@ -571,7 +574,10 @@ fn reread(
     );
     let (stats, _) = crate::study::streaming_stats::statistics(&runs, study.controllers.len())
         .map_err(McError::Merge)?;
-    Ok(StudyResult::new(study, provenance, stats, started))
+    Ok(StudyResult {
+        reread: true,
+        ..StudyResult::new(study, provenance, stats, started)
+    })
 }
 
 /// Writes `runs.parquet` to `path` from `source` (checkpoint chunks, or shards), in row groups
@@ -603,7 +609,10 @@ pub fn finish(
 ) -> Result<StudyResult, McError> {
     write_tables(&study, &mut set, &provenance, &stats)?;
     folder.commit(set, &provenance)?;
-    Ok(StudyResult::new(study, provenance, stats, started))
+    Ok(StudyResult {
+        reread: true,
+        ..StudyResult::new(study, provenance, stats, started)
+    })
 }
 
 /// Stages summary, paired and the plots into `set` (the manifest is the commit's).

@@ -122,7 +122,8 @@ impl FitFile {
     /// Parses and checks a fit file's text: every name a samplable MODEL.md parameter with an
     /// estimate, every list and matrix as long as `names`.
     pub fn from_toml(text: &str) -> Result<Self, FitFileError> {
-        let f: FitFile = toml::from_str(text).map_err(|e| FitFileError(e.to_string()))?;
+        let f: FitFile = toml::from_str(text)
+            .map_err(|e| FitFileError(crate::config::toml_error::at_key(text, &e)))?;
         let n = f.fit.names.len();
         for nm in &f.fit.names {
             if nm == "pouches" || !PlantParams::NAMES.contains(&nm.as_str()) {

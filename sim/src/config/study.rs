@@ -164,6 +164,9 @@ pub struct Study {
     pub tune: Option<toml::Table>,
     /// `[sensitivity]` as written; read by `pouch-mc sensitivity`.
     pub sensitivity: Option<toml::Table>,
+    /// The text parsed, so that a table read later can show its errors at their lines
+    /// ([`crate::config::toml_error::in_table`]).
+    pub text: String,
 }
 
 impl Study {
@@ -217,6 +220,7 @@ impl Study {
             sweep: file.sweep,
             tune: file.tune,
             sensitivity: file.sensitivity,
+            text: text.to_string(),
         };
         study.check_whole()?;
         Ok(study)

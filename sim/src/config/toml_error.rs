@@ -3,11 +3,21 @@
 //! whole table, so the parser's caret points at `[[controller]]` or at the `{` of an inline
 //! table; when the message names a key of that table (`` `kx` is not a gain of `pid` ``,
 //! ``unknown field `sigmaa` ``), the caret is moved to that key's line and key.
+//!
+//! The message is headed by its place (`line 39, column 1`), not by the parser's "TOML parse
+//! error", which a refused value or key is not. A table read after parsing (as
+//! `[uncertainty]`, from a [`toml::Table`]) has lost its positions; [`in_table`] finds them
+//! again by reading that table from the file's text.
+
+use serde::de::{DeserializeOwned, IgnoredAny, MapAccess, Visitor};
 
 /// `error` (a parse of `text`) as a message, with its caret on the key it names when that key
 /// is in the table the parser pointed at; otherwise the parser's own message.
 pub fn at_key(text: &str, error: &toml::de::Error) -> String {
     let own = error.to_string().trim_end().to_string();
+    let own = own
+        .strip_prefix("TOML parse error at ")
+        .map_or(own.clone(), str::to_string);
     let (Some(span), Some(key)) = (error.span(), named_key(error.message())) else {
         return own;
     };
@@ -15,6 +25,39 @@ pub fn at_key(text: &str, error: &toml::de::Error) -> String {
         Some(at) => render(text, at, key.len(), error.message()),
         None => own,
     }
+}
+
+/// The error of reading the top-level table `table` of `text` as a `T`, shown by [`at_key`]
+/// at its line; `None` when it reads (or the text does not parse: that was reported before).
+pub fn in_table<T: DeserializeOwned>(text: &str, table: &str) -> Option<String> {
+    struct Only<'t, T>(&'t str, std::marker::PhantomData<T>);
+    impl<'de, T: DeserializeOwned> Visitor<'de> for Only<'_, T> {
+        type Value = ();
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            write!(f, "a table")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+            while let Some(key) = map.next_key::<String>()? {
+                if key == self.0 {
+                    map.next_value::<T>()?;
+                } else {
+                    map.next_value::<IgnoredAny>()?;
+                }
+            }
+            Ok(())
+        }
+    }
+    struct Seed<'t, T>(&'t str, std::marker::PhantomData<T>);
+    impl<'de, T: DeserializeOwned> serde::de::DeserializeSeed<'de> for Seed<'_, T> {
+        type Value = ();
+        fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_map(Only::<T>(self.0, std::marker::PhantomData))
+        }
+    }
+    let de = toml::Deserializer::parse(text).ok()?;
+    serde::de::DeserializeSeed::deserialize(Seed::<T>(table, std::marker::PhantomData), de)
+        .err()
+        .map(|e| at_key(text, &e))
 }
 
 /// The first `` `key` `` of a message, if it looks like a bare TOML key.
@@ -68,7 +111,7 @@ fn render(text: &str, at: usize, len: usize, message: &str) -> String {
     let column = text[line_start..at].chars().count() + 1;
     let gutter = " ".repeat(line_no.to_string().len());
     format!(
-        "TOML parse error at line {line_no}, column {column}\n{gutter} |\n{line_no} | {}\n{gutter} | {}{}\n{message}",
+        "line {line_no}, column {column}\n{gutter} |\n{line_no} | {}\n{gutter} | {}{}\n{message}",
         &text[line_start..line_end],
         " ".repeat(column - 1),
         "^".repeat(len.max(1))
@@ -97,10 +140,7 @@ mod tests {
         let text = "# a study\nmass = { sigma = 1.0, sigmaa = 2.0 }\n";
         let e = toml::from_str::<File>(text).unwrap_err();
         let shown = at_key(text, &e);
-        assert!(
-            shown.starts_with("TOML parse error at line 2, column 23\n"),
-            "{shown}"
-        );
+        assert!(shown.starts_with("line 2, column 23\n"), "{shown}");
         assert!(
             shown.contains(
                 "2 | mass = { sigma = 1.0, sigmaa = 2.0 }\n  |                       ^^^^^^\n"
@@ -123,7 +163,37 @@ mod tests {
     fn a_message_without_a_key_of_the_table_keeps_the_parsers_caret() {
         let text = "mass = { sigma = \"x\" }\n";
         let e = toml::from_str::<File>(text).unwrap_err();
-        assert_eq!(at_key(text, &e), e.to_string().trim_end());
+        let own = e.to_string();
+        assert_eq!(
+            at_key(text, &e),
+            own.trim_end().strip_prefix("TOML parse error at ").unwrap()
+        );
+        assert!(at_key(text, &e).starts_with("line 1, column 18\n"), "{own}");
         assert_eq!(named_key("unknown field `a b`"), None);
+    }
+
+    #[test]
+    fn a_table_read_after_parsing_is_shown_at_its_line() {
+        #[derive(Debug, serde::Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Section {
+            #[allow(dead_code)]
+            plan: Option<String>,
+            #[allow(dead_code)]
+            plant: Option<std::collections::BTreeMap<String, Dist>>,
+        }
+        let text = "[run]\nx = 1\n\n[uncertainty]\nplan = \"lhs\"\n\n[uncertainty.plant]\nmass = { sigma = 1.0, sigmaa = 2.0 }\n[other]\nsigmaa = 3\n";
+        let shown = in_table::<Section>(text, "uncertainty").unwrap();
+        assert!(shown.starts_with("line 8, column 23\n"), "{shown}");
+        assert!(shown.contains("unknown field `sigmaa`"), "{shown}");
+        let shown = in_table::<Section>("[uncertainty]\nplann = 1\n", "uncertainty").unwrap();
+        assert!(shown.starts_with("line 2, column 1\n"), "{shown}");
+        // Another table of the same text is read by itself: its own unknown key, line 10.
+        let shown = in_table::<Section>(text, "other").unwrap();
+        assert!(shown.starts_with("line 10, column 1\n"), "{shown}");
+        assert_eq!(
+            in_table::<Section>("[uncertainty]\nplan = \"x\"\n", "uncertainty"),
+            None
+        );
     }
 }
