@@ -50,10 +50,7 @@ fn main() {
     let study = Study::from_path(std::path::Path::new(&a[1])).unwrap();
     let ideal = a.iter().any(|s| s == "ideal");
     let draw_disturbances = a.iter().any(|s| s == "disturbances");
-    let ts: Option<f64> = a
-        .iter()
-        .find_map(|s| s.strip_prefix("ts="))
-        .map(parse_step);
+    let ts: Option<f64> = a.iter().find_map(|s| s.strip_prefix("ts=")).map(parse_step);
     // `steps=1.25e-4,1e-3,2e-3`: the first is the reference.
     let given: Option<Vec<f64>> = a
         .iter()
@@ -104,11 +101,20 @@ fn main() {
                     .zip(&runs[0])
                     .map(|(a, b)| (a / b - 1.0).abs())
                     .fold(0.0, f64::max);
+                // The standard error of the mean change (paired: the same seeds at both steps).
+                let d: Vec<f64> = runs[k].iter().zip(&runs[0]).map(|(a, b)| a - b).collect();
+                let d_mean = mean(&d);
+                let se = (d.iter().map(|x| (x - d_mean).powi(2)).sum::<f64>()
+                    / (d.len().max(2) - 1) as f64
+                    / d.len() as f64)
+                    .sqrt()
+                    / means[0];
                 println!(
-                    "  h {:>6.3} ms mean RMSE {:.6} rel {:+.2e} worst single run {:.2e}{}",
+                    "  h {:>6.3} ms mean RMSE {:.6} rel {:+.2e} (± {:.1e}) worst single run {:.2e}{}",
                     h * 1e3,
                     means[k],
                     means[k] / means[0] - 1.0,
+                    se,
                     worst,
                     halving(steps, &means, h, means[k])
                 );

@@ -5,8 +5,11 @@ mod common;
 
 use common::{bundled, rel, rmse_from, run, slope, study};
 use pouch_sim::RunStatus;
+use pouch_sim::config::study::Study;
+use pouch_sim::numeric::step_rule::LAMINAR_STEP;
 use pouch_sim::run::closed_loop::{CONTINUOUS_SAMPLE, Scenario, TimeMode};
 use pouch_sim::run::digital::DigitalSettings;
+use pouch_sim::run::disturbance::Disturbance;
 
 #[test]
 fn observer_converges_at_rate_alpha_for_a_constant_disturbance() {
@@ -78,51 +81,128 @@ fn engine_step(s: &Scenario) -> f64 {
     })
 }
 
-/// RMSE of `s` at its engine step and at half of it, mean over sensor-noise seeds `seeds`.
-fn rmse_at_step_and_half(s: &Scenario, seeds: std::ops::RangeInclusive<u64>) -> (f64, f64) {
-    let h = engine_step(s);
-    let mean_at = |step: f64| {
-        let n = seeds.clone().count() as f64;
-        seeds
-            .clone()
-            .map(|seed| {
-                let mut s = Scenario { seed, ..s.clone() };
-                s.step = step;
-                let (out, _) = run(&s);
-                assert_ne!(out.status, RunStatus::Diverged);
-                out.metrics.rmse_mm
-            })
-            .sum::<f64>()
-            / n
-    };
-    (mean_at(h), mean_at(h / 2.0))
+/// A fine step for the reference of the halving rule, s: 0.5 ms, within 0.01 % of 0.125 ms on
+/// the runs below (measured with `examples/accuracy`).
+const REFERENCE_STEP: f64 = 5e-4;
+
+/// Mean RMSE of `s` at integrator step `step` (an upper bound on the engine's) over `seeds`:
+/// each seed draws the sensor noise and, when the study's disturbance is `random`, the
+/// disturbance too, as `pouch-mc` does per sample.
+fn mean_rmse(study: &Study, s: &Scenario, seeds: std::ops::RangeInclusive<u64>, step: f64) -> f64 {
+    let random = matches!(s.disturbance, Disturbance::Random { .. });
+    let n = seeds.clone().count() as f64;
+    seeds
+        .map(|seed| {
+            let mut s = Scenario { seed, ..s.clone() };
+            if random {
+                s.disturbance = study.disturbance(seed);
+            }
+            s.step = step;
+            let (out, _) = run(&s);
+            assert_ne!(out.status, RunStatus::Diverged);
+            out.metrics.rmse_mm
+        })
+        .sum::<f64>()
+        / n
 }
 
 #[test]
 fn halving_the_automatic_step_changes_rmse_by_less_than_one_percent() {
-    // MODEL.md §5, with the engine's own step (the default laminar law: 2.5 ms in digital
-    // time, the 1 ms sampling in continuous time). Continuous: all three; digital without
-    // noise: simplified and pid (nested at 100 Hz is a limit cycle, below). With noisy pressure
-    // sensors (rig_noise) any change of the integration flips sensor codes somewhere, so one
-    // run's RMSE moves by up to 1.4 % even between 1 ms and 0.5 ms steps (measured, with the
-    // pure law too): the rule is checked on the mean over eight noise seeds, for all three.
+    // MODEL.md §5, with the engine's own step h (the default laminar law: 2.5 ms in digital
+    // time, four per 10 ms period, eight per 20 ms; the 1 ms sampling in continuous time): the
+    // RMSE at h against h/2, and against a 0.5 ms reference — the second because a step that the
+    // stability rule cuts in two anyway equals its half (a 10 ms step is taken as two of 5 ms on
+    // these runs), and the halving alone would then pass for any step. Continuous: all three;
+    // digital without noise: simplified and pid (nested at 100 Hz is a limit cycle, below), at
+    // the rig's 10 ms and at gain_limits' longest period, 20 ms. With noisy pressure sensors
+    // (rig_noise) any change of the integration flips sensor codes somewhere, so one run's RMSE
+    // moves by up to 2 % even between 1 ms and 0.5 ms steps (measured): the rule is checked on
+    // the mean over eight samples of noise and random disturbance (as pouch-mc draws them), for
+    // all three. Checked once: with a 10 ms step (taken as two of 5 ms) rig_noise's nested
+    // fails against the reference (+1.5 %), with 5 ms against its half (+1.3 %).
     let cases = [
-        ("paper_sim.toml", 0..3, 1..=1),
-        ("paper_rig.toml", 1..3, 1..=1),
-        ("rig_noise.toml", 0..3, 1..=8),
+        ("paper_sim.toml", None, 0..3, 1..=1),
+        ("paper_rig.toml", None, 1..3, 1..=1),
+        ("gain_limits.toml", Some(0.02), 1..3, 1..=1),
+        ("rig_noise.toml", None, 0..3, 1..=8),
     ];
-    for (name, controllers, seeds) in cases {
+    for (name, ts, controllers, seeds) in cases {
         let study = bundled(name);
         for i in controllers {
-            let s = study.scenario(i);
-            let (a, b) = rmse_at_step_and_half(&s, seeds.clone());
+            let mut s = study.scenario(i);
+            if let (Some(ts), TimeMode::Digital(d)) = (ts, &mut s.time) {
+                d.ts = ts;
+            }
+            let h = engine_step(&s);
+            let at = |step: f64| mean_rmse(&study, &s, seeds.clone(), step);
+            let (a, b, r) = (at(h), at(h / 2.0), at(REFERENCE_STEP));
             assert!(
-                rel(a, b) < 0.01,
-                "{name} controller {i}: RMSE {a} at h = {} s, {b} at h/2",
-                engine_step(&s)
+                rel(a, b) < 0.01 && rel(a, r) < 0.01,
+                "{name} (ts {ts:?}) controller {i}: RMSE {a} at h = {h} s, {b} at h/2, {r} at \
+                 {REFERENCE_STEP} s"
             );
         }
     }
+}
+
+#[test]
+fn the_engine_splits_a_control_period_into_the_fewest_equal_steps() {
+    // n = the smallest count with T_s / n ≤ the longest step, whatever the rounding of the
+    // times and of T_s / h: the engine's 2.5 ms, and a longest step of 10/3 ms given as it is
+    // (0.01 / (0.01 / 3) must be 3 steps, not 4); the 1 ms sampling of continuous time stays.
+    let text = "[run]\ntime = \"digital\"\nduration = 1.4\nt_on = 0.5\n\
+                [[controller]]\nkind = \"simplified\"\n";
+    let cases = [
+        (
+            None,
+            [
+                (1e-3, 1),
+                (2e-3, 1),
+                (5e-3, 2),
+                (7e-3, 3),
+                (1e-2, 4),
+                (2e-2, 8),
+            ],
+        ),
+        (
+            Some(1e-2 / 3.0),
+            [
+                (1e-3, 1),
+                (2e-3, 1),
+                (5e-3, 2),
+                (7e-3, 3),
+                (1e-2, 3),
+                (2e-2, 6),
+            ],
+        ),
+    ];
+    for (fixed, table) in cases {
+        for (ts, n) in table {
+            let mut s = study(text).scenario(0);
+            let TimeMode::Digital(d) = &mut s.time else {
+                unreachable!()
+            };
+            d.ts = ts;
+            if let Some(h) = fixed {
+                s.step = h;
+                s.fixed_step = true;
+            }
+            let longest = fixed.unwrap_or(LAMINAR_STEP);
+            // The table itself: n steps of ts / n fit the longest step, n − 1 would not.
+            assert!(ts / n as f64 <= longest * (1.0 + 1e-12));
+            assert!(n == 1 || ts / (n - 1) as f64 > longest);
+            let periods = (1.4 / ts).round() as u64;
+            let (out, _) = run(&s);
+            assert_ne!(out.status, RunStatus::Diverged, "ts {ts}");
+            assert_eq!(
+                out.steps,
+                periods * n,
+                "ts {ts}, longest step {longest}: {n} steps per period"
+            );
+        }
+    }
+    let continuous = bundled("paper_sim.toml").scenario(0);
+    assert_eq!(engine_step(&continuous), CONTINUOUS_SAMPLE);
 }
 
 #[test]
@@ -163,7 +243,7 @@ fn the_engine_step_per_bundled_study() {
     assert_eq!(engine_step(&capped.scenario(0)), 1e-3);
     let loose =
         study("[run]\ntime = \"digital\"\n[solver]\nstep = 0.1\n[[controller]]\nkind = \"pid\"\n");
-    assert_eq!(engine_step(&loose.scenario(0)), 2.5e-3);
+    assert_eq!(engine_step(&loose.scenario(0)), LAMINAR_STEP);
 }
 
 /// Bundled study, the engine's step (s) and the integrator steps per controller.
@@ -205,6 +285,33 @@ fn digital_nested_at_100_hz_depends_on_the_step_through_its_limit_cycle() {
     assert!(
         rel(out.metrics.rmse_mm, a) < 1e-6,
         "a 1e-6 change of M moved it by more"
+    );
+}
+
+#[test]
+fn digital_pid_regulating_at_one_encoder_step_depends_on_the_step() {
+    // Known limitation, measured (README, Numerical notes): memory_1s's pid holds x = 0 against
+    // a random disturbance for 0.8 s with an RMSE of about one encoder step (0.012 mm), its set
+    // points dithering by the velocity quanta (0.01 mm per 10 ms times kd). One run's RMSE moves
+    // by up to 20 % at 1–1.25 ms steps and 60 % at 1.67–2.5 ms, as sensor codes flip, and the
+    // mean over 200 samples of noise and disturbance moves with the step: +0.4 % at 5/3 ms,
+    // +2.2 % at the engine's 2.5 ms (the 1 % rule not met), +5.3 % at 10/3 ms, against 0.125 ms.
+    // Bounded: 5/3 ms keeps the rule, the engine's step stays within 4 %, so that a longer step
+    // (10/3 ms) fails here.
+    let study = bundled("memory_1s.toml");
+    let s = study.scenario(2);
+    assert_eq!(s.controller.kind(), pouch_sim::ControllerKind::Pid);
+    let at = |step: f64| mean_rmse(&study, &s, 1..=200, step);
+    let reference = at(1.25e-4);
+    let third = at(1e-2 / 6.0);
+    let engine = at(engine_step(&s));
+    assert!(
+        rel(third, reference) < 0.01,
+        "{third} at 5/3 ms, {reference}"
+    );
+    assert!(
+        rel(engine, reference) < 0.04,
+        "{engine} at the engine's step, {reference}"
     );
 }
 

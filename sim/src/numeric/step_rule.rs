@@ -8,17 +8,21 @@
 //! [`PURE_LAW_STEP`] = 1 ms and fails beyond (measured with `examples/accuracy`, see the
 //! README's "Numerical notes"). With the default laminar branch (`laminar_ratio = 0.999`) the
 //! flow is linear within `(1 − b_lam) P ≈ 1.2 mbar` of the regulator pressure, with time
-//! constant `V (1 − b_lam) / (γ R_s T0 ρ0 C k_lam) ≈ 4 ms` at mid-stroke, and the rule holds up to
-//! [`LAMINAR_STEP`] = 10/3 ms, the longest step measured to keep it for every bundled study and
-//! for the quantized digital runs: three steps per 10 ms control period (the next longer step
-//! that divides it, 5 ms, moves the mean RMSE of `rig_noise`'s `nested` by 1.1 % against
-//! 2.5 ms). A narrower laminar region (`0.999 < b_lam < 1`) is steeper and falls back to the
-//! pure law's step; a wider one keeps [`LAMINAR_STEP`].
+//! constant `V (1 − b_lam) / (γ R_s T0 ρ0 C k_lam) ≈ 4 ms` at mid-stroke, and the step is
+//! [`LAMINAR_STEP`] = 2.5 ms, four per 10 ms control period. The next longer step that divides
+//! the period, 10/3 ms, was measured on every digital run of the bundled studies and does not
+//! keep the rule: the mean RMSE of `memory_1s`'s `pid` (200 samples of noise and random
+//! disturbance) moves by +4.8 % against 5/3 ms, `rig_noise`'s `nested` by +0.5 %; 5 ms moves
+//! `rig_noise`'s `nested` by +1.4 % against 2.5 ms. (2.5 ms itself moves `memory_1s`'s `pid` by
+//! +2.0 %: a pid regulating at one encoder step, README "Numerical notes".) A narrower laminar
+//! region (`0.999 < b_lam < 1`) is steeper and falls back to the pure law's step; a wider one
+//! keeps [`LAMINAR_STEP`].
 //!
 //! The step is a longest step, not the step taken: the stepper cuts every interval (a control
 //! period, the 1 ms sampling of a continuous run) into the fewest equal steps no longer than
-//! it, `n = ⌈T / h⌉` up to rounding of the times (a 10 ms period in three 10/3 ms steps, not
-//! four; 20 ms in six, 5 ms in two of 2.5 ms, 7 ms in three of 7/3 ms, 1 and 2 ms in one).
+//! it, `n = ⌈T / h⌉` up to rounding of the times (10 ms in four steps, 20 ms in eight, 5 ms in
+//! two, 7 ms in three of 7/3 ms, 1 and 2 ms in one; a longest step of 10/3 ms would cut 10 ms
+//! in three, not four, whatever the rounding of `0.01 / (0.01 / 3)`).
 //! Explicit stability is not this rule's business: the stepper cuts every step further where
 //! the mechanical stiffness asks for it ([`crate::numeric::stepper`]), and the study's `[solver] step`
 //! is an upper bound on top.
@@ -28,9 +32,9 @@ use crate::model::params::Plant;
 /// The step with the article's pure (17), s.
 pub const PURE_LAW_STEP: f64 = 1e-3;
 
-/// The longest step with the default laminar branch, s: 10/3 ms, a third of the rig's 10 ms
-/// control period.
-pub const LAMINAR_STEP: f64 = 1e-2 / 3.0;
+/// The longest step with the default laminar branch, s: a quarter of the rig's 10 ms control
+/// period.
+pub const LAMINAR_STEP: f64 = 2.5e-3;
 
 /// The widest laminar ratio for which [`LAMINAR_STEP`] was measured (the default).
 pub const LAMINAR_STEP_RATIO: f64 = 0.999;
