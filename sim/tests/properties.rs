@@ -152,32 +152,13 @@ fn the_engine_splits_a_control_period_into_the_fewest_equal_steps() {
     // (0.01 / (0.01 / 3) must be 3 steps, not 4); the 1 ms sampling of continuous time stays.
     let text = "[run]\ntime = \"digital\"\nduration = 1.4\nt_on = 0.5\n\
                 [[controller]]\nkind = \"simplified\"\n";
+    let periods = [1e-3, 2e-3, 5e-3, 7e-3, 1e-2, 2e-2];
     let cases = [
-        (
-            None,
-            [
-                (1e-3, 1),
-                (2e-3, 1),
-                (5e-3, 2),
-                (7e-3, 3),
-                (1e-2, 4),
-                (2e-2, 8),
-            ],
-        ),
-        (
-            Some(1e-2 / 3.0),
-            [
-                (1e-3, 1),
-                (2e-3, 1),
-                (5e-3, 2),
-                (7e-3, 3),
-                (1e-2, 3),
-                (2e-2, 6),
-            ],
-        ),
+        (None, [1, 1, 2, 3, 4, 8]),
+        (Some(1e-2 / 3.0), [1, 1, 2, 3, 3, 6]),
     ];
-    for (fixed, table) in cases {
-        for (ts, n) in table {
+    for (fixed, counts) in cases {
+        for (ts, n) in periods.into_iter().zip(counts) {
             let mut s = study(text).scenario(0);
             let TimeMode::Digital(d) = &mut s.time else {
                 unreachable!()
@@ -191,12 +172,11 @@ fn the_engine_splits_a_control_period_into_the_fewest_equal_steps() {
             // The table itself: n steps of ts / n fit the longest step, n − 1 would not.
             assert!(ts / n as f64 <= longest * (1.0 + 1e-12));
             assert!(n == 1 || ts / (n - 1) as f64 > longest);
-            let periods = (1.4 / ts).round() as u64;
             let (out, _) = run(&s);
             assert_ne!(out.status, RunStatus::Diverged, "ts {ts}");
             assert_eq!(
                 out.steps,
-                periods * n,
+                (1.4 / ts).round() as u64 * n,
                 "ts {ts}, longest step {longest}: {n} steps per period"
             );
         }
