@@ -21,6 +21,7 @@ pub use spec::{
 };
 
 use crate::controller::observer::ObserverDiscretization;
+use crate::numeric::lanes::Lanes;
 use crate::run::reference::RefPoint;
 
 /// What the controller reads: position, velocity (true in continuous time, estimated in
@@ -71,11 +72,25 @@ pub fn observer_advance(
     dt: f64,
     scheme: ObserverDiscretization,
 ) -> ControllerState {
-    let f_p = model.force(&model.geometry(m.x), m.p1, m.p2);
     ControllerState {
-        f_hat: observer.advance(model, s.f_hat, m.xdot, f_p, dt, scheme),
+        f_hat: observer_step(observer, model, m, s.f_hat, dt, scheme),
         integral: 0.0,
     }
+}
+
+/// `F̂` one sampling period later (the digital loop), from the model's force at the measured
+/// position and pressures; one run (`f64`) or one per lane, the same operations.
+#[inline(always)]
+pub(crate) fn observer_step<T: Lanes<W>, const W: usize>(
+    observer: &crate::controller::observer::Observer,
+    model: &crate::model::params::Plant,
+    m: &Measurement<T>,
+    f_hat: T,
+    dt: f64,
+    scheme: ObserverDiscretization,
+) -> T {
+    let f_p = model.force_of_sigmas(model.sigmas(m.x), m.p1, m.p2);
+    observer.advance(model, f_hat, m.xdot, f_p, dt, scheme)
 }
 
 /// A tracking controller of the pouch pair.

@@ -142,6 +142,23 @@ impl Nested {
         ]
     }
 
+    /// The raw set points (Pa absolute) at measurement `m`, reference `r` and observer state
+    /// `f_hat`: one run or one per lane (the digital loop's update).
+    #[inline(always)]
+    pub(crate) fn raw_set_points<T: InverseOfRatio>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        f_hat: T,
+    ) -> [T; 2] {
+        self.set_points_of(&self.law(m, r, f_hat), m)
+    }
+
+    /// The observer and the model it believes.
+    pub(crate) fn observer(&self) -> (&Observer, &Plant) {
+        (&self.observer, &self.model)
+    }
+
     /// Continuous time's evaluation at one stage: the raw set points and the observer's rate
     /// `dF̂/dt` (MODEL.md §3), from one evaluation of the law.
     #[inline(always)]
@@ -163,7 +180,7 @@ impl Controller for Nested {
     }
 
     fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
-        self.set_points_of(&self.law(m, r, s.f_hat), m)
+        self.raw_set_points(m, r, s.f_hat)
     }
 
     fn state_rate(

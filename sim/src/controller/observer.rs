@@ -8,7 +8,7 @@
 //! parameters, never the plant's, and starts at the enable time with `F̂ = 0`.
 
 use crate::model::params::Plant;
-use crate::numeric::lanes::Real;
+use crate::numeric::lanes::{Lanes, Real};
 
 /// How the digital loop advances the observer over one sampling period.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -45,25 +45,29 @@ impl Observer {
         k(-a) * (f_hat + k(model.mass * a) * xdot) - k(a) * (k(-model.damping) * xdot + f_p)
     }
 
-    /// `F̂` one sampling period `dt` later, inputs held, with the chosen discretization.
-    #[inline]
-    pub fn advance(
+    /// `F̂` one sampling period `dt` later, inputs held, with the chosen discretization; one run
+    /// (`f64`) or one per lane (the exact scheme's exponential lane by lane).
+    #[inline(always)]
+    pub fn advance<T: Lanes<W>, const W: usize>(
         &self,
         model: &Plant,
-        f_hat: f64,
-        xdot: f64,
-        f_p: f64,
+        f_hat: T,
+        xdot: T,
+        f_p: T,
         dt: f64,
         scheme: ObserverDiscretization,
-    ) -> f64 {
+    ) -> T {
         let rate = self.rate(model, f_hat, xdot, f_p);
         match scheme {
-            ObserverDiscretization::Euler => f_hat + dt * rate,
+            ObserverDiscretization::Euler => f_hat + T::splat(dt) * rate,
             ObserverDiscretization::Exact => {
-                // dF̂/dt = −α F̂ + w with w held.
-                let w = rate + self.alpha * f_hat;
-                let decay = (-self.alpha * dt).exp();
-                decay * f_hat + (1.0 - decay) * w / self.alpha
+                let (f_hat, rate) = (f_hat.to_array(), rate.to_array());
+                T::from_fn(|i| {
+                    // dF̂/dt = −α F̂ + w with w held.
+                    let w = rate[i] + self.alpha * f_hat[i];
+                    let decay = (-self.alpha * dt).exp();
+                    decay * f_hat[i] + (1.0 - decay) * w / self.alpha
+                })
             }
         }
     }

@@ -5,6 +5,7 @@
 //! point is clamped (anti-windup).
 
 use super::{Controller, ControllerKind, ControllerState, Measurement};
+use crate::controller::observer::ObserverDiscretization;
 use crate::model::units::{M_PER_MM, PA_PER_MBAR};
 use crate::numeric::lanes::Real;
 use crate::run::closed_loop::Actuation;
@@ -43,6 +44,35 @@ impl Pid {
         ([k(self.p_mid) - u, k(self.p_mid) + u], e)
     }
 
+    /// The raw set points `P_mid ∓ u` at measurement `m`, reference `r` and integral
+    /// `integral`: one run or one per lane (the digital loop's update).
+    #[inline(always)]
+    pub(crate) fn raw_set_points<T: Real>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        integral: T,
+    ) -> [T; 2] {
+        self.law(m, r, integral).0
+    }
+
+    /// The states `(F̂, ∫e)` one sampling period `dt` later, by forward Euler: the integral
+    /// holds where `flag` (1 where a set point is at a limit, else 0) is set. One run or one
+    /// per lane.
+    #[inline(always)]
+    pub(crate) fn step<T: Real>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        z: [T; 2],
+        flag: T,
+        dt: f64,
+    ) -> [T; 2] {
+        let (zero, dt) = (T::splat(0.0), T::splat(dt));
+        let rate = T::select_gt(flag, T::splat(0.5), zero, Self::error_mm(m.x, r.x));
+        [z[0] + dt * zero, z[1] + dt * rate]
+    }
+
     /// Continuous time's evaluation at one stage: the set points clamped by `act`, the clamp's
     /// flag (1 where a set point is at a limit, else 0) and `d∫e/dt`, which is 0 where the flag
     /// is set. One run or one per lane.
@@ -70,7 +100,7 @@ impl Controller for Pid {
     }
 
     fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
-        self.law(m, r, s.integral).0
+        self.raw_set_points(m, r, s.integral)
     }
 
     fn state_rate(
@@ -89,6 +119,20 @@ impl Controller for Pid {
             f_hat: 0.0,
             integral,
         }
+    }
+
+    fn advance(
+        &self,
+        m: &Measurement,
+        r: &RefPoint,
+        s: &ControllerState,
+        clamped: bool,
+        dt: f64,
+        _scheme: ObserverDiscretization,
+    ) -> ControllerState {
+        let flag = if clamped { 1.0 } else { 0.0 };
+        let [f_hat, integral] = self.step(m, r, [s.f_hat, s.integral], flag, dt);
+        ControllerState { f_hat, integral }
     }
 
     fn disturbance_estimate(&self, _m: &Measurement, _s: &ControllerState) -> Option<f64> {

@@ -76,6 +76,23 @@ impl Simplified {
         ]
     }
 
+    /// The raw set points (Pa absolute) at measurement `m`, reference `r` and observer state
+    /// `f_hat`: one run or one per lane (the digital loop's update).
+    #[inline(always)]
+    pub(crate) fn raw_set_points<T: Real>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        f_hat: T,
+    ) -> [T; 2] {
+        self.set_points_of(&self.law(m, r, f_hat))
+    }
+
+    /// The observer and the model it believes.
+    pub(crate) fn observer(&self) -> (&Observer, &Plant) {
+        (&self.observer, &self.model)
+    }
+
     /// Continuous time's evaluation at one stage: the raw set points and `dF̂/dt`.
     #[inline(always)]
     pub(crate) fn stage<T: Real>(&self, m: &Measurement<T>, r: &RefPoint, f_hat: T) -> ([T; 2], T) {
@@ -91,7 +108,7 @@ impl Controller for Simplified {
     }
 
     fn set_points(&self, m: &Measurement, r: &RefPoint, s: &ControllerState) -> [f64; 2] {
-        self.set_points_of(&self.law(m, r, s.f_hat))
+        self.raw_set_points(m, r, s.f_hat)
     }
 
     fn state_rate(

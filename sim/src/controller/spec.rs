@@ -3,11 +3,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Controller, ControllerState, Measurement, Nested, Pid, Simplified};
-use crate::controller::observer::ObserverDiscretization;
+use super::{Controller, ControllerState, Measurement, Nested, Pid, Simplified, observer_step};
+use crate::controller::observer::{Observer, ObserverDiscretization};
 use crate::model::flow::InverseOfRatio;
 use crate::model::params::Plant;
 use crate::model::units::PA_PER_MBAR;
+use crate::numeric::lanes::{Lanes, Real};
 use crate::run::closed_loop::Actuation;
 use crate::run::reference::RefPoint;
 
@@ -296,6 +297,74 @@ impl AnyController {
                 let (sp, flag, rate) = c.stage(m, r, z[1], act);
                 (sp, flag, [zero, rate])
             }
+        }
+    }
+}
+
+impl AnyController {
+    /// The digital update's raw set points (before the clamps and the DAC) at measurement `m`,
+    /// reference `r` and states `z = (F̂, ∫e)`: [`Controller::set_points`], for one run or one
+    /// per lane, the same operations.
+    #[inline(always)]
+    pub(crate) fn raw_set_points<T: InverseOfRatio>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        z: [T; 2],
+    ) -> [T; 2] {
+        match self {
+            AnyController::Nested(c) => c.raw_set_points(m, r, z[0]),
+            AnyController::Simplified(c) => c.raw_set_points(m, r, z[0]),
+            AnyController::Pid(c) => c.raw_set_points(m, r, z[1]),
+        }
+    }
+
+    /// The observer and the model it believes, for the laws that have one.
+    fn observer(&self) -> Option<(&Observer, &Plant)> {
+        match self {
+            AnyController::Nested(c) => Some(c.observer()),
+            AnyController::Simplified(c) => Some(c.observer()),
+            AnyController::Pid(_) => None,
+        }
+    }
+
+    /// [`Controller::disturbance_estimate`] for one run or one per lane.
+    #[inline(always)]
+    pub(crate) fn estimate<T: Real>(&self, m: &Measurement<T>, z: [T; 2]) -> Option<T> {
+        self.observer()
+            .map(|(observer, model)| observer.estimate(model, z[0], m.xdot))
+    }
+
+    /// [`Controller::advance`] for one run or one per lane: the states `z` one sampling period
+    /// `dt` later; `flag` is 1 where a clamp acted, else 0.
+    #[inline(always)]
+    pub(crate) fn step<T: Lanes<W>, const W: usize>(
+        &self,
+        m: &Measurement<T>,
+        r: &RefPoint,
+        z: [T; 2],
+        flag: T,
+        dt: f64,
+        scheme: ObserverDiscretization,
+    ) -> [T; 2] {
+        /// An observer-based law's states: `F̂` advanced, no integral.
+        #[inline(always)]
+        fn observed<T: Lanes<W>, const W: usize>(
+            (observer, model): (&Observer, &Plant),
+            m: &Measurement<T>,
+            f_hat: T,
+            dt: f64,
+            scheme: ObserverDiscretization,
+        ) -> [T; 2] {
+            [
+                observer_step(observer, model, m, f_hat, dt, scheme),
+                T::splat(0.0),
+            ]
+        }
+        match self {
+            AnyController::Nested(c) => observed(c.observer(), m, z[0], dt, scheme),
+            AnyController::Simplified(c) => observed(c.observer(), m, z[0], dt, scheme),
+            AnyController::Pid(c) => c.step(m, r, z, flag, dt),
         }
     }
 }

@@ -182,21 +182,30 @@ impl InverseOfRatio for f64 {
     }
 }
 
+/// The branches of [`InverseOfRatio`] for `f64` as selections, every branch computed: lanes.
+#[inline(always)]
+fn inverse_by_selection<T: Real>(q: T, p: T, law: &FlowLaw) -> T {
+    let b = law.critical_ratio;
+    let (one, zero, bt) = (T::splat(1.0), T::splat(0.0), T::splat(b));
+    let inflow = T::select_ge(q * bt, one, choked_inflow(q, p), subsonic_inflow(q, p, b));
+    let open = T::select_ge(q, zero, inflow, subsonic_outflow(q, p, b));
+    let outside = T::select_gt(q, T::splat(-1.0), open, bt * p);
+    let below_max = T::select_gt(T::splat(law.laminar_q_max), q, laminar(q, p, law), outside);
+    T::select_gt(q, T::splat(-law.k_lam), below_max, outside)
+}
+
 impl InverseOfRatio for crate::numeric::lanes::F4 {
     #[inline(always)]
     fn inverse_of_ratio(q: Self, p: Self, law: &FlowLaw) -> Self {
-        let b = law.critical_ratio;
-        let (one, zero, bt) = (Self::splat(1.0), Self::splat(0.0), Self::splat(b));
-        let inflow = Self::select_ge(q * bt, one, choked_inflow(q, p), subsonic_inflow(q, p, b));
-        let open = Self::select_ge(q, zero, inflow, subsonic_outflow(q, p, b));
-        let outside = Self::select_gt(q, Self::splat(-1.0), open, bt * p);
-        let below_max = Self::select_gt(
-            Self::splat(law.laminar_q_max),
-            q,
-            laminar(q, p, law),
-            outside,
-        );
-        Self::select_gt(q, Self::splat(-law.k_lam), below_max, outside)
+        inverse_by_selection(q, p, law)
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+impl InverseOfRatio for crate::numeric::lanes::Portable4 {
+    #[inline(always)]
+    fn inverse_of_ratio(q: Self, p: Self, law: &FlowLaw) -> Self {
+        inverse_by_selection(q, p, law)
     }
 }
 

@@ -12,6 +12,7 @@
 
 use crate::model::flow;
 use crate::model::params::Plant;
+use crate::numeric::lanes::Real;
 
 /// Floor on the contraction δL inside σ, m (§2.4).
 pub const DELTA_L_FLOOR: f64 = 1e-6;
@@ -64,13 +65,20 @@ impl Plant {
         self.stroke - self.x0 - STROKE_MARGIN
     }
 
+    /// σ4, σ3 at position `x`; one run (`f64`) or one per lane, the same operations
+    /// (`Real::max` is `f64::max` against the floor, a number).
+    #[inline(always)]
+    pub fn sigmas<T: Real>(&self, x: T) -> (T, T) {
+        let k = T::splat;
+        let dl1 = ((k(self.stroke) - k(self.x0)) - x).max(k(DELTA_L_FLOOR));
+        let dl2 = (k(self.x0) + x).max(k(DELTA_L_FLOOR));
+        ((dl1 / k(self.nu)).sqrt(), (dl2 / k(self.nu)).sqrt())
+    }
+
     /// σ4, σ3 and the volumes at position `x`.
     #[inline]
     pub fn geometry(&self, x: f64) -> Geometry {
-        let dl1 = (self.stroke - self.x0 - x).max(DELTA_L_FLOOR);
-        let dl2 = (self.x0 + x).max(DELTA_L_FLOOR);
-        let sigma4 = (dl1 / self.nu).sqrt();
-        let sigma3 = (dl2 / self.nu).sqrt();
+        let (sigma4, sigma3) = self.sigmas(x);
         Geometry {
             sigma4,
             sigma3,
@@ -82,9 +90,16 @@ impl Plant {
     /// Pneumatic force F_p (11)–(12) along +x, N, from absolute pressures.
     #[inline]
     pub fn force(&self, g: &Geometry, p1: f64, p2: f64) -> f64 {
-        let two_nu = 2.0 * self.nu;
-        -self.kappa1 * (p1 - self.p_atm) / (two_nu * g.sigma4)
-            + self.kappa2 * (p2 - self.p_atm) / (two_nu * g.sigma3)
+        self.force_of_sigmas((g.sigma4, g.sigma3), p1, p2)
+    }
+
+    /// [`Self::force`] from σ4, σ3 ([`Self::sigmas`]); one run or one per lane.
+    #[inline(always)]
+    pub fn force_of_sigmas<T: Real>(&self, (sigma4, sigma3): (T, T), p1: T, p2: T) -> T {
+        let k = T::splat;
+        let two_nu = k(2.0 * self.nu);
+        k(-self.kappa1) * (p1 - k(self.p_atm)) / (two_nu * sigma4)
+            + k(self.kappa2) * (p2 - k(self.p_atm)) / (two_nu * sigma3)
     }
 
     /// ∂F_p/∂x, ∂F_p/∂P1, ∂F_p/∂P2 at `x` (zero x-derivative of a floored σ is ignored).

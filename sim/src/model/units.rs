@@ -1,7 +1,10 @@
 //! Unit conversions at the edges: mm ↔ m and mbar gauge ↔ Pa absolute.
 //!
 //! Inside the engine every quantity is SI with absolute pressures; files and reports use
-//! millimetres and millibar gauge (MODEL.md, preamble). Convert once, here.
+//! millimetres and millibar gauge (MODEL.md, preamble). Convert once, here: for one value
+//! (`f64`) or one per lane of a batch ([`Real`]), the same operation.
+
+use crate::numeric::lanes::Real;
 
 /// Pascal per millibar.
 pub const PA_PER_MBAR: f64 = 100.0;
@@ -9,15 +12,15 @@ pub const PA_PER_MBAR: f64 = 100.0;
 pub const M_PER_MM: f64 = 1e-3;
 
 /// Gauge pressure in mbar to absolute pressure in Pa.
-#[inline]
-pub fn mbar_gauge_to_pa(mbar: f64, p_atm: f64) -> f64 {
-    p_atm + mbar * PA_PER_MBAR
+#[inline(always)]
+pub fn mbar_gauge_to_pa<T: Real>(mbar: T, p_atm: T) -> T {
+    p_atm + mbar * T::splat(PA_PER_MBAR)
 }
 
 /// Absolute pressure in Pa to gauge pressure in mbar.
-#[inline]
-pub fn pa_to_mbar_gauge(pa: f64, p_atm: f64) -> f64 {
-    (pa - p_atm) / PA_PER_MBAR
+#[inline(always)]
+pub fn pa_to_mbar_gauge<T: Real>(pa: T, p_atm: T) -> T {
+    (pa - p_atm) / T::splat(PA_PER_MBAR)
 }
 
 /// Millimetres to metres.
@@ -27,9 +30,9 @@ pub fn mm_to_m(mm: f64) -> f64 {
 }
 
 /// Metres to millimetres.
-#[inline]
-pub fn m_to_mm(m: f64) -> f64 {
-    m / M_PER_MM
+#[inline(always)]
+pub fn m_to_mm<T: Real>(m: T) -> T {
+    m / T::splat(M_PER_MM)
 }
 
 #[cfg(test)]

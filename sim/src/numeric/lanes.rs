@@ -50,6 +50,20 @@ pub trait Real:
     fn select_ge(a: Self, b: Self, x: Self, y: Self) -> Self;
     /// `if a > b { x } else { y }`, lane by lane.
     fn select_gt(a: Self, b: Self, x: Self, y: Self) -> Self;
+    /// `f64::round` (halves away from zero), lane by lane, bit for bit: the quantizers of the
+    /// digital loop ([`crate::run::digital::quantize`]).
+    fn round_half_away(self) -> Self;
+}
+
+/// `f64::round` from the truncation `t` of `v` (`t = trunc(v)` up to the sign of a zero): up
+/// or down by one where `v − t` (exact) reaches a half, then `v`'s sign, so that −0.3 rounds
+/// to −0 as `round` does. The selections of [`Real`], so one run and a batch compute alike.
+#[inline(always)]
+fn round_from_trunc<T: Real>(v: T, t: T, copysign: impl Fn(T, T) -> T) -> T {
+    let d = v - t;
+    let one = T::splat(1.0);
+    let down = T::select_ge(T::splat(-0.5), d, t - one, t);
+    copysign(T::select_ge(d, T::splat(0.5), t + one, down), v)
 }
 
 impl Real for f64 {
@@ -72,6 +86,19 @@ impl Real for f64 {
     #[inline(always)]
     fn select_gt(a: f64, b: f64, x: f64, y: f64) -> f64 {
         if a > b { x } else { y }
+    }
+    /// Without the library call that baseline x86-64 makes of `f64::round` (five per control
+    /// update): below 2⁵² in magnitude the conversion to an integer truncates exactly; from 2⁵²
+    /// on every value is an integer already (and NaN, ±∞ stay as they are).
+    #[inline(always)]
+    fn round_half_away(self) -> f64 {
+        if self.abs() < 4_503_599_627_370_496.0 {
+            // SAFETY: |self| < 2⁵², so finite and inside i64's range.
+            let t = unsafe { self.to_int_unchecked::<i64>() } as f64;
+            round_from_trunc(self, t, f64::copysign)
+        } else {
+            self
+        }
     }
 }
 
@@ -324,6 +351,27 @@ mod avx {
         fn select_gt(a: F4, b: F4, x: F4, y: F4) -> F4 {
             blend_where::<_CMP_GT_OQ>(a, b, x, y)
         }
+        #[inline(always)]
+        fn round_half_away(self) -> F4 {
+            // Truncation of every value (an integer from 2⁵² on, ±∞ and NaN as they are: then
+            // `v − t` is 0 or NaN and the value stays), then the scalar rule.
+            let t = unsafe {
+                F4(_mm256_round_pd::<{ _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC }>(self.0))
+            };
+            super::round_from_trunc(self, t, copysign)
+        }
+    }
+
+    /// `x`'s magnitude with `s`'s sign, lane by lane, as `f64::copysign`.
+    #[inline(always)]
+    fn copysign(x: F4, s: F4) -> F4 {
+        unsafe {
+            let sign = _mm256_set1_pd(-0.0);
+            F4(_mm256_or_pd(
+                _mm256_andnot_pd(sign, x.0),
+                _mm256_and_pd(sign, s.0),
+            ))
+        }
     }
 
     /// `x` where the comparison `CMP` of `a` and `b` holds, `y` elsewhere, lane by lane.
@@ -433,6 +481,10 @@ mod portable {
         #[inline(always)]
         fn select_gt(a: F4, b: F4, x: F4, y: F4) -> F4 {
             F4::from_fn(|i| if a.0[i] > b.0[i] { x.0[i] } else { y.0[i] })
+        }
+        #[inline(always)]
+        fn round_half_away(self) -> F4 {
+            F4(self.0.map(Real::round_half_away))
         }
     }
 

@@ -156,7 +156,7 @@ pub struct RunOutcome {
 }
 
 /// Pressure limits and the output path of set points.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Actuation {
     pub(crate) lo: f64,
     pub(crate) hi: f64,
@@ -171,29 +171,36 @@ impl Actuation {
     #[inline(always)]
     pub(crate) fn clamp_ideal<T: Real>(&self, raw: [T; 2]) -> ([T; 2], T) {
         debug_assert!(self.dac.lsb == 0.0, "an ideal DAC");
-        let (lo, hi) = (T::splat(self.lo), T::splat(self.hi));
-        let (c1, f1) = clamp_one(raw[0], lo, hi);
-        let (c2, f2) = clamp_one(raw[1], lo, hi);
-        ([c1, c2], f1.max(f2))
+        self.output_lanes(raw)
     }
 
     /// Clamps to `[P_min, P_max]` and passes the DAC (an ideal one passes the value as it is);
     /// returns the set points and whether a clamp acted.
     #[inline(always)]
     pub(crate) fn output(&self, raw: [f64; 2]) -> ([f64; 2], bool) {
-        let mut clamped = false;
-        let mut out = [0.0; 2];
-        for (o, r) in out.iter_mut().zip(raw) {
-            let (c, flag) = clamp_one(r, self.lo, self.hi);
-            clamped |= flag > 0.5;
-            *o = if self.dac.lsb == 0.0 {
-                c
-            } else {
-                let gauge_mbar = (c - self.p_atm) / PA_PER_MBAR;
-                self.p_atm + self.dac.convert(gauge_mbar) * PA_PER_MBAR
-            };
+        let (out, flag) = self.output_lanes(raw);
+        (out, flag > 0.5)
+    }
+
+    /// [`Self::output`] for one run or one per lane: the set points, and 1 where a clamp acted
+    /// (or a set point is NaN), else 0.
+    #[inline(always)]
+    pub(crate) fn output_lanes<T: Real>(&self, raw: [T; 2]) -> ([T; 2], T) {
+        let (lo, hi) = (T::splat(self.lo), T::splat(self.hi));
+        let (c1, f1) = clamp_one(raw[0], lo, hi);
+        let (c2, f2) = clamp_one(raw[1], lo, hi);
+        ([self.dac(c1), self.dac(c2)], f1.max(f2))
+    }
+
+    /// A clamped set point through the DAC, in mbar gauge (an ideal one passes it as it is).
+    #[inline(always)]
+    fn dac<T: Real>(&self, c: T) -> T {
+        if self.dac.lsb == 0.0 {
+            c
+        } else {
+            let p_atm = T::splat(self.p_atm);
+            mbar_gauge_to_pa(self.dac.convert(pa_to_mbar_gauge(c, p_atm)), p_atm)
         }
-        (out, clamped)
     }
 }
 

@@ -11,6 +11,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::controller::observer::ObserverDiscretization;
+use crate::numeric::lanes::Real;
 use crate::run::closed_loop::MAX_ROWS;
 
 /// Knobs of the digital loop, in the units of study files (s, mm, mbar gauge).
@@ -210,35 +211,14 @@ impl DigitalSettings {
     }
 }
 
-/// Rounds `value` to the nearest multiple of `step` (`step = 0`: unchanged).
-#[inline]
-pub fn quantize(value: f64, step: f64) -> f64 {
+/// Rounds `value` to the nearest multiple of `step` (`step = 0`: unchanged), halves away from
+/// zero ([`Real::round_half_away`]); one run (`f64`) or one per lane, the same operations.
+#[inline(always)]
+pub fn quantize<T: Real>(value: T, step: f64) -> T {
     if step > 0.0 {
-        step * round_half_away(value / step)
+        T::splat(step) * (value / T::splat(step)).round_half_away()
     } else {
         value
-    }
-}
-
-/// `v.round()` (halves away from zero), bit for bit, without the library call that baseline
-/// x86-64 makes of it (five per control update): below 2⁵² in magnitude the conversion to an
-/// integer truncates exactly, and `v − trunc(v)` is exact; from 2⁵² on every value is an
-/// integer already (and NaN, ±∞ stay as they are).
-#[inline]
-fn round_half_away(v: f64) -> f64 {
-    if v.abs() < 4_503_599_627_370_496.0 {
-        let t = v as i64 as f64;
-        let r = if v - t >= 0.5 {
-            t + 1.0
-        } else if v - t <= -0.5 {
-            t - 1.0
-        } else {
-            t
-        };
-        // −0.3 rounds to −0, as `round` does.
-        r.copysign(v)
-    } else {
-        v
     }
 }
 
@@ -262,13 +242,16 @@ impl Converter {
         Self { lsb, range }
     }
 
-    /// The code's value for `value` (clamped to the range when quantizing).
-    #[inline]
-    pub fn convert(&self, value: f64) -> f64 {
+    /// The code's value for `value` (clamped to the range when quantizing, as `f64::clamp`
+    /// does); one run (`f64`) or one per lane.
+    #[inline(always)]
+    pub fn convert<T: Real>(&self, value: T) -> T {
         if self.lsb == 0.0 {
             value
         } else {
-            quantize(value.clamp(0.0, self.range), self.lsb)
+            let (lo, hi) = (T::splat(0.0), T::splat(self.range));
+            let above = T::select_gt(lo, value, lo, value);
+            quantize(T::select_gt(above, hi, hi, above), self.lsb)
         }
     }
 }
@@ -337,9 +320,9 @@ mod tests {
             values.extend([half, half.next_up(), half.next_down()]);
         }
         for v in values {
-            assert_eq!(round_half_away(v).to_bits(), v.round().to_bits(), "{v:e}");
+            assert_eq!(v.round_half_away().to_bits(), v.round().to_bits(), "{v:e}");
         }
-        assert!(round_half_away(f64::NAN).is_nan());
+        assert!(f64::NAN.round_half_away().is_nan());
     }
 
     #[test]

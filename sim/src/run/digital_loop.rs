@@ -20,10 +20,11 @@ use crate::random::rng::{SeededRng, seeded};
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::controller::observer::ObserverDiscretization;
-use crate::controller::{AnyController, Controller, ControllerState, Measurement};
+use crate::controller::{AnyController, ControllerState, Measurement};
+use crate::model::flow::InverseOfRatio;
 use crate::model::plant::{P1, P2, V, X};
 use crate::model::units::{m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
-use crate::numeric::lanes::{F4, LANES, Lanes};
+use crate::numeric::lanes::{F4, LANES, Lanes, Real};
 use crate::numeric::stepper::{LanePlant, Lockstep, R1, R2, STATE_LEN, StepFailure, Stepper};
 use crate::run::closed_loop::{
     Actuation, Recorder, RunOutcome, Sample, Scenario, actuation, initial_state,
@@ -53,18 +54,41 @@ impl Sensors {
         }
     }
 
-    /// Measured position (m) and absolute pressures (Pa).
-    fn read(&mut self, y: &[f64; STATE_LEN]) -> (f64, f64, f64) {
-        if self.exact {
-            return (y[X], y[P1], y[P2]);
-        }
-        let x_mm = m_to_mm(y[X]) + self.noise(self.position_noise);
-        let x = quantize(x_mm, self.position_step) * 1e-3;
-        let mut pressure = |p: f64| {
-            let g = pa_to_mbar_gauge(p, self.p_atm) + self.noise(self.pressure_noise);
-            mbar_gauge_to_pa(self.pressure.convert(g), self.p_atm)
-        };
-        (x, pressure(y[P1]), pressure(y[P2]))
+    /// The noise of one reading, drawn in the order of reading: position (mm), P1, P2 (mbar);
+    /// 0 where its σ is 0 (no draw).
+    fn draws(&mut self) -> [f64; 3] {
+        let x = self.noise(self.position_noise);
+        let p1 = self.noise(self.pressure_noise);
+        let p2 = self.noise(self.pressure_noise);
+        [x, p1, p2]
+    }
+
+    /// Measured position (m) and absolute pressures (Pa) of the plant's `x`, `P1`, `P2` with
+    /// the noise `noise` ([`Self::draws`]); one run or one per lane.
+    #[inline(always)]
+    fn read<T: Real>(&self, [x, p1, p2]: [T; 3], noise: [T; 3]) -> [T; 3] {
+        let x_mm = m_to_mm(x) + noise[0];
+        let x = quantize(x_mm, self.position_step) * T::splat(1e-3);
+        [x, self.pressure(p1, noise[1]), self.pressure(p2, noise[2])]
+    }
+
+    /// A pressure sensor's reading (Pa absolute) of `p` with noise `noise` (mbar).
+    #[inline(always)]
+    fn pressure<T: Real>(&self, p: T, noise: T) -> T {
+        let p_atm = T::splat(self.p_atm);
+        let g = pa_to_mbar_gauge(p, p_atm) + noise;
+        mbar_gauge_to_pa(self.pressure.convert(g), p_atm)
+    }
+
+    /// Whether `other` reads as this one does (a shared [`Self::read`]).
+    fn reads_as(&self, other: &Sensors) -> bool {
+        (self.position_step, self.pressure, self.p_atm, self.exact)
+            == (
+                other.position_step,
+                other.pressure,
+                other.p_atm,
+                other.exact,
+            )
     }
 }
 
@@ -160,7 +184,9 @@ impl<'a> DigitalLoop<'a> {
     /// update, after the clamps and the DAC (none of them in small-signal form), and whether a
     /// clamp acted.
     pub fn output(&self, m: &Measurement, r: &RefPoint) -> ([f64; 2], bool) {
-        let raw = self.ctrl.set_points(m, r, &self.z);
+        let raw = self
+            .ctrl
+            .raw_set_points(m, r, [self.z.f_hat, self.z.integral]);
         if self.small_signal {
             (raw, false)
         } else {
@@ -171,42 +197,34 @@ impl<'a> DigitalLoop<'a> {
     /// The update at `t_k`: measures, estimates the velocity, computes and queues the set
     /// points, advances the controller's states. Returns the sample and whether a clamp acted.
     pub fn update(&mut self) -> (Sample, bool) {
-        let t = self.t();
-        let (x_meas, p1_meas, p2_meas) = self.sensors.read(&self.y);
-        if let Some(xp) = self.x_prev {
-            self.v_hat += self.filter * ((x_meas - xp) / self.ts - self.v_hat);
-        }
-        self.x_prev = Some(x_meas);
-        let m = Measurement {
-            x: x_meas,
-            xdot: self.v_hat,
-            p1: p1_meas,
-            p2: p2_meas,
-        };
-        let r = self.scenario.trajectory.at(t);
-        let (sp, clamped, fd_hat) = if self.closed() {
-            let (sp, clamped) = self.output(&m, &r);
-            let fd_hat = self.ctrl.disturbance_estimate(&m, &self.z);
-            self.z = self
-                .ctrl
-                .advance(&m, &r, &self.z, clamped, self.ts, self.observer);
-            (sp, clamped, fd_hat)
-        } else {
-            (self.rest, false, None)
-        };
-        self.pending.push_back((t + self.delay, sp));
-        let sample = Sample {
-            t,
-            x: self.y[X],
-            xdot: self.y[V],
-            xd: r.x,
-            p1: self.y[P1],
-            p2: self.y[P2],
-            p1_cmd: sp[0],
-            p2_cmd: sp[1],
-            fd_hat,
-        };
-        (sample, clamped)
+        update_lanes::<f64, 1>(&mut [self], &[true])[0].expect("an active lane")
+    }
+
+    /// Whether `other`'s update computes as this one's (the same controller, reference,
+    /// sensors, clamps and DAC, at the same update), so that the two run it in one pass of
+    /// [`update_lanes`].
+    fn shares_update(&self, other: &DigitalLoop) -> bool {
+        self.ctrl == other.ctrl
+            && self.scenario.trajectory == other.scenario.trajectory
+            && self.scenario.t_on == other.scenario.t_on
+            && self.act == other.act
+            && self.sensors.reads_as(&other.sensors)
+            && (
+                self.ts,
+                self.delay,
+                self.filter,
+                self.observer,
+                self.small_signal,
+                self.k,
+            ) == (
+                other.ts,
+                other.delay,
+                other.filter,
+                other.observer,
+                other.small_signal,
+                other.k,
+            )
+            && self.x_prev.is_some() == other.x_prev.is_some()
     }
 
     /// How the plant of this loop is integrated ([`Stepper`], or one lane of a batch).
@@ -274,6 +292,103 @@ impl<'a> DigitalLoop<'a> {
     }
 }
 
+/// [`DigitalLoop::update`] of the active lanes of `loops` in one pass (every lane at the same
+/// update, sharing it: [`DigitalLoop::shares_update`]): the sensor noise drawn lane by lane
+/// from each lane's generator, the measurements, velocity estimates, law, clamps, DAC and
+/// controller states computed over the lane type (one run: `f64`), the set points queued and
+/// the samples made lane by lane. Each active lane's sample and whether a clamp acted.
+#[inline(always)]
+fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
+    loops: &mut [&mut DigitalLoop; W],
+    active: &[bool; W],
+) -> [Option<(Sample, bool)>; W] {
+    let lead = (0..W).find(|&i| active[i]).expect("an active lane");
+    let exact = loops[lead].sensors.exact;
+    let mut noise = [[0.0; 3]; W];
+    if !exact {
+        for ((n, lp), _) in noise
+            .iter_mut()
+            .zip(loops.iter_mut())
+            .zip(active)
+            .filter(|(_, a)| **a)
+        {
+            *n = lp.sensors.draws();
+        }
+    }
+    let l: &DigitalLoop = loops[lead];
+    let t = l.t();
+    let lane = |j: usize| T::from_fn(|i| loops[i].y[j]);
+    let y = [lane(X), lane(P1), lane(P2)];
+    let [x, p1, p2] = if exact {
+        y
+    } else {
+        let n = |c: usize| T::from_fn(|i| noise[i][c]);
+        l.sensors.read(y, [n(0), n(1), n(2)])
+    };
+    let mut xdot = T::from_fn(|i| loops[i].v_hat);
+    if l.x_prev.is_some() {
+        let xp = T::from_fn(|i| loops[i].x_prev.unwrap_or(0.0));
+        xdot = xdot + T::splat(l.filter) * ((x - xp) / T::splat(l.ts) - xdot);
+    }
+    let m = Measurement { x, xdot, p1, p2 };
+    let r = l.scenario.trajectory.at(t);
+    let closed = l.closed();
+    let mut flag = T::splat(0.0);
+    let mut sp = [
+        T::from_fn(|i| loops[i].rest[0]),
+        T::from_fn(|i| loops[i].rest[1]),
+    ];
+    let mut z = [
+        T::from_fn(|i| loops[i].z.f_hat),
+        T::from_fn(|i| loops[i].z.integral),
+    ];
+    let mut fd_hat = None;
+    if closed {
+        let raw = l.ctrl.raw_set_points(&m, &r, z);
+        if l.small_signal {
+            sp = raw;
+        } else {
+            (sp, flag) = l.act.output_lanes(raw);
+        }
+        fd_hat = l.ctrl.estimate(&m, z).map(T::to_array);
+        z = l.ctrl.step(&m, &r, z, flag, l.ts, l.observer);
+    }
+    let t_apply = t + l.delay;
+    let clamped = T::gt_bits(flag, T::splat(0.5));
+    let (x, xdot, z, sp) = (
+        x.to_array(),
+        xdot.to_array(),
+        z.map(T::to_array),
+        sp.map(T::to_array),
+    );
+    let mut out = [None; W];
+    for (i, lp) in loops.iter_mut().enumerate().filter(|(i, _)| active[*i]) {
+        lp.x_prev = Some(x[i]);
+        lp.v_hat = xdot[i];
+        if closed {
+            lp.z = ControllerState {
+                f_hat: z[0][i],
+                integral: z[1][i],
+            };
+        }
+        let set_points = [sp[0][i], sp[1][i]];
+        lp.pending.push_back((t_apply, set_points));
+        let sample = Sample {
+            t,
+            x: lp.y[X],
+            xdot: lp.y[V],
+            xd: r.x,
+            p1: lp.y[P1],
+            p2: lp.y[P2],
+            p1_cmd: set_points[0],
+            p2_cmd: set_points[1],
+            fd_hat: fd_hat.map(|f| f[i]),
+        };
+        out[i] = Some((sample, clamped >> i & 1 == 1));
+    }
+    out
+}
+
 /// Runs `s` in digital time, calling `on_sample` at every update.
 pub(crate) fn run_digital_alone(
     s: &Scenario,
@@ -318,7 +433,7 @@ pub(crate) fn run_digital_batch(
 
 /// The runs of `scenarios` (the first `used`; the others are never active and have no outcome)
 /// in lockstep, `on_sample(lane, sample)` at every update.
-fn run_digital<T: Lanes<W>, const W: usize>(
+fn run_digital<T: Lanes<W> + InverseOfRatio, const W: usize>(
     scenarios: &[&Scenario; W],
     used: usize,
     d: &DigitalSettings,
@@ -331,10 +446,23 @@ fn run_digital<T: Lanes<W>, const W: usize>(
     let mut active: [bool; W] = std::array::from_fn(|i| i < used);
     let mut outcomes: [Option<RunOutcome>; W] = [None; W];
     // Every active lane is at the same update; `lead` is one of them.
+    // Lanes that share their update (in a study's batches, always) make it in one pass.
+    let shared = loops.iter().all(|lp| lp.shares_update(&loops[0]));
     while let Some(lead) = (0..W).find(|&i| active[i]) {
         let closed = loops[lead].closed();
-        for i in (0..W).filter(|&i| active[i]) {
-            let (sample, clamped) = loops[i].update();
+        let updates = if shared {
+            T::vectorized(
+                #[inline(always)]
+                || update_lanes::<T, W>(&mut loops.each_mut(), &active),
+            )
+        } else {
+            std::array::from_fn(|i| active[i].then(|| loops[i].update()))
+        };
+        for (i, (sample, clamped)) in updates
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, u)| Some((i, u?)))
+        {
             on_sample(i, &sample);
             if closed {
                 recorders[i].push(&sample, clamped);
