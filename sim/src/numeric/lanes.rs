@@ -55,15 +55,16 @@ pub trait Real:
     fn round_half_away(self) -> Self;
 }
 
-/// `f64::round` from the truncation `t` of `v` (`t = trunc(v)` up to the sign of a zero): up
-/// or down by one where `v − t` (exact) reaches a half, then `v`'s sign, so that −0.3 rounds
-/// to −0 as `round` does. The selections of [`Real`], so one run and a batch compute alike.
+/// `f64::round` from the truncation `t` of `v` (`t = trunc(v)` up to the sign of a zero), but
+/// for the sign: up or down by one where `v − t` (exact) reaches a half. With `v`'s sign
+/// (so that −0.3 rounds to −0 as `round` does) it is `v.round()`. The selections of [`Real`],
+/// so one run and a batch compute alike.
 #[inline(always)]
-fn round_from_trunc<T: Real>(v: T, t: T, copysign: impl Fn(T, T) -> T) -> T {
+fn round_from_trunc<T: Real>(v: T, t: T) -> T {
     let d = v - t;
     let one = T::splat(1.0);
     let down = T::select_ge(T::splat(-0.5), d, t - one, t);
-    copysign(T::select_ge(d, T::splat(0.5), t + one, down), v)
+    T::select_ge(d, T::splat(0.5), t + one, down)
 }
 
 impl Real for f64 {
@@ -95,7 +96,7 @@ impl Real for f64 {
         if self.abs() < 4_503_599_627_370_496.0 {
             // SAFETY: |self| < 2⁵², so finite and inside i64's range.
             let t = unsafe { self.to_int_unchecked::<i64>() } as f64;
-            round_from_trunc(self, t, f64::copysign)
+            round_from_trunc(self, t).copysign(self)
         } else {
             self
         }
@@ -358,7 +359,7 @@ mod avx {
             let t = unsafe {
                 F4(_mm256_round_pd::<{ _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC }>(self.0))
             };
-            super::round_from_trunc(self, t, copysign)
+            copysign(super::round_from_trunc(self, t), self)
         }
     }
 

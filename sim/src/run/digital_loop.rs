@@ -45,6 +45,7 @@ struct Sensors {
 }
 
 impl Sensors {
+    #[inline]
     fn noise(&mut self, sigma: f64) -> f64 {
         if sigma > 0.0 {
             let z: f64 = StandardNormal.sample(&mut self.rng);
@@ -78,6 +79,11 @@ impl Sensors {
         let p_atm = T::splat(self.p_atm);
         let g = pa_to_mbar_gauge(p, p_atm) + noise;
         mbar_gauge_to_pa(self.pressure.convert(g), p_atm)
+    }
+
+    /// Whether a reading draws noise ([`Self::draws`] is 0 otherwise).
+    fn noisy(&self) -> bool {
+        self.position_noise > 0.0 || self.pressure_noise > 0.0
     }
 
     /// Whether `other` reads as this one does (a shared [`Self::read`]).
@@ -312,7 +318,9 @@ fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
             .zip(active)
             .filter(|(_, a)| **a)
         {
-            *n = lp.sensors.draws();
+            if lp.sensors.noisy() {
+                *n = lp.sensors.draws();
+            }
         }
     }
     let l: &DigitalLoop = loops[lead];
@@ -458,14 +466,13 @@ fn run_digital<T: Lanes<W> + InverseOfRatio, const W: usize>(
         } else {
             std::array::from_fn(|i| active[i].then(|| loops[i].update()))
         };
-        for (i, (sample, clamped)) in updates
-            .into_iter()
-            .enumerate()
-            .filter_map(|(i, u)| Some((i, u?)))
-        {
-            on_sample(i, &sample);
+        for (i, update) in updates.iter().enumerate() {
+            let Some((sample, clamped)) = update else {
+                continue;
+            };
+            on_sample(i, sample);
             if closed {
-                recorders[i].push(&sample, clamped);
+                recorders[i].push(sample, *clamped);
             }
         }
         if loops[lead].k == n {
