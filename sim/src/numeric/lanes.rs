@@ -562,6 +562,38 @@ mod tests {
         for (i, e) in expect.iter().enumerate() {
             assert_eq!(z.to_array()[i].to_bits(), e.to_bits());
         }
+        // Rounding as `f64::round`: halves away from zero, their neighbours, −0 for small
+        // negatives, values from 2⁵² on and the infinities as they are.
+        let values = [
+            0.5,
+            -0.5,
+            2.5,
+            -2.5,
+            0.499_999_999_999_999_94,
+            -0.3,
+            -0.0,
+            0.0,
+            1e-300,
+            -0.7,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            9.007_199_254_740_993e15,
+            -1e300,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            1234.5f64.next_up(),
+            -1234.5f64.next_down(),
+            7.5e-3 / 6.3e-5,
+            -150.000_000_000_000_03,
+        ];
+        for v in values.chunks(LANES) {
+            let r = F4::from_fn(|i| v[i]).round_half_away().to_array();
+            for i in 0..LANES {
+                assert_eq!(r[i].to_bits(), v[i].round().to_bits(), "{:e}", v[i]);
+                assert_eq!(v[i].round_half_away().to_bits(), v[i].round().to_bits());
+            }
+        }
+        assert!(F4::splat(f64::NAN).round_half_away().to_array()[0].is_nan());
         let m = F4::from_fn(|i| [f64::NAN, 1.0, 2.0, 3.0][i]).max(F4::splat(2.0));
         for i in 0..LANES {
             let x = [f64::NAN, 1.0, 2.0, 3.0][i];

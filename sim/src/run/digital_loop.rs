@@ -533,9 +533,104 @@ fn integrate_lanes<T: Lanes<W>, const W: usize>(
 mod tests {
     use super::*;
     use crate::analysis::metrics::RunStatus;
+    use crate::controller::observer::ObserverDiscretization;
     use crate::numeric::lanes::Portable4;
     use crate::run::closed_loop::TimeMode;
     use crate::run::disturbance::Disturbance;
+
+    /// Lanes of one controller, reference and sensors (a study's batch: plants, noise seeds and
+    /// disturbances differ) share their update ([`DigitalLoop::shares_update`]) and make it in
+    /// one pass over the lanes ([`update_lanes`]); each lane's outcome and every sample is
+    /// that of its run alone, bit for bit: for each law, with sensor noise, a latency, a
+    /// filtered velocity, both observer discretizations, clamps acting and a failing lane.
+    fn shared_updates_equal_runs_alone<T: Lanes<LANES> + InverseOfRatio>() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/paper_rig.toml");
+        let study = crate::config::study::Study::from_path(&path).unwrap();
+        let mut clamped = 0;
+        for c in 0..3 {
+            for variant in 0..2 {
+                let lanes: Vec<Scenario> = (0..LANES)
+                    .map(|k| {
+                        let mut s = study.scenario(c);
+                        let f = 1.0 + 0.04 * (k as f64 - 1.5);
+                        s.plant.mass *= f;
+                        s.plant.kappa1 /= f;
+                        s.seed = 7 + k as u64;
+                        if let TimeMode::Digital(d) = &mut s.time {
+                            d.position_noise = 0.004;
+                            d.pressure_noise = 0.4;
+                            d.latency = 0.004 * variant as f64;
+                            d.velocity_filter = 0.01 * variant as f64;
+                            if variant == 1 {
+                                d.observer = ObserverDiscretization::Exact;
+                            }
+                        }
+                        if k == 3 {
+                            // Pushed against a stroke end: this lane fails, alone and here.
+                            s.disturbance = Disturbance::Constant(600.0);
+                        }
+                        s
+                    })
+                    .collect();
+                let TimeMode::Digital(d) = lanes[0].time else {
+                    panic!("a digital study")
+                };
+                let refs: [&Scenario; LANES] = std::array::from_fn(|i| &lanes[i]);
+                let loops = refs.map(|s| DigitalLoop::new(s, &d, false));
+                assert!(loops.iter().all(|lp| lp.shares_update(&loops[0])));
+                let mut samples: Vec<Vec<Sample>> = vec![Vec::new(); LANES];
+                let out =
+                    run_digital::<T, LANES>(&refs, LANES, &d, |i, s| samples[i].push(*s)).unwrap();
+                let mut statuses = Vec::new();
+                for (i, s) in lanes.iter().enumerate() {
+                    let mut alone_samples = Vec::new();
+                    let alone = run_digital_alone(s, &d, |s| alone_samples.push(*s));
+                    assert_eq!(format!("{alone:?}"), format!("{:?}", out[i].unwrap()));
+                    assert_eq!(format!("{alone_samples:?}"), format!("{:?}", samples[i]));
+                    clamped += usize::from(alone.clamp_share > 0.0);
+                    statuses.push(alone.status);
+                }
+                assert_eq!(statuses[3], RunStatus::Diverged, "{statuses:?}");
+                assert!(statuses[..3].iter().all(|s| *s != RunStatus::Diverged));
+            }
+        }
+        assert!(clamped > 0, "no run clamped its set points");
+    }
+
+    #[test]
+    fn shared_updates_equal_runs_alone_on_any_cpu() {
+        shared_updates_equal_runs_alone::<Portable4>();
+    }
+
+    #[test]
+    #[cfg_attr(
+        not(pouch_batches),
+        ignore = "this CPU has no AVX2: batches run alone, so lane i == run alone would compare a run with itself"
+    )]
+    fn shared_updates_in_vector_lanes_equal_runs_alone() {
+        crate::numeric::lanes::require_batches();
+        shared_updates_equal_runs_alone::<F4>();
+    }
+
+    /// Lanes with different controllers do not share their update: each makes its own, and
+    /// is still its run alone (`portable_lanes_equal_runs_alone_on_any_cpu` runs them).
+    #[test]
+    fn different_controllers_do_not_share_an_update() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies/paper_rig.toml");
+        let study = crate::config::study::Study::from_path(&path).unwrap();
+        let (a, b) = (study.scenario(0), study.scenario(1));
+        let TimeMode::Digital(d) = a.time else {
+            panic!("a digital study")
+        };
+        let (la, lb) = (
+            DigitalLoop::new(&a, &d, false),
+            DigitalLoop::new(&b, &d, false),
+        );
+        assert!(la.shares_update(&DigitalLoop::new(&a, &d, false)));
+        assert!(!la.shares_update(&lb));
+    }
 
     /// The batch's bookkeeping (one pass per sub-step count, failing lanes, idle lanes) on any
     /// CPU: four lanes of the portable lane type, which needs no AVX2, give each run's outcome
