@@ -128,6 +128,8 @@ pub struct DigitalLoop<'a> {
     pub x_prev: Option<f64>,
     /// Velocity estimate, m/s.
     pub v_hat: f64,
+    /// The reference's piece at the last update ([`crate::run::reference::Trajectory::at_near`]).
+    piece: usize,
 }
 
 impl<'a> DigitalLoop<'a> {
@@ -168,6 +170,7 @@ impl<'a> DigitalLoop<'a> {
             z: ControllerState::default(),
             x_prev: None,
             v_hat: 0.0,
+            piece: 0,
         }
     }
 
@@ -323,6 +326,10 @@ fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
             }
         }
     }
+    let r = {
+        let lp = &mut *loops[lead];
+        lp.scenario.trajectory.at_near(lp.t(), &mut lp.piece)
+    };
     let l: &DigitalLoop = loops[lead];
     let t = l.t();
     let lane = |j: usize| T::from_fn(|i| loops[i].y[j]);
@@ -339,7 +346,6 @@ fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
         xdot = xdot + T::splat(l.filter) * ((x - xp) / T::splat(l.ts) - xdot);
     }
     let m = Measurement { x, xdot, p1, p2 };
-    let r = l.scenario.trajectory.at(t);
     let closed = l.closed();
     let mut flag = T::splat(0.0);
     let mut sp = [
@@ -362,6 +368,7 @@ fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
         z = l.ctrl.step(&m, &r, z, flag, l.ts, l.observer);
     }
     let t_apply = t + l.delay;
+    let no_delay = l.delay == 0.0;
     let clamped = T::gt_bits(flag, T::splat(0.5));
     let (x, xdot, z, sp) = (
         x.to_array(),
@@ -380,7 +387,12 @@ fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
             };
         }
         let set_points = [sp[0][i], sp[1][i]];
-        lp.pending.push_back((t_apply, set_points));
+        if no_delay && lp.pending.is_empty() {
+            // What `apply_pending` would do at the interval's start, `t_now = t`.
+            lp.applied = set_points;
+        } else {
+            lp.pending.push_back((t_apply, set_points));
+        }
         let sample = Sample {
             t,
             x: lp.y[X],
