@@ -128,8 +128,6 @@ pub struct DigitalLoop<'a> {
     pub x_prev: Option<f64>,
     /// Velocity estimate, m/s.
     pub v_hat: f64,
-    /// The reference's piece at the last update ([`crate::run::reference::Trajectory::at_near`]).
-    piece: usize,
 }
 
 impl<'a> DigitalLoop<'a> {
@@ -170,7 +168,6 @@ impl<'a> DigitalLoop<'a> {
             z: ControllerState::default(),
             x_prev: None,
             v_hat: 0.0,
-            piece: 0,
         }
     }
 
@@ -326,10 +323,6 @@ fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
             }
         }
     }
-    let r = {
-        let lp = &mut *loops[lead];
-        lp.scenario.trajectory.at_near(lp.t(), &mut lp.piece)
-    };
     let l: &DigitalLoop = loops[lead];
     let t = l.t();
     let lane = |j: usize| T::from_fn(|i| loops[i].y[j]);
@@ -346,6 +339,7 @@ fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
         xdot = xdot + T::splat(l.filter) * ((x - xp) / T::splat(l.ts) - xdot);
     }
     let m = Measurement { x, xdot, p1, p2 };
+    let r = l.scenario.trajectory.at(t);
     let closed = l.closed();
     let mut flag = T::splat(0.0);
     let mut sp = [

@@ -66,32 +66,15 @@ impl Trajectory {
     /// The value at `t`, using the piece that contains `side` (pass `t` itself away from
     /// breakpoints, or the middle of the current integrator step).
     pub fn at_on_side(&self, t: f64, side: f64) -> RefPoint {
-        self.at_from_piece(t, side, &mut CUBIC_PIECES.len())
-    }
-
-    /// [`Self::at`] for times that move by little from call to call (a run's updates): the
-    /// cubic's piece is searched from `piece`, the one found by the last call (updated), not
-    /// from the last piece. The same value as `at(t)`.
-    pub fn at_near(&self, t: f64, piece: &mut usize) -> RefPoint {
-        self.at_from_piece(t, t, piece)
-    }
-
-    /// [`Self::at_on_side`], the cubic's piece searched from `piece` (any index; set to the
-    /// piece found): the last piece whose start is at or before `side − t0` (the first where
-    /// none is, as for NaN).
-    fn at_from_piece(&self, t: f64, side: f64, piece: &mut usize) -> RefPoint {
         match *self {
             Trajectory::Cubic { amplitude, start } => {
                 let rel = side - start;
-                let mut i = (*piece).min(CUBIC_PIECES.len() - 1);
-                while i > 0 && !(rel >= CUBIC_PIECES[i].0) {
-                    i -= 1;
-                }
-                while i + 1 < CUBIC_PIECES.len() && rel >= CUBIC_PIECES[i + 1].0 {
-                    i += 1;
-                }
-                *piece = i;
-                let (offset, c) = CUBIC_PIECES[i];
+                let (offset, c) = CUBIC_PIECES
+                    .iter()
+                    .rev()
+                    .find(|(t0, _)| rel >= *t0)
+                    .copied()
+                    .unwrap_or(CUBIC_PIECES[0]);
                 let s = if offset.is_finite() {
                     t - start - offset
                 } else {
@@ -182,27 +165,6 @@ mod tests {
         // The jerk does jump, e.g. at the start.
         assert_eq!(r.at_on_side(4.0, 3.9).j, 0.0);
         assert!((r.at_on_side(4.0, 4.1).j + 1.5 * MM).abs() < 1e-15);
-    }
-
-    #[test]
-    fn a_search_from_any_piece_finds_the_piece_of_at() {
-        let r = cubic();
-        let mut times: Vec<f64> = (0..2300).map(|k| k as f64 * 0.01).collect();
-        times.extend(
-            r.breakpoints()
-                .iter()
-                .flat_map(|&b| [b.next_down(), b, b.next_up()]),
-        );
-        times.extend([f64::NAN, -1.0, 1e9, 3.0, 21.0, 4.5]);
-        let mut piece = 0;
-        for &t in &times {
-            let near = r.at_near(t, &mut piece);
-            assert_eq!(format!("{near:?}"), format!("{:?}", r.at(t)), "{t}");
-            for start in 0..=CUBIC_PIECES.len() {
-                let mut p = start;
-                assert_eq!(format!("{:?}", r.at_near(t, &mut p)), format!("{near:?}"));
-            }
-        }
     }
 
     #[test]
