@@ -323,11 +323,12 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                 let mut rates = Some(first);
                 for s in 0..n {
                     let t = start + s as f64 * h;
-                    let coef = match cached {
+                    // By reference: a batch's coefficients are seven vectors.
+                    let coef = match &cached {
                         Some(c) if !self.cycled => c,
-                        _ => *cached.insert(self.coefficients(self.parity() as Mode, h)),
+                        _ => &*cached.insert(self.coefficients(self.parity() as Mode, h)),
                     };
-                    let out = self.held_step(&y4, sp, t, &coef, rates.take());
+                    let out = self.held_step(&y4, sp, t, coef, rates.take());
                     let running = lane_bits(active);
                     if self.fine_bits(&out, held_finite) & running == running {
                         for (steps, _) in self.steps.iter_mut().zip(*active).filter(|s| s.1) {
