@@ -30,6 +30,21 @@ fn main() {
         times[times.len() - 1],
         rayon::current_num_threads()
     );
+    let sims = result.simulations;
+    let total = sims.total().batches as f64;
+    for (stage, s) in [
+        ("global stage (multistart)", sims.global),
+        ("uncertainty at the optimum", sims.uncertainty),
+        ("profiles", sims.profiles),
+        ("verdicts, RMSE", sims.verdicts),
+    ] {
+        println!(
+            "  {stage:<28} {:>6} plant runs in {:>6} four-lane batches ({:.1} %)",
+            s.runs,
+            s.batches,
+            100.0 * s.batches as f64 / total
+        );
+    }
     for p in &result.parameters {
         println!(
             "  {:<14} {:.5e}  95 % [{:.5e}, {:.5e}]  identifiable: {}",

@@ -34,6 +34,7 @@ use crate::estimate::lm::{LocalFit, StopReason, minimize};
 use crate::estimate::lockstep::run_together;
 use crate::estimate::problem::{FitProblem, SimFailure};
 use crate::estimate::profile::{Profile, profile_interval};
+use crate::estimate::sim_count::{SimCount, Simulations, StageCounts};
 use crate::recording::quantization::error_sandwich;
 
 /// Beyond this magnitude of correlation two parameters are not told apart.
@@ -177,6 +178,9 @@ pub struct FitResult {
     pub channel_rmse: Vec<(String, f64)>,
     /// Determined combinations of non-separable pairs.
     pub combinations: Vec<Combination>,
+    /// The simulations each stage took (what the fit cost; not part of the result's meaning).
+    #[serde(skip)]
+    pub simulations: StageCounts,
 }
 
 /// Tolerance of the fit's LM runs on the predicted decrease, relative to `1 + cost`: a cost
@@ -240,13 +244,24 @@ pub fn lhs_starts(problem: &FitProblem, count: usize, seed: u64) -> Vec<Vec<f64>
 /// stage (`global_stage`), the uncertainty at its best point (`Uncertainty::at`), the
 /// profiles (`profiles`) and the verdicts (`verdicts`) — steps 1–4 of the module docs.
 pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, SimFailure> {
+    let mut stage = StageClock::new(problem);
     let global = global_stage(problem, starts, seed)?;
     let (theta, cost) = (&global.theta, global.cost);
+    let global_sims = stage.lap();
     let unc = Uncertainty::at(problem, theta, cost)?;
+    let uncertainty_sims = stage.lap();
     let profiles = profiles(problem, theta, cost, &unc)?;
+    let profile_sims = stage.lap();
     let (parameters, combinations) = verdicts(problem, theta, &unc, profiles);
     let n = problem.spec.names.len();
     let best = problem.params(theta)?;
+    let channel_rmse = problem.channel_rmse(&best)?;
+    let simulations = StageCounts {
+        global: global_sims,
+        uncertainty: uncertainty_sims,
+        profiles: profile_sims,
+        verdicts: stage.lap(),
+    };
     Ok(FitResult {
         parameters,
         correlation: unc.corr,
@@ -265,9 +280,33 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
         residuals: problem.len(),
         starts: global.simulated,
         starts_at_best: global.starts_at_best,
-        channel_rmse: problem.channel_rmse(&best)?,
+        channel_rmse,
         combinations,
+        simulations,
     })
+}
+
+/// The simulations of a problem since the last lap.
+struct StageClock<'a> {
+    count: &'a SimCount,
+    last: Simulations,
+}
+
+impl<'a> StageClock<'a> {
+    fn new(problem: &'a FitProblem) -> Self {
+        Self {
+            count: &problem.count,
+            last: problem.count.read(),
+        }
+    }
+
+    /// The simulations since the last lap (or the start).
+    fn lap(&mut self) -> Simulations {
+        let now = self.count.read();
+        let since = now - self.last;
+        self.last = now;
+        since
+    }
 }
 
 /// The global stage's outcome: the best start's optimum and what the starts say.

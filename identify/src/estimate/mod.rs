@@ -8,4 +8,5 @@ pub mod lm;
 pub mod lockstep;
 pub mod problem;
 pub mod profile;
+pub mod sim_count;
 pub mod validate;

@@ -11,10 +11,14 @@
 //! A simulation that fails is an error value, never a large number.
 
 use pouch_sim::model::params::{Plant, PlantParams};
+use pouch_sim::numeric::lanes::LANES;
 use pouch_sim::numeric::stepper::Stepper;
 use pouch_sim::run::disturbance::Disturbance;
 use pouch_sim::run::open_loop::simulate_open_loop_batch;
 
+use std::sync::Arc;
+
+use crate::estimate::sim_count::SimCount;
 use crate::recording::data::{Recording, noise_sd, quantum};
 use crate::recording::quantization::Channel;
 
@@ -89,6 +93,8 @@ pub struct FitProblem {
     pub min_substeps: Vec<Vec<usize>>,
     /// The integrator step, s ([`FIT_STEP`]).
     pub step: f64,
+    /// The simulations made of this problem, by it and its clones.
+    pub count: Arc<SimCount>,
 }
 
 /// Margin on the frequency `√(k/M)` of the recorded states when [`substep_floor`] picks the
@@ -166,6 +172,7 @@ impl FitProblem {
             weights,
             min_substeps,
             step,
+            count: Arc::default(),
         }
     }
 
@@ -180,6 +187,7 @@ impl FitProblem {
         Self {
             min_substeps,
             step,
+            count: Arc::default(),
             ..self.clone()
         }
     }
@@ -229,6 +237,8 @@ impl FitProblem {
             .iter()
             .filter_map(|r| r.as_ref().ok().copied())
             .collect();
+        let batches = plants.len().div_ceil(LANES) * self.recordings.len();
+        self.count.add(plants.len(), batches);
         let mut per_plant: Vec<Result<Vec<Vec<[f64; 4]>>, SimFailure>> =
             (0..plants.len()).map(|_| Ok(Vec::new())).collect();
         for (r, floor) in self.recordings.iter().zip(&self.min_substeps) {
