@@ -4,14 +4,36 @@
 //! doubling) and re-fit the others (LM, [`crate::estimate::fit::local_fit`]), each re-fit started from a
 //! linear predictor along the profile (the covariance's `C_jk/C_kk`, then the last two optima);
 //! `Δχ² = 2 (cost − cost*) / s²_k`. The 95 % interval ends where `Δχ²` crosses
-//! [`CHI2_95`] (χ²₁ at 95 %), located by regula falsi (Illinois) to `|Δχ² − 3.84| < 0.01`.
+//! [`CHI2_95`] (χ²₁ at 95 %), located to `|Δχ² − 3.84| < 0.01` by regula falsi (Illinois) on
+//! the signed root `±√Δχ²` (linear in `θ_k` where the profile is quadratic, so that the first
+//! interpolation nearly lands on the crossing).
 //! Beyond the crossing the profile is followed on towards the bound until `Δχ²` passes
 //! [`FOLLOW_LIMIT`]; a second valley below 3.84 opens that side. The crossing and the follow
 //! are independent and run in parallel, as do the two sides and the parameters.
+//!
+//! Each re-fit stops when LM predicts less than [`PROFILE_DELTA_TOL`] of `Δχ²` left to gain
+//! (a tenth of the crossing's 0.01): tighter re-fits would spend simulations on digits the
+//! crossing does not resolve.
 
 use std::sync::Mutex;
 
-use crate::estimate::fit::{CHI2_95, FIT_TOL, FOLLOW_LIMIT, local_fit, log_bounds};
+use crate::estimate::fit::{CHI2_95, FOLLOW_LIMIT, local_fit, log_bounds};
+
+/// How precisely a profile re-fit finds `Δχ²`: LM stops when it predicts less than this much
+/// of `Δχ²` left to gain, a tenth of the crossing's tolerance (0.01). In LM's terms the
+/// tolerance on the cost `½|r|²` is `PROFILE_DELTA_TOL · s²_k / 2`, relative to `1 + cost*`
+/// ([`profile_tolerance`]): ≈ 7e-7 on the shared recordings, against [`crate::estimate::fit::FIT_TOL`]
+/// (1e-9) for the estimate. Measured there: the re-fits' iterations fall from 120 to 91, the
+/// intervals move by less than 5e-5 of their log width (a unit of the table's fifth digit at
+/// most), and every interval end re-fitted at 1e-9 has `Δχ²` within the crossing's 0.01 of
+/// 3.84 (`tests/identify.rs`).
+pub const PROFILE_DELTA_TOL: f64 = 1e-3;
+
+/// LM's relative tolerance for a profile's re-fits: [`PROFILE_DELTA_TOL`] of `Δχ²` (variance
+/// scale `s2`) relative to `1 + cost` (the optimum's cost).
+pub fn profile_tolerance(s2: f64, cost: f64) -> f64 {
+    PROFILE_DELTA_TOL * s2 / (2.0 * (1.0 + cost))
+}
 use crate::estimate::problem::{FitProblem, SimFailure};
 
 /// A profile interval, whether each side closed, and the points evaluated `(θ_k, Δχ²)`.
@@ -53,11 +75,19 @@ fn predicted_start(
     start
 }
 
+/// The function whose zero [`crossing`] finds: the signed root `±√Δχ²` less `√3.84`. Where the
+/// profile is quadratic in `θ_k`, `√Δχ²` is linear in it (`|θ_k − θ*_k| / σ`), and regula
+/// falsi's interpolation is then exact; on `Δχ²` itself the secant of a parabola undershoots.
+fn root_gap(delta: f64) -> f64 {
+    delta.signum() * delta.abs().sqrt() - CHI2_95.sqrt()
+}
+
 /// Where the profile `Δχ²` crosses [`CHI2_95`] between `inside` (below) and `outside`
-/// (above), in log space: regula falsi with the Illinois modification, to `|Δχ² − 3.84| <
-/// 0.01` or a bracket of 1e-4 (the profile is smooth and near-quadratic there, so a handful of
-/// re-fits replaces bisection's dozen), each re-fit started from the optima at the bracket's
-/// ends interpolated ([`predicted_start`]). A point that cannot be simulated counts as outside.
+/// (above), in log space: regula falsi with the Illinois modification on [`root_gap`], to
+/// `|Δχ² − 3.84| < 0.01` or a bracket of 1e-4 (the profile is smooth and near-quadratic there,
+/// so one or two re-fits replace bisection's dozen), each re-fit started from the optima at
+/// the bracket's ends interpolated ([`predicted_start`]). A point that cannot be simulated
+/// counts as outside.
 fn crossing(
     delta_chi2: &impl Fn(f64, &[f64]) -> Result<(f64, Vec<f64>), SimFailure>,
     mut inside: ProfilePoint,
@@ -65,9 +95,9 @@ fn crossing(
     k: usize,
     bounds: (&[f64], &[f64]),
 ) -> f64 {
-    let mut f_in = inside.delta - CHI2_95;
+    let mut f_in = root_gap(inside.delta);
     let mut f_out = if outside.delta.is_finite() {
-        outside.delta - CHI2_95
+        root_gap(outside.delta)
     } else {
         1.0
     };
@@ -89,10 +119,10 @@ fn crossing(
         let start = predicted_start(&inside, &outside, x, k, bounds.0, bounds.1);
         match delta_chi2(x, &start) {
             Ok((d, best)) if d < CHI2_95 => {
-                let f = d - CHI2_95;
-                if f.abs() < 0.01 {
+                if (d - CHI2_95).abs() < 0.01 {
                     return x;
                 }
+                let f = root_gap(d);
                 inside = ProfilePoint {
                     value: x,
                     delta: d,
@@ -105,10 +135,10 @@ fn crossing(
                 last_side = -1;
             }
             Ok((d, best)) => {
-                let f = d - CHI2_95;
-                if f.abs() < 0.01 {
+                if (d - CHI2_95).abs() < 0.01 {
                     return x;
                 }
+                let f = root_gap(d);
                 outside = ProfilePoint {
                     value: x,
                     delta: d,
@@ -211,7 +241,8 @@ impl Refit<'_> {
     ) -> Result<(f64, Vec<f64>), SimFailure> {
         let mut t = start.to_vec();
         t[self.k] = value;
-        let (best, c) = local_fit(self.problem, t, vec![self.k], FIT_TOL)?;
+        let tol = profile_tolerance(self.s2, self.cost);
+        let (best, c) = local_fit(self.problem, t, vec![self.k], tol)?;
         let d = 2.0 * (c - self.cost) / self.s2;
         points.lock().expect("not poisoned").push((value, d));
         Ok((d, best))
