@@ -23,10 +23,11 @@ use crate::estimate::fit::{CHI2_95, FOLLOW_LIMIT, local_fit, log_bounds};
 /// of `Δχ²` left to gain, a tenth of the crossing's tolerance (0.01). In LM's terms the
 /// tolerance on the cost `½|r|²` is `PROFILE_DELTA_TOL · s²_k / 2`, relative to `1 + cost*`
 /// ([`profile_tolerance`]): ≈ 7e-7 on the shared recordings, against [`crate::estimate::fit::FIT_TOL`]
-/// (1e-9) for the estimate. Measured there: the re-fits' iterations fall from 120 to 91, the
-/// intervals move by less than 5e-5 of their log width (a unit of the table's fifth digit at
-/// most), and every interval end re-fitted at 1e-9 has `Δχ²` within the crossing's 0.01 of
-/// 3.84 (`tests/identify.rs`).
+/// (1e-9) for the estimate. Measured there: with the crossing on the signed root the profiles'
+/// LM iterations (each one four-lane batch per recording) fall from 120 to 75, the interval
+/// ends move by at most 4e-4 of their log width (each crossing lands elsewhere inside its
+/// ±0.01), and every end re-fitted at 1e-9 has `Δχ²` within 0.011 of 3.84
+/// (`interval_ends_hold_under_tight_refits`).
 pub const PROFILE_DELTA_TOL: f64 = 1e-3;
 
 /// LM's relative tolerance for a profile's re-fits: [`PROFILE_DELTA_TOL`] of `Δχ²` (variance
@@ -362,5 +363,94 @@ impl Refit<'_> {
             }
         }
         false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::Cell;
+
+    use super::*;
+    use crate::command::cli::{FitOptions, run_fit};
+    use crate::estimate::fit::FIT_TOL;
+
+    /// A point of a one-parameter profile `Δχ²(θ)` (nothing else to re-fit).
+    fn point(value: f64, delta: f64) -> ProfilePoint {
+        ProfilePoint {
+            value,
+            delta,
+            best: vec![value],
+        }
+    }
+
+    /// The crossing of `profile` between θ = 0 (the optimum) and `outside`, and the re-fits it
+    /// took.
+    fn cross(profile: impl Fn(f64) -> f64, outside: f64) -> (f64, usize) {
+        let calls = Cell::new(0);
+        let delta = |v: f64, _: &[f64]| {
+            calls.set(calls.get() + 1);
+            Ok((profile(v), vec![v]))
+        };
+        let bounds: (&[f64], &[f64]) = (&[-10.0], &[10.0]);
+        let inside = point(0.0, 0.0);
+        let x = crossing(&delta, inside, point(outside, profile(outside)), 0, bounds);
+        (x, calls.get())
+    }
+
+    /// Known answers: on a quadratic profile `(θ/σ)²` the signed root is linear and the first
+    /// interpolation lands on `1.96 σ` (one re-fit); on a profile far from quadratic (a quartic
+    /// term as large as the quadratic one at the crossing, and a flattening one) the crossing
+    /// still ends within the tolerance, `|Δχ² − 3.84| < 0.01`, in a few re-fits.
+    #[test]
+    fn the_crossing_is_found_on_the_signed_root() {
+        let sigma = 0.3;
+        let (x, calls) = cross(|t: f64| (t / sigma).powi(2), 2.0);
+        assert_eq!(calls, 1);
+        assert!((x - CHI2_95.sqrt() * sigma).abs() < 1e-12, "{x}");
+        for profile in [
+            Box::new(|t: f64| (t / sigma).powi(2) + 0.3 * (t / sigma).powi(4))
+                as Box<dyn Fn(f64) -> f64>,
+            Box::new(|t: f64| 8.0 * (t / sigma).abs().ln_1p()),
+        ] {
+            let (x, calls) = cross(&profile, 3.0);
+            assert!(
+                (profile(x) - CHI2_95).abs() < 0.01,
+                "Δχ² {} at {x}",
+                profile(x)
+            );
+            assert!(calls <= 6, "{calls} re-fits");
+        }
+    }
+
+    /// The shared recordings' intervals, found with re-fits to [`PROFILE_DELTA_TOL`], are 95 %
+    /// intervals for re-fits converged to the estimate's [`FIT_TOL`]: each end, re-fitted
+    /// there with its parameter held, has `Δχ²` within the crossing's 0.01 of 3.84 (and the
+    /// re-fits' 0.001).
+    #[test]
+    fn interval_ends_hold_under_tight_refits() {
+        let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../datasets/reference");
+        let opts = FitOptions::new(vec![data.join("step_up.csv"), data.join("step_down.csv")]);
+        let (problem, fit) = run_fit(&opts).expect("the reference fit");
+        let theta = &fit.log_estimate;
+        let cov = fit.log_covariance.as_ref().expect("a covariance");
+        for (k, p) in fit.parameters.iter().enumerate() {
+            assert_eq!(p.ci95_closed, [true, true], "{}", p.name);
+            let s2 = fit.variance_scale * fit.interval_widening[k].powi(2);
+            for end in p.ci95 {
+                let d = end.ln() - theta[k];
+                let start: Vec<f64> = (0..theta.len())
+                    .map(|j| theta[j] + cov[j][k] / cov[k][k] * d)
+                    .collect();
+                let (_, c) = local_fit(&problem, start, vec![k], FIT_TOL).expect("simulates");
+                let delta = 2.0 * (c - fit.cost) / s2;
+                // The crossing's 0.01 and the re-fits' 0.001: fixed here, so that a looser
+                // `PROFILE_DELTA_TOL` fails (0.3 does: ν's lower end at Δχ² 3.71).
+                assert!(
+                    (delta - CHI2_95).abs() < 0.011,
+                    "{} end {end:e}: Δχ² {delta} under tight re-fits",
+                    p.name
+                );
+            }
+        }
     }
 }
