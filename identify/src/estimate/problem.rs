@@ -10,13 +10,14 @@
 //! σ of each channel and recording is estimated from the data ([`crate::recording::data::noise_sd`]).
 //! A simulation that fails is an error value, never a large number.
 
+use std::sync::Arc;
+
 use pouch_sim::model::params::{Plant, PlantParams};
 use pouch_sim::numeric::lanes::LANES;
 use pouch_sim::numeric::stepper::Stepper;
 use pouch_sim::run::disturbance::Disturbance;
 use pouch_sim::run::open_loop::simulate_open_loop_batch;
-
-use std::sync::Arc;
+use rayon::prelude::*;
 
 use crate::estimate::sim_count::SimCount;
 use crate::recording::data::{Recording, noise_sd, quantum};
@@ -224,7 +225,7 @@ impl FitProblem {
     }
 
     /// [`Self::simulate`] for several parameter sets, four plants at a time in lockstep
-    /// (bit-for-bit the sets alone).
+    /// (bit-for-bit the sets alone), the batches of every recording in parallel (rayon).
     pub fn simulate_many(
         &self,
         params: &[PlantParams],
@@ -239,32 +240,28 @@ impl FitProblem {
             .collect();
         let batches = plants.len().div_ceil(LANES) * self.recordings.len();
         self.count.add(plants.len(), batches);
+        // Every batch of every recording at once: a round of three batches of two recordings
+        // is six tasks, even on two cores.
+        let tasks: Vec<(usize, &[Plant])> = (0..self.recordings.len())
+            .flat_map(|i| plants.chunks(LANES).map(move |group| (i, group)))
+            .collect();
+        let runs: Vec<Vec<Result<Vec<[f64; 4]>, f64>>> = tasks
+            .par_iter()
+            .map(|&(i, group)| self.simulate_recording(i, group))
+            .collect();
         let mut per_plant: Vec<Result<Vec<Vec<[f64; 4]>>, SimFailure>> =
             (0..plants.len()).map(|_| Ok(Vec::new())).collect();
-        for (r, floor) in self.recordings.iter().zip(&self.min_substeps) {
-            // The row whose interval holds `t` (intervals start at rows).
-            let floor_at = |t: f64| floor[r.t.partition_point(|&s| s <= t).saturating_sub(1)];
-            let p0 = r.p.as_ref().map_or(r.cmd[0], |p| [p[0][0], p[1][0]]);
-            let schedule: Vec<(f64, [f64; 2])> =
-                r.t.iter().copied().zip(r.cmd.iter().copied()).collect();
-            let runs = simulate_open_loop_batch(
-                &plants,
-                r.t[0],
-                [r.x[0], 0.0, p0[0], p0[1]],
-                &schedule,
-                &r.t,
-                &Disturbance::None,
-                self.step,
-                floor_at,
-            );
-            for (acc, run) in per_plant.iter_mut().zip(runs) {
+        let groups = plants.len().div_ceil(LANES);
+        for (k, batch) in runs.into_iter().enumerate() {
+            let (i, first) = (k / groups.max(1), (k % groups.max(1)) * LANES);
+            for (acc, run) in per_plant[first..].iter_mut().zip(batch) {
                 if let Ok(sims) = acc {
                     match run {
                         Ok(sim) => sims.push(sim),
                         Err(t) => {
                             *acc = Err(SimFailure(format!(
                                 "{}: the simulation stopped being finite at t = {t} s",
-                                r.path
+                                self.recordings[i].path
                             )))
                         }
                     }
@@ -279,6 +276,27 @@ impl FitProblem {
                 Err(e) => Err(e),
             })
             .collect()
+    }
+
+    /// The open-loop runs of `plants` (at most [`LANES`]: one batch) over recording `i`, from
+    /// its first row, its set points held row to row, sampled at its rows.
+    fn simulate_recording(&self, i: usize, plants: &[Plant]) -> Vec<Result<Vec<[f64; 4]>, f64>> {
+        let (r, floor) = (&self.recordings[i], &self.min_substeps[i]);
+        // The row whose interval holds `t` (intervals start at rows).
+        let floor_at = |t: f64| floor[r.t.partition_point(|&s| s <= t).saturating_sub(1)];
+        let p0 = r.p.as_ref().map_or(r.cmd[0], |p| [p[0][0], p[1][0]]);
+        let schedule: Vec<(f64, [f64; 2])> =
+            r.t.iter().copied().zip(r.cmd.iter().copied()).collect();
+        simulate_open_loop_batch(
+            plants,
+            r.t[0],
+            [r.x[0], 0.0, p0[0], p0[1]],
+            &schedule,
+            &r.t,
+            &Disturbance::None,
+            self.step,
+            floor_at,
+        )
     }
 
     /// Weighted residuals at log values `theta`.
