@@ -254,8 +254,7 @@ pub fn fit(problem: &FitProblem, starts: usize, seed: u64) -> Result<FitResult, 
     let profile_sims = stage.lap();
     let (parameters, combinations) = verdicts(problem, theta, &unc, profiles);
     let n = problem.spec.names.len();
-    let best = problem.params(theta)?;
-    let channel_rmse = problem.channel_rmse(&best)?;
+    let channel_rmse = problem.channel_rmse_of(&unc.sims);
     let simulations = StageCounts {
         global: global_sims,
         uncertainty: uncertainty_sims,
@@ -391,6 +390,8 @@ struct Uncertainty {
     corr: Vec<Vec<f64>>,
     /// Standard errors of the log parameters (∞ without a covariance).
     se_log: Vec<f64>,
+    /// The simulations at the optimum (one per recording).
+    sims: Vec<Vec<[f64; 4]>>,
 }
 
 impl Uncertainty {
@@ -401,14 +402,14 @@ impl Uncertainty {
     fn at(problem: &FitProblem, theta: &[f64], cost: f64) -> Result<Self, SimFailure> {
         let n = theta.len();
         let dof = (problem.len().saturating_sub(n)).max(1) as f64;
-        let r = problem.residuals(theta)?;
+        let sims = problem.simulate(&problem.params(theta)?)?;
+        let r = problem.weighted(&sims);
         let rho1 = lag1_autocorrelation(&r).clamp(0.0, 0.98);
         let chi2_scale = (2.0 * cost / dof).max(1.0);
         let s2 = chi2_scale * (1.0 + rho1) / (1.0 - rho1);
         let j = problem.jacobian(theta)?;
         let jtj = j.transpose() * &j;
         let h_inv = jtj.clone().try_inverse();
-        let sims = problem.simulate(&problem.params(theta)?)?;
         let sandwich = h_inv.as_ref().map(|hi| {
             let b = error_sandwich(&j, &problem.channels(&sims));
             let c = hi * b * hi * chi2_scale;
@@ -450,6 +451,7 @@ impl Uncertainty {
             cov,
             corr,
             se_log,
+            sims,
         })
     }
 

@@ -325,7 +325,7 @@ impl FitProblem {
     }
 
     /// The weighted residuals of simulations `sims` (one per recording).
-    fn weighted(&self, sims: &[Vec<[f64; 4]>]) -> Vec<f64> {
+    pub fn weighted(&self, sims: &[Vec<[f64; 4]>]) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.len());
         for ((r, w), sim) in self.recordings.iter().zip(&self.weights).zip(sims) {
             out.extend(sim.iter().zip(&r.x).map(|(s, x)| (s[0] - x) / w.x));
@@ -468,10 +468,14 @@ impl FitProblem {
 
     /// RMSE of each channel (x in mm, pressures in mbar) at natural parameters `params`.
     pub fn channel_rmse(&self, params: &PlantParams) -> Result<Vec<(String, f64)>, SimFailure> {
-        let sims = self.simulate(params)?;
+        Ok(self.channel_rmse_of(&self.simulate(params)?))
+    }
+
+    /// [`FitProblem::channel_rmse`] of simulations `sims` (one per recording).
+    pub fn channel_rmse_of(&self, sims: &[Vec<[f64; 4]>]) -> Vec<(String, f64)> {
         let mut out = Vec::new();
         let rms = |d: Vec<f64>| (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt();
-        for (r, sim) in self.recordings.iter().zip(&sims) {
+        for (r, sim) in self.recordings.iter().zip(sims) {
             out.push((
                 format!("{}:x_mm", r.path),
                 rms(sim
@@ -491,7 +495,7 @@ impl FitProblem {
                 }
             }
         }
-        Ok(out)
+        out
     }
 }
 
