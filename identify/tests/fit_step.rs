@@ -13,9 +13,10 @@
 //!
 //! With the 1 ms step both hold (shifts 0.0043 of the widths, interval ends at Δχ² 3.80–4.00);
 //! with the engine's laminar step (2.5 ms) the first fails: ν moves by 0.080 of its interval's
-//! width (3.992 against 4.439). Nine re-fits at 0.1 ms: 73 s CPU in the test profile, so
-//! opt-in:
-//! `cargo test -p pouch-identify --test fit_step -- --ignored --nocapture`.
+//! width (3.992 against 4.439); with 1.25 ms the second fails: ν's lower end has Δχ² 4.19
+//! under 0.1 ms steps (the estimate's shift, 0.0097 of the width, would pass). Nine re-fits
+//! at 0.1 ms: ≈ 3 s since `pouch-identify` is optimised in the test profile (73 s CPU
+//! before), so it runs with the suite.
 
 use std::path::Path;
 
@@ -33,7 +34,6 @@ const MAX_SHIFT: f64 = 0.05;
 const MAX_DELTA_CHI2_ERROR: f64 = 0.3;
 
 #[test]
-#[ignore = "0.1 ms re-fits, over a minute: cargo test -p pouch-identify --test fit_step -- --ignored"]
 fn fit_step_gives_the_estimates_and_intervals_of_0_1_ms_steps() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("../datasets/reference");
     let opts = FitOptions::new(vec![data.join("step_up.csv"), data.join("step_down.csv")]);
