@@ -362,6 +362,27 @@ fn sigterm_commits_what_finished_and_resume_completes_it() {
         "{table}"
     );
     assert_eq!(files(&out), s.reference);
+    // A run that ran (not a resume of a finished one) gives its time, and says it was not read
+    // back, in the table and in the JSON.
+    let fresh = s.dir.join("fresh");
+    let mut a = s.args(fresh.to_str().unwrap(), &[]);
+    a.retain(|x| *x != "--quiet");
+    let r = run(&a);
+    ok(&r);
+    let table = String::from_utf8_lossy(&r.stdout);
+    let title = table.lines().next().unwrap_or_default();
+    assert!(
+        title.ends_with(" s") && !table.contains("read back"),
+        "{table}"
+    );
+    let json = s.dir.join("json");
+    let mut a = s.args(json.to_str().unwrap(), &["--json"]);
+    a.retain(|x| *x != "--quiet");
+    let r = run(&a);
+    ok(&r);
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(v["reread"], serde_json::Value::Bool(false), "{v}");
+    assert!(v["seconds"].as_f64().is_some_and(|t| t > 0.0), "{v}");
     std::fs::remove_dir_all(&s.dir).unwrap();
 }
 

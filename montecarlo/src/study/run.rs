@@ -609,10 +609,7 @@ pub fn finish(
 ) -> Result<StudyResult, McError> {
     write_tables(&study, &mut set, &provenance, &stats)?;
     folder.commit(set, &provenance)?;
-    Ok(StudyResult {
-        reread: true,
-        ..StudyResult::new(study, provenance, stats, started)
-    })
+    Ok(StudyResult::new(study, provenance, stats, started))
 }
 
 /// Stages summary, paired and the plots into `set` (the manifest is the commit's).
