@@ -21,8 +21,8 @@ use crate::estimate::fit::{CHI2_95, FOLLOW_LIMIT, local_fit, log_bounds};
 
 /// How precisely a profile re-fit finds `Δχ²`: LM stops when it predicts less than this much
 /// of `Δχ²` left to gain, a tenth of the crossing's tolerance (0.01). In LM's terms the
-/// tolerance on the cost `½|r|²` is `PROFILE_DELTA_TOL · s²_k / 2`, relative to `1 + cost*`
-/// ([`profile_tolerance`]): ≈ 7e-7 on the shared recordings, against [`crate::estimate::fit::FIT_TOL`]
+/// tolerance on the cost `½|r|²` is `PROFILE_DELTA_TOL · s²_k / 2`, relative to the cost
+/// at the crossing ([`profile_tolerance`]): ≈ 7e-7 on the shared recordings, against [`crate::estimate::fit::FIT_TOL`]
 /// (1e-9) for the estimate. Measured there: with the crossing on the signed root the profiles'
 /// LM iterations (each one four-lane batch per recording) fall from 120 to 75, the interval
 /// ends move by at most 4e-4 of their log width (each crossing lands elsewhere inside its
@@ -31,9 +31,12 @@ use crate::estimate::fit::{CHI2_95, FOLLOW_LIMIT, local_fit, log_bounds};
 pub const PROFILE_DELTA_TOL: f64 = 1e-3;
 
 /// LM's relative tolerance for a profile's re-fits: [`PROFILE_DELTA_TOL`] of `Δχ²` (variance
-/// scale `s2`) relative to `1 + cost` (the optimum's cost).
+/// scale `s2`). LM scales its tolerance by `1 + cost` of the point it is at, and at the 3.84
+/// crossing that cost is the optimum's `cost` plus `3.84 · s2 / 2`: dividing by the same makes
+/// the precision there [`PROFILE_DELTA_TOL`] whatever `s2` is against `cost` (heavily inflated
+/// for correlated residuals), and tighter nearer the optimum.
 pub fn profile_tolerance(s2: f64, cost: f64) -> f64 {
-    PROFILE_DELTA_TOL * s2 / (2.0 * (1.0 + cost))
+    PROFILE_DELTA_TOL * s2 / (2.0 * (1.0 + cost + 0.5 * CHI2_95 * s2))
 }
 use crate::estimate::problem::{FitProblem, SimFailure};
 
@@ -373,6 +376,22 @@ mod tests {
     use super::*;
     use crate::command::cli::{FitOptions, run_fit};
     use crate::estimate::fit::FIT_TOL;
+
+    /// LM's stopping threshold at a profile's crossing, `tol · (1 + cost)` with the cost there
+    /// (`cost* + 3.84 s² / 2`), is [`PROFILE_DELTA_TOL`] of `Δχ²` (`× s²/2` in cost) whether the
+    /// variance scale is small against the optimum's cost or far larger (correlated residuals).
+    #[test]
+    fn the_refits_precision_at_the_crossing_does_not_depend_on_the_variance_scale() {
+        for (s2, cost) in [(1.0, 0.0), (1.0, 5e3), (2e2, 10.0), (1e4, 1.0), (3.0, 1e6)] {
+            let at_crossing = cost + 0.5 * CHI2_95 * s2;
+            let threshold = profile_tolerance(s2, cost) * (1.0 + at_crossing);
+            let in_delta_chi2 = threshold / (0.5 * s2);
+            assert!(
+                (in_delta_chi2 / PROFILE_DELTA_TOL - 1.0).abs() < 1e-12,
+                "s² {s2}, cost* {cost}: {in_delta_chi2}"
+            );
+        }
+    }
 
     /// A point of a one-parameter profile `Δχ²(θ)` (nothing else to re-fit).
     fn point(value: f64, delta: f64) -> ProfilePoint {
