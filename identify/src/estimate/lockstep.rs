@@ -17,7 +17,8 @@
 //! accepted: a rejected trial costs one simulation instead of `n + 1` (on the shared recordings
 //! a quarter of the global stage's trials are rejected, often several in a row while λ grows).
 //! Lanes a round leaves free (its last batch's, and whole batches while there are fewer
-//! batches than threads, e.g. when one run is left) take the trials' Jacobian points ahead of
+//! batches than the threads take at once — a batch is one task per recording — e.g. when one
+//! run is left) take the trials' Jacobian points ahead of
 //! need ([`speculate`]), in the order of the runs; an accepted trial's next round asks only for
 //! the rest. The values are the same whenever they are simulated, so no run's steps change,
 //! only the simulations they cost.
@@ -38,12 +39,20 @@ use pouch_sim::numeric::lanes::LANES;
 /// Residuals of one point, or why it could not be simulated.
 type Residuals = Result<Vec<f64>, SimFailure>;
 
+/// A trial's Jacobian points simulated ahead of need: the trial, the free columns asked for,
+/// and the points done, in column order.
+struct Ahead {
+    theta: Vec<f64>,
+    columns: Vec<usize>,
+    done: Vec<Residuals>,
+}
+
 /// The points of the runs still going, pooled round by round.
 struct Pool<'a> {
     problem: &'a FitProblem,
-    /// Threads of the rayon pool the runs were started from: the batches a round can run at
-    /// once ([`speculate`]).
-    cores: usize,
+    /// The batches a round can run at once ([`speculate`]): the rayon pool's threads over
+    /// the recordings, each batch being one task per recording.
+    batches_at_once: usize,
     round: Mutex<Round>,
     answered: Condvar,
 }
@@ -134,7 +143,7 @@ impl<'a> Pool<'a> {
         let alarm = Alarm(self);
         let mandatory = requests.iter().map(|r| r.points.len()).sum();
         let optional: Vec<usize> = requests.iter().map(|r| r.optional.len()).collect();
-        let taken = speculate(mandatory, &optional, self.cores);
+        let taken = speculate(mandatory, &optional, self.batches_at_once);
         let points: Vec<&Vec<f64>> = requests
             .iter()
             .zip(&taken)
@@ -166,8 +175,8 @@ pub struct Member<'p, 'a> {
     pool: &'p Pool<'a>,
     /// The run's number in the pool.
     run: usize,
-    /// The last trial point and its Jacobian points simulated ahead of need, in column order.
-    ahead: Mutex<Option<(Vec<f64>, Vec<Residuals>)>>,
+    /// The last trial's Jacobian points simulated ahead of need, if it has any left to do.
+    ahead: Mutex<Option<Ahead>>,
 }
 
 impl Drop for Member<'_, '_> {
@@ -195,13 +204,18 @@ impl LeastSquares for Member<'_, '_> {
         let optional = forward_points(theta, columns).collect();
         let (trial, shifted) = self.pool.evaluate(self.run, vec![theta.to_vec()], optional);
         if shifted.len() == columns.len() {
+            *self.ahead.lock().expect("not poisoned") = None;
             let results = trial.into_iter().chain(shifted).collect();
             return self
                 .pool
                 .problem
                 .trial_with_jacobian(theta.len(), columns, results);
         }
-        *self.ahead.lock().expect("not poisoned") = Some((theta.to_vec(), shifted));
+        *self.ahead.lock().expect("not poisoned") = Some(Ahead {
+            theta: theta.to_vec(),
+            columns: columns.to_vec(),
+            done: shifted,
+        });
         let r0 = trial.into_iter().next().expect("the trial point")?;
         Ok((r0, None))
     }
@@ -215,7 +229,11 @@ impl LeastSquares for Member<'_, '_> {
         columns: &[usize],
     ) -> Result<DMatrix<f64>, SimFailure> {
         let mut done = match self.ahead.lock().expect("not poisoned").take() {
-            Some((t, done)) if t == theta && done.len() <= columns.len() => done,
+            Some(a)
+                if a.theta == theta && a.columns == columns && a.done.len() <= columns.len() =>
+            {
+                a.done
+            }
             _ => Vec::new(),
         };
         let missing = forward_points(theta, columns).skip(done.len()).collect();
@@ -228,11 +246,11 @@ impl LeastSquares for Member<'_, '_> {
 }
 
 /// How many of each request's optional points a round simulates: the lanes its `mandatory`
-/// points leave free in their batches, or in `cores` batches if they need fewer (a round of
-/// fewer batches than cores leaves cores idle: optional points there cost no time), handed out
-/// in order. `optional` holds each request's count.
-fn speculate(mandatory: usize, optional: &[usize], cores: usize) -> Vec<usize> {
-    let room = mandatory.div_ceil(LANES).max(cores) * LANES;
+/// points leave free in their batches, or in `at_once` batches if they need fewer (a round of
+/// fewer batches than the cores take at once leaves cores idle: optional points there cost no
+/// time), handed out in order. `optional` holds each request's count.
+fn speculate(mandatory: usize, optional: &[usize], at_once: usize) -> Vec<usize> {
+    let room = mandatory.div_ceil(LANES).max(at_once) * LANES;
     let mut free = room - mandatory;
     optional
         .iter()
@@ -273,7 +291,10 @@ fn run_wave<S: Send, T: Send>(
 ) -> Vec<T> {
     let pool = Pool {
         problem,
-        cores: rayon::current_num_threads(),
+        // A batch is one task per recording (`FitProblem::simulate_many`).
+        batches_at_once: rayon::current_num_threads()
+            .div_ceil(problem.recordings.len().max(1))
+            .max(1),
         round: Mutex::new(Round {
             live: starts.len(),
             ..Round::default()
@@ -347,9 +368,11 @@ mod tests {
     }
 
     /// The global stage's nine starts run to convergence (rejected trials among their steps,
-    /// several in a row), on two threads: together they reach what each reaches alone, bit for
-    /// bit, in fewer simulations and fewer four-lane batches (a rejected trial's Jacobian is
-    /// not simulated unless lanes are free).
+    /// several in a row), started from a rayon pool of two threads (which sets how many
+    /// batches a round takes at once, and so the lanes free for points ahead of need):
+    /// together they reach what each reaches alone, bit for bit, in fewer simulations (a
+    /// rejected trial's Jacobian is not simulated unless lanes are free; the runs' count is
+    /// what tests that) and fewer four-lane batches (which pooling alone would give).
     #[test]
     fn pooled_starts_skip_the_jacobians_of_rejected_trials() {
         let (problem, bounds) = reference();
@@ -379,14 +402,16 @@ mod tests {
     }
 
     /// Free lanes go to optional points in the runs' order: those of the last batch, and whole
-    /// batches while the mandatory points need fewer batches than there are cores.
+    /// batches while the mandatory points need fewer batches than the cores take at once.
     #[test]
     fn free_lanes_take_optional_points_in_order() {
-        // 9 mandatory points: three batches, three lanes free; two cores add nothing.
+        // 9 mandatory points: three batches, three lanes free; two at once add nothing.
         assert_eq!(speculate(9, &[4, 4, 0], 2), [3, 0, 0]);
-        // One trial on two cores: its four Jacobian points fill the second batch's lanes.
+        // One trial, two batches at once (two cores, one recording): its four Jacobian points
+        // fill the second batch's lanes.
         assert_eq!(speculate(1, &[4], 2), [4]);
-        // On one core only the first batch's three free lanes.
+        // One at once (one core, or two cores and two recordings: a batch is a task per
+        // recording): only the first batch's three free lanes.
         assert_eq!(speculate(1, &[4], 1), [3]);
         // Full batches: nothing ahead of need.
         assert_eq!(speculate(16, &[4, 4, 4], 2), [0, 0, 0]);
