@@ -269,29 +269,30 @@ fn digital_nested_at_100_hz_depends_on_the_step_through_its_limit_cycle() {
 }
 
 #[test]
-fn digital_pid_regulating_at_one_encoder_step_depends_on_the_step() {
-    // Known limitation, measured (README, Numerical notes): memory_1s's pid holds x = 0 against
-    // a random disturbance for 0.8 s with an RMSE of about one encoder step (0.012 mm), its set
-    // points dithering by the velocity quanta (0.01 mm per 10 ms times kd). One run's RMSE moves
-    // by up to 20 % at 1–1.25 ms steps and 60 % at 1.67–2.5 ms, as sensor codes flip, and the
-    // mean over 200 samples of noise and disturbance moves with the step: +0.4 % at 5/3 ms,
-    // +2.2 % at the engine's 2.5 ms (the 1 % rule not met), +5.3 % at 10/3 ms, against 0.125 ms.
-    // Bounded: 5/3 ms keeps the rule, the engine's step stays within 4 %, so that a longer step
-    // (10/3 ms) fails here.
+fn digital_pid_regulating_at_one_encoder_step_keeps_the_rule() {
+    // memory_1s's pid holds x = 0 against a random disturbance for 0.8 s with an RMSE of about
+    // one encoder step (0.012 mm), its set points kicked by the velocity quanta (0.01 mm per
+    // 10 ms times kd: 10 mbar). One run's RMSE moves by up to 20 % at 1–1.25 ms steps and 60 %
+    // at 1.67–2.5 ms, as sensor codes flip, so the rule is checked on the mean over 200
+    // samples of noise and disturbance (README, Numerical notes). With Cox–Matthews' stages it
+    // moved +2.2 % at the engine's 2.5 ms and +5.3 % at 10/3 ms (then bounded here at 4 %);
+    // with Krogstad's, measured: −0.48 % at 2.5 ms (−0.47 % against 1.25 ms), +0.05 % at
+    // 5/3 ms, −1.8 % at 10/3 ms, which this bound fails.
     let study = bundled("memory_1s.toml");
     let s = study.scenario(2);
     assert_eq!(s.controller.kind(), pouch_sim::ControllerKind::Pid);
     let at = |step: f64| mean_rmse(&study, &s, 1..=200, step);
     let reference = at(1.25e-4);
     let third = at(1e-2 / 6.0);
-    let engine = at(engine_step(&s));
+    let h = engine_step(&s);
+    let (engine, half) = (at(h), at(h / 2.0));
     assert!(
         rel(third, reference) < 0.01,
         "{third} at 5/3 ms, {reference}"
     );
     assert!(
-        rel(engine, reference) < 0.04,
-        "{engine} at the engine's step, {reference}"
+        rel(engine, reference) < 0.01 && rel(engine, half) < 0.01,
+        "{engine} at the engine's step, {half} at its half, {reference}"
     );
 }
 

@@ -1,5 +1,5 @@
-//! Fixed-step exponential Runge–Kutta 4 (Cox–Matthews ETDRK4) with one linear mode treated
-//! exactly (MODEL.md §5).
+//! Fixed-step exponential Runge–Kutta 4 (ETDRK4, Krogstad's stages) with one linear mode
+//! treated exactly (MODEL.md §5).
 //!
 //! The velocity relaxes at `λ = −c/M ≈ −1667 s⁻¹`, which would hold classical RK4 below
 //! ~1.6 ms steps although pressures and position move on 10–100 ms scales. Writing
@@ -8,14 +8,21 @@
 //! `φ1(z) = (e^z − 1)/z`, `φ2 = (e^z − 1 − z)/z²`, `φ3 = (e^z − 1 − z − z²/2)/z³`, `z = λh`:
 //! ```text
 //! a_i = e^{z/2} u_i + (h/2) φ1(z/2) N(u)
-//! b_i = e^{z/2} u_i + (h/2) φ1(z/2) N(a)
-//! c_i = e^{z/2} a_i + (h/2) φ1(z/2) (2 N(b) − N(u))
+//! b_i = e^{z/2} u_i + (h/2) φ1(z/2) N(u) + h φ2(z/2) (N(a) − N(u))
+//! c_i = e^z u_i + h φ1(z) N(u) + 2h φ2(z) (N(b) − N(u))
 //! u_i⁺ = e^z u_i + h [f1 N(u) + 2 f2 (N(a) + N(b)) + f3 N(c)],
 //! f1 = φ1 − 3φ2 + 4φ3,  f2 = φ2 − 2φ3,  f3 = −φ2 + 4φ3
 //! ```
 //! Unlike Lawson's method it keeps the quasi-steady value `−N/λ` of the stiff component, so
 //! large `|λh|` stays accurate. On every other component, and with `λ = 0`, the formulas are
-//! classical RK4.
+//! classical RK4 (bit for bit: the coefficients of `N(u)` in `b_i` and `c_i` are then exactly 0).
+//!
+//! The stages `b_i`, `c_i` are Krogstad's (2005); Cox and Matthews' (2002),
+//! `b_i = e^{z/2} u_i + (h/2) φ1(z/2) N(a)`, `c_i = e^{z/2} a_i + (h/2) φ1(z/2) (2 N(b) − N(u))`,
+//! lose more order where `λh` is not small (Hochbruck & Ostermann, 2005: down to two against
+//! three): at `λh ≈ −4.2` (2.5 ms steps) the position of a force that changes within the step
+//! was off by 8 times more, and `memory_1s`'s `pid` missed the halving rule of MODEL.md §5
+//! (+2.2 % against −0.6 %; README "Numerical notes"). Same evaluations, same weights.
 //!
 //! Fourth order holds where the right-hand side is smooth. With the article's pure (17)
 //! (`laminar_ratio = 1`) it is not where a pouch reaches or crosses its regulator pressure (the
@@ -61,6 +68,12 @@ pub struct Exponential<T = f64> {
     w1: T,
     w2: T,
     w3: T,
+    /// `b_i`'s coefficients of `N(u)` and `N(a)`: `(h/2) φ1(z/2) − h φ2(z/2)`, `h φ2(z/2)`.
+    b_u: T,
+    b_a: T,
+    /// `c_i`'s coefficients of `N(u)` and `N(b)`: `h φ1(z) − 2h φ2(z)`, `2h φ2(z)`.
+    c_u: T,
+    c_b: T,
 }
 
 /// Slots of the per-thread memo of [`Exponential::new`] (direct-mapped on the bits of λ and h).
@@ -92,17 +105,22 @@ impl Exponential {
     /// [`Self::new`] without the memo.
     fn compute(lambda: f64, h: f64) -> Self {
         let z = lambda * h;
-        let (q1, _, _) = phi123(0.5 * z);
+        let (q1, q2, _) = phi123(0.5 * z);
         let (p1, p2, p3) = phi123(z);
+        let g_half = 0.5 * h * q1;
         Self {
             lambda,
             h,
             e_half: (0.5 * z).exp(),
-            g_half: 0.5 * h * q1,
+            g_half,
             e_full: z.exp(),
             w1: h * (p1 - 3.0 * p2 + 4.0 * p3),
             w2: h * (p2 - 2.0 * p3),
             w3: h * (-p2 + 4.0 * p3),
+            b_u: g_half - h * q2,
+            b_a: h * q2,
+            c_u: h * p1 - 2.0 * h * p2,
+            c_b: 2.0 * h * p2,
         }
     }
 
@@ -128,6 +146,10 @@ impl<T: Real> Exponential<T> {
             w1: g(|c| c.w1),
             w2: g(|c| c.w2),
             w3: g(|c| c.w3),
+            b_u: g(|c| c.b_u),
+            b_a: g(|c| c.b_a),
+            c_u: g(|c| c.c_u),
+            c_b: g(|c| c.c_b),
         }
     }
 }
@@ -193,7 +215,7 @@ pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
     for j in 0..N {
         b[j] = y[j] + hh_t * na[j];
     }
-    b[i] = coef.e_half * y[i] + coef.g_half * na[i];
+    b[i] = coef.e_half * y[i] + coef.b_u * nu[i] + coef.b_a * na[i];
 
     let mut nb = f.rates(t + hh, &b);
     nb[i] = nb[i] - lam * b[i];
@@ -201,7 +223,7 @@ pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
     for j in 0..N {
         c[j] = y[j] + h_t * nb[j];
     }
-    c[i] = coef.e_half * a[i] + coef.g_half * (two * nb[i] - nu[i]);
+    c[i] = coef.e_full * y[i] + coef.c_u * nu[i] + coef.c_b * nb[i];
 
     let mut nc = f.rates(t + h, &c);
     nc[i] = nc[i] - lam * c[i];
@@ -285,7 +307,8 @@ mod tests {
                     let c = Exponential::new(lambda, h);
                     let bits = |e: &Exponential| {
                         [
-                            e.lambda, e.h, e.e_half, e.g_half, e.e_full, e.w1, e.w2, e.w3,
+                            e.lambda, e.h, e.e_half, e.g_half, e.e_full, e.w1, e.w2, e.w3, e.b_u,
+                            e.b_a, e.c_u, e.c_b,
                         ]
                         .map(f64::to_bits)
                     };
@@ -318,5 +341,44 @@ mod tests {
         let classical = solve(false, h, 0.5)[0];
         assert!(((etd - exact(0.5)) / exact(0.5)).abs() < 1e-4, "{etd}");
         assert!(!classical.is_finite() || classical.abs() > 1e3 * exact(0.5).abs());
+    }
+
+    /// `x' = v`, `v' = −a v + e^{−t/τ}` from the quasi-steady `v(0) = 1/a`: the position under a
+    /// force that changes within a step, as a pressure transient does (τ = 10 ms).
+    fn transient_error(h: f64) -> f64 {
+        let (a, tau, t_end) = (1667.0f64, 0.01f64, 0.02);
+        let mut f = move |t: f64, y: &[f64; 2]| [y[1], -a * y[1] + (-t / tau).exp()];
+        let coef = Exponential::new(-a, h);
+        let mut y = [0.0, 1.0 / a];
+        let n = (t_end / h).round() as usize;
+        for k in 0..n {
+            y = rk4_step::<f64, 2, 1>(&mut f, k as f64 * h, &y, &coef);
+        }
+        // v = A e^{−t/τ} + B e^{−a t}, A = 1/(a − 1/τ), B = v(0) − A.
+        let amp = 1.0 / (a - 1.0 / tau);
+        let b = 1.0 / a - amp;
+        let x = amp * tau * (1.0 - (-t_end / tau).exp()) + b / a * (1.0 - (-a * t_end).exp());
+        (y[0] - x) / x
+    }
+
+    #[test]
+    fn krogstads_stages_keep_the_position_under_a_changing_force() {
+        // Cox–Matthews' stages: 7.9e-4, 6.4e-3, 3.3e-2 at 1.25, 2.5, 5 ms; Krogstad's:
+        // −8.1e-5, −8.3e-4, −6.1e-3 (README "Numerical notes").
+        let errors = [1.25e-3, 2.5e-3, 5e-3].map(transient_error);
+        assert!(errors[0].abs() < 1.5e-4, "{errors:?}");
+        assert!(errors[1].abs() < 1.5e-3, "{errors:?}");
+        assert!(errors[2].abs() < 1e-2, "{errors:?}");
+    }
+
+    #[test]
+    fn without_a_mode_the_stages_are_classical_rk4s_bit_for_bit() {
+        // `b_i = y + 0·N(u) + (h/2) N(a)`, `c_i = y + 0·N(u) + h N(b)`: Cox–Matthews' stages
+        // with λ = 0, to the bit, so that steps without an exact mode did not change.
+        for h in [1e-3, 2.5e-3, 1e-3 / 3.0, 0.1] {
+            let c = Exponential::none(h);
+            assert_eq!((c.b_u, c.c_u), (0.0, 0.0), "h {h}");
+            assert_eq!((c.b_a, c.c_b, c.e_full), (c.g_half, h, 1.0), "h {h}");
+        }
     }
 }

@@ -13,8 +13,10 @@
 //! the period, 10/3 ms, was measured on every digital run of the bundled studies and does not
 //! keep the rule: the mean RMSE of `memory_1s`'s `pid` (200 samples of noise and random
 //! disturbance) moves by +4.8 % against 5/3 ms, `rig_noise`'s `nested` by +0.5 %; 5 ms moves
-//! `rig_noise`'s `nested` by +1.4 % against 2.5 ms. (2.5 ms itself moves `memory_1s`'s `pid` by
-//! +2.0 %: a pid regulating at one encoder step, README "Numerical notes".) A narrower laminar
+//! `rig_noise`'s `nested` by +1.4 % against 2.5 ms. (Those are Cox–Matthews' stages, with which
+//! 2.5 ms itself moved `memory_1s`'s `pid` by +2.0 %; with Krogstad's,
+//! [`crate::numeric::integrator`], it moves −0.5 % at 2.5 ms and −1.8 % at 10/3 ms: README
+//! "Numerical notes".) A narrower laminar
 //! region (`0.999 < b_lam < 1`) is steeper and falls back to the pure law's step; a wider one
 //! keeps [`LAMINAR_STEP`].
 //!
