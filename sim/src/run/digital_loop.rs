@@ -14,89 +14,26 @@
 //! clamps and the DAC are left out (quantizers have zero slope almost everywhere, which would
 //! hide the feedback).
 
+mod update;
+
 use std::collections::VecDeque;
 
-use crate::random::rng::{SeededRng, seeded};
-use rand_distr::{Distribution, StandardNormal};
+use update::{Sensors, update_lanes};
+
+use crate::random::rng::seeded;
 
 use crate::controller::observer::ObserverDiscretization;
 use crate::controller::{AnyController, ControllerState, Measurement};
 use crate::model::flow::InverseOfRatio;
 use crate::model::plant::{P1, P2, V, X};
-use crate::model::units::{m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
-use crate::numeric::lanes::{F4, LANES, Lanes, Real};
+use crate::model::units::mbar_gauge_to_pa;
+use crate::numeric::lanes::{F4, LANES, Lanes};
 use crate::numeric::stepper::{LanePlant, Lockstep, R1, R2, STATE_LEN, StepFailure, Stepper};
 use crate::run::closed_loop::{
     Actuation, Recorder, RunOutcome, Sample, Scenario, actuation, initial_state,
 };
-use crate::run::digital::{Converter, DigitalSettings, quantize};
+use crate::run::digital::{Converter, DigitalSettings};
 use crate::run::reference::RefPoint;
-
-/// The controller's view of the plant at one update: sensors with noise and quantization.
-#[derive(Debug)]
-struct Sensors {
-    position_step: f64,
-    position_noise: f64,
-    pressure: Converter,
-    pressure_noise: f64,
-    p_atm: f64,
-    rng: SeededRng,
-    exact: bool,
-}
-
-impl Sensors {
-    #[inline]
-    fn noise(&mut self, sigma: f64) -> f64 {
-        if sigma > 0.0 {
-            let z: f64 = StandardNormal.sample(&mut self.rng);
-            sigma * z
-        } else {
-            0.0
-        }
-    }
-
-    /// The noise of one reading, drawn in the order of reading: position (mm), P1, P2 (mbar);
-    /// 0 where its σ is 0 (no draw).
-    fn draws(&mut self) -> [f64; 3] {
-        let x = self.noise(self.position_noise);
-        let p1 = self.noise(self.pressure_noise);
-        let p2 = self.noise(self.pressure_noise);
-        [x, p1, p2]
-    }
-
-    /// Measured position (m) and absolute pressures (Pa) of the plant's `x`, `P1`, `P2` with
-    /// the noise `noise` ([`Self::draws`]); one run or one per lane.
-    #[inline(always)]
-    fn read<T: Real>(&self, [x, p1, p2]: [T; 3], noise: [T; 3]) -> [T; 3] {
-        let x_mm = m_to_mm(x) + noise[0];
-        let x = quantize(x_mm, self.position_step) * T::splat(1e-3);
-        [x, self.pressure(p1, noise[1]), self.pressure(p2, noise[2])]
-    }
-
-    /// A pressure sensor's reading (Pa absolute) of `p` with noise `noise` (mbar).
-    #[inline(always)]
-    fn pressure<T: Real>(&self, p: T, noise: T) -> T {
-        let p_atm = T::splat(self.p_atm);
-        let g = pa_to_mbar_gauge(p, p_atm) + noise;
-        mbar_gauge_to_pa(self.pressure.convert(g), p_atm)
-    }
-
-    /// Whether a reading draws noise ([`Self::draws`] is 0 otherwise).
-    fn noisy(&self) -> bool {
-        self.position_noise > 0.0 || self.pressure_noise > 0.0
-    }
-
-    /// Whether `other` reads as this one does (a shared [`Self::read`]).
-    fn reads_as(&self, other: &Sensors) -> bool {
-        (self.position_step, self.pressure, self.p_atm, self.exact)
-            == (
-                other.position_step,
-                other.pressure,
-                other.p_atm,
-                other.exact,
-            )
-    }
-}
 
 /// The digital loop between two updates: plant, held and pending set points, controller states
 /// and the velocity estimator's memory.
@@ -296,111 +233,6 @@ impl<'a> DigitalLoop<'a> {
             _ => t_next,
         }
     }
-}
-
-/// [`DigitalLoop::update`] of the active lanes of `loops` in one pass (every lane at the same
-/// update, sharing it: [`DigitalLoop::shares_update`]): the sensor noise drawn lane by lane
-/// from each lane's generator, the measurements, velocity estimates, law, clamps, DAC and
-/// controller states computed over the lane type (one run: `f64`), the set points queued and
-/// the samples made lane by lane. Each active lane's sample and whether a clamp acted.
-#[inline(always)]
-fn update_lanes<T: Lanes<W> + InverseOfRatio, const W: usize>(
-    loops: &mut [&mut DigitalLoop; W],
-    active: &[bool; W],
-) -> [Option<(Sample, bool)>; W] {
-    let lead = (0..W).find(|&i| active[i]).expect("an active lane");
-    let exact = loops[lead].sensors.exact;
-    let mut noise = [[0.0; 3]; W];
-    if !exact {
-        for ((n, lp), _) in noise
-            .iter_mut()
-            .zip(loops.iter_mut())
-            .zip(active)
-            .filter(|(_, a)| **a)
-        {
-            if lp.sensors.noisy() {
-                *n = lp.sensors.draws();
-            }
-        }
-    }
-    let l: &DigitalLoop = loops[lead];
-    let t = l.t();
-    let lane = |j: usize| T::from_fn(|i| loops[i].y[j]);
-    let y = [lane(X), lane(P1), lane(P2)];
-    let [x, p1, p2] = if exact {
-        y
-    } else {
-        let n = |c: usize| T::from_fn(|i| noise[i][c]);
-        l.sensors.read(y, [n(0), n(1), n(2)])
-    };
-    let mut xdot = T::from_fn(|i| loops[i].v_hat);
-    if l.x_prev.is_some() {
-        let xp = T::from_fn(|i| loops[i].x_prev.unwrap_or(0.0));
-        xdot = xdot + T::splat(l.filter) * ((x - xp) / T::splat(l.ts) - xdot);
-    }
-    let m = Measurement { x, xdot, p1, p2 };
-    let r = l.scenario.trajectory.at(t);
-    let closed = l.closed();
-    let mut flag = T::splat(0.0);
-    let mut sp = [
-        T::from_fn(|i| loops[i].rest[0]),
-        T::from_fn(|i| loops[i].rest[1]),
-    ];
-    let mut z = [
-        T::from_fn(|i| loops[i].z.f_hat),
-        T::from_fn(|i| loops[i].z.integral),
-    ];
-    let mut fd_hat = None;
-    if closed {
-        let raw = l.ctrl.raw_set_points(&m, &r, z);
-        if l.small_signal {
-            sp = raw;
-        } else {
-            (sp, flag) = l.act.output_lanes(raw);
-        }
-        fd_hat = l.ctrl.estimate(&m, z).map(T::to_array);
-        z = l.ctrl.step(&m, &r, z, flag, l.ts, l.observer);
-    }
-    let t_apply = t + l.delay;
-    let no_delay = l.delay == 0.0;
-    let clamped = T::gt_bits(flag, T::splat(0.5));
-    let (x, xdot, z, sp) = (
-        x.to_array(),
-        xdot.to_array(),
-        z.map(T::to_array),
-        sp.map(T::to_array),
-    );
-    let mut out = [None; W];
-    for (i, lp) in loops.iter_mut().enumerate().filter(|(i, _)| active[*i]) {
-        lp.x_prev = Some(x[i]);
-        lp.v_hat = xdot[i];
-        if closed {
-            lp.z = ControllerState {
-                f_hat: z[0][i],
-                integral: z[1][i],
-            };
-        }
-        let set_points = [sp[0][i], sp[1][i]];
-        if no_delay && lp.pending.is_empty() {
-            // What `apply_pending` would do at the interval's start, `t_now = t`.
-            lp.applied = set_points;
-        } else {
-            lp.pending.push_back((t_apply, set_points));
-        }
-        let sample = Sample {
-            t,
-            x: lp.y[X],
-            xdot: lp.y[V],
-            xd: r.x,
-            p1: lp.y[P1],
-            p2: lp.y[P2],
-            p1_cmd: set_points[0],
-            p2_cmd: set_points[1],
-            fd_hat: fd_hat.map(|f| f[i]),
-        };
-        out[i] = Some((sample, clamped >> i & 1 == 1));
-    }
-    out
 }
 
 /// Runs `s` in digital time, calling `on_sample` at every update.
