@@ -260,7 +260,7 @@ impl OscillationDetector {
     }
 
     /// Adds the sample at `t`: error (mm) and differential command (mbar).
-    #[inline]
+    #[inline(always)]
     pub fn push(&mut self, t: f64, e_mm: f64, u_mbar: f64) {
         if t < self.warm_up - 1e-9 {
             return;

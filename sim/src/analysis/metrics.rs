@@ -115,7 +115,7 @@ impl MetricsAccumulator {
     }
 
     /// [`Self::push`] with the reference `xd_mm` at the sample.
-    #[inline]
+    #[inline(always)]
     pub fn push_with_reference(
         &mut self,
         e_mm: f64,

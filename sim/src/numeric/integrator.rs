@@ -201,6 +201,9 @@ pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
     let (h_t, hh_t) = (T::splat(h), T::splat(hh));
     let two = T::splat(2.0);
 
+    // The weighted sum `N(u) + 2 N(a) + 2 N(b) + N(c)` of the other components accumulates as
+    // the stages come, in the order of that sum (the same roundings), so that `N(a)` and `N(b)`
+    // need not stay live to the end (fewer spilled vectors in the lanes' loops).
     let mut nu = first;
     nu[i] = nu[i] - lam * y[i];
     let mut a = *y;
@@ -208,32 +211,36 @@ pub fn rk4_step_from<T: Real, const N: usize, const I: usize>(
         a[j] = y[j] + hh_t * nu[j];
     }
     a[i] = coef.e_half * y[i] + coef.g_half * nu[i];
+    let mut sum = nu;
 
     let mut na = f.rates(t + hh, &a);
     na[i] = na[i] - lam * a[i];
     let mut b = *y;
     for j in 0..N {
         b[j] = y[j] + hh_t * na[j];
+        sum[j] = sum[j] + two * na[j];
     }
     b[i] = coef.e_half * y[i] + coef.b_u * nu[i] + coef.b_a * na[i];
+    let na_i = na[i];
 
     let mut nb = f.rates(t + hh, &b);
     nb[i] = nb[i] - lam * b[i];
     let mut c = *y;
     for j in 0..N {
         c[j] = y[j] + h_t * nb[j];
+        sum[j] = sum[j] + two * nb[j];
     }
     c[i] = coef.e_full * y[i] + coef.c_u * nu[i] + coef.c_b * nb[i];
+    let (nu_i, nab_i) = (nu[i], na_i + nb[i]);
 
     let mut nc = f.rates(t + h, &c);
     nc[i] = nc[i] - lam * c[i];
     let mut out = *y;
     let sixth = T::splat(h / 6.0);
     for j in 0..N {
-        out[j] = y[j] + sixth * (nu[j] + two * na[j] + two * nb[j] + nc[j]);
+        out[j] = y[j] + sixth * (sum[j] + nc[j]);
     }
-    out[i] =
-        coef.e_full * y[i] + coef.w1 * nu[i] + two * coef.w2 * (na[i] + nb[i]) + coef.w3 * nc[i];
+    out[i] = coef.e_full * y[i] + coef.w1 * nu_i + two * coef.w2 * nab_i + coef.w3 * nc[i];
     out
 }
 

@@ -265,16 +265,36 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         t1: f64,
         contact_fails: bool,
     ) -> [Option<StepFailure>; W] {
-        let sp = [T::from_fn(|i| sp[i][0]), T::from_fn(|i| sp[i][1])];
         if self.regulator_tau > 0.0 {
             // The regulators' outputs are states: the whole state's steps.
+            let sp = [T::from_fn(|i| sp[i][0]), T::from_fn(|i| sp[i][1])];
             let mut held = Held(sp);
             return self.advance_with(ys, active, t0, t1, &mut held, true, contact_fails, None);
         }
         T::vectorized(
             #[inline(always)]
-            || self.held_interval(ys, sp, active, t0, t1, contact_fails),
+            || self.advance_held_vectorized(ys, sp, active, t0, t1, contact_fails),
         )
+    }
+
+    /// [`Self::advance_held`] for code already compiled for the lanes' instructions (inside
+    /// [`Lanes::vectorized`]), into which it inlines.
+    #[inline(always)]
+    pub(crate) fn advance_held_vectorized(
+        &mut self,
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        sp: &[[f64; 2]; W],
+        active: &mut [bool; W],
+        t0: f64,
+        t1: f64,
+        contact_fails: bool,
+    ) -> [Option<StepFailure>; W] {
+        let sp = [T::from_fn(|i| sp[i][0]), T::from_fn(|i| sp[i][1])];
+        if self.regulator_tau > 0.0 {
+            let mut held = Held(sp);
+            return self.advance_with(ys, active, t0, t1, &mut held, true, contact_fails, None);
+        }
+        self.held_interval(ys, sp, active, t0, t1, contact_fails)
     }
 
     /// [`Self::advance_held`] without a regulator lag: the plant's four states alone.

@@ -306,7 +306,7 @@ impl Recorder {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub(crate) fn push(&mut self, s: &Sample, clamped: bool) {
         let e_mm = m_to_mm(s.xd - s.x);
         self.acc.push_with_reference(

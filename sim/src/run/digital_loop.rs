@@ -20,6 +20,7 @@ use std::collections::VecDeque;
 
 use update::{Sensors, update_lanes};
 
+use crate::random::normals::Normals;
 use crate::random::rng::seeded;
 
 use crate::controller::observer::ObserverDiscretization;
@@ -94,7 +95,7 @@ impl<'a> DigitalLoop<'a> {
                 pressure: Converter::new(d.pressure_bits, d.pressure_range),
                 pressure_noise: d.pressure_noise,
                 p_atm,
-                rng: seeded(s.seed),
+                normals: Normals::new(seeded(s.seed)),
                 exact: small_signal,
             },
             small_signal,
@@ -294,36 +295,43 @@ fn run_digital<T: Lanes<W> + InverseOfRatio, const W: usize>(
     // Every active lane is at the same update; `lead` is one of them.
     // Lanes that share their update (in a study's batches, always) make it in one pass.
     let shared = loops.iter().all(|lp| lp.shares_update(&loops[0]));
-    while let Some(lead) = (0..W).find(|&i| active[i]) {
-        let closed = loops[lead].closed();
-        let updates = if shared {
-            T::vectorized(
-                #[inline(always)]
-                || update_lanes::<T, W>(&mut loops.each_mut(), &active),
-            )
-        } else {
-            std::array::from_fn(|i| active[i].then(|| loops[i].update()))
-        };
-        for (i, update) in updates.iter().enumerate() {
-            let Some((sample, clamped)) = update else {
-                continue;
-            };
-            on_sample(i, sample);
-            if closed {
-                recorders[i].push(sample, *clamped);
+    // The whole loop compiled for the lanes' instructions (AVX2 with `F4`), so that the
+    // update, the steps and the recorders inline into one another instead of each interval
+    // calling into two vectorized functions.
+    T::vectorized(
+        #[inline(always)]
+        || {
+            while let Some(lead) = (0..W).find(|&i| active[i]) {
+                let closed = loops[lead].closed();
+                let updates = if shared {
+                    update_lanes::<T, W>(&mut loops.each_mut(), &active)
+                } else {
+                    std::array::from_fn(|i| active[i].then(|| loops[i].update()))
+                };
+                for (i, update) in updates.iter().enumerate() {
+                    let Some((sample, clamped)) = update else {
+                        continue;
+                    };
+                    on_sample(i, sample);
+                    if closed {
+                        recorders[i].push(sample, *clamped);
+                    }
+                }
+                if loops[lead].k == n {
+                    break;
+                }
+                let t = loops[lead].t();
+                let failures =
+                    integrate_lanes(&mut loops.each_mut(), &mut stepper, &mut active, closed);
+                for (i, f) in failures.into_iter().enumerate() {
+                    if let Some(f) = f {
+                        outcomes[i] =
+                            Some(recorders[i].outcome(Some(f.time()), t, stepper.counters(i)));
+                    }
+                }
             }
-        }
-        if loops[lead].k == n {
-            break;
-        }
-        let t = loops[lead].t();
-        let failures = integrate_lanes(&mut loops.each_mut(), &mut stepper, &mut active, closed);
-        for (i, f) in failures.into_iter().enumerate() {
-            if let Some(f) = f {
-                outcomes[i] = Some(recorders[i].outcome(Some(f.time()), t, stepper.counters(i)));
-            }
-        }
-    }
+        },
+    );
     for i in (0..W).filter(|&i| active[i]) {
         outcomes[i] = Some(recorders[i].outcome(None, n as f64 * d.ts, stepper.counters(i)));
     }
@@ -331,7 +339,9 @@ fn run_digital<T: Lanes<W> + InverseOfRatio, const W: usize>(
 }
 
 /// [`DigitalLoop::integrate`] of the active lanes at once (every lane at the same update,
-/// with set points arriving at the same times); returns each lane's failure.
+/// with set points arriving at the same times); returns each lane's failure. Called inside
+/// [`Lanes::vectorized`].
+#[inline(always)]
 fn integrate_lanes<T: Lanes<W>, const W: usize>(
     loops: &mut [&mut DigitalLoop; W],
     stepper: &mut Lockstep<T, W>,
@@ -350,7 +360,8 @@ fn integrate_lanes<T: Lanes<W>, const W: usize>(
         let t_stop = loops[lead].interval_end(t_next);
         let sp = loops.each_ref().map(|lp| lp.applied);
         let mut ys = loops.each_mut().map(|lp| &mut lp.y);
-        let failed = stepper.advance_held(&mut ys, &sp, active, t_now, t_stop, contact_fails);
+        let failed =
+            stepper.advance_held_vectorized(&mut ys, &sp, active, t_now, t_stop, contact_fails);
         for (slot, f) in failures.iter_mut().zip(failed) {
             if f.is_some() {
                 *slot = f;

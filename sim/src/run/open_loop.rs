@@ -194,31 +194,38 @@ impl<M: Fn(f64) -> usize> OpenLoop<'_, M> {
         let mut outs: [Vec<[f64; 4]>; W] =
             std::array::from_fn(|_| Vec::with_capacity(self.sample_times.len()));
         let intervals = HeldIntervals::new(self.t0, self.initial, self.schedule, self.sample_times);
-        for iv in intervals {
-            stepper.set_min_substeps((self.min_substeps)(iv.from));
-            let mut lanes = ys.each_mut();
-            let failures = stepper.advance_held(
-                &mut lanes,
-                &[iv.set_points; W],
-                &mut active,
-                iv.from,
-                iv.to,
-                false,
-            );
-            for (slot, f) in failed.iter_mut().zip(failures) {
-                if let Some(f) = f {
-                    *slot = Some(f.time());
+        // The whole loop compiled for the lanes' instructions (AVX2 with `F4`): the steps inline
+        // into it instead of each interval calling into a vectorized function.
+        T::vectorized(
+            #[inline(always)]
+            || {
+                for iv in intervals {
+                    stepper.set_min_substeps((self.min_substeps)(iv.from));
+                    let mut lanes = ys.each_mut();
+                    let failures = stepper.advance_held_vectorized(
+                        &mut lanes,
+                        &[iv.set_points; W],
+                        &mut active,
+                        iv.from,
+                        iv.to,
+                        false,
+                    );
+                    for (slot, f) in failed.iter_mut().zip(failures) {
+                        if let Some(f) = f {
+                            *slot = Some(f.time());
+                        }
+                    }
+                    if iv.at_sample {
+                        for i in (0..W).filter(|&i| active[i]) {
+                            outs[i].push([ys[i][X], ys[i][V], ys[i][P1], ys[i][P2]]);
+                        }
+                    }
+                    if !active.iter().any(|&a| a) {
+                        break;
+                    }
                 }
-            }
-            if iv.at_sample {
-                for i in (0..W).filter(|&i| active[i]) {
-                    outs[i].push([ys[i][X], ys[i][V], ys[i][P1], ys[i][P2]]);
-                }
-            }
-            if !active.iter().any(|&a| a) {
-                break;
-            }
-        }
+            },
+        );
         let mut outs = outs.into_iter();
         Some(std::array::from_fn(|i| {
             let out = outs.next().expect("W results");

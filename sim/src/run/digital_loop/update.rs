@@ -4,15 +4,13 @@
 //! `F̂`, the clamps and the DAC, and one step of `T_s` of the controller's states; then each
 //! lane's set points queued behind the latency and its sample.
 
-use rand_distr::{Distribution, StandardNormal};
-
 use super::DigitalLoop;
 use crate::controller::{ControllerState, Measurement};
 use crate::model::flow::InverseOfRatio;
 use crate::model::plant::{P1, P2, V, X};
 use crate::model::units::{m_to_mm, mbar_gauge_to_pa, pa_to_mbar_gauge};
 use crate::numeric::lanes::{Lanes, Real};
-use crate::random::rng::SeededRng;
+use crate::random::normals::Normals;
 use crate::run::closed_loop::Sample;
 use crate::run::digital::{Converter, quantize};
 use crate::run::reference::RefPoint;
@@ -25,7 +23,8 @@ pub(super) struct Sensors {
     pub(super) pressure: Converter,
     pub(super) pressure_noise: f64,
     pub(super) p_atm: f64,
-    pub(super) rng: SeededRng,
+    /// The noise's standard normal draws, from the run's seed.
+    pub(super) normals: Normals,
     pub(super) exact: bool,
 }
 
@@ -33,8 +32,7 @@ impl Sensors {
     #[inline]
     fn noise(&mut self, sigma: f64) -> f64 {
         if sigma > 0.0 {
-            let z: f64 = StandardNormal.sample(&mut self.rng);
-            sigma * z
+            sigma * self.normals.draw()
         } else {
             0.0
         }
