@@ -93,6 +93,15 @@ pub struct Metrics {
     pub samples: usize,
 }
 
+/// `m = max(m, v)` for an `m` that is never NaN, as `f64::max` gives it (a NaN `v` leaves `m`),
+/// in one comparison: `f64::max` must also handle a NaN `m` (three instructions, not one).
+#[inline(always)]
+fn raise(m: &mut f64, v: f64) {
+    if v > *m {
+        *m = v;
+    }
+}
+
 /// Running sums for [`Metrics`]; keeps no time series.
 #[derive(Debug, Clone, Default)]
 pub struct MetricsAccumulator {
@@ -133,9 +142,9 @@ impl MetricsAccumulator {
         self.n += 1;
         self.sum_abs += e_mm.abs();
         self.sum_sq += e_mm * e_mm;
-        self.max_abs = self.max_abs.max(e_mm.abs());
-        self.peak_p1 = self.peak_p1.max(p1_mbar);
-        self.peak_p2 = self.peak_p2.max(p2_mbar);
+        raise(&mut self.max_abs, e_mm.abs());
+        raise(&mut self.peak_p1, p1_mbar);
+        raise(&mut self.peak_p2, p2_mbar);
         if clamped {
             self.clamp_time += dt;
         }
@@ -161,6 +170,28 @@ impl MetricsAccumulator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `raise` is `f64::max` for every `m` that is not NaN, NaN and infinite `v` included.
+    #[test]
+    fn raise_is_max_where_the_running_value_is_not_nan() {
+        let values = [
+            f64::NEG_INFINITY,
+            -2.5,
+            -0.0,
+            0.0,
+            1e-300,
+            3.0,
+            f64::INFINITY,
+            f64::NAN,
+        ];
+        for m in values.iter().copied().filter(|m| !m.is_nan()) {
+            for v in values {
+                let mut r = m;
+                raise(&mut r, v);
+                assert_eq!(r, m.max(v), "max({m}, {v})");
+            }
+        }
+    }
 
     #[test]
     fn hand_computed_statistics() {
