@@ -6,7 +6,9 @@
 //! pure (17) (`laminar_ratio = 1`) the flow is `∝ √(P_up − P)` there, the solution is not
 //! smooth and every fixed-step method loses its order: the 1 % halving rule holds at
 //! [`PURE_LAW_STEP`] = 1 ms and fails beyond (measured with `examples/accuracy`, see the
-//! README's "Numerical notes"). With the default laminar branch (`laminar_ratio = 0.999`) the
+//! README's "Numerical notes"; with Krogstad's stages 1.25 ms keeps it on the bundled studies'
+//! nominal and noisy runs but not on three `ok` corner cells of `gain_limits`, +4.4 % the
+//! worst, which 1 ms keeps). With the default laminar branch (`laminar_ratio = 0.999`) the
 //! flow is linear within `(1 − b_lam) P ≈ 1.2 mbar` of the regulator pressure, with time
 //! constant `V (1 − b_lam) / (γ R_s T0 ρ0 C k_lam) ≈ 4 ms` at mid-stroke, and the step is
 //! [`LAMINAR_STEP`] = 2.5 ms, four per 10 ms control period. The next longer step that divides

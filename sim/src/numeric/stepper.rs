@@ -265,12 +265,6 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         t1: f64,
         contact_fails: bool,
     ) -> [Option<StepFailure>; W] {
-        if self.regulator_tau > 0.0 {
-            // The regulators' outputs are states: the whole state's steps.
-            let sp = [T::from_fn(|i| sp[i][0]), T::from_fn(|i| sp[i][1])];
-            let mut held = Held(sp);
-            return self.advance_with(ys, active, t0, t1, &mut held, true, contact_fails, None);
-        }
         T::vectorized(
             #[inline(always)]
             || self.advance_held_vectorized(ys, sp, active, t0, t1, contact_fails),
@@ -291,6 +285,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     ) -> [Option<StepFailure>; W] {
         let sp = [T::from_fn(|i| sp[i][0]), T::from_fn(|i| sp[i][1])];
         if self.regulator_tau > 0.0 {
+            // The regulators' outputs are states: the whole state's steps.
             let mut held = Held(sp);
             return self.advance_with(ys, active, t0, t1, &mut held, true, contact_fails, None);
         }
