@@ -1,7 +1,11 @@
 //! `F_d(t)` of the lanes of a [`super::Lockstep`] (MODEL.md §2 **\[choice\]**, §6), evaluated as
-//! [`Disturbance::at`] does, with two memories that change no result:
+//! [`Disturbance::at`] does, with three memories that change no result:
 //!
 //! - the last time asked for and its value (a step's end is the next step's start);
+//! - for `random`, the knots of the segment last asked for, every lane's in a vector: the
+//!   value `k_i (1 − w) + k_{i+1} w` is then two products and a sum for all lanes (the same
+//!   operations lane by lane), and the knots are loaded once per segment (0.5 s in the studies,
+//!   200 steps);
 //! - for the article's `paper_log`, `−0.2 ln(0.1 (1 + t))`, whose logarithm is most of a digital
 //!   step's cost but its right-hand sides (measured: 10 % of a run's instructions), the values
 //!   of the previous run on this thread, in the order they were asked for: runs of a study
@@ -42,9 +46,12 @@ pub(super) struct LaneDisturbance<'a, T, const W: usize> {
     last: (f64, T),
     /// Whether the lanes share `paper_log` (the replay's case).
     replayed: bool,
-    /// Each lane's `random` knots when every lane has its own with the same spacing (a
-    /// study's samples): the knot index and weight are then the same for all lanes.
+    /// Each lane's `random` knots when they have the same spacing and count (a study's
+    /// samples, or one run): the knot index and weight are then the same for all lanes.
     random: Option<(f64, [&'a [f64]; W])>,
+    /// The knot segment of the last `random` value: its first knot's index and both knots of
+    /// every lane (a step is ~200 times shorter than a segment: loaded once per segment).
+    segment: (usize, T, T),
     /// The previous run's values, and the position in them of the next time expected.
     replay: Values,
     position: usize,
@@ -70,9 +77,14 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
             Disturbance::Random { spacing, .. } => Some(spacing.to_bits()),
             _ => None,
         };
-        let random = (!shared
-            && spacing(of[0]).is_some()
-            && of.iter().all(|d| spacing(d) == spacing(of[0])))
+        let knot_count = |d: &Disturbance| match d {
+            Disturbance::Random { knots, .. } => knots.len(),
+            _ => 0,
+        };
+        let random = (spacing(of[0]).is_some()
+            && knot_count(of[0]) >= 2
+            && of.iter().all(|d| spacing(d) == spacing(of[0]))
+            && of.iter().all(|d| knot_count(d) == knot_count(of[0])))
         .then(|| {
             let knots = of.map(|d| match d {
                 Disturbance::Random { knots, .. } => knots.as_slice(),
@@ -86,6 +98,7 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
             last: (f64::NAN, T::splat(0.0)),
             replayed,
             random,
+            segment: (usize::MAX, T::splat(0.0), T::splat(0.0)),
             replay,
             position: 0,
             record,
@@ -100,18 +113,23 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
         }
         let v = if self.replayed {
             T::splat(self.replayed_at(t))
+        } else if let Some((spacing, knots)) = &self.random {
+            // `Disturbance::at`'s interpolation, lane by lane the same operations, its index and
+            // weight found once for all lanes.
+            let u = (t / spacing).max(0.0);
+            let i = (u.floor() as usize).min(knots[0].len() - 2);
+            if self.segment.0 != i {
+                self.segment = (
+                    i,
+                    T::from_fn(|l| knots[l][i]),
+                    T::from_fn(|l| knots[l][i + 1]),
+                );
+            }
+            let w = (u - i as f64).min(1.0);
+            let (_, k0, k1) = self.segment;
+            k0 * T::splat(1.0 - w) + k1 * T::splat(w)
         } else if self.shared {
             T::splat(self.of[0].at(t))
-        } else if let Some((spacing, knots)) = &self.random {
-            // `Disturbance::at`'s interpolation, its index found once for all lanes.
-            let u = (t / spacing).max(0.0);
-            let knot = u.floor() as usize;
-            T::from_fn(|l| {
-                let k = knots[l];
-                let i = knot.min(k.len() - 2);
-                let w = (u - i as f64).min(1.0);
-                k[i] * (1.0 - w) + k[i + 1] * w
-            })
         } else {
             T::from_fn(|i| self.of[i].at(t))
         };
@@ -165,6 +183,35 @@ impl<T, const W: usize> Drop for LaneDisturbance<'_, T, W> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Each lane's `random` disturbance, four lanes at once, is `Disturbance::at`'s bit for bit:
+    /// with knots of the same count (one segment load for all lanes), with counts that differ
+    /// (lane by lane), at times that go back and cross knots.
+    #[test]
+    fn random_lanes_are_each_lanes_own_values() {
+        use crate::numeric::lanes::Portable4;
+        let same: Vec<Disturbance> = (0..4)
+            .map(|k| Disturbance::random(0.2, 0.2, 0.5, 22.0, 11 + k))
+            .collect();
+        let mixed: Vec<Disturbance> = (0..4)
+            .map(|k| Disturbance::random(0.2, 0.2, 0.5, 20.0 + k as f64, 11 + k))
+            .collect();
+        let mut times: Vec<f64> = (0..9000).map(|i| f64::from(i) * 2.5e-3).collect();
+        times.extend([0.4999, 0.5, 0.5001, 3.2, 0.1, 21.99, 22.0, 22.7, 30.0, -1.0]);
+        let one = vec![same[1].clone(); 4];
+        for (of, shared_segment) in [(&same, true), (&mixed, false), (&one, true)] {
+            let mut lanes = LaneDisturbance::<Portable4, 4>::new(std::array::from_fn(|i| &of[i]));
+            assert_eq!(lanes.random.is_some(), shared_segment);
+            let mut alone = LaneDisturbance::<f64, 1>::new([&of[2]]);
+            for &t in &times {
+                let v = lanes.at(t).to_array();
+                for (l, d) in of.iter().enumerate() {
+                    assert_eq!(v[l].to_bits(), d.at(t).to_bits(), "lane {l}, t {t}");
+                }
+                assert_eq!(alone.at(t).to_bits(), of[2].at(t).to_bits(), "alone, t {t}");
+            }
+        }
+    }
 
     /// Run after run on one thread, with grids that part and meet again: every value is
     /// `Disturbance::at`'s, bit for bit, and the replay serves the times that repeat.
