@@ -49,9 +49,11 @@ pub(super) struct LaneDisturbance<'a, T, const W: usize> {
     /// Each lane's `random` knots when they have the same spacing and count (a study's
     /// samples, or one run): the knot index and weight are then the same for all lanes.
     random: Option<(f64, [&'a [f64]; W])>,
-    /// The knot segment of the last `random` value: its first knot's index and both knots of
-    /// every lane (a step is ~200 times shorter than a segment: loaded once per segment).
-    segment: (usize, T, T),
+    /// The knot segment of the last `random` value: the range of `t / Δ` it serves (its first
+    /// knot's index as `f64`, and the next index, or ∞ for the last segment) and both knots of
+    /// every lane (a step is ~200 times shorter than a segment: found and loaded once per
+    /// segment).
+    segment: (f64, f64, T, T),
     /// The previous run's values, and the position in them of the next time expected.
     replay: Values,
     position: usize,
@@ -98,7 +100,7 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
             last: (f64::NAN, T::splat(0.0)),
             replayed,
             random,
-            segment: (usize::MAX, T::splat(0.0), T::splat(0.0)),
+            segment: (f64::NAN, f64::NAN, T::splat(0.0), T::splat(0.0)),
             replay,
             position: 0,
             record,
@@ -117,16 +119,24 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
             // `Disturbance::at`'s interpolation, lane by lane the same operations, its index and
             // weight found once for all lanes.
             let u = (t / spacing).max(0.0);
-            let i = (u.floor() as usize).min(knots[0].len() - 2);
-            if self.segment.0 != i {
+            // Within the segment's range, `⌊u⌋` (clamped to the last segment) is its index.
+            if !(u >= self.segment.0 && u < self.segment.1) {
+                let last = knots[0].len() - 2;
+                let i = (u.floor() as usize).min(last);
+                let next = if i == last {
+                    f64::INFINITY
+                } else {
+                    (i + 1) as f64
+                };
                 self.segment = (
-                    i,
+                    i as f64,
+                    next,
                     T::from_fn(|l| knots[l][i]),
                     T::from_fn(|l| knots[l][i + 1]),
                 );
             }
-            let w = (u - i as f64).min(1.0);
-            let (_, k0, k1) = self.segment;
+            let (first, _, k0, k1) = self.segment;
+            let w = (u - first).min(1.0);
             k0 * T::splat(1.0 - w) + k1 * T::splat(w)
         } else if self.shared {
             T::splat(self.of[0].at(t))
