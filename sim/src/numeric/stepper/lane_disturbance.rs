@@ -197,9 +197,7 @@ mod tests {
     /// Each lane's `random` disturbance, four lanes at once, is `Disturbance::at`'s bit for bit:
     /// with knots of the same count (one segment load for all lanes), with counts that differ
     /// (lane by lane), at times that go back and cross knots.
-    #[test]
-    fn random_lanes_are_each_lanes_own_values() {
-        use crate::numeric::lanes::Portable4;
+    fn random_lanes_are_each_lanes_own_values<T: Lanes<4>>() {
         let same: Vec<Disturbance> = (0..4)
             .map(|k| Disturbance::random(0.2, 0.2, 0.5, 22.0, 11 + k))
             .collect();
@@ -210,7 +208,7 @@ mod tests {
         times.extend([0.4999, 0.5, 0.5001, 3.2, 0.1, 21.99, 22.0, 22.7, 30.0, -1.0]);
         let one = vec![same[1].clone(); 4];
         for (of, shared_segment) in [(&same, true), (&mixed, false), (&one, true)] {
-            let mut lanes = LaneDisturbance::<Portable4, 4>::new(std::array::from_fn(|i| &of[i]));
+            let mut lanes = LaneDisturbance::<T, 4>::new(std::array::from_fn(|i| &of[i]));
             assert_eq!(lanes.random.is_some(), shared_segment);
             let mut alone = LaneDisturbance::<f64, 1>::new([&of[2]]);
             for &t in &times {
@@ -221,6 +219,21 @@ mod tests {
                 assert_eq!(alone.at(t).to_bits(), of[2].at(t).to_bits(), "alone, t {t}");
             }
         }
+    }
+
+    #[test]
+    fn random_lanes_are_each_lanes_own_values_on_any_cpu() {
+        random_lanes_are_each_lanes_own_values::<crate::numeric::lanes::Portable4>();
+    }
+
+    #[test]
+    #[cfg_attr(
+        not(pouch_batches),
+        ignore = "this CPU has no AVX2: the vector lanes cannot run"
+    )]
+    fn random_vector_lanes_are_each_lanes_own_values() {
+        crate::numeric::lanes::require_batches();
+        random_lanes_are_each_lanes_own_values::<crate::numeric::lanes::F4>();
     }
 
     /// Run after run on one thread, with grids that part and meet again: every value is
