@@ -37,6 +37,17 @@ thread_local! {
     static LAST_RUN: RefCell<(Values, Values)> = const { RefCell::new((Vec::new(), Vec::new())) };
 }
 
+/// The knot segment of every lane that serves `from ≤ t/Δ < to`: `from` its first knot's index
+/// (as `f64`), `to` the next index (∞ for the last segment, which also serves beyond it), `k0`
+/// and `k1` the lanes' knots at its ends.
+#[derive(Debug, Clone, Copy)]
+struct Segment<T> {
+    from: f64,
+    to: f64,
+    k0: T,
+    k1: T,
+}
+
 /// `F_d` of every lane at a time: once for all when the lanes share their disturbance.
 #[derive(Debug, Clone)]
 pub(super) struct LaneDisturbance<'a, T, const W: usize> {
@@ -49,11 +60,9 @@ pub(super) struct LaneDisturbance<'a, T, const W: usize> {
     /// Each lane's `random` knots when they have the same spacing and count (a study's
     /// samples, or one run): the knot index and weight are then the same for all lanes.
     random: Option<(f64, [&'a [f64]; W])>,
-    /// The knot segment of the last `random` value: the range of `t / Δ` it serves (its first
-    /// knot's index as `f64`, and the next index, or ∞ for the last segment) and both knots of
-    /// every lane (a step is ~200 times shorter than a segment: found and loaded once per
-    /// segment).
-    segment: (f64, f64, T, T),
+    /// The knot segment of the last `random` value (a step is ~200 times shorter than a
+    /// segment: found and loaded once per segment).
+    segment: Segment<T>,
     /// The previous run's values, and the position in them of the next time expected.
     replay: Values,
     position: usize,
@@ -100,7 +109,13 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
             last: (f64::NAN, T::splat(0.0)),
             replayed,
             random,
-            segment: (f64::NAN, f64::NAN, T::splat(0.0), T::splat(0.0)),
+            // NaN bounds serve no `t`: the first value finds its segment.
+            segment: Segment {
+                from: f64::NAN,
+                to: f64::NAN,
+                k0: T::splat(0.0),
+                k1: T::splat(0.0),
+            },
             replay,
             position: 0,
             record,
@@ -120,23 +135,22 @@ impl<'a, T: Lanes<W>, const W: usize> LaneDisturbance<'a, T, W> {
             // weight found once for all lanes.
             let u = (t / spacing).max(0.0);
             // Within the segment's range, `⌊u⌋` (clamped to the last segment) is its index.
-            if !(u >= self.segment.0 && u < self.segment.1) {
+            if !(u >= self.segment.from && u < self.segment.to) {
                 let last = knots[0].len() - 2;
                 let i = (u.floor() as usize).min(last);
-                let next = if i == last {
-                    f64::INFINITY
-                } else {
-                    (i + 1) as f64
+                self.segment = Segment {
+                    from: i as f64,
+                    to: if i == last {
+                        f64::INFINITY
+                    } else {
+                        (i + 1) as f64
+                    },
+                    k0: T::from_fn(|l| knots[l][i]),
+                    k1: T::from_fn(|l| knots[l][i + 1]),
                 };
-                self.segment = (
-                    i as f64,
-                    next,
-                    T::from_fn(|l| knots[l][i]),
-                    T::from_fn(|l| knots[l][i + 1]),
-                );
             }
-            let (first, _, k0, k1) = self.segment;
-            let w = (u - first).min(1.0);
+            let Segment { from, k0, k1, .. } = self.segment;
+            let w = (u - from).min(1.0);
             k0 * T::splat(1.0 - w) + k1 * T::splat(w)
         } else if self.shared {
             T::splat(self.of[0].at(t))
