@@ -145,8 +145,22 @@ impl Lanes<1> for f64 {
     fn to_array(self) -> [f64; 1] {
         [self]
     }
+    /// `f` compiled for AVX-512 where the CPU has it ([`alone_on_avx512`]), else as it is. A
+    /// run alone is one dependency chain; AVX-512's 32 vector registers and three-operand forms
+    /// spill less of it (measured on an AVX-512 host: a 22 s digital run alone 1.14 → 0.94 ms,
+    /// README, Performance). The same IEEE operations in either build, so the same bits (tested).
     #[inline(always)]
     fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+        #[cfg(target_arch = "x86_64")]
+        if alone_on_avx512() {
+            /// `f` compiled for AVX-512 (a closure called once is inlined into its caller).
+            #[target_feature(enable = "avx512f,avx512vl")]
+            fn avx512<R>(f: impl FnOnce() -> R) -> R {
+                f()
+            }
+            // SAFETY: `alone_on_avx512` found AVX-512F and VL on this CPU.
+            return unsafe { avx512(f) };
+        }
         f()
     }
     #[inline(always)]
@@ -220,6 +234,48 @@ pub fn require_batches() {
         available(),
         "this CPU has no AVX2: batches run alone here, and a comparison of a batch with the runs \
          alone would be vacuous (build the tests on this machine to have them ignored instead)"
+    );
+}
+
+/// Whether a run alone takes its AVX-512 build ([`Lanes::vectorized`] of `f64`): the CPU has
+/// AVX-512F and VL, and (in this crate's tests) [`alone_on_baseline`] did not ask for the other.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) fn alone_on_avx512() -> bool {
+    #[cfg(test)]
+    if BASELINE_ALONE.get() {
+        return false;
+    }
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+thread_local! {
+    static BASELINE_ALONE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// `f` with this thread's runs alone in their baseline x86-64 build, as on a CPU without
+/// AVX-512 (for the tests that hold the two builds to the same bits).
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(crate) fn alone_on_baseline<R>(f: impl FnOnce() -> R) -> R {
+    BASELINE_ALONE.set(true);
+    let r = f();
+    BASELINE_ALONE.set(false);
+    r
+}
+
+/// For the tests that compare the AVX-512 build of runs alone with the baseline one: panics,
+/// saying why, where this CPU has no AVX-512 (both would be the baseline build). They are also
+/// `#[cfg_attr(not(pouch_avx512), ignore = "…")]`, set by `build.rs` where the build machine
+/// has it.
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(crate) fn require_avx512() {
+    assert!(
+        std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl"),
+        "this CPU has no AVX-512: runs alone take the baseline build here, and comparing it with \
+         itself would be vacuous (build the tests on this machine to have them ignored instead)"
     );
 }
 

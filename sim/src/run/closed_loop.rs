@@ -366,3 +366,78 @@ pub fn simulate_continuous(
 ) -> RunOutcome {
     crate::run::continuous::run_continuous_alone(s, on_sample)
 }
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+    use crate::numeric::lanes::{alone_on_baseline, require_avx512};
+    use crate::run::disturbance::Disturbance;
+    use crate::run::open_loop::simulate_open_loop;
+
+    /// A run alone and every sample of it, as text (`{:?}` prints every bit of an `f64`).
+    fn run_alone(s: &Scenario) -> String {
+        let mut samples = Vec::new();
+        let out = simulate(s, |x| samples.push(*x));
+        format!("{out:?} {samples:?}")
+    }
+
+    /// Runs alone take the AVX-512 build of their drivers where the CPU has it
+    /// ([`crate::numeric::lanes::Lanes::vectorized`]); every outcome and sample is the baseline
+    /// build's, bit for bit: digital runs of each law with sensor noise, quantization and
+    /// `random` disturbances (`rig_noise`), with a regulator lag, one pushed to divergence,
+    /// continuous runs (`paper_sim`), and open-loop plants against a stroke end (sub-steps).
+    #[test]
+    #[cfg_attr(
+        not(pouch_avx512),
+        ignore = "this CPU has no AVX-512: runs alone take the baseline build, so the comparison would set it against itself"
+    )]
+    fn runs_alone_are_the_same_in_the_avx512_and_baseline_builds() {
+        require_avx512();
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies");
+        let study = |name: &str| crate::config::study::Study::from_path(&dir.join(name)).unwrap();
+        let (noisy, continuous) = (study("rig_noise.toml"), study("paper_sim.toml"));
+        let mut scenarios = Vec::new();
+        for c in 0..3 {
+            for k in 0..3 {
+                let mut s = noisy.scenario(c);
+                s.seed = 11 + k;
+                s.plant.mass *= 1.0 + 0.05 * k as f64;
+                match (k, &mut s.time) {
+                    (1, TimeMode::Digital(d)) => d.regulator_tau = 0.02,
+                    (2, _) => s.disturbance = Disturbance::Constant(600.0),
+                    _ => {}
+                }
+                scenarios.push(s);
+            }
+            scenarios.push(continuous.scenario(c));
+        }
+        let mut statuses = Vec::new();
+        for s in &scenarios {
+            let wide = run_alone(s);
+            assert_eq!(wide, alone_on_baseline(|| run_alone(s)));
+            statuses.push(simulate(s, |_| {}).status);
+        }
+        assert!(statuses.contains(&crate::analysis::metrics::RunStatus::Diverged));
+
+        let plant = crate::model::params::Plant::default();
+        let pa = |m| crate::model::units::mbar_gauge_to_pa(m, plant.p_atm);
+        let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.5, [pa(30.0), pa(350.0)])];
+        let times: Vec<f64> = (0..=300).map(|i| i as f64 * 0.01).collect();
+        let open = || {
+            simulate_open_loop(
+                &plant,
+                0.0,
+                [0.0, 0.0, pa(150.0), pa(150.0)],
+                &schedule,
+                &times,
+                &Disturbance::None,
+                1e-3,
+                |_| 1,
+            )
+        };
+        assert_eq!(
+            format!("{:?}", open()),
+            format!("{:?}", alone_on_baseline(open))
+        );
+    }
+}
