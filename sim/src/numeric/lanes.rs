@@ -19,6 +19,11 @@
 //! [`Lanes::vectorized`], and everything those call is `#[inline(always)]`; anywhere else each
 //! would be a function call. Elsewhere than x86-64 `F4` is the portable array.
 //!
+//! A run alone (`f64`) is compiled three times on x86-64, and [`Lanes::vectorized`] takes the
+//! widest build the CPU has (AVX-512F+VL, else AVX2, else the SSE2 baseline): the same scalar
+//! IEEE operations in each, with more registers and three-operand forms, so the same bits; a
+//! test holds every build this CPU has to the baseline's.
+//!
 //! **Tests without AVX2.** A batch then runs alone, so a test that compares a batch with the
 //! runs alone would compare a run with itself. Such tests are `#[ignore]`d with that reason
 //! where the build machine has no AVX2 (`build.rs` sets `cfg(pouch_batches)` where it has), so
@@ -145,21 +150,35 @@ impl Lanes<1> for f64 {
     fn to_array(self) -> [f64; 1] {
         [self]
     }
-    /// `f` compiled for AVX-512 where the CPU has it ([`alone_on_avx512`]), else as it is. A
-    /// run alone is one dependency chain; AVX-512's 32 vector registers and three-operand forms
-    /// spill less of it (measured on an AVX-512 host: a 22 s digital run alone 1.14 → 0.94 ms,
-    /// README, Performance). The same IEEE operations in either build, so the same bits (tested).
+    /// `f` compiled for the widest instruction set this CPU has ([`alone_build`]): AVX-512, else
+    /// AVX2, else as it is. A run alone is one dependency chain; the VEX and EVEX forms'
+    /// three operands, and AVX-512's 32 vector registers, spill less of it (measured, a 22 s
+    /// digital run alone: AVX2 −9 to −12 % on an AVX2 host, AVX-512 −14 to −19 % on an AVX-512
+    /// one; README, Performance). The same IEEE operations in every build, so the same bits
+    /// (tested).
     #[inline(always)]
     fn vectorized<R>(f: impl FnOnce() -> R) -> R {
         #[cfg(target_arch = "x86_64")]
-        if alone_on_avx512() {
-            /// `f` compiled for AVX-512 (a closure called once is inlined into its caller).
-            #[target_feature(enable = "avx512f,avx512vl")]
-            fn avx512<R>(f: impl FnOnce() -> R) -> R {
-                f()
+        match alone_build() {
+            AloneBuild::Avx512 => {
+                /// `f` compiled for AVX-512 (a closure called once is inlined into its caller).
+                #[target_feature(enable = "avx512f,avx512vl")]
+                fn avx512<R>(f: impl FnOnce() -> R) -> R {
+                    f()
+                }
+                // SAFETY: `alone_build` found AVX-512F and VL on this CPU.
+                return unsafe { avx512(f) };
             }
-            // SAFETY: `alone_on_avx512` found AVX-512F and VL on this CPU.
-            return unsafe { avx512(f) };
+            AloneBuild::Avx2 => {
+                /// `f` compiled for AVX2.
+                #[target_feature(enable = "avx2")]
+                fn avx2<R>(f: impl FnOnce() -> R) -> R {
+                    f()
+                }
+                // SAFETY: `alone_build` found AVX2 on this CPU.
+                return unsafe { avx2(f) };
+            }
+            AloneBuild::Baseline => {}
         }
         f()
     }
@@ -237,46 +256,62 @@ pub fn require_batches() {
     );
 }
 
-/// Whether a run alone takes its AVX-512 build ([`Lanes::vectorized`] of `f64`): the CPU has
-/// AVX-512F and VL, and (in this crate's tests) [`alone_on_baseline`] did not ask for the other.
+/// The instruction set a run alone is compiled for ([`Lanes::vectorized`] of `f64`).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum AloneBuild {
+    /// AVX-512F and VL.
+    Avx512,
+    /// AVX2.
+    Avx2,
+    /// The x86-64 baseline (SSE2).
+    Baseline,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl AloneBuild {
+    /// Whether this CPU can run this build.
+    pub(crate) fn supported(self) -> bool {
+        match self {
+            AloneBuild::Avx512 => {
+                std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+            }
+            AloneBuild::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            AloneBuild::Baseline => true,
+        }
+    }
+}
+
+/// The build a run alone takes: the widest this CPU supports, or (in this crate's tests) the one
+/// [`alone_in`] asks for.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-pub(crate) fn alone_on_avx512() -> bool {
+pub(crate) fn alone_build() -> AloneBuild {
     #[cfg(test)]
-    if BASELINE_ALONE.get() {
-        return false;
+    if let Some(forced) = FORCED_ALONE.get() {
+        return forced;
     }
-    std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512vl")
+    [AloneBuild::Avx512, AloneBuild::Avx2]
+        .into_iter()
+        .find(|b| b.supported())
+        .unwrap_or(AloneBuild::Baseline)
 }
 
 #[cfg(all(test, target_arch = "x86_64"))]
 thread_local! {
-    static BASELINE_ALONE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    static FORCED_ALONE: std::cell::Cell<Option<AloneBuild>> = const { std::cell::Cell::new(None) };
 }
 
-/// `f` with this thread's runs alone in their baseline x86-64 build, as on a CPU without
-/// AVX-512 (for the tests that hold the two builds to the same bits).
+/// `f` with this thread's runs alone in `build` (which this CPU must support), for the tests
+/// that hold the builds to the same bits.
 #[cfg(all(test, target_arch = "x86_64"))]
-pub(crate) fn alone_on_baseline<R>(f: impl FnOnce() -> R) -> R {
-    BASELINE_ALONE.set(true);
+pub(crate) fn alone_in<R>(build: AloneBuild, f: impl FnOnce() -> R) -> R {
+    assert!(build.supported(), "this CPU cannot run the {build:?} build");
+    FORCED_ALONE.set(Some(build));
     let r = f();
-    BASELINE_ALONE.set(false);
+    FORCED_ALONE.set(None);
     r
-}
-
-/// For the tests that compare the AVX-512 build of runs alone with the baseline one: panics,
-/// saying why, where this CPU has no AVX-512 (both would be the baseline build). They are also
-/// `#[cfg_attr(not(pouch_avx512), ignore = "…")]`, set by `build.rs` where the build machine
-/// has it.
-#[cfg(all(test, target_arch = "x86_64"))]
-pub(crate) fn require_avx512() {
-    assert!(
-        std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512vl"),
-        "this CPU has no AVX-512: runs alone take the baseline build here, and comparing it with \
-         itself would be vacuous (build the tests on this machine to have them ignored instead)"
-    );
 }
 
 /// Whether this CPU can run batches (`F4` needs AVX2-era x86-64; always true elsewhere).

@@ -370,7 +370,7 @@ pub fn simulate_continuous(
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
-    use crate::numeric::lanes::{alone_on_baseline, require_avx512};
+    use crate::numeric::lanes::{AloneBuild, alone_build, alone_in, require_batches};
     use crate::run::disturbance::Disturbance;
     use crate::run::open_loop::simulate_open_loop;
 
@@ -381,18 +381,24 @@ mod tests {
         format!("{out:?} {samples:?}")
     }
 
-    /// Runs alone take the AVX-512 build of their drivers where the CPU has it
+    /// Runs alone take the AVX-512 or AVX2 build of their drivers where the CPU has it
     /// ([`crate::numeric::lanes::Lanes::vectorized`]); every outcome and sample is the baseline
-    /// build's, bit for bit: digital runs of each law with sensor noise, quantization and
-    /// `random` disturbances (`rig_noise`), with a regulator lag, one pushed to divergence,
-    /// continuous runs (`paper_sim`), and open-loop plants against a stroke end (sub-steps).
+    /// build's, bit for bit, in each build this CPU has: digital runs of each law with sensor
+    /// noise, quantization and `random` disturbances (`rig_noise`), with a regulator lag, one
+    /// pushed to divergence, continuous runs (`paper_sim`), and open-loop plants against a
+    /// stroke end (sub-steps).
     #[test]
     #[cfg_attr(
-        not(pouch_avx512),
-        ignore = "this CPU has no AVX-512: runs alone take the baseline build, so the comparison would set it against itself"
+        not(pouch_batches),
+        ignore = "this CPU has no AVX2: runs alone take the baseline build, so the comparison would set it against itself"
     )]
-    fn runs_alone_are_the_same_in_the_avx512_and_baseline_builds() {
-        require_avx512();
+    fn runs_alone_are_the_same_in_the_vector_and_baseline_builds() {
+        require_batches();
+        assert_ne!(alone_build(), AloneBuild::Baseline);
+        let builds: Vec<AloneBuild> = [AloneBuild::Avx512, AloneBuild::Avx2]
+            .into_iter()
+            .filter(|b| b.supported())
+            .collect();
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies");
         let study = |name: &str| crate::config::study::Study::from_path(&dir.join(name)).unwrap();
         let (noisy, continuous) = (study("rig_noise.toml"), study("paper_sim.toml"));
@@ -413,8 +419,10 @@ mod tests {
         }
         let mut statuses = Vec::new();
         for s in &scenarios {
-            let wide = run_alone(s);
-            assert_eq!(wide, alone_on_baseline(|| run_alone(s)));
+            let baseline = alone_in(AloneBuild::Baseline, || run_alone(s));
+            for &b in &builds {
+                assert_eq!(alone_in(b, || run_alone(s)), baseline, "{b:?}");
+            }
             statuses.push(simulate(s, |_| {}).status);
         }
         assert!(statuses.contains(&crate::analysis::metrics::RunStatus::Diverged));
@@ -435,9 +443,9 @@ mod tests {
                 |_| 1,
             )
         };
-        assert_eq!(
-            format!("{:?}", open()),
-            format!("{:?}", alone_on_baseline(open))
-        );
+        let baseline = format!("{:?}", alone_in(AloneBuild::Baseline, open));
+        for &b in &builds {
+            assert_eq!(format!("{:?}", alone_in(b, open)), baseline, "{b:?}");
+        }
     }
 }
