@@ -20,9 +20,9 @@
 //! would be a function call. Elsewhere than x86-64 `F4` is the portable array.
 //!
 //! A run alone (`f64`) is compiled three times on x86-64, and [`Lanes::vectorized`] takes the
-//! widest build the CPU has (AVX-512F+VL, else AVX2, else the SSE2 baseline): the same scalar
-//! IEEE operations in each, with more registers and three-operand forms, so the same bits; a
-//! test holds every build this CPU has to the baseline's.
+//! widest build the CPU has (AVX-512F+VL, else AVX2, else the SSE2 baseline): the same IEEE
+//! operations element by element in each, with more registers and three-operand forms, so the
+//! same bits; a test holds every build this CPU has to the baseline's.
 //!
 //! **Tests without AVX2.** A batch then runs alone, so a test that compares a batch with the
 //! runs alone would compare a run with itself. Such tests are `#[ignore]`d with that reason
@@ -153,9 +153,10 @@ impl Lanes<1> for f64 {
     /// `f` compiled for the widest instruction set this CPU has ([`alone_build`]): AVX-512, else
     /// AVX2, else as it is. A run alone is one dependency chain; the VEX and EVEX forms'
     /// three operands, and AVX-512's 32 vector registers, spill less of it (measured, a 22 s
-    /// digital run alone: AVX2 −9 to −12 % on an AVX2 host, AVX-512 −14 to −19 % on an AVX-512
-    /// one; README, Performance). The same IEEE operations in every build, so the same bits
-    /// (tested).
+    /// digital run alone: AVX2 −10 to −13 % on an AVX2 host, AVX-512 −14 to −19 % on an AVX-512
+    /// one; README, Performance). The same IEEE operations element by element in every build
+    /// (LLVM packs some of them into vectors), so the same bits: tested, since the one result
+    /// IEEE leaves open, the sign of `f64::max`/`min` of ±0, is the lowering's choice.
     #[inline(always)]
     fn vectorized<R>(f: impl FnOnce() -> R) -> R {
         #[cfg(target_arch = "x86_64")]
@@ -273,9 +274,12 @@ impl AloneBuild {
     /// Whether this CPU can run this build.
     pub(crate) fn supported(self) -> bool {
         match self {
+            // `avx512f` also enables `fma` and `f16c` at compile time.
             AloneBuild::Avx512 => {
                 std::arch::is_x86_feature_detected!("avx512f")
                     && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("fma")
+                    && std::arch::is_x86_feature_detected!("f16c")
             }
             AloneBuild::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
             AloneBuild::Baseline => true,
@@ -307,11 +311,16 @@ thread_local! {
 /// that hold the builds to the same bits.
 #[cfg(all(test, target_arch = "x86_64"))]
 pub(crate) fn alone_in<R>(build: AloneBuild, f: impl FnOnce() -> R) -> R {
+    /// Restores the thread's earlier choice however `f` ends.
+    struct Restore(Option<AloneBuild>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            FORCED_ALONE.set(self.0);
+        }
+    }
     assert!(build.supported(), "this CPU cannot run the {build:?} build");
-    FORCED_ALONE.set(Some(build));
-    let r = f();
-    FORCED_ALONE.set(None);
-    r
+    let _restore = Restore(FORCED_ALONE.replace(Some(build)));
+    f()
 }
 
 /// Whether this CPU can run batches (`F4` needs AVX2-era x86-64; always true elsewhere).

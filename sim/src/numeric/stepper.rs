@@ -287,7 +287,16 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         if self.regulator_tau > 0.0 {
             // The regulators' outputs are states: the whole state's steps.
             let mut held = Held(sp);
-            return self.advance_with(ys, active, t0, t1, &mut held, true, contact_fails, None);
+            return self.advance_with_vectorized(
+                ys,
+                active,
+                t0,
+                t1,
+                &mut held,
+                true,
+                contact_fails,
+                None,
+            );
         }
         self.held_interval(ys, sp, active, t0, t1, contact_fails)
     }
@@ -458,38 +467,11 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     /// (a controller in continuous time, or held set points through regulator lags), the whole
     /// state; `exact_damping` treats `−c/M` exactly (a law that does not cancel the damping).
     /// `known` is the lanes' rates at `(t0, y)` on the side it names, if already evaluated.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn advance_with<I: Input<T>>(
-        &mut self,
-        ys: &mut [&mut [f64; STATE_LEN]; W],
-        active: &mut [bool; W],
-        t0: f64,
-        t1: f64,
-        input: &mut I,
-        exact_damping: bool,
-        contact_fails: bool,
-        known: Option<(f64, [T; STATE_LEN])>,
-    ) -> [Option<StepFailure>; W] {
-        T::vectorized(
-            #[inline(always)]
-            || {
-                self.input_interval(
-                    ys,
-                    active,
-                    t0,
-                    t1,
-                    input,
-                    exact_damping,
-                    contact_fails,
-                    known,
-                )
-            },
-        )
-    }
-
+    /// For code already compiled for the lanes' instructions (inside [`Lanes::vectorized`]),
+    /// into which it inlines.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn input_interval<I: Input<T>>(
+    pub(crate) fn advance_with_vectorized<I: Input<T>>(
         &mut self,
         ys: &mut [&mut [f64; STATE_LEN]; W],
         active: &mut [bool; W],
@@ -558,7 +540,7 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
     }
 
     /// `input`'s set points and clamp flag at `(t, y)` for a step whose middle is `side`, and
-    /// the lanes' rates there (what [`Self::advance_with`] takes as `known`).
+    /// the lanes' rates there (what [`Self::advance_with_vectorized`] takes as `known`).
     #[inline(always)]
     pub(crate) fn evaluate<I: Input<T>>(
         &mut self,

@@ -374,7 +374,8 @@ mod tests {
     use crate::run::disturbance::Disturbance;
     use crate::run::open_loop::simulate_open_loop;
 
-    /// A run alone and every sample of it, as text (`{:?}` prints every bit of an `f64`).
+    /// A run alone and every sample of it, as text (`{:?}` prints every bit of a number; all
+    /// NaNs print alike).
     fn run_alone(s: &Scenario) -> String {
         let mut samples = Vec::new();
         let out = simulate(s, |x| samples.push(*x));

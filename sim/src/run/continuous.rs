@@ -150,21 +150,23 @@ fn run_continuous<T: Lanes<W> + InverseOfRatio, const W: usize>(
     let act = actuation(s0, Converter::new(0, 1.0));
     let mut input = ControllerInput::new(&ctrl, &act, &s0.trajectory);
     let on_index = ((s0.t_on / dt) - 1e-9).ceil().max(0.0) as usize;
-    for j in 0..=n {
-        if !active.iter().any(|&a| a) {
-            break;
-        }
-        let t = j as f64 * dt;
-        if j == on_index {
-            for r in &mut runs {
-                r.y[F_HAT] = 0.0;
-                r.y[INTEGRAL] = 0.0;
-            }
-        }
-        let failures = if j >= on_index {
-            T::vectorized(
-                #[inline(always)]
-                || {
+    // The whole loop in one function compiled for the lanes' instructions, the steps inlined
+    // into it.
+    T::vectorized(
+        #[inline(always)]
+        || {
+            for j in 0..=n {
+                if !active.iter().any(|&a| a) {
+                    break;
+                }
+                let t = j as f64 * dt;
+                if j == on_index {
+                    for r in &mut runs {
+                        r.y[F_HAT] = 0.0;
+                        r.y[INTEGRAL] = 0.0;
+                    }
+                }
+                let failures = if j >= on_index {
                     closed_interval(
                         &mut runs,
                         &mut stepper,
@@ -174,29 +176,30 @@ fn run_continuous<T: Lanes<W> + InverseOfRatio, const W: usize>(
                         j < n,
                         &mut on_sample,
                     )
-                },
-            )
-        } else {
-            let xd = s0.trajectory.at(t).x;
-            for (i, r) in runs.iter().enumerate().filter(|&(i, _)| active[i]) {
-                let sample = sample_at(r, xd, t, r.rest, None);
-                on_sample(i, &sample, &r.y);
+                } else {
+                    let xd = s0.trajectory.at(t).x;
+                    for (i, r) in runs.iter().enumerate().filter(|&(i, _)| active[i]) {
+                        let sample = sample_at(r, xd, t, r.rest, None);
+                        on_sample(i, &sample, &r.y);
+                    }
+                    // Samples before `t_on` enter no metric.
+                    let sp = runs.each_ref().map(|r| r.rest);
+                    let mut ys = runs.each_mut().map(|r| &mut r.y);
+                    stepper.advance_held_vectorized(&mut ys, &sp, &mut active, t, t + dt, false)
+                };
+                for (i, f) in failures.into_iter().enumerate() {
+                    if let Some(f) = f {
+                        runs[i].outcome =
+                            Some(runs[i].rec.outcome(Some(f.time()), t, stepper.counters(i)));
+                        active[i] = false;
+                    }
+                }
+                if j == n {
+                    break;
+                }
             }
-            // Samples before `t_on` enter no metric.
-            let sp = runs.each_ref().map(|r| r.rest);
-            let mut ys = runs.each_mut().map(|r| &mut r.y);
-            stepper.advance_held(&mut ys, &sp, &mut active, t, t + dt, false)
-        };
-        for (i, f) in failures.into_iter().enumerate() {
-            if let Some(f) = f {
-                runs[i].outcome = Some(runs[i].rec.outcome(Some(f.time()), t, stepper.counters(i)));
-                active[i] = false;
-            }
-        }
-        if j == n {
-            break;
-        }
-    }
+        },
+    );
     for (i, r) in runs.iter_mut().enumerate().filter(|(i, _)| active[*i]) {
         r.outcome = Some(r.rec.outcome(None, n as f64 * dt, stepper.counters(i)));
     }
@@ -258,7 +261,7 @@ fn closed_interval<T: Lanes<W> + InverseOfRatio, const W: usize>(
     let mut active = *active;
     let mut ys = runs.each_mut().map(|r| &mut r.y);
     let exact = !ctrl.cancels_damping();
-    stepper.advance_with(
+    stepper.advance_with_vectorized(
         &mut ys,
         &mut active,
         t,

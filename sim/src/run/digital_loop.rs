@@ -195,7 +195,11 @@ impl<'a> DigitalLoop<'a> {
         stepper: &mut Stepper,
         contact_fails: bool,
     ) -> Result<(), StepFailure> {
-        match integrate_lanes(&mut [self], stepper, &mut [true], contact_fails)[0] {
+        let failed = f64::vectorized(
+            #[inline(always)]
+            || integrate_lanes(&mut [self], stepper, &mut [true], contact_fails),
+        );
+        match failed[0] {
             Some(f) => Err(f),
             None => Ok(()),
         }
