@@ -287,16 +287,8 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         if self.regulator_tau > 0.0 {
             // The regulators' outputs are states: the whole state's steps.
             let mut held = Held(sp);
-            return self.advance_with_vectorized(
-                ys,
-                active,
-                t0,
-                t1,
-                &mut held,
-                true,
-                contact_fails,
-                None,
-            );
+            // Out of line: inlined, this rarer path cost the held steps' loop 2–5 % (measured).
+            return self.advance_with(ys, active, t0, t1, &mut held, true, contact_fails, None);
         }
         self.held_interval(ys, sp, active, t0, t1, contact_fails)
     }
@@ -461,6 +453,38 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
                 }
             }
         }
+    }
+
+    /// [`Self::advance_with_vectorized`] in its own function compiled for the lanes'
+    /// instructions.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(never)]
+    fn advance_with<I: Input<T>>(
+        &mut self,
+        ys: &mut [&mut [f64; STATE_LEN]; W],
+        active: &mut [bool; W],
+        t0: f64,
+        t1: f64,
+        input: &mut I,
+        exact_damping: bool,
+        contact_fails: bool,
+        known: Option<(f64, [T; STATE_LEN])>,
+    ) -> [Option<StepFailure>; W] {
+        T::vectorized(
+            #[inline(always)]
+            || {
+                self.advance_with_vectorized(
+                    ys,
+                    active,
+                    t0,
+                    t1,
+                    input,
+                    exact_damping,
+                    contact_fails,
+                    known,
+                )
+            },
+        )
     }
 
     /// Advances every active lane from `t0` to `t1` with `input` inside the right-hand side
