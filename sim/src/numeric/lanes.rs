@@ -118,8 +118,9 @@ pub trait Lanes<const W: usize>: Real {
     fn to_array(self) -> [f64; W];
     /// Runs `f` where this lane type's operations are single instructions: for `F4` on x86-64,
     /// inside a function compiled for AVX2 (its intrinsics are calls anywhere else, measured:
-    /// ten times slower); for `f64`, as it is. Everything `f` calls on the hot path must be
-    /// `#[inline(always)]` to be compiled into it.
+    /// ten times slower); for `f64` on x86-64, inside the widest build the CPU has (AVX-512,
+    /// else AVX2, else the baseline; see the `f64` impl). Everything `f` calls on the hot path
+    /// must be `#[inline(always)]` to be compiled into it.
     fn vectorized<R>(f: impl FnOnce() -> R) -> R;
     /// Whether this CPU can run this lane type (false only for `F4` without AVX2).
     fn supported() -> bool;
@@ -153,10 +154,11 @@ impl Lanes<1> for f64 {
     /// `f` compiled for the widest instruction set this CPU has ([`alone_build`]): AVX-512, else
     /// AVX2, else as it is. A run alone is one dependency chain; the VEX and EVEX forms'
     /// three operands, and AVX-512's 32 vector registers, spill less of it (measured, a 22 s
-    /// digital run alone: AVX2 −10 to −13 % on an AVX2 host, AVX-512 −14 to −19 % on an AVX-512
+    /// digital run alone: AVX2 −8 to −15 % on an AVX2 host, AVX-512 −14 to −19 % on an AVX-512
     /// one; README, Performance). The same IEEE operations element by element in every build
-    /// (LLVM packs some of them into vectors), so the same bits: tested, since the one result
-    /// IEEE leaves open, the sign of `f64::max`/`min` of ±0, is the lowering's choice.
+    /// (LLVM packs some of them into vectors), so the same bits: tested, since a few results
+    /// are the lowering's choice, not IEEE's (the sign of `f64::max`/`min` of ±0, NaN payloads,
+    /// which the test does not compare).
     #[inline(always)]
     fn vectorized<R>(f: impl FnOnce() -> R) -> R {
         #[cfg(target_arch = "x86_64")]

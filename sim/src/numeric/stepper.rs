@@ -455,8 +455,8 @@ impl<'a, T: Lanes<W>, const W: usize> Lockstep<'a, T, W> {
         }
     }
 
-    /// [`Self::advance_with_vectorized`] in its own function compiled for the lanes'
-    /// instructions.
+    /// [`Self::advance_with_vectorized`] out of line on purpose, for the regulator-lag path of
+    /// [`Self::advance_held_vectorized`] (see there); it enters [`Lanes::vectorized`] itself.
     #[allow(clippy::too_many_arguments)]
     #[inline(never)]
     fn advance_with<I: Input<T>>(

@@ -428,6 +428,19 @@ mod tests {
         }
         assert!(statuses.contains(&crate::analysis::metrics::RunStatus::Diverged));
 
+        // The gain maps' linearised prediction: its period map steps `DigitalLoop::integrate`.
+        let predict = || {
+            format!(
+                "{:?}",
+                crate::analysis::sampled_stability::predict(&scenarios[0], 2.0)
+            )
+        };
+        let baseline = alone_in(AloneBuild::Baseline, predict);
+        assert!(baseline.starts_with("Some("), "{baseline}");
+        for &b in &builds {
+            assert_eq!(alone_in(b, predict), baseline, "{b:?}");
+        }
+
         let plant = crate::model::params::Plant::default();
         let pa = |m| crate::model::units::mbar_gauge_to_pa(m, plant.p_atm);
         let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.5, [pa(30.0), pa(350.0)])];

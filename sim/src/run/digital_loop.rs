@@ -299,9 +299,9 @@ fn run_digital<T: Lanes<W> + InverseOfRatio, const W: usize>(
     // Every active lane is at the same update; `lead` is one of them.
     // Lanes that share their update (in a study's batches, always) make it in one pass.
     let shared = loops.iter().all(|lp| lp.shares_update(&loops[0]));
-    // The whole loop compiled for the lanes' instructions (AVX2 with `F4`), so that the
-    // update, the steps and the recorders inline into one another instead of each interval
-    // calling into two vectorized functions.
+    // The whole loop compiled for the lanes' instructions (AVX2 with `F4`, the widest build
+    // with `f64`), so that the update, the steps and the recorders inline into one another
+    // instead of each interval calling into two vectorized functions.
     T::vectorized(
         #[inline(always)]
         || {

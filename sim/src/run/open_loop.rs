@@ -194,7 +194,8 @@ impl<M: Fn(f64) -> usize> OpenLoop<'_, M> {
         let mut outs: [Vec<[f64; 4]>; W] =
             std::array::from_fn(|_| Vec::with_capacity(self.sample_times.len()));
         let intervals = HeldIntervals::new(self.t0, self.initial, self.schedule, self.sample_times);
-        // The whole loop compiled for the lanes' instructions (AVX2 with `F4`): the steps inline
+        // The whole loop compiled for the lanes' instructions (AVX2 with `F4`, the widest build
+        // with `f64`): the steps inline
         // into it instead of each interval calling into a vectorized function.
         T::vectorized(
             #[inline(always)]
