@@ -370,7 +370,8 @@ pub fn simulate_continuous(
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
-    use crate::numeric::lanes::{AloneBuild, alone_build, alone_in, require_batches};
+    use crate::numeric::lanes::alone_build::{AloneBuild, alone_build, alone_in};
+    use crate::numeric::lanes::require_batches;
     use crate::run::disturbance::Disturbance;
     use crate::run::open_loop::simulate_open_loop;
 
