@@ -370,25 +370,25 @@ pub fn simulate_continuous(
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
+    use crate::analysis::metrics::RunStatus;
     use crate::numeric::lanes::alone_build::{AloneBuild, alone_build, alone_in};
     use crate::numeric::lanes::require_batches;
     use crate::run::disturbance::Disturbance;
-    use crate::run::open_loop::simulate_open_loop;
 
-    /// A run alone and every sample of it, as text (`{:?}` prints every bit of a number; all
-    /// NaNs print alike).
-    fn run_alone(s: &Scenario) -> String {
+    /// A run alone's status, and the run and every sample of it as text (`{:?}` prints every
+    /// bit of a number; all NaNs print alike).
+    fn run_alone(s: &Scenario) -> (RunStatus, String) {
         let mut samples = Vec::new();
         let out = simulate(s, |x| samples.push(*x));
-        format!("{out:?} {samples:?}")
+        (out.status, format!("{out:?} {samples:?}"))
     }
 
     /// Runs alone take the AVX-512 or AVX2 build of their drivers where the CPU has it
     /// ([`crate::numeric::lanes::Lanes::vectorized`]); every outcome and sample is the baseline
     /// build's, bit for bit, in each build this CPU has: digital runs of each law with sensor
     /// noise, quantization and `random` disturbances (`rig_noise`), with a regulator lag, one
-    /// pushed to divergence, continuous runs (`paper_sim`), and open-loop plants against a
-    /// stroke end (sub-steps).
+    /// pushed to divergence, continuous runs (`paper_sim`), and the gain maps' prediction
+    /// (open-loop plants: `run::open_loop`'s tests).
     #[test]
     #[cfg_attr(
         not(pouch_batches),
@@ -423,11 +423,11 @@ mod tests {
         for s in &scenarios {
             let baseline = alone_in(AloneBuild::Baseline, || run_alone(s));
             for &b in &builds {
-                assert_eq!(alone_in(b, || run_alone(s)), baseline, "{b:?}");
+                assert_eq!(alone_in(b, || run_alone(s)).1, baseline.1, "{b:?}");
             }
-            statuses.push(simulate(s, |_| {}).status);
+            statuses.push(baseline.0);
         }
-        assert!(statuses.contains(&crate::analysis::metrics::RunStatus::Diverged));
+        assert!(statuses.contains(&RunStatus::Diverged));
 
         // The gain maps' linearised prediction: its period map steps `DigitalLoop::integrate`.
         let predict = || {
@@ -440,27 +440,6 @@ mod tests {
         assert!(baseline.starts_with("Some("), "{baseline}");
         for &b in &builds {
             assert_eq!(alone_in(b, predict), baseline, "{b:?}");
-        }
-
-        let plant = crate::model::params::Plant::default();
-        let pa = |m| crate::model::units::mbar_gauge_to_pa(m, plant.p_atm);
-        let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.5, [pa(30.0), pa(350.0)])];
-        let times: Vec<f64> = (0..=300).map(|i| i as f64 * 0.01).collect();
-        let open = || {
-            simulate_open_loop(
-                &plant,
-                0.0,
-                [0.0, 0.0, pa(150.0), pa(150.0)],
-                &schedule,
-                &times,
-                &Disturbance::None,
-                1e-3,
-                |_| 1,
-            )
-        };
-        let baseline = format!("{:?}", alone_in(AloneBuild::Baseline, open));
-        for &b in &builds {
-            assert_eq!(format!("{:?}", alone_in(b, open)), baseline, "{b:?}");
         }
     }
 }

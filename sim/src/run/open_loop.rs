@@ -195,8 +195,8 @@ impl<M: Fn(f64) -> usize> OpenLoop<'_, M> {
             std::array::from_fn(|_| Vec::with_capacity(self.sample_times.len()));
         let intervals = HeldIntervals::new(self.t0, self.initial, self.schedule, self.sample_times);
         // The whole loop compiled for the lanes' instructions (AVX2 with `F4`, the widest build
-        // with `f64`): the steps inline
-        // into it instead of each interval calling into a vectorized function.
+        // with `f64`): the steps inline into it instead of each interval calling into a
+        // vectorized function.
         T::vectorized(
             #[inline(always)]
             || {
@@ -242,6 +242,33 @@ impl<M: Fn(f64) -> usize> OpenLoop<'_, M> {
 mod tests {
     use super::*;
     use crate::model::units::mbar_gauge_to_pa;
+
+    /// A plant alone against the stroke end (sub-steps) is the baseline build's, bit for bit, in
+    /// each wider build this CPU has (`Lanes::vectorized` of `f64`; the closed-loop runs:
+    /// `run::closed_loop`'s tests).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    #[cfg_attr(
+        not(pouch_batches),
+        ignore = "this CPU has no AVX2: runs alone take the baseline build, so the comparison would set it against itself"
+    )]
+    fn plants_alone_are_the_same_in_the_vector_and_baseline_builds() {
+        use crate::numeric::lanes::alone_build::{AloneBuild, alone_in};
+        crate::numeric::lanes::require_batches();
+        let p = Plant::default();
+        let pa = |m| mbar_gauge_to_pa(m, p.p_atm);
+        let y0 = [0.0, 0.0, pa(150.0), pa(150.0)];
+        let schedule = [(0.0, [pa(150.0), pa(150.0)]), (0.5, [pa(30.0), pa(350.0)])];
+        let times: Vec<f64> = (0..=300).map(|i| i as f64 * 0.01).collect();
+        let none = &Disturbance::None;
+        let open = || simulate_open_loop(&p, 0.0, y0, &schedule, &times, none, 1e-3, |_| 1);
+        let baseline = format!("{:?}", alone_in(AloneBuild::Baseline, open));
+        for b in [AloneBuild::Avx512, AloneBuild::Avx2] {
+            if b.supported() {
+                assert_eq!(format!("{:?}", alone_in(b, open)), baseline, "{b:?}");
+            }
+        }
+    }
 
     #[test]
     fn step_settles_at_the_closed_form_equilibrium() {
